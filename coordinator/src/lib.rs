@@ -1,0 +1,1 @@
+//! gprl coordinator library (filled by the evolution issue).

@@ -1,0 +1,12 @@
+//! The gprl wire protocol: the code generated from `gprl/v1/gprl.proto`.
+//!
+//! This crate owns the wire and nothing else: domain types live in `gprl-worker` and `gprl-coordinator`, and
+//! each converts to and from these messages in one module of its own.
+
+/// Version 1 of the protocol.
+pub mod v1 {
+    tonic::include_proto!("gprl.v1");
+}
+
+/// The protocol version this build speaks; a registration quoting another one is refused.
+pub const PROTOCOL_VERSION: i32 = v1::ProtocolVersion::Current as i32;

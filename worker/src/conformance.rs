@@ -1,0 +1,1 @@
+//! Replays gymnasium traces against the native environments (filled by the environments work).

@@ -1,0 +1,156 @@
+//! Native environments that reproduce gymnasium 1.4.0's classic-control tasks exactly (dynamics, rewards,
+//! termination, time limits, observation construction), plus the registry that makes them by id.
+//!
+//! Every environment keeps its state in f64 as gymnasium does; observations are float32 values (widened to
+//! f64 for the policy), continuous actions are float32 as gymnasium's Box spaces declare.
+
+pub mod acrobot;
+pub mod cartpole;
+pub mod mountain_car;
+pub mod mountain_car_continuous;
+pub mod pendulum;
+
+use std::fmt;
+
+/// The implementation name of gprl's own environments; gymnasium's are `"gymnasium"`.
+pub const NATIVE_IMPLEMENTATION: &str = "gprl-native";
+
+/// An action passed to [`Env::step`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Action<'a> {
+    /// An index into a discrete space.
+    Discrete(u32),
+    /// One float32 value per dimension of a box space; values may lie outside the bounds (the environment
+    /// clips, as gymnasium's do).
+    Continuous(&'a [f32]),
+}
+
+/// The action space of an environment.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub enum ActionSpace {
+    /// `n` actions, named one by one.
+    Discrete { n: u32, names: Vec<String> },
+    /// A box of float32 bounds, one name per dimension.
+    Box { low: Vec<f32>, high: Vec<f32>, names: Vec<String> },
+}
+
+impl ActionSpace {
+    /// Number of discrete actions, or of box dimensions.
+    pub fn len(&self) -> usize {
+        match self {
+            ActionSpace::Discrete { n, .. } => *n as usize,
+            ActionSpace::Box { low, .. } => low.len(),
+        }
+    }
+
+    /// True for a space with no actions (never the case for a valid environment).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// What identifies and describes an environment. Two specs with the same `id` but another
+/// `implementation` or `version` are different environments.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct EnvSpec {
+    /// The gymnasium id, e.g. `CartPole-v1`.
+    pub id: String,
+    /// Who implements it: [`NATIVE_IMPLEMENTATION`] or `gymnasium`.
+    pub implementation: String,
+    /// The implementation's version, e.g. `1.4.0` for gymnasium or gprl's own revision for native ones.
+    pub version: String,
+    /// One name per observation dimension (`x`, `x_dot`, `theta`, `theta_dot`, …).
+    pub obs_names: Vec<String>,
+    /// The action space.
+    pub action: ActionSpace,
+    /// Steps after which an episode is truncated.
+    pub max_episode_steps: u32,
+}
+
+impl EnvSpec {
+    /// Number of observation dimensions.
+    pub fn obs_dim(&self) -> usize {
+        self.obs_names.len()
+    }
+}
+
+/// The outcome of one step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Step {
+    /// The reward of this step.
+    pub reward: f64,
+    /// The task reached a terminal state.
+    pub terminated: bool,
+    /// The time limit was reached (and the state is not terminal).
+    pub truncated: bool,
+}
+
+/// A simulated environment. One instance runs one episode at a time; `reset` starts the next.
+pub trait Env: Send {
+    /// The environment's identity and spaces.
+    fn spec(&self) -> &EnvSpec;
+    /// Starts an episode whose initial state is drawn from a portable RNG seeded by `seed`, and writes the
+    /// first observation (`obs.len() == spec().obs_dim()`).
+    fn reset(&mut self, seed: u64, obs: &mut [f64]);
+    /// Advances one step and writes the next observation. The time limit counts steps since `reset`.
+    fn step(&mut self, action: Action<'_>, obs: &mut [f64]) -> Step;
+    /// The internal state, as gymnasium's `env.unwrapped.state` (float64).
+    fn state(&self) -> Vec<f64>;
+    /// Sets the internal state and the number of steps already taken in this episode (for conformance
+    /// replays). Fails if `state` has the wrong length.
+    fn set_state(&mut self, state: &[f64], elapsed_steps: u32) -> Result<(), EnvError>;
+}
+
+/// Errors from making or driving an environment.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EnvError {
+    /// No native environment has this id.
+    #[error("unknown environment `{id}`; native environments are: {known}")]
+    Unknown { id: String, known: String },
+    /// A state of the wrong length was given.
+    #[error("environment `{id}`: state has {got} values, expected {expected}")]
+    StateLength { id: String, got: usize, expected: usize },
+    /// An action that does not fit the action space.
+    #[error("environment `{id}`: {message}")]
+    BadAction { id: String, message: String },
+}
+
+/// The ids of all native environments, in a stable order.
+pub const NATIVE_IDS: [&str; 5] = [
+    "CartPole-v1",
+    "Acrobot-v1",
+    "MountainCar-v0",
+    "MountainCarContinuous-v0",
+    "Pendulum-v1",
+];
+
+/// Makes a native environment by gymnasium id.
+pub fn make(id: &str) -> Result<Box<dyn Env>, EnvError> {
+    Ok(match id {
+        "CartPole-v1" => Box::new(cartpole::CartPole::new()),
+        "Acrobot-v1" => Box::new(acrobot::Acrobot::new()),
+        "MountainCar-v0" => Box::new(mountain_car::MountainCar::new()),
+        "MountainCarContinuous-v0" => Box::new(mountain_car_continuous::MountainCarContinuous::new()),
+        "Pendulum-v1" => Box::new(pendulum::Pendulum::new()),
+        _ => {
+            return Err(EnvError::Unknown {
+                id: id.to_string(),
+                known: NATIVE_IDS.join(", "),
+            });
+        }
+    })
+}
+
+/// The specs of all native environments.
+pub fn native_specs() -> Vec<EnvSpec> {
+    NATIVE_IDS
+        .iter()
+        .map(|id| make(id).expect("every listed id is makeable").spec().clone())
+        .collect()
+}
+
+impl fmt::Display for EnvSpec {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{} ({} {})", self.id, self.implementation, self.version)
+    }
+}

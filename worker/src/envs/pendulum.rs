@@ -1,0 +1,11 @@
+//! PLACEHOLDER (being written): Pendulum.
+use super::*;
+pub struct Pendulum;
+impl Pendulum { pub fn new() -> Self { Pendulum } }
+impl Env for Pendulum {
+    fn spec(&self) -> &EnvSpec { todo!() }
+    fn reset(&mut self, _seed: u64, _obs: &mut [f64]) { todo!() }
+    fn step(&mut self, _action: Action<'_>, _obs: &mut [f64]) -> Step { todo!() }
+    fn state(&self) -> Vec<f64> { todo!() }
+    fn set_state(&mut self, _state: &[f64], _e: u32) -> Result<(), EnvError> { todo!() }
+}
