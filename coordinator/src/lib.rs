@@ -1,1 +1,4 @@
-//! gprl coordinator library (filled by the evolution issue).
+//! gprl's coordinator: evolution of symbolic policies (tree GP, NSGA-II, UCB bandit evaluation) and the
+//! evaluators that simulate their episodes.
+
+pub mod evaluator;
