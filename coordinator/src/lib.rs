@@ -2,3 +2,9 @@
 //! evaluators that simulate their episodes.
 
 pub mod evaluator;
+pub mod nsga2;
+pub mod pick;
+pub mod schedule;
+pub mod seeds;
+pub mod tree;
+pub mod ucb;

@@ -4,7 +4,9 @@
 
 pub mod action;
 pub mod bytecode;
+pub mod cli;
 pub mod conformance;
 pub mod envs;
 pub mod episode;
+pub mod remote;
 pub mod rng;

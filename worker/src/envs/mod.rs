@@ -15,6 +15,9 @@ use std::fmt;
 /// The implementation name of gprl's own environments; gymnasium's are `"gymnasium"`.
 pub const NATIVE_IMPLEMENTATION: &str = "gprl-native";
 
+/// The version of every native environment: gymnasium 1.4.0 semantics, gprl revision 1.
+pub const NATIVE_VERSION: &str = "1.4.0-gprl1";
+
 /// An action passed to [`Env::step`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Action<'a> {
@@ -31,7 +34,11 @@ pub enum ActionSpace {
     /// `n` actions, named one by one.
     Discrete { n: u32, names: Vec<String> },
     /// A box of float32 bounds, one name per dimension.
-    Box { low: Vec<f32>, high: Vec<f32>, names: Vec<String> },
+    Box {
+        low: Vec<f32>,
+        high: Vec<f32>,
+        names: Vec<String>,
+    },
 }
 
 impl ActionSpace {
@@ -81,7 +88,7 @@ pub struct Step {
     pub reward: f64,
     /// The task reached a terminal state.
     pub terminated: bool,
-    /// The time limit was reached (and the state is not terminal).
+    /// The time limit was reached (gymnasium's `TimeLimit`: elapsed steps >= the limit, even on a terminal step).
     pub truncated: bool,
 }
 
@@ -147,6 +154,66 @@ pub fn native_specs() -> Vec<EnvSpec> {
         .iter()
         .map(|id| make(id).expect("every listed id is makeable").spec().clone())
         .collect()
+}
+
+/// Discrete action names as owned strings (for building specs).
+pub(crate) fn names(list: &[&str]) -> Vec<String> {
+    list.iter().map(|s| s.to_string()).collect()
+}
+
+/// Checks that `action` fits `spec`'s action space (index below n, or one value per box dimension).
+pub fn check_action(spec: &EnvSpec, action: Action<'_>) -> Result<(), EnvError> {
+    let message = match (&spec.action, action) {
+        (ActionSpace::Discrete { n, .. }, Action::Discrete(a)) if a < *n => return Ok(()),
+        (ActionSpace::Discrete { n, .. }, Action::Discrete(a)) => format!("discrete action {a} is not below {n}"),
+        (ActionSpace::Box { low, .. }, Action::Continuous(v)) if v.len() == low.len() => return Ok(()),
+        (ActionSpace::Box { low, .. }, Action::Continuous(v)) => {
+            format!("continuous action has {} values, expected {}", v.len(), low.len())
+        }
+        (ActionSpace::Discrete { .. }, Action::Continuous(_)) => "continuous action for a discrete space".to_string(),
+        (ActionSpace::Box { .. }, Action::Discrete(_)) => "discrete action for a box space".to_string(),
+    };
+    Err(EnvError::BadAction {
+        id: spec.id.clone(),
+        message,
+    })
+}
+
+/// Panics with [`check_action`]'s message; kept out of line so that the step loops stay small.
+#[cold]
+#[inline(never)]
+pub(crate) fn bad_action(spec: &EnvSpec, action: Action<'_>) -> ! {
+    match check_action(spec, action) {
+        Err(e) => panic!("{e}"),
+        Ok(()) => panic!("environment `{}`: action {action:?} rejected", spec.id),
+    }
+}
+
+/// The error for a state of the wrong length, or `Ok` if `state` has `expected` values.
+pub(crate) fn check_state_len(spec: &EnvSpec, state: &[f64], expected: usize) -> Result<(), EnvError> {
+    if state.len() == expected {
+        Ok(())
+    } else {
+        Err(EnvError::StateLength {
+            id: spec.id.clone(),
+            got: state.len(),
+            expected,
+        })
+    }
+}
+
+/// `x ** 2` as CPython and numpy compute it for a float64: the C library's `pow(x, 2.0)`, which is not always
+/// the correctly rounded `x * x` (the exponent is hidden from the optimiser, which would otherwise rewrite the
+/// call as a multiplication).
+#[inline]
+pub(crate) fn py_square(x: f64) -> f64 {
+    x.powf(std::hint::black_box(2.0))
+}
+
+/// `x ** 2` as numpy computes it for a float32 scalar: the C library's `powf(x, 2.0f)`.
+#[inline]
+pub(crate) fn np_square_f32(x: f32) -> f32 {
+    x.powf(std::hint::black_box(2.0))
 }
 
 impl fmt::Display for EnvSpec {

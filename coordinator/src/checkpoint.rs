@@ -1,0 +1,84 @@
+//! The checkpoint written (atomically) after every generation: everything the engine needs to continue
+//! exactly where it stopped — configuration, environment, the survivors with their returns, the evolution
+//! RNG's state, the id and episode counters and the history so far. Resuming from it gives the same
+//! final result, byte for byte, as a run that never stopped (f64 values round-trip exactly through JSON).
+
+use gprl_worker::envs::EnvSpec;
+use gprl_worker::rng::PortableRng;
+use serde::{Deserialize, Serialize};
+
+use crate::config::RunConfig;
+use crate::output::history::HistoryRow;
+use crate::output::{OutputError, RunDir};
+use crate::population::SavedIndividual;
+
+/// File name of the checkpoint inside the run directory.
+pub const CHECKPOINT_FILE: &str = "checkpoint.json";
+/// Format version of the checkpoint file.
+pub const CHECKPOINT_FORMAT: u32 = 1;
+
+/// The engine's state after a completed generation.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Checkpoint {
+    /// [`CHECKPOINT_FORMAT`].
+    pub format: u32,
+    /// The effective configuration.
+    pub config: RunConfig,
+    /// The environment the run evolves in.
+    pub env: EnvSpec,
+    /// The last completed generation (0 = the initial population).
+    pub generation: u32,
+    /// The id the next new policy gets.
+    pub next_id: u64,
+    /// The evolution RNG, as it was after that generation.
+    pub rng: PortableRng,
+    /// The survivors of that generation, by increasing id.
+    pub population: Vec<SavedIndividual>,
+    /// Training episodes so far.
+    pub episodes: u64,
+    /// Training steps so far.
+    pub steps: u64,
+    /// Evaluator batches so far.
+    pub batches: u64,
+    /// Training wall-clock seconds so far (all sessions).
+    pub wall_seconds: f64,
+    /// Sessions so far (1 + resumes).
+    pub sessions: u32,
+    /// One row per completed generation.
+    pub history: Vec<HistoryRow>,
+}
+
+/// Why a checkpoint cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    /// It could not be read or decoded.
+    #[error("cannot load the checkpoint: {0}")]
+    Load(#[from] OutputError),
+    /// It was written by another format version.
+    #[error("{path}: checkpoint format {found}, this gprl reads format {CHECKPOINT_FORMAT}")]
+    Format {
+        /// The file.
+        path: String,
+        /// The version found.
+        found: u32,
+    },
+}
+
+impl Checkpoint {
+    /// Writes the checkpoint atomically into `dir`.
+    pub fn save(&self, dir: &RunDir) -> Result<(), OutputError> {
+        dir.write_json(CHECKPOINT_FILE, self)
+    }
+
+    /// Reads the checkpoint of `dir`.
+    pub fn load(dir: &RunDir) -> Result<Checkpoint, CheckpointError> {
+        let ck: Checkpoint = dir.read_json(CHECKPOINT_FILE)?;
+        if ck.format != CHECKPOINT_FORMAT {
+            return Err(CheckpointError::Format {
+                path: dir.file(CHECKPOINT_FILE).display().to_string(),
+                found: ck.format,
+            });
+        }
+        Ok(ck)
+    }
+}

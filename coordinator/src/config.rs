@@ -1,0 +1,263 @@
+//! The run configuration: one [`RunConfig`] with nested sections, read from TOML.
+//!
+//! The effective configuration is built in layers: the environment's preset ([`crate::presets`]), then the
+//! user's TOML file merged over it key by key (tables merge, arrays and values replace), then command-line
+//! flags. Every section denies unknown keys, and the file is first checked on its own so that an unknown
+//! or ill-typed key is reported with its name, line and column.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::pick::{PickConfig, PickError};
+use crate::presets;
+use crate::schedule::{Schedule, ScheduleError};
+use crate::tree::{TreeConfig, TreeConfigError};
+use crate::ucb::UcbConfig;
+
+/// Everything that determines a run's result (thread counts and output paths do not).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunConfig {
+    /// The run seed: episode seeds and the evolution RNG derive from it.
+    pub seed: u64,
+    /// Which environment.
+    pub env: EnvConfig,
+    /// Population sizes, generations and variation rates.
+    pub evolution: EvolutionConfig,
+    /// Tree GP settings (function set, depths, constants).
+    pub tree: TreeConfig,
+    /// The UCB bandit evaluation.
+    pub ucb: UcbConfig,
+    /// Budget T per generation.
+    pub schedule: Schedule,
+    /// How the returned policy is chosen.
+    pub pick: PickConfig,
+    /// The final test of the chosen policy.
+    pub test: TestConfig,
+}
+
+impl Default for RunConfig {
+    fn default() -> RunConfig {
+        RunConfig {
+            seed: 0,
+            env: EnvConfig::default(),
+            evolution: EvolutionConfig::default(),
+            tree: TreeConfig::default(),
+            ucb: UcbConfig::default(),
+            schedule: Schedule::default(),
+            pick: PickConfig::default(),
+            test: TestConfig::default(),
+        }
+    }
+}
+
+/// The `[env]` section.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EnvConfig {
+    /// The gymnasium id, e.g. `CartPole-v1` (`--env` overrides it).
+    pub id: String,
+}
+
+/// The `[evolution]` section: a (μ+λ) NSGA-II with DEAP's `varOr` variation.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EvolutionConfig {
+    /// Parents μ kept each generation (also the initial population size).
+    pub mu: usize,
+    /// Offspring λ made each generation.
+    pub lambda: usize,
+    /// Generations after the initial one.
+    pub generations: u32,
+    /// Probability that an offspring comes from crossover.
+    pub p_crossover: f64,
+    /// Probability that an offspring comes from mutation (the rest are copies).
+    pub p_mutation: f64,
+}
+
+impl Default for EvolutionConfig {
+    fn default() -> EvolutionConfig {
+        EvolutionConfig {
+            mu: 100,
+            lambda: 100,
+            generations: 200,
+            p_crossover: 0.1,
+            p_mutation: 0.9,
+        }
+    }
+}
+
+/// The `[test]` section.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TestConfig {
+    /// Fresh episodes simulated for the chosen policy (the paper: 1000).
+    pub episodes: u64,
+}
+
+impl Default for TestConfig {
+    fn default() -> TestConfig {
+        TestConfig { episodes: 1000 }
+    }
+}
+
+/// Why a configuration cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read config {path}: {source}")]
+    Read {
+        /// The file.
+        path: String,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// TOML syntax error, unknown key or wrong type (the message names the key, line and column).
+    #[error("config {path}: {source}")]
+    Toml {
+        /// The file.
+        path: String,
+        /// The parser's error.
+        source: Box<toml::de::Error>,
+    },
+    /// No environment given on the command line or in the file.
+    #[error("no environment: pass --env ENV or set env.id in the config file")]
+    NoEnv,
+    /// A value outside its allowed range.
+    #[error("{key} = {value}: {message}")]
+    Invalid {
+        /// The offending key, e.g. `evolution.mu`.
+        key: &'static str,
+        /// Its value.
+        value: String,
+        /// What is allowed.
+        message: String,
+    },
+    /// A bad `[tree]` section.
+    #[error("tree.{0}")]
+    Tree(#[from] TreeConfigError),
+    /// A bad `[schedule]` section.
+    #[error(transparent)]
+    Schedule(#[from] ScheduleError),
+    /// A bad `[pick]` section.
+    #[error(transparent)]
+    Pick(#[from] PickError),
+    /// The configuration could not be turned into TOML (should not happen).
+    #[error("cannot write the configuration as TOML: {0}")]
+    Serialize(#[from] toml::ser::Error),
+}
+
+/// Recursively merges `over` into `base`: tables merge key by key, anything else replaces.
+fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (key, value) in over {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (_, v) => {
+                base.insert(key, v);
+            }
+        }
+    }
+}
+
+impl RunConfig {
+    /// The effective configuration: the preset of the environment (`env`, or else the file's `env.id`),
+    /// the TOML text `file` (with its display name for errors) merged over it, then `seed` if given.
+    pub fn build(env: Option<&str>, file: Option<(&str, &str)>, seed: Option<u64>) -> Result<RunConfig, ConfigError> {
+        let mut user = toml::Table::new();
+        let mut file_env = None;
+        if let Some((path, text)) = file {
+            let toml_err = |e: toml::de::Error| ConfigError::Toml {
+                path: path.to_string(),
+                source: Box::new(e),
+            };
+            // Checked alone first: errors then point at the user's own key and line.
+            let alone: RunConfig = toml::from_str(text).map_err(toml_err)?;
+            if !alone.env.id.is_empty() {
+                file_env = Some(alone.env.id.clone());
+            }
+            user = text.parse::<toml::Table>().map_err(toml_err)?;
+        }
+        let id = env.map(str::to_string).or(file_env).ok_or(ConfigError::NoEnv)?;
+        let mut table = toml::Table::try_from(presets::preset(&id))?;
+        merge(&mut table, user);
+        let mut cfg: RunConfig = toml::Value::Table(table).try_into().map_err(|e| ConfigError::Toml {
+            path: file.map_or("<preset>", |f| f.0).to_string(),
+            source: Box::new(e),
+        })?;
+        cfg.env.id = id;
+        if let Some(s) = seed {
+            cfg.seed = s;
+        }
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// As [`RunConfig::build`], reading the file at `path`.
+    pub fn load(env: Option<&str>, path: Option<&Path>, seed: Option<u64>) -> Result<RunConfig, ConfigError> {
+        match path {
+            None => RunConfig::build(env, None, seed),
+            Some(p) => {
+                let name = p.display().to_string();
+                let text = std::fs::read_to_string(p).map_err(|source| ConfigError::Read {
+                    path: name.clone(),
+                    source,
+                })?;
+                RunConfig::build(env, Some((&name, &text)), seed)
+            }
+        }
+    }
+
+    /// The configuration as TOML (what `--print-config` prints and `config.toml` holds).
+    pub fn to_toml(&self) -> Result<String, ConfigError> {
+        Ok(toml::to_string(self)?)
+    }
+
+    /// Checks every value's range.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let invalid = |key: &'static str, value: &dyn std::fmt::Display, message: &str| ConfigError::Invalid {
+            key,
+            value: value.to_string(),
+            message: message.to_string(),
+        };
+        if self.env.id.is_empty() {
+            return Err(ConfigError::NoEnv);
+        }
+        // TOML integers are signed 64-bit: a larger seed could not be written to config.toml.
+        if self.seed > i64::MAX as u64 {
+            return Err(invalid("seed", &self.seed, "must be at most 9223372036854775807"));
+        }
+        let e = &self.evolution;
+        if e.mu == 0 {
+            return Err(invalid("evolution.mu", &e.mu, "must be at least 1"));
+        }
+        if e.lambda == 0 {
+            return Err(invalid("evolution.lambda", &e.lambda, "must be at least 1"));
+        }
+        for (key, p) in [("evolution.p_crossover", e.p_crossover), ("evolution.p_mutation", e.p_mutation)] {
+            if !(0.0..=1.0).contains(&p) {
+                return Err(invalid(key, &p, "must be a probability in [0, 1]"));
+            }
+        }
+        if e.p_crossover + e.p_mutation > 1.0 + 1e-12 {
+            return Err(invalid(
+                "evolution.p_mutation",
+                &e.p_mutation,
+                &format!("p_crossover + p_mutation must be at most 1 (p_crossover = {})", e.p_crossover),
+            ));
+        }
+        if !(self.ucb.c.is_finite() && self.ucb.c >= 0.0) {
+            return Err(invalid("ucb.c", &self.ucb.c, "must be a finite number ≥ 0"));
+        }
+        if self.ucb.k == 0 {
+            return Err(invalid("ucb.k", &self.ucb.k, "must be at least 1"));
+        }
+        if self.test.episodes == 0 {
+            return Err(invalid("test.episodes", &self.test.episodes, "must be at least 1"));
+        }
+        self.tree.validate()?;
+        self.schedule.validate()?;
+        self.pick.validate()?;
+        Ok(())
+    }
+}

@@ -1,0 +1,243 @@
+//! The embedded evaluator: native workers as a pool of OS threads inside the coordinator process (no async
+//! runtime). Each thread keeps its own environment instance, decodes and validates each policy once per
+//! batch (cached by hash) and takes jobs one at a time from a shared counter; every result is stored at
+//! its job's index, so the batch's results are the same whatever the number of threads.
+
+use std::collections::HashMap;
+use std::panic::AssertUnwindSafe;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::mpsc::{Receiver, Sender, channel};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+
+use gprl_worker::bytecode::{Limits, Program, Vm};
+use gprl_worker::envs::{self, Env, EnvSpec};
+use gprl_worker::episode::{check_fits, run_episode};
+
+use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError, Evaluator};
+
+/// One batch shared by all threads.
+struct Batch {
+    /// The environment every job runs in.
+    env: EnvSpec,
+    /// The jobs, in order.
+    jobs: Vec<EpisodeJob>,
+    /// Index of the next job to take.
+    next: AtomicUsize,
+    /// Set when a job failed, so the others stop early.
+    failed: AtomicBool,
+}
+
+/// What a thread sends back: (job index, result) for each job it ran.
+type Finished = Vec<(usize, Result<EpisodeResult, EvalError>)>;
+
+/// A thread's state between batches: its environment instance.
+#[derive(Default)]
+struct WorkerState {
+    /// The environment instance, made for the spec it was checked against.
+    env: Option<(EnvSpec, Box<dyn Env>)>,
+}
+
+impl WorkerState {
+    /// The environment instance for `spec`, making (and checking) a new one if the spec changed.
+    fn env_for(&mut self, spec: &EnvSpec) -> Result<&mut dyn Env, EvalError> {
+        if self.env.as_ref().is_none_or(|(s, _)| s != spec) {
+            let env = envs::make(&spec.id).map_err(|e| EvalError::Environment {
+                env: spec.id.clone(),
+                message: e.to_string(),
+            })?;
+            if env.spec() != spec {
+                return Err(EvalError::Environment {
+                    env: spec.id.clone(),
+                    message: format!(
+                        "the native environment is {} but the batch asks for {}",
+                        env.spec(),
+                        spec
+                    ),
+                });
+            }
+            self.env = Some((spec.clone(), env));
+        }
+        Ok(self.env.as_mut().map(|(_, e)| e.as_mut()).expect("just set"))
+    }
+
+    /// Runs this thread's share of `batch`.
+    fn run(&mut self, batch: &Batch) -> Finished {
+        let mut done = Vec::new();
+        // Decoded programs by hash, for this batch only (a UCB round sends each policy at most once, but a
+        // test or the first batch may repeat one many times).
+        let mut cache: HashMap<String, Result<Vm, String>> = HashMap::new();
+        loop {
+            if batch.failed.load(Ordering::Relaxed) {
+                break;
+            }
+            let i = batch.next.fetch_add(1, Ordering::Relaxed);
+            let Some(job) = batch.jobs.get(i) else { break };
+            let result = self.run_job(&batch.env, job, &mut cache);
+            if result.is_err() {
+                batch.failed.store(true, Ordering::Relaxed);
+            }
+            done.push((i, result));
+        }
+        done
+    }
+
+    /// Runs one job.
+    fn run_job(
+        &mut self,
+        spec: &EnvSpec,
+        job: &EpisodeJob,
+        cache: &mut HashMap<String, Result<Vm, String>>,
+    ) -> Result<EpisodeResult, EvalError> {
+        let fail = |message: String| EvalError::JobFailed {
+            policy_hash: job.policy.hash.clone(),
+            seed: job.seed,
+            attempts: 1,
+            message,
+        };
+        let env = self.env_for(spec)?;
+        let indices: Vec<usize> = job.descriptor_indices.iter().map(|&i| i as usize).collect();
+        if let Some(&bad) = indices.iter().find(|&&i| i >= spec.obs_dim()) {
+            return Err(fail(format!(
+                "descriptor index {bad} is out of range for {} observation dimensions",
+                spec.obs_dim()
+            )));
+        }
+        let vm = cache
+            .entry(job.policy.hash.clone())
+            .or_insert_with(|| {
+                let program = Program::decode(&job.policy.bytes, &Limits::default()).map_err(|e| e.to_string())?;
+                check_fits(&program, spec).map_err(|e| e.to_string())?;
+                Ok(Vm::new(&program))
+            })
+            .as_mut()
+            .map_err(|e| fail(e.clone()))?;
+        let outcome = run_episode(vm, env, job.seed, &indices);
+        Ok(EpisodeResult {
+            episode_return: outcome.episode_return,
+            steps: outcome.steps,
+            descriptor: outcome.descriptor,
+        })
+    }
+}
+
+/// A pool of native evaluation threads.
+pub struct EmbeddedEvaluator {
+    /// One sender per pool thread (empty when evaluating on the calling thread).
+    senders: Vec<Sender<Arc<Batch>>>,
+    /// Where the pool threads report their finished jobs.
+    done: Mutex<Receiver<Finished>>,
+    /// The pool threads, joined on drop.
+    handles: Vec<JoinHandle<()>>,
+    /// The calling thread's state when `threads == 1` (no pool: no hand-off cost).
+    inline: Mutex<WorkerState>,
+    /// Number of threads simulating.
+    threads: usize,
+}
+
+impl EmbeddedEvaluator {
+    /// A pool of `threads` threads (at least 1; with 1 the calling thread simulates).
+    pub fn new(threads: usize) -> EmbeddedEvaluator {
+        let threads = threads.max(1);
+        let (done_tx, done_rx) = channel::<Finished>();
+        let mut senders = Vec::new();
+        let mut handles = Vec::new();
+        if threads > 1 {
+            for t in 0..threads {
+                let (tx, rx) = channel::<Arc<Batch>>();
+                let done_tx = done_tx.clone();
+                let handle = std::thread::Builder::new()
+                    .name(format!("gprl-eval-{t}"))
+                    .spawn(move || {
+                        let mut state = WorkerState::default();
+                        for batch in rx {
+                            // A panic must not leave the caller waiting for this thread forever.
+                            let finished = std::panic::catch_unwind(AssertUnwindSafe(|| state.run(&batch)))
+                                .unwrap_or_else(|_| {
+                                    state = WorkerState::default();
+                                    batch.failed.store(true, Ordering::Relaxed);
+                                    vec![(0, Err(EvalError::Interrupted("an evaluation thread panicked".into())))]
+                                });
+                            if done_tx.send(finished).is_err() {
+                                break;
+                            }
+                        }
+                    })
+                    .expect("spawning an evaluation thread");
+                senders.push(tx);
+                handles.push(handle);
+            }
+        }
+        EmbeddedEvaluator {
+            senders,
+            done: Mutex::new(done_rx),
+            handles,
+            inline: Mutex::new(WorkerState::default()),
+            threads,
+        }
+    }
+
+    /// The number of available cores (the default thread count).
+    pub fn default_threads() -> usize {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    }
+}
+
+impl Evaluator for EmbeddedEvaluator {
+    fn evaluate(&self, env: &EnvSpec, jobs: &[EpisodeJob]) -> Result<Vec<EpisodeResult>, EvalError> {
+        let batch = Arc::new(Batch {
+            env: env.clone(),
+            jobs: jobs.to_vec(),
+            next: AtomicUsize::new(0),
+            failed: AtomicBool::new(false),
+        });
+        let mut finished: Vec<Finished> = Vec::new();
+        if self.senders.is_empty() {
+            let mut state = self.inline.lock().map_err(|_| EvalError::Interrupted("a worker panicked".into()))?;
+            finished.push(state.run(&batch));
+        } else {
+            // One batch at a time: the lock also pairs each batch with its own completion messages.
+            let done = self.done.lock().map_err(|_| EvalError::Interrupted("a worker panicked".into()))?;
+            for tx in &self.senders {
+                tx.send(batch.clone())
+                    .map_err(|_| EvalError::Interrupted("an evaluation thread has stopped".into()))?;
+            }
+            for _ in &self.senders {
+                finished.push(
+                    done.recv()
+                        .map_err(|_| EvalError::Interrupted("an evaluation thread has stopped".into()))?,
+                );
+            }
+        }
+        let mut slots: Vec<Option<Result<EpisodeResult, EvalError>>> = vec![None; jobs.len()];
+        for (i, r) in finished.into_iter().flatten() {
+            slots[i] = Some(r);
+        }
+        // The first failure in job order, so the reported error does not depend on thread timing either.
+        if let Some(err) = slots.iter().flatten().find_map(|r| r.as_ref().err()) {
+            return Err(err.clone());
+        }
+        slots
+            .into_iter()
+            .map(|s| s.expect("without a failure every job ran"))
+            .collect::<Result<Vec<_>, _>>()
+    }
+
+    fn describe(&self) -> String {
+        if self.threads == 1 {
+            "1 thread".to_string()
+        } else {
+            format!("{} threads", self.threads)
+        }
+    }
+}
+
+impl Drop for EmbeddedEvaluator {
+    fn drop(&mut self) {
+        // Closing the channels ends each thread's loop.
+        self.senders.clear();
+        for h in self.handles.drain(..) {
+            let _ = h.join();
+        }
+    }
+}

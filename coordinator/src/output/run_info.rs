@@ -1,0 +1,40 @@
+//! `run.json`: what the whole run spent (episodes, steps, wall time) and on what.
+
+use serde::{Deserialize, Serialize};
+
+/// The contents of `run.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunInfo {
+    /// The environment id.
+    pub env: String,
+    /// The run seed.
+    pub seed: u64,
+    /// Generations run (after the initial one).
+    pub generations: u32,
+    /// Episodes of the whole run (training and test).
+    pub episodes: u64,
+    /// Environment steps of the whole run (training and test).
+    pub steps: u64,
+    /// Wall-clock seconds of the whole run, summed over resumed sessions.
+    pub wall_seconds: f64,
+    /// Training episodes.
+    pub train_episodes: u64,
+    /// Training steps.
+    pub train_steps: u64,
+    /// Wall-clock seconds of training.
+    pub train_wall_seconds: f64,
+    /// Test episodes of the chosen policy.
+    pub test_episodes: u64,
+    /// Test steps of the chosen policy.
+    pub test_steps: u64,
+    /// Batches sent to the evaluator during training.
+    pub batches: u64,
+    /// Training steps per wall-clock second.
+    pub steps_per_second: f64,
+    /// Training episodes per wall-clock second.
+    pub episodes_per_second: f64,
+    /// The evaluator of the last session, e.g. `2 threads`.
+    pub evaluator: String,
+    /// Number of sessions (1 + resumes).
+    pub sessions: u32,
+}

@@ -1,0 +1,166 @@
+//! Choosing the returned policy after the last generation, as the paper does: among the policies evaluated
+//! enough times (at least `min_evaluations` × the largest evaluation count, the authors' code used 0.8),
+//! the lowest-complexity one whose mean return is within a tolerance of the best (default), the knee of
+//! their Pareto front, or simply the best mean.
+//!
+//! Tolerance rule: with `best` the largest mean among the candidates, a candidate qualifies when
+//! `mean ≥ best − tolerance · |best|`; when `best == 0` the scale is the spread (max − min) of the
+//! candidates' means instead, so the rule never degenerates to "exactly the best". Among the qualifying
+//! ones the lowest complexity wins, then the higher mean, then the lower id.
+
+use serde::{Deserialize, Serialize};
+
+use crate::nsga2;
+
+/// How the returned policy is chosen among the well-evaluated candidates.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PickRule {
+    /// The knee of the candidates' Pareto front: the member farthest from the line joining its two
+    /// extremes (lowest complexity, best mean), in objectives normalised to [0, 1].
+    Knee,
+    /// The highest mean return (ties: lower complexity, then lower id).
+    Best,
+    /// The lowest complexity whose mean is within `tolerance` (relative, see the module doc) of the best.
+    Tolerance(f64),
+}
+
+/// The `[pick]` section of the run configuration.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PickConfig {
+    /// `"knee"`, `"best"` or `{ tolerance = 0.02 }`.
+    pub rule: PickRule,
+    /// Candidates need at least this fraction of the largest evaluation count in the final population.
+    pub min_evaluations: f64,
+}
+
+impl Default for PickConfig {
+    fn default() -> PickConfig {
+        PickConfig {
+            rule: PickRule::Tolerance(0.02),
+            min_evaluations: 0.8,
+        }
+    }
+}
+
+/// A policy of the final population, as the picker sees it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Candidate {
+    /// Policy id (final tie-break, lower first).
+    pub id: u64,
+    /// Mean training return.
+    pub mean: f64,
+    /// Number of training episodes.
+    pub evaluations: u64,
+    /// Complexity (lower is simpler).
+    pub complexity: u32,
+}
+
+/// Why no policy could be picked.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PickError {
+    /// The population was empty.
+    #[error("cannot pick a policy from an empty population")]
+    Empty,
+    /// A tolerance that is negative or not finite.
+    #[error("pick.rule tolerance must be a finite number ≥ 0, got {0}")]
+    BadTolerance(f64),
+    /// An evaluation fraction outside [0, 1].
+    #[error("pick.min_evaluations must lie in [0, 1], got {0}")]
+    BadFraction(f64),
+}
+
+impl PickConfig {
+    /// Checks the parameters.
+    pub fn validate(&self) -> Result<(), PickError> {
+        if let PickRule::Tolerance(t) = self.rule {
+            if !(t.is_finite() && t >= 0.0) {
+                return Err(PickError::BadTolerance(t));
+            }
+        }
+        if !(0.0..=1.0).contains(&self.min_evaluations) {
+            return Err(PickError::BadFraction(self.min_evaluations));
+        }
+        Ok(())
+    }
+}
+
+/// Indices of the candidates evaluated at least `fraction` × the largest evaluation count.
+pub fn well_evaluated(candidates: &[Candidate], fraction: f64) -> Vec<usize> {
+    let max = candidates.iter().map(|c| c.evaluations).max().unwrap_or(0);
+    let needed = fraction * max as f64;
+    (0..candidates.len()).filter(|&i| candidates[i].evaluations as f64 >= needed).collect()
+}
+
+/// Index (into `candidates`) of the chosen policy.
+pub fn pick(candidates: &[Candidate], cfg: &PickConfig) -> Result<usize, PickError> {
+    cfg.validate()?;
+    let pool = well_evaluated(candidates, cfg.min_evaluations);
+    if pool.is_empty() {
+        return Err(PickError::Empty);
+    }
+    let c = |i: usize| &candidates[i];
+    // Higher mean, then lower complexity, then lower id.
+    let better = |a: usize, b: usize| {
+        c(b).mean
+            .total_cmp(&c(a).mean)
+            .then(c(a).complexity.cmp(&c(b).complexity))
+            .then(c(a).id.cmp(&c(b).id))
+    };
+    let best = *pool.iter().min_by(|&&a, &&b| better(a, b)).expect("pool is not empty");
+    Ok(match cfg.rule {
+        PickRule::Best => best,
+        PickRule::Tolerance(tol) => {
+            let best_mean = c(best).mean;
+            let scale = if best_mean != 0.0 {
+                best_mean.abs()
+            } else {
+                let lo = pool.iter().map(|&i| c(i).mean).fold(f64::INFINITY, f64::min);
+                best_mean - lo
+            };
+            let threshold = best_mean - tol * scale;
+            *pool
+                .iter()
+                .filter(|&&i| c(i).mean >= threshold)
+                .min_by(|&&a, &&b| c(a).complexity.cmp(&c(b).complexity).then(better(a, b)))
+                .expect("the best candidate always qualifies")
+        }
+        PickRule::Knee => knee(candidates, &pool),
+    })
+}
+
+/// The knee of the Pareto front of `pool` (see [`PickRule::Knee`]).
+fn knee(candidates: &[Candidate], pool: &[usize]) -> usize {
+    let points: Vec<[f64; 2]> = pool
+        .iter()
+        .map(|&i| [candidates[i].mean, -f64::from(candidates[i].complexity)])
+        .collect();
+    let front: Vec<usize> = nsga2::non_dominated_sort(&points)[0].iter().map(|&k| pool[k]).collect();
+    let (mut lo_m, mut hi_m, mut lo_c, mut hi_c) = (f64::INFINITY, f64::NEG_INFINITY, u32::MAX, 0u32);
+    for &i in &front {
+        lo_m = lo_m.min(candidates[i].mean);
+        hi_m = hi_m.max(candidates[i].mean);
+        lo_c = lo_c.min(candidates[i].complexity);
+        hi_c = hi_c.max(candidates[i].complexity);
+    }
+    let span_m = if hi_m > lo_m { hi_m - lo_m } else { 1.0 };
+    let span_c = if hi_c > lo_c { f64::from(hi_c - lo_c) } else { 1.0 };
+    // Normalised: x = simplicity (1 = simplest), y = score (1 = best). The extremes are (1, 0) and (0, 1);
+    // the distance to the line x + y = 1 is proportional to x + y − 1.
+    let gain = |i: usize| {
+        let x = f64::from(hi_c - candidates[i].complexity) / span_c;
+        let y = (candidates[i].mean - lo_m) / span_m;
+        x + y - 1.0
+    };
+    *front
+        .iter()
+        .min_by(|&&a, &&b| {
+            gain(b)
+                .total_cmp(&gain(a))
+                .then(candidates[b].mean.total_cmp(&candidates[a].mean))
+                .then(candidates[a].complexity.cmp(&candidates[b].complexity))
+                .then(candidates[a].id.cmp(&candidates[b].id))
+        })
+        .expect("a non-empty pool has a non-empty front")
+}

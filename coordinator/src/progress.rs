@@ -1,0 +1,177 @@
+//! Reporting a run while it goes: a progress bar (generation, episodes/s, best mean, front size, ETA) when
+//! stdout is a terminal, one plain line per generation otherwise, or nothing (tests, benchmarks).
+
+use std::io::{IsTerminal, Write};
+use std::time::Duration;
+
+use indicatif::{ProgressBar, ProgressStyle};
+
+/// Facts known when a run (or a resumed session) starts.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunStart {
+    /// The environment id.
+    pub env: String,
+    /// Generations after the initial one.
+    pub generations: u32,
+    /// The first generation this session runs.
+    pub first_generation: u32,
+    /// Episodes the whole training plans to simulate.
+    pub planned_episodes: u64,
+    /// Episodes already simulated (non-zero when resuming).
+    pub done_episodes: u64,
+    /// The evaluator, e.g. `2 threads`.
+    pub evaluator: String,
+}
+
+/// What a finished generation reports.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GenerationReport {
+    /// The generation just completed.
+    pub generation: u32,
+    /// Generations after the initial one.
+    pub generations: u32,
+    /// Training episodes so far.
+    pub episodes: u64,
+    /// Episodes the whole training plans to simulate.
+    pub planned_episodes: u64,
+    /// Training episodes per second in this session.
+    pub episodes_per_second: f64,
+    /// Environment steps per second in this session.
+    pub steps_per_second: f64,
+    /// Best mean return among the survivors.
+    pub best_mean: f64,
+    /// Complexity of that policy.
+    pub best_complexity: u32,
+    /// Size of the survivors' Pareto front.
+    pub front_size: usize,
+}
+
+/// Receives the engine's progress events.
+pub trait Progress {
+    /// The run (or session) starts.
+    fn start(&mut self, start: &RunStart);
+    /// A generation completed (and was checkpointed).
+    fn generation(&mut self, report: &GenerationReport);
+    /// A free-form status line (e.g. "testing the chosen policy").
+    fn message(&mut self, text: &str);
+    /// The run ended (finished or stopped).
+    fn finish(&mut self);
+}
+
+/// Reports nothing.
+#[derive(Debug, Default)]
+pub struct Silent;
+
+impl Progress for Silent {
+    fn start(&mut self, _: &RunStart) {}
+    fn generation(&mut self, _: &GenerationReport) {}
+    fn message(&mut self, _: &str) {}
+    fn finish(&mut self) {}
+}
+
+/// One line per generation on stdout (for logs and pipes).
+#[derive(Debug, Default)]
+pub struct LogLines;
+
+impl Progress for LogLines {
+    fn start(&mut self, s: &RunStart) {
+        println!(
+            "training {} for {} generations from generation {} ({} planned episodes, {})",
+            s.env, s.generations, s.first_generation, s.planned_episodes, s.evaluator
+        );
+    }
+
+    fn generation(&mut self, r: &GenerationReport) {
+        println!("{}", line(r));
+        let _ = std::io::stdout().flush();
+    }
+
+    fn message(&mut self, text: &str) {
+        println!("{text}");
+    }
+
+    fn finish(&mut self) {}
+}
+
+/// The one-line summary of a generation.
+fn line(r: &GenerationReport) -> String {
+    format!(
+        "gen {}/{}  episodes {}  {:.0} ep/s  {:.2e} steps/s  best {:.2} (complexity {})  front {}",
+        r.generation,
+        r.generations,
+        r.episodes,
+        r.episodes_per_second,
+        r.steps_per_second,
+        r.best_mean,
+        r.best_complexity,
+        r.front_size
+    )
+}
+
+/// An indicatif progress bar over the planned episodes (later generations cost more, so episodes give a
+/// truer ETA than generations).
+pub struct Bar {
+    /// The bar, once started.
+    bar: Option<ProgressBar>,
+}
+
+impl Bar {
+    /// A bar that appears when the run starts.
+    pub fn new() -> Bar {
+        Bar { bar: None }
+    }
+}
+
+impl Default for Bar {
+    fn default() -> Bar {
+        Bar::new()
+    }
+}
+
+impl Progress for Bar {
+    fn start(&mut self, s: &RunStart) {
+        let bar = ProgressBar::new(s.planned_episodes);
+        let style = ProgressStyle::with_template(
+            "{spinner} {elapsed_precise} [{bar:30}] {percent:>3}% ETA {eta_precise}  {msg}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> ");
+        bar.set_style(style);
+        bar.set_position(s.done_episodes);
+        bar.set_message(format!("{}: gen {}/{} ({})", s.env, s.first_generation, s.generations, s.evaluator));
+        bar.enable_steady_tick(Duration::from_millis(200));
+        self.bar = Some(bar);
+    }
+
+    fn generation(&mut self, r: &GenerationReport) {
+        if let Some(bar) = &self.bar {
+            bar.set_position(r.episodes.min(r.planned_episodes));
+            bar.set_message(format!(
+                "gen {}/{}  {:.0} ep/s  best {:.2} (c {})  front {}",
+                r.generation, r.generations, r.episodes_per_second, r.best_mean, r.best_complexity, r.front_size
+            ));
+        }
+    }
+
+    fn message(&mut self, text: &str) {
+        match &self.bar {
+            Some(bar) => bar.println(text),
+            None => println!("{text}"),
+        }
+    }
+
+    fn finish(&mut self) {
+        if let Some(bar) = self.bar.take() {
+            bar.finish_and_clear();
+        }
+    }
+}
+
+/// A bar when stdout is a terminal, plain lines otherwise.
+pub fn for_stdout() -> Box<dyn Progress> {
+    if std::io::stdout().is_terminal() {
+        Box::new(Bar::new())
+    } else {
+        Box::new(LogLines)
+    }
+}

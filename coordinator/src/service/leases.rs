@@ -1,0 +1,519 @@
+//! The lease table: every submitted batch's jobs, which are waiting, which are leased to which worker until
+//! when, and the results so far. It is the single source of truth for exactly-once accounting: a result is
+//! accepted only for a live lease held by the worker that returns it, after which the lease is gone, so a
+//! late or duplicated result (for a lease that expired and was re-issued) is dropped.
+//!
+//! Plain data, no locking or clocks of its own: the [`super::scheduler`] wraps it in a mutex and passes the
+//! current time in, which keeps every rule here unit-testable.
+
+use std::collections::{HashMap, VecDeque};
+use std::time::Instant;
+
+use gprl_worker::remote::{FailureKind, JobFailure};
+
+use super::envs::EnvKey;
+use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError};
+
+/// A worker session's number (local and remote workers alike).
+pub type WorkerNo = u64;
+/// A batch's number.
+pub type BatchId = u64;
+
+/// A job of a batch.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct JobRef {
+    batch: BatchId,
+    index: usize,
+}
+
+struct BatchState {
+    env: EnvKey,
+    jobs: Vec<EpisodeJob>,
+    results: Vec<Option<EpisodeResult>>,
+    attempts: Vec<u32>,
+    /// The worker the job last failed on, which it should not go back to while others can run it.
+    avoid: Vec<Option<WorkerNo>>,
+    remaining: usize,
+    failure: Option<EvalError>,
+}
+
+struct Lease {
+    job: JobRef,
+    worker: WorkerNo,
+    deadline: Instant,
+}
+
+/// A job leased to a worker.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Grant {
+    /// The lease id the result must quote.
+    pub lease_id: u64,
+    /// The batch of the job.
+    pub batch: BatchId,
+    /// The job's index in its batch.
+    pub index: usize,
+}
+
+/// What became of a returned result.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Completion {
+    /// Recorded; `batch_done` when it was the batch's last missing result.
+    Accepted {
+        /// The batch now has all its results.
+        batch_done: bool,
+    },
+    /// Not a live lease of this worker (late, duplicated or forged): ignored.
+    Dropped,
+    /// The job failed and goes back to the queue for another attempt.
+    Requeued,
+    /// The worker lacks the program: the job goes back to the queue and the program must be sent again.
+    MissingProgram {
+        /// The program's hash.
+        hash: String,
+    },
+    /// The job failed for good, and with it its batch.
+    BatchFailed,
+}
+
+/// Counters of the table's history.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct BookStats {
+    /// Results accepted (each episode counted once).
+    pub accepted: u64,
+    /// Leases put back in the queue (worker lost, lease expired, retryable failure).
+    pub requeued: u64,
+    /// Results ignored because their lease was no longer live.
+    pub dropped: u64,
+    /// Job attempts that failed.
+    pub failed_jobs: u64,
+    /// Batches submitted.
+    pub batches: u64,
+}
+
+/// The lease table.
+pub struct LeaseBook {
+    max_attempts: u32,
+    next_lease: u64,
+    next_batch: BatchId,
+    batches: HashMap<BatchId, BatchState>,
+    pending: HashMap<EnvKey, VecDeque<JobRef>>,
+    leases: HashMap<u64, Lease>,
+    open: HashMap<EnvKey, usize>,
+    stats: BookStats,
+}
+
+/// How many queued jobs a worker skips over looking for one it did not fail on.
+const MAX_SKIP: usize = 64;
+
+impl LeaseBook {
+    /// An empty table; a job is tried at most `max_attempts` times (at least once).
+    pub fn new(max_attempts: u32) -> LeaseBook {
+        LeaseBook {
+            max_attempts: max_attempts.max(1),
+            next_lease: 1,
+            next_batch: 1,
+            batches: HashMap::new(),
+            pending: HashMap::new(),
+            leases: HashMap::new(),
+            open: HashMap::new(),
+            stats: BookStats::default(),
+        }
+    }
+
+    /// Queues a batch of jobs for `env` and returns its id.
+    pub fn submit(&mut self, env: EnvKey, jobs: Vec<EpisodeJob>) -> BatchId {
+        let id = self.next_batch;
+        self.next_batch += 1;
+        let n = jobs.len();
+        let queue = self.pending.entry(env.clone()).or_default();
+        queue.extend((0..n).map(|index| JobRef { batch: id, index }));
+        *self.open.entry(env.clone()).or_default() += n;
+        self.batches.insert(
+            id,
+            BatchState {
+                env,
+                jobs,
+                results: vec![None; n],
+                attempts: vec![0; n],
+                avoid: vec![None; n],
+                remaining: n,
+                failure: None,
+            },
+        );
+        self.stats.batches += 1;
+        id
+    }
+
+    /// Jobs of `env` not finished yet (queued or leased).
+    pub fn open_jobs(&self, env: &EnvKey) -> usize {
+        self.open.get(env).copied().unwrap_or(0)
+    }
+
+    /// Jobs of `env` waiting for a worker.
+    pub fn queued(&self, env: &EnvKey) -> usize {
+        self.pending.get(env).map_or(0, VecDeque::len)
+    }
+
+    /// Jobs waiting for a worker, all environments together.
+    pub fn queued_total(&self) -> usize {
+        self.pending.values().map(VecDeque::len).sum()
+    }
+
+    /// Leases outstanding.
+    pub fn outstanding(&self) -> usize {
+        self.leases.len()
+    }
+
+    /// The history counters.
+    pub fn stats(&self) -> BookStats {
+        self.stats
+    }
+
+    /// The environments that have queued jobs.
+    pub fn queued_envs(&self) -> impl Iterator<Item = &EnvKey> {
+        self.pending.iter().filter(|(_, q)| !q.is_empty()).map(|(k, _)| k)
+    }
+
+    /// Leases up to `max` queued jobs of `env` to `worker` until `deadline`. Jobs that last failed on this
+    /// worker are passed over when `others_can_run` (another worker can run `env`).
+    pub fn grant(
+        &mut self,
+        worker: WorkerNo,
+        env: &EnvKey,
+        max: usize,
+        deadline: Instant,
+        others_can_run: bool,
+    ) -> Vec<Grant> {
+        let mut out = Vec::new();
+        let Some(queue) = self.pending.get_mut(env) else {
+            return out;
+        };
+        let mut skipped = Vec::new();
+        while out.len() < max {
+            let Some(job) = queue.pop_front() else { break };
+            let Some(batch) = self.batches.get(&job.batch) else { continue };
+            if batch.failure.is_some() || batch.results[job.index].is_some() {
+                continue;
+            }
+            if others_can_run && batch.avoid[job.index] == Some(worker) && skipped.len() < MAX_SKIP {
+                skipped.push(job);
+                continue;
+            }
+            let lease_id = self.next_lease;
+            self.next_lease += 1;
+            self.leases.insert(lease_id, Lease { job, worker, deadline });
+            out.push(Grant {
+                lease_id,
+                batch: job.batch,
+                index: job.index,
+            });
+        }
+        for job in skipped.into_iter().rev() {
+            queue.push_front(job);
+        }
+        out
+    }
+
+    /// The job behind a grant.
+    pub fn job(&self, batch: BatchId, index: usize) -> Option<&EpisodeJob> {
+        self.batches.get(&batch).and_then(|b| b.jobs.get(index))
+    }
+
+    /// Records the outcome of lease `lease_id` returned by `worker`.
+    pub fn complete(
+        &mut self,
+        worker: WorkerNo,
+        lease_id: u64,
+        outcome: Result<EpisodeResult, JobFailure>,
+    ) -> Completion {
+        match self.leases.get(&lease_id) {
+            Some(lease) if lease.worker == worker => {}
+            _ => {
+                self.stats.dropped += 1;
+                return Completion::Dropped;
+            }
+        }
+        let Some(lease) = self.leases.remove(&lease_id) else {
+            return Completion::Dropped;
+        };
+        let JobRef { batch: batch_id, index } = lease.job;
+        let Some(batch) = self.batches.get_mut(&batch_id) else {
+            self.stats.dropped += 1;
+            return Completion::Dropped;
+        };
+        if batch.failure.is_some() || batch.results[index].is_some() {
+            self.stats.dropped += 1;
+            return Completion::Dropped;
+        }
+        match outcome {
+            Ok(result) => {
+                batch.results[index] = Some(result);
+                batch.remaining -= 1;
+                self.stats.accepted += 1;
+                if let Some(open) = self.open.get_mut(&batch.env) {
+                    *open = open.saturating_sub(1);
+                }
+                Completion::Accepted {
+                    batch_done: batch.remaining == 0,
+                }
+            }
+            Err(failure) if failure.kind == FailureKind::MissingProgram => {
+                let hash = batch.jobs[index].policy.hash.clone();
+                let env = batch.env.clone();
+                self.requeue(env, lease.job);
+                Completion::MissingProgram { hash }
+            }
+            Err(failure) => {
+                self.stats.failed_jobs += 1;
+                batch.attempts[index] += 1;
+                let attempts = batch.attempts[index];
+                if failure.retryable && attempts < self.max_attempts {
+                    batch.avoid[index] = Some(worker);
+                    let env = batch.env.clone();
+                    self.requeue(env, lease.job);
+                    return Completion::Requeued;
+                }
+                let job = &batch.jobs[index];
+                let error = EvalError::JobFailed {
+                    policy_hash: job.policy.hash.clone(),
+                    seed: job.seed,
+                    attempts,
+                    message: format!("{} error: {}", failure.kind.as_str(), failure.message),
+                };
+                self.fail_batch(batch_id, error);
+                Completion::BatchFailed
+            }
+        }
+    }
+
+    fn requeue(&mut self, env: EnvKey, job: JobRef) {
+        self.pending.entry(env).or_default().push_front(job);
+        self.stats.requeued += 1;
+    }
+
+    /// Puts every lease of `worker` back in the queue (the worker is gone); returns how many.
+    pub fn revoke(&mut self, worker: WorkerNo) -> usize {
+        let ids: Vec<u64> = self.leases.iter().filter(|(_, l)| l.worker == worker).map(|(&id, _)| id).collect();
+        self.requeue_leases(&ids)
+    }
+
+    /// Puts every lease whose deadline has passed back in the queue; returns how many.
+    pub fn expire(&mut self, now: Instant) -> usize {
+        let ids: Vec<u64> = self.leases.iter().filter(|(_, l)| l.deadline <= now).map(|(&id, _)| id).collect();
+        self.requeue_leases(&ids)
+    }
+
+    fn requeue_leases(&mut self, ids: &[u64]) -> usize {
+        // Lowest lease first, each pushed to the front: the queue then starts with the highest, and the
+        // order among re-queued jobs does not matter for results (each is stored at its own index).
+        let mut n = 0;
+        let mut sorted = ids.to_vec();
+        sorted.sort_unstable();
+        for id in sorted {
+            if let Some(lease) = self.leases.remove(&id) {
+                if let Some(batch) = self.batches.get(&lease.job.batch) {
+                    if batch.failure.is_none() && batch.results[lease.job.index].is_none() {
+                        let env = batch.env.clone();
+                        self.requeue(env, lease.job);
+                        n += 1;
+                    }
+                }
+            }
+        }
+        n
+    }
+
+    /// True when `batch` has all its results or has failed (or is unknown).
+    pub fn is_finished(&self, batch: BatchId) -> bool {
+        self.batches.get(&batch).is_none_or(|b| b.remaining == 0 || b.failure.is_some())
+    }
+
+    /// The environment of a batch.
+    pub fn batch_env(&self, batch: BatchId) -> Option<&EnvKey> {
+        self.batches.get(&batch).map(|b| &b.env)
+    }
+
+    /// Removes a finished batch and returns its results in job order, or its failure. `None` while running.
+    pub fn take(&mut self, batch: BatchId) -> Option<Result<Vec<EpisodeResult>, EvalError>> {
+        if !self.is_finished(batch) {
+            return None;
+        }
+        let state = self.batches.remove(&batch)?;
+        if let Some(e) = state.failure {
+            return Some(Err(e));
+        }
+        Some(Ok(state.results.into_iter().map(|r| r.expect("remaining == 0 means every result is set")).collect()))
+    }
+
+    /// Fails a batch: its queued jobs are dropped and its leases revoked (their results will be ignored).
+    pub fn fail_batch(&mut self, batch_id: BatchId, error: EvalError) {
+        let Some(batch) = self.batches.get_mut(&batch_id) else { return };
+        if batch.failure.is_some() {
+            return;
+        }
+        batch.failure = Some(error);
+        let incomplete = batch.remaining;
+        let env = batch.env.clone();
+        if let Some(open) = self.open.get_mut(&env) {
+            *open = open.saturating_sub(incomplete);
+        }
+        if let Some(queue) = self.pending.get_mut(&env) {
+            queue.retain(|j| j.batch != batch_id);
+        }
+        self.leases.retain(|_, l| l.job.batch != batch_id);
+    }
+
+    /// Removes a batch whatever its state (the evaluator gave up on it).
+    pub fn abandon(&mut self, batch_id: BatchId) {
+        self.fail_batch(batch_id, EvalError::Interrupted("batch abandoned".into()));
+        self.batches.remove(&batch_id);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Arc;
+    use std::time::Duration;
+
+    use super::*;
+    use crate::evaluator::PolicyCode;
+
+    fn key() -> EnvKey {
+        EnvKey {
+            id: "CartPole-v1".into(),
+            implementation: "gprl-native".into(),
+            version: "1".into(),
+        }
+    }
+
+    fn jobs(n: usize) -> Vec<EpisodeJob> {
+        let policy = Arc::new(PolicyCode::new(vec![1, 2, 3]));
+        (0..n)
+            .map(|i| EpisodeJob {
+                policy: Arc::clone(&policy),
+                seed: i as u64,
+                descriptor_indices: vec![],
+            })
+            .collect()
+    }
+
+    fn result(v: f64) -> Result<EpisodeResult, JobFailure> {
+        Ok(EpisodeResult {
+            episode_return: v,
+            steps: 1,
+            descriptor: vec![],
+        })
+    }
+
+    fn failure(retryable: bool) -> Result<EpisodeResult, JobFailure> {
+        Err(JobFailure {
+            kind: FailureKind::Env,
+            message: "simulator crashed".into(),
+            retryable,
+        })
+    }
+
+    fn later() -> Instant {
+        Instant::now() + Duration::from_secs(60)
+    }
+
+    #[test]
+    fn results_come_back_in_job_order_whoever_runs_them() {
+        let mut book = LeaseBook::new(3);
+        let b = book.submit(key(), jobs(4));
+        let g1 = book.grant(1, &key(), 2, later(), true);
+        let g2 = book.grant(2, &key(), 10, later(), true);
+        assert_eq!((g1.len(), g2.len()), (2, 2));
+        // Worker 2 finishes first, in reverse order.
+        for g in g2.iter().rev().chain(g1.iter()) {
+            let w = if g1.contains(g) { 1 } else { 2 };
+            book.complete(w, g.lease_id, result(g.index as f64));
+        }
+        let out = book.take(b).expect("finished").expect("ok");
+        let returns: Vec<f64> = out.iter().map(|r| r.episode_return).collect();
+        assert_eq!(returns, vec![0.0, 1.0, 2.0, 3.0]);
+        assert_eq!(book.stats().accepted, 4);
+    }
+
+    #[test]
+    fn a_lost_workers_leases_are_requeued_and_its_late_results_dropped() {
+        let mut book = LeaseBook::new(3);
+        let b = book.submit(key(), jobs(2));
+        let lost = book.grant(1, &key(), 2, later(), true);
+        assert_eq!(book.revoke(1), 2);
+        assert_eq!(book.queued(&key()), 2);
+        let again = book.grant(2, &key(), 2, later(), true);
+        // The lost worker's late results, and a duplicate, are all dropped.
+        for g in &lost {
+            assert_eq!(book.complete(1, g.lease_id, result(99.0)), Completion::Dropped);
+        }
+        for g in &again {
+            assert!(matches!(book.complete(2, g.lease_id, result(1.0)), Completion::Accepted { .. }));
+            assert_eq!(book.complete(2, g.lease_id, result(5.0)), Completion::Dropped);
+        }
+        let out = book.take(b).expect("finished").expect("ok");
+        assert!(out.iter().all(|r| r.episode_return == 1.0));
+        let stats = book.stats();
+        assert_eq!((stats.accepted, stats.requeued, stats.dropped), (2, 2, 4));
+    }
+
+    #[test]
+    fn expired_leases_are_requeued() {
+        let mut book = LeaseBook::new(3);
+        book.submit(key(), jobs(1));
+        let now = Instant::now();
+        book.grant(1, &key(), 1, now, true);
+        assert_eq!(book.expire(now - Duration::from_secs(1)), 0);
+        assert_eq!(book.expire(now), 1);
+        assert_eq!(book.queued(&key()), 1);
+    }
+
+    #[test]
+    fn retryable_failures_go_elsewhere_then_fail_the_batch_after_max_attempts() {
+        let mut book = LeaseBook::new(2);
+        let b = book.submit(key(), jobs(2));
+        let g = book.grant(1, &key(), 1, later(), true)[0];
+        assert_eq!(book.complete(1, g.lease_id, failure(true)), Completion::Requeued);
+        // Worker 1 is passed over for the job it failed, while another worker exists.
+        let other = book.grant(1, &key(), 1, later(), true)[0];
+        assert_ne!(other.index, g.index);
+        let retry = book.grant(2, &key(), 1, later(), true)[0];
+        assert_eq!(retry.index, g.index);
+        assert_eq!(book.complete(2, retry.lease_id, failure(true)), Completion::BatchFailed);
+        // The other lease is revoked with the batch: its result is dropped.
+        assert_eq!(book.complete(1, other.lease_id, result(1.0)), Completion::Dropped);
+        match book.take(b) {
+            Some(Err(EvalError::JobFailed { attempts, message, seed, .. })) => {
+                assert_eq!((attempts, seed), (2, g.index as u64));
+                assert!(message.contains("simulator crashed"), "{message}");
+            }
+            other => panic!("expected a failed batch, got {other:?}"),
+        }
+        assert_eq!(book.open_jobs(&key()), 0);
+    }
+
+    #[test]
+    fn non_retryable_failures_fail_at_once_and_missing_programs_do_not_count() {
+        let mut book = LeaseBook::new(5);
+        let b = book.submit(key(), jobs(1));
+        let g = book.grant(1, &key(), 1, later(), false)[0];
+        let missing = Err(JobFailure {
+            kind: FailureKind::MissingProgram,
+            message: "gone".into(),
+            retryable: true,
+        });
+        assert!(matches!(book.complete(1, g.lease_id, missing), Completion::MissingProgram { .. }));
+        let g = book.grant(1, &key(), 1, later(), false)[0];
+        assert_eq!(book.complete(1, g.lease_id, failure(false)), Completion::BatchFailed);
+        assert!(matches!(book.take(b), Some(Err(EvalError::JobFailed { attempts: 1, .. }))));
+    }
+
+    #[test]
+    fn a_worker_cannot_complete_another_workers_lease() {
+        let mut book = LeaseBook::new(1);
+        book.submit(key(), jobs(1));
+        let g = book.grant(1, &key(), 1, later(), true)[0];
+        assert_eq!(book.complete(2, g.lease_id, result(1.0)), Completion::Dropped);
+        assert!(matches!(book.complete(1, g.lease_id, result(1.0)), Completion::Accepted { batch_done: true }));
+    }
+}

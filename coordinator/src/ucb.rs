@@ -1,0 +1,152 @@
+//! The bandit-like evaluation of paper §3: every new policy gets one episode, then `T` rounds each
+//! simulate the `k` policies with the highest upper confidence bound `mean + c·sqrt(ln(T + n' + 1) / n)`
+//! as one batch (n = returns so far, n' = returns at the start of the generation, never-simulated = +∞).
+//! A generation therefore costs (new policies) + T·k episodes; parents keep their returns.
+
+use serde::{Deserialize, Serialize};
+
+/// Bandit parameters.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct UcbConfig {
+    /// Exploration constant c (the paper: √2; 0 gives the plain mean).
+    pub c: f64,
+    /// Policies simulated per round, as one parallel batch (the paper: 16).
+    pub k: usize,
+}
+
+impl Default for UcbConfig {
+    fn default() -> UcbConfig {
+        UcbConfig {
+            c: std::f64::consts::SQRT_2,
+            k: 16,
+        }
+    }
+}
+
+/// Running statistics of a policy's returns (Welford's algorithm, so the variance stays accurate).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ReturnStats {
+    /// Number of returns recorded.
+    pub n: u64,
+    /// Their mean (0 when `n == 0`).
+    pub mean: f64,
+    /// Sum of squared deviations from the mean.
+    pub m2: f64,
+}
+
+impl ReturnStats {
+    /// Records one return.
+    pub fn push(&mut self, x: f64) {
+        self.n += 1;
+        let delta = x - self.mean;
+        self.mean += delta / self.n as f64;
+        self.m2 += delta * (x - self.mean);
+    }
+
+    /// Population standard deviation of the returns (0 for fewer than two).
+    pub fn std(&self) -> f64 {
+        if self.n < 2 { 0.0 } else { (self.m2 / self.n as f64).max(0.0).sqrt() }
+    }
+
+    /// Statistics of a whole sample.
+    pub fn of(xs: &[f64]) -> ReturnStats {
+        let mut s = ReturnStats::default();
+        xs.iter().for_each(|&x| s.push(x));
+        s
+    }
+}
+
+/// The UCB value of a policy with `stats`, `n_start` returns at the start of the generation and this
+/// generation's budget `budget`: +∞ when never simulated.
+pub fn ucb_value(stats: &ReturnStats, n_start: u64, budget: u32, c: f64) -> f64 {
+    if stats.n == 0 {
+        return f64::INFINITY;
+    }
+    let log = (f64::from(budget) + n_start as f64 + 1.0).ln();
+    stats.mean + c * (log / stats.n as f64).sqrt()
+}
+
+/// One policy as the bandit sees it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Arm {
+    /// Policy id, the tie-break (lower first).
+    pub id: u64,
+    /// Its returns so far.
+    pub stats: ReturnStats,
+    /// Its number of returns at the start of the generation (n').
+    pub n_start: u64,
+}
+
+/// Indices of the `k` arms with the highest UCB value (ties: lower id first), best first. Returns all
+/// arms when there are fewer than `k`.
+pub fn choose(arms: &[Arm], k: usize, budget: u32, c: f64) -> Vec<usize> {
+    let values: Vec<f64> = arms.iter().map(|a| ucb_value(&a.stats, a.n_start, budget, c)).collect();
+    let mut order: Vec<usize> = (0..arms.len()).collect();
+    order.sort_by(|&a, &b| values[b].total_cmp(&values[a]).then(arms[a].id.cmp(&arms[b].id)));
+    order.truncate(k);
+    order
+}
+
+/// What one generation's evaluation spent.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct GenerationSpend {
+    /// Episodes simulated.
+    pub episodes: u64,
+    /// Batches sent to the evaluator.
+    pub batches: u64,
+}
+
+/// Runs one generation of the bandit over `arms` (parents and offspring; `stats` are updated in place):
+/// one batch with every never-simulated arm, then `budget` rounds of the `k` best UCB values.
+///
+/// `simulate(indices)` runs one episode for each listed arm (each at most once per call) and returns the
+/// returns in the same order; its error (e.g. an interrupted evaluation) stops the generation.
+pub fn evaluate_generation<E>(
+    arms: &mut [Arm],
+    budget: u32,
+    cfg: &UcbConfig,
+    mut simulate: impl FnMut(&[Arm], &[usize]) -> Result<Vec<f64>, E>,
+) -> Result<GenerationSpend, E> {
+    let mut spend = GenerationSpend::default();
+    for arm in arms.iter_mut() {
+        arm.n_start = arm.stats.n;
+    }
+    let mut run = |arms: &mut [Arm], picked: &[usize], spend: &mut GenerationSpend| -> Result<(), E> {
+        let returns = simulate(arms, picked)?;
+        assert_eq!(returns.len(), picked.len(), "simulate must return one value per arm");
+        for (&i, r) in picked.iter().zip(returns) {
+            arms[i].stats.push(r);
+        }
+        spend.episodes += picked.len() as u64;
+        spend.batches += 1;
+        Ok(())
+    };
+    let fresh: Vec<usize> = (0..arms.len()).filter(|&i| arms[i].stats.n == 0).collect();
+    if !fresh.is_empty() {
+        run(arms, &fresh, &mut spend)?;
+    }
+    for _ in 0..budget {
+        let picked = choose(arms, cfg.k, budget, cfg.c);
+        if picked.is_empty() {
+            break;
+        }
+        run(arms, &picked, &mut spend)?;
+    }
+    Ok(spend)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn welford_matches_the_two_pass_formula() {
+        let xs = [3.0, 5.0, 9.0, 1.0];
+        let s = ReturnStats::of(&xs);
+        assert_eq!(s.n, 4);
+        assert!((s.mean - 4.5).abs() < 1e-12);
+        let var = xs.iter().map(|x| (x - 4.5f64).powi(2)).sum::<f64>() / 4.0;
+        assert!((s.std() - var.sqrt()).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,167 @@
+"""N simulation processes behind one connection: the main process talks gRPC and hands jobs to the pool.
+
+Each process runs a :class:`~gprl_py_worker.simulator.Simulator` (its own environments and compiled programs)
+and is fed over a pipe, at most :data:`DEPTH` jobs at a time so none waits idle between polls while the rest
+stay queued here, where they can go to whichever process frees up first. A process that dies (a segfaulting
+simulator) fails its jobs with a retryable ``env`` error and is replaced.
+"""
+
+from __future__ import annotations
+
+import collections
+import importlib
+import multiprocessing
+import multiprocessing.connection
+from dataclasses import dataclass, field
+from typing import Sequence
+
+from .simulator import Job, JobFailure, Result, Simulator
+
+#: Jobs sent ahead to one process: the one it runs and the one it starts next.
+DEPTH = 2
+
+
+def import_modules(modules: Sequence[str]) -> None:
+    """Imports the ``--import`` modules (which register third-party gymnasium environments)."""
+    for name in modules:
+        importlib.import_module(name)
+
+
+def _serve(conn: multiprocessing.connection.Connection, modules: Sequence[str]) -> None:
+    """A simulation process: runs each job received until the pipe closes or says ``None``."""
+    import_modules(modules)
+    sim = Simulator()
+    try:
+        while True:
+            try:
+                job = conn.recv()
+            except EOFError:
+                break
+            if job is None:
+                break
+            conn.send(sim.run(job))
+    except KeyboardInterrupt:
+        # The terminal's Ctrl-C reaches the whole process group; the main process does the shutting down.
+        pass
+    finally:
+        sim.close()
+
+
+@dataclass
+class _Proc:
+    """One simulation process and the jobs it holds."""
+
+    process: multiprocessing.process.BaseProcess
+    conn: multiprocessing.connection.Connection
+    jobs: dict = field(default_factory=dict)
+
+
+def _context() -> multiprocessing.context.BaseContext:
+    # forkserver starts processes from a clean server (no gRPC threads copied by fork); spawn elsewhere.
+    if "forkserver" in multiprocessing.get_all_start_methods():
+        return multiprocessing.get_context("forkserver")
+    return multiprocessing.get_context("spawn")
+
+
+class Pool:
+    """``procs`` simulation processes; :meth:`submit` jobs, :meth:`collect` results."""
+
+    def __init__(self, procs: int, modules: Sequence[str] = ()) -> None:
+        if procs < 1:
+            raise ValueError(f"--procs must be at least 1, got {procs}")
+        self._ctx = _context()
+        self._modules = tuple(modules)
+        self._procs = [self._start() for _ in range(procs)]
+        self._queue: collections.deque[Job] = collections.deque()
+        self._ready: list[Result] = []
+
+    def _start(self) -> _Proc:
+        parent, child = self._ctx.Pipe()
+        process = self._ctx.Process(target=_serve, args=(child, self._modules), daemon=True, name="gprl-sim")
+        process.start()
+        child.close()
+        return _Proc(process, parent)
+
+    @property
+    def size(self) -> int:
+        """Number of simulation processes."""
+        return len(self._procs)
+
+    @property
+    def outstanding(self) -> int:
+        """Jobs submitted whose results have not been collected yet."""
+        return len(self._queue) + sum(len(p.jobs) for p in self._procs) + len(self._ready)
+
+    def submit(self, job: Job) -> None:
+        """Queues a job; it goes to the first process with room."""
+        self._queue.append(job)
+        self._dispatch()
+
+    def drop_queued(self) -> None:
+        """Forgets jobs not yet handed to a process (their session ended; the coordinator re-queues them)."""
+        self._queue.clear()
+
+    def fail(self, result: Result) -> None:
+        """Adds a result made without simulating (a job refused by the main process)."""
+        self._ready.append(result)
+
+    def _dispatch(self) -> None:
+        for p in sorted(self._procs, key=lambda p: len(p.jobs)):
+            while self._queue and len(p.jobs) < DEPTH:
+                job = self._queue.popleft()
+                try:
+                    p.conn.send(job)
+                except (BrokenPipeError, OSError):
+                    # The process is gone; its death is noticed (and this job failed) in collect.
+                    pass
+                p.jobs[job.lease_id] = job
+
+    def _replace(self, index: int) -> None:
+        dead = self._procs[index]
+        code = dead.process.exitcode
+        for job in dead.jobs.values():
+            message = f"simulation process {dead.process.pid} died (exit code {code}) while running this job"
+            failure = JobFailure("env", message, retryable=True)
+            self._ready.append(Result(job.lease_id, error=failure, session=job.session))
+        dead.conn.close()
+        self._procs[index] = self._start()
+
+    def collect(self, timeout: float) -> list[Result]:
+        """Waits up to ``timeout`` seconds for at least one result and returns every result available."""
+        if not self._ready:
+            waitables = [p.conn for p in self._procs if p.jobs] + [p.process.sentinel for p in self._procs]
+            multiprocessing.connection.wait(waitables, timeout)
+        for i, p in enumerate(self._procs):
+            try:
+                while p.jobs and p.conn.poll():
+                    result = p.conn.recv()
+                    p.jobs.pop(result.lease_id, None)
+                    self._ready.append(result)
+            except (EOFError, OSError):
+                pass
+            if not p.process.is_alive():
+                self._replace(i)
+        self._dispatch()
+        ready, self._ready = self._ready, []
+        return ready
+
+    def close(self) -> None:
+        """Stops every process (jobs still running are abandoned)."""
+        for p in self._procs:
+            try:
+                p.conn.send(None)
+            except (BrokenPipeError, OSError):
+                pass
+        for p in self._procs:
+            p.process.join(timeout=2.0)
+            if p.process.is_alive():
+                p.process.terminate()
+                p.process.join(timeout=2.0)
+            p.conn.close()
+        self._procs = []
+
+    def __enter__(self) -> Pool:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,116 @@
+//! The Rust worker's connection to a coordinator: `gprl-worker --coordinator http://HOST:PORT` registers the
+//! environments this process can run, then pulls batches of episode jobs (each Poll is also its heartbeat),
+//! simulates them on `slots` blocking threads and returns the results in its next Poll, until the
+//! coordinator says the run is over.
+//!
+//! An unreachable coordinator is retried with capped exponential backoff for `reconnect_timeout`; a
+//! coordinator that restarted (it no longer knows this worker's id) is registered with again.
+
+pub mod backoff;
+pub mod cli;
+pub mod client;
+pub mod convert;
+pub mod key;
+pub mod runner;
+pub mod slots;
+pub mod test_envs;
+
+use std::time::Duration;
+
+pub use client::{run, run_async};
+pub use key::EnvKey;
+pub use runner::{Catalog, FailureKind, JobFailure, JobRunner, ProgramStore};
+
+/// How a worker connects and what it offers.
+#[derive(Clone, Debug)]
+pub struct WorkerOptions {
+    /// The coordinator's URL, `http://HOST:PORT` (or `https://` with [`WorkerOptions::tls_ca_pem`]).
+    pub coordinator: String,
+    /// Number of episodes simulated at once (one thread each).
+    pub slots: usize,
+    /// The shared secret, when the coordinator requires one.
+    pub token: Option<String>,
+    /// PEM certificate(s) of the authority that signed the coordinator's TLS certificate.
+    pub tls_ca_pem: Option<Vec<u8>>,
+    /// The name to verify the coordinator's certificate against (default: the URL's host).
+    pub tls_domain: Option<String>,
+    /// The name shown in the coordinator's logs and metrics.
+    pub name: String,
+    /// Also offer the `gprl-test` environments (benchmarks and tests).
+    pub test_envs: bool,
+    /// How long to keep retrying an unreachable coordinator before giving up.
+    pub reconnect_timeout: Duration,
+    /// Most programs kept in the cache.
+    pub program_capacity: usize,
+}
+
+impl WorkerOptions {
+    /// Options for `coordinator` with one slot per core and no token or TLS.
+    pub fn new(coordinator: impl Into<String>) -> WorkerOptions {
+        WorkerOptions {
+            coordinator: coordinator.into(),
+            slots: std::thread::available_parallelism().map_or(1, |n| n.get()),
+            token: None,
+            tls_ca_pem: None,
+            tls_domain: None,
+            name: default_name(),
+            test_envs: false,
+            reconnect_timeout: Duration::from_secs(300),
+            program_capacity: 100_000,
+        }
+    }
+}
+
+/// `HOST:PID` for logs: the host name from the environment or `/etc/hostname`.
+pub fn default_name() -> String {
+    let host = std::env::var("HOSTNAME")
+        .ok()
+        .filter(|h| !h.is_empty())
+        .or_else(|| std::fs::read_to_string("/etc/hostname").ok().map(|h| h.trim().to_string()))
+        .filter(|h| !h.is_empty())
+        .unwrap_or_else(|| "worker".to_string());
+    format!("{host}:{}", std::process::id())
+}
+
+/// What a worker did before the coordinator ended the run.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct WorkerReport {
+    /// Episode results returned to the coordinator (including failed jobs).
+    pub results: u64,
+    /// Number of sessions (registrations) it took.
+    pub sessions: u32,
+}
+
+/// Why a worker stopped without being told the run is over.
+#[derive(Debug, thiserror::Error)]
+pub enum RemoteError {
+    /// The coordinator URL or TLS settings are unusable.
+    #[error("invalid connection settings: {0}")]
+    Config(String),
+    /// The coordinator rejected our token.
+    #[error(
+        "the coordinator rejected this worker's token (UNAUTHENTICATED): {0}; pass the run's token with --token-file"
+    )]
+    Unauthenticated(String),
+    /// The coordinator refused the registration (protocol version, conflicting environment spec, bad request).
+    #[error("the coordinator refused this worker ({code}): {message}")]
+    Refused {
+        /// The gRPC status code name.
+        code: String,
+        /// The coordinator's message.
+        message: String,
+    },
+    /// The coordinator stayed unreachable for the whole reconnect timeout.
+    #[error("coordinator {url} unreachable for {waited_s:.0} s, giving up: {last_error}")]
+    Unreachable {
+        /// The URL tried.
+        url: String,
+        /// Seconds spent retrying.
+        waited_s: f64,
+        /// The last connection error.
+        last_error: String,
+    },
+    /// The worker could not start its threads or runtime.
+    #[error("worker start-up failed: {0}")]
+    Startup(String),
+}

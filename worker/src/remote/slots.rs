@@ -1,0 +1,186 @@
+//! The worker's slots: `slots` blocking threads that run episode jobs, fed by the poll loop and reporting
+//! results back to it. Simulation never runs on the async runtime.
+//!
+//! Each job is tagged with the session (generation) it was leased under; when the worker registers again,
+//! jobs and results of the old session are dropped, since the coordinator no longer expects them.
+
+use std::collections::VecDeque;
+use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::thread::JoinHandle;
+
+use gprl_proto::v1;
+use tokio::sync::Notify;
+
+use super::convert::result_to_wire;
+use super::key::EnvKey;
+use super::runner::{Catalog, JobRunner, StoredProgram};
+
+/// One job for a slot.
+pub struct Task {
+    /// The session the job was leased under.
+    pub generation: u64,
+    /// The lease the result quotes.
+    pub lease_id: u64,
+    /// The program to run.
+    pub program: Arc<StoredProgram>,
+    /// The environment to run it in.
+    pub env: EnvKey,
+    /// The episode seed.
+    pub seed: u64,
+    /// Observation indices of the behaviour descriptor.
+    pub descriptor: Vec<u32>,
+}
+
+#[derive(Default)]
+struct PoolState {
+    queue: VecDeque<Task>,
+    running: usize,
+    results: Vec<(u64, v1::JobResult)>,
+    stop: bool,
+}
+
+struct Shared {
+    state: Mutex<PoolState>,
+    work: Condvar,
+    ready: Notify,
+}
+
+impl Shared {
+    fn lock(&self) -> MutexGuard<'_, PoolState> {
+        // A panic while holding the lock cannot leave the state inconsistent (every update is one push or pop).
+        self.state.lock().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
+/// How busy the pool is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Load {
+    /// Jobs waiting for a slot.
+    pub queued: usize,
+    /// Jobs being simulated.
+    pub running: usize,
+    /// Results not yet taken.
+    pub ready: usize,
+}
+
+/// The slot threads and their queues.
+pub struct SlotPool {
+    shared: Arc<Shared>,
+    threads: Vec<JoinHandle<()>>,
+}
+
+impl SlotPool {
+    /// Starts `slots` threads running jobs with environments from `catalog`.
+    pub fn start(slots: usize, catalog: Arc<Catalog>) -> std::io::Result<SlotPool> {
+        let shared = Arc::new(Shared {
+            state: Mutex::new(PoolState::default()),
+            work: Condvar::new(),
+            ready: Notify::new(),
+        });
+        let mut threads = Vec::with_capacity(slots);
+        for i in 0..slots {
+            let shared = Arc::clone(&shared);
+            let catalog = Arc::clone(&catalog);
+            let handle = std::thread::Builder::new()
+                .name(format!("gprl-slot-{i}"))
+                .spawn(move || slot_loop(&shared, JobRunner::new(catalog)))?;
+            threads.push(handle);
+        }
+        Ok(SlotPool { shared, threads })
+    }
+
+    /// Queues jobs for the slots.
+    pub fn submit(&self, tasks: Vec<Task>) {
+        if tasks.is_empty() {
+            return;
+        }
+        let mut st = self.shared.lock();
+        st.queue.extend(tasks);
+        drop(st);
+        self.shared.work.notify_all();
+    }
+
+    /// Adds a result produced without running (a job that failed before it could start).
+    pub fn push_result(&self, generation: u64, result: v1::JobResult) {
+        self.shared.lock().results.push((generation, result));
+        self.shared.ready.notify_one();
+    }
+
+    /// Takes the finished results of session `generation`, dropping those of older sessions.
+    pub fn take_results(&self, generation: u64) -> Vec<v1::JobResult> {
+        let mut st = self.shared.lock();
+        std::mem::take(&mut st.results)
+            .into_iter()
+            .filter(|(g, _)| *g == generation)
+            .map(|(_, r)| r)
+            .collect()
+    }
+
+    /// Drops queued jobs and finished results (the session they belong to is gone).
+    pub fn clear(&self) {
+        let mut st = self.shared.lock();
+        st.queue.clear();
+        st.results.clear();
+    }
+
+    /// Current queue lengths.
+    pub fn load(&self) -> Load {
+        let st = self.shared.lock();
+        Load {
+            queued: st.queue.len(),
+            running: st.running,
+            ready: st.results.len(),
+        }
+    }
+
+    /// Resolves when a result was added since the last call (or immediately if one is pending a wake-up).
+    pub async fn result_ready(&self) {
+        self.shared.ready.notified().await;
+    }
+
+    /// Number of slot threads.
+    pub fn slots(&self) -> usize {
+        self.threads.len()
+    }
+}
+
+impl Drop for SlotPool {
+    fn drop(&mut self) {
+        {
+            let mut st = self.shared.lock();
+            st.stop = true;
+            st.queue.clear();
+        }
+        self.shared.work.notify_all();
+        for t in self.threads.drain(..) {
+            // A slot thread never panics (the runner catches simulator panics); join errors carry nothing.
+            let _ = t.join();
+        }
+    }
+}
+
+fn slot_loop(shared: &Shared, mut runner: JobRunner) {
+    loop {
+        let task = {
+            let mut st = shared.lock();
+            loop {
+                if st.stop {
+                    return;
+                }
+                if let Some(t) = st.queue.pop_front() {
+                    st.running += 1;
+                    break t;
+                }
+                st = shared.work.wait(st).unwrap_or_else(|e| e.into_inner());
+            }
+        };
+        let outcome = runner.run(&task.program, &task.env, task.seed, &task.descriptor);
+        let result = result_to_wire(task.lease_id, outcome);
+        {
+            let mut st = shared.lock();
+            st.running -= 1;
+            st.results.push((task.generation, result));
+        }
+        shared.ready.notify_one();
+    }
+}

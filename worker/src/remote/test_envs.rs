@@ -1,0 +1,131 @@
+//! Environments for testing and benchmarking the distributed machinery, served only when a worker is started
+//! with `--test-envs` (implementation `gprl-test`): `gprl-test/Instant-v0` costs nothing, so a benchmark
+//! measures dispatch alone; `gprl-test/Sleep10ms-v0` takes a fixed 10 ms per episode, so a benchmark can
+//! compare achieved with ideal throughput.
+//!
+//! Both are one-step episodes whose return is a pure function of the seed (`unit_f64` of the seed's stream),
+//! so a test can check every result exactly.
+
+use std::time::Duration;
+
+use crate::envs::{Action, ActionSpace, Env, EnvError, EnvSpec, Step};
+use crate::rng::{rng_from_seed, unit_f64};
+
+/// The implementation name of the test environments.
+pub const TEST_IMPLEMENTATION: &str = "gprl-test";
+/// The version of the test environments.
+pub const TEST_VERSION: &str = "1";
+/// Id of the environment whose episodes cost nothing.
+pub const INSTANT_ID: &str = "gprl-test/Instant-v0";
+/// Id of the environment whose episodes take 10 ms.
+pub const SLEEP_ID: &str = "gprl-test/Sleep10ms-v0";
+/// The ids of all test environments.
+pub const TEST_IDS: [&str; 2] = [INSTANT_ID, SLEEP_ID];
+
+/// The return every test-environment episode with `seed` yields.
+pub fn expected_return(seed: u64) -> f64 {
+    unit_f64(&mut rng_from_seed(seed))
+}
+
+/// A one-step environment that optionally sleeps in its step.
+pub struct OneStep {
+    spec: EnvSpec,
+    sleep: Duration,
+    value: f64,
+}
+
+impl OneStep {
+    fn new(id: &str, sleep: Duration) -> OneStep {
+        OneStep {
+            spec: EnvSpec {
+                id: id.to_string(),
+                implementation: TEST_IMPLEMENTATION.to_string(),
+                version: TEST_VERSION.to_string(),
+                obs_names: vec!["x".to_string()],
+                action: ActionSpace::Discrete {
+                    n: 2,
+                    names: vec!["left".to_string(), "right".to_string()],
+                },
+                max_episode_steps: 1,
+            },
+            sleep,
+            value: 0.0,
+        }
+    }
+}
+
+impl Env for OneStep {
+    fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+
+    fn reset(&mut self, seed: u64, obs: &mut [f64]) {
+        self.value = expected_return(seed);
+        obs[0] = self.value;
+    }
+
+    fn step(&mut self, _action: Action<'_>, obs: &mut [f64]) -> Step {
+        if !self.sleep.is_zero() {
+            std::thread::sleep(self.sleep);
+        }
+        obs[0] = self.value;
+        Step {
+            reward: self.value,
+            terminated: true,
+            truncated: false,
+        }
+    }
+
+    fn state(&self) -> Vec<f64> {
+        vec![self.value]
+    }
+
+    fn set_state(&mut self, state: &[f64], _elapsed_steps: u32) -> Result<(), EnvError> {
+        match state {
+            [v] => {
+                self.value = *v;
+                Ok(())
+            }
+            _ => Err(EnvError::StateLength {
+                id: self.spec.id.clone(),
+                got: state.len(),
+                expected: 1,
+            }),
+        }
+    }
+}
+
+/// Makes a test environment by id, if it is one.
+pub fn make(id: &str) -> Option<Box<dyn Env>> {
+    match id {
+        INSTANT_ID => Some(Box::new(OneStep::new(INSTANT_ID, Duration::ZERO))),
+        SLEEP_ID => Some(Box::new(OneStep::new(SLEEP_ID, Duration::from_millis(10)))),
+        _ => None,
+    }
+}
+
+/// The specs of all test environments.
+pub fn specs() -> Vec<EnvSpec> {
+    TEST_IDS
+        .iter()
+        .filter_map(|id| make(id).map(|e| e.spec().clone()))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn one_step_episodes_return_the_seed_value() {
+        let mut env = make(INSTANT_ID).expect("instant env exists");
+        let mut obs = [0.0];
+        env.reset(42, &mut obs);
+        let step = env.step(Action::Discrete(0), &mut obs);
+        assert_eq!(step.reward, expected_return(42));
+        assert!(step.terminated);
+        assert_ne!(expected_return(42), expected_return(43));
+        assert!(make("gprl-test/Nope-v0").is_none());
+        assert_eq!(specs().len(), 2);
+    }
+}
