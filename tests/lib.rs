@@ -1,2 +1,249 @@
 //! Helpers for gprl's end-to-end tests, which live in `tests/tests/` and start the real `gprl` and
-//! `gprl-worker` binaries.
+//! `gprl-worker` binaries: child processes whose output is collected line by line, a coordinator started on
+//! `127.0.0.1:0` whose port is read from its `listening on` line, workers pointed at it, and small run
+//! configurations. Every wait is bounded, so a broken build fails a test instead of hanging it.
+
+use std::io::{BufRead, BufReader, Read};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
+use std::sync::{Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+
+/// The paths of the two binaries (from `env!("CARGO_BIN_EXE_…")` in the test crate, see [`bins!`]).
+#[derive(Clone, Copy, Debug)]
+pub struct Bins {
+    /// The `gprl` binary.
+    pub gprl: &'static str,
+    /// The `gprl-worker` binary.
+    pub worker: &'static str,
+}
+
+/// The [`Bins`] of the calling test crate.
+#[macro_export]
+macro_rules! bins {
+    () => {
+        $crate::Bins {
+            gprl: env!("CARGO_BIN_EXE_gprl"),
+            worker: env!("CARGO_BIN_EXE_gprl-worker"),
+        }
+    };
+}
+
+/// The end-to-end tests use both cores each: one at a time within a test binary.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+/// Holds the one-test-at-a-time lock (a failed test poisons it; the others still run).
+pub fn serial() -> MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// A fresh scratch directory for one test, under the target directory.
+pub fn scratch(tmp_root: &str, name: &str) -> PathBuf {
+    let dir = Path::new(tmp_root).join(format!("{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("create a scratch directory");
+    dir
+}
+
+/// A small CartPole run: a few generations of a small population, so a run takes about a second.
+pub const SMALL_CARTPOLE: &str = "seed = 7\n\
+[env]\nid = \"CartPole-v1\"\n\
+[evolution]\nmu = 16\nlambda = 16\ngenerations = 6\n\
+[ucb]\nk = 8\n\
+[schedule]\nlast = 4\n\
+[test]\nepisodes = 40\n";
+
+/// Writes `text` as `name` in `dir` and returns its path.
+pub fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let path = dir.join(name);
+    std::fs::write(&path, text).expect("write a test file");
+    path
+}
+
+/// A child process whose stdout and stderr lines are collected.
+pub struct Proc {
+    /// A name for failure messages.
+    pub name: String,
+    child: Child,
+    lines: Receiver<String>,
+    /// Every line seen so far.
+    pub log: Vec<String>,
+}
+
+impl Proc {
+    /// Starts `cmd` with both output streams captured.
+    pub fn spawn(name: &str, mut cmd: Command) -> Proc {
+        cmd.stdout(Stdio::piped()).stderr(Stdio::piped()).stdin(Stdio::null());
+        let mut child = cmd.spawn().unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
+        let (tx, rx) = mpsc::channel();
+        let out: Box<dyn Read + Send> = Box::new(child.stdout.take().expect("piped stdout"));
+        let err: Box<dyn Read + Send> = Box::new(child.stderr.take().expect("piped stderr"));
+        for stream in [out, err] {
+            let tx = tx.clone();
+            std::thread::spawn(move || {
+                for line in BufReader::new(stream).lines().map_while(Result::ok) {
+                    if tx.send(line).is_err() {
+                        break;
+                    }
+                }
+            });
+        }
+        Proc {
+            name: name.to_string(),
+            child,
+            lines: rx,
+            log: Vec::new(),
+        }
+    }
+
+    /// The process id.
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// Waits for a line containing `needle` and returns it; panics with the output so far on timeout.
+    pub fn wait_for_line(&mut self, needle: &str, timeout: Duration) -> String {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.lines.recv_timeout(left) {
+                Ok(line) => {
+                    self.log.push(line.clone());
+                    if line.contains(needle) {
+                        return line;
+                    }
+                }
+                Err(RecvTimeoutError::Timeout) => panic!("{}: no line with `{needle}` within {timeout:?}\n{}", self.name, self.dump()),
+                Err(RecvTimeoutError::Disconnected) => {
+                    panic!("{}: exited without a line with `{needle}`\n{}", self.name, self.dump())
+                }
+            }
+        }
+    }
+
+    fn drain(&mut self) {
+        while let Ok(line) = self.lines.try_recv() {
+            self.log.push(line);
+        }
+    }
+
+    /// Waits for the process to exit (killing it and panicking after `timeout`); collects its output.
+    pub fn wait(&mut self, timeout: Duration) -> ExitStatus {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(status) = self.child.try_wait().expect("try_wait") {
+                // Let the reader threads deliver the last lines.
+                let grace = Instant::now() + Duration::from_millis(500);
+                while Instant::now() < grace {
+                    match self.lines.recv_timeout(Duration::from_millis(50)) {
+                        Ok(line) => self.log.push(line),
+                        Err(RecvTimeoutError::Disconnected) => break,
+                        Err(RecvTimeoutError::Timeout) => {}
+                    }
+                }
+                return status;
+            }
+            if Instant::now() >= deadline {
+                let _ = self.child.kill();
+                let _ = self.child.wait();
+                self.drain();
+                panic!("{} did not exit within {timeout:?}\n{}", self.name, self.dump());
+            }
+            self.drain();
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// Kills the process with SIGKILL and reaps it.
+    pub fn kill(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        self.drain();
+    }
+
+    /// Sends a signal by name (`INT`, `TERM`) with the system's `kill` command.
+    pub fn signal(&self, name: &str) {
+        let status = Command::new("kill")
+            .args([format!("-{name}"), self.pid().to_string()])
+            .status()
+            .expect("run kill");
+        assert!(status.success(), "kill -{name} {} failed", self.pid());
+    }
+
+    /// Every line seen so far, as one string.
+    pub fn output(&mut self) -> String {
+        self.drain();
+        self.log.join("\n")
+    }
+
+    /// The output for a failure message.
+    pub fn dump(&self) -> String {
+        format!("--- {} output ---\n{}\n--- end ---", self.name, self.log.join("\n"))
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        // Never leave a process behind when a test fails.
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// The port in a `listening on HOST:PORT` line.
+pub fn port_of(line: &str) -> u16 {
+    let addr = line.rsplit("listening on").next().expect("split").trim();
+    addr.rsplit(':').next().and_then(|p| p.parse().ok()).unwrap_or_else(|| panic!("no port in `{line}`"))
+}
+
+/// Starts `gprl train` with `args` plus `--listen 127.0.0.1:0` and returns it with its port.
+pub fn start_coordinator(bins: Bins, name: &str, args: &[&str]) -> (Proc, u16) {
+    start_coordinator_on(bins, name, args, "127.0.0.1:0")
+}
+
+/// Starts `gprl train` with `args` plus `--listen ADDR` and returns it with its port.
+pub fn start_coordinator_on(bins: Bins, name: &str, args: &[&str], listen: &str) -> (Proc, u16) {
+    let mut cmd = Command::new(bins.gprl);
+    cmd.arg("train").args(args).args(["--listen", listen]);
+    let mut proc = Proc::spawn(name, cmd);
+    let port = port_of(&proc.wait_for_line("listening on", Duration::from_secs(30)));
+    (proc, port)
+}
+
+/// Starts a `gprl-worker` for the coordinator on `port` with `args` (e.g. `--slots 1`).
+pub fn start_worker(bins: Bins, name: &str, port: u16, args: &[&str]) -> Proc {
+    let mut cmd = Command::new(bins.worker);
+    cmd.args(["--coordinator", &format!("http://127.0.0.1:{port}"), "--name", name, "--reconnect-timeout", "20"])
+        .args(args);
+    Proc::spawn(name, cmd)
+}
+
+/// Runs `gprl train` embedded (no service) with `args` and asserts it succeeds.
+pub fn train_embedded(bins: Bins, args: &[&str]) {
+    let mut cmd = Command::new(bins.gprl);
+    cmd.arg("train").args(args);
+    let mut p = Proc::spawn("embedded gprl", cmd);
+    let status = p.wait(Duration::from_secs(120));
+    assert!(status.success(), "embedded run failed: {status}\n{}", p.dump());
+}
+
+/// The bytes of `dir/front.json`.
+pub fn front(dir: &Path) -> Vec<u8> {
+    std::fs::read(dir.join("front.json")).unwrap_or_else(|e| panic!("reading {}/front.json: {e}", dir.display()))
+}
+
+/// Asserts two runs wrote byte-identical fronts.
+pub fn assert_same_front(a: &Path, b: &Path) {
+    let (fa, fb) = (front(a), front(b));
+    assert!(
+        fa == fb,
+        "front.json differs between {} and {}:\n{}\n---\n{}",
+        a.display(),
+        b.display(),
+        String::from_utf8_lossy(&fa),
+        String::from_utf8_lossy(&fb)
+    );
+}

@@ -53,7 +53,7 @@ pub struct Checkpoint {
 pub enum CheckpointError {
     /// It could not be read or decoded.
     #[error("cannot load the checkpoint: {0}")]
-    Load(#[from] OutputError),
+    Load(OutputError),
     /// It was written by another format version.
     #[error("{path}: checkpoint format {found}, this gprl reads format {CHECKPOINT_FORMAT}")]
     Format {
@@ -67,12 +67,20 @@ pub enum CheckpointError {
 impl Checkpoint {
     /// Writes the checkpoint atomically into `dir`.
     pub fn save(&self, dir: &RunDir) -> Result<(), OutputError> {
-        dir.write_json(CHECKPOINT_FILE, self)
+        dir.write(CHECKPOINT_FILE, &self.to_bytes(dir)?)
+    }
+
+    /// The file's bytes: compact JSON (it is written every generation and read only by gprl).
+    pub fn to_bytes(&self, dir: &RunDir) -> Result<Vec<u8>, OutputError> {
+        serde_json::to_vec(self).map_err(|error| OutputError::Json {
+            path: dir.file(CHECKPOINT_FILE).display().to_string(),
+            error,
+        })
     }
 
     /// Reads the checkpoint of `dir`.
     pub fn load(dir: &RunDir) -> Result<Checkpoint, CheckpointError> {
-        let ck: Checkpoint = dir.read_json(CHECKPOINT_FILE)?;
+        let ck: Checkpoint = dir.read_json(CHECKPOINT_FILE).map_err(CheckpointError::Load)?;
         if ck.format != CHECKPOINT_FORMAT {
             return Err(CheckpointError::Format {
                 path: dir.file(CHECKPOINT_FILE).display().to_string(),

@@ -106,20 +106,20 @@ impl Default for TestConfig {
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     /// The file could not be read.
-    #[error("cannot read config {path}: {source}")]
+    #[error("cannot read config {path}: {error}")]
     Read {
         /// The file.
         path: String,
         /// The I/O error.
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// TOML syntax error, unknown key or wrong type (the message names the key, line and column).
-    #[error("config {path}: {source}")]
+    #[error("config {path}: {error}")]
     Toml {
         /// The file.
         path: String,
         /// The parser's error.
-        source: Box<toml::de::Error>,
+        error: Box<toml::de::Error>,
     },
     /// No environment given on the command line or in the file.
     #[error("no environment: pass --env ENV or set env.id in the config file")]
@@ -136,7 +136,7 @@ pub enum ConfigError {
     },
     /// A bad `[tree]` section.
     #[error("tree.{0}")]
-    Tree(#[from] TreeConfigError),
+    Tree(TreeConfigError),
     /// A bad `[schedule]` section.
     #[error(transparent)]
     Schedule(#[from] ScheduleError),
@@ -145,7 +145,7 @@ pub enum ConfigError {
     Pick(#[from] PickError),
     /// The configuration could not be turned into TOML (should not happen).
     #[error("cannot write the configuration as TOML: {0}")]
-    Serialize(#[from] toml::ser::Error),
+    Serialize(toml::ser::Error),
 }
 
 /// Recursively merges `over` into `base`: tables merge key by key, anything else replaces.
@@ -169,7 +169,7 @@ impl RunConfig {
         if let Some((path, text)) = file {
             let toml_err = |e: toml::de::Error| ConfigError::Toml {
                 path: path.to_string(),
-                source: Box::new(e),
+                error: Box::new(e),
             };
             // Checked alone first: errors then point at the user's own key and line.
             let alone: RunConfig = toml::from_str(text).map_err(toml_err)?;
@@ -179,11 +179,11 @@ impl RunConfig {
             user = text.parse::<toml::Table>().map_err(toml_err)?;
         }
         let id = env.map(str::to_string).or(file_env).ok_or(ConfigError::NoEnv)?;
-        let mut table = toml::Table::try_from(presets::preset(&id))?;
+        let mut table = toml::Table::try_from(presets::preset(&id)).map_err(ConfigError::Serialize)?;
         merge(&mut table, user);
         let mut cfg: RunConfig = toml::Value::Table(table).try_into().map_err(|e| ConfigError::Toml {
             path: file.map_or("<preset>", |f| f.0).to_string(),
-            source: Box::new(e),
+            error: Box::new(e),
         })?;
         cfg.env.id = id;
         if let Some(s) = seed {
@@ -199,9 +199,9 @@ impl RunConfig {
             None => RunConfig::build(env, None, seed),
             Some(p) => {
                 let name = p.display().to_string();
-                let text = std::fs::read_to_string(p).map_err(|source| ConfigError::Read {
+                let text = std::fs::read_to_string(p).map_err(|error| ConfigError::Read {
                     path: name.clone(),
-                    source,
+                    error,
                 })?;
                 RunConfig::build(env, Some((&name, &text)), seed)
             }
@@ -210,7 +210,7 @@ impl RunConfig {
 
     /// The configuration as TOML (what `--print-config` prints and `config.toml` holds).
     pub fn to_toml(&self) -> Result<String, ConfigError> {
-        Ok(toml::to_string(self)?)
+        toml::to_string(self).map_err(ConfigError::Serialize)
     }
 
     /// Checks every value's range.
@@ -255,7 +255,7 @@ impl RunConfig {
         if self.test.episodes == 0 {
             return Err(invalid("test.episodes", &self.test.episodes, "must be at least 1"));
         }
-        self.tree.validate()?;
+        self.tree.validate().map_err(ConfigError::Tree)?;
         self.schedule.validate()?;
         self.pick.validate()?;
         Ok(())

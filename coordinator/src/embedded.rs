@@ -18,6 +18,8 @@ use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError, Evaluator};
 
 /// One batch shared by all threads.
 struct Batch {
+    /// Sequence number of the batch.
+    seq: u64,
     /// The environment every job runs in.
     env: EnvSpec,
     /// The jobs, in order.
@@ -30,6 +32,10 @@ struct Batch {
 
 /// What a thread sends back: (job index, result) for each job it ran.
 type Finished = Vec<(usize, Result<EpisodeResult, EvalError>)>;
+
+/// A helper's report: the batch's sequence number (stale reports of an abandoned batch are skipped) and
+/// its finished jobs.
+type Report = (u64, Finished);
 
 /// A thread's state between batches: its environment instance.
 #[derive(Default)]
@@ -121,58 +127,58 @@ impl WorkerState {
     }
 }
 
-/// A pool of native evaluation threads.
+/// A pool of native evaluation threads. The calling thread simulates too, so `threads` counts it: a pool
+/// of 2 is the caller plus one helper thread.
 pub struct EmbeddedEvaluator {
-    /// One sender per pool thread (empty when evaluating on the calling thread).
+    /// One sender per helper thread (empty with 1 thread).
     senders: Vec<Sender<Arc<Batch>>>,
-    /// Where the pool threads report their finished jobs.
-    done: Mutex<Receiver<Finished>>,
-    /// The pool threads, joined on drop.
+    /// Where the helper threads report their finished jobs; locked for a whole batch, so batches from
+    /// several callers never interleave.
+    done: Mutex<Receiver<Report>>,
+    /// The helper threads, joined on drop.
     handles: Vec<JoinHandle<()>>,
-    /// The calling thread's state when `threads == 1` (no pool: no hand-off cost).
-    inline: Mutex<WorkerState>,
-    /// Number of threads simulating.
+    /// The calling thread's state (its environment instance) and the last batch sequence number.
+    inline: Mutex<(WorkerState, u64)>,
+    /// Number of threads simulating, the caller included.
     threads: usize,
 }
 
 impl EmbeddedEvaluator {
-    /// A pool of `threads` threads (at least 1; with 1 the calling thread simulates).
+    /// A pool of `threads` simulating threads (at least 1), the calling thread included.
     pub fn new(threads: usize) -> EmbeddedEvaluator {
         let threads = threads.max(1);
-        let (done_tx, done_rx) = channel::<Finished>();
+        let (done_tx, done_rx) = channel::<Report>();
         let mut senders = Vec::new();
         let mut handles = Vec::new();
-        if threads > 1 {
-            for t in 0..threads {
-                let (tx, rx) = channel::<Arc<Batch>>();
-                let done_tx = done_tx.clone();
-                let handle = std::thread::Builder::new()
-                    .name(format!("gprl-eval-{t}"))
-                    .spawn(move || {
-                        let mut state = WorkerState::default();
-                        for batch in rx {
-                            // A panic must not leave the caller waiting for this thread forever.
-                            let finished = std::panic::catch_unwind(AssertUnwindSafe(|| state.run(&batch)))
-                                .unwrap_or_else(|_| {
-                                    state = WorkerState::default();
-                                    batch.failed.store(true, Ordering::Relaxed);
-                                    vec![(0, Err(EvalError::Interrupted("an evaluation thread panicked".into())))]
-                                });
-                            if done_tx.send(finished).is_err() {
-                                break;
-                            }
+        for t in 1..threads {
+            let (tx, rx) = channel::<Arc<Batch>>();
+            let done_tx = done_tx.clone();
+            let handle = std::thread::Builder::new()
+                .name(format!("gprl-eval-{t}"))
+                .spawn(move || {
+                    let mut state = WorkerState::default();
+                    for batch in rx {
+                        // A panic must not leave the caller waiting for this thread forever.
+                        let finished = std::panic::catch_unwind(AssertUnwindSafe(|| state.run(&batch)))
+                            .unwrap_or_else(|_| {
+                                state = WorkerState::default();
+                                batch.failed.store(true, Ordering::Relaxed);
+                                vec![(0, Err(EvalError::Interrupted("an evaluation thread panicked".into())))]
+                            });
+                        if done_tx.send((batch.seq, finished)).is_err() {
+                            break;
                         }
-                    })
-                    .expect("spawning an evaluation thread");
-                senders.push(tx);
-                handles.push(handle);
-            }
+                    }
+                })
+                .expect("spawning an evaluation thread");
+            senders.push(tx);
+            handles.push(handle);
         }
         EmbeddedEvaluator {
             senders,
             done: Mutex::new(done_rx),
             handles,
-            inline: Mutex::new(WorkerState::default()),
+            inline: Mutex::new((WorkerState::default(), 0)),
             threads,
         }
     }
@@ -185,35 +191,38 @@ impl EmbeddedEvaluator {
 
 impl Evaluator for EmbeddedEvaluator {
     fn evaluate(&self, env: &EnvSpec, jobs: &[EpisodeJob]) -> Result<Vec<EpisodeResult>, EvalError> {
+        let poisoned = || EvalError::Interrupted("an evaluation thread panicked".into());
+        let done = self.done.lock().map_err(|_| poisoned())?;
+        let mut inline = self.inline.lock().map_err(|_| poisoned())?;
+        inline.1 += 1;
+        let seq = inline.1;
         let batch = Arc::new(Batch {
+            seq,
             env: env.clone(),
             jobs: jobs.to_vec(),
             next: AtomicUsize::new(0),
             failed: AtomicBool::new(false),
         });
-        let mut finished: Vec<Finished> = Vec::new();
-        if self.senders.is_empty() {
-            let mut state = self.inline.lock().map_err(|_| EvalError::Interrupted("a worker panicked".into()))?;
-            finished.push(state.run(&batch));
-        } else {
-            // One batch at a time: the lock also pairs each batch with its own completion messages.
-            let done = self.done.lock().map_err(|_| EvalError::Interrupted("a worker panicked".into()))?;
-            for tx in &self.senders {
-                tx.send(batch.clone())
-                    .map_err(|_| EvalError::Interrupted("an evaluation thread has stopped".into()))?;
-            }
-            for _ in &self.senders {
-                finished.push(
-                    done.recv()
-                        .map_err(|_| EvalError::Interrupted("an evaluation thread has stopped".into()))?,
-                );
+        // Helpers only for batches with work to share: a one-job batch runs on the caller alone.
+        let helpers = self.senders.len().min(jobs.len().saturating_sub(1));
+        for tx in &self.senders[..helpers] {
+            tx.send(batch.clone())
+                .map_err(|_| EvalError::Interrupted("an evaluation thread has stopped".into()))?;
+        }
+        let mut finished: Vec<Finished> = vec![inline.0.run(&batch)];
+        while finished.len() <= helpers {
+            let (from, jobs) = done
+                .recv()
+                .map_err(|_| EvalError::Interrupted("an evaluation thread has stopped".into()))?;
+            if from == seq {
+                finished.push(jobs);
             }
         }
         let mut slots: Vec<Option<Result<EpisodeResult, EvalError>>> = vec![None; jobs.len()];
         for (i, r) in finished.into_iter().flatten() {
             slots[i] = Some(r);
         }
-        // The first failure in job order, so the reported error does not depend on thread timing either.
+        // The first failure in job order, so the reported error depends as little as possible on timing.
         if let Some(err) = slots.iter().flatten().find_map(|r| r.as_ref().err()) {
             return Err(err.clone());
         }

@@ -25,7 +25,7 @@ use crate::output::history::HistoryRow;
 use crate::output::pareto::{ParetoPlot, PlotPoint};
 use crate::output::policy::PolicyFile;
 use crate::output::run_info::RunInfo;
-use crate::output::{self, OutputError, RunDir};
+use crate::output::{self, BackgroundWriter, OutputError, PendingFile, RunDir};
 use crate::pick::{self, Candidate, PickError};
 use crate::population::{Individual, action_kind, objectives};
 use crate::progress::{GenerationReport, Progress, RunStart};
@@ -91,10 +91,10 @@ pub struct RunSummary {
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {
     /// The configuration is invalid.
-    #[error("invalid configuration: {0}")]
+    #[error(transparent)]
     Config(#[from] ConfigError),
     /// The evaluator failed.
-    #[error("evaluation failed: {0}")]
+    #[error(transparent)]
     Eval(#[from] EvalError),
     /// A file could not be written or read.
     #[error(transparent)]
@@ -103,14 +103,14 @@ pub enum TrainError {
     #[error(transparent)]
     Checkpoint(#[from] CheckpointError),
     /// A team did not compile (a bug in the tree operators, or an environment they cannot serve).
-    #[error("policy {id} does not compile for {env}: {source}")]
+    #[error("policy {id} does not compile for {env}: {error}")]
     Compile {
         /// The policy.
         id: u64,
         /// The environment.
         env: String,
         /// Why.
-        source: CompileError,
+        error: CompileError,
     },
     /// No policy could be chosen.
     #[error(transparent)]
@@ -211,6 +211,8 @@ struct Engine<'a> {
     started: Instant,
     /// Episodes and steps of this session (for rates).
     session: (u64, u64),
+    /// Writes checkpoints and the history while the next generation runs.
+    writer: BackgroundWriter,
 }
 
 /// Trains from scratch in `dir` (which must not hold a checkpoint yet).
@@ -274,10 +276,10 @@ pub fn resume_from(
     let mut population = Vec::with_capacity(ck.population.len());
     for saved in ck.population {
         let id = saved.id;
-        population.push(Individual::restore(saved, n_inputs, kind).map_err(|source| TrainError::Compile {
+        population.push(Individual::restore(saved, n_inputs, kind).map_err(|error| TrainError::Compile {
             id,
             env: ck.env.id.clone(),
-            source,
+            error,
         })?);
     }
     let state = State {
@@ -332,6 +334,7 @@ impl<'a> Engine<'a> {
             state,
             started: Instant::now(),
             session: (0, 0),
+            writer: BackgroundWriter::new(),
         }
     }
 
@@ -349,8 +352,12 @@ impl<'a> Engine<'a> {
             evaluator: self.evaluator.describe(),
         });
         let outcome = self.run_inner(planned, first);
+        // The last checkpoint must be on disk before the caller may resume from it.
+        let written = self.writer.wait();
         self.progress.finish();
-        outcome
+        let outcome = outcome?;
+        written?;
+        Ok(outcome)
     }
 
     /// The body of [`Engine::run`].
@@ -376,10 +383,10 @@ impl<'a> Engine<'a> {
 
     /// A new individual, or the compile error naming it.
     fn individual(&self, id: u64, team: Team) -> Result<Individual, TrainError> {
-        Individual::new(id, team, self.env.obs_dim(), self.kind).map_err(|source| TrainError::Compile {
+        Individual::new(id, team, self.env.obs_dim(), self.kind).map_err(|error| TrainError::Compile {
             id,
             env: self.env.id.clone(),
-            source,
+            error,
         })
     }
 
@@ -539,7 +546,6 @@ impl<'a> Engine<'a> {
         s.history.push(row.clone());
         let elapsed = self.started.elapsed().as_secs_f64();
         self.checkpoint(elapsed)?;
-        output::history::write(self.dir, &self.state.history)?;
         let rate = |x: u64| if elapsed > 0.0 { x as f64 / elapsed } else { 0.0 };
         self.progress.generation(&GenerationReport {
             generation: g,
@@ -555,8 +561,8 @@ impl<'a> Engine<'a> {
         Ok(())
     }
 
-    /// Writes the checkpoint of the committed state.
-    fn checkpoint(&self, session_elapsed: f64) -> Result<(), TrainError> {
+    /// Queues the checkpoint of the committed state (and the history so far) for writing.
+    fn checkpoint(&mut self, session_elapsed: f64) -> Result<(), TrainError> {
         let s = &self.state;
         let ck = Checkpoint {
             format: CHECKPOINT_FORMAT,
@@ -573,7 +579,20 @@ impl<'a> Engine<'a> {
             sessions: s.sessions,
             history: s.history.clone(),
         };
-        Ok(ck.save(self.dir)?)
+        let files = vec![
+            PendingFile {
+                path: self.dir.file(CHECKPOINT_FILE),
+                bytes: ck.to_bytes(self.dir)?,
+                sync: true,
+            },
+            // Derived from the checkpoint's history: no need to pay for a device flush.
+            PendingFile {
+                path: self.dir.file("history.csv"),
+                bytes: output::history::render(&s.history).into_bytes(),
+                sync: false,
+            },
+        ];
+        Ok(self.writer.submit(files)?)
     }
 
     /// Picks the policy, tests it and writes every output.
@@ -713,7 +732,7 @@ impl<'a> Engine<'a> {
     }
 
     /// The chosen policy's returns on `test.episodes` fresh episodes, and the steps they took.
-    fn test(&mut self, chosen: &Individual) -> Result<(ReturnStats, u64), Halt> {
+    fn test(&self, chosen: &Individual) -> Result<(ReturnStats, u64), Halt> {
         let total = self.cfg.test.episodes;
         let mut stats = ReturnStats::default();
         let mut steps = 0;

@@ -1,1 +1,7 @@
-fn main() {}
+//! The `gprl` binary: everything lives in the library (`gprl_coordinator::cli`).
+
+use std::process::ExitCode;
+
+fn main() -> ExitCode {
+    gprl_coordinator::cli::main()
+}

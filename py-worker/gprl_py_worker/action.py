@@ -14,7 +14,7 @@ values), and costs one array construction per step instead of several numpy call
 from __future__ import annotations
 
 import math
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -44,7 +44,7 @@ def clip_box(outputs: Sequence[float], low: Sequence[float], high: Sequence[floa
     """The float32 action for box outputs: NaN to 0, clipped to ``[low, high]`` (float32 bounds)."""
     vals = []
     for v, lo, hi in zip(outputs, low, high):
-        if v != v:
+        if v != v:  # NaN, without a call; the conditional clamps below keep Rust's clamp order (not min/max)
             v = 0.0
         vals.append(lo if v < lo else (hi if v > hi else v))
     if all(math.isfinite(b) for b in low) and all(math.isfinite(b) for b in high):
@@ -78,7 +78,7 @@ def make_mapper(action_kind: int, action_n: int, low: Sequence[float], high: Seq
         def bounded(outputs: Sequence[float]) -> np.ndarray:
             vals = []
             for v, lo, hi in zip(outputs, lows, highs):
-                if v != v:
+                if v != v:  # NaN
                     v = 0.0
                 vals.append(lo if v < lo else (hi if v > hi else v))
             return np.array(vals, dtype=np.float32)

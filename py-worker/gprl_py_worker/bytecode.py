@@ -12,8 +12,8 @@ from __future__ import annotations
 import hashlib
 import math
 import struct
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 #: First four bytes of every program.
 MAGIC = b"GPBC"
@@ -117,6 +117,10 @@ class Limits:
     max_inputs: int = DEFAULT_MAX_INPUTS
 
 
+#: The limits every worker applies unless told otherwise.
+DEFAULT_LIMITS = Limits()
+
+
 @dataclass(frozen=True)
 class Instr:
     """One decoded instruction; unused operands are 0.
@@ -192,7 +196,7 @@ def _truncated(offset: int, what: str, needed: int, available: int) -> BytecodeE
     )
 
 
-def decode(data: bytes, limits: Limits = Limits()) -> Program:
+def decode(data: bytes, limits: Limits = DEFAULT_LIMITS) -> Program:
     """Reads and validates wire bytes; the first problem found, front to back, raises :class:`BytecodeError`.
 
     The order of the checks is that of ``validate::decode`` in Rust: header fields in wire order, each checked as
@@ -269,7 +273,7 @@ def decode(data: bytes, limits: Limits = Limits()) -> Program:
     return Program(n_inputs, n_regs, action, outputs, tuple(code))
 
 
-def validate(program: Program, limits: Limits = Limits()) -> None:
+def validate(program: Program, limits: Limits = DEFAULT_LIMITS) -> None:
     """Checks a program built in memory against the rules :func:`decode` enforces, in the same order."""
     _check_n_inputs(program.n_inputs, limits)
     _check_n_regs(program.n_regs)
@@ -407,7 +411,8 @@ def check_env_fit(program: Program, shape: SpaceShape) -> None:
         else:
             space = f"discrete with {shape.discrete_n} actions"
         raise BytecodeError(
-            "action_kind_mismatch", f"{kind} program cannot drive environment {shape.env}, whose action space is {space}"
+            "action_kind_mismatch",
+            f"{kind} program cannot drive environment {shape.env}, whose action space is {space}",
         )
     if len(program.outputs) != expected:
         raise BytecodeError(

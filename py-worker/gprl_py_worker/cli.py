@@ -11,8 +11,8 @@ import argparse
 import logging
 import os
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 from . import __version__
 from .client import Options, Worker, WorkerError
@@ -24,13 +24,23 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         prog="gprl-py-worker",
         description="Simulate episodes of a gprl run in gymnasium environments (MuJoCo and Box2D included).",
     )
-    parser.add_argument("--coordinator", required=True, metavar="URL", help="the coordinator, e.g. http://10.0.0.5:50051")
     parser.add_argument(
-        "--procs", type=int, default=os.cpu_count() or 1, metavar="N", help="simulation processes (default: one per core)"
+        "--coordinator", required=True, metavar="URL", help="the coordinator, e.g. http://10.0.0.5:50051"
+    )
+    parser.add_argument(
+        "--procs",
+        type=int,
+        default=os.cpu_count() or 1,
+        metavar="N",
+        help="simulation processes (default: one per core)",
     )
     parser.add_argument("--token-file", type=Path, metavar="FILE", help="a file holding the run's shared token")
-    parser.add_argument("--tls-ca", type=Path, metavar="FILE", help="PEM of the authority that signed the coordinator's certificate")
-    parser.add_argument("--tls-domain", metavar="NAME", help="name to check the certificate against (default: the URL's host)")
+    parser.add_argument(
+        "--tls-ca", type=Path, metavar="FILE", help="PEM of the authority that signed the coordinator's certificate"
+    )
+    parser.add_argument(
+        "--tls-domain", metavar="NAME", help="name to check the certificate against (default: the URL's host)"
+    )
     parser.add_argument(
         "--import",
         dest="imports",
@@ -40,10 +50,19 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         help="import MODULE first (registers third-party gymnasium environments); repeatable",
     )
     parser.add_argument(
-        "--env", dest="envs", action="append", default=[], metavar="ID", help="advertise this id instead of the run's; repeatable"
+        "--env",
+        dest="envs",
+        action="append",
+        default=[],
+        metavar="ID",
+        help="advertise this id instead of the run's; repeatable",
     )
     parser.add_argument(
-        "--reconnect-timeout", type=float, default=300.0, metavar="SECONDS", help="keep retrying an unreachable coordinator this long"
+        "--reconnect-timeout",
+        type=float,
+        default=300.0,
+        metavar="SECONDS",
+        help="keep retrying an unreachable coordinator this long",
     )
     parser.add_argument("--name", metavar="NAME", help="the name shown in the coordinator's logs (default: HOST:PID)")
     parser.add_argument("--version", action="version", version=f"gprl-py-worker {__version__}")
@@ -90,7 +109,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     worker = None
     try:
         opts = options(args)
-        print(f"gprl-py-worker: connecting to {opts.coordinator} with {opts.procs} process(es) as {opts.name}", file=sys.stderr)
+        print(
+            f"gprl-py-worker: connecting to {opts.coordinator} with {opts.procs} process(es) as {opts.name}",
+            file=sys.stderr,
+        )
         worker = Worker(opts)
         results = worker.run()
     except WorkerError as err:

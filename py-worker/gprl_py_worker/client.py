@@ -22,8 +22,8 @@ import os
 import socket
 import time
 from collections import OrderedDict
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import grpc
 
@@ -125,7 +125,9 @@ def channel_for(opts: Options) -> grpc.Channel:
     ]
     if https:
         if opts.tls_ca_pem is None:
-            raise WorkerError(f"coordinator URL {url!r} is https:// but no --tls-ca was given to verify its certificate")
+            raise WorkerError(
+                f"coordinator URL {url!r} is https:// but no --tls-ca was given to verify its certificate"
+            )
         if opts.tls_domain:
             options.append(("grpc.ssl_target_name_override", opts.tls_domain))
         return grpc.secure_channel(target, grpc.ssl_channel_credentials(root_certificates=opts.tls_ca_pem), options)
@@ -157,9 +159,7 @@ def env_info_to_wire(info: spec.EnvInfo) -> pb.EnvSpec:
         implementation=info.implementation,
         version=info.version,
         observation=pb.Space(discrete_n=0, low=info.obs_low, high=info.obs_high, names=info.obs_names),
-        action=pb.Space(
-            discrete_n=info.action_n, low=info.action_low, high=info.action_high, names=info.action_names
-        ),
+        action=pb.Space(discrete_n=info.action_n, low=info.action_low, high=info.action_high, names=info.action_names),
         max_episode_steps=info.max_episode_steps,
     )
 
@@ -402,8 +402,12 @@ class Worker:
             )
             return
         env = response.envs[job.env_index]
-        if (env.id, env.implementation, env.version) not in served:
-            refuse("env", f"environment {env.id} ({env.implementation} {env.version}) is not served by this worker", True)
+        # Empty fields mean "any", as in RunInfo; anything named must be what this worker registered.
+        key = (env.id, env.implementation or spec.IMPLEMENTATION, env.version or spec.VERSION)
+        if key not in served:
+            refuse(
+                "env", f"environment {env.id} ({env.implementation} {env.version}) is not served by this worker", True
+            )
             return
         program = self._store.get(job.program_hash)
         if program is None:

@@ -7,8 +7,8 @@ observation is not counted), as the Rust worker computes them.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Callable, Sequence
 
 import gymnasium as gym
 import numpy as np

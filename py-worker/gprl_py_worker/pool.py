@@ -12,8 +12,8 @@ import collections
 import importlib
 import multiprocessing
 import multiprocessing.connection
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 from .simulator import Job, JobFailure, Result, Simulator
 

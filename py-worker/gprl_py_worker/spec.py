@@ -161,7 +161,9 @@ def describe(env_id: str, env: gym.Env) -> EnvInfo:
         start = int(obs_space.start)
         obs_low, obs_high = (float(start),), (float(start + int(obs_space.n) - 1),)
     else:
-        raise EnvUnavailable(f"environment {env_id}: unsupported observation space {obs_space} (need a Box or Discrete)")
+        raise EnvUnavailable(
+            f"environment {env_id}: unsupported observation space {obs_space} (need a Box or Discrete)"
+        )
     act_space = env.action_space
     if isinstance(act_space, gym.spaces.Box):
         if len(act_space.shape) != 1:

@@ -26,7 +26,7 @@ import ast
 import math
 import sys
 import types
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 from . import bytecode as bc
 from .bytecode import Instr, Program
@@ -210,7 +210,9 @@ def _expr(ins: Instr) -> ast.expr:
     a = _reg(ins.a)
     b = _reg(ins.b)
     if op == bc.LOAD_INPUT:
-        return ast.Subscript(value=ast.Name(id="x", ctx=ast.Load()), slice=ast.Constant(value=ins.input), ctx=ast.Load())
+        return ast.Subscript(
+            value=ast.Name(id="x", ctx=ast.Load()), slice=ast.Constant(value=ins.input), ctx=ast.Load()
+        )
     if op == bc.LOAD_CONST:
         return _const(ins.value)
     if op == bc.MOV:

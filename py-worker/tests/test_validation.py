@@ -15,9 +15,9 @@ def good() -> Program:
     return Program(2, 2, bc.CONTINUOUS, (1,), (Instr(bc.LOAD_INPUT, dst=0, input=1), Instr(bc.NEG, dst=1, a=0)))
 
 
-def kind_of(data: bytes, limits: bc.Limits = bc.Limits()) -> str:
+def kind_of(data: bytes, limits: bc.Limits | None = None) -> str:
     with pytest.raises(bc.BytecodeError) as err:
-        bc.decode(data, limits)
+        bc.decode(data, limits or bc.Limits())
     return err.value.kind
 
 
@@ -86,7 +86,7 @@ def test_output_checks():
 def test_env_fit():
     box3 = bc.SpaceShape("Hopper-v5 (gymnasium 1.4.0)", 11, 0, 3)
     two = bc.SpaceShape("CartPole-v1 (gymnasium 1.4.0)", 4, 2, 0)
-    prog = lambda n_in, kind, n_out: Program(n_in, 1, kind, (0,) * n_out, ())  # noqa: E731
+    prog = lambda n_in, kind, n_out: Program(n_in, 1, kind, (0,) * n_out, ())
     bc.check_env_fit(prog(11, bc.CONTINUOUS, 3), box3)
     bc.check_env_fit(prog(4, bc.DISCRETE_2, 1), two)
     bc.check_env_fit(prog(4, bc.DISCRETE_N, 2), two)

@@ -8,8 +8,8 @@ import math
 import struct
 
 import pytest
-
 from conftest import VECTORS
+
 from gprl_py_worker import bytecode as bc
 from gprl_py_worker import vm
 

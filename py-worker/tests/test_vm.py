@@ -26,7 +26,7 @@ def random_program(rng: random.Random, n_inputs: int, n_regs: int, length: int) 
     code = []
     for _ in range(length):
         op = rng.choice(OPS)
-        r = lambda: rng.randrange(n_regs)  # noqa: E731
+        r = lambda: rng.randrange(n_regs)
         if op == bc.LOAD_INPUT:
             code.append(Instr(op, dst=r(), input=rng.randrange(n_inputs)))
         elif op == bc.LOAD_CONST:

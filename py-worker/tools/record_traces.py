@@ -73,9 +73,17 @@ def mountain_car_pump(noise: float) -> Policy:
     return act
 
 
-def mountain_car_left(obs, rng, t):
-    """Push left: reaches the left wall, where the velocity is zeroed."""
-    return 0 if t < 60 else int(rng.integers(3))
+def mountain_car_dive(threshold: float) -> Policy:
+    """Pump along the velocity until the car passes `threshold` moving right, then push left for good: the
+    dive reaches the speed limit and the left wall (where the velocity is zeroed)."""
+    diving = False
+
+    def act(obs, rng, t):
+        nonlocal diving
+        diving = diving or (obs[0] > threshold and obs[1] > 0)
+        return 0 if diving else (2 if obs[1] >= 0 else 0)
+
+    return act
 
 
 def random_box(low: float, high: float) -> Policy:
@@ -128,7 +136,7 @@ PLANS: dict[str, list[Policy]] = {
     "MountainCar-v0": [
         mountain_car_pump(0.0),
         random_discrete(3),
-        mountain_car_left,
+        mountain_car_dive(-0.2),
         mountain_car_pump(0.2),
         random_discrete(3),
         mountain_car_pump(0.05),

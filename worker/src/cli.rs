@@ -131,7 +131,7 @@ fn disasm_command(args: &DisasmArgs) -> Result<ExitCode> {
 /// `conformance`: one line per trace, failure if any trace fails.
 fn conformance_command(args: &ConformanceArgs) -> Result<ExitCode> {
     for (name, value) in [("--tol", args.tol), ("--obs-tol", args.obs_tol)] {
-        if !(value >= 0.0) {
+        if value.is_nan() || value < 0.0 {
             bail!("{name} must be a non-negative number, got {value}");
         }
     }

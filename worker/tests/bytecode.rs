@@ -299,14 +299,18 @@ proptest! {
     fn vm_matches_the_reference_interpreter(
         p in valid_program(),
         inputs in proptest::collection::vec(input_value(), 8),
+        earlier in proptest::collection::vec(input_value(), 8),
     ) {
-        let inputs = &inputs[..usize::from(p.n_inputs)];
+        let n = usize::from(p.n_inputs);
         let mut vm = Vm::new(&p);
         let mut out = vec![0.0; vm.n_outputs()];
-        vm.eval(inputs, &mut out);
-        let expected = reference_eval(&p, inputs);
-        for (g, e) in out.iter().zip(&expected) {
-            prop_assert!(same(*g, *e), "got {:?}, expected {:?}", out, expected);
+        // A call on other inputs first: nothing it leaves in the registers may leak into the next call.
+        for inputs in [&earlier[..n], &inputs[..n]] {
+            vm.eval(inputs, &mut out);
+            let expected = reference_eval(&p, inputs);
+            for (g, e) in out.iter().zip(&expected) {
+                prop_assert!(same(*g, *e), "got {:?}, expected {:?}", out, expected);
+            }
         }
     }
 }

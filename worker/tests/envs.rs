@@ -106,7 +106,7 @@ fn episodes_are_determined_by_the_seed() {
             "CartPole-v1" => Action::Discrete(u32::from(obs[2] > 0.0)),
             "Acrobot-v1" => Action::Discrete(t % 3),
             "MountainCar-v0" => Action::Discrete(if obs[1] >= 0.0 { 2 } else { 0 }),
-            _ => Action::Continuous(if t % 2 == 0 { &[0.5] } else { &[-1.5] }),
+            _ => Action::Continuous(if t & 1 == 0 { &[0.5] } else { &[-1.5] }),
         };
         let (a, _, _) = rollout(make(id).as_mut(), 42, policy);
         // A second instance, and the first one reused after another episode, replay the same episode.
@@ -306,4 +306,114 @@ fn stepping_with_an_out_of_range_action_panics_with_the_reason() {
     let mut obs = vec![0.0; 4];
     env.reset(0, &mut obs);
     env.step(Action::Discrete(2), &mut obs);
+}
+
+/// A CartPole balancing policy: push right when `theta + 0.5 theta_dot + 0.05 x + 0.1 x_dot > 0`.
+fn cartpole_policy_bytes() -> Vec<u8> {
+    use gprl_worker::bytecode::{ActionKind, BinOp, Instr, Program};
+    let mut code = Vec::new();
+    for (input, weight) in [(2u16, 1.0), (3, 0.5), (0, 0.05), (1, 0.1)] {
+        code.push(Instr::LoadInput { dst: 1, input });
+        code.push(Instr::LoadConst { dst: 2, value: weight });
+        code.push(Instr::Binary {
+            op: BinOp::Mul,
+            dst: 1,
+            a: 1,
+            b: 2,
+        });
+        code.push(Instr::Binary {
+            op: BinOp::Add,
+            dst: 0,
+            a: 0,
+            b: 1,
+        });
+    }
+    Program {
+        n_inputs: 4,
+        n_regs: 3,
+        action: ActionKind::Discrete2,
+        outputs: vec![0],
+        code,
+    }
+    .encode()
+}
+
+/// Runs the `gprl-worker` binary with `args`, returning (success, stdout, stderr).
+fn worker(args: &[&str]) -> (bool, String, String) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_gprl-worker"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.success(),
+        String::from_utf8(out.stdout).unwrap(),
+        String::from_utf8(out.stderr).unwrap(),
+    )
+}
+
+#[test]
+fn cli_runs_a_policy_and_lists_envs() {
+    let dir = std::env::temp_dir().join(format!("gprl-worker-envs-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let policy = dir.join("cartpole.gpbc");
+    std::fs::write(&policy, cartpole_policy_bytes()).unwrap();
+    let policy = policy.to_str().unwrap();
+
+    let (ok, stdout, stderr) = worker(&[
+        "run",
+        "--env",
+        "CartPole-v1",
+        "--policy",
+        policy,
+        "--episodes",
+        "4",
+        "--seed",
+        "3",
+    ]);
+    assert!(ok, "{stderr}");
+    assert!(
+        stdout.contains("mean return 500.0000 ± 0.0000 over 4 episodes"),
+        "{stdout}"
+    );
+    assert_eq!(
+        stdout.lines().filter(|l| l.starts_with("episode ")).count(),
+        4,
+        "{stdout}"
+    );
+    // Same seed, same output.
+    assert_eq!(
+        worker(&[
+            "run",
+            "--env",
+            "CartPole-v1",
+            "--policy",
+            policy,
+            "--episodes",
+            "4",
+            "--seed",
+            "3"
+        ])
+        .1,
+        stdout
+    );
+
+    // The policy reads 4 inputs; Pendulum has 3.
+    let (ok, _, stderr) = worker(&["run", "--env", "Pendulum-v1", "--policy", policy]);
+    assert!(!ok && stderr.contains("does not fit Pendulum-v1"), "{stderr}");
+    let (ok, _, stderr) = worker(&["run", "--env", "Nope-v0", "--policy", policy]);
+    assert!(!ok && stderr.contains("unknown environment `Nope-v0`"), "{stderr}");
+    let garbage = dir.join("garbage.gpbc");
+    std::fs::write(&garbage, b"not bytecode").unwrap();
+    let (ok, _, stderr) = worker(&["run", "--env", "CartPole-v1", "--policy", garbage.to_str().unwrap()]);
+    assert!(!ok && stderr.contains("decoding policy"), "{stderr}");
+    let (ok, _, stderr) = worker(&["run", "--env", "CartPole-v1", "--policy", "/nonexistent/p.gpbc"]);
+    assert!(!ok && stderr.contains("reading policy /nonexistent/p.gpbc"), "{stderr}");
+    std::fs::remove_dir_all(&dir).unwrap();
+
+    let (ok, stdout, _) = worker(&["envs"]);
+    assert!(ok);
+    for id in NATIVE_IDS {
+        assert!(stdout.contains(&format!("{id} (gprl-native 1.4.0-gprl1)")), "{stdout}");
+    }
+    assert!(stdout.contains("torque [-2, 2]"), "{stdout}");
 }

@@ -77,7 +77,7 @@ struct InvalidCase {
     error: String,
 }
 
-/// Distance in ulps between two finite-or-infinite, non-NaN doubles of the same sign class.
+/// Distance in ulps between two non-NaN doubles (infinities included; across zero, -0.0 and 0.0 are one point).
 fn ulps(a: f64, b: f64) -> u64 {
     // Map the sign-magnitude bit patterns onto a monotonic integer line.
     let key = |x: f64| {

@@ -23,7 +23,7 @@ pub struct Limits {
 impl Limits {
     /// The default instruction limit.
     pub const DEFAULT_MAX_INSTRUCTIONS: usize = 4096;
-    /// The default input limit (the largest MuJoCo observation, Humanoid's, has 376 dimensions).
+    /// The default input limit (well above the largest MuJoCo observation, Humanoid's 348 to 376 dimensions).
     pub const DEFAULT_MAX_INPUTS: usize = 1024;
 }
 

@@ -1,8 +1,9 @@
 //! The bytecode VM: runs a validated [`Program`] once per environment step.
 //!
 //! [`Vm::new`] flattens the program into one enum per instruction (operation and operands together, so
-//! dispatch is a single jump table) and allocates the register file once; [`Vm::eval`] then runs without
-//! allocating. The register file is a fixed array of 256 f64 indexed by `u8`, so register accesses need no
+//! dispatch is a single jump table), allocates the register file once and works out which registers can be
+//! read before the call has written them: only those are cleared per call (usually none or a few, instead of
+//! a memset of the whole file). [`Vm::eval`] then runs without allocating. The register file is a fixed array of 256 f64 indexed by `u8`, so register accesses need no
 //! bounds checks and stay in bounds even for a program that skipped validation; only `LOAD_INPUT` indexes
 //! the caller's slice with a check. No `unsafe`.
 
@@ -120,6 +121,53 @@ impl Op {
     }
 }
 
+/// The registers an instruction reads.
+fn reads(ins: &Instr) -> impl Iterator<Item = u8> {
+    let (regs, n): ([u8; 3], usize) = match *ins {
+        Instr::LoadInput { .. } | Instr::LoadConst { .. } => ([0; 3], 0),
+        Instr::Mov { a, .. } | Instr::Unary { a, .. } => ([a, 0, 0], 1),
+        Instr::Binary { a, b, .. } | Instr::SkipUnless { a, b, .. } => ([a, b, 0], 2),
+        Instr::Select { cond, a, b, .. } => ([cond, a, b], 3),
+    };
+    regs.into_iter().take(n)
+}
+
+/// The register an instruction writes, if any.
+fn writes(ins: &Instr) -> Option<u8> {
+    match *ins {
+        Instr::LoadInput { dst, .. }
+        | Instr::LoadConst { dst, .. }
+        | Instr::Mov { dst, .. }
+        | Instr::Unary { dst, .. }
+        | Instr::Binary { dst, .. }
+        | Instr::Select { dst, .. } => Some(dst),
+        Instr::SkipUnless { .. } => None,
+    }
+}
+
+/// The registers (instruction operands or outputs) that some run of `program` may read before writing them.
+///
+/// A skip only ever steps over the instruction right after it, so an instruction runs on every call unless
+/// a skip precedes it; only writes by such unconditional instructions count as done for later reads.
+fn registers_read_before_written(program: &Program) -> Box<[u8]> {
+    let mut written = [false; 256];
+    let mut needs_zero = [false; 256];
+    let mut after_skip = false;
+    for ins in &program.code {
+        for a in reads(ins) {
+            needs_zero[a as usize] |= !written[a as usize];
+        }
+        if let (Some(dst), false) = (writes(ins), after_skip) {
+            written[dst as usize] = true;
+        }
+        after_skip = matches!(ins, Instr::SkipUnless { .. });
+    }
+    for &o in &program.outputs {
+        needs_zero[o as usize] |= !written[o as usize];
+    }
+    (0..=255u8).filter(|&r| needs_zero[r as usize]).collect()
+}
+
 /// A program prepared for execution, with its register file.
 #[derive(Clone, Debug)]
 pub struct Vm {
@@ -127,8 +175,10 @@ pub struct Vm {
     ops: Box<[Op]>,
     /// The register file; only the first `n_regs` are ever touched by a valid program.
     regs: Box<[f64; 256]>,
-    /// The program's register count (the prefix of `regs` cleared on each call).
-    n_regs: usize,
+    /// Registers that may be read before this call writes them, cleared at the start of each call; every
+    /// other read sees a value written earlier in the same call, so all reads see what they would if every
+    /// register started at 0.0.
+    zero: Box<[u8]>,
     /// The program's input count.
     n_inputs: usize,
     /// The output registers, in order.
@@ -145,7 +195,7 @@ impl Vm {
         Vm {
             ops: program.code.iter().map(Op::from_instr).collect(),
             regs: Box::new([0.0; 256]),
-            n_regs: usize::from(program.n_regs),
+            zero: registers_read_before_written(program),
             n_inputs: usize::from(program.n_inputs),
             outputs: program.outputs.clone().into_boxed_slice(),
             action: program.action,
@@ -189,7 +239,9 @@ impl Vm {
             self.outputs.len()
         );
         let r: &mut [f64; 256] = &mut self.regs;
-        r[..self.n_regs].fill(0.0);
+        for &z in self.zero.iter() {
+            r[z as usize] = 0.0;
+        }
         let ops: &[Op] = &self.ops;
         let mut pc = 0usize;
         // `u8` operands index a 256-entry array: the compiler drops those bounds checks, and `get` is the
@@ -301,6 +353,44 @@ mod tests {
         assert_eq!(out, [0.0, 7.0]);
         vm.eval(&[f64::NAN, 0.0], &mut out);
         assert_eq!(out, [0.0, 7.0]);
+    }
+
+    #[test]
+    fn only_registers_read_before_an_unconditional_write_are_cleared() {
+        let p = prog(
+            6,
+            vec![0, 4, 5],
+            vec![
+                Instr::LoadInput { dst: 0, input: 0 },
+                // r1 read before any write.
+                Instr::Binary {
+                    op: BinOp::Add,
+                    dst: 2,
+                    a: 0,
+                    b: 1,
+                },
+                Instr::SkipUnless {
+                    cmp: Cmp::Gt,
+                    a: 0,
+                    b: 1,
+                },
+                // A guarded write does not count: r3 is read next, and may still be unwritten.
+                Instr::LoadConst { dst: 3, value: 1.0 },
+                Instr::Mov { dst: 4, a: 3 },
+            ],
+        );
+        // r5 is an output nobody writes.
+        assert_eq!(&*registers_read_before_written(&p), &[1, 3, 5]);
+        // And the VM behaves as if everything started at zero, call after call.
+        let mut vm = Vm::new(&p);
+        let mut out = [0.0; 3];
+        vm.eval(&[2.0, 0.0], &mut out);
+        assert_eq!(out, [2.0, 1.0, 0.0]);
+        // The guarded write is skipped now: r3 must read 0.0 again, not the last call's 1.0.
+        vm.eval(&[-2.0, 0.0], &mut out);
+        assert_eq!(out, [-2.0, 0.0, 0.0]);
+        vm.eval(&[5.0, 0.0], &mut out);
+        assert_eq!(out, [5.0, 1.0, 0.0]);
     }
 
     #[test]

@@ -106,6 +106,8 @@ impl Env for CartPole {
         let theta_dot = theta_dot + TAU * thetaacc;
         self.state = [x, x_dot, theta, theta_dot];
 
+        // Four comparisons, not a range test: a NaN state must not terminate, as in gymnasium.
+        #[allow(clippy::manual_range_contains)]
         let terminated =
             x < -X_THRESHOLD || x > X_THRESHOLD || theta < -THETA_THRESHOLD_RADIANS || theta > THETA_THRESHOLD_RADIANS;
         let reward = if !terminated {

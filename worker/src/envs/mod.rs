@@ -9,6 +9,9 @@ pub mod cartpole;
 pub mod mountain_car;
 pub mod mountain_car_continuous;
 pub mod pendulum;
+mod square;
+
+pub(crate) use square::{np_square_f32, py_square};
 
 use std::fmt;
 
@@ -200,20 +203,6 @@ pub(crate) fn check_state_len(spec: &EnvSpec, state: &[f64], expected: usize) ->
             expected,
         })
     }
-}
-
-/// `x ** 2` as CPython and numpy compute it for a float64: the C library's `pow(x, 2.0)`, which is not always
-/// the correctly rounded `x * x` (the exponent is hidden from the optimiser, which would otherwise rewrite the
-/// call as a multiplication).
-#[inline]
-pub(crate) fn py_square(x: f64) -> f64 {
-    x.powf(std::hint::black_box(2.0))
-}
-
-/// `x ** 2` as numpy computes it for a float32 scalar: the C library's `powf(x, 2.0f)`.
-#[inline]
-pub(crate) fn np_square_f32(x: f32) -> f32 {
-    x.powf(std::hint::black_box(2.0))
 }
 
 impl fmt::Display for EnvSpec {

@@ -1,0 +1,292 @@
+//! Conversions between the wire messages of `gprl.v1` and the coordinator's domain types, in one place.
+//! Everything that arrives is checked here; a malformed message becomes a [`ServiceError`] naming the field.
+
+use gprl_proto::v1;
+use gprl_worker::envs::{ActionSpace, EnvSpec};
+use gprl_worker::remote::{FailureKind, JobFailure};
+
+use super::envs::EnvKey;
+use super::scheduler::{MAX_SLOTS, PollAnswer, Registration, WorkerKind};
+use super::status::ServiceError;
+use crate::evaluator::EpisodeResult;
+
+/// Most environments one registration may list.
+const MAX_ENVS: usize = 4096;
+/// Most dimensions of an observation or action.
+const MAX_DIMS: usize = 65_536;
+/// Longest string field accepted (names, ids).
+const MAX_STRING: usize = 1024;
+
+fn check_len(field: &str, s: &str) -> Result<(), ServiceError> {
+    if s.len() > MAX_STRING {
+        return Err(ServiceError::InvalidArgument(format!(
+            "{field} is {} bytes long, more than the {MAX_STRING} allowed",
+            s.len()
+        )));
+    }
+    Ok(())
+}
+
+/// The worker kind of a registration.
+fn kind_from_wire(kind: i32) -> Result<WorkerKind, ServiceError> {
+    match v1::WorkerKind::try_from(kind) {
+        Ok(v1::WorkerKind::Rust) => Ok(WorkerKind::Rust),
+        Ok(v1::WorkerKind::Python) => Ok(WorkerKind::Python),
+        _ => Err(ServiceError::InvalidArgument(format!(
+            "worker kind {kind} is not one of WORKER_KIND_RUST (1) or WORKER_KIND_PYTHON (2)"
+        ))),
+    }
+}
+
+/// A spec from the wire. Missing names are filled in (`obs_0`…, `action_0`…) from the space's size.
+pub fn spec_from_wire(spec: &v1::EnvSpec) -> Result<EnvSpec, ServiceError> {
+    let bad = |what: String| ServiceError::InvalidArgument(format!("environment `{}`: {what}", spec.id));
+    for (field, value) in [("id", &spec.id), ("implementation", &spec.implementation), ("version", &spec.version)] {
+        check_len(field, value)?;
+        if value.is_empty() {
+            return Err(bad(format!("{field} is empty")));
+        }
+    }
+    let obs = spec.observation.as_ref().ok_or_else(|| bad("no observation space".into()))?;
+    if obs.discrete_n != 0 {
+        return Err(bad("discrete observation spaces are not supported (policies read real-valued inputs)".into()));
+    }
+    let dim = if obs.names.is_empty() { obs.low.len() } else { obs.names.len() };
+    if dim == 0 || dim > MAX_DIMS {
+        return Err(bad(format!("observation has {dim} dimensions (1 to {MAX_DIMS} allowed)")));
+    }
+    if !obs.low.is_empty() && (obs.low.len() != dim || obs.high.len() != dim) {
+        return Err(bad(format!(
+            "observation has {dim} names but {} lower and {} upper bounds",
+            obs.low.len(),
+            obs.high.len()
+        )));
+    }
+    let obs_names = names_or_default(&obs.names, dim, "obs");
+    let act = spec.action.as_ref().ok_or_else(|| bad("no action space".into()))?;
+    let action = if act.discrete_n > 0 {
+        let n = act.discrete_n as usize;
+        if n > MAX_DIMS || (!act.names.is_empty() && act.names.len() != n) {
+            return Err(bad(format!("{} action names for {n} discrete actions", act.names.len())));
+        }
+        ActionSpace::Discrete {
+            n: act.discrete_n,
+            names: names_or_default(&act.names, n, "action"),
+        }
+    } else {
+        let dim = act.low.len();
+        if dim == 0 || dim > MAX_DIMS || act.high.len() != dim || (!act.names.is_empty() && act.names.len() != dim) {
+            return Err(bad(format!(
+                "box action space has {} lower bounds, {} upper bounds and {} names",
+                act.low.len(),
+                act.high.len(),
+                act.names.len()
+            )));
+        }
+        if act.low.iter().zip(&act.high).any(|(l, h)| !(l <= h)) {
+            return Err(bad("box action space has a lower bound above its upper bound (or NaN)".into()));
+        }
+        ActionSpace::Box {
+            // Bounds are float32 values widened to float64 on the wire, so narrowing is exact.
+            low: act.low.iter().map(|&v| v as f32).collect(),
+            high: act.high.iter().map(|&v| v as f32).collect(),
+            names: names_or_default(&act.names, dim, "action"),
+        }
+    };
+    if spec.max_episode_steps == 0 {
+        return Err(bad("max_episode_steps is 0: gprl needs a time limit so every episode ends".into()));
+    }
+    Ok(EnvSpec {
+        id: spec.id.clone(),
+        implementation: spec.implementation.clone(),
+        version: spec.version.clone(),
+        obs_names,
+        action,
+        max_episode_steps: spec.max_episode_steps,
+    })
+}
+
+fn names_or_default(names: &[String], n: usize, prefix: &str) -> Vec<String> {
+    if names.is_empty() {
+        (0..n).map(|i| format!("{prefix}_{i}")).collect()
+    } else {
+        names.to_vec()
+    }
+}
+
+/// A registration from the wire (auth and version are checked by the caller).
+pub fn registration_from_wire(req: &v1::RegisterRequest) -> Result<Registration, ServiceError> {
+    let kind = kind_from_wire(req.kind)?;
+    check_len("name", &req.name)?;
+    if req.slots == 0 || req.slots > MAX_SLOTS {
+        return Err(ServiceError::InvalidArgument(format!(
+            "slots is {}, must be between 1 and {MAX_SLOTS}",
+            req.slots
+        )));
+    }
+    if req.envs.is_empty() || req.envs.len() > MAX_ENVS {
+        return Err(ServiceError::InvalidArgument(format!(
+            "the registration lists {} environments (1 to {MAX_ENVS} allowed)",
+            req.envs.len()
+        )));
+    }
+    let envs = req.envs.iter().map(spec_from_wire).collect::<Result<Vec<_>, _>>()?;
+    check_len("previous_worker_id", &req.previous_worker_id)?;
+    Ok(Registration {
+        kind,
+        name: if req.name.is_empty() { "unnamed".into() } else { req.name.clone() },
+        slots: req.slots,
+        envs,
+        previous_id: (!req.previous_worker_id.is_empty()).then(|| req.previous_worker_id.clone()),
+    })
+}
+
+/// A job's result from the wire: its lease id and its outcome.
+pub fn result_from_wire(r: v1::JobResult) -> (u64, Result<EpisodeResult, JobFailure>) {
+    let outcome = match r.error {
+        Some(e) => Err(JobFailure {
+            kind: FailureKind::parse(&e.kind),
+            message: truncate(e.message, MAX_STRING),
+            retryable: e.retryable,
+        }),
+        None => Ok(EpisodeResult {
+            episode_return: r.episode_return,
+            steps: r.steps,
+            descriptor: r.descriptor,
+        }),
+    };
+    (r.lease_id, outcome)
+}
+
+fn truncate(mut s: String, max: usize) -> String {
+    if s.len() > max {
+        let mut cut = max;
+        while !s.is_char_boundary(cut) {
+            cut -= 1;
+        }
+        s.truncate(cut);
+        s.push('…');
+    }
+    s
+}
+
+/// The wire reference of an environment key.
+pub fn key_to_wire(key: &EnvKey) -> v1::EnvRef {
+    v1::EnvRef {
+        id: key.id.clone(),
+        implementation: key.implementation.clone(),
+        version: key.version.clone(),
+    }
+}
+
+/// The wire form of a poll round's answer.
+pub fn answer_to_wire(answer: PollAnswer, retry_after_ms: u32) -> v1::PollResponse {
+    let retry = if answer.jobs.is_empty() && !answer.shutdown { retry_after_ms } else { 0 };
+    v1::PollResponse {
+        jobs: answer
+            .jobs
+            .into_iter()
+            .map(|j| v1::Job {
+                lease_id: j.lease_id,
+                program_hash: j.policy.hash.clone(),
+                env_index: j.env_index,
+                seed: j.seed,
+                descriptor_indices: j.descriptor_indices,
+            })
+            .collect(),
+        programs: answer
+            .programs
+            .iter()
+            .map(|p| v1::Program {
+                hash: p.hash.clone(),
+                bytecode: p.bytes.clone(),
+            })
+            .collect(),
+        envs: answer.envs.iter().map(key_to_wire).collect(),
+        shutdown: answer.shutdown,
+        retry_after_ms: retry,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn wire_spec() -> v1::EnvSpec {
+        v1::EnvSpec {
+            id: "Hopper-v5".into(),
+            implementation: "gymnasium".into(),
+            version: "1.4.0".into(),
+            observation: Some(v1::Space {
+                discrete_n: 0,
+                low: vec![f64::NEG_INFINITY; 3],
+                high: vec![f64::INFINITY; 3],
+                names: vec![],
+            }),
+            action: Some(v1::Space {
+                discrete_n: 0,
+                low: vec![-1.0, -0.5],
+                high: vec![1.0, 0.5],
+                names: vec![],
+            }),
+            max_episode_steps: 1000,
+        }
+    }
+
+    #[test]
+    fn specs_round_trip_and_get_default_names() {
+        let spec = spec_from_wire(&wire_spec()).expect("valid spec");
+        assert_eq!(spec.obs_names, vec!["obs_0", "obs_1", "obs_2"]);
+        assert_eq!(
+            spec.action,
+            ActionSpace::Box {
+                low: vec![-1.0, -0.5],
+                high: vec![1.0, 0.5],
+                names: vec!["action_0".into(), "action_1".into()]
+            }
+        );
+        let back = gprl_worker::remote::convert::spec_to_wire(&spec);
+        assert_eq!(spec_from_wire(&back).expect("round trip"), spec);
+    }
+
+    #[test]
+    fn malformed_specs_are_rejected_naming_the_problem() {
+        let check = |edit: &dyn Fn(&mut v1::EnvSpec), expect: &str| {
+            let mut s = wire_spec();
+            edit(&mut s);
+            let err = spec_from_wire(&s).expect_err(expect).to_string();
+            assert!(err.contains(expect), "{err} should mention {expect}");
+        };
+        check(&|s| s.observation = None, "no observation space");
+        check(&|s| s.id.clear(), "id is empty");
+        check(&|s| s.max_episode_steps = 0, "max_episode_steps is 0");
+        check(
+            &|s| {
+                s.action.as_mut().unwrap().high.pop();
+            },
+            "2 lower bounds, 1 upper",
+        );
+        check(&|s| s.observation.as_mut().unwrap().discrete_n = 4, "discrete observation");
+        check(&|s| s.action.as_mut().unwrap().low[0] = 5.0, "lower bound above");
+    }
+
+    #[test]
+    fn registrations_need_a_known_kind_and_sane_slots() {
+        let mut req = v1::RegisterRequest {
+            protocol_version: 1,
+            kind: 1,
+            token: String::new(),
+            name: "w".into(),
+            slots: 0,
+            envs: vec![wire_spec()],
+            previous_worker_id: String::new(),
+        };
+        assert!(registration_from_wire(&req).expect_err("0 slots").to_string().contains("slots is 0"));
+        req.slots = 2;
+        req.kind = 7;
+        assert!(registration_from_wire(&req).expect_err("bad kind").to_string().contains("worker kind 7"));
+        req.kind = 2;
+        let reg = registration_from_wire(&req).expect("valid");
+        assert_eq!((reg.kind, reg.slots, reg.previous_id), (WorkerKind::Python, 2, None));
+    }
+}

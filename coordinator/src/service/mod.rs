@@ -1,0 +1,26 @@
+//! The coordinator's gRPC service for distributed evaluation: workers register the environments they can
+//! run, pull leased batches of episode jobs with a long-poll that doubles as their heartbeat, and return
+//! results that are counted exactly once.
+//!
+//! - [`scheduler`]: the shared state (lease table, sessions, environment registry) and its wake-ups;
+//! - [`leases`]: the lease table itself, plain data;
+//! - [`server`]: the tonic service and [`server::run`], its entry point;
+//! - [`local`]: in-process worker threads on the same table;
+//! - [`auth`], [`status`], [`convert`], [`envs`], [`metrics`]: token check, error → gRPC status mapping,
+//!   wire conversions, environment identity, Prometheus endpoint.
+
+pub mod auth;
+pub mod convert;
+pub mod envs;
+pub mod leases;
+pub mod local;
+pub mod metrics;
+pub mod scheduler;
+pub mod server;
+pub mod status;
+
+pub use auth::Auth;
+pub use envs::{EnvKey, EnvQuery};
+pub use scheduler::{Scheduler, SchedulerConfig, Snapshot};
+pub use server::{ServeError, TlsIdentity, run};
+pub use status::ServiceError;

@@ -1,0 +1,704 @@
+//! The scheduler: the lease table, the worker sessions and the environment registry behind one mutex, with
+//! the wake-ups that connect them: the evaluator waits for its batch, local worker threads wait for jobs,
+//! long-polling remote workers wait for jobs, and `gprl train` may wait for an environment spec.
+//!
+//! Remote and local workers take jobs through the same table, so leases, retries and exactly-once accounting
+//! are one piece of code whoever runs the episodes.
+
+use std::collections::{HashMap, HashSet, VecDeque};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+
+use gprl_worker::envs::EnvSpec;
+use gprl_worker::remote::JobFailure;
+use tokio::sync::Notify;
+
+use super::envs::{EnvKey, EnvQuery, EnvRegistry};
+use super::leases::{BatchId, BookStats, Completion, LeaseBook, WorkerNo};
+use super::status::ServiceError;
+use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError, PolicyCode};
+
+/// Timing and size settings of the scheduler.
+#[derive(Clone, Debug)]
+pub struct SchedulerConfig {
+    /// How often workers must poll (they poll at least twice per period).
+    pub heartbeat: Duration,
+    /// A remote worker not heard from for this long is dropped and its leases re-queued.
+    pub heartbeat_timeout: Duration,
+    /// A lease not returned within this time is re-queued even if its worker still polls.
+    pub lease_timeout: Duration,
+    /// Attempts per job before its batch fails (retryable failures only; others fail at once).
+    pub max_attempts: u32,
+    /// Most jobs handed out per poll.
+    pub max_batch: usize,
+    /// Longest a poll is held open waiting for jobs.
+    pub max_wait: Duration,
+}
+
+impl Default for SchedulerConfig {
+    fn default() -> SchedulerConfig {
+        SchedulerConfig::with_heartbeat(Duration::from_millis(1000))
+    }
+}
+
+impl SchedulerConfig {
+    /// Defaults around a heartbeat period: a worker is lost after three missed periods.
+    pub fn with_heartbeat(heartbeat: Duration) -> SchedulerConfig {
+        SchedulerConfig {
+            heartbeat,
+            heartbeat_timeout: heartbeat * 3,
+            lease_timeout: Duration::from_secs(600),
+            max_attempts: 3,
+            max_batch: 8192,
+            max_wait: Duration::from_millis(100),
+        }
+    }
+}
+
+/// Who a worker session is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum WorkerKind {
+    /// A thread of this process.
+    Local,
+    /// A remote `gprl-worker`.
+    Rust,
+    /// A remote Python worker.
+    Python,
+}
+
+/// A registration, decoded and checked for well-formedness.
+#[derive(Clone, Debug)]
+pub struct Registration {
+    /// The worker's kind.
+    pub kind: WorkerKind,
+    /// Its name for logs.
+    pub name: String,
+    /// Its slot count (≥ 1).
+    pub slots: u32,
+    /// The environments it can run.
+    pub envs: Vec<EnvSpec>,
+    /// Its previous session's id, if it registers again.
+    pub previous_id: Option<String>,
+}
+
+/// The answer to a registration.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Registered {
+    /// The session id to quote in polls.
+    pub worker_id: String,
+    /// The heartbeat period in ms.
+    pub heartbeat_ms: u32,
+    /// Most jobs per poll.
+    pub max_batch: u32,
+}
+
+/// One job handed to a worker.
+#[derive(Clone, Debug)]
+pub struct LeasedJob {
+    /// The lease id.
+    pub lease_id: u64,
+    /// The policy.
+    pub policy: Arc<PolicyCode>,
+    /// Index into [`PollAnswer::envs`].
+    pub env_index: u32,
+    /// The episode seed.
+    pub seed: u64,
+    /// Descriptor indices.
+    pub descriptor_indices: Vec<u32>,
+}
+
+/// What one poll round hands out.
+#[derive(Clone, Debug, Default)]
+pub struct PollAnswer {
+    /// Jobs leased to the worker.
+    pub jobs: Vec<LeasedJob>,
+    /// Programs the worker has not been sent yet.
+    pub programs: Vec<Arc<PolicyCode>>,
+    /// The environments the jobs refer to.
+    pub envs: Vec<EnvKey>,
+    /// The run is over.
+    pub shutdown: bool,
+}
+
+/// A snapshot for metrics and progress lines.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Snapshot {
+    /// Remote workers connected.
+    pub remote_workers: usize,
+    /// Local worker threads.
+    pub local_workers: usize,
+    /// Slots of all workers.
+    pub slots: u64,
+    /// Leases outstanding.
+    pub leases_outstanding: usize,
+    /// Jobs waiting for a worker.
+    pub jobs_queued: usize,
+    /// Episodes per second over the last few seconds.
+    pub episodes_per_second: f64,
+    /// Table history counters.
+    pub book: BookStats,
+    /// Remote workers lost (heartbeat missed or replaced).
+    pub workers_lost: u64,
+    /// Registrations refused.
+    pub registrations_refused: u64,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+enum Phase {
+    Running,
+    Interrupted(String),
+    Finished,
+}
+
+struct Session {
+    no: WorkerNo,
+    name: String,
+    kind: WorkerKind,
+    slots: u32,
+    envs: Vec<EnvKey>,
+    sent: HashSet<String>,
+    last_seen: Instant,
+    told_shutdown: bool,
+}
+
+struct Inner {
+    book: LeaseBook,
+    workers: HashMap<String, Session>,
+    slots_by_env: HashMap<EnvKey, u64>,
+    registry: EnvRegistry,
+    run_envs: Vec<EnvQuery>,
+    run_keys: Vec<EnvKey>,
+    phase: Phase,
+    next_worker: WorkerNo,
+    workers_lost: u64,
+    refused: u64,
+    rate: VecDeque<(Instant, u64)>,
+}
+
+impl Inner {
+    fn add_slots(&mut self, envs: &[EnvKey], slots: u32, sign: i64) {
+        for k in envs {
+            let e = self.slots_by_env.entry(k.clone()).or_default();
+            *e = (*e as i64 + sign * i64::from(slots)).max(0) as u64;
+        }
+    }
+
+    fn remove_worker(&mut self, id: &str) -> usize {
+        let Some(s) = self.workers.remove(id) else { return 0 };
+        self.add_slots(&s.envs, s.slots, -1);
+        self.book.revoke(s.no)
+    }
+}
+
+/// The scheduler shared by the gRPC service, the local workers and the evaluator.
+pub struct Scheduler {
+    inner: Mutex<Inner>,
+    config: SchedulerConfig,
+    secret: [u8; 16],
+    batch_cv: Condvar,
+    local_cv: Condvar,
+    env_cv: Condvar,
+    remote: Notify,
+}
+
+/// Most slots one worker may declare.
+pub const MAX_SLOTS: u32 = 4096;
+
+impl Scheduler {
+    /// A scheduler that knows the `native` specs.
+    pub fn new(config: SchedulerConfig, native: Vec<EnvSpec>) -> Arc<Scheduler> {
+        Arc::new(Scheduler {
+            inner: Mutex::new(Inner {
+                book: LeaseBook::new(config.max_attempts),
+                workers: HashMap::new(),
+                slots_by_env: HashMap::new(),
+                registry: EnvRegistry::with(native),
+                run_envs: Vec::new(),
+                run_keys: Vec::new(),
+                phase: Phase::Running,
+                next_worker: 1,
+                workers_lost: 0,
+                refused: 0,
+                rate: VecDeque::new(),
+            }),
+            config,
+            secret: session_secret(),
+            batch_cv: Condvar::new(),
+            local_cv: Condvar::new(),
+            env_cv: Condvar::new(),
+            remote: Notify::new(),
+        })
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &SchedulerConfig {
+        &self.config
+    }
+
+    fn lock(&self) -> MutexGuard<'_, Inner> {
+        // Every update of Inner completes before any call that could panic, so a poisoned lock still holds
+        // consistent data.
+        self.inner.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn wake_all(&self) {
+        self.local_cv.notify_all();
+        self.remote.notify_waiters();
+    }
+
+    /// The notifier long-polls wait on (jobs queued, run over).
+    pub fn work_notify(&self) -> &Notify {
+        &self.remote
+    }
+
+    /// Counts a refused registration (for metrics).
+    pub fn count_refused(&self) {
+        self.lock().refused += 1;
+    }
+
+    /// Registers a worker session.
+    pub fn register(&self, reg: Registration) -> Result<Registered, ServiceError> {
+        let mut inner = self.lock();
+        if let Err(e) = inner.registry.check(&reg.envs) {
+            inner.refused += 1;
+            return Err(e);
+        }
+        inner.registry.add(&reg.envs);
+        if let Some(prev) = reg.previous_id.as_deref() {
+            if inner.workers.contains_key(prev) {
+                let n = inner.remove_worker(prev);
+                inner.workers_lost += 1;
+                tracing::info!("worker session {prev} replaced by a new registration; {n} lease(s) re-queued");
+            }
+        }
+        let no = inner.next_worker;
+        inner.next_worker += 1;
+        let worker_id = session_id(&self.secret, no);
+        let envs: Vec<EnvKey> = reg.envs.iter().map(EnvKey::of).collect();
+        inner.add_slots(&envs, reg.slots, 1);
+        if reg.kind != WorkerKind::Local {
+            tracing::info!(
+                "worker {} registered as {worker_id}: {:?}, {} slot(s), {} environment(s)",
+                reg.name,
+                reg.kind,
+                reg.slots,
+                envs.len()
+            );
+        }
+        inner.workers.insert(
+            worker_id.clone(),
+            Session {
+                no,
+                name: reg.name,
+                kind: reg.kind,
+                slots: reg.slots,
+                envs,
+                sent: HashSet::new(),
+                last_seen: Instant::now(),
+                told_shutdown: false,
+            },
+        );
+        drop(inner);
+        self.env_cv.notify_all();
+        self.wake_all();
+        Ok(Registered {
+            worker_id,
+            heartbeat_ms: u32::try_from(self.config.heartbeat.as_millis()).unwrap_or(u32::MAX),
+            max_batch: u32::try_from(self.config.max_batch).unwrap_or(u32::MAX),
+        })
+    }
+
+    /// One poll round for worker `worker_id`: records `results`, then leases up to `want` jobs.
+    pub fn poll_once(
+        &self,
+        worker_id: &str,
+        results: Vec<(u64, Result<EpisodeResult, JobFailure>)>,
+        want: usize,
+        cached: &[String],
+    ) -> Result<PollAnswer, ServiceError> {
+        let now = Instant::now();
+        let mut guard = self.lock();
+        let inner = &mut *guard;
+        let Some(session) = inner.workers.get_mut(worker_id) else {
+            return Err(ServiceError::UnknownWorker(worker_id.to_string()));
+        };
+        session.last_seen = now;
+        session.sent.extend(cached.iter().cloned());
+        let no = session.no;
+        let mut batch_done = false;
+        let mut requeued = false;
+        let mut missing = Vec::new();
+        for (lease_id, outcome) in results {
+            match inner.book.complete(no, lease_id, outcome) {
+                Completion::Accepted { batch_done: d } => batch_done |= d,
+                Completion::BatchFailed => batch_done = true,
+                Completion::Requeued => requeued = true,
+                Completion::MissingProgram { hash } => {
+                    missing.push(hash);
+                    requeued = true;
+                }
+                Completion::Dropped => {}
+            }
+        }
+        let session = inner.workers.get_mut(worker_id).expect("looked up above");
+        for h in &missing {
+            session.sent.remove(h);
+        }
+        let mut answer = PollAnswer::default();
+        if inner.phase == Phase::Finished {
+            session.told_shutdown = true;
+            answer.shutdown = true;
+        } else if want > 0 {
+            let want = want.min(self.config.max_batch);
+            let deadline = now + self.config.lease_timeout;
+            let slots = u64::from(session.slots);
+            let envs = session.envs.clone();
+            for env in envs {
+                let got = answer.jobs.len();
+                if got >= want {
+                    break;
+                }
+                if inner.book.queued(&env) == 0 {
+                    continue;
+                }
+                let total = inner.slots_by_env.get(&env).copied().unwrap_or(slots).max(slots);
+                // A fair share of the open jobs by slot count, so one fast poller does not take a whole small
+                // batch while other workers sit idle.
+                let open = inner.book.open_jobs(&env) as u64;
+                let share = (open * slots).div_ceil(total).max(1) as usize;
+                let grants = inner.book.grant(no, &env, (want - got).min(share), deadline, total > slots);
+                if grants.is_empty() {
+                    continue;
+                }
+                let env_index = answer.envs.len() as u32;
+                answer.envs.push(env.clone());
+                let session = inner.workers.get_mut(worker_id).expect("looked up above");
+                for g in grants {
+                    let job = inner.book.job(g.batch, g.index).expect("granted jobs exist");
+                    if !session.sent.contains(&job.policy.hash) {
+                        session.sent.insert(job.policy.hash.clone());
+                        answer.programs.push(Arc::clone(&job.policy));
+                    }
+                    answer.jobs.push(LeasedJob {
+                        lease_id: g.lease_id,
+                        policy: Arc::clone(&job.policy),
+                        env_index,
+                        seed: job.seed,
+                        descriptor_indices: job.descriptor_indices.clone(),
+                    });
+                }
+            }
+        }
+        drop(guard);
+        if batch_done {
+            self.batch_cv.notify_all();
+        }
+        if requeued {
+            self.wake_all();
+        }
+        Ok(answer)
+    }
+
+    /// Queues a batch; fails if the run was interrupted or is over.
+    pub fn submit(&self, env: EnvKey, jobs: Vec<EpisodeJob>) -> Result<BatchId, EvalError> {
+        let mut inner = self.lock();
+        match &inner.phase {
+            Phase::Running => {}
+            Phase::Interrupted(why) => return Err(EvalError::Interrupted(why.clone())),
+            Phase::Finished => return Err(EvalError::Interrupted("the coordinator is shutting down".into())),
+        }
+        let id = inner.book.submit(env, jobs);
+        drop(inner);
+        self.wake_all();
+        Ok(id)
+    }
+
+    /// Waits for batch `id`; gives up with an error if the run is interrupted (also when `stopped()` turns
+    /// true, checked a few times a second) or no connected worker can run its environment for
+    /// `no_worker_timeout`. `on_no_worker` is called once when the wait for a capable worker has lasted a
+    /// few seconds (to tell the user).
+    pub fn wait_batch(
+        &self,
+        id: BatchId,
+        no_worker_timeout: Duration,
+        stopped: &dyn Fn() -> bool,
+        on_no_worker: &mut dyn FnMut(&EnvKey),
+    ) -> Result<Vec<EpisodeResult>, EvalError> {
+        let mut inner = self.lock();
+        let mut capable_seen = Instant::now();
+        let mut told = false;
+        loop {
+            if let Some(result) = inner.book.take(id) {
+                return result;
+            }
+            if let Phase::Interrupted(why) = &inner.phase {
+                let why = why.clone();
+                inner.book.abandon(id);
+                return Err(EvalError::Interrupted(why));
+            }
+            if stopped() {
+                inner.book.abandon(id);
+                return Err(EvalError::Interrupted("stop requested (signal)".into()));
+            }
+            let Some(env) = inner.book.batch_env(id).cloned() else {
+                return Err(EvalError::Interrupted(format!("batch {id} vanished")));
+            };
+            if inner.slots_by_env.get(&env).copied().unwrap_or(0) > 0 {
+                capable_seen = Instant::now();
+            } else {
+                let waited = capable_seen.elapsed();
+                if waited >= no_worker_timeout {
+                    inner.book.abandon(id);
+                    return Err(EvalError::Environment {
+                        env: env.to_string(),
+                        message: format!(
+                            "no connected worker can run it (waited {:.0} s); start a worker that registers it",
+                            waited.as_secs_f64()
+                        ),
+                    });
+                }
+                if !told && waited >= Duration::from_secs(2) {
+                    told = true;
+                    on_no_worker(&env);
+                }
+            }
+            inner = self
+                .batch_cv
+                .wait_timeout(inner, Duration::from_millis(200))
+                .unwrap_or_else(|e| e.into_inner())
+                .0;
+        }
+    }
+
+    /// Drops remote sessions that missed their heartbeats and re-queues expired leases; also samples the
+    /// episode rate. Called periodically.
+    pub fn reap(&self, now: Instant) {
+        let mut inner = self.lock();
+        let timeout = self.config.heartbeat_timeout;
+        let dead: Vec<(String, String)> = inner
+            .workers
+            .iter()
+            .filter(|(_, s)| s.kind != WorkerKind::Local && now.duration_since(s.last_seen) > timeout)
+            .map(|(id, s)| (id.clone(), s.name.clone()))
+            .collect();
+        let mut requeued = 0;
+        for (id, name) in &dead {
+            let n = inner.remove_worker(id);
+            inner.workers_lost += 1;
+            requeued += n;
+            if inner.phase != Phase::Finished {
+                tracing::warn!(
+                    "worker {name} ({id}) missed its heartbeats for {timeout:?}; {n} lease(s) re-queued"
+                );
+            }
+        }
+        requeued += inner.book.expire(now);
+        let accepted = inner.book.stats().accepted;
+        inner.rate.push_back((now, accepted));
+        while inner.rate.len() > 2 && inner.rate.front().is_some_and(|(t, _)| now.duration_since(*t) > Duration::from_secs(5)) {
+            inner.rate.pop_front();
+        }
+        drop(inner);
+        if requeued > 0 || !dead.is_empty() {
+            self.wake_all();
+            self.batch_cv.notify_all();
+        }
+    }
+
+    /// Stops new batches and makes waiting evaluations return [`EvalError::Interrupted`] with `reason`.
+    pub fn interrupt(&self, reason: &str) {
+        let mut inner = self.lock();
+        if inner.phase == Phase::Running {
+            inner.phase = Phase::Interrupted(reason.to_string());
+        }
+        drop(inner);
+        self.batch_cv.notify_all();
+        self.env_cv.notify_all();
+    }
+
+    /// True once [`Scheduler::interrupt`] or [`Scheduler::finish`] was called.
+    pub fn is_stopping(&self) -> bool {
+        self.lock().phase != Phase::Running
+    }
+
+    /// Ends the run: every later poll answers `shutdown`, local workers exit.
+    pub fn finish(&self) {
+        self.lock().phase = Phase::Finished;
+        self.batch_cv.notify_all();
+        self.env_cv.notify_all();
+        self.wake_all();
+    }
+
+    /// Waits until every connected remote worker has been told the run is over, or `timeout` passes;
+    /// returns how many were told.
+    pub fn wait_workers_told(&self, timeout: Duration) -> usize {
+        let deadline = Instant::now() + timeout;
+        loop {
+            {
+                let inner = self.lock();
+                let remote = inner.workers.values().filter(|s| s.kind != WorkerKind::Local);
+                let (told, untold): (Vec<_>, Vec<_>) = remote.partition(|s| s.told_shutdown);
+                if untold.is_empty() || Instant::now() >= deadline {
+                    return told.len();
+                }
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// Adds a spec the coordinator already has (a resumed run's environment): workers registering its key
+    /// must match it.
+    pub fn know(&self, spec: &EnvSpec) -> Result<(), ServiceError> {
+        let mut inner = self.lock();
+        inner.registry.check(std::slice::from_ref(spec))?;
+        inner.registry.add(std::slice::from_ref(spec));
+        Ok(())
+    }
+
+    /// Sets what the run needs, for `RunInfo`.
+    pub fn set_run_envs(&self, envs: Vec<EnvQuery>) {
+        self.lock().run_envs = envs;
+    }
+
+    /// Records the exact environment the run evaluates, once known, for `RunInfo`.
+    pub fn set_run_key(&self, key: EnvKey) {
+        let mut inner = self.lock();
+        if !inner.run_keys.contains(&key) {
+            inner.run_keys.push(key);
+        }
+    }
+
+    /// What the run needs: exact keys once known, else the queries (implementation "" and version "" meaning
+    /// any).
+    pub fn run_envs(&self) -> Vec<EnvKey> {
+        let inner = self.lock();
+        let mut out = inner.run_keys.clone();
+        for q in &inner.run_envs {
+            if !out.iter().any(|k| k.id == q.id) {
+                out.push(EnvKey {
+                    id: q.id.clone(),
+                    implementation: q.implementation.clone().unwrap_or_default(),
+                    version: String::new(),
+                });
+            }
+        }
+        out
+    }
+
+    /// Waits up to `timeout` until some worker registered an environment answering `query`, returning its
+    /// spec; `on_waiting` is called once if it is not there at once.
+    pub fn wait_for_env(
+        &self,
+        query: &EnvQuery,
+        timeout: Duration,
+        on_waiting: &mut dyn FnMut(),
+    ) -> Result<EnvSpec, EvalError> {
+        let deadline = Instant::now() + timeout;
+        let mut inner = self.lock();
+        let mut told = false;
+        loop {
+            if let Some(spec) = inner.registry.find(query) {
+                return Ok(spec.clone());
+            }
+            if let Phase::Interrupted(why) = &inner.phase {
+                return Err(EvalError::Interrupted(why.clone()));
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Err(EvalError::Environment {
+                    env: query.to_string(),
+                    message: format!(
+                        "no worker registered it within {:.0} s (is a worker with this environment running?)",
+                        timeout.as_secs_f64()
+                    ),
+                });
+            }
+            if !told {
+                told = true;
+                on_waiting();
+            }
+            let wait = (deadline - now).min(Duration::from_millis(200));
+            inner = self.env_cv.wait_timeout(inner, wait).unwrap_or_else(|e| e.into_inner()).0;
+        }
+    }
+
+    /// Takes up to `max` jobs for local worker `worker_id`, blocking until some are queued; `None` when the
+    /// run is over (the thread should exit).
+    pub fn local_take(&self, worker_id: &str, max: usize) -> Option<PollAnswer> {
+        loop {
+            match self.poll_once(worker_id, Vec::new(), max, &[]) {
+                Ok(a) if a.shutdown => return None,
+                Ok(a) if !a.jobs.is_empty() => return Some(a),
+                Ok(_) => {}
+                Err(_) => return None,
+            }
+            let inner = self.lock();
+            let env_has_work = inner
+                .workers
+                .get(worker_id)
+                .is_some_and(|s| s.envs.iter().any(|e| inner.book.queued(e) > 0));
+            if inner.phase == Phase::Finished {
+                return None;
+            }
+            // Queued work this thread could not take (it failed those jobs and others can run them): back
+            // off briefly instead of spinning.
+            let wait = if env_has_work { Duration::from_millis(2) } else { Duration::from_millis(100) };
+            let _ = self.local_cv.wait_timeout(inner, wait).unwrap_or_else(|e| e.into_inner());
+        }
+    }
+
+    /// A snapshot of the counters and gauges.
+    pub fn snapshot(&self) -> Snapshot {
+        let inner = self.lock();
+        let (mut remote, mut local, mut slots) = (0, 0, 0u64);
+        for s in inner.workers.values() {
+            if s.kind == WorkerKind::Local {
+                local += 1;
+            } else {
+                remote += 1;
+            }
+            slots += u64::from(s.slots);
+        }
+        let rate = match (inner.rate.front(), inner.rate.back()) {
+            (Some((t0, n0)), Some((t1, n1))) if t1 > t0 => (n1 - n0) as f64 / t1.duration_since(*t0).as_secs_f64(),
+            _ => 0.0,
+        };
+        Snapshot {
+            remote_workers: remote,
+            local_workers: local,
+            slots,
+            leases_outstanding: inner.book.outstanding(),
+            jobs_queued: inner.book.queued_total(),
+            episodes_per_second: rate,
+            book: inner.book.stats(),
+            workers_lost: inner.workers_lost,
+            registrations_refused: inner.refused,
+        }
+    }
+}
+
+/// 16 bytes from the OS, so session ids cannot be guessed by another client. This is not a reproducibility
+/// concern (ids never influence results); without `/dev/urandom` the time and process id stand in.
+fn session_secret() -> [u8; 16] {
+    use std::io::Read;
+    let mut buf = [0u8; 16];
+    if std::fs::File::open("/dev/urandom").and_then(|mut f| f.read_exact(&mut buf)).is_ok() {
+        return buf;
+    }
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos());
+    buf[..8].copy_from_slice(&(nanos as u64).to_le_bytes());
+    buf[8..12].copy_from_slice(&std::process::id().to_le_bytes());
+    buf
+}
+
+/// `w<no>-<24 hex digits of SHA-256(secret, no)>`.
+fn session_id(secret: &[u8; 16], no: WorkerNo) -> String {
+    use sha2::Digest;
+    let mut h = sha2::Sha256::new();
+    h.update(secret);
+    h.update(no.to_le_bytes());
+    let digest = h.finalize();
+    format!("w{no}-{}", hex::encode(&digest[..12]))
+}

@@ -1,0 +1,93 @@
+"""A scripted in-process coordinator for the worker's tests: it serves RunInfo, Register and Poll, hands out
+the jobs it was given (sending each program once per session), records what comes back and ends the run when
+every job has a result."""
+
+from __future__ import annotations
+
+import threading
+from concurrent import futures
+from dataclasses import dataclass, field
+
+import grpc
+
+from gprl_py_worker._proto import gprl_pb2 as pb
+from gprl_py_worker._proto import gprl_pb2_grpc as pb_grpc
+
+
+@dataclass
+class FakeJob:
+    """A job to hand out: the env (index into ``envs``), the program bytes (``None``: never sent), the seed."""
+
+    env_index: int
+    program_hash: str
+    program: bytes | None
+    seed: int
+    descriptor_indices: tuple[int, ...] = ()
+
+
+@dataclass
+class FakeCoordinator(pb_grpc.CoordinatorServicer):
+    """The scripted service; start it with :func:`serve`."""
+
+    envs: list[pb.EnvRef]
+    jobs: list[FakeJob] = field(default_factory=list)
+    token: str = ""
+    heartbeat_ms: int = 2000
+    registrations: list[pb.RegisterRequest] = field(default_factory=list)
+    results: dict[int, pb.JobResult] = field(default_factory=dict)
+    polls: int = 0
+    done: threading.Event = field(default_factory=threading.Event)
+    _lock: threading.Lock = field(default_factory=threading.Lock)
+    _next: int = 0
+    _sent: set = field(default_factory=set)
+
+    def RunInfo(self, request, context):
+        if self.token and request.token != self.token:
+            context.abort(grpc.StatusCode.UNAUTHENTICATED, "wrong token")
+        return pb.RunInfoResponse(envs=self.envs, protocol_version=pb.PROTOCOL_VERSION_CURRENT)
+
+    def Register(self, request, context):
+        if self.token and request.token != self.token:
+            context.abort(grpc.StatusCode.UNAUTHENTICATED, "wrong token")
+        with self._lock:
+            self.registrations.append(request)
+            self._sent = set()
+            return pb.RegisterResponse(
+                worker_id=f"w{len(self.registrations)}", heartbeat_ms=self.heartbeat_ms, max_batch=8
+            )
+
+    def Poll(self, request, context):
+        with self._lock:
+            self.polls += 1
+            for r in request.results:
+                self.results[r.lease_id] = r
+            if len(self.results) == len(self.jobs):
+                self.done.set()
+                return pb.PollResponse(shutdown=True)
+            response = pb.PollResponse(envs=self.envs, retry_after_ms=20)
+            while self._next < len(self.jobs) and len(response.jobs) < request.want:
+                job = self.jobs[self._next]
+                lease = self._next
+                self._next += 1
+                response.jobs.append(
+                    pb.Job(
+                        lease_id=lease,
+                        program_hash=job.program_hash,
+                        env_index=job.env_index,
+                        seed=job.seed,
+                        descriptor_indices=job.descriptor_indices,
+                    )
+                )
+                if job.program is not None and job.program_hash not in self._sent:
+                    self._sent.add(job.program_hash)
+                    response.programs.append(pb.Program(hash=job.program_hash, bytecode=job.program))
+            return response
+
+
+def serve(servicer: FakeCoordinator, port: int = 0) -> tuple[grpc.Server, int]:
+    """Starts a server for ``servicer`` on 127.0.0.1 (``port`` 0: any free one) and returns it and its port."""
+    server = grpc.server(futures.ThreadPoolExecutor(max_workers=4))
+    pb_grpc.add_CoordinatorServicer_to_server(servicer, server)
+    bound = server.add_insecure_port(f"127.0.0.1:{port}")
+    server.start()
+    return server, bound

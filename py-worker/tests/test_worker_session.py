@@ -1,0 +1,179 @@
+"""The ``gprl-py-worker`` command against a scripted coordinator: registration, jobs, errors, shutdown, refusals
+and reconnecting."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import programs
+from conftest import REPO
+from fake_coordinator import FakeCoordinator, FakeJob, serve
+
+from gprl_py_worker import bytecode as bc
+from gprl_py_worker._proto import gprl_pb2 as pb
+from gprl_py_worker.simulator import Job, Simulator
+
+TESTS = Path(__file__).resolve().parent
+
+
+def start_worker(port: int, *args: str) -> subprocess.Popen:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO / "py-worker"), str(TESTS), env.get("PYTHONPATH", "")])
+    cmd = [sys.executable, "-m", "gprl_py_worker", "--coordinator", f"http://127.0.0.1:{port}", *args]
+    return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def finish(proc: subprocess.Popen, timeout: float = 60.0) -> tuple[int, str]:
+    try:
+        _, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        _, err = proc.communicate()
+        raise AssertionError(f"worker did not exit within {timeout} s; stderr:\n{err}")
+    return proc.returncode, err
+
+
+def gym_ref(env_id: str) -> pb.EnvRef:
+    return pb.EnvRef(id=env_id, implementation="gymnasium", version=gym.__version__)
+
+
+def fake_job(program: bc.Program, seed: int, env_index: int = 0, indices=(), send: bool = True) -> FakeJob:
+    data = program.encode()
+    return FakeJob(env_index, bc.program_hash(data), data if send else None, seed, tuple(indices))
+
+
+def test_worker_serves_a_run_and_exits_zero_on_shutdown():
+    balancer = programs.cartpole_balancer()
+    jobs = [fake_job(balancer, seed, indices=(0, 2)) for seed in range(6)]
+    jobs.append(fake_job(programs.constant(3, bc.DISCRETE_2, [1.0]), 1))  # does not fit CartPole
+    jobs.append(fake_job(programs.constant(4, bc.DISCRETE_2, [1.0]), 2, send=False))  # never sent
+    jobs.append(fake_job(programs.constant(2, bc.DISCRETE_2, [1.0]), 3, env_index=1))  # raises in step
+    jobs.append(fake_job(programs.constant(2, bc.DISCRETE_2, [0.0]), 4, env_index=1))  # fine after that
+    coord = FakeCoordinator(envs=[gym_ref("CartPole-v1"), gym_ref("GprlTest/Raise-v0")], jobs=jobs)
+    server, port = serve(coord)
+    try:
+        proc = start_worker(
+            port, "--procs", "2", "--import", "gprl_test_envs", "--env", "CartPole-v1", "--env", "GprlTest/Raise-v0"
+        )
+        code, err = finish(proc)
+    finally:
+        server.stop(None)
+    assert code == 0, err
+    assert "run over; returned 10 results" in err
+
+    (reg,) = coord.registrations
+    assert reg.kind == pb.WORKER_KIND_PYTHON and reg.slots == 2
+    assert reg.protocol_version == pb.PROTOCOL_VERSION_CURRENT
+    cart = {e.id: e for e in reg.envs}["CartPole-v1"]
+    assert (cart.implementation, cart.version, cart.max_episode_steps) == ("gymnasium", gym.__version__, 500)
+    assert list(cart.observation.names) == ["x", "x_dot", "theta", "theta_dot"]
+    assert cart.action.discrete_n == 2 and list(cart.action.names) == ["push_left", "push_right"]
+
+    local = Simulator()
+    for lease in range(6):
+        want = local.run(Job(lease, "CartPole-v1", jobs[lease].program_hash, jobs[lease].program, lease, (0, 2)))
+        got = coord.results[lease]
+        assert not got.HasField("error")
+        assert (got.episode_return, got.steps, tuple(got.descriptor)) == (
+            want.episode_return,
+            want.steps,
+            want.descriptor,
+        )
+    unfit, missing, raised, after = (coord.results[i] for i in (6, 7, 8, 9))
+    assert (
+        unfit.error.kind == "bytecode" and "input_count_mismatch" in unfit.error.message and not unfit.error.retryable
+    )
+    assert missing.error.kind == "missing_program" and missing.error.retryable
+    assert raised.error.kind == "env" and "simulated physics blew up" in raised.error.message
+    assert not after.HasField("error") and after.steps == 5
+
+
+def test_the_runs_environment_comes_from_run_info():
+    coord = FakeCoordinator(envs=[pb.EnvRef(id="CartPole-v1")], jobs=[fake_job(programs.cartpole_balancer(), 9)])
+    server, port = serve(coord)
+    try:
+        code, err = finish(start_worker(port, "--procs", "1"))
+    finally:
+        server.stop(None)
+    assert code == 0, err
+    assert [e.id for e in coord.registrations[0].envs] == ["CartPole-v1"]
+    assert coord.results[0].steps > 0
+
+
+def test_unknown_environment_is_refused_before_registering():
+    coord = FakeCoordinator(envs=[gym_ref("NoSuchEnv-v7")])
+    server, port = serve(coord)
+    try:
+        code, err = finish(start_worker(port, "--procs", "1"))
+    finally:
+        server.stop(None)
+    assert code == 1
+    assert "NoSuchEnv-v7" in err and "doesn't exist" in err
+    assert coord.registrations == []
+
+
+def test_native_implementation_and_other_gymnasium_versions_are_refused():
+    for ref, words in [
+        (pb.EnvRef(id="CartPole-v1", implementation="gprl-native", version="1"), "--env-impl gymnasium"),
+        (pb.EnvRef(id="CartPole-v1", implementation="gymnasium", version="0.29.1"), "0.29.1"),
+    ]:
+        coord = FakeCoordinator(envs=[ref])
+        server, port = serve(coord)
+        try:
+            code, err = finish(start_worker(port, "--procs", "1"))
+        finally:
+            server.stop(None)
+        assert code == 1 and words in err, err
+
+
+def test_a_wrong_token_is_fatal_and_says_how_to_fix_it(tmp_path):
+    token = tmp_path / "token"
+    token.write_text("not-the-token\n")
+    coord = FakeCoordinator(envs=[gym_ref("CartPole-v1")], token="s3cret")
+    server, port = serve(coord)
+    try:
+        code, err = finish(start_worker(port, "--procs", "1", "--token-file", str(token)))
+        token.write_text("  s3cret \n")
+        coord.jobs = [fake_job(programs.cartpole_balancer(), 1)]
+        code_ok, err_ok = finish(start_worker(port, "--procs", "1", "--token-file", str(token)))
+    finally:
+        server.stop(None)
+    assert code == 1 and "UNAUTHENTICATED" in err and "--token-file" in err
+    assert code_ok == 0, err_ok
+
+
+def test_the_worker_waits_for_a_coordinator_that_starts_later():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    proc = start_worker(port, "--procs", "1")
+    time.sleep(1.5)
+    assert proc.poll() is None, "the worker must keep retrying"
+    coord = FakeCoordinator(envs=[gym_ref("CartPole-v1")], jobs=[fake_job(programs.cartpole_balancer(), 5)])
+    server, _ = serve(coord, port)
+    try:
+        code, err = finish(proc)
+    finally:
+        server.stop(None)
+    assert code == 0, err
+    assert "unreachable" in err and len(coord.registrations) == 1
+
+
+def test_an_unreachable_coordinator_is_given_up_after_the_reconnect_timeout():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    code, err = finish(start_worker(port, "--procs", "1", "--reconnect-timeout", "1"))
+    assert code == 1 and "unreachable" in err and "giving up" in err
+
+
+def test_bad_arguments_exit_2():
+    proc = start_worker(1, "--procs", "0")
+    code, err = finish(proc)
+    assert code == 2 and "--procs" in err

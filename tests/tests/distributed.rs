@@ -1,0 +1,165 @@
+//! Distributed evaluation end to end: a real `gprl train --listen` coordinator and real `gprl-worker`
+//! processes. The same run gives byte-identical `front.json` embedded, with one remote worker and with
+//! three; an environment the coordinator has no copy of is learned from the registering worker; metrics and
+//! the gRPC health service answer.
+
+use std::io::{Read, Write};
+use std::path::Path;
+use std::time::Duration;
+
+use gprl_tests::{Proc, SMALL_CARTPOLE, assert_same_front, bins, scratch, serial, start_coordinator, start_worker, train_embedded, write};
+
+const TMP: &str = env!("CARGO_TARGET_TMPDIR");
+
+/// Runs the small CartPole config with `n` remote workers (and no local ones) into `out`.
+fn run_with_workers(dir: &Path, out: &str, workers: &[&[&str]]) {
+    let cfg = write(dir, "run.toml", SMALL_CARTPOLE);
+    let out = dir.join(out);
+    let (mut coordinator, port) = start_coordinator(
+        bins!(),
+        "coordinator",
+        &["--config", cfg.to_str().unwrap(), "--out", out.to_str().unwrap(), "--local-workers", "0"],
+    );
+    let mut procs: Vec<Proc> =
+        workers.iter().enumerate().map(|(i, args)| start_worker(bins!(), &format!("worker-{i}"), port, args)).collect();
+    let status = coordinator.wait(Duration::from_secs(120));
+    assert!(status.success(), "coordinator failed: {status}\n{}", coordinator.dump());
+    for w in &mut procs {
+        let st = w.wait(Duration::from_secs(30));
+        assert!(st.success(), "worker should exit 0 when the run ends: {st}\n{}", w.dump());
+        assert!(w.output().contains("run over"), "{}", w.dump());
+    }
+    let text = coordinator.output();
+    assert!(text.contains(&format!("{} worker", workers.len())), "the summary names the workers:\n{text}");
+}
+
+#[test]
+fn embedded_one_and_three_remote_workers_give_identical_fronts() {
+    let _guard = serial();
+    let dir = scratch(TMP, "identical");
+    let cfg = write(&dir, "run.toml", SMALL_CARTPOLE);
+    let embedded = dir.join("embedded");
+    train_embedded(bins!(), &["--config", cfg.to_str().unwrap(), "--out", embedded.to_str().unwrap(), "--threads", "2"]);
+    run_with_workers(&dir, "one", &[&["--slots", "2"]]);
+    assert_same_front(&embedded, &dir.join("one"));
+    run_with_workers(&dir, "three", &[&["--slots", "1"], &["--slots", "2"], &["--slots", "3"]]);
+    assert_same_front(&embedded, &dir.join("three"));
+}
+
+#[test]
+fn local_and_remote_workers_together_give_the_embedded_front() {
+    let _guard = serial();
+    let dir = scratch(TMP, "mixed");
+    let cfg = write(&dir, "run.toml", SMALL_CARTPOLE);
+    let embedded = dir.join("embedded");
+    train_embedded(bins!(), &["--config", cfg.to_str().unwrap(), "--out", embedded.to_str().unwrap(), "--threads", "1"]);
+    let out = dir.join("mixed");
+    let (mut coordinator, port) = start_coordinator(
+        bins!(),
+        "coordinator",
+        &["--config", cfg.to_str().unwrap(), "--out", out.to_str().unwrap(), "--local-workers", "1"],
+    );
+    let mut worker = start_worker(bins!(), "remote", port, &["--slots", "1"]);
+    assert!(coordinator.wait(Duration::from_secs(120)).success(), "{}", coordinator.dump());
+    assert!(worker.wait(Duration::from_secs(30)).success(), "{}", worker.dump());
+    assert_same_front(&embedded, &out);
+}
+
+#[test]
+fn a_non_native_environment_is_learned_from_the_registering_worker() {
+    let _guard = serial();
+    let dir = scratch(TMP, "learned");
+    // A gprl-test environment: the coordinator has no copy of it and must take its spec from the worker.
+    let cfg = write(
+        &dir,
+        "run.toml",
+        "seed = 1\n[evolution]\nmu = 8\nlambda = 8\ngenerations = 2\n[ucb]\nk = 4\n[schedule]\nlast = 2\n[test]\nepisodes = 10\n",
+    );
+    let out = dir.join("run");
+    let (mut coordinator, port) = start_coordinator(
+        bins!(),
+        "coordinator",
+        &[
+            "--env",
+            "gprl-test/Instant-v0",
+            "--env-impl",
+            "gprl-test",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--local-workers",
+            "0",
+        ],
+    );
+    coordinator.wait_for_line("waiting for a worker to register", Duration::from_secs(10));
+    // A worker without the test environments cannot serve the run; one with them can.
+    let mut worker = start_worker(bins!(), "test-envs", port, &["--slots", "1", "--test-envs"]);
+    let status = coordinator.wait(Duration::from_secs(60));
+    assert!(status.success(), "{}", coordinator.dump());
+    let text = coordinator.output();
+    assert!(text.contains("running gprl-test/Instant-v0 (gprl-test 1)"), "{text}");
+    assert!(worker.wait(Duration::from_secs(30)).success(), "{}", worker.dump());
+    let policy = std::fs::read_to_string(out.join("policy.json")).expect("policy.json");
+    assert!(policy.contains("gprl-test/Instant-v0"), "{policy}");
+}
+
+/// `GET /metrics` on `addr`.
+fn scrape(addr: &str) -> String {
+    let mut s = std::net::TcpStream::connect(addr).expect("connect to the metrics endpoint");
+    s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    s.write_all(b"GET /metrics HTTP/1.1\r\nHost: x\r\n\r\n").unwrap();
+    let mut body = String::new();
+    s.read_to_string(&mut body).expect("read the metrics");
+    body
+}
+
+#[test]
+fn metrics_and_health_answer_while_a_run_waits_for_workers() {
+    let _guard = serial();
+    let dir = scratch(TMP, "metrics");
+    let cfg = write(&dir, "run.toml", SMALL_CARTPOLE);
+    let out = dir.join("run");
+    let (mut coordinator, port) = start_coordinator(
+        bins!(),
+        "coordinator",
+        &[
+            "--config",
+            cfg.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--local-workers",
+            "0",
+            "--metrics",
+            "127.0.0.1:0",
+        ],
+    );
+    let line = coordinator.wait_for_line("metrics on http://", Duration::from_secs(10));
+    let addr = line.split("http://").nth(1).and_then(|s| s.strip_suffix("/metrics")).expect("address").to_string();
+    let body = scrape(&addr);
+    assert!(body.starts_with("HTTP/1.1 200 OK"), "{body}");
+    assert!(body.contains("gprl_workers_connected 0"), "{body}");
+    assert!(body.contains("gprl_leases_outstanding"), "{body}");
+
+    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+    let serving = runtime.block_on(async {
+        let channel = tonic::transport::Endpoint::from_shared(format!("http://127.0.0.1:{port}"))
+            .unwrap()
+            .connect()
+            .await
+            .expect("connect");
+        let mut health = tonic_health::pb::health_client::HealthClient::new(channel);
+        let answer = health
+            .check(tonic_health::pb::HealthCheckRequest {
+                service: "gprl.v1.Coordinator".into(),
+            })
+            .await
+            .expect("health check");
+        answer.into_inner().status
+    });
+    assert_eq!(serving, tonic_health::pb::health_check_response::ServingStatus::Serving as i32);
+
+    let mut worker = start_worker(bins!(), "w", port, &["--slots", "2"]);
+    assert!(coordinator.wait(Duration::from_secs(120)).success(), "{}", coordinator.dump());
+    assert!(worker.wait(Duration::from_secs(30)).success(), "{}", worker.dump());
+}
