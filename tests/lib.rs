@@ -114,7 +114,11 @@ impl Proc {
                         return line;
                     }
                 }
-                Err(RecvTimeoutError::Timeout) => panic!("{}: no line with `{needle}` within {timeout:?}\n{}", self.name, self.dump()),
+                Err(RecvTimeoutError::Timeout) => panic!(
+                    "{}: no line with `{needle}` within {timeout:?}\n{}",
+                    self.name,
+                    self.dump()
+                ),
                 Err(RecvTimeoutError::Disconnected) => {
                     panic!("{}: exited without a line with `{needle}`\n{}", self.name, self.dump())
                 }
@@ -196,7 +200,10 @@ impl Drop for Proc {
 /// The port in a `listening on HOST:PORT` line.
 pub fn port_of(line: &str) -> u16 {
     let addr = line.rsplit("listening on").next().expect("split").trim();
-    addr.rsplit(':').next().and_then(|p| p.parse().ok()).unwrap_or_else(|| panic!("no port in `{line}`"))
+    addr.rsplit(':')
+        .next()
+        .and_then(|p| p.parse().ok())
+        .unwrap_or_else(|| panic!("no port in `{line}`"))
 }
 
 /// Starts `gprl train` with `args` plus `--listen 127.0.0.1:0` and returns it with its port.
@@ -216,8 +223,15 @@ pub fn start_coordinator_on(bins: Bins, name: &str, args: &[&str], listen: &str)
 /// Starts a `gprl-worker` for the coordinator on `port` with `args` (e.g. `--slots 1`).
 pub fn start_worker(bins: Bins, name: &str, port: u16, args: &[&str]) -> Proc {
     let mut cmd = Command::new(bins.worker);
-    cmd.args(["--coordinator", &format!("http://127.0.0.1:{port}"), "--name", name, "--reconnect-timeout", "20"])
-        .args(args);
+    cmd.args([
+        "--coordinator",
+        &format!("http://127.0.0.1:{port}"),
+        "--name",
+        name,
+        "--reconnect-timeout",
+        "20",
+    ])
+    .args(args);
     Proc::spawn(name, cmd)
 }
 

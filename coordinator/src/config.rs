@@ -16,7 +16,7 @@ use crate::tree::{TreeConfig, TreeConfigError};
 use crate::ucb::UcbConfig;
 
 /// Everything that determines a run's result (thread counts and output paths do not).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RunConfig {
     /// The run seed: episode seeds and the evolution RNG derive from it.
@@ -35,21 +35,6 @@ pub struct RunConfig {
     pub pick: PickConfig,
     /// The final test of the chosen policy.
     pub test: TestConfig,
-}
-
-impl Default for RunConfig {
-    fn default() -> RunConfig {
-        RunConfig {
-            seed: 0,
-            env: EnvConfig::default(),
-            evolution: EvolutionConfig::default(),
-            tree: TreeConfig::default(),
-            ucb: UcbConfig::default(),
-            schedule: Schedule::default(),
-            pick: PickConfig::default(),
-            test: TestConfig::default(),
-        }
-    }
 }
 
 /// The `[env]` section.
@@ -234,7 +219,10 @@ impl RunConfig {
         if e.lambda == 0 {
             return Err(invalid("evolution.lambda", &e.lambda, "must be at least 1"));
         }
-        for (key, p) in [("evolution.p_crossover", e.p_crossover), ("evolution.p_mutation", e.p_mutation)] {
+        for (key, p) in [
+            ("evolution.p_crossover", e.p_crossover),
+            ("evolution.p_mutation", e.p_mutation),
+        ] {
             if !(0.0..=1.0).contains(&p) {
                 return Err(invalid(key, &p, "must be a probability in [0, 1]"));
             }
@@ -243,7 +231,10 @@ impl RunConfig {
             return Err(invalid(
                 "evolution.p_mutation",
                 &e.p_mutation,
-                &format!("p_crossover + p_mutation must be at most 1 (p_crossover = {})", e.p_crossover),
+                &format!(
+                    "p_crossover + p_mutation must be at most 1 (p_crossover = {})",
+                    e.p_crossover
+                ),
             ));
         }
         if !(self.ucb.c.is_finite() && self.ucb.c >= 0.0) {

@@ -172,7 +172,12 @@ impl Cluster {
                 .block_on(tokio::net::TcpListener::bind(listen))
                 .map_err(|source| ClusterError::Bind { addr: listen, source })?;
             addr = listener.local_addr().ok();
-            let (sched, auth, tls, stop) = (Arc::clone(&scheduler), Auth::new(opts.token.clone()), opts.tls.clone(), stop_rx.clone());
+            let (sched, auth, tls, stop) = (
+                Arc::clone(&scheduler),
+                Auth::new(opts.token.clone()),
+                opts.tls.clone(),
+                stop_rx.clone(),
+            );
             server = Some(runtime.spawn(async move {
                 if let Err(e) = crate::service::run(listener, sched, auth, tls, shutdown(stop)).await {
                     tracing::error!("{e}");
@@ -247,7 +252,12 @@ impl Cluster {
     }
 
     /// Waits until a worker registered an environment answering `query` and returns its spec.
-    pub fn wait_for_env(&self, query: &EnvQuery, timeout: Duration, on_waiting: &mut dyn FnMut()) -> Result<EnvSpec, EvalError> {
+    pub fn wait_for_env(
+        &self,
+        query: &EnvQuery,
+        timeout: Duration,
+        on_waiting: &mut dyn FnMut(),
+    ) -> Result<EnvSpec, EvalError> {
         let spec = self.inner.scheduler.wait_for_env(query, timeout, on_waiting)?;
         self.inner.scheduler.set_run_key(EnvKey::of(&spec));
         Ok(spec)
@@ -305,10 +315,18 @@ impl Evaluator for DistributedEvaluator {
         let id = inner.scheduler.submit(key, jobs.to_vec())?;
         let stop = inner.stop.lock().unwrap_or_else(|e| e.into_inner()).clone();
         let stopped = || stop.as_ref().is_some_and(StopFlag::is_stopped);
-        let result = inner.scheduler.wait_batch(id, inner.no_worker_timeout, &stopped, &mut |env| {
-            eprintln!("gprl: waiting for a worker that can run {env} (start one with: gprl-worker --coordinator URL)");
-        });
-        tracing::debug!(elapsed_ms = started.elapsed().as_secs_f64() * 1e3, ok = result.is_ok(), "batch done");
+        let result = inner
+            .scheduler
+            .wait_batch(id, inner.no_worker_timeout, &stopped, &mut |env| {
+                eprintln!(
+                    "gprl: waiting for a worker that can run {env} (start one with: gprl-worker --coordinator URL)"
+                );
+            });
+        tracing::debug!(
+            elapsed_ms = started.elapsed().as_secs_f64() * 1e3,
+            ok = result.is_ok(),
+            "batch done"
+        );
         result
     }
 
@@ -355,21 +373,32 @@ pub fn start_from_args(
         bail!("--heartbeat-ms must be at least 20, got {}", args.heartbeat_ms);
     }
     if !(args.worker_wait.is_finite() && args.worker_wait > 0.0) {
-        bail!("--worker-wait must be a positive number of seconds, got {}", args.worker_wait);
+        bail!(
+            "--worker-wait must be a positive number of seconds, got {}",
+            args.worker_wait
+        );
     }
     let mut opts = ClusterOptions::listening(listen);
     opts.local_workers = args
         .local_workers
         .or(threads)
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    opts.token = args.token_file.as_deref().map(gprl_worker::remote::cli::read_token).transpose()?;
+    opts.token = args
+        .token_file
+        .as_deref()
+        .map(gprl_worker::remote::cli::read_token)
+        .transpose()?;
     if let (Some(cert), Some(key)) = (&args.tls_cert, &args.tls_key) {
         opts.tls = Some(TlsIdentity {
             cert_pem: read_pem(cert, "TLS certificate")?,
             key_pem: read_pem(key, "TLS key")?,
         });
     }
-    opts.metrics = args.metrics.as_deref().map(|m| parse_addr("--metrics", m)).transpose()?;
+    opts.metrics = args
+        .metrics
+        .as_deref()
+        .map(|m| parse_addr("--metrics", m))
+        .transpose()?;
     opts.scheduler = SchedulerConfig::with_heartbeat(Duration::from_millis(args.heartbeat_ms));
     opts.no_worker_timeout = Duration::from_secs_f64(args.worker_wait);
     opts.test_envs = args.test_envs;
@@ -381,7 +410,10 @@ pub fn start_from_args(
         },
     };
     let native = gprl_worker::envs::make(env_id).ok().map(|e| e.spec().clone());
-    let native_wanted = query.implementation.as_deref().is_none_or(|i| i == NATIVE_IMPLEMENTATION);
+    let native_wanted = query
+        .implementation
+        .as_deref()
+        .is_none_or(|i| i == NATIVE_IMPLEMENTATION);
     let cluster = Cluster::start(opts).context("starting the coordinator service")?;
     cluster.watch_stop(stop);
     let scheduler = cluster.scheduler();
@@ -390,7 +422,8 @@ pub fn start_from_args(
         // A machine-readable line: tests and scripts read the port from it.
         eprintln!("listening on {addr}");
         if let Some(path) = &args.port_file {
-            std::fs::write(path, format!("{}\n", addr.port())).with_context(|| format!("writing {}", path.display()))?;
+            std::fs::write(path, format!("{}\n", addr.port()))
+                .with_context(|| format!("writing {}", path.display()))?;
         }
     }
     if let Some(m) = cluster.metrics_addr() {
@@ -416,7 +449,11 @@ pub fn start_from_args(
                     eprintln!("gprl: waiting for a worker to register {query} (its spec comes from the worker)");
                 })
                 .map_err(anyhow::Error::from)?;
-            eprintln!("gprl: running {spec}: {} observations, {} action(s)", spec.obs_dim(), spec.action.len());
+            eprintln!(
+                "gprl: running {spec}: {} observations, {} action(s)",
+                spec.obs_dim(),
+                spec.action.len()
+            );
             spec
         }
     };

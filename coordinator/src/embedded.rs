@@ -1,7 +1,8 @@
 //! The embedded evaluator: native workers as a pool of OS threads inside the coordinator process (no async
-//! runtime). Each thread keeps its own environment instance, decodes and validates each policy once per
-//! batch (cached by hash) and takes jobs one at a time from a shared counter; every result is stored at
-//! its job's index, so the batch's results are the same whatever the number of threads.
+//! runtime). Each thread keeps its own environment instance, decodes and validates each policy once
+//! (cached by content hash across batches, since UCB rounds send the same policies again and again) and
+//! takes jobs one at a time from a shared counter; every result is stored at its job's index, so the
+//! batch's results are the same whatever the number of threads.
 
 use std::collections::HashMap;
 use std::panic::AssertUnwindSafe;
@@ -37,11 +38,16 @@ type Finished = Vec<(usize, Result<EpisodeResult, EvalError>)>;
 /// its finished jobs.
 type Report = (u64, Finished);
 
-/// A thread's state between batches: its environment instance.
+/// Most decoded programs a thread keeps; the cache is emptied when full (a generation touches μ + λ).
+const MAX_CACHED_PROGRAMS: usize = 4096;
+
+/// A thread's state between batches: its environment instance and decoded programs.
 #[derive(Default)]
 struct WorkerState {
     /// The environment instance, made for the spec it was checked against.
     env: Option<(EnvSpec, Box<dyn Env>)>,
+    /// Decoded, validated programs (or why they were rejected) by content hash, for that environment.
+    programs: HashMap<String, Result<Vm, String>>,
 }
 
 impl WorkerState {
@@ -63,6 +69,8 @@ impl WorkerState {
                 });
             }
             self.env = Some((spec.clone(), env));
+            // Fitting was checked against the previous environment.
+            self.programs.clear();
         }
         Ok(self.env.as_mut().map(|(_, e)| e.as_mut()).expect("just set"))
     }
@@ -70,16 +78,16 @@ impl WorkerState {
     /// Runs this thread's share of `batch`.
     fn run(&mut self, batch: &Batch) -> Finished {
         let mut done = Vec::new();
-        // Decoded programs by hash, for this batch only (a UCB round sends each policy at most once, but a
-        // test or the first batch may repeat one many times).
-        let mut cache: HashMap<String, Result<Vm, String>> = HashMap::new();
+        if self.programs.len() >= MAX_CACHED_PROGRAMS {
+            self.programs.clear();
+        }
         loop {
             if batch.failed.load(Ordering::Relaxed) {
                 break;
             }
             let i = batch.next.fetch_add(1, Ordering::Relaxed);
             let Some(job) = batch.jobs.get(i) else { break };
-            let result = self.run_job(&batch.env, job, &mut cache);
+            let result = self.run_job(&batch.env, job);
             if result.is_err() {
                 batch.failed.store(true, Ordering::Relaxed);
             }
@@ -89,19 +97,17 @@ impl WorkerState {
     }
 
     /// Runs one job.
-    fn run_job(
-        &mut self,
-        spec: &EnvSpec,
-        job: &EpisodeJob,
-        cache: &mut HashMap<String, Result<Vm, String>>,
-    ) -> Result<EpisodeResult, EvalError> {
+    fn run_job(&mut self, spec: &EnvSpec, job: &EpisodeJob) -> Result<EpisodeResult, EvalError> {
         let fail = |message: String| EvalError::JobFailed {
             policy_hash: job.policy.hash.clone(),
             seed: job.seed,
             attempts: 1,
             message,
         };
-        let env = self.env_for(spec)?;
+        self.env_for(spec)?;
+        let (Some((_, env)), programs) = (self.env.as_mut(), &mut self.programs) else {
+            unreachable!("env_for succeeded")
+        };
         let indices: Vec<usize> = job.descriptor_indices.iter().map(|&i| i as usize).collect();
         if let Some(&bad) = indices.iter().find(|&&i| i >= spec.obs_dim()) {
             return Err(fail(format!(
@@ -109,7 +115,7 @@ impl WorkerState {
                 spec.obs_dim()
             )));
         }
-        let vm = cache
+        let vm = programs
             .entry(job.policy.hash.clone())
             .or_insert_with(|| {
                 let program = Program::decode(&job.policy.bytes, &Limits::default()).map_err(|e| e.to_string())?;
@@ -118,7 +124,7 @@ impl WorkerState {
             })
             .as_mut()
             .map_err(|e| fail(e.clone()))?;
-        let outcome = run_episode(vm, env, job.seed, &indices);
+        let outcome = run_episode(vm, env.as_mut(), job.seed, &indices);
         Ok(EpisodeResult {
             episode_return: outcome.episode_return,
             steps: outcome.steps,
@@ -159,8 +165,8 @@ impl EmbeddedEvaluator {
                     let mut state = WorkerState::default();
                     for batch in rx {
                         // A panic must not leave the caller waiting for this thread forever.
-                        let finished = std::panic::catch_unwind(AssertUnwindSafe(|| state.run(&batch)))
-                            .unwrap_or_else(|_| {
+                        let finished =
+                            std::panic::catch_unwind(AssertUnwindSafe(|| state.run(&batch))).unwrap_or_else(|_| {
                                 state = WorkerState::default();
                                 batch.failed.store(true, Ordering::Relaxed);
                                 vec![(0, Err(EvalError::Interrupted("an evaluation thread panicked".into())))]

@@ -18,7 +18,7 @@ use gprl_worker::rng::{PortableRng, below, unit_f64};
 
 use crate::checkpoint::{CHECKPOINT_FILE, CHECKPOINT_FORMAT, Checkpoint, CheckpointError};
 use crate::config::{ConfigError, RunConfig};
-use crate::evaluator::{EpisodeJob, EvalError, Evaluator, PolicyCode};
+use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError, Evaluator, PolicyCode};
 use crate::nsga2;
 use crate::output::front::{FrontEntry, FrontFile};
 use crate::output::history::HistoryRow;
@@ -276,11 +276,13 @@ pub fn resume_from(
     let mut population = Vec::with_capacity(ck.population.len());
     for saved in ck.population {
         let id = saved.id;
-        population.push(Individual::restore(saved, n_inputs, kind).map_err(|error| TrainError::Compile {
-            id,
-            env: ck.env.id.clone(),
-            error,
-        })?);
+        population.push(
+            Individual::restore(saved, n_inputs, kind).map_err(|error| TrainError::Compile {
+                id,
+                env: ck.env.id.clone(),
+                error,
+            })?,
+        );
     }
     let state = State {
         generation: Some(ck.generation),
@@ -341,7 +343,10 @@ impl<'a> Engine<'a> {
     /// Runs the remaining generations, then picks, tests and writes the outputs.
     fn run(mut self) -> Result<TrainOutcome, TrainError> {
         let e = &self.cfg.evolution;
-        let planned = self.cfg.schedule.total_episodes(e.generations, e.mu, e.lambda, self.cfg.ucb.k);
+        let planned = self
+            .cfg
+            .schedule
+            .total_episodes(e.generations, e.mu, e.lambda, self.cfg.ucb.k);
         let first = self.state.generation.map_or(0, |g| g + 1);
         self.progress.start(&RunStart {
             env: self.env.id.clone(),
@@ -366,7 +371,11 @@ impl<'a> Engine<'a> {
             let t0 = Instant::now();
             let generation = match self.generation(g) {
                 Ok(generation) => generation,
-                Err(Halt::Stop) => return Ok(TrainOutcome::Stopped { generation: self.state.generation }),
+                Err(Halt::Stop) => {
+                    return Ok(TrainOutcome::Stopped {
+                        generation: self.state.generation,
+                    });
+                }
                 Err(Halt::Error(e)) => return Err(e),
             };
             self.commit(g, generation, t0.elapsed().as_secs_f64(), planned)?;
@@ -376,7 +385,9 @@ impl<'a> Engine<'a> {
         }
         match self.finish() {
             Ok(summary) => Ok(TrainOutcome::Finished(Box::new(summary))),
-            Err(Halt::Stop) => Ok(TrainOutcome::Stopped { generation: self.state.generation }),
+            Err(Halt::Stop) => Ok(TrainOutcome::Stopped {
+                generation: self.state.generation,
+            }),
             Err(Halt::Error(e)) => Err(e),
         }
     }
@@ -396,13 +407,10 @@ impl<'a> Engine<'a> {
         let mut next_id = self.state.next_id;
         let n_inputs = self.env.obs_dim();
         let mut pool: Vec<Individual> = self.state.population.clone();
-        let (fresh_count, tree) = if g == 0 {
-            (self.cfg.evolution.mu, self.cfg.tree)
-        } else {
-            (self.cfg.evolution.lambda, self.cfg.tree)
-        };
         let teams: Vec<Team> = if g == 0 {
-            (0..fresh_count).map(|_| Team::random(self.n_trees, n_inputs, &tree, &mut rng)).collect()
+            (0..self.cfg.evolution.mu)
+                .map(|_| Team::random(self.n_trees, n_inputs, &self.cfg.tree, &mut rng))
+                .collect()
         } else {
             self.offspring(&pool, &mut rng)
         };
@@ -451,7 +459,7 @@ impl<'a> Engine<'a> {
     }
 
     /// Runs one batch through the evaluator, unless a stop was asked for.
-    fn simulate(&self, jobs: &[EpisodeJob]) -> Result<Vec<crate::evaluator::EpisodeResult>, Halt> {
+    fn simulate(&self, jobs: &[EpisodeJob]) -> Result<Vec<EpisodeResult>, Halt> {
         if self.stop.is_stopped() {
             return Err(Halt::Stop);
         }
@@ -694,8 +702,16 @@ impl<'a> Engine<'a> {
             test_episodes: test.n,
             test_steps,
             batches: s.batches,
-            steps_per_second: if train_wall > 0.0 { s.steps as f64 / train_wall } else { 0.0 },
-            episodes_per_second: if train_wall > 0.0 { s.episodes as f64 / train_wall } else { 0.0 },
+            steps_per_second: if train_wall > 0.0 {
+                s.steps as f64 / train_wall
+            } else {
+                0.0
+            },
+            episodes_per_second: if train_wall > 0.0 {
+                s.episodes as f64 / train_wall
+            } else {
+                0.0
+            },
             evaluator: self.evaluator.describe(),
             sessions: s.sessions,
         };

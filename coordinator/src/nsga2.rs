@@ -72,6 +72,8 @@ pub fn crowding_distance<const M: usize>(points: &[[f64; M]], front: &[usize]) -
         return distance;
     }
     let mut order: Vec<usize> = (0..n).collect();
+    // `m` indexes the objective inside every point, not `points` itself.
+    #[allow(clippy::needless_range_loop)]
     for m in 0..M {
         // Stable sort on the value alone: equal values keep their position order (deterministic).
         order.sort_by(|&a, &b| points[front[a]][m].total_cmp(&points[front[b]][m]).then(a.cmp(&b)));

@@ -74,10 +74,10 @@ pub enum PickError {
 impl PickConfig {
     /// Checks the parameters.
     pub fn validate(&self) -> Result<(), PickError> {
-        if let PickRule::Tolerance(t) = self.rule {
-            if !(t.is_finite() && t >= 0.0) {
-                return Err(PickError::BadTolerance(t));
-            }
+        if let PickRule::Tolerance(t) = self.rule
+            && !(t.is_finite() && t >= 0.0)
+        {
+            return Err(PickError::BadTolerance(t));
         }
         if !(0.0..=1.0).contains(&self.min_evaluations) {
             return Err(PickError::BadFraction(self.min_evaluations));
@@ -90,7 +90,9 @@ impl PickConfig {
 pub fn well_evaluated(candidates: &[Candidate], fraction: f64) -> Vec<usize> {
     let max = candidates.iter().map(|c| c.evaluations).max().unwrap_or(0);
     let needed = fraction * max as f64;
-    (0..candidates.len()).filter(|&i| candidates[i].evaluations as f64 >= needed).collect()
+    (0..candidates.len())
+        .filter(|&i| candidates[i].evaluations as f64 >= needed)
+        .collect()
 }
 
 /// Index (into `candidates`) of the chosen policy.

@@ -83,5 +83,8 @@ impl Individual {
 
 /// NSGA-II objectives of each individual, both maximised: (mean return, −complexity).
 pub fn objectives(members: &[Individual]) -> Vec<[f64; 2]> {
-    members.iter().map(|m| [m.stats.mean, -f64::from(m.complexity)]).collect()
+    members
+        .iter()
+        .map(|m| [m.stats.mean, -f64::from(m.complexity)])
+        .collect()
 }

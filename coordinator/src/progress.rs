@@ -138,7 +138,10 @@ impl Progress for Bar {
         .progress_chars("=> ");
         bar.set_style(style);
         bar.set_position(s.done_episodes);
-        bar.set_message(format!("{}: gen {}/{} ({})", s.env, s.first_generation, s.generations, s.evaluator));
+        bar.set_message(format!(
+            "{}: gen {}/{} ({})",
+            s.env, s.first_generation, s.generations, s.evaluator
+        ));
         bar.enable_steady_tick(Duration::from_millis(200));
         self.bar = Some(bar);
     }

@@ -37,7 +37,10 @@ impl Schedule {
     /// A schedule from `(until, budget)` pairs and the final budget.
     pub fn new(steps: &[(u32, u32)], last: u32) -> Schedule {
         Schedule {
-            steps: steps.iter().map(|&(until, budget)| ScheduleStep { until, budget }).collect(),
+            steps: steps
+                .iter()
+                .map(|&(until, budget)| ScheduleStep { until, budget })
+                .collect(),
             last,
         }
     }

@@ -35,9 +35,15 @@ mod tests {
 
     #[test]
     fn test_seeds_are_disjoint_from_training_seeds() {
-        let train: HashSet<u64> = (0..50).flat_map(|id| (0..50).map(move |e| train_seed(7, id, e))).collect();
+        let train: HashSet<u64> = (0..50)
+            .flat_map(|id| (0..50).map(move |e| train_seed(7, id, e)))
+            .collect();
         assert_eq!(train.len(), 2500, "training seeds collide");
-        assert!((0..50).flat_map(|id| (0..50).map(move |e| test_seed(7, id, e))).all(|s| !train.contains(&s)));
+        assert!(
+            (0..50)
+                .flat_map(|id| (0..50).map(move |e| test_seed(7, id, e)))
+                .all(|s| !train.contains(&s))
+        );
         assert_ne!(train_seed(7, 1, 0), train_seed(8, 1, 0));
     }
 }

@@ -46,7 +46,11 @@ impl ReturnStats {
 
     /// Population standard deviation of the returns (0 for fewer than two).
     pub fn std(&self) -> f64 {
-        if self.n < 2 { 0.0 } else { (self.m2 / self.n as f64).max(0.0).sqrt() }
+        if self.n < 2 {
+            0.0
+        } else {
+            (self.m2 / self.n as f64).max(0.0).sqrt()
+        }
     }
 
     /// Statistics of a whole sample.
@@ -83,8 +87,16 @@ pub struct Arm {
 pub fn choose(arms: &[Arm], k: usize, budget: u32, c: f64) -> Vec<usize> {
     let values: Vec<f64> = arms.iter().map(|a| ucb_value(&a.stats, a.n_start, budget, c)).collect();
     let mut order: Vec<usize> = (0..arms.len()).collect();
-    order.sort_by(|&a, &b| values[b].total_cmp(&values[a]).then(arms[a].id.cmp(&arms[b].id)));
-    order.truncate(k);
+    let better = |&a: &usize, &b: &usize| values[b].total_cmp(&values[a]).then(arms[a].id.cmp(&arms[b].id));
+    // Partition out the k best (a total order, so the set is unique), then sort only those.
+    if k < order.len() {
+        if k == 0 {
+            return Vec::new();
+        }
+        order.select_nth_unstable_by(k - 1, better);
+        order.truncate(k);
+    }
+    order.sort_by(better);
     order
 }
 

@@ -13,14 +13,26 @@ fn build(env: Option<&str>, text: &str) -> Result<RunConfig, ConfigError> {
 #[test]
 fn presets_follow_the_paper() {
     let c = RunConfig::build(Some("CartPole-v1"), None, None).unwrap();
-    assert_eq!((c.evolution.mu, c.evolution.lambda, c.evolution.generations), (100, 100, 200));
+    assert_eq!(
+        (c.evolution.mu, c.evolution.lambda, c.evolution.generations),
+        (100, 100, 200)
+    );
     assert_eq!(c.schedule, Schedule::classic_control());
     assert_eq!(c.tree.function_set, FunctionSet::Classic);
     assert_eq!((c.ucb.k, c.ucb.c), (16, std::f64::consts::SQRT_2));
     assert_eq!(c.test.episodes, 1000);
     assert_eq!(c.pick.rule, PickRule::Tolerance(0.02));
+    let p = presets::preset("Pendulum-v1");
+    assert_eq!(
+        (p.evolution.mu, p.evolution.generations),
+        (100, presets::PENDULUM_GENERATIONS)
+    );
+    assert_eq!(p.schedule, Schedule::classic_control());
     let m = presets::preset("MountainCarContinuous-v0");
-    assert_eq!((m.evolution.mu, m.evolution.lambda, m.evolution.generations), (250, 500, 300));
+    assert_eq!(
+        (m.evolution.mu, m.evolution.lambda, m.evolution.generations),
+        (250, 500, 300)
+    );
     assert_eq!(m.schedule, Schedule::mountain_car_continuous());
     let h = presets::preset("Hopper-v5");
     assert_eq!((h.evolution.mu, h.evolution.generations), (500, 2000));
@@ -29,20 +41,34 @@ fn presets_follow_the_paper() {
 
 #[test]
 fn a_file_merges_over_the_preset_key_by_key() {
-    let text = "seed = 9\n[evolution]\nmu = 10\n[schedule]\nlast = 3\n[pick]\nrule = \"knee\"\n[tree]\nmax_height = 8\n";
+    let text =
+        "seed = 9\n[evolution]\nmu = 10\n[schedule]\nlast = 3\n[pick]\nrule = \"knee\"\n[tree]\nmax_height = 8\n";
     let c = build(Some("Pendulum-v1"), text).unwrap();
     assert_eq!(c.env.id, "Pendulum-v1");
     assert_eq!(c.seed, 9);
-    assert_eq!((c.evolution.mu, c.evolution.lambda), (10, 100), "lambda stays the preset's");
+    assert_eq!(
+        (c.evolution.mu, c.evolution.lambda),
+        (10, 100),
+        "lambda stays the preset's"
+    );
     assert_eq!(c.schedule.last, 3);
-    assert_eq!(c.schedule.steps, Schedule::classic_control().steps, "untouched keys keep the preset");
+    assert_eq!(
+        c.schedule.steps,
+        Schedule::classic_control().steps,
+        "untouched keys keep the preset"
+    );
     assert_eq!(c.pick.rule, PickRule::Knee);
     assert_eq!(c.tree.max_height, 8);
     assert_eq!(c.tree.init_depth_max, 4);
     // The file can name the environment; --env wins over it; --seed wins over the file's seed.
     let f = build(None, "[env]\nid = \"Acrobot-v1\"\n").unwrap();
     assert_eq!(f.env.id, "Acrobot-v1");
-    let o = RunConfig::build(Some("CartPole-v1"), Some(("run.toml", "seed = 4\n[env]\nid = \"Acrobot-v1\"\n")), Some(5)).unwrap();
+    let o = RunConfig::build(
+        Some("CartPole-v1"),
+        Some(("run.toml", "seed = 4\n[env]\nid = \"Acrobot-v1\"\n")),
+        Some(5),
+    )
+    .unwrap();
     assert_eq!((o.env.id.as_str(), o.seed), ("CartPole-v1", 5));
     let tol = build(Some("CartPole-v1"), "[pick]\nrule = { tolerance = 0.1 }\n").unwrap();
     assert_eq!(tol.pick.rule, PickRule::Tolerance(0.1));
@@ -60,17 +86,26 @@ fn unknown_keys_name_the_key_and_line() {
     assert!(top.contains("line 3") && top.contains("threads"), "{top}");
     let section = build(Some("CartPole-v1"), "[ucbb]\nk = 2\n").unwrap_err().to_string();
     assert!(section.contains("line 1") && section.contains("ucbb"), "{section}");
-    let tree = build(Some("CartPole-v1"), "[tree]\nmax_heigth = 3\n").unwrap_err().to_string();
+    let tree = build(Some("CartPole-v1"), "[tree]\nmax_heigth = 3\n")
+        .unwrap_err()
+        .to_string();
     assert!(tree.contains("line 2") && tree.contains("max_heigth"), "{tree}");
 }
 
 #[test]
 fn ill_typed_values_name_the_line_and_the_expected_type() {
-    let msg = build(Some("CartPole-v1"), "[evolution]\n\nmu = \"ten\"\n").unwrap_err().to_string();
-    assert!(msg.contains("line 3") && msg.contains("mu") && msg.contains("invalid type"), "{msg}");
+    let msg = build(Some("CartPole-v1"), "[evolution]\n\nmu = \"ten\"\n")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        msg.contains("line 3") && msg.contains("mu") && msg.contains("invalid type"),
+        "{msg}"
+    );
     let msg = build(Some("CartPole-v1"), "[ucb]\nc = true\n").unwrap_err().to_string();
     assert!(msg.contains("line 2") && msg.contains("invalid type"), "{msg}");
-    let msg = build(Some("CartPole-v1"), "[pick]\nrule = \"median\"\n").unwrap_err().to_string();
+    let msg = build(Some("CartPole-v1"), "[pick]\nrule = \"median\"\n")
+        .unwrap_err()
+        .to_string();
     assert!(msg.contains("line 2") && msg.contains("median"), "{msg}");
     let msg = build(Some("CartPole-v1"), "[evolution\n").unwrap_err().to_string();
     assert!(msg.contains("line 1"), "{msg}");
@@ -80,11 +115,17 @@ fn ill_typed_values_name_the_line_and_the_expected_type() {
 fn out_of_range_values_are_rejected() {
     let cases = [
         ("[evolution]\nmu = 0\n", "evolution.mu"),
-        ("[evolution]\np_crossover = 0.5\np_mutation = 0.9\n", "p_crossover + p_mutation"),
+        (
+            "[evolution]\np_crossover = 0.5\np_mutation = 0.9\n",
+            "p_crossover + p_mutation",
+        ),
         ("[ucb]\nk = 0\n", "ucb.k"),
         ("[ucb]\nc = -1.0\n", "ucb.c"),
         ("[test]\nepisodes = 0\n", "test.episodes"),
-        ("[[schedule.steps]]\nuntil = 5\nbudget = 1\n[[schedule.steps]]\nuntil = 5\nbudget = 2\n", "schedule.steps[1]"),
+        (
+            "[[schedule.steps]]\nuntil = 5\nbudget = 1\n[[schedule.steps]]\nuntil = 5\nbudget = 2\n",
+            "schedule.steps[1]",
+        ),
         ("[pick]\nmin_evaluations = 2.0\n", "pick.min_evaluations"),
         ("[tree]\ninit_depth_min = 5\ninit_depth_max = 2\n", "tree.init_depth"),
     ];
@@ -98,7 +139,12 @@ fn out_of_range_values_are_rejected() {
 #[test]
 fn printed_config_parses_back_to_itself() {
     for env in ["CartPole-v1", "MountainCarContinuous-v0", "Hopper-v5"] {
-        let mut c = RunConfig::build(Some(env), Some(("x.toml", "[pick]\nrule = { tolerance = 0.05 }\n")), Some(17)).unwrap();
+        let mut c = RunConfig::build(
+            Some(env),
+            Some(("x.toml", "[pick]\nrule = { tolerance = 0.05 }\n")),
+            Some(17),
+        )
+        .unwrap();
         c.ucb.c = 0.1 + 0.2; // a value whose shortest form has many digits
         let text = c.to_toml().unwrap();
         let back = build(None, &text).unwrap();

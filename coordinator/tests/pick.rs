@@ -3,11 +3,19 @@
 use gprl_coordinator::pick::{Candidate, PickConfig, PickError, PickRule, pick};
 
 fn c(id: u64, mean: f64, evaluations: u64, complexity: u32) -> Candidate {
-    Candidate { id, mean, evaluations, complexity }
+    Candidate {
+        id,
+        mean,
+        evaluations,
+        complexity,
+    }
 }
 
 fn rule(rule: PickRule) -> PickConfig {
-    PickConfig { rule, ..PickConfig::default() }
+    PickConfig {
+        rule,
+        ..PickConfig::default()
+    }
 }
 
 #[test]
@@ -37,7 +45,12 @@ fn tolerance_is_relative_to_the_magnitude_for_negative_returns() {
 #[test]
 fn knee_is_the_front_point_farthest_from_the_extremes_line() {
     // Front: (1, 0), (3, 90), (10, 100). Normalised gains x + y − 1: 0, (7/9 + 0.9 − 1) > 0, 0.
-    let pop = [c(1, 0.0, 10, 1), c(2, 90.0, 10, 3), c(3, 100.0, 10, 10), c(4, 50.0, 10, 9)];
+    let pop = [
+        c(1, 0.0, 10, 1),
+        c(2, 90.0, 10, 3),
+        c(3, 100.0, 10, 10),
+        c(4, 50.0, 10, 9),
+    ];
     assert_eq!(pick(&pop, &rule(PickRule::Knee)), Ok(1));
 }
 
@@ -45,7 +58,13 @@ fn knee_is_the_front_point_farthest_from_the_extremes_line() {
 fn bad_settings_and_empty_populations_are_errors() {
     assert_eq!(pick(&[], &PickConfig::default()), Err(PickError::Empty));
     let pop = [c(1, 1.0, 1, 1)];
-    assert_eq!(pick(&pop, &rule(PickRule::Tolerance(-1.0))), Err(PickError::BadTolerance(-1.0)));
-    let frac = PickConfig { min_evaluations: 1.5, ..PickConfig::default() };
+    assert_eq!(
+        pick(&pop, &rule(PickRule::Tolerance(-1.0))),
+        Err(PickError::BadTolerance(-1.0))
+    );
+    let frac = PickConfig {
+        min_evaluations: 1.5,
+        ..PickConfig::default()
+    };
     assert_eq!(pick(&pop, &frac), Err(PickError::BadFraction(1.5)));
 }

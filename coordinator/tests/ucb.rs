@@ -6,7 +6,11 @@ use gprl_coordinator::ucb::{Arm, ReturnStats, UcbConfig, choose, evaluate_genera
 
 fn arm(id: u64, returns: &[f64]) -> Arm {
     let stats = ReturnStats::of(returns);
-    Arm { id, stats, n_start: stats.n }
+    Arm {
+        id,
+        stats,
+        n_start: stats.n,
+    }
 }
 
 #[test]
@@ -50,7 +54,11 @@ fn a_generation_costs_fresh_plus_t_times_k() {
     .unwrap();
     assert_eq!(spend.episodes, 10 + 3 * 4);
     assert_eq!(spend.batches, 4);
-    assert_eq!(batches[0], (6..16).collect::<Vec<_>>(), "every offspring gets one episode first");
+    assert_eq!(
+        batches[0],
+        (6..16).collect::<Vec<_>>(),
+        "every offspring gets one episode first"
+    );
     for b in &batches[1..] {
         assert_eq!(b.len(), 4);
         let mut d = b.clone();
@@ -74,7 +82,11 @@ fn good_policies_get_more_episodes() {
         Ok::<_, ()>(picked.iter().map(|&i| arms[i].id as f64).collect())
     })
     .unwrap();
-    assert!(arms[19].stats.n > arms[0].stats.n * 5, "{:?}", arms.iter().map(|a| a.stats.n).collect::<Vec<_>>());
+    assert!(
+        arms[19].stats.n > arms[0].stats.n * 5,
+        "{:?}",
+        arms.iter().map(|a| a.stats.n).collect::<Vec<_>>()
+    );
 }
 
 #[test]

@@ -144,6 +144,55 @@ def plain_loop(env_id: str, policy, steps: int) -> tuple[float, int, int]:
     return time.process_time() - start, done, seed
 
 
+def numpy_batched(program: Program):
+    """The alternative design, for comparison: one numpy operation per instruction over a batch of observations
+    (as several environments stepped in lockstep would need). Skips become masked updates."""
+    un = {
+        bc.NEG: np.negative,
+        bc.ABS: np.abs,
+        bc.EXP: lambda a: np.where(np.abs(a) < 32.0, np.exp(np.clip(a, -32, 32)), 100000.0),
+        bc.LOG: lambda a: np.where(np.abs(a) > 1e-5, np.log(np.maximum(np.abs(a), 1e-5)), 10000.0),
+        bc.SIN: np.sin,
+        bc.COS: np.cos,
+        bc.TANH: np.tanh,
+    }
+    bi = {
+        bc.ADD: np.add,
+        bc.SUB: np.subtract,
+        bc.MUL: np.multiply,
+        bc.DIV: lambda a, b: np.where(np.abs(b) > 1e-4, a / np.where(np.abs(b) > 1e-4, b, 1.0), 10000.0),
+        bc.MIN: lambda a, b: np.where(a < b, a, b),
+        bc.MAX: lambda a, b: np.where(a > b, a, b),
+        bc.GT: lambda a, b: (a > b).astype(np.float64),
+        bc.LT: lambda a, b: (a < b).astype(np.float64),
+    }
+
+    def run(obs: np.ndarray) -> np.ndarray:
+        regs = np.zeros((program.n_regs, obs.shape[0]))
+        guard = None
+        for ins in program.code:
+            if ins.op in bc.SKIPS:
+                guard = regs[ins.a] > regs[ins.b] if ins.op == bc.SKIP_UNLESS_GT else regs[ins.a] < regs[ins.b]
+                continue
+            if ins.op == bc.LOAD_INPUT:
+                value = obs[:, ins.input]
+            elif ins.op == bc.LOAD_CONST:
+                value = ins.value
+            elif ins.op == bc.MOV:
+                value = regs[ins.a]
+            elif ins.op == bc.SELECT:
+                value = np.where(regs[ins.cond] > 0.0, regs[ins.a], regs[ins.b])
+            elif ins.op in un:
+                value = un[ins.op](regs[ins.a])
+            else:
+                value = bi[ins.op](regs[ins.a], regs[ins.b])
+            regs[ins.dst] = value if guard is None else np.where(guard, value, regs[ins.dst])
+            guard = None
+        return regs[list(program.outputs)]
+
+    return run
+
+
 def per_call(fn, x, n: int = 200_000) -> float:
     """CPU microseconds per call of ``fn(x)``."""
     start = time.process_time()
@@ -183,6 +232,12 @@ def main() -> int:
         print(
             f"{'':12s} policy call: compiled {per_call(compiled, x):.2f} us, "
             f"interpreted {per_call(functools.partial(vm.interpret, program), x, 20_000):.2f} us"
+        )
+        batched = numpy_batched(program)
+        per_obs = {n: per_call(batched, np.tile(obs, (n, 1)), 2_000) / n for n in (8, 64)}
+        print(
+            f"{'':12s} numpy-batched alternative: {per_obs[8]:.2f} us per observation in batches of 8, "
+            f"{per_obs[64]:.2f} us in batches of 64"
         )
     return 0
 

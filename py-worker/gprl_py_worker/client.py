@@ -38,7 +38,7 @@ log = logging.getLogger("gprl_py_worker")
 #: Largest gRPC message accepted or sent (a Poll carries many jobs and programs).
 MAX_MESSAGE_BYTES = 64 * 1024 * 1024
 #: Jobs asked for per process, so each finds its next job queued when it finishes one.
-PREFETCH = 4
+PREFETCH = 8
 #: How long the coordinator may hold a poll of an idle worker (ms).
 IDLE_WAIT_MS = 100
 #: Shortest pause between two polls of an idle worker that got no job (ms).

@@ -36,9 +36,11 @@ class FakeCoordinator(pb_grpc.CoordinatorServicer):
     registrations: list[pb.RegisterRequest] = field(default_factory=list)
     results: dict[int, pb.JobResult] = field(default_factory=dict)
     polls: int = 0
+    #: Answer this poll (1-based count) with NOT_FOUND, as a restarted coordinator would; 0: never.
+    lose_session_at_poll: int = 0
     done: threading.Event = field(default_factory=threading.Event)
     _lock: threading.Lock = field(default_factory=threading.Lock)
-    _next: int = 0
+    _leased: set = field(default_factory=set)
     _sent: set = field(default_factory=set)
 
     def RunInfo(self, request, context):
@@ -51,7 +53,9 @@ class FakeCoordinator(pb_grpc.CoordinatorServicer):
             context.abort(grpc.StatusCode.UNAUTHENTICATED, "wrong token")
         with self._lock:
             self.registrations.append(request)
+            # A new session: what the old one held but did not return is handed out again.
             self._sent = set()
+            self._leased = set()
             return pb.RegisterResponse(
                 worker_id=f"w{len(self.registrations)}", heartbeat_ms=self.heartbeat_ms, max_batch=8
             )
@@ -59,16 +63,20 @@ class FakeCoordinator(pb_grpc.CoordinatorServicer):
     def Poll(self, request, context):
         with self._lock:
             self.polls += 1
+            if self.polls == self.lose_session_at_poll:
+                context.abort(grpc.StatusCode.NOT_FOUND, f"unknown worker {request.worker_id}")
             for r in request.results:
                 self.results[r.lease_id] = r
             if len(self.results) == len(self.jobs):
                 self.done.set()
                 return pb.PollResponse(shutdown=True)
             response = pb.PollResponse(envs=self.envs, retry_after_ms=20)
-            while self._next < len(self.jobs) and len(response.jobs) < request.want:
-                job = self.jobs[self._next]
-                lease = self._next
-                self._next += 1
+            for lease, job in enumerate(self.jobs):
+                if len(response.jobs) >= request.want:
+                    break
+                if lease in self.results or lease in self._leased:
+                    continue
+                self._leased.add(lease)
                 response.jobs.append(
                     pb.Job(
                         lease_id=lease,
@@ -84,10 +92,14 @@ class FakeCoordinator(pb_grpc.CoordinatorServicer):
             return response
 
 
-def serve(servicer: FakeCoordinator, port: int = 0) -> tuple[grpc.Server, int]:
-    """Starts a server for ``servicer`` on 127.0.0.1 (``port`` 0: any free one) and returns it and its port."""
+def serve(servicer: FakeCoordinator, port: int = 0, tls: tuple[bytes, bytes] | None = None) -> tuple[grpc.Server, int]:
+    """Starts a server for ``servicer`` on 127.0.0.1 (``port`` 0: any free one; ``tls``: PEM key and certificate)
+    and returns it and its port."""
     server = grpc.server(futures.ThreadPoolExecutor(max_workers=4))
     pb_grpc.add_CoordinatorServicer_to_server(servicer, server)
-    bound = server.add_insecure_port(f"127.0.0.1:{port}")
+    if tls is None:
+        bound = server.add_insecure_port(f"127.0.0.1:{port}")
+    else:
+        bound = server.add_secure_port(f"127.0.0.1:{port}", grpc.ssl_server_credentials([tls]))
     server.start()
     return server, bound

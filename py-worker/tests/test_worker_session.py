@@ -4,6 +4,7 @@ and reconnecting."""
 from __future__ import annotations
 
 import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -12,6 +13,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import programs
+import pytest
 from conftest import REPO
 from fake_coordinator import FakeCoordinator, FakeJob, serve
 
@@ -165,12 +167,82 @@ def test_the_worker_waits_for_a_coordinator_that_starts_later():
     assert "unreachable" in err and len(coord.registrations) == 1
 
 
+def test_a_lost_session_registers_again_quoting_the_old_id():
+    jobs = [fake_job(programs.cartpole_balancer(), seed) for seed in range(30)]
+    coord = FakeCoordinator(envs=[gym_ref("CartPole-v1")], jobs=jobs, lose_session_at_poll=3)
+    server, port = serve(coord)
+    try:
+        code, err = finish(start_worker(port, "--procs", "2"))
+    finally:
+        server.stop(None)
+    assert code == 0, err
+    assert "lost the coordinator session" in err
+    first, second = coord.registrations
+    assert first.previous_worker_id == "" and second.previous_worker_id == "w1"
+    assert sorted(coord.results) == list(range(30))
+    assert all(not r.HasField("error") for r in coord.results.values())
+
+
 def test_an_unreachable_coordinator_is_given_up_after_the_reconnect_timeout():
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     code, err = finish(start_worker(port, "--procs", "1", "--reconnect-timeout", "1"))
     assert code == 1 and "unreachable" in err and "giving up" in err
+
+
+def test_tls_with_the_authority_given(tmp_path):
+    openssl = shutil.which("openssl")
+    if openssl is None:
+        pytest.skip("needs the openssl command to make a test certificate")
+    key, cert = tmp_path / "key.pem", tmp_path / "cert.pem"
+    subprocess.run(
+        [
+            openssl,
+            "req",
+            "-x509",
+            "-newkey",
+            "rsa:2048",
+            "-nodes",
+            "-keyout",
+            key,
+            "-out",
+            cert,
+            "-days",
+            "1",
+            "-subj",
+            "/CN=gprl-test",
+            "-addext",
+            "subjectAltName=DNS:gprl-test,IP:127.0.0.1",
+        ],
+        check=True,
+        capture_output=True,
+    )
+    coord = FakeCoordinator(envs=[gym_ref("CartPole-v1")], jobs=[fake_job(programs.cartpole_balancer(), 2)])
+    server, port = serve(coord, tls=(key.read_bytes(), cert.read_bytes()))
+    try:
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO / "py-worker"), str(TESTS)]))
+        cmd = [sys.executable, "-m", "gprl_py_worker", "--coordinator", f"https://127.0.0.1:{port}", "--procs", "1"]
+        proc = subprocess.Popen([*cmd, "--tls-ca", str(cert)], env=env, stderr=subprocess.PIPE, text=True)
+        code, err = finish(proc)
+    finally:
+        server.stop(None)
+    assert code == 0, err
+    assert coord.results[0].steps > 0
+
+
+def test_https_needs_an_authority_and_http_refuses_one(tmp_path):
+    ca = tmp_path / "ca.pem"
+    ca.write_text("not used")
+    env = dict(os.environ, PYTHONPATH=str(REPO / "py-worker"))
+    for url, extra, words in [
+        ("https://127.0.0.1:1", [], "no --tls-ca"),
+        ("http://127.0.0.1:1", ["--tls-ca", str(ca)], "not https://"),
+        ("ftp://127.0.0.1:1", [], "must start with http:// or https://"),
+    ]:
+        cmd = [sys.executable, "-m", "gprl_py_worker", "--coordinator", url, "--procs", "1", *extra]
+        code, err = finish(subprocess.Popen(cmd, env=env, stderr=subprocess.PIPE, text=True))
+        assert code == 1 and words in err, err
 
 
 def test_bad_arguments_exit_2():

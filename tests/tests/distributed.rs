@@ -7,7 +7,10 @@ use std::io::{Read, Write};
 use std::path::Path;
 use std::time::Duration;
 
-use gprl_tests::{Proc, SMALL_CARTPOLE, assert_same_front, bins, scratch, serial, start_coordinator, start_worker, train_embedded, write};
+use gprl_tests::{
+    Proc, SMALL_CARTPOLE, assert_same_front, bins, scratch, serial, start_coordinator, start_worker, train_embedded,
+    write,
+};
 
 const TMP: &str = env!("CARGO_TARGET_TMPDIR");
 
@@ -18,19 +21,36 @@ fn run_with_workers(dir: &Path, out: &str, workers: &[&[&str]]) {
     let (mut coordinator, port) = start_coordinator(
         bins!(),
         "coordinator",
-        &["--config", cfg.to_str().unwrap(), "--out", out.to_str().unwrap(), "--local-workers", "0"],
+        &[
+            "--config",
+            cfg.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--local-workers",
+            "0",
+        ],
     );
-    let mut procs: Vec<Proc> =
-        workers.iter().enumerate().map(|(i, args)| start_worker(bins!(), &format!("worker-{i}"), port, args)).collect();
+    let mut procs: Vec<Proc> = workers
+        .iter()
+        .enumerate()
+        .map(|(i, args)| start_worker(bins!(), &format!("worker-{i}"), port, args))
+        .collect();
     let status = coordinator.wait(Duration::from_secs(120));
     assert!(status.success(), "coordinator failed: {status}\n{}", coordinator.dump());
     for w in &mut procs {
         let st = w.wait(Duration::from_secs(30));
-        assert!(st.success(), "worker should exit 0 when the run ends: {st}\n{}", w.dump());
+        assert!(
+            st.success(),
+            "worker should exit 0 when the run ends: {st}\n{}",
+            w.dump()
+        );
         assert!(w.output().contains("run over"), "{}", w.dump());
     }
     let text = coordinator.output();
-    assert!(text.contains(&format!("{} worker", workers.len())), "the summary names the workers:\n{text}");
+    assert!(
+        text.contains(&format!("{} worker", workers.len())),
+        "the summary names the workers:\n{text}"
+    );
 }
 
 #[test]
@@ -39,10 +59,24 @@ fn embedded_one_and_three_remote_workers_give_identical_fronts() {
     let dir = scratch(TMP, "identical");
     let cfg = write(&dir, "run.toml", SMALL_CARTPOLE);
     let embedded = dir.join("embedded");
-    train_embedded(bins!(), &["--config", cfg.to_str().unwrap(), "--out", embedded.to_str().unwrap(), "--threads", "2"]);
+    train_embedded(
+        bins!(),
+        &[
+            "--config",
+            cfg.to_str().unwrap(),
+            "--out",
+            embedded.to_str().unwrap(),
+            "--threads",
+            "2",
+        ],
+    );
     run_with_workers(&dir, "one", &[&["--slots", "2"]]);
     assert_same_front(&embedded, &dir.join("one"));
-    run_with_workers(&dir, "three", &[&["--slots", "1"], &["--slots", "2"], &["--slots", "3"]]);
+    run_with_workers(
+        &dir,
+        "three",
+        &[&["--slots", "1"], &["--slots", "2"], &["--slots", "3"]],
+    );
     assert_same_front(&embedded, &dir.join("three"));
 }
 
@@ -52,15 +86,36 @@ fn local_and_remote_workers_together_give_the_embedded_front() {
     let dir = scratch(TMP, "mixed");
     let cfg = write(&dir, "run.toml", SMALL_CARTPOLE);
     let embedded = dir.join("embedded");
-    train_embedded(bins!(), &["--config", cfg.to_str().unwrap(), "--out", embedded.to_str().unwrap(), "--threads", "1"]);
+    train_embedded(
+        bins!(),
+        &[
+            "--config",
+            cfg.to_str().unwrap(),
+            "--out",
+            embedded.to_str().unwrap(),
+            "--threads",
+            "1",
+        ],
+    );
     let out = dir.join("mixed");
     let (mut coordinator, port) = start_coordinator(
         bins!(),
         "coordinator",
-        &["--config", cfg.to_str().unwrap(), "--out", out.to_str().unwrap(), "--local-workers", "1"],
+        &[
+            "--config",
+            cfg.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--local-workers",
+            "1",
+        ],
     );
     let mut worker = start_worker(bins!(), "remote", port, &["--slots", "1"]);
-    assert!(coordinator.wait(Duration::from_secs(120)).success(), "{}", coordinator.dump());
+    assert!(
+        coordinator.wait(Duration::from_secs(120)).success(),
+        "{}",
+        coordinator.dump()
+    );
     assert!(worker.wait(Duration::from_secs(30)).success(), "{}", worker.dump());
     assert_same_front(&embedded, &out);
 }
@@ -135,13 +190,21 @@ fn metrics_and_health_answer_while_a_run_waits_for_workers() {
         ],
     );
     let line = coordinator.wait_for_line("metrics on http://", Duration::from_secs(10));
-    let addr = line.split("http://").nth(1).and_then(|s| s.strip_suffix("/metrics")).expect("address").to_string();
+    let addr = line
+        .split("http://")
+        .nth(1)
+        .and_then(|s| s.strip_suffix("/metrics"))
+        .expect("address")
+        .to_string();
     let body = scrape(&addr);
     assert!(body.starts_with("HTTP/1.1 200 OK"), "{body}");
     assert!(body.contains("gprl_workers_connected 0"), "{body}");
     assert!(body.contains("gprl_leases_outstanding"), "{body}");
 
-    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
     let serving = runtime.block_on(async {
         let channel = tonic::transport::Endpoint::from_shared(format!("http://127.0.0.1:{port}"))
             .unwrap()
@@ -157,9 +220,16 @@ fn metrics_and_health_answer_while_a_run_waits_for_workers() {
             .expect("health check");
         answer.into_inner().status
     });
-    assert_eq!(serving, tonic_health::pb::health_check_response::ServingStatus::Serving as i32);
+    assert_eq!(
+        serving,
+        tonic_health::pb::health_check_response::ServingStatus::Serving as i32
+    );
 
     let mut worker = start_worker(bins!(), "w", port, &["--slots", "2"]);
-    assert!(coordinator.wait(Duration::from_secs(120)).success(), "{}", coordinator.dump());
+    assert!(
+        coordinator.wait(Duration::from_secs(120)).success(),
+        "{}",
+        coordinator.dump()
+    );
     assert!(worker.wait(Duration::from_secs(30)).success(), "{}", worker.dump());
 }

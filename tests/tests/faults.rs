@@ -9,8 +9,8 @@ use gprl_coordinator::distributed::{Cluster, ClusterOptions};
 use gprl_coordinator::evaluator::{EpisodeJob, EvalError, Evaluator, PolicyCode};
 use gprl_coordinator::service::SchedulerConfig;
 use gprl_tests::{
-    assert_same_front, bins, scratch, serial, start_coordinator, start_coordinator_on, start_worker,
-    train_embedded, write,
+    assert_same_front, bins, scratch, serial, start_coordinator, start_coordinator_on, start_worker, train_embedded,
+    write,
 };
 
 const TMP: &str = env!("CARGO_TARGET_TMPDIR");
@@ -18,7 +18,7 @@ const TMP: &str = env!("CARGO_TARGET_TMPDIR");
 /// A longer CartPole run, so that a kill lands in the middle of it.
 const LONGER_CARTPOLE: &str = "seed = 11\n\
 [env]\nid = \"CartPole-v1\"\n\
-[evolution]\nmu = 24\nlambda = 24\ngenerations = 12\n\
+[evolution]\nmu = 24\nlambda = 24\ngenerations = 30\n\
 [ucb]\nk = 8\n\
 [schedule]\nlast = 6\n\
 [test]\nepisodes = 40\n";
@@ -29,7 +29,17 @@ fn a_worker_killed_mid_generation_changes_nothing() {
     let dir = scratch(TMP, "sigkill");
     let cfg = write(&dir, "run.toml", LONGER_CARTPOLE);
     let embedded = dir.join("embedded");
-    train_embedded(bins!(), &["--config", cfg.to_str().unwrap(), "--out", embedded.to_str().unwrap(), "--threads", "2"]);
+    train_embedded(
+        bins!(),
+        &[
+            "--config",
+            cfg.to_str().unwrap(),
+            "--out",
+            embedded.to_str().unwrap(),
+            "--threads",
+            "2",
+        ],
+    );
     let out = dir.join("killed");
     let (mut coordinator, port) = start_coordinator(
         bins!(),
@@ -52,6 +62,11 @@ fn a_worker_killed_mid_generation_changes_nothing() {
     victim.kill();
     let status = coordinator.wait(Duration::from_secs(120));
     assert!(status.success(), "{}", coordinator.dump());
+    let text = coordinator.output();
+    assert!(
+        text.contains("victim") && text.contains("missed its heartbeats"),
+        "the loss was noticed:\n{text}"
+    );
     assert!(survivor.wait(Duration::from_secs(30)).success(), "{}", survivor.dump());
     assert_same_front(&embedded, &out);
 }
@@ -62,21 +77,46 @@ fn sigint_checkpoints_tells_workers_to_stop_and_resume_gives_the_same_front() {
     let dir = scratch(TMP, "sigint");
     let cfg = write(&dir, "run.toml", LONGER_CARTPOLE);
     let embedded = dir.join("embedded");
-    train_embedded(bins!(), &["--config", cfg.to_str().unwrap(), "--out", embedded.to_str().unwrap(), "--threads", "2"]);
+    train_embedded(
+        bins!(),
+        &[
+            "--config",
+            cfg.to_str().unwrap(),
+            "--out",
+            embedded.to_str().unwrap(),
+            "--threads",
+            "2",
+        ],
+    );
     let out = dir.join("interrupted");
     let (mut coordinator, port) = start_coordinator(
         bins!(),
         "coordinator",
-        &["--config", cfg.to_str().unwrap(), "--out", out.to_str().unwrap(), "--local-workers", "0"],
+        &[
+            "--config",
+            cfg.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--local-workers",
+            "0",
+        ],
     );
     let mut worker = start_worker(bins!(), "w", port, &["--slots", "2"]);
     coordinator.wait_for_line("gen 2", Duration::from_secs(60));
     coordinator.signal("INT");
     let status = coordinator.wait(Duration::from_secs(30));
-    assert!(!status.success(), "an interrupted run exits non-zero\n{}", coordinator.dump());
+    assert!(
+        !status.success(),
+        "an interrupted run exits non-zero\n{}",
+        coordinator.dump()
+    );
     let text = coordinator.output();
     assert!(text.contains("--resume"), "the coordinator says how to resume:\n{text}");
-    assert!(worker.wait(Duration::from_secs(30)).success(), "the worker is told to stop\n{}", worker.dump());
+    assert!(
+        worker.wait(Duration::from_secs(30)).success(),
+        "the worker is told to stop\n{}",
+        worker.dump()
+    );
 
     let (mut resumed, port) = start_coordinator(
         bins!(),
@@ -95,12 +135,29 @@ fn workers_reconnect_to_a_restarted_coordinator() {
     let dir = scratch(TMP, "restart");
     let cfg = write(&dir, "run.toml", LONGER_CARTPOLE);
     let embedded = dir.join("embedded");
-    train_embedded(bins!(), &["--config", cfg.to_str().unwrap(), "--out", embedded.to_str().unwrap(), "--threads", "2"]);
+    train_embedded(
+        bins!(),
+        &[
+            "--config",
+            cfg.to_str().unwrap(),
+            "--out",
+            embedded.to_str().unwrap(),
+            "--threads",
+            "2",
+        ],
+    );
     let out = dir.join("restarted");
     let (mut first, port) = start_coordinator(
         bins!(),
         "first coordinator",
-        &["--config", cfg.to_str().unwrap(), "--out", out.to_str().unwrap(), "--local-workers", "0"],
+        &[
+            "--config",
+            cfg.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--local-workers",
+            "0",
+        ],
     );
     let mut worker = start_worker(bins!(), "w", port, &["--slots", "2"]);
     first.wait_for_line("gen 2", Duration::from_secs(60));
@@ -139,10 +196,14 @@ fn a_job_failing_everywhere_fails_the_batch_naming_the_policy() {
         })
         .collect();
     let t0 = Instant::now();
-    let err = evaluator.evaluate(&env, &jobs).expect_err("invalid bytecode cannot succeed");
+    let err = evaluator
+        .evaluate(&env, &jobs)
+        .expect_err("invalid bytecode cannot succeed");
     assert!(t0.elapsed() < Duration::from_secs(20), "failure must not hang");
     match &err {
-        EvalError::JobFailed { policy_hash, message, .. } => {
+        EvalError::JobFailed {
+            policy_hash, message, ..
+        } => {
             assert_eq!(policy_hash, &bad.hash);
             assert!(message.contains("bytecode"), "{message}");
         }

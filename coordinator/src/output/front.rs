@@ -47,7 +47,8 @@ pub struct FrontFile {
 /// Writes `front.json` and `front.csv`.
 pub fn write(dir: &RunDir, file: &FrontFile) -> Result<(), OutputError> {
     dir.write_json("front.json", file)?;
-    let mut csv = String::from("id,mean,std,evaluations,complexity,simplified_complexity,features,formula,bytecode,chosen\n");
+    let mut csv =
+        String::from("id,mean,std,evaluations,complexity,simplified_complexity,features,formula,bytecode,chosen\n");
     for e in &file.front {
         csv.push_str(&format!(
             "{},{},{},{},{},{},{},{},{},{}\n",

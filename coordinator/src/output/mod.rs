@@ -163,7 +163,9 @@ impl BackgroundWriter {
             .name("gprl-writer".into())
             .spawn(move || {
                 for files in rx {
-                    let result = files.iter().try_for_each(|f| write_atomic_with(&f.path, &f.bytes, f.sync));
+                    let result = files
+                        .iter()
+                        .try_for_each(|f| write_atomic_with(&f.path, &f.bytes, f.sync));
                     if done_tx.send(result).is_err() {
                         break;
                     }

@@ -33,7 +33,11 @@ pub fn render(plot: &ParetoPlot) -> Result<String, String> {
     {
         let root = SVGBackend::with_string(&mut svg, (800, 500)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| e.to_string())?;
-        let all = plot.population.iter().chain(&plot.front).chain(std::iter::once(&plot.chosen));
+        let all = plot
+            .population
+            .iter()
+            .chain(&plot.front)
+            .chain(std::iter::once(&plot.chosen));
         let (mut x_max, mut y_min, mut y_max) = (1u32, f64::INFINITY, f64::NEG_INFINITY);
         for p in all {
             x_max = x_max.max(p.complexity);
@@ -56,12 +60,18 @@ pub fn render(plot: &ParetoPlot) -> Result<String, String> {
             .map_err(|e| e.to_string())?;
         let grey = RGBColor(170, 170, 170);
         chart
-            .draw_series(plot.population.iter().map(|p| Circle::new((f64::from(p.complexity), p.mean), 3, grey.filled())))
+            .draw_series(
+                plot.population
+                    .iter()
+                    .map(|p| Circle::new((f64::from(p.complexity), p.mean), 3, grey.filled())),
+            )
             .map_err(|e| e.to_string())?
             .label("population")
             .legend(move |(x, y)| Circle::new((x, y), 3, grey.filled()));
         let front: Vec<(f64, f64)> = plot.front.iter().map(|p| (f64::from(p.complexity), p.mean)).collect();
-        chart.draw_series(LineSeries::new(front.clone(), BLUE)).map_err(|e| e.to_string())?;
+        chart
+            .draw_series(LineSeries::new(front.clone(), BLUE))
+            .map_err(|e| e.to_string())?;
         chart
             .draw_series(front.iter().map(|&(x, y)| Circle::new((x, y), 4, BLUE.filled())))
             .map_err(|e| e.to_string())?

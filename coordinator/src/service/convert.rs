@@ -41,19 +41,34 @@ fn kind_from_wire(kind: i32) -> Result<WorkerKind, ServiceError> {
 /// A spec from the wire. Missing names are filled in (`obs_0`…, `action_0`…) from the space's size.
 pub fn spec_from_wire(spec: &v1::EnvSpec) -> Result<EnvSpec, ServiceError> {
     let bad = |what: String| ServiceError::InvalidArgument(format!("environment `{}`: {what}", spec.id));
-    for (field, value) in [("id", &spec.id), ("implementation", &spec.implementation), ("version", &spec.version)] {
+    for (field, value) in [
+        ("id", &spec.id),
+        ("implementation", &spec.implementation),
+        ("version", &spec.version),
+    ] {
         check_len(field, value)?;
         if value.is_empty() {
             return Err(bad(format!("{field} is empty")));
         }
     }
-    let obs = spec.observation.as_ref().ok_or_else(|| bad("no observation space".into()))?;
+    let obs = spec
+        .observation
+        .as_ref()
+        .ok_or_else(|| bad("no observation space".into()))?;
     if obs.discrete_n != 0 {
-        return Err(bad("discrete observation spaces are not supported (policies read real-valued inputs)".into()));
+        return Err(bad(
+            "discrete observation spaces are not supported (policies read real-valued inputs)".into(),
+        ));
     }
-    let dim = if obs.names.is_empty() { obs.low.len() } else { obs.names.len() };
+    let dim = if obs.names.is_empty() {
+        obs.low.len()
+    } else {
+        obs.names.len()
+    };
     if dim == 0 || dim > MAX_DIMS {
-        return Err(bad(format!("observation has {dim} dimensions (1 to {MAX_DIMS} allowed)")));
+        return Err(bad(format!(
+            "observation has {dim} dimensions (1 to {MAX_DIMS} allowed)"
+        )));
     }
     if !obs.low.is_empty() && (obs.low.len() != dim || obs.high.len() != dim) {
         return Err(bad(format!(
@@ -67,7 +82,10 @@ pub fn spec_from_wire(spec: &v1::EnvSpec) -> Result<EnvSpec, ServiceError> {
     let action = if act.discrete_n > 0 {
         let n = act.discrete_n as usize;
         if n > MAX_DIMS || (!act.names.is_empty() && act.names.len() != n) {
-            return Err(bad(format!("{} action names for {n} discrete actions", act.names.len())));
+            return Err(bad(format!(
+                "{} action names for {n} discrete actions",
+                act.names.len()
+            )));
         }
         ActionSpace::Discrete {
             n: act.discrete_n,
@@ -83,8 +101,10 @@ pub fn spec_from_wire(spec: &v1::EnvSpec) -> Result<EnvSpec, ServiceError> {
                 act.names.len()
             )));
         }
-        if act.low.iter().zip(&act.high).any(|(l, h)| !(l <= h)) {
-            return Err(bad("box action space has a lower bound above its upper bound (or NaN)".into()));
+        if act.low.iter().zip(&act.high).any(|(l, h)| l.partial_cmp(h).is_none_or(|o| o.is_gt())) {
+            return Err(bad(
+                "box action space has a lower bound above its upper bound (or NaN)".into()
+            ));
         }
         ActionSpace::Box {
             // Bounds are float32 values widened to float64 on the wire, so narrowing is exact.
@@ -94,7 +114,9 @@ pub fn spec_from_wire(spec: &v1::EnvSpec) -> Result<EnvSpec, ServiceError> {
         }
     };
     if spec.max_episode_steps == 0 {
-        return Err(bad("max_episode_steps is 0: gprl needs a time limit so every episode ends".into()));
+        return Err(bad(
+            "max_episode_steps is 0: gprl needs a time limit so every episode ends".into(),
+        ));
     }
     Ok(EnvSpec {
         id: spec.id.clone(),
@@ -134,7 +156,11 @@ pub fn registration_from_wire(req: &v1::RegisterRequest) -> Result<Registration,
     check_len("previous_worker_id", &req.previous_worker_id)?;
     Ok(Registration {
         kind,
-        name: if req.name.is_empty() { "unnamed".into() } else { req.name.clone() },
+        name: if req.name.is_empty() {
+            "unnamed".into()
+        } else {
+            req.name.clone()
+        },
         slots: req.slots,
         envs,
         previous_id: (!req.previous_worker_id.is_empty()).then(|| req.previous_worker_id.clone()),
@@ -181,7 +207,11 @@ pub fn key_to_wire(key: &EnvKey) -> v1::EnvRef {
 
 /// The wire form of a poll round's answer.
 pub fn answer_to_wire(answer: PollAnswer, retry_after_ms: u32) -> v1::PollResponse {
-    let retry = if answer.jobs.is_empty() && !answer.shutdown { retry_after_ms } else { 0 };
+    let retry = if answer.jobs.is_empty() && !answer.shutdown {
+        retry_after_ms
+    } else {
+        0
+    };
     v1::PollResponse {
         jobs: answer
             .jobs
@@ -266,7 +296,10 @@ mod tests {
             },
             "2 lower bounds, 1 upper",
         );
-        check(&|s| s.observation.as_mut().unwrap().discrete_n = 4, "discrete observation");
+        check(
+            &|s| s.observation.as_mut().unwrap().discrete_n = 4,
+            "discrete observation",
+        );
         check(&|s| s.action.as_mut().unwrap().low[0] = 5.0, "lower bound above");
     }
 
@@ -281,10 +314,20 @@ mod tests {
             envs: vec![wire_spec()],
             previous_worker_id: String::new(),
         };
-        assert!(registration_from_wire(&req).expect_err("0 slots").to_string().contains("slots is 0"));
+        assert!(
+            registration_from_wire(&req)
+                .expect_err("0 slots")
+                .to_string()
+                .contains("slots is 0")
+        );
         req.slots = 2;
         req.kind = 7;
-        assert!(registration_from_wire(&req).expect_err("bad kind").to_string().contains("worker kind 7"));
+        assert!(
+            registration_from_wire(&req)
+                .expect_err("bad kind")
+                .to_string()
+                .contains("worker kind 7")
+        );
         req.kind = 2;
         let reg = registration_from_wire(&req).expect("valid");
         assert_eq!((reg.kind, reg.slots, reg.previous_id), (WorkerKind::Python, 2, None));

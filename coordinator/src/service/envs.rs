@@ -45,7 +45,9 @@ impl EnvRegistry {
 
     /// The spec registered under `key`.
     pub fn get(&self, key: &EnvKey) -> Option<&EnvSpec> {
-        self.specs.iter().find(|s| s.id == key.id && s.implementation == key.implementation && s.version == key.version)
+        self.specs
+            .iter()
+            .find(|s| s.id == key.id && s.implementation == key.implementation && s.version == key.version)
     }
 
     /// Checks that `incoming` agrees with every known spec and with itself (same key, same spec).
@@ -154,8 +156,13 @@ mod tests {
         reg.check(&[spec(1000)]).expect("same spec again is fine");
         let err = reg.check(&[spec(500)]).expect_err("different time limit");
         let msg = err.to_string();
-        assert!(msg.contains("Hopper-v5 (gymnasium 1.4.0)") && msg.contains("max_episode_steps 500"), "{msg}");
-        let err = EnvRegistry::default().check(&[spec(1), spec(2)]).expect_err("self-conflict");
+        assert!(
+            msg.contains("Hopper-v5 (gymnasium 1.4.0)") && msg.contains("max_episode_steps 500"),
+            "{msg}"
+        );
+        let err = EnvRegistry::default()
+            .check(&[spec(1), spec(2)])
+            .expect_err("self-conflict");
         assert!(err.to_string().contains("max_episode_steps"), "{err}");
     }
 

@@ -191,7 +191,9 @@ impl LeaseBook {
         let mut skipped = Vec::new();
         while out.len() < max {
             let Some(job) = queue.pop_front() else { break };
-            let Some(batch) = self.batches.get(&job.batch) else { continue };
+            let Some(batch) = self.batches.get(&job.batch) else {
+                continue;
+            };
             if batch.failure.is_some() || batch.results[job.index].is_some() {
                 continue;
             }
@@ -293,13 +295,23 @@ impl LeaseBook {
 
     /// Puts every lease of `worker` back in the queue (the worker is gone); returns how many.
     pub fn revoke(&mut self, worker: WorkerNo) -> usize {
-        let ids: Vec<u64> = self.leases.iter().filter(|(_, l)| l.worker == worker).map(|(&id, _)| id).collect();
+        let ids: Vec<u64> = self
+            .leases
+            .iter()
+            .filter(|(_, l)| l.worker == worker)
+            .map(|(&id, _)| id)
+            .collect();
         self.requeue_leases(&ids)
     }
 
     /// Puts every lease whose deadline has passed back in the queue; returns how many.
     pub fn expire(&mut self, now: Instant) -> usize {
-        let ids: Vec<u64> = self.leases.iter().filter(|(_, l)| l.deadline <= now).map(|(&id, _)| id).collect();
+        let ids: Vec<u64> = self
+            .leases
+            .iter()
+            .filter(|(_, l)| l.deadline <= now)
+            .map(|(&id, _)| id)
+            .collect();
         self.requeue_leases(&ids)
     }
 
@@ -310,14 +322,14 @@ impl LeaseBook {
         let mut sorted = ids.to_vec();
         sorted.sort_unstable();
         for id in sorted {
-            if let Some(lease) = self.leases.remove(&id) {
-                if let Some(batch) = self.batches.get(&lease.job.batch) {
-                    if batch.failure.is_none() && batch.results[lease.job.index].is_none() {
-                        let env = batch.env.clone();
-                        self.requeue(env, lease.job);
-                        n += 1;
-                    }
-                }
+            if let Some(lease) = self.leases.remove(&id)
+                && let Some(batch) = self.batches.get(&lease.job.batch)
+                && batch.failure.is_none()
+                && batch.results[lease.job.index].is_none()
+            {
+                let env = batch.env.clone();
+                self.requeue(env, lease.job);
+                n += 1;
             }
         }
         n
@@ -325,7 +337,9 @@ impl LeaseBook {
 
     /// True when `batch` has all its results or has failed (or is unknown).
     pub fn is_finished(&self, batch: BatchId) -> bool {
-        self.batches.get(&batch).is_none_or(|b| b.remaining == 0 || b.failure.is_some())
+        self.batches
+            .get(&batch)
+            .is_none_or(|b| b.remaining == 0 || b.failure.is_some())
     }
 
     /// The environment of a batch.
@@ -342,12 +356,18 @@ impl LeaseBook {
         if let Some(e) = state.failure {
             return Some(Err(e));
         }
-        Some(Ok(state.results.into_iter().map(|r| r.expect("remaining == 0 means every result is set")).collect()))
+        Some(Ok(state
+            .results
+            .into_iter()
+            .map(|r| r.expect("remaining == 0 means every result is set"))
+            .collect()))
     }
 
     /// Fails a batch: its queued jobs are dropped and its leases revoked (their results will be ignored).
     pub fn fail_batch(&mut self, batch_id: BatchId, error: EvalError) {
-        let Some(batch) = self.batches.get_mut(&batch_id) else { return };
+        let Some(batch) = self.batches.get_mut(&batch_id) else {
+            return;
+        };
         if batch.failure.is_some() {
             return;
         }
@@ -448,7 +468,10 @@ mod tests {
             assert_eq!(book.complete(1, g.lease_id, result(99.0)), Completion::Dropped);
         }
         for g in &again {
-            assert!(matches!(book.complete(2, g.lease_id, result(1.0)), Completion::Accepted { .. }));
+            assert!(matches!(
+                book.complete(2, g.lease_id, result(1.0)),
+                Completion::Accepted { .. }
+            ));
             assert_eq!(book.complete(2, g.lease_id, result(5.0)), Completion::Dropped);
         }
         let out = book.take(b).expect("finished").expect("ok");
@@ -483,7 +506,12 @@ mod tests {
         // The other lease is revoked with the batch: its result is dropped.
         assert_eq!(book.complete(1, other.lease_id, result(1.0)), Completion::Dropped);
         match book.take(b) {
-            Some(Err(EvalError::JobFailed { attempts, message, seed, .. })) => {
+            Some(Err(EvalError::JobFailed {
+                attempts,
+                message,
+                seed,
+                ..
+            })) => {
                 assert_eq!((attempts, seed), (2, g.index as u64));
                 assert!(message.contains("simulator crashed"), "{message}");
             }
@@ -502,10 +530,16 @@ mod tests {
             message: "gone".into(),
             retryable: true,
         });
-        assert!(matches!(book.complete(1, g.lease_id, missing), Completion::MissingProgram { .. }));
+        assert!(matches!(
+            book.complete(1, g.lease_id, missing),
+            Completion::MissingProgram { .. }
+        ));
         let g = book.grant(1, &key(), 1, later(), false)[0];
         assert_eq!(book.complete(1, g.lease_id, failure(false)), Completion::BatchFailed);
-        assert!(matches!(book.take(b), Some(Err(EvalError::JobFailed { attempts: 1, .. }))));
+        assert!(matches!(
+            book.take(b),
+            Some(Err(EvalError::JobFailed { attempts: 1, .. }))
+        ));
     }
 
     #[test]
@@ -514,6 +548,9 @@ mod tests {
         book.submit(key(), jobs(1));
         let g = book.grant(1, &key(), 1, later(), true)[0];
         assert_eq!(book.complete(2, g.lease_id, result(1.0)), Completion::Dropped);
-        assert!(matches!(book.complete(1, g.lease_id, result(1.0)), Completion::Accepted { batch_done: true }));
+        assert!(matches!(
+            book.complete(1, g.lease_id, result(1.0)),
+            Completion::Accepted { batch_done: true }
+        ));
     }
 }

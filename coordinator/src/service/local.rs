@@ -39,7 +39,9 @@ pub fn spawn(
         match spawned {
             Ok(h) => handles.push(h),
             Err(e) => {
-                return Err(ServiceError::InvalidArgument(format!("cannot start local worker thread {i}: {e}")));
+                return Err(ServiceError::InvalidArgument(format!(
+                    "cannot start local worker thread {i}: {e}"
+                )));
             }
         }
     }
@@ -55,16 +57,20 @@ fn run(scheduler: &Scheduler, worker_id: &str, mut runner: JobRunner, store: &Pr
                 .get(&job.policy.hash)
                 .unwrap_or_else(|| store.insert(job.policy.hash.clone(), job.policy.bytes.clone()));
             let env = &answer.envs[job.env_index as usize];
-            let outcome = runner.run(&program, env, job.seed, &job.descriptor_indices).map(|o| {
-                crate::evaluator::EpisodeResult {
-                    episode_return: o.episode_return,
-                    steps: o.steps,
-                    descriptor: o.descriptor,
-                }
-            });
+            let outcome =
+                runner
+                    .run(&program, env, job.seed, &job.descriptor_indices)
+                    .map(|o| crate::evaluator::EpisodeResult {
+                        episode_return: o.episode_return,
+                        steps: o.steps,
+                        descriptor: o.descriptor,
+                    });
             results.push((job.lease_id, outcome));
         }
-        if scheduler.poll_once(worker_id, std::mem::take(&mut results), 0, &[]).is_err() {
+        if scheduler
+            .poll_once(worker_id, std::mem::take(&mut results), 0, &[])
+            .is_err()
+        {
             return;
         }
     }

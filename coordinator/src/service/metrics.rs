@@ -17,19 +17,79 @@ pub fn render(s: &Snapshot) -> String {
     let mut metric = |name: &str, kind: &str, help: &str, value: f64| {
         let _ = writeln!(out, "# HELP {name} {help}\n# TYPE {name} {kind}\n{name} {value}");
     };
-    metric("gprl_workers_connected", "gauge", "Remote workers connected.", s.remote_workers as f64);
-    metric("gprl_local_workers", "gauge", "In-process worker threads.", s.local_workers as f64);
+    metric(
+        "gprl_workers_connected",
+        "gauge",
+        "Remote workers connected.",
+        s.remote_workers as f64,
+    );
+    metric(
+        "gprl_local_workers",
+        "gauge",
+        "In-process worker threads.",
+        s.local_workers as f64,
+    );
     metric("gprl_slots", "gauge", "Episode slots of all workers.", s.slots as f64);
-    metric("gprl_leases_outstanding", "gauge", "Jobs leased to workers and not returned yet.", s.leases_outstanding as f64);
-    metric("gprl_jobs_queued", "gauge", "Jobs waiting for a worker.", s.jobs_queued as f64);
-    metric("gprl_episodes_per_second", "gauge", "Episode results accepted per second (last 5 s).", s.episodes_per_second);
-    metric("gprl_episodes_total", "counter", "Episode results accepted (each counted once).", s.book.accepted as f64);
-    metric("gprl_requeued_leases_total", "counter", "Leases re-queued (worker lost, lease expired, retry).", s.book.requeued as f64);
-    metric("gprl_failed_jobs_total", "counter", "Job attempts that failed on a worker.", s.book.failed_jobs as f64);
-    metric("gprl_dropped_results_total", "counter", "Results ignored because their lease was no longer live.", s.book.dropped as f64);
-    metric("gprl_batches_total", "counter", "Batches submitted by the evolution.", s.book.batches as f64);
-    metric("gprl_workers_lost_total", "counter", "Remote worker sessions lost.", s.workers_lost as f64);
-    metric("gprl_registrations_refused_total", "counter", "Registrations refused (token, version, spec).", s.registrations_refused as f64);
+    metric(
+        "gprl_leases_outstanding",
+        "gauge",
+        "Jobs leased to workers and not returned yet.",
+        s.leases_outstanding as f64,
+    );
+    metric(
+        "gprl_jobs_queued",
+        "gauge",
+        "Jobs waiting for a worker.",
+        s.jobs_queued as f64,
+    );
+    metric(
+        "gprl_episodes_per_second",
+        "gauge",
+        "Episode results accepted per second (last 5 s).",
+        s.episodes_per_second,
+    );
+    metric(
+        "gprl_episodes_total",
+        "counter",
+        "Episode results accepted (each counted once).",
+        s.book.accepted as f64,
+    );
+    metric(
+        "gprl_requeued_leases_total",
+        "counter",
+        "Leases re-queued (worker lost, lease expired, retry).",
+        s.book.requeued as f64,
+    );
+    metric(
+        "gprl_failed_jobs_total",
+        "counter",
+        "Job attempts that failed on a worker.",
+        s.book.failed_jobs as f64,
+    );
+    metric(
+        "gprl_dropped_results_total",
+        "counter",
+        "Results ignored because their lease was no longer live.",
+        s.book.dropped as f64,
+    );
+    metric(
+        "gprl_batches_total",
+        "counter",
+        "Batches submitted by the evolution.",
+        s.book.batches as f64,
+    );
+    metric(
+        "gprl_workers_lost_total",
+        "counter",
+        "Remote worker sessions lost.",
+        s.workers_lost as f64,
+    );
+    metric(
+        "gprl_registrations_refused_total",
+        "counter",
+        "Registrations refused (token, version, spec).",
+        s.registrations_refused as f64,
+    );
     out
 }
 

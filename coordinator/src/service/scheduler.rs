@@ -264,12 +264,12 @@ impl Scheduler {
             return Err(e);
         }
         inner.registry.add(&reg.envs);
-        if let Some(prev) = reg.previous_id.as_deref() {
-            if inner.workers.contains_key(prev) {
-                let n = inner.remove_worker(prev);
-                inner.workers_lost += 1;
-                tracing::info!("worker session {prev} replaced by a new registration; {n} lease(s) re-queued");
-            }
+        if let Some(prev) = reg.previous_id.as_deref()
+            && inner.workers.contains_key(prev)
+        {
+            let n = inner.remove_worker(prev);
+            inner.workers_lost += 1;
+            tracing::info!("worker session {prev} replaced by a new registration; {n} lease(s) re-queued");
         }
         let no = inner.next_worker;
         inner.next_worker += 1;
@@ -366,7 +366,9 @@ impl Scheduler {
                 // batch while other workers sit idle.
                 let open = inner.book.open_jobs(&env) as u64;
                 let share = (open * slots).div_ceil(total).max(1) as usize;
-                let grants = inner.book.grant(no, &env, (want - got).min(share), deadline, total > slots);
+                let grants = inner
+                    .book
+                    .grant(no, &env, (want - got).min(share), deadline, total > slots);
                 if grants.is_empty() {
                     continue;
                 }
@@ -487,15 +489,18 @@ impl Scheduler {
             inner.workers_lost += 1;
             requeued += n;
             if inner.phase != Phase::Finished {
-                tracing::warn!(
-                    "worker {name} ({id}) missed its heartbeats for {timeout:?}; {n} lease(s) re-queued"
-                );
+                tracing::warn!("worker {name} ({id}) missed its heartbeats for {timeout:?}; {n} lease(s) re-queued");
             }
         }
         requeued += inner.book.expire(now);
         let accepted = inner.book.stats().accepted;
         inner.rate.push_back((now, accepted));
-        while inner.rate.len() > 2 && inner.rate.front().is_some_and(|(t, _)| now.duration_since(*t) > Duration::from_secs(5)) {
+        while inner.rate.len() > 2
+            && inner
+                .rate
+                .front()
+                .is_some_and(|(t, _)| now.duration_since(*t) > Duration::from_secs(5))
+        {
             inner.rate.pop_front();
         }
         drop(inner);
@@ -618,7 +623,11 @@ impl Scheduler {
                 on_waiting();
             }
             let wait = (deadline - now).min(Duration::from_millis(200));
-            inner = self.env_cv.wait_timeout(inner, wait).unwrap_or_else(|e| e.into_inner()).0;
+            inner = self
+                .env_cv
+                .wait_timeout(inner, wait)
+                .unwrap_or_else(|e| e.into_inner())
+                .0;
         }
     }
 
@@ -642,8 +651,15 @@ impl Scheduler {
             }
             // Queued work this thread could not take (it failed those jobs and others can run them): back
             // off briefly instead of spinning.
-            let wait = if env_has_work { Duration::from_millis(2) } else { Duration::from_millis(100) };
-            let _ = self.local_cv.wait_timeout(inner, wait).unwrap_or_else(|e| e.into_inner());
+            let wait = if env_has_work {
+                Duration::from_millis(2)
+            } else {
+                Duration::from_millis(100)
+            };
+            let _ = self
+                .local_cv
+                .wait_timeout(inner, wait)
+                .unwrap_or_else(|e| e.into_inner());
         }
     }
 
@@ -682,7 +698,10 @@ impl Scheduler {
 fn session_secret() -> [u8; 16] {
     use std::io::Read;
     let mut buf = [0u8; 16];
-    if std::fs::File::open("/dev/urandom").and_then(|mut f| f.read_exact(&mut buf)).is_ok() {
+    if std::fs::File::open("/dev/urandom")
+        .and_then(|mut f| f.read_exact(&mut buf))
+        .is_ok()
+    {
         return buf;
     }
     let nanos = std::time::SystemTime::now()

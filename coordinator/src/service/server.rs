@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use gprl_proto::v1::coordinator_server::{Coordinator, CoordinatorServer};
 use gprl_proto::{PROTOCOL_VERSION, v1};
 use tokio::net::TcpListener;
-use tokio_stream::wrappers::TcpListenerStream;
+use tonic::transport::server::TcpIncoming;
 use tonic::transport::{Identity, Server, ServerTlsConfig};
 use tonic::{Request, Response, Status};
 
@@ -63,7 +63,9 @@ impl CoordinatorService {
     }
 
     fn admit<T>(&self, request: &Request<T>, version: i32, token: &str, name: &str) -> Result<(), Status> {
-        let peer = request.remote_addr().map_or_else(|| "unknown address".to_string(), |a| a.to_string());
+        let peer = request
+            .remote_addr()
+            .map_or_else(|| "unknown address".to_string(), |a| a.to_string());
         if let Err(e) = self.auth.check(token) {
             tracing::warn!("rejected worker {name} from {peer}: {e}");
             eprintln!("gprl: rejected worker {name} from {peer}: {e}");
@@ -133,7 +135,9 @@ impl Coordinator for CoordinatorService {
             let notified = self.scheduler.work_notify().notified();
             tokio::pin!(notified);
             notified.as_mut().enable();
-            let answer = self.scheduler.poll_once(&req.worker_id, std::mem::take(&mut results), want, &cached)?;
+            let answer = self
+                .scheduler
+                .poll_once(&req.worker_id, std::mem::take(&mut results), want, &cached)?;
             cached.clear();
             if !answer.jobs.is_empty() || answer.shutdown || want == 0 || Instant::now() >= deadline {
                 return Ok(Response::new(answer_to_wire(answer, RETRY_AFTER_MS)));
@@ -153,11 +157,13 @@ pub async fn run(
     shutdown: impl Future<Output = ()>,
 ) -> Result<(), ServeError> {
     let (health_reporter, health_service) = tonic_health::server::health_reporter();
-    health_reporter.set_serving::<CoordinatorServer<CoordinatorService>>().await;
+    health_reporter
+        .set_serving::<CoordinatorServer<CoordinatorService>>()
+        .await;
     let service = CoordinatorServer::new(CoordinatorService::new(Arc::clone(&scheduler), auth))
         .max_decoding_message_size(MAX_MESSAGE_BYTES)
         .max_encoding_message_size(MAX_MESSAGE_BYTES);
-    let mut builder = Server::builder().tcp_nodelay(true);
+    let mut builder = Server::builder();
     if let Some(tls) = tls {
         let identity = Identity::from_pem(tls.cert_pem, tls.key_pem);
         builder = builder
@@ -179,7 +185,8 @@ pub async fn run(
     let served = builder
         .add_service(health_service)
         .add_service(service)
-        .serve_with_incoming_shutdown(TcpListenerStream::new(listener), shutdown)
+        // Without TCP_NODELAY on accepted sockets, small responses wait for delayed ACKs (~40 ms per batch).
+        .serve_with_incoming_shutdown(TcpIncoming::from(listener).with_nodelay(Some(true)), shutdown)
         .await;
     reaper.abort();
     served.map_err(|e| ServeError::Transport(e.to_string()))

@@ -9,7 +9,9 @@ pub enum ServiceError {
     #[error("{0}")]
     Unauthenticated(String),
     /// The worker speaks another protocol version.
-    #[error("protocol version mismatch: the worker speaks version {worker}, this coordinator speaks version {coordinator}")]
+    #[error(
+        "protocol version mismatch: the worker speaks version {worker}, this coordinator speaks version {coordinator}"
+    )]
     VersionMismatch {
         /// The version the worker quoted.
         worker: i32,
@@ -51,7 +53,11 @@ mod tests {
     #[test]
     fn each_error_maps_to_its_grpc_code_and_keeps_the_message() {
         let cases = [
-            (ServiceError::Unauthenticated("bad token".into()), Code::Unauthenticated, "bad token"),
+            (
+                ServiceError::Unauthenticated("bad token".into()),
+                Code::Unauthenticated,
+                "bad token",
+            ),
             (
                 ServiceError::VersionMismatch {
                     worker: 2,
@@ -60,8 +66,16 @@ mod tests {
                 Code::FailedPrecondition,
                 "worker speaks version 2, this coordinator speaks version 1",
             ),
-            (ServiceError::InvalidArgument("slots".into()), Code::InvalidArgument, "slots"),
-            (ServiceError::UnknownWorker("w1".into()), Code::NotFound, "register again"),
+            (
+                ServiceError::InvalidArgument("slots".into()),
+                Code::InvalidArgument,
+                "slots",
+            ),
+            (
+                ServiceError::UnknownWorker("w1".into()),
+                Code::NotFound,
+                "register again",
+            ),
         ];
         for (err, code, text) in cases {
             let status = Status::from(err);

@@ -70,7 +70,10 @@ pub fn options(args: &ConnectArgs) -> Result<WorkerOptions> {
     }
     opts.tls_domain = args.tls_domain.clone();
     if !(args.reconnect_timeout.is_finite() && args.reconnect_timeout >= 0.0) {
-        bail!("--reconnect-timeout must be a non-negative number of seconds, got {}", args.reconnect_timeout);
+        bail!(
+            "--reconnect-timeout must be a non-negative number of seconds, got {}",
+            args.reconnect_timeout
+        );
     }
     opts.reconnect_timeout = Duration::from_secs_f64(args.reconnect_timeout);
     opts.test_envs = args.test_envs;

@@ -17,7 +17,7 @@ use super::{RemoteError, WorkerOptions, WorkerReport};
 /// Largest gRPC message accepted or sent (a Poll carries many jobs and programs).
 pub const MAX_MESSAGE_BYTES: usize = 64 * 1024 * 1024;
 /// Jobs asked for per free slot, so a slot finds its next job queued when it finishes one.
-const PREFETCH: usize = 16;
+const PREFETCH: usize = 64;
 /// How long the coordinator may hold a poll of an idle worker.
 const IDLE_WAIT_MS: u32 = 100;
 /// Extra time, beyond the long-poll, that one Poll may take before the worker gives up on it.
@@ -42,7 +42,10 @@ pub async fn run_async(opts: WorkerOptions, catalog: Arc<Catalog>) -> Result<Wor
     let pool = SlotPool::start(opts.slots, Arc::clone(&catalog))
         .map_err(|e| RemoteError::Startup(format!("cannot start {} slot threads: {e}", opts.slots)))?;
     let store = ProgramStore::new(opts.program_capacity);
-    let mut report = WorkerReport { results: 0, sessions: 0 };
+    let mut report = WorkerReport {
+        results: 0,
+        sessions: 0,
+    };
     let mut backoff = Backoff::new(Duration::from_millis(100), Duration::from_secs(5));
     let mut unreachable_since: Option<Instant> = None;
     let mut previous_id = String::new();
@@ -62,7 +65,10 @@ pub async fn run_async(opts: WorkerOptions, catalog: Arc<Catalog>) -> Result<Wor
                     });
                 }
                 let delay = backoff.next_delay();
-                tracing::warn!("coordinator {} unreachable ({why}); retrying in {delay:?}", opts.coordinator);
+                tracing::warn!(
+                    "coordinator {} unreachable ({why}); retrying in {delay:?}",
+                    opts.coordinator
+                );
                 tokio::time::sleep(delay).await;
                 continue;
             }

@@ -155,7 +155,10 @@ impl StoredProgram {
             .get_or_init(|| {
                 let actual = program_hash(&self.bytes);
                 if actual != self.hash {
-                    return Err(format!("bytecode does not match its hash (sent as {}, is {actual})", self.hash));
+                    return Err(format!(
+                        "bytecode does not match its hash (sent as {}, is {actual})",
+                        self.hash
+                    ));
                 }
                 Program::decode(&self.bytes, &Limits::default()).map_err(|e| e.to_string())
             })
@@ -169,9 +172,7 @@ impl StoredProgram {
         let compute = || check_fits(program, spec).map_err(|e| e.to_string());
         let (cached_key, cached) = self.fit.get_or_init(|| (key.clone(), compute()));
         let result = if *cached_key == key { cached.clone() } else { compute() };
-        result.map_err(|m| {
-            JobFailure::new(FailureKind::Bytecode, format!("program does not fit {key}: {m}"), false)
-        })
+        result.map_err(|m| JobFailure::new(FailureKind::Bytecode, format!("program does not fit {key}: {m}"), false))
     }
 }
 
@@ -220,7 +221,12 @@ impl ProgramStore {
 
     /// The program stored under `hash`, if still held.
     pub fn get(&self, hash: &str) -> Option<Arc<StoredProgram>> {
-        self.inner.read().unwrap_or_else(|e| e.into_inner()).map.get(hash).cloned()
+        self.inner
+            .read()
+            .unwrap_or_else(|e| e.into_inner())
+            .map
+            .get(hash)
+            .cloned()
     }
 
     /// Number of programs held.
@@ -265,9 +271,10 @@ impl JobRunner {
             let made = self.catalog.make(env)?;
             self.envs.insert(env.clone(), made);
         }
-        let instance = self.envs.get_mut(env).ok_or_else(|| {
-            JobFailure::new(FailureKind::Internal, "environment instance vanished", true)
-        })?;
+        let instance = self
+            .envs
+            .get_mut(env)
+            .ok_or_else(|| JobFailure::new(FailureKind::Internal, "environment instance vanished", true))?;
         let spec = instance.spec().clone();
         program.check_fit(decoded, &spec)?;
         self.descriptor.clear();
@@ -287,7 +294,9 @@ impl JobRunner {
         }
         let mut vm = Vm::new(decoded);
         let descriptor = &self.descriptor;
-        let outcome = catch_unwind(AssertUnwindSafe(|| run_episode(&mut vm, &mut **instance, seed, descriptor)));
+        let outcome = catch_unwind(AssertUnwindSafe(|| {
+            run_episode(&mut vm, &mut **instance, seed, descriptor)
+        }));
         outcome.map_err(|panic| {
             self.envs.remove(env);
             let what = panic
@@ -335,6 +344,9 @@ mod tests {
         let err = catalog.make(&key).err().expect("test envs are off");
         assert_eq!(err.kind, FailureKind::Env);
         assert!(Catalog::new(true).make(&key).is_ok());
-        assert_eq!(FailureKind::parse(FailureKind::MissingProgram.as_str()), FailureKind::MissingProgram);
+        assert_eq!(
+            FailureKind::parse(FailureKind::MissingProgram.as_str()),
+            FailureKind::MissingProgram
+        );
     }
 }

@@ -1,0 +1,191 @@
+//! Distributed-evaluation benchmarks, each reported as a ratio from one run (`cargo bench -p
+//! gprl-coordinator --bench distributed [-- cartpole|dispatch|scale]`):
+//!
+//! - `cartpole`: the CartPole preset trained with 2 remote workers on loopback (1 slot each, no local
+//!   workers) vs. the embedded evaluator with 2 threads: throughput ratio (target ≥ 0.95);
+//! - `dispatch`: episode results per second through the coordinator with the instant test environment and
+//!   one remote worker (target ≥ 100 000/s);
+//! - `scale`: 256 remote workers (256 connections, 1 slot each, all in this process) running 10 ms-sleep
+//!   episodes: achieved vs. ideal throughput (target ≥ 0.95).
+//!
+//! The remote workers are the real client loop (`gprl_worker::remote::run_async`) talking gRPC over
+//! loopback, run on their own async runtime inside this process, so one command measures everything.
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use gprl_coordinator::config::RunConfig;
+use gprl_coordinator::distributed::{Cluster, ClusterOptions};
+use gprl_coordinator::embedded::EmbeddedEvaluator;
+use gprl_coordinator::evaluator::{EpisodeJob, Evaluator, PolicyCode};
+use gprl_coordinator::evolve::{self, StopFlag, TrainOutcome};
+use gprl_coordinator::output::RunDir;
+use gprl_coordinator::progress::Silent;
+use gprl_worker::bytecode::{ActionKind, Instr, Program};
+use gprl_worker::envs::EnvSpec;
+use gprl_worker::remote::{Catalog, WorkerOptions, test_envs};
+
+/// Starts `n` remote workers with `slots` each for the cluster at `addr`, on a runtime of their own.
+fn spawn_workers(addr: std::net::SocketAddr, n: usize, slots: usize) -> std::thread::JoinHandle<()> {
+    std::thread::spawn(move || {
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .enable_all()
+            .build()
+            .expect("runtime");
+        let catalog = Arc::new(Catalog::new(true));
+        rt.block_on(async move {
+            let mut tasks = Vec::new();
+            for i in 0..n {
+                let mut opts = WorkerOptions::new(format!("http://{addr}"));
+                opts.slots = slots;
+                opts.test_envs = true;
+                opts.name = format!("bench-{i}");
+                opts.reconnect_timeout = Duration::from_secs(5);
+                tasks.push(tokio::spawn(gprl_worker::remote::run_async(opts, Arc::clone(&catalog))));
+            }
+            for t in tasks {
+                let _ = t.await;
+            }
+        });
+    })
+}
+
+fn wait_workers(cluster: &Cluster, n: usize) {
+    let t0 = Instant::now();
+    while cluster.snapshot().remote_workers < n {
+        assert!(t0.elapsed() < Duration::from_secs(60), "workers did not register");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+fn train_steps_per_second(cfg: &RunConfig, env: &EnvSpec, evaluator: &dyn Evaluator) -> (f64, f64) {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos());
+    let tmp = std::env::temp_dir().join(format!("gprl-dist-bench-{}-{nanos}", std::process::id()));
+    let outcome = evolve::train(cfg, env, evaluator, &RunDir::new(&tmp), &StopFlag::new(), &mut Silent);
+    let _ = std::fs::remove_dir_all(&tmp);
+    let Ok(TrainOutcome::Finished(summary)) = outcome else {
+        panic!("the benchmark run did not finish")
+    };
+    let r = &summary.run;
+    (r.train_steps as f64 / r.train_wall_seconds, r.train_wall_seconds)
+}
+
+fn cartpole() {
+    let mut cfg = RunConfig::build(Some("CartPole-v1"), None, Some(0)).expect("preset");
+    cfg.test.episodes = 1;
+    let env = gprl_worker::envs::make("CartPole-v1").expect("native").spec().clone();
+    let (embedded, t_e) = train_steps_per_second(&cfg, &env, &EmbeddedEvaluator::new(2));
+    let cluster = Cluster::start(ClusterOptions::listening("127.0.0.1:0".parse().unwrap())).expect("cluster");
+    let workers = spawn_workers(cluster.local_addr().unwrap(), 2, 1);
+    wait_workers(&cluster, 2);
+    let (remote, t_r) = train_steps_per_second(&cfg, &env, &cluster.evaluator());
+    drop(cluster);
+    let _ = workers.join();
+    println!(
+        "cartpole: embedded 2 threads {embedded:.3e} steps/s ({t_e:.2} s); 2 loopback workers x 1 slot {remote:.3e} steps/s ({t_r:.2} s); ratio {:.3} (target >= 0.95)",
+        remote / embedded
+    );
+}
+
+/// A one-output program for the one-dimensional test environments.
+fn test_policy() -> Arc<PolicyCode> {
+    let p = Program {
+        n_inputs: 1,
+        n_regs: 1,
+        action: ActionKind::Discrete2,
+        outputs: vec![0],
+        code: vec![Instr::LoadInput { dst: 0, input: 0 }],
+    };
+    Arc::new(PolicyCode::new(p.encode()))
+}
+
+fn test_spec(id: &str) -> EnvSpec {
+    test_envs::make(id).expect("test env").spec().clone()
+}
+
+fn jobs(policy: &Arc<PolicyCode>, n: usize, offset: u64) -> Vec<EpisodeJob> {
+    (0..n)
+        .map(|i| EpisodeJob {
+            policy: Arc::clone(policy),
+            seed: offset + i as u64,
+            descriptor_indices: vec![],
+        })
+        .collect()
+}
+
+fn dispatch() {
+    let cluster = Cluster::start(ClusterOptions::listening("127.0.0.1:0".parse().unwrap())).expect("cluster");
+    let workers = spawn_workers(cluster.local_addr().unwrap(), 1, 2);
+    wait_workers(&cluster, 1);
+    let evaluator = cluster.evaluator();
+    let env = test_spec(test_envs::INSTANT_ID);
+    let policy = test_policy();
+    let batch = 50_000;
+    evaluator.evaluate(&env, &jobs(&policy, batch, 0)).expect("warm-up");
+    let rounds = 8;
+    let t0 = Instant::now();
+    for r in 0..rounds {
+        let out = evaluator
+            .evaluate(&env, &jobs(&policy, batch, (r as u64 + 1) * 1_000_000))
+            .expect("batch");
+        assert_eq!(out.len(), batch);
+    }
+    let secs = t0.elapsed().as_secs_f64();
+    let rate = (rounds * batch) as f64 / secs;
+    drop(evaluator);
+    drop(cluster);
+    let _ = workers.join();
+    println!(
+        "dispatch: {} instant episodes in {secs:.2} s through 1 loopback worker x 2 slots: {rate:.0} results/s (target >= 100000)",
+        rounds * batch
+    );
+}
+
+fn scale() {
+    let n_workers = 256;
+    let mut opts = ClusterOptions::listening("127.0.0.1:0".parse().unwrap());
+    opts.runtime_threads = 2;
+    let cluster = Cluster::start(opts).expect("cluster");
+    let workers = spawn_workers(cluster.local_addr().unwrap(), n_workers, 1);
+    wait_workers(&cluster, n_workers);
+    let evaluator = cluster.evaluator();
+    let env = test_spec(test_envs::SLEEP_ID);
+    let policy = test_policy();
+    let per_worker = 20;
+    let batch = n_workers * per_worker;
+    evaluator.evaluate(&env, &jobs(&policy, n_workers, 0)).expect("warm-up");
+    let rounds = 3;
+    let t0 = Instant::now();
+    for r in 0..rounds {
+        evaluator
+            .evaluate(&env, &jobs(&policy, batch, (r as u64 + 1) * 1_000_000))
+            .expect("batch");
+    }
+    let secs = t0.elapsed().as_secs_f64();
+    let episodes = rounds * batch;
+    let ideal = (episodes / n_workers) as f64 * 0.010;
+    drop(evaluator);
+    drop(cluster);
+    let _ = workers.join();
+    println!(
+        "scale: {episodes} 10 ms episodes on {n_workers} loopback workers x 1 slot (one process, {n_workers} connections) in {secs:.3} s; ideal {ideal:.3} s; achieved/ideal {:.3} (target >= 0.95)",
+        ideal / secs
+    );
+}
+
+fn main() {
+    let which: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
+    let wants = |name: &str| which.is_empty() || which.iter().any(|w| w == name);
+    if wants("cartpole") {
+        cartpole();
+    }
+    if wants("dispatch") {
+        dispatch();
+    }
+    if wants("scale") {
+        scale();
+    }
+}

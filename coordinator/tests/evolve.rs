@@ -1,0 +1,298 @@
+//! The engine end to end in-process: budget accounting, determinism across thread counts, and resume
+//! giving the same result as an uninterrupted run.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use gprl_coordinator::checkpoint::Checkpoint;
+use gprl_coordinator::config::RunConfig;
+use gprl_coordinator::embedded::EmbeddedEvaluator;
+use gprl_coordinator::evaluator::{EpisodeJob, EpisodeResult, EvalError, Evaluator};
+use gprl_coordinator::evolve::{self, StopFlag, TrainError, TrainOutcome};
+use gprl_coordinator::output::RunDir;
+use gprl_coordinator::progress::{GenerationReport, Progress, RunStart, Silent};
+use gprl_worker::envs::{self, EnvSpec};
+
+const SMALL: &str = "
+seed = 11
+[evolution]
+mu = 16
+lambda = 16
+generations = 8
+[ucb]
+k = 4
+[schedule]
+last = 3
+steps = [{ until = 4, budget = 2 }]
+[test]
+episodes = 40
+";
+
+fn small(env: &str) -> (RunConfig, EnvSpec) {
+    let cfg = RunConfig::build(Some(env), Some(("small.toml", SMALL)), None).unwrap();
+    (cfg, envs::make(env).unwrap().spec().clone())
+}
+
+fn fresh_dir(name: &str) -> RunDir {
+    let path: PathBuf = std::env::temp_dir().join(format!("gprl-evolve-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&path);
+    RunDir::new(path)
+}
+
+fn read(dir: &RunDir, name: &str) -> Vec<u8> {
+    std::fs::read(dir.file(name)).unwrap_or_else(|e| panic!("{}: {e}", dir.file(name).display()))
+}
+
+fn finished(outcome: Result<TrainOutcome, TrainError>) -> Box<evolve::RunSummary> {
+    match outcome.unwrap() {
+        TrainOutcome::Finished(s) => s,
+        other => panic!("expected a finished run, got {other:?}"),
+    }
+}
+
+#[test]
+fn budget_is_mu_or_lambda_plus_t_times_k_per_generation() {
+    let (cfg, env) = small("CartPole-v1");
+    let dir = fresh_dir("budget");
+    let s = finished(evolve::train(
+        &cfg,
+        &env,
+        &EmbeddedEvaluator::new(2),
+        &dir,
+        &StopFlag::new(),
+        &mut Silent,
+    ));
+    let ck = Checkpoint::load(&dir).unwrap();
+    assert_eq!(ck.history.len(), 9);
+    for row in &ck.history {
+        let t = if row.generation < 4 { 2 } else { 3 };
+        assert_eq!(row.budget, t);
+        assert_eq!(row.episodes, 16 + t as u64 * 4, "generation {}", row.generation);
+    }
+    let planned = cfg.schedule.total_episodes(8, 16, 16, 4);
+    assert_eq!(s.run.train_episodes, planned);
+    assert_eq!(s.run.episodes, planned + 40);
+    assert_eq!(ck.episodes, planned);
+    assert_eq!(ck.population.len(), 16);
+    // Every policy's returns were counted: survivors' evaluations never exceed the episodes spent.
+    assert!(ck.population.iter().map(|p| p.stats.n).sum::<u64>() <= planned);
+    assert_eq!(s.policy.test_episodes, 40);
+    // The chosen policy is flagged on the front when it is on it (a less-evaluated policy may dominate it).
+    assert!(s.front.front.iter().filter(|e| e.chosen).all(|e| e.id == s.policy.id));
+    assert!(s.front.front.iter().filter(|e| e.chosen).count() <= 1);
+    for name in [
+        "config.toml",
+        "front.csv",
+        "front.json",
+        "policy.json",
+        "run.json",
+        "history.csv",
+        "pareto.svg",
+    ] {
+        assert!(dir.file(name).exists(), "{name} missing");
+    }
+    let svg = String::from_utf8(read(&dir, "pareto.svg")).unwrap();
+    assert!(
+        svg.starts_with("<svg") && svg.contains("chosen"),
+        "{}",
+        &svg[..200.min(svg.len())]
+    );
+    // A second fresh run into the same directory is refused.
+    let again = evolve::train(
+        &cfg,
+        &env,
+        &EmbeddedEvaluator::new(1),
+        &dir,
+        &StopFlag::new(),
+        &mut Silent,
+    );
+    assert!(matches!(again, Err(TrainError::Exists(_))));
+}
+
+#[test]
+fn one_or_two_threads_give_identical_fronts() {
+    for env_id in ["CartPole-v1", "Pendulum-v1"] {
+        let (cfg, env) = small(env_id);
+        let a = fresh_dir(&format!("t1-{env_id}"));
+        let b = fresh_dir(&format!("t2-{env_id}"));
+        finished(evolve::train(
+            &cfg,
+            &env,
+            &EmbeddedEvaluator::new(1),
+            &a,
+            &StopFlag::new(),
+            &mut Silent,
+        ));
+        finished(evolve::train(
+            &cfg,
+            &env,
+            &EmbeddedEvaluator::new(2),
+            &b,
+            &StopFlag::new(),
+            &mut Silent,
+        ));
+        assert_eq!(read(&a, "front.json"), read(&b, "front.json"), "{env_id}");
+        assert_eq!(read(&a, "policy.json"), read(&b, "policy.json"), "{env_id}");
+        // Another seed gives another run.
+        let mut other = cfg.clone();
+        other.seed += 1;
+        let c = fresh_dir(&format!("seed-{env_id}"));
+        finished(evolve::train(
+            &other,
+            &env,
+            &EmbeddedEvaluator::new(2),
+            &c,
+            &StopFlag::new(),
+            &mut Silent,
+        ));
+        assert_ne!(read(&a, "front.json"), read(&c, "front.json"), "{env_id}");
+    }
+}
+
+/// Sets the stop flag once a given generation is reported.
+struct StopAt {
+    /// The generation.
+    at: u32,
+    /// The flag.
+    stop: StopFlag,
+}
+
+impl Progress for StopAt {
+    fn start(&mut self, _: &RunStart) {}
+    fn generation(&mut self, r: &GenerationReport) {
+        if r.generation == self.at {
+            self.stop.stop();
+        }
+    }
+    fn message(&mut self, _: &str) {}
+    fn finish(&mut self) {}
+}
+
+/// An evaluator that sets the stop flag after a number of batches (a SIGINT in the middle of a
+/// generation).
+struct StopAfterBatches {
+    /// The real evaluator.
+    inner: EmbeddedEvaluator,
+    /// Batches left before the flag is set.
+    left: AtomicU64,
+    /// The flag.
+    stop: StopFlag,
+}
+
+impl Evaluator for StopAfterBatches {
+    fn evaluate(&self, env: &EnvSpec, jobs: &[EpisodeJob]) -> Result<Vec<EpisodeResult>, EvalError> {
+        if self.left.fetch_sub(1, Ordering::SeqCst) == 1 {
+            self.stop.stop();
+        }
+        self.inner.evaluate(env, jobs)
+    }
+    fn describe(&self) -> String {
+        self.inner.describe()
+    }
+}
+
+#[test]
+fn resuming_gives_the_uninterrupted_result() {
+    let (cfg, env) = small("CartPole-v1");
+    let whole = fresh_dir("whole");
+    finished(evolve::train(
+        &cfg,
+        &env,
+        &EmbeddedEvaluator::new(2),
+        &whole,
+        &StopFlag::new(),
+        &mut Silent,
+    ));
+
+    // Stopped at a generation boundary, then resumed (with another thread count).
+    let cut = fresh_dir("cut");
+    let stop = StopFlag::new();
+    let outcome = evolve::train(
+        &cfg,
+        &env,
+        &EmbeddedEvaluator::new(2),
+        &cut,
+        &stop,
+        &mut StopAt {
+            at: 3,
+            stop: stop.clone(),
+        },
+    );
+    assert_eq!(outcome.unwrap(), TrainOutcome::Stopped { generation: Some(3) });
+    assert!(!cut.file("front.json").exists());
+    assert_eq!(Checkpoint::load(&cut).unwrap().generation, 3);
+    let resumed = finished(evolve::resume(
+        &cut,
+        &EmbeddedEvaluator::new(1),
+        &StopFlag::new(),
+        &mut Silent,
+    ));
+    assert_eq!(read(&whole, "front.json"), read(&cut, "front.json"));
+    assert_eq!(read(&whole, "policy.json"), read(&cut, "policy.json"));
+    assert_eq!(resumed.run.sessions, 2);
+
+    // Stopped in the middle of generation 5 (the flag is set during its first batch): the partial
+    // generation is discarded and redone on resume.
+    let mid = fresh_dir("mid");
+    let stop = StopFlag::new();
+    let batches_to_gen5: u64 = 4 * 3 + 4 + 1; // generations 0–3: 1 + 2 batches each; 4: 1 + 3; then one
+    let eval = StopAfterBatches {
+        inner: EmbeddedEvaluator::new(2),
+        left: AtomicU64::new(batches_to_gen5),
+        stop: stop.clone(),
+    };
+    match evolve::train(&cfg, &env, &eval, &mid, &stop, &mut Silent).unwrap() {
+        TrainOutcome::Stopped { generation: Some(g) } => assert_eq!(g, 4),
+        other => panic!("expected a stop, got {other:?}"),
+    }
+    finished(evolve::resume(
+        &mid,
+        &EmbeddedEvaluator::new(2),
+        &StopFlag::new(),
+        &mut Silent,
+    ));
+    assert_eq!(read(&whole, "front.json"), read(&mid, "front.json"));
+
+    // Stopped after the last generation, before the test: resuming only picks and tests.
+    let last = fresh_dir("last");
+    let stop = StopFlag::new();
+    let outcome = evolve::train(
+        &cfg,
+        &env,
+        &EmbeddedEvaluator::new(2),
+        &last,
+        &stop,
+        &mut StopAt {
+            at: 8,
+            stop: stop.clone(),
+        },
+    );
+    assert_eq!(outcome.unwrap(), TrainOutcome::Stopped { generation: Some(8) });
+    finished(evolve::resume(
+        &last,
+        &EmbeddedEvaluator::new(2),
+        &StopFlag::new(),
+        &mut Silent,
+    ));
+    assert_eq!(read(&whole, "front.json"), read(&last, "front.json"));
+}
+
+#[test]
+fn a_mismatched_environment_is_refused() {
+    let (cfg, _) = small("CartPole-v1");
+    let acrobot = envs::make("Acrobot-v1").unwrap().spec().clone();
+    let dir = fresh_dir("mismatch");
+    let err = evolve::train(
+        &cfg,
+        &acrobot,
+        &EmbeddedEvaluator::new(1),
+        &dir,
+        &StopFlag::new(),
+        &mut Silent,
+    )
+    .unwrap_err();
+    assert!(matches!(err, TrainError::EnvMismatch(_)), "{err}");
+    let missing = fresh_dir("missing");
+    let err = evolve::resume(&missing, &EmbeddedEvaluator::new(1), &StopFlag::new(), &mut Silent).unwrap_err();
+    assert!(err.to_string().contains("checkpoint.json"), "{err}");
+}

@@ -1,0 +1,237 @@
+//! `gprl train`, `eval`, `show` and `--resume` through the real binary on CartPole-v1 with a small
+//! configuration: the run directory's files, their fields, and resume giving the uninterrupted result.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const GPRL: &str = env!("CARGO_BIN_EXE_gprl");
+
+const SMALL: &str = "
+seed = 3
+[evolution]
+mu = 24
+lambda = 24
+generations = 10
+[ucb]
+k = 6
+[schedule]
+last = 4
+steps = [{ until = 5, budget = 2 }]
+[test]
+episodes = 60
+";
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("gprl-e2e-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn gprl(args: &[&str]) -> Output {
+    Command::new(GPRL).args(args).output().expect("running gprl")
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = gprl(args);
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "gprl {args:?} failed: {}\nstdout:\n{stdout}\nstderr:\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    stdout
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))).unwrap()
+}
+
+fn write_config(dir: &Path) -> String {
+    let path = dir.join("small.toml");
+    std::fs::write(&path, SMALL).unwrap();
+    path.display().to_string()
+}
+
+#[test]
+fn train_writes_the_run_directory_and_eval_reproduces_the_test() {
+    let base = scratch("train");
+    let cfg = write_config(&base);
+    let out = base.join("run");
+    let out_s = out.display().to_string();
+    let stdout = ok(&[
+        "train",
+        "--env",
+        "CartPole-v1",
+        "--config",
+        &cfg,
+        "--out",
+        &out_s,
+        "--threads",
+        "2",
+    ]);
+    assert!(stdout.contains("action = "), "no formula in the summary:\n{stdout}");
+    assert!(stdout.contains("gen 10/10"), "no progress lines:\n{stdout}");
+    assert!(stdout.contains("over 60 fresh episodes"), "{stdout}");
+
+    let policy = json(&out.join("policy.json"));
+    for key in [
+        "formula",
+        "complexity",
+        "features",
+        "bytecode",
+        "test_mean",
+        "test_std",
+        "test_episodes",
+        "env",
+        "obs_names",
+        "action_kind",
+    ] {
+        assert!(policy.get(key).is_some(), "policy.json lacks {key}: {policy}");
+    }
+    assert_eq!(policy["test_episodes"], 60);
+    assert_eq!(policy["action_kind"], "discrete2");
+    assert_eq!(policy["env"]["id"], "CartPole-v1");
+    assert!(policy["formula"].as_str().unwrap().starts_with("action = "));
+    let obs: Vec<&str> = policy["obs_names"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap())
+        .collect();
+    for f in policy["features"].as_array().unwrap() {
+        assert!(
+            obs.contains(&f.as_str().unwrap()),
+            "feature {f} is not an observation name"
+        );
+    }
+    let test_mean = policy["test_mean"].as_f64().unwrap();
+    assert!((8.0..=500.0).contains(&test_mean), "test mean {test_mean}");
+
+    let front = json(&out.join("front.json"));
+    let members = front["front"].as_array().unwrap();
+    assert!(!members.is_empty());
+    for m in members {
+        for key in [
+            "id",
+            "mean",
+            "std",
+            "evaluations",
+            "complexity",
+            "features",
+            "formula",
+            "bytecode",
+        ] {
+            assert!(m.get(key).is_some(), "front member lacks {key}: {m}");
+        }
+    }
+    let csv = std::fs::read_to_string(out.join("front.csv")).unwrap();
+    assert_eq!(csv.lines().count(), members.len() + 1);
+    assert!(csv.starts_with("id,mean,std,evaluations,complexity"));
+
+    let run = json(&out.join("run.json"));
+    assert!(run["episodes"].as_u64().unwrap() > 60);
+    assert!(run["steps"].as_u64().unwrap() >= run["episodes"].as_u64().unwrap());
+    assert!(run["wall_seconds"].as_f64().unwrap() > 0.0);
+    let history = std::fs::read_to_string(out.join("history.csv")).unwrap();
+    assert_eq!(history.lines().count(), 1 + 11, "header + generations 0..=10");
+    let svg = std::fs::read_to_string(out.join("pareto.svg")).unwrap();
+    assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
+    let config = std::fs::read_to_string(out.join("config.toml")).unwrap();
+    assert!(
+        config.contains("mu = 24") && config.contains("id = \"CartPole-v1\""),
+        "{config}"
+    );
+
+    // eval with the recorded seed and count reproduces the test exactly; another seed runs too.
+    let policy_path = out.join("policy.json").display().to_string();
+    let eval = ok(&["eval", &policy_path, "--episodes", "60"]);
+    assert!(eval.contains("reproduced exactly"), "{eval}");
+    let other = ok(&[
+        "eval",
+        &policy_path,
+        "--episodes",
+        "5",
+        "--seed",
+        "99",
+        "--threads",
+        "1",
+    ]);
+    assert!(other.contains("over 5 episodes"), "{other}");
+
+    // show prints the front and the chosen formula.
+    let shown = ok(&["show", &out_s]);
+    assert!(
+        shown.contains(policy["formula"].as_str().unwrap().lines().next().unwrap()),
+        "{shown}"
+    );
+
+    // A second train into the same directory is refused.
+    let again = gprl(&["train", "--env", "CartPole-v1", "--config", &cfg, "--out", &out_s]);
+    assert!(!again.status.success());
+    assert!(String::from_utf8_lossy(&again.stderr).contains("already holds a run"));
+}
+
+#[test]
+fn resume_after_a_stop_matches_the_uninterrupted_run() {
+    let base = scratch("resume");
+    let cfg = write_config(&base);
+    let whole = base.join("whole").display().to_string();
+    let cut = base.join("cut").display().to_string();
+    ok(&[
+        "train",
+        "--env",
+        "CartPole-v1",
+        "--config",
+        &cfg,
+        "--out",
+        &whole,
+        "--threads",
+        "1",
+    ]);
+    let stopped = ok(&[
+        "train",
+        "--env",
+        "CartPole-v1",
+        "--config",
+        &cfg,
+        "--out",
+        &cut,
+        "--stop-after-generations",
+        "4",
+    ]);
+    assert!(stopped.contains("stopped after generation 4"), "{stopped}");
+    assert!(!Path::new(&cut).join("front.json").exists());
+    ok(&["train", "--resume", &cut, "--threads", "2"]);
+    let a = std::fs::read(Path::new(&whole).join("front.json")).unwrap();
+    let b = std::fs::read(Path::new(&cut).join("front.json")).unwrap();
+    assert_eq!(a, b, "resumed front.json differs from the uninterrupted one");
+    assert_eq!(json(&Path::new(&cut).join("run.json"))["sessions"], 2);
+}
+
+#[test]
+fn print_config_and_config_errors() {
+    let base = scratch("config");
+    let printed = ok(&["train", "--env", "Acrobot-v1", "--seed", "5", "--print-config"]);
+    assert!(
+        printed.contains("seed = 5") && printed.contains("[evolution]") && printed.contains("Acrobot-v1"),
+        "{printed}"
+    );
+    // What is printed is a valid config file.
+    let path = base.join("printed.toml");
+    std::fs::write(&path, &printed).unwrap();
+    let again = ok(&["train", "--config", &path.display().to_string(), "--print-config"]);
+    assert_eq!(printed, again);
+
+    let bad = base.join("bad.toml");
+    std::fs::write(&bad, "[evolution]\nmu = 10\nlamda = 5\n").unwrap();
+    let out = gprl(&["train", "--env", "CartPole-v1", "--config", &bad.display().to_string()]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("lamda") && err.contains("line 3"), "{err}");
+
+    let out = gprl(&["train", "--print-config"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--env"));
+}
