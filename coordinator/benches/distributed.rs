@@ -82,6 +82,13 @@ fn cartpole() {
     let workers = spawn_workers(cluster.local_addr().unwrap(), 2, 1);
     wait_workers(&cluster, 2);
     let (remote, t_r) = train_steps_per_second(&cfg, &env, &cluster.evaluator());
+    let snap = cluster.snapshot();
+    println!(
+        "cartpole: {} batches, {} episodes: {:.0} µs per batch with the remote workers",
+        snap.book.batches,
+        snap.book.accepted,
+        t_r * 1e6 / snap.book.batches as f64
+    );
     drop(cluster);
     let _ = workers.join();
     println!(

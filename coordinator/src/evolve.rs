@@ -569,7 +569,8 @@ impl<'a> Engine<'a> {
         Ok(())
     }
 
-    /// Queues the checkpoint of the committed state (and the history so far) for writing.
+    /// Queues the checkpoint of the committed state (and the history so far) for writing; serialisation
+    /// happens on the writer thread.
     fn checkpoint(&mut self, session_elapsed: f64) -> Result<(), TrainError> {
         let s = &self.state;
         let ck = Checkpoint {
@@ -587,20 +588,22 @@ impl<'a> Engine<'a> {
             sessions: s.sessions,
             history: s.history.clone(),
         };
-        let files = vec![
-            PendingFile {
-                path: self.dir.file(CHECKPOINT_FILE),
-                bytes: ck.to_bytes(self.dir)?,
-                sync: true,
-            },
-            // Derived from the checkpoint's history: no need to pay for a device flush.
-            PendingFile {
-                path: self.dir.file("history.csv"),
-                bytes: output::history::render(&s.history).into_bytes(),
-                sync: false,
-            },
-        ];
-        Ok(self.writer.submit(files)?)
+        let dir = self.dir.clone();
+        Ok(self.writer.submit(Box::new(move || {
+            Ok(vec![
+                PendingFile {
+                    path: dir.file(CHECKPOINT_FILE),
+                    bytes: ck.to_bytes(&dir)?,
+                    sync: true,
+                },
+                // Derived from the checkpoint's history: no need to pay for a device flush.
+                PendingFile {
+                    path: dir.file("history.csv"),
+                    bytes: output::history::render(&ck.history).into_bytes(),
+                    sync: false,
+                },
+            ])
+        }))?)
     }
 
     /// Picks the policy, tests it and writes every output.

@@ -141,15 +141,32 @@ pub struct PendingFile {
     pub sync: bool,
 }
 
-/// Writes files atomically on a helper thread, one set at a time and in order, so that per-generation
-/// checkpoints (and their fsync) overlap with the next generation's simulation instead of delaying it.
+/// A deferred set of files: computed (e.g. serialised) on the writer thread, so the engine only pays for
+/// a cheap copy of its state.
+pub type FileJob = Box<dyn FnOnce() -> Result<Vec<PendingFile>, OutputError> + Send>;
+
+/// What the engine and the writer thread share.
+#[derive(Default)]
+struct WriterSlot {
+    /// The newest set not yet started; a newer submission replaces it (only the latest state matters).
+    next: Option<FileJob>,
+    /// The writer is writing a set.
+    busy: bool,
+    /// The first error, reported by the next `submit` or `wait`.
+    error: Option<OutputError>,
+    /// No more submissions: the thread ends once `next` is empty.
+    closed: bool,
+}
+
+/// Writes per-generation files (checkpoint, history) atomically on a helper thread, so that
+/// serialisation and fsync overlap with the next generation's simulation instead of delaying it.
+///
+/// Submissions coalesce: if a set has not started when a newer one arrives, only the newer one is
+/// written, so the engine never waits for the disk and the files on disk are never older than the set
+/// being written. [`BackgroundWriter::wait`] returns once the latest submission is on disk.
 pub struct BackgroundWriter {
-    /// Sends a set of (path, bytes) to write.
-    tx: Option<std::sync::mpsc::SyncSender<Vec<PendingFile>>>,
-    /// The outcome of each set, in order.
-    done: std::sync::mpsc::Receiver<Result<(), OutputError>>,
-    /// Whether a set is being written.
-    pending: bool,
+    /// The shared slot and its condition variable (signalled on every change).
+    shared: std::sync::Arc<(std::sync::Mutex<WriterSlot>, std::sync::Condvar)>,
     /// The helper thread.
     handle: Option<std::thread::JoinHandle<()>>,
 }
@@ -157,54 +174,80 @@ pub struct BackgroundWriter {
 impl BackgroundWriter {
     /// Starts the helper thread.
     pub fn new() -> BackgroundWriter {
-        let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<PendingFile>>(1);
-        let (done_tx, done) = std::sync::mpsc::channel();
+        let shared = std::sync::Arc::new((std::sync::Mutex::new(WriterSlot::default()), std::sync::Condvar::new()));
+        let theirs = shared.clone();
         let handle = std::thread::Builder::new()
             .name("gprl-writer".into())
             .spawn(move || {
-                for files in rx {
-                    let result = files
-                        .iter()
-                        .try_for_each(|f| write_atomic_with(&f.path, &f.bytes, f.sync));
-                    if done_tx.send(result).is_err() {
-                        break;
+                let (lock, cv) = &*theirs;
+                loop {
+                    let job = {
+                        let Ok(mut slot) = lock.lock() else { return };
+                        loop {
+                            if let Some(job) = slot.next.take() {
+                                slot.busy = true;
+                                break job;
+                            }
+                            if slot.closed {
+                                return;
+                            }
+                            slot = match cv.wait(slot) {
+                                Ok(s) => s,
+                                Err(_) => return,
+                            };
+                        }
+                    };
+                    let result = job().and_then(|files| {
+                        files
+                            .iter()
+                            .try_for_each(|f| write_atomic_with(&f.path, &f.bytes, f.sync))
+                    });
+                    let Ok(mut slot) = lock.lock() else { return };
+                    slot.busy = false;
+                    if let Err(e) = result {
+                        slot.error.get_or_insert(e);
                     }
+                    cv.notify_all();
                 }
             })
             .expect("spawning the file writer thread");
         BackgroundWriter {
-            tx: Some(tx),
-            done,
-            pending: false,
+            shared,
             handle: Some(handle),
         }
     }
 
-    /// Waits for the previous set (returning its error, if any), then queues `files`.
-    pub fn submit(&mut self, files: Vec<PendingFile>) -> Result<(), OutputError> {
-        self.wait()?;
-        let lost = |files: &[PendingFile]| OutputError::Io {
-            path: files.first().map(|f| f.path.display().to_string()).unwrap_or_default(),
-            error: std::io::Error::other("the file writer thread has stopped"),
-        };
-        let tx = self.tx.as_ref().ok_or_else(|| lost(&files))?;
-        tx.send(files).map_err(|e| lost(&e.0))?;
-        self.pending = true;
+    /// Queues `job`, replacing a queued set that has not started; returns an earlier write's error.
+    pub fn submit(&mut self, job: FileJob) -> Result<(), OutputError> {
+        let (lock, cv) = &*self.shared;
+        let mut slot = lock.lock().map_err(|_| writer_gone())?;
+        if let Some(e) = slot.error.take() {
+            return Err(e);
+        }
+        slot.next = Some(job);
+        cv.notify_all();
         Ok(())
     }
 
-    /// Waits until everything queued is on disk, returning the error of the last set, if any.
+    /// Waits until the latest submission is on disk; returns the first write error, if any.
     pub fn wait(&mut self) -> Result<(), OutputError> {
-        if !self.pending {
-            return Ok(());
+        let (lock, cv) = &*self.shared;
+        let mut slot = lock.lock().map_err(|_| writer_gone())?;
+        while slot.next.is_some() || slot.busy {
+            slot = cv.wait(slot).map_err(|_| writer_gone())?;
         }
-        self.pending = false;
-        self.done.recv().unwrap_or_else(|_| {
-            Err(OutputError::Io {
-                path: String::new(),
-                error: std::io::Error::other("the file writer thread has stopped"),
-            })
-        })
+        match slot.error.take() {
+            Some(e) => Err(e),
+            None => Ok(()),
+        }
+    }
+}
+
+/// The error for a writer thread that panicked.
+fn writer_gone() -> OutputError {
+    OutputError::Io {
+        path: String::new(),
+        error: std::io::Error::other("the file writer thread has stopped"),
     }
 }
 
@@ -216,8 +259,11 @@ impl Default for BackgroundWriter {
 
 impl Drop for BackgroundWriter {
     fn drop(&mut self) {
-        // Finish what was queued: closing the channel ends the thread after its last set.
-        self.tx = None;
+        // Write what was queued, then let the thread end.
+        if let Ok(mut slot) = self.shared.0.lock() {
+            slot.closed = true;
+            self.shared.1.notify_all();
+        }
         if let Some(h) = self.handle.take() {
             let _ = h.join();
         }

@@ -101,7 +101,12 @@ pub fn spec_from_wire(spec: &v1::EnvSpec) -> Result<EnvSpec, ServiceError> {
                 act.names.len()
             )));
         }
-        if act.low.iter().zip(&act.high).any(|(l, h)| l.partial_cmp(h).is_none_or(|o| o.is_gt())) {
+        if act
+            .low
+            .iter()
+            .zip(&act.high)
+            .any(|(l, h)| l.partial_cmp(h).is_none_or(|o| o.is_gt()))
+        {
             return Err(bad(
                 "box action space has a lower bound above its upper bound (or NaN)".into()
             ));

@@ -223,14 +223,18 @@ async fn poll_loop(
     // Poll at least twice per heartbeat period, so one late poll never costs the leases.
     let heartbeat = session.heartbeat / 2;
     let mut last_poll: Option<Instant> = None;
+    // The last poll got fewer jobs than it asked for: the coordinator has nothing more queued for us now, so
+    // polling again before we are idle would only cost a round trip (new work comes with the next batch,
+    // which waits for our results; the heartbeat covers anything else).
+    let mut starved = false;
     loop {
         // Wait until a poll is useful: the heartbeat is due, the worker is idle (long-poll for work), or
-        // results are ready while a slot is about to run dry.
+        // results are ready while a slot is about to run dry and more work may be waiting.
         loop {
             let load = pool.load();
             let due = last_poll.is_none_or(|t| t.elapsed() >= heartbeat)
                 || load.queued + load.running == 0
-                || (load.ready > 0 && load.queued < slots);
+                || (!starved && load.ready > 0 && load.queued < slots);
             if due {
                 break;
             }
@@ -247,10 +251,11 @@ async fn poll_loop(
         // waits, and no later result can be held back by the wait.
         let wait_ms = if in_flight == 0 { IDLE_WAIT_MS } else { 0 };
         let n_results = results.len() as u64;
+        let want = u32::try_from((slots * PREFETCH).saturating_sub(in_flight)).unwrap_or(u32::MAX);
         let mut request = Request::new(v1::PollRequest {
             worker_id: session.worker_id.clone(),
             results,
-            want: u32::try_from((slots * PREFETCH).saturating_sub(in_flight)).unwrap_or(u32::MAX),
+            want,
             cached_programs: Vec::new(),
             wait_ms,
         });
@@ -275,6 +280,7 @@ async fn poll_loop(
         for p in response.programs {
             store.insert(p.hash, p.bytecode);
         }
+        starved = response.jobs.len() < want as usize;
         let mut tasks = Vec::with_capacity(response.jobs.len());
         for job in response.jobs {
             let Some(env) = response.envs.get(job.env_index as usize) else {
