@@ -139,7 +139,10 @@ pub fn make_evaluator(args: &EvaluatorArgs, env: &EnvSpec) -> Result<Arc<dyn Eva
         return Ok(crate::distributed::start_from_args(&args.distributed, args.threads, &env.id, Some(env), &stop)?.1);
     }
     if envs::make(&env.id).is_err() {
-        bail!("{} has no native implementation and no remote workers are configured", env.id);
+        bail!(
+            "{} has no native implementation and no remote workers are configured",
+            env.id
+        );
     }
     let threads = args.threads.unwrap_or_else(EmbeddedEvaluator::default_threads);
     if threads == 0 {
@@ -196,7 +199,10 @@ pub fn main() -> ExitCode {
 fn init_tracing() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
-    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).try_init();
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
 }
 
 /// Sets `stop` on the first Ctrl-C (the run checkpoints and stops at the next batch) and exits on the
@@ -280,7 +286,10 @@ fn train(a: TrainArgs) -> Result<ExitCode> {
             print!("{}", cfg.to_toml()?);
             return Ok(ExitCode::SUCCESS);
         }
-        let dir = a.out.clone().map_or_else(|| RunDir::default_for(&cfg.env.id, cfg.seed), RunDir::new);
+        let dir = a
+            .out
+            .clone()
+            .map_or_else(|| RunDir::default_for(&cfg.env.id, cfg.seed), RunDir::new);
         let (env, evaluator) = run_evaluator(&a.evaluator, &cfg.env.id, None, &stop)?;
         let signalled = install_sigint(&stop);
         let outcome = evolve::train(&cfg, &env, evaluator.as_ref(), &dir, &stop, progress.as_mut())?;
@@ -300,7 +309,11 @@ fn train(a: TrainArgs) -> Result<ExitCode> {
                 ),
                 None => println!("stopped before the initial population was evaluated; nothing to resume"),
             }
-            Ok(if signalled.load(Ordering::SeqCst) { ExitCode::from(130) } else { ExitCode::SUCCESS })
+            Ok(if signalled.load(Ordering::SeqCst) {
+                ExitCode::from(130)
+            } else {
+                ExitCode::SUCCESS
+            })
         }
     }
 }
@@ -317,21 +330,33 @@ fn print_summary(s: &RunSummary, dir: &Path) {
         "chosen policy #{} (complexity {}, features: {}; training mean {:.2} over {} episodes):",
         p.id,
         p.complexity,
-        if p.features.is_empty() { "none".to_string() } else { p.features.join(", ") },
+        if p.features.is_empty() {
+            "none".to_string()
+        } else {
+            p.features.join(", ")
+        },
         p.train_mean,
         p.train_evaluations
     );
     for line in p.formula.lines() {
         println!("    {line}");
     }
-    println!("test: {:.2} ± {:.2} over {} fresh episodes", p.test_mean, p.test_std, p.test_episodes);
-    println!("Pareto front: {} policies; outputs in {}", s.front.front.len(), dir.display());
+    println!(
+        "test: {:.2} ± {:.2} over {} fresh episodes",
+        p.test_mean, p.test_std, p.test_episodes
+    );
+    println!(
+        "Pareto front: {} policies; outputs in {}",
+        s.front.front.len(),
+        dir.display()
+    );
 }
 
 /// `gprl eval`.
 fn eval(a: EvalArgs) -> Result<ExitCode> {
     let policy: PolicyFile = read_json(&a.policy)?;
-    let bytes = hex::decode(&policy.bytecode).with_context(|| format!("{}: bytecode is not hex", a.policy.display()))?;
+    let bytes =
+        hex::decode(&policy.bytecode).with_context(|| format!("{}: bytecode is not hex", a.policy.display()))?;
     let program = Program::decode(&bytes, &Limits::default())
         .with_context(|| format!("{}: invalid bytecode", a.policy.display()))?;
     let env = env_spec(&policy.env.id)?;
@@ -386,8 +411,14 @@ fn show(a: ShowArgs) -> Result<ExitCode> {
     let dir = RunDir::new(&a.dir);
     let front: FrontFile = dir.read_json("front.json")?;
     let policy: PolicyFile = dir.read_json("policy.json")?;
-    println!("{} seed {} after {} generations", front.env, front.seed, front.generations);
-    println!("{:>10} {:>12} {:>10} {:>6} {:>10}  formula", "id", "mean", "std", "evals", "complexity");
+    println!(
+        "{} seed {} after {} generations",
+        front.env, front.seed, front.generations
+    );
+    println!(
+        "{:>10} {:>12} {:>10} {:>6} {:>10}  formula",
+        "id", "mean", "std", "evals", "complexity"
+    );
     for e in &front.front {
         let formula = e.formula.replace('\n', "; ");
         let mark = if e.chosen { "*" } else { " " };
@@ -406,7 +437,10 @@ fn show(a: ShowArgs) -> Result<ExitCode> {
     for line in policy.formula.lines() {
         println!("    {line}");
     }
-    println!("test: {:.2} ± {:.2} over {} episodes", policy.test_mean, policy.test_std, policy.test_episodes);
+    println!(
+        "test: {:.2} ± {:.2} over {} episodes",
+        policy.test_mean, policy.test_std, policy.test_episodes
+    );
     if let Ok(run) = dir.read_json::<RunInfo>("run.json") {
         println!(
             "run: {} episodes, {} steps, {:.1} s ({})",
@@ -428,7 +462,9 @@ fn bench(a: BenchArgs) -> Result<ExitCode> {
     cfg.test.episodes = 1;
     let env = env_spec(&cfg.env.id)?;
     let evaluator = make_evaluator(&a.evaluator, &env)?;
-    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos());
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos());
     let tmp = std::env::temp_dir().join(format!("gprl-bench-{}-{nanos}", std::process::id()));
     let dir = RunDir::new(&tmp);
     let stop = StopFlag::new();
@@ -441,7 +477,13 @@ fn bench(a: BenchArgs) -> Result<ExitCode> {
     let us_per_step = r.train_wall_seconds / r.train_steps as f64 * 1e6;
     println!(
         "{} preset, seed {}, {} generations, {}: {} episodes, {} steps in {:.2} s",
-        cfg.env.id, cfg.seed, cfg.evolution.generations, r.evaluator, r.train_episodes, r.train_steps, r.train_wall_seconds
+        cfg.env.id,
+        cfg.seed,
+        cfg.evolution.generations,
+        r.evaluator,
+        r.train_episodes,
+        r.train_steps,
+        r.train_wall_seconds
     );
     println!(
         "{:.3e} steps/s = {:.4} µs per simulated step (whole loop); Python reference {PYTHON_US_PER_STEP} µs/step → {:.0}×",

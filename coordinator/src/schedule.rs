@@ -30,7 +30,14 @@ pub struct Schedule {
 pub enum ScheduleError {
     /// Two consecutive pieces are not in strictly increasing `until` order.
     #[error("schedule.steps[{index}].until = {until} must be greater than the previous piece's until = {previous}")]
-    NotIncreasing { index: usize, until: u32, previous: u32 },
+    NotIncreasing {
+        /// Index of the offending piece.
+        index: usize,
+        /// Its `until`.
+        until: u32,
+        /// The previous piece's `until`.
+        previous: u32,
+    },
 }
 
 impl Schedule {
