@@ -24,8 +24,8 @@ pub struct Bins {
 macro_rules! bins {
     () => {
         $crate::Bins {
-            gprl: env!("CARGO_BIN_EXE_gprl"),
-            worker: env!("CARGO_BIN_EXE_gprl-worker"),
+            gprl: env!("CARGO_BIN_EXE_e2e-gprl"),
+            worker: env!("CARGO_BIN_EXE_e2e-gprl-worker"),
         }
     };
 }

@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-const GPRL: &str = env!("CARGO_BIN_EXE_gprl");
+const GPRL: &str = env!("CARGO_BIN_EXE_e2e-gprl");
 
 const SMALL: &str = "
 seed = 3
