@@ -126,13 +126,7 @@ fn initial_trees_have_the_configured_depths() {
     let consts = (0..200)
         .flat_map(|_| Team::random(1, 2, &cfg, &mut rng).trees)
         .flat_map(|t| t.nodes().to_vec())
-        .filter_map(|n| {
-            if let Node::Const(c) = n {
-                Some(c)
-            } else {
-                None
-            }
-        })
+        .filter_map(|n| if let Node::Const(c) = n { Some(c) } else { None })
         .collect::<Vec<_>>();
     assert!(consts.len() > 50 && consts.iter().all(|c| (-20.0..20.0).contains(c)));
     assert!(consts.iter().any(|&c| c < -10.0) && consts.iter().any(|&c| c > 10.0));
@@ -343,10 +337,7 @@ fn features_and_complexity_of_a_hand_built_team() {
             "sin(log(exp(x0)))".parse().unwrap(),
         ],
     };
-    assert_eq!(
-        team.features().into_iter().collect::<Vec<_>>(),
-        vec![0, 1, 3]
-    );
+    assert_eq!(team.features().into_iter().collect::<Vec<_>>(), vec![0, 1, 3]);
     assert_eq!(team.complexity(), (5 + 1 + 2 + 1 + 1 + 1) + (4 + 3 + 3 + 1));
     let v = team.eval(&[1.0, 3.0, 0.0, 0.5]);
     assert_eq!(v, vec![1.5, 1f64.exp().ln().sin()]);
@@ -366,33 +357,19 @@ fn config_defaults_follow_the_authors_code_and_bad_values_are_named() {
         (1, 4, 0, 2)
     );
     assert_eq!(
-        (
-            cfg.max_height,
-            cfg.const_min,
-            cfg.const_max,
-            cfg.p_const_mutation
-        ),
+        (cfg.max_height, cfg.const_min, cfg.const_max, cfg.p_const_mutation),
         (17, -20.0, 20.0, 0.3)
     );
     assert_eq!(cfg.function_set, FunctionSet::Classic);
     let ext: TreeConfig = toml::from_str("function_set = \"extended\"\nconst_sigma = 0.5").unwrap();
-    assert_eq!(
-        (ext.function_set, ext.const_sigma),
-        (FunctionSet::Extended, 0.5)
-    );
+    assert_eq!((ext.function_set, ext.const_sigma), (FunctionSet::Extended, 0.5));
     assert!(toml::from_str::<TreeConfig>("max_hieght = 3").is_err());
     let check = |cfg: TreeConfig, needle: &str| {
         let err = cfg.validate().unwrap_err().to_string();
         assert!(err.contains(needle), "{err} should mention {needle}");
     };
     let d = TreeConfig::default();
-    check(
-        TreeConfig {
-            init_depth_min: 5,
-            ..d
-        },
-        "init_depth",
-    );
+    check(TreeConfig { init_depth_min: 5, ..d }, "init_depth");
     check(
         TreeConfig {
             mutation_depth_max: 11,
@@ -417,13 +394,7 @@ fn config_defaults_follow_the_authors_code_and_bad_values_are_named() {
         },
         "const",
     );
-    check(
-        TreeConfig {
-            const_sigma: -1.0,
-            ..d
-        },
-        "const_sigma",
-    );
+    check(TreeConfig { const_sigma: -1.0, ..d }, "const_sigma");
     check(
         TreeConfig {
             p_const_mutation: 1.5,

@@ -12,7 +12,8 @@ fn train_default(env: &str, seed: u64) -> serde_json::Value {
     let _lock = serial();
     let dir = scratch(env!("CARGO_TARGET_TMPDIR"), &format!("acceptance-{env}"));
     let mut cmd = Command::new(bins!().gprl);
-    cmd.args(["train", "--env", env, "--seed", &seed.to_string(), "--out"]).arg(&dir);
+    cmd.args(["train", "--env", env, "--seed", &seed.to_string(), "--out"])
+        .arg(&dir);
     let mut proc = Proc::spawn(env, cmd);
     let status = proc.wait(Duration::from_secs(300));
     assert!(status.success(), "gprl train --env {env} failed:\n{}", proc.dump());

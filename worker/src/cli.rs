@@ -39,7 +39,7 @@ pub enum Command {
 /// Arguments of `gprl-worker disasm`.
 #[derive(Debug, Args)]
 pub struct DisasmArgs {
-    /// A file holding raw bytecode, or its hex (as in `proto/testdata/vm_vectors.json`).
+    /// The program: raw bytecode, its hex (as in `proto/testdata/vm_vectors.json`), or a run's `policy.json`.
     #[arg(value_name = "FILE")]
     pub file: PathBuf,
     /// Name the inputs after this native environment's observations (and check that the program fits it).
@@ -67,7 +67,7 @@ pub struct RunArgs {
     /// The native environment id, e.g. `CartPole-v1`.
     #[arg(long)]
     pub env: String,
-    /// A file holding the policy's raw bytecode.
+    /// The policy: raw bytecode, its hex, or a run's `policy.json`.
     #[arg(long)]
     pub policy: PathBuf,
     /// Number of episodes.
@@ -106,13 +106,7 @@ pub fn dispatch(command: Command) -> Result<ExitCode> {
 
 /// `disasm`: decode the file (raw bytes, or hex text) and print the hash and the disassembly.
 fn disasm_command(args: &DisasmArgs) -> Result<ExitCode> {
-    let raw = std::fs::read(&args.file).with_context(|| format!("reading {}", args.file.display()))?;
-    // Raw bytecode starts with the magic; anything else is tried as hex, and if that fails too the decoder
-    // reports the bad magic of the raw bytes.
-    let hexed = (!raw.starts_with(&crate::bytecode::MAGIC))
-        .then(|| std::str::from_utf8(&raw).ok().and_then(|t| hex::decode(t.trim()).ok()))
-        .flatten();
-    let bytes = hexed.unwrap_or(raw);
+    let bytes = read_policy_bytes(&args.file)?;
     let program =
         Program::decode(&bytes, &Limits::default()).with_context(|| format!("decoding {}", args.file.display()))?;
     let names = match &args.env {
@@ -124,8 +118,32 @@ fn disasm_command(args: &DisasmArgs) -> Result<ExitCode> {
         None => None,
     };
     println!("; sha256 {}", crate::bytecode::validate::program_hash(&bytes));
-    print!("{}", crate::bytecode::disassemble(&program, names.as_deref()));
+    let text = crate::bytecode::disassemble(&program, names.as_deref());
+    println!("{}", text.trim_end());
     Ok(ExitCode::SUCCESS)
+}
+
+/// Reads a policy file in any of the forms gprl writes: raw bytecode, its hex, or a JSON object with a
+/// `bytecode` hex field (a run's `policy.json`). Raw bytecode starts with the magic; anything else is tried as
+/// JSON, then as hex, and if both fail the decoder reports the bad magic of the raw bytes.
+fn read_policy_bytes(path: &std::path::Path) -> Result<Vec<u8>> {
+    let raw = std::fs::read(path).with_context(|| format!("reading policy {}", path.display()))?;
+    if raw.starts_with(&crate::bytecode::MAGIC) {
+        return Ok(raw);
+    }
+    let Ok(text) = std::str::from_utf8(&raw) else {
+        return Ok(raw);
+    };
+    if text.trim_start().starts_with('{') {
+        let value: serde_json::Value =
+            serde_json::from_str(text).with_context(|| format!("parsing {} as JSON", path.display()))?;
+        let hex_text = value["bytecode"]
+            .as_str()
+            .with_context(|| format!("{}: no \"bytecode\" string field", path.display()))?;
+        return hex::decode(hex_text.trim())
+            .with_context(|| format!("{}: the \"bytecode\" field is not hex", path.display()));
+    }
+    Ok(hex::decode(text.trim()).unwrap_or(raw))
 }
 
 /// `conformance`: one line per trace, failure if any trace fails.
@@ -158,7 +176,7 @@ fn run_command(args: &RunArgs) -> Result<ExitCode> {
         bail!("--episodes must be at least 1");
     }
     let mut env = envs::make(&args.env)?;
-    let bytes = std::fs::read(&args.policy).with_context(|| format!("reading policy {}", args.policy.display()))?;
+    let bytes = read_policy_bytes(&args.policy)?;
     let program = Program::decode(&bytes, &Limits::default())
         .with_context(|| format!("decoding policy {}", args.policy.display()))?;
     check_fits(&program, env.spec())

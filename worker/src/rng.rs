@@ -47,7 +47,9 @@ pub fn mix64(mut z: u64) -> u64 {
 /// A seed derived from a tuple of counters, e.g. (run seed, policy id, episode index): a pure function of
 /// its inputs, so whoever asks, in whatever order, gets the same seed.
 pub fn derive_seed(parts: &[u64]) -> u64 {
-    parts.iter().fold(0x6A09_E667_F3BC_C908u64, |acc, &p| mix64(acc ^ mix64(p)))
+    parts
+        .iter()
+        .fold(0x6A09_E667_F3BC_C908u64, |acc, &p| mix64(acc ^ mix64(p)))
 }
 
 #[cfg(test)]

@@ -408,6 +408,36 @@ fn cli_runs_a_policy_and_lists_envs() {
     assert!(!ok && stderr.contains("decoding policy"), "{stderr}");
     let (ok, _, stderr) = worker(&["run", "--env", "CartPole-v1", "--policy", "/nonexistent/p.gpbc"]);
     assert!(!ok && stderr.contains("reading policy /nonexistent/p.gpbc"), "{stderr}");
+
+    // The same policy as hex text and inside a run's policy.json gives the same episodes.
+    let as_hex = dir.join("cartpole.hex");
+    std::fs::write(&as_hex, hex::encode(cartpole_policy_bytes())).unwrap();
+    let as_json = dir.join("policy.json");
+    let json = format!(
+        "{{\"formula\": \"…\", \"bytecode\": \"{}\"}}",
+        hex::encode(cartpole_policy_bytes())
+    );
+    std::fs::write(&as_json, json).unwrap();
+    for other in [&as_hex, &as_json] {
+        let p = other.to_str().unwrap();
+        let (ok, out, stderr) = worker(&[
+            "run",
+            "--env",
+            "CartPole-v1",
+            "--policy",
+            p,
+            "--episodes",
+            "4",
+            "--seed",
+            "3",
+        ]);
+        assert!(ok, "{stderr}");
+        assert_eq!(out.replace(p, policy), stdout, "{p}");
+    }
+    let no_field = dir.join("other.json");
+    std::fs::write(&no_field, "{\"x\": 1}").unwrap();
+    let (ok, _, stderr) = worker(&["run", "--env", "CartPole-v1", "--policy", no_field.to_str().unwrap()]);
+    assert!(!ok && stderr.contains("no \"bytecode\" string field"), "{stderr}");
     std::fs::remove_dir_all(&dir).unwrap();
 
     let (ok, stdout, _) = worker(&["envs"]);

@@ -57,11 +57,7 @@ pub enum CompileError {
 }
 
 /// Compiles one tree per output into a program reading `n_inputs` observations.
-pub fn compile_team(
-    trees: &[Tree],
-    n_inputs: usize,
-    action: ActionKind,
-) -> Result<Program, CompileError> {
+pub fn compile_team(trees: &[Tree], n_inputs: usize, action: ActionKind) -> Result<Program, CompileError> {
     if trees.is_empty() {
         return Err(CompileError::NoTrees);
     }
@@ -71,8 +67,7 @@ pub fn compile_team(
     if trees.len() > MAX_REGS {
         return Err(CompileError::TooManyTrees { trees: trees.len() });
     }
-    let n_inputs16 =
-        u16::try_from(n_inputs).map_err(|_| CompileError::TooManyInputs { n_inputs })?;
+    let n_inputs16 = u16::try_from(n_inputs).map_err(|_| CompileError::TooManyInputs { n_inputs })?;
     let mut code = Vec::new();
     let mut n_regs = trees.len();
     for (k, tree) in trees.iter().enumerate() {
@@ -110,12 +105,7 @@ fn need(e: &Expr) -> usize {
         Expr::Op(_, args) => {
             let mut needs: Vec<usize> = args.iter().map(need).collect();
             needs.sort_unstable_by(|a, b| b.cmp(a));
-            needs
-                .iter()
-                .enumerate()
-                .map(|(j, n)| n + j)
-                .max()
-                .unwrap_or(1)
+            needs.iter().enumerate().map(|(j, n)| n + j).max().unwrap_or(1)
         }
     }
 }

@@ -35,12 +35,7 @@ enum Prec {
 /// Discrete-2: `action = <tree 0> > 0`. Discrete-n: `action = argmax(<name>: <tree>, …)`. Continuous:
 /// `<dimension name> = <tree>` per dimension. Missing observation names print as `x<i>`, missing action
 /// names as `a<i>`.
-pub fn team_formula(
-    trees: &[Tree],
-    obs_names: &[String],
-    action: &ActionSpace,
-    kind: ActionKind,
-) -> String {
+pub fn team_formula(trees: &[Tree], obs_names: &[String], action: &ActionSpace, kind: ActionKind) -> String {
     let names: &[String] = match action {
         ActionSpace::Discrete { names, .. } | ActionSpace::Box { names, .. } => names,
     };
@@ -109,10 +104,7 @@ fn trim_zeros(s: &str) -> &str {
 fn fmt_expr(e: &Expr, names: &[String]) -> (String, Prec) {
     match e {
         Expr::Var(i) => (
-            names
-                .get(usize::from(*i))
-                .cloned()
-                .unwrap_or_else(|| format!("x{i}")),
+            names.get(usize::from(*i)).cloned().unwrap_or_else(|| format!("x{i}")),
             Prec::Atom,
         ),
         Expr::Const(c) => (format_constant(*c), Prec::Atom),
@@ -131,8 +123,7 @@ fn fmt_expr(e: &Expr, names: &[String]) -> (String, Prec) {
                     }
                     let (right, rp) = arg(1);
                     let strict = *op == Node::Sub; // `a - (b + c)` needs its parentheses.
-                    let needs =
-                        rp < Prec::Sum || (strict && rp == Prec::Sum) || right.starts_with('-');
+                    let needs = rp < Prec::Sum || (strict && rp == Prec::Sum) || right.starts_with('-');
                     let sign = if *op == Node::Add { "+" } else { "-" };
                     (format!("{left} {sign} {}", wrap(right, needs)), Prec::Sum)
                 }
@@ -141,9 +132,7 @@ fn fmt_expr(e: &Expr, names: &[String]) -> (String, Prec) {
                     let (right, rp) = arg(1);
                     let left = wrap(left, lp < Prec::Product);
                     let strict = *op == Node::Div;
-                    let needs = rp < Prec::Product
-                        || (strict && rp == Prec::Product)
-                        || right.starts_with('-');
+                    let needs = rp < Prec::Product || (strict && rp == Prec::Product) || right.starts_with('-');
                     let right = wrap(right, needs);
                     let text = if *op == Node::Mul {
                         format!("{left}·{right}")
@@ -156,10 +145,9 @@ fn fmt_expr(e: &Expr, names: &[String]) -> (String, Prec) {
                     let (c, a, b) = (arg(0).0, arg(1).0, arg(2).0);
                     (format!("if({c} > 0, {a}, {b})"), Prec::Atom)
                 }
-                Node::Exp | Node::Log | Node::Sin => (
-                    format!("{}({})", op.name().unwrap_or("?"), arg(0).0),
-                    Prec::Atom,
-                ),
+                Node::Exp | Node::Log | Node::Sin => {
+                    (format!("{}({})", op.name().unwrap_or("?"), arg(0).0), Prec::Atom)
+                }
                 Node::Var(_) | Node::Const(_) => unreachable!("terminals are not Expr::Op"),
             }
         }
@@ -175,9 +163,7 @@ mod tests {
     use super::*;
 
     fn names() -> Vec<String> {
-        ["x", "x_dot", "theta", "theta_dot"]
-            .map(String::from)
-            .to_vec()
+        ["x", "x_dot", "theta", "theta_dot"].map(String::from).to_vec()
     }
 
     #[test]
@@ -225,12 +211,7 @@ mod tests {
 
     #[test]
     fn policy_formulas_by_action_kind() {
-        let team = |texts: &[&str]| {
-            texts
-                .iter()
-                .map(|t| t.parse::<Tree>().unwrap())
-                .collect::<Vec<_>>()
-        };
+        let team = |texts: &[&str]| texts.iter().map(|t| t.parse::<Tree>().unwrap()).collect::<Vec<_>>();
         let two = ActionSpace::Discrete {
             n: 2,
             names: vec!["left".into(), "right".into()],
@@ -244,12 +225,7 @@ mod tests {
             ActionKind::Discrete2,
             "action = (theta_dot + 0.5·theta) > 0",
         );
-        check(
-            &team(&["x2"]),
-            &two,
-            ActionKind::Discrete2,
-            "action = theta > 0",
-        );
+        check(&team(&["x2"]), &two, ActionKind::Discrete2, "action = theta > 0");
         check(
             &team(&["exp(x2)"]),
             &two,

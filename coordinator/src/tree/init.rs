@@ -77,9 +77,7 @@ pub fn generate(
     while let Some(depth) = stack.pop() {
         let stop = match method {
             Method::Full => depth >= height,
-            Method::Grow => {
-                depth >= height || (depth >= min_depth && unit_f64(rng) < terminal_ratio)
-            }
+            Method::Grow => depth >= height || (depth >= min_depth && unit_f64(rng) < terminal_ratio),
         };
         if stop {
             nodes.push(random_terminal(n_inputs, cfg, rng));
@@ -93,13 +91,7 @@ pub fn generate(
 }
 
 /// DEAP's `genHalfAndHalf`: `full` or `grow` with probability ½ each, height in `[min_depth, max_depth]`.
-pub fn half_and_half(
-    min_depth: u32,
-    max_depth: u32,
-    n_inputs: usize,
-    cfg: &TreeConfig,
-    rng: &mut PortableRng,
-) -> Tree {
+pub fn half_and_half(min_depth: u32, max_depth: u32, n_inputs: usize, cfg: &TreeConfig, rng: &mut PortableRng) -> Tree {
     let method = if unit_f64(rng) < 0.5 {
         Method::Grow
     } else {

@@ -131,9 +131,7 @@ pub enum TreeConfigError {
         value: u32,
     },
     /// `max_height` below the depth of generated trees, or above the hard limit.
-    #[error(
-        "max_height = {value} must be at least init_depth_max and mutation_depth_max ({min}) and at most {max}"
-    )]
+    #[error("max_height = {value} must be at least init_depth_max and mutation_depth_max ({min}) and at most {max}")]
     MaxHeight {
         /// The configured value.
         value: u32,
@@ -167,11 +165,7 @@ impl TreeConfig {
     pub fn validate(&self) -> Result<(), TreeConfigError> {
         let depth_ranges = [
             ("init_depth", self.init_depth_min, self.init_depth_max),
-            (
-                "mutation_depth",
-                self.mutation_depth_min,
-                self.mutation_depth_max,
-            ),
+            ("mutation_depth", self.mutation_depth_min, self.mutation_depth_max),
         ];
         for (field, min, max) in depth_ranges {
             if min > max {
@@ -242,16 +236,9 @@ pub struct Team {
 impl Team {
     /// `n_trees` random trees by half-and-half (DEAP's `genHalfAndHalf`: full or grow with probability ½
     /// each, height uniform in `[init_depth_min, init_depth_max]`), over `n_inputs` observations.
-    pub fn random(
-        n_trees: usize,
-        n_inputs: usize,
-        cfg: &TreeConfig,
-        rng: &mut PortableRng,
-    ) -> Team {
+    pub fn random(n_trees: usize, n_inputs: usize, cfg: &TreeConfig, rng: &mut PortableRng) -> Team {
         let trees = (0..n_trees)
-            .map(|_| {
-                init::half_and_half(cfg.init_depth_min, cfg.init_depth_max, n_inputs, cfg, rng)
-            })
+            .map(|_| init::half_and_half(cfg.init_depth_min, cfg.init_depth_max, n_inputs, cfg, rng))
             .collect();
         Team { trees }
     }
@@ -273,8 +260,7 @@ impl Team {
         let shared = self.trees.len().min(other.trees.len());
         if shared > 0 {
             let k = below(rng, shared as u64) as usize;
-            let (ta, tb) =
-                variation::one_point_crossover(&self.trees[k], &other.trees[k], cfg, rng);
+            let (ta, tb) = variation::one_point_crossover(&self.trees[k], &other.trees[k], cfg, rng);
             a.trees[k] = ta;
             b.trees[k] = tb;
         }
@@ -299,11 +285,7 @@ impl Team {
     }
 
     /// The policy's bytecode, or why it cannot be compiled (see [`compile::compile_team`]).
-    pub fn try_compile(
-        &self,
-        n_inputs: usize,
-        action: ActionKind,
-    ) -> Result<Program, CompileError> {
+    pub fn try_compile(&self, n_inputs: usize, action: ActionKind) -> Result<Program, CompileError> {
         compile::compile_team(&self.trees, n_inputs, action)
     }
 

@@ -6,8 +6,8 @@ use serde::{Deserialize, Serialize};
 // The protected operators are the VM's own functions, so the tree interpreter, compile-time folding and
 // the bytecode share one definition of the semantics.
 pub use gprl_worker::bytecode::vm::{
-    DIV_EPSILON, DIV_FALLBACK, EXP_FALLBACK, EXP_LIMIT, LOG_EPSILON, LOG_FALLBACK,
-    protected_div as pdiv, protected_exp as pexp, protected_log as plog,
+    DIV_EPSILON, DIV_FALLBACK, EXP_FALLBACK, EXP_LIMIT, LOG_EPSILON, LOG_FALLBACK, protected_div as pdiv,
+    protected_exp as pexp, protected_log as plog,
 };
 
 /// Trees higher than this are refused outright, whatever the configuration (whose default limit is 17): it
@@ -346,9 +346,8 @@ mod tests {
     #[test]
     fn protected_operators_match_the_paper_at_their_boundaries() {
         let nan = f64::NAN;
-        let check = |what: &str, got: f64, expect: f64| {
-            assert!(same(got, expect), "{what}: got {got}, expected {expect}")
-        };
+        let check =
+            |what: &str, got: f64, expect: f64| assert!(same(got, expect), "{what}: got {got}, expected {expect}");
         check("div by 1e-4", pdiv(1.0, 1e-4), 10_000.0);
         check("div by -1e-4", pdiv(1.0, -1e-4), 10_000.0);
         check("div by 2e-4", pdiv(1.0, 2e-4), 5_000.0);
@@ -375,10 +374,7 @@ mod tests {
         use Node::*;
         let check = |nodes: Vec<Node>, expect: TreeError| assert_eq!(Tree::new(nodes), Err(expect));
         check(vec![], TreeError::Empty);
-        check(
-            vec![Add, Var(0)],
-            TreeError::MissingArguments { missing: 1 },
-        );
+        check(vec![Add, Var(0)], TreeError::MissingArguments { missing: 1 });
         check(vec![If], TreeError::MissingArguments { missing: 3 });
         check(
             vec![Var(0), Var(1), Const(2.0)],
@@ -415,12 +411,7 @@ mod tests {
             ("exp(x2)", 1, 4, 0.5f64.exp()),
             ("log(x1)", 1, 4, 3.0f64.ln()),
             ("sin(mul(x0, x0))", 2, 7, 4.0f64.sin()),
-            (
-                "if(sub(x0, 2), exp(x1), log(add(x2, x2)))",
-                3,
-                5 + 3 + 3 + 3 + 4,
-                0.0,
-            ),
+            ("if(sub(x0, 2), exp(x1), log(add(x2, x2)))", 3, 5 + 3 + 3 + 3 + 4, 0.0),
         ];
         for &(text, height, complexity, value) in cases {
             let t: Tree = text.parse().unwrap();

@@ -30,9 +30,7 @@ pub enum ParseTreeError {
         expected: &'static str,
     },
     /// A name that is neither a function nor a variable `x<index>`.
-    #[error(
-        "unknown name {name:?} at byte {at} (functions: add sub mul div if exp log sin; variables: x0, x1, …)"
-    )]
+    #[error("unknown name {name:?} at byte {at} (functions: add sub mul div if exp log sin; variables: x0, x1, …)")]
     UnknownName {
         /// Byte offset of the name.
         at: usize,
@@ -77,11 +75,7 @@ impl fmt::Display for Tree {
 }
 
 /// Writes the subtree at `at`, returning the index after it.
-fn write_prefix(
-    nodes: &[Node],
-    at: usize,
-    f: &mut fmt::Formatter<'_>,
-) -> Result<usize, fmt::Error> {
+fn write_prefix(nodes: &[Node], at: usize, f: &mut fmt::Formatter<'_>) -> Result<usize, fmt::Error> {
     match nodes[at] {
         Node::Var(i) => {
             write!(f, "x{i}")?;
@@ -160,10 +154,7 @@ impl Parser<'_> {
                 found,
                 expected,
             }),
-            None => Err(ParseTreeError::UnexpectedEnd {
-                at: self.pos,
-                expected,
-            }),
+            None => Err(ParseTreeError::UnexpectedEnd { at: self.pos, expected }),
         }
     }
 
@@ -184,10 +175,7 @@ impl Parser<'_> {
         // Deeper nesting than any valid tree can only be an error; stop before the recursion gets deep.
         self.depth += 1;
         if self.depth > super::node::HARD_MAX_HEIGHT + 1 {
-            return Err(TreeError::TooHigh {
-                height: self.depth - 1,
-            }
-            .into());
+            return Err(TreeError::TooHigh { height: self.depth - 1 }.into());
         }
         let result = match self.peek() {
             None => Err(ParseTreeError::UnexpectedEnd {
@@ -207,8 +195,7 @@ impl Parser<'_> {
     }
 
     fn number(&mut self, at: usize) -> Result<(), ParseTreeError> {
-        let text =
-            self.take_while(|c| c.is_ascii_digit() || matches!(c, '.' | 'e' | 'E' | '+' | '-'));
+        let text = self.take_while(|c| c.is_ascii_digit() || matches!(c, '.' | 'e' | 'E' | '+' | '-'));
         match text.parse::<f64>() {
             Ok(v) if v.is_finite() => {
                 self.nodes.push(Node::Const(v));
@@ -222,9 +209,7 @@ impl Parser<'_> {
     }
 
     fn named(&mut self, at: usize) -> Result<(), ParseTreeError> {
-        let name = self
-            .take_while(|c| c.is_ascii_alphanumeric() || c == '_')
-            .to_string();
+        let name = self.take_while(|c| c.is_ascii_alphanumeric() || c == '_').to_string();
         if let Some(op) = Node::from_name(&name) {
             self.nodes.push(op);
             self.expect('(', "'('")?;
@@ -313,9 +298,7 @@ mod tests {
 
     #[test]
     fn bad_text_names_the_problem() {
-        let check = |text: &str, expect: ParseTreeError| {
-            assert_eq!(text.parse::<Tree>(), Err(expect), "{text}")
-        };
+        let check = |text: &str, expect: ParseTreeError| assert_eq!(text.parse::<Tree>(), Err(expect), "{text}");
         check(
             "",
             ParseTreeError::UnexpectedEnd {

@@ -79,11 +79,7 @@ fn rewrite(op: Node, mut args: Vec<Expr>) -> Result<Expr, Vec<Expr>> {
             Err(vec![c, a, b])
         };
     }
-    if let Some(consts) = args
-        .iter()
-        .map(Expr::as_const)
-        .collect::<Option<Vec<f64>>>()
-    {
+    if let Some(consts) = args.iter().map(Expr::as_const).collect::<Option<Vec<f64>>>() {
         let v = op.apply(&consts);
         if v.is_finite() {
             return Ok(Expr::Const(v));
@@ -127,10 +123,7 @@ mod tests {
         };
         check("add(2, 3)", "5.0");
         check("add(x0, mul(2, 3))", "add(x0, 6.0)");
-        check(
-            "sin(div(exp(1), log(2)))",
-            &(1f64.exp() / 2f64.ln()).sin().to_string(),
-        );
+        check("sin(div(exp(1), log(2)))", &(1f64.exp() / 2f64.ln()).sin().to_string());
         check("if(1, x0, x1)", "x0");
         check("if(-1, x0, x1)", "x1");
         check("if(0, x0, x1)", "x1");

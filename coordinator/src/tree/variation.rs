@@ -10,12 +10,7 @@ use super::node::{Node, Tree, height_of, subtree_end};
 
 /// Replaces a uniformly chosen subtree (the root included, as DEAP's `mutUniform`) by a new `full` tree of
 /// height in `[mutation_depth_min, mutation_depth_max]`; a result over `max_height` gives the parent back.
-pub fn subtree_mutation(
-    tree: &Tree,
-    n_inputs: usize,
-    cfg: &TreeConfig,
-    rng: &mut PortableRng,
-) -> Tree {
+pub fn subtree_mutation(tree: &Tree, n_inputs: usize, cfg: &TreeConfig, rng: &mut PortableRng) -> Tree {
     let start = below(rng, tree.len() as u64) as usize;
     let end = tree.subtree_end(start);
     let new = generate(
@@ -68,12 +63,7 @@ pub fn mutate_tree(tree: &Tree, n_inputs: usize, cfg: &TreeConfig, rng: &mut Por
 /// DEAP's `cxOnePoint`: swaps a uniformly chosen non-root subtree of `a` with one of `b`. Trees of a single
 /// node are returned unchanged (there is no non-root point), and a child over `max_height` is replaced by
 /// its own parent (`a` for the first child, `b` for the second).
-pub fn one_point_crossover(
-    a: &Tree,
-    b: &Tree,
-    cfg: &TreeConfig,
-    rng: &mut PortableRng,
-) -> (Tree, Tree) {
+pub fn one_point_crossover(a: &Tree, b: &Tree, cfg: &TreeConfig, rng: &mut PortableRng) -> (Tree, Tree) {
     if a.len() < 2 || b.len() < 2 {
         return (a.clone(), b.clone());
     }
