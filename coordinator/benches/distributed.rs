@@ -6,7 +6,9 @@
 //! - `dispatch`: episode results per second through the coordinator with the instant test environment and
 //!   one remote worker (target ≥ 100 000/s);
 //! - `scale`: 256 remote workers (256 connections, 1 slot each, all in this process) running 10 ms-sleep
-//!   episodes: achieved vs. ideal throughput (target ≥ 0.95).
+//!   episodes: achieved vs. ideal throughput (target ≥ 0.95);
+//! - `latency`: the round trip of one small batch (16 instant episodes, as a CartPole UCB round) through 2
+//!   remote workers × 1 slot, and of one instant episode through 1 worker: the floor under `cartpole`.
 //!
 //! The remote workers are the real client loop (`gprl_worker::remote::run_async`) talking gRPC over
 //! loopback, run on their own async runtime inside this process, so one command measures everything.
@@ -166,12 +168,37 @@ fn scale() {
     evaluator.evaluate(&env, &jobs(&policy, n_workers, 0)).expect("warm-up");
     let rounds = 3;
     let t0 = Instant::now();
+    let mut per_batch = Vec::new();
+    let mut leased = Vec::new();
     for r in 0..rounds {
+        let tb = Instant::now();
+        // Watches the queue: the time until every job is leased is the dispatch skew across the workers.
+        let watcher = {
+            let cluster = cluster.clone();
+            std::thread::spawn(move || {
+                while tb.elapsed() < Duration::from_secs(5) {
+                    let s = cluster.snapshot();
+                    if s.jobs_queued == 0 && s.leases_outstanding > 0 {
+                        return tb.elapsed().as_secs_f64() * 1e3;
+                    }
+                    std::thread::sleep(Duration::from_micros(200));
+                }
+                f64::NAN
+            })
+        };
         evaluator
             .evaluate(&env, &jobs(&policy, batch, (r as u64 + 1) * 1_000_000))
             .expect("batch");
+        per_batch.push(format!("{:.1}", tb.elapsed().as_secs_f64() * 1e3));
+        leased.push(format!("{:.1}", watcher.join().unwrap_or(f64::NAN)));
     }
     let secs = t0.elapsed().as_secs_f64();
+    println!(
+        "scale: batches of {batch} took {} ms (ideal {:.0} ms each); all jobs leased after {} ms",
+        per_batch.join(", "),
+        per_worker as f64 * 10.0,
+        leased.join(", ")
+    );
     let episodes = rounds * batch;
     let ideal = (episodes / n_workers) as f64 * 0.010;
     drop(evaluator);
@@ -181,6 +208,39 @@ fn scale() {
         "scale: {episodes} 10 ms episodes on {n_workers} loopback workers x 1 slot (one process, {n_workers} connections) in {secs:.3} s; ideal {ideal:.3} s; achieved/ideal {:.3} (target >= 0.95)",
         ideal / secs
     );
+}
+
+/// Mean and median microseconds per batch of `rounds` batches of `size` instant jobs.
+fn batch_latency(evaluator: &dyn Evaluator, size: usize, rounds: usize) -> (f64, f64) {
+    let env = test_spec(test_envs::INSTANT_ID);
+    let policy = test_policy();
+    evaluator.evaluate(&env, &jobs(&policy, size, 0)).expect("warm-up");
+    let mut us: Vec<f64> = (0..rounds)
+        .map(|r| {
+            let t = Instant::now();
+            evaluator
+                .evaluate(&env, &jobs(&policy, size, (r as u64 + 1) * 1000))
+                .expect("batch");
+            t.elapsed().as_secs_f64() * 1e6
+        })
+        .collect();
+    let mean = us.iter().sum::<f64>() / us.len() as f64;
+    us.sort_by(f64::total_cmp);
+    (mean, us[us.len() / 2])
+}
+
+fn latency() {
+    for (n_workers, size) in [(2, 16), (1, 1)] {
+        let cluster = Cluster::start(ClusterOptions::listening("127.0.0.1:0".parse().unwrap())).expect("cluster");
+        let workers = spawn_workers(cluster.local_addr().unwrap(), n_workers, 1);
+        wait_workers(&cluster, n_workers);
+        let (mean, median) = batch_latency(&cluster.evaluator(), size, 3000);
+        drop(cluster);
+        let _ = workers.join();
+        println!(
+            "latency: batch of {size} instant episode(s) through {n_workers} loopback worker(s) x 1 slot: {mean:.0} µs mean, {median:.0} µs median per batch"
+        );
+    }
 }
 
 fn main() {
@@ -194,5 +254,8 @@ fn main() {
     }
     if wants("scale") {
         scale();
+    }
+    if wants("latency") {
+        latency();
     }
 }

@@ -7,13 +7,13 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result, anyhow, bail};
 use clap::{Args, Parser, Subcommand};
 use gprl_worker::bytecode::{Limits, Program};
 use gprl_worker::envs::{self, EnvSpec};
 
 use crate::checkpoint::Checkpoint;
-use crate::config::RunConfig;
+use crate::config::{AUTO_IMPLEMENTATION, RunConfig, check_implementation};
 use crate::embedded::EmbeddedEvaluator;
 use crate::evaluator::{EpisodeJob, Evaluator, PolicyCode};
 use crate::evolve::{self, RunSummary, StopFlag, TrainOutcome};
@@ -137,6 +137,15 @@ pub fn make_evaluator(args: &EvaluatorArgs, env: &EnvSpec) -> Result<Arc<dyn Eva
     if args.distributed.enabled() {
         let stop = StopFlag::new();
         return Ok(crate::distributed::start_from_args(&args.distributed, args.threads, &env.id, Some(env), &stop)?.1);
+    }
+    if let Some(implementation) = args.distributed.env_impl.as_deref()
+        && implementation != AUTO_IMPLEMENTATION
+        && implementation != envs::NATIVE_IMPLEMENTATION
+    {
+        bail!(
+            "{} implementation `{implementation}` runs only on remote workers: add --listen HOST:PORT",
+            env.id
+        );
     }
     if envs::make(&env.id).is_err() {
         bail!(
@@ -281,7 +290,12 @@ fn train(a: TrainArgs) -> Result<ExitCode> {
         let outcome = evolve::resume_from(ck, &dir, evaluator.as_ref(), &stop, progress.as_mut())?;
         ((outcome, signalled), dir)
     } else {
-        let cfg = RunConfig::load(a.env.as_deref(), a.config.as_deref(), a.seed)?;
+        let mut cfg = RunConfig::load(a.env.as_deref(), a.config.as_deref(), a.seed)?;
+        // The flag overrides the file's env.implementation; the result is what runs, prints and is saved.
+        if let Some(implementation) = &a.evaluator.distributed.env_impl {
+            check_implementation(implementation).map_err(|m| anyhow!("--env-impl {implementation}: {m}"))?;
+            cfg.env.implementation = implementation.clone();
+        }
         if a.print_config {
             print!("{}", cfg.to_toml()?);
             return Ok(ExitCode::SUCCESS);
@@ -290,7 +304,9 @@ fn train(a: TrainArgs) -> Result<ExitCode> {
             .out
             .clone()
             .map_or_else(|| RunDir::default_for(&cfg.env.id, cfg.seed), RunDir::new);
-        let (env, evaluator) = run_evaluator(&a.evaluator, &cfg.env.id, None, &stop)?;
+        let mut evaluator_args = a.evaluator.clone();
+        evaluator_args.distributed.env_impl = Some(cfg.env.implementation.clone());
+        let (env, evaluator) = run_evaluator(&evaluator_args, &cfg.env.id, None, &stop)?;
         let signalled = install_sigint(&stop);
         let outcome = evolve::train(&cfg, &env, evaluator.as_ref(), &dir, &stop, progress.as_mut())?;
         ((outcome, signalled), dir)

@@ -38,11 +38,43 @@ pub struct RunConfig {
 }
 
 /// The `[env]` section.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EnvConfig {
     /// The gymnasium id, e.g. `CartPole-v1` (`--env` overrides it).
     pub id: String,
+    /// Which implementation runs it, one of [`ENV_IMPLEMENTATIONS`] (`--env-impl` overrides it).
+    pub implementation: String,
+}
+
+impl Default for EnvConfig {
+    fn default() -> EnvConfig {
+        EnvConfig {
+            id: String::new(),
+            implementation: AUTO_IMPLEMENTATION.to_string(),
+        }
+    }
+}
+
+/// `env.implementation` meaning "gprl's native copy if it has one, else whatever a worker registers".
+pub const AUTO_IMPLEMENTATION: &str = "auto";
+
+/// The allowed values of `env.implementation` and `--env-impl`: `auto`, gprl's native copy, gymnasium (run by
+/// Python workers), and the `gprl-test` environments of workers started with `--test-envs`.
+pub const ENV_IMPLEMENTATIONS: [&str; 4] = [
+    AUTO_IMPLEMENTATION,
+    gprl_worker::envs::NATIVE_IMPLEMENTATION,
+    "gymnasium",
+    gprl_worker::remote::test_envs::TEST_IMPLEMENTATION,
+];
+
+/// Checks an implementation name against [`ENV_IMPLEMENTATIONS`]; the error lists the allowed values.
+pub fn check_implementation(value: &str) -> Result<(), String> {
+    if ENV_IMPLEMENTATIONS.contains(&value) {
+        Ok(())
+    } else {
+        Err(format!("must be one of {}", ENV_IMPLEMENTATIONS.join(", ")))
+    }
 }
 
 /// The `[evolution]` section: a (μ+λ) NSGA-II with DEAP's `varOr` variation.
@@ -208,6 +240,8 @@ impl RunConfig {
         if self.env.id.is_empty() {
             return Err(ConfigError::NoEnv);
         }
+        check_implementation(&self.env.implementation)
+            .map_err(|m| invalid("env.implementation", &self.env.implementation, &m))?;
         // TOML integers are signed 64-bit: a larger seed could not be written to config.toml.
         if self.seed > i64::MAX as u64 {
             return Err(invalid("seed", &self.seed, "must be at most 9223372036854775807"));

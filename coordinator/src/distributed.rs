@@ -18,6 +18,7 @@ use clap::Args;
 use gprl_worker::envs::{EnvSpec, NATIVE_IMPLEMENTATION};
 use gprl_worker::remote::Catalog;
 
+use crate::config::{AUTO_IMPLEMENTATION, check_implementation};
 use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError, Evaluator};
 use crate::evolve::StopFlag;
 use crate::service::{Auth, EnvKey, EnvQuery, Scheduler, SchedulerConfig, Snapshot, TlsIdentity};
@@ -47,10 +48,10 @@ pub struct DistributedArgs {
     /// Also write the listening port to this file (for scripts and tests).
     #[arg(long, value_name = "FILE")]
     pub port_file: Option<PathBuf>,
-    /// Which implementation of the environment to run: auto (native if gprl has one), gprl-native or
-    /// gymnasium (any other name is taken as given, e.g. gprl-test).
-    #[arg(long, value_name = "IMPL", default_value = "auto")]
-    pub env_impl: String,
+    /// Which implementation of the environment to run: auto (native if gprl has one), gprl-native,
+    /// gymnasium or gprl-test (overrides the config's env.implementation; default auto).
+    #[arg(long, value_name = "IMPL")]
+    pub env_impl: Option<String>,
     /// Workers must poll this often (ms); one silent for three periods loses its leases.
     #[arg(long, value_name = "MS", default_value_t = 1000)]
     pub heartbeat_ms: u64,
@@ -340,6 +341,11 @@ impl Evaluator for DistributedEvaluator {
             s.slots
         )
     }
+
+    fn live_status(&self) -> Option<String> {
+        // Workers join and leave during a run: the count at each generation is the one worth showing.
+        Some(self.describe())
+    }
 }
 
 /// Reads a PEM file.
@@ -402,12 +408,11 @@ pub fn start_from_args(
     opts.scheduler = SchedulerConfig::with_heartbeat(Duration::from_millis(args.heartbeat_ms));
     opts.no_worker_timeout = Duration::from_secs_f64(args.worker_wait);
     opts.test_envs = args.test_envs;
+    let implementation = args.env_impl.as_deref().unwrap_or(AUTO_IMPLEMENTATION);
+    check_implementation(implementation).map_err(|m| anyhow::anyhow!("--env-impl {implementation}: {m}"))?;
     let query = EnvQuery {
         id: env_id.to_string(),
-        implementation: match args.env_impl.as_str() {
-            "auto" => None,
-            other => Some(other.to_string()),
-        },
+        implementation: (implementation != AUTO_IMPLEMENTATION).then(|| implementation.to_string()),
     };
     let native = gprl_worker::envs::make(env_id).ok().map(|e| e.spec().clone());
     let native_wanted = query

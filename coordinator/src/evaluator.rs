@@ -72,4 +72,10 @@ pub trait Evaluator: Send + Sync {
 
     /// A short description for progress lines, e.g. `2 threads` or `3 workers, 24 slots`.
     fn describe(&self) -> String;
+
+    /// Live figures worth repeating on every generation's progress line, e.g. `3 workers (2 remote), 24
+    /// slots` for remote workers that come and go; `None` (the default) when nothing changes during a run.
+    fn live_status(&self) -> Option<String> {
+        None
+    }
 }

@@ -565,6 +565,8 @@ impl<'a> Engine<'a> {
             best_mean: row.best_mean,
             best_complexity: row.best_complexity,
             front_size,
+            generation_episodes_per_second: if wall > 0.0 { episodes as f64 / wall } else { 0.0 },
+            evaluator_status: self.evaluator.live_status(),
         });
         Ok(())
     }

@@ -64,7 +64,10 @@ pub fn preset(env_id: &str) -> RunConfig {
         evolution.generations = PENDULUM_GENERATIONS;
     }
     RunConfig {
-        env: EnvConfig { id: env_id.to_string() },
+        env: EnvConfig {
+            id: env_id.to_string(),
+            ..EnvConfig::default()
+        },
         evolution,
         tree: TreeConfig {
             function_set,

@@ -44,6 +44,10 @@ pub struct GenerationReport {
     pub best_complexity: u32,
     /// Size of the survivors' Pareto front.
     pub front_size: usize,
+    /// Training episodes per second in this generation alone.
+    pub generation_episodes_per_second: f64,
+    /// The evaluator's live figures ([`crate::evaluator::Evaluator::live_status`]), e.g. connected workers.
+    pub evaluator_status: Option<String>,
 }
 
 /// Receives the engine's progress events.
@@ -96,7 +100,7 @@ impl Progress for LogLines {
 /// The one-line summary of a generation.
 fn line(r: &GenerationReport) -> String {
     format!(
-        "gen {}/{}  episodes {}  {:.0} ep/s  {:.2e} steps/s  best {:.2} (complexity {})  front {}",
+        "gen {}/{}  episodes {}  {:.0} ep/s  {:.2e} steps/s  best {:.2} (complexity {})  front {}{}",
         r.generation,
         r.generations,
         r.episodes,
@@ -104,8 +108,20 @@ fn line(r: &GenerationReport) -> String {
         r.steps_per_second,
         r.best_mean,
         r.best_complexity,
-        r.front_size
+        r.front_size,
+        status_suffix(r)
     )
+}
+
+/// `  [3 workers (2 remote), 24 slots; 5120 ep/s this gen]` when the evaluator has live figures, else empty.
+fn status_suffix(r: &GenerationReport) -> String {
+    match &r.evaluator_status {
+        Some(status) => format!(
+            "  [{status}; {:.0} ep/s this gen]",
+            r.generation_episodes_per_second
+        ),
+        None => String::new(),
+    }
 }
 
 /// An indicatif progress bar over the planned episodes (later generations cost more, so episodes give a
@@ -150,8 +166,14 @@ impl Progress for Bar {
         if let Some(bar) = &self.bar {
             bar.set_position(r.episodes.min(r.planned_episodes));
             bar.set_message(format!(
-                "gen {}/{}  {:.0} ep/s  best {:.2} (c {})  front {}",
-                r.generation, r.generations, r.episodes_per_second, r.best_mean, r.best_complexity, r.front_size
+                "gen {}/{}  {:.0} ep/s  best {:.2} (c {})  front {}{}",
+                r.generation,
+                r.generations,
+                r.episodes_per_second,
+                r.best_mean,
+                r.best_complexity,
+                r.front_size,
+                status_suffix(r)
             ));
         }
     }
@@ -176,5 +198,37 @@ pub fn for_stdout() -> Box<dyn Progress> {
         Box::new(Bar::new())
     } else {
         Box::new(LogLines)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn report(status: Option<&str>) -> GenerationReport {
+        GenerationReport {
+            generation: 3,
+            generations: 6,
+            episodes: 1200,
+            planned_episodes: 5000,
+            episodes_per_second: 900.0,
+            steps_per_second: 1.5e5,
+            best_mean: 500.0,
+            best_complexity: 4,
+            front_size: 2,
+            generation_episodes_per_second: 1234.4,
+            evaluator_status: status.map(str::to_string),
+        }
+    }
+
+    #[test]
+    fn the_line_names_live_evaluator_figures_only_when_there_are_some() {
+        let plain = line(&report(None));
+        assert!(plain.ends_with("front 2"), "{plain}");
+        let live = line(&report(Some("3 workers (2 remote), 5 slots")));
+        assert!(
+            live.ends_with("front 2  [3 workers (2 remote), 5 slots; 1234 ep/s this gen]"),
+            "{live}"
+        );
     }
 }

@@ -319,7 +319,10 @@ class Worker:
 
     def run(self) -> int:
         """Serves the run until the coordinator ends it; returns the number of results sent."""
-        import_modules(self.opts.imports)
+        try:
+            import_modules(self.opts.imports)
+        except Exception as err:  # any failure of a user's module: report it in one line, not a traceback
+            raise WorkerError(f"--import failed: {type(err).__name__}: {err}") from err
         env_ids = self.run_info()
         infos = []
         for env_id in env_ids:

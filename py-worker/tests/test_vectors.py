@@ -31,6 +31,11 @@ def ordered(x: float) -> int:
 
 
 def assert_matches(got: float, want: float, ulps: int, where: str) -> None:
+    # Exact cases compare bit patterns, NaN's sign and payload included (NEG and ABS change a NaN's sign bit);
+    # cases through libm functions accept any NaN for a NaN.
+    if ulps == 0:
+        assert to_bits(got) == to_bits(want), f"{where}: expected {want!r} ({to_bits(want):016x}), got {got!r} ({to_bits(got):016x})"
+        return
     if math.isnan(want):
         assert math.isnan(got), f"{where}: expected NaN, got {got!r}"
         return

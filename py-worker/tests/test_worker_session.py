@@ -120,6 +120,19 @@ def test_unknown_environment_is_refused_before_registering():
     assert coord.registrations == []
 
 
+def test_a_failing_import_is_one_clear_line_and_nothing_registers():
+    coord = FakeCoordinator(envs=[gym_ref("CartPole-v1")])
+    server, port = serve(coord)
+    try:
+        code, err = finish(start_worker(port, "--procs", "1", "--import", "no_such_module_for_gprl"))
+    finally:
+        server.stop(None)
+    assert code == 1
+    assert "--import failed: ModuleNotFoundError: No module named 'no_such_module_for_gprl'" in err
+    assert "Traceback" not in err
+    assert coord.registrations == []
+
+
 def test_native_implementation_and_other_gymnasium_versions_are_refused():
     for ref, words in [
         (pb.EnvRef(id="CartPole-v1", implementation="gprl-native", version="1"), "--env-impl gymnasium"),

@@ -118,10 +118,12 @@ fn valid_vectors_give_the_expected_outputs() {
             vm.eval(&inputs, &mut got);
         }
         for (k, (&g, &e)) in got.iter().zip(&expected).enumerate() {
-            let ok = if e.is_nan() {
-                g.is_nan()
-            } else if case.ulp_tolerance == 0 {
+            // Exact cases compare bit patterns, NaN's sign and payload included (NEG and ABS change a NaN's sign
+            // bit, and both VMs must agree on it); cases through libm functions accept any NaN for a NaN.
+            let ok = if case.ulp_tolerance == 0 {
                 g.to_bits() == e.to_bits()
+            } else if e.is_nan() {
+                g.is_nan()
             } else {
                 !g.is_nan() && ulps(g, e) <= case.ulp_tolerance
             };

@@ -229,7 +229,9 @@ async fn poll_loop(
     let mut starved = false;
     loop {
         // Wait until a poll is useful: the heartbeat is due, the worker is idle (long-poll for work), or
-        // results are ready while a slot is about to run dry and more work may be waiting.
+        // results are ready while a slot is about to run dry and more work may be waiting. The slots wake
+        // this loop only for those results (set before looking, so none is missed).
+        pool.set_eager(!starved);
         loop {
             let load = pool.load();
             let due = last_poll.is_none_or(|t| t.elapsed() >= heartbeat)
@@ -260,6 +262,7 @@ async fn poll_loop(
             wait_ms,
         });
         request.set_timeout(POLL_TIMEOUT + Duration::from_millis(u64::from(wait_ms)));
+        let sent = Instant::now();
         let response = match client.poll(request).await {
             Ok(r) => r.into_inner(),
             Err(status) => {
@@ -317,7 +320,11 @@ async fn poll_loop(
         }
         let got_jobs = !tasks.is_empty();
         pool.submit(tasks);
-        if !got_jobs && in_flight == 0 && response.retry_after_ms > 0 {
+        // An empty answer to a poll the coordinator held open means "nothing yet": poll again at once, so a
+        // batch queued now reaches this worker without delay. Only an empty answer that came back quicker
+        // than the wait asked for (a coordinator that does not hold polls) is followed by the suggested pause.
+        let held = sent.elapsed() >= Duration::from_millis(u64::from(wait_ms / 2));
+        if !got_jobs && in_flight == 0 && response.retry_after_ms > 0 && !(wait_ms > 0 && held) {
             tokio::time::sleep(Duration::from_millis(u64::from(response.retry_after_ms.min(5_000)))).await;
         }
     }

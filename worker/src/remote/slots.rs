@@ -37,12 +37,24 @@ struct PoolState {
     running: usize,
     results: Vec<(u64, v1::JobResult)>,
     stop: bool,
+    /// The poll loop wants a wake-up for every result that leaves a slot about to run dry (it may fetch
+    /// more work); otherwise only when the pool goes idle.
+    eager: bool,
+}
+
+impl PoolState {
+    /// Whether a result just pushed is worth waking the poll loop for: every wake-up is a thread hand-off,
+    /// and on a small machine a dozen useless ones per batch cost more than the batch's own episodes.
+    fn wake_wanted(&self, slots: usize) -> bool {
+        self.queue.len() + self.running == 0 || (self.eager && self.queue.len() < slots)
+    }
 }
 
 struct Shared {
     state: Mutex<PoolState>,
     work: Condvar,
     ready: Notify,
+    slots: usize,
 }
 
 impl Shared {
@@ -76,6 +88,7 @@ impl SlotPool {
             state: Mutex::new(PoolState::default()),
             work: Condvar::new(),
             ready: Notify::new(),
+            slots,
         });
         let mut threads = Vec::with_capacity(slots);
         for i in 0..slots {
@@ -123,6 +136,12 @@ impl SlotPool {
         st.results.clear();
     }
 
+    /// Sets when finished results wake [`SlotPool::result_ready`]: with `eager`, whenever fewer jobs are
+    /// queued than there are slots (more work may be fetched); without, only once the pool is idle.
+    pub fn set_eager(&self, eager: bool) {
+        self.shared.lock().eager = eager;
+    }
+
     /// Current queue lengths.
     pub fn load(&self) -> Load {
         let st = self.shared.lock();
@@ -133,7 +152,8 @@ impl SlotPool {
         }
     }
 
-    /// Resolves when a result was added since the last call (or immediately if one is pending a wake-up).
+    /// Resolves when a result worth polling for was added (see [`SlotPool::set_eager`]) since the last call,
+    /// or immediately if one is pending a wake-up.
     pub async fn result_ready(&self) {
         self.shared.ready.notified().await;
     }
@@ -176,11 +196,14 @@ fn slot_loop(shared: &Shared, mut runner: JobRunner) {
         };
         let outcome = runner.run(&task.program, &task.env, task.seed, &task.descriptor);
         let result = result_to_wire(task.lease_id, outcome);
-        {
+        let wake = {
             let mut st = shared.lock();
             st.running -= 1;
             st.results.push((task.generation, result));
+            st.wake_wanted(shared.slots)
+        };
+        if wake {
+            shared.ready.notify_one();
         }
-        shared.ready.notify_one();
     }
 }

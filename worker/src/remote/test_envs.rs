@@ -4,9 +4,10 @@
 //! compare achieved with ideal throughput.
 //!
 //! Both are one-step episodes whose return is a pure function of the seed (`unit_f64` of the seed's stream),
-//! so a test can check every result exactly.
+//! so a test can check every result exactly. The sleeping one sleeps to a deadline ([`sleep_until`]), so an
+//! episode lasts its 10 ms and little more, however late the OS wakes sleeping threads.
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use crate::envs::{Action, ActionSpace, Env, EnvError, EnvSpec, Step};
 use crate::rng::{rng_from_seed, unit_f64};
@@ -32,6 +33,8 @@ pub struct OneStep {
     spec: EnvSpec,
     sleep: Duration,
     value: f64,
+    /// How late the OS has been waking this thread lately (see [`sleep_until`]).
+    lateness: Duration,
 }
 
 impl OneStep {
@@ -50,7 +53,43 @@ impl OneStep {
             },
             sleep,
             value: 0.0,
+            lateness: INITIAL_LATENESS,
         }
+    }
+}
+
+/// The first guess of how late a sleeping thread wakes (Linux's default timer slack is 50 µs).
+const INITIAL_LATENESS: Duration = Duration::from_micros(100);
+/// Most of a sleep given up to waking early, so a bad estimate cannot turn the sleep into a spin.
+const MAX_LATENESS: Duration = Duration::from_millis(1);
+
+/// Below this much time left, [`sleep_until`] yields instead of sleeping (a sleep would overshoot more).
+const SPIN_BELOW: Duration = Duration::from_micros(30);
+
+/// Sleeps until `deadline` and returns no earlier. `lateness` is a running estimate of how late the OS wakes
+/// this thread: the sleep asks to wake about that much before the deadline, so the episode ends close to its
+/// deadline instead of one timer slack plus one scheduling delay after it. What is left after an early wake
+/// is slept again, or yielded away when it is tiny: hundreds of slot threads spinning at once would starve
+/// the threads that move the jobs. The estimate is kept per environment instance (one per slot thread) and
+/// updated after every sleep.
+pub fn sleep_until(deadline: Instant, lateness: &mut Duration) {
+    loop {
+        let now = Instant::now();
+        if now >= deadline {
+            return;
+        }
+        let left = deadline - now;
+        if left <= SPIN_BELOW {
+            std::thread::yield_now();
+            continue;
+        }
+        // Aim a little short of the estimate: waking just after the deadline beats a second sleep.
+        let asked = left.saturating_sub(*lateness * 3 / 4).max(SPIN_BELOW);
+        let start = Instant::now();
+        std::thread::sleep(asked);
+        let late = start.elapsed().saturating_sub(asked);
+        // An exponential average over about eight sleeps follows a machine's load without jitter.
+        *lateness = ((*lateness * 7 + late) / 8).min(MAX_LATENESS);
     }
 }
 
@@ -66,7 +105,7 @@ impl Env for OneStep {
 
     fn step(&mut self, _action: Action<'_>, obs: &mut [f64]) -> Step {
         if !self.sleep.is_zero() {
-            std::thread::sleep(self.sleep);
+            sleep_until(Instant::now() + self.sleep, &mut self.lateness);
         }
         obs[0] = self.value;
         Step {
@@ -127,5 +166,23 @@ mod tests {
         assert_ne!(expected_return(42), expected_return(43));
         assert!(make("gprl-test/Nope-v0").is_none());
         assert_eq!(specs().len(), 2);
+    }
+
+    #[test]
+    fn sleep_until_never_returns_before_its_deadline() {
+        // A wildly wrong estimate (waking 1 ms early) must still not end a sleep early.
+        let mut lateness = MAX_LATENESS;
+        for _ in 0..20 {
+            let deadline = Instant::now() + Duration::from_millis(2);
+            sleep_until(deadline, &mut lateness);
+            assert!(Instant::now() >= deadline);
+            assert!(lateness <= MAX_LATENESS);
+        }
+        let mut env = make(SLEEP_ID).expect("sleep env exists");
+        let mut obs = [0.0];
+        env.reset(1, &mut obs);
+        let t0 = Instant::now();
+        env.step(Action::Discrete(0), &mut obs);
+        assert!(t0.elapsed() >= Duration::from_millis(10));
     }
 }
