@@ -116,10 +116,7 @@ fn line(r: &GenerationReport) -> String {
 /// `  [3 workers (2 remote), 24 slots; 5120 ep/s this gen]` when the evaluator has live figures, else empty.
 fn status_suffix(r: &GenerationReport) -> String {
     match &r.evaluator_status {
-        Some(status) => format!(
-            "  [{status}; {:.0} ep/s this gen]",
-            r.generation_episodes_per_second
-        ),
+        Some(status) => format!("  [{status}; {:.0} ep/s this gen]", r.generation_episodes_per_second),
         None => String::new(),
     }
 }

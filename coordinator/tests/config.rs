@@ -151,3 +151,27 @@ fn printed_config_parses_back_to_itself() {
         assert_eq!(back, c, "{text}");
     }
 }
+
+#[test]
+fn env_implementation_defaults_to_auto_and_rejects_unknown_names() {
+    let c = RunConfig::build(Some("CartPole-v1"), None, None).unwrap();
+    assert_eq!(c.env.implementation, "auto");
+    assert!(c.to_toml().unwrap().contains("implementation = \"auto\""));
+    let c = build(Some("CartPole-v1"), "[env]\nimplementation = \"gymnasium\"\n").unwrap();
+    assert_eq!(c.env.implementation, "gymnasium");
+    // A config.toml written before the key existed still loads, as auto.
+    let c = build(None, "[env]\nid = \"Acrobot-v1\"\n").unwrap();
+    assert_eq!(c.env.implementation, "auto");
+    match build(Some("CartPole-v1"), "[env]\nimplementation = \"bullet\"\n") {
+        Err(
+            e @ ConfigError::Invalid {
+                key: "env.implementation",
+                ..
+            },
+        ) => {
+            let text = e.to_string();
+            assert!(text.contains("bullet") && text.contains("gymnasium"), "{text}");
+        }
+        other => panic!("expected an env.implementation error, got {other:?}"),
+    }
+}

@@ -51,6 +51,28 @@ fn run_with_workers(dir: &Path, out: &str, workers: &[&[&str]]) {
         text.contains(&format!("{} worker", workers.len())),
         "the summary names the workers:\n{text}"
     );
+    // The plain progress line of the last generation names the connected workers, their slots and the
+    // generation's episode rate.
+    let n = workers.len();
+    let slots: usize = workers
+        .iter()
+        .map(|args| {
+            args.iter()
+                .skip_while(|a| **a != "--slots")
+                .nth(1)
+                .map_or(1, |s| s.parse().unwrap())
+        })
+        .sum();
+    let last = text
+        .lines()
+        .find(|l| l.starts_with("gen 6/6"))
+        .unwrap_or_else(|| panic!("no line for the last generation:\n{text}"));
+    let plural = if n == 1 { "" } else { "s" };
+    let live = format!("[{n} worker{plural} ({n} remote), {slots} slots; ");
+    assert!(
+        last.contains(&live) && last.ends_with(" ep/s this gen]"),
+        "expected `{live}… ep/s this gen]` in: {last}"
+    );
 }
 
 #[test]
@@ -232,4 +254,46 @@ fn metrics_and_health_answer_while_a_run_waits_for_workers() {
         coordinator.dump()
     );
     assert!(worker.wait(Duration::from_secs(30)).success(), "{}", worker.dump());
+}
+
+#[test]
+fn the_configs_env_implementation_chooses_what_the_run_waits_for() {
+    let _guard = serial();
+    let dir = scratch(TMP, "config-impl");
+    // gymnasium's CartPole, chosen in the config file: the coordinator must not fall back to its native copy.
+    let cfg = write(
+        &dir,
+        "run.toml",
+        "[env]\nid = \"CartPole-v1\"\nimplementation = \"gymnasium\"\n",
+    );
+    let out = dir.join("run");
+    let (mut coordinator, _port) = start_coordinator(
+        bins!(),
+        "coordinator",
+        &[
+            "--config",
+            cfg.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--local-workers",
+            "0",
+            "--worker-wait",
+            "1",
+        ],
+    );
+    coordinator.wait_for_line(
+        "waiting for a worker to register CartPole-v1 (gymnasium)",
+        Duration::from_secs(10),
+    );
+    let status = coordinator.wait(Duration::from_secs(30));
+    assert!(
+        !status.success(),
+        "no gymnasium worker came: the run must fail\n{}",
+        coordinator.dump()
+    );
+    assert!(
+        coordinator.output().contains("no worker registered it"),
+        "{}",
+        coordinator.dump()
+    );
 }

@@ -235,3 +235,47 @@ fn print_config_and_config_errors() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--env"));
 }
+
+#[test]
+fn env_implementation_comes_from_the_config_and_the_flag_overrides_it() {
+    let base = scratch("env-impl");
+    let printed = ok(&["train", "--env", "CartPole-v1", "--print-config"]);
+    assert!(printed.contains("implementation = \"auto\""), "{printed}");
+    let cfg = base.join("gym.toml");
+    std::fs::write(&cfg, "[env]\nid = \"CartPole-v1\"\nimplementation = \"gymnasium\"\n").unwrap();
+    let cfg = cfg.display().to_string();
+    let printed = ok(&["train", "--config", &cfg, "--print-config"]);
+    assert!(printed.contains("implementation = \"gymnasium\""), "{printed}");
+    let printed = ok(&["train", "--config", &cfg, "--env-impl", "gprl-native", "--print-config"]);
+    assert!(printed.contains("implementation = \"gprl-native\""), "{printed}");
+
+    // gymnasium runs only on (Python) workers: without --listen the run is refused before it starts.
+    let out = gprl(&[
+        "train",
+        "--config",
+        &cfg,
+        "--out",
+        &base.join("run").display().to_string(),
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("gymnasium") && err.contains("--listen"), "{err}");
+
+    let bad = base.join("bad.toml");
+    std::fs::write(&bad, "[env]\nimplementation = \"bullet\"\n").unwrap();
+    let out = gprl(&["train", "--env", "CartPole-v1", "--config", &bad.display().to_string()]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("env.implementation") && err.contains("bullet"), "{err}");
+    let out = gprl(&[
+        "train",
+        "--env",
+        "CartPole-v1",
+        "--env-impl",
+        "bullet",
+        "--print-config",
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--env-impl bullet") && err.contains("gymnasium"), "{err}");
+}

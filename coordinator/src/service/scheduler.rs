@@ -477,19 +477,23 @@ impl Scheduler {
     pub fn reap(&self, now: Instant) {
         let mut inner = self.lock();
         let timeout = self.config.heartbeat_timeout;
-        let dead: Vec<(String, String)> = inner
+        let dead: Vec<(String, String, bool)> = inner
             .workers
             .iter()
             .filter(|(_, s)| s.kind != WorkerKind::Local && now.duration_since(s.last_seen) > timeout)
-            .map(|(id, s)| (id.clone(), s.name.clone()))
+            .map(|(id, s)| (id.clone(), s.name.clone(), s.told_shutdown))
             .collect();
         let mut requeued = 0;
-        for (id, name) in &dead {
+        for (id, name, told) in &dead {
             let n = inner.remove_worker(id);
             inner.workers_lost += 1;
             requeued += n;
             if inner.phase != Phase::Finished {
                 tracing::warn!("worker {name} ({id}) missed its heartbeats for {timeout:?}; {n} lease(s) re-queued");
+            } else if !told {
+                // A worker told the run is over stops polling as it should; one that went silent before
+                // hearing it is worth naming (it may have died after its last leases were done).
+                tracing::warn!("worker {name} ({id}) missed its heartbeats for {timeout:?} before the run's end");
             }
         }
         requeued += inner.book.expire(now);
