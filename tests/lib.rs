@@ -175,6 +175,19 @@ impl Proc {
         assert!(status.success(), "kill -{name} {} failed", self.pid());
     }
 
+    /// Waits for the process to exit 0 (see [`Proc::wait`]); panics with its output otherwise.
+    pub fn assert_success(&mut self, timeout: Duration) {
+        let status = self.wait(timeout);
+        assert!(status.success(), "{} failed: {status}\n{}", self.name, self.dump());
+    }
+
+    /// Waits for the process to exit non-zero (see [`Proc::wait`]); panics with `why` and its output if it
+    /// succeeded.
+    pub fn assert_failure(&mut self, timeout: Duration, why: &str) {
+        let status = self.wait(timeout);
+        assert!(!status.success(), "{}: {why}, got {status}\n{}", self.name, self.dump());
+    }
+
     /// Every line seen so far, as one string.
     pub fn output(&mut self) -> String {
         self.drain();
@@ -220,19 +233,75 @@ pub fn start_coordinator_on(bins: Bins, name: &str, args: &[&str], listen: &str)
     (proc, port)
 }
 
-/// Starts a `gprl-worker` for the coordinator on `port` with `args` (e.g. `--slots 1`).
+/// Starts a `gprl-worker` for the coordinator on `port` with `args` (e.g. `--slots 1`), retrying an
+/// unreachable coordinator for 20 s.
 pub fn start_worker(bins: Bins, name: &str, port: u16, args: &[&str]) -> Proc {
+    let url = format!("http://127.0.0.1:{port}");
+    let mut all = vec!["--reconnect-timeout", "20"];
+    all.extend_from_slice(args);
+    start_worker_at(bins, name, &url, &all)
+}
+
+/// Starts `gprl-worker --coordinator URL --name NAME` with `args` and nothing else.
+pub fn start_worker_at(bins: Bins, name: &str, url: &str, args: &[&str]) -> Proc {
     let mut cmd = Command::new(bins.worker);
-    cmd.args([
-        "--coordinator",
-        &format!("http://127.0.0.1:{port}"),
-        "--name",
-        name,
-        "--reconnect-timeout",
-        "20",
-    ])
-    .args(args);
+    cmd.args(["--coordinator", url, "--name", name]).args(args);
     Proc::spawn(name, cmd)
+}
+
+/// Starts `gprl-worker`s for the coordinator on `port`, one per argument list, named `worker-0`, `worker-1`, ….
+pub fn start_workers(bins: Bins, port: u16, workers: &[&[&str]]) -> Vec<Proc> {
+    workers
+        .iter()
+        .enumerate()
+        .map(|(i, args)| start_worker(bins, &format!("worker-{i}"), port, args))
+        .collect()
+}
+
+/// Waits for each worker to exit 0, as workers do once the coordinator ended the run.
+pub fn assert_workers_done(workers: &mut [Proc]) {
+    for w in workers {
+        let status = w.wait(Duration::from_secs(30));
+        assert!(
+            status.success(),
+            "{} should exit 0 when the run ends: {status}\n{}",
+            w.name,
+            w.dump()
+        );
+    }
+}
+
+/// A path as a command-line argument (test directories are UTF-8).
+pub fn arg(path: &Path) -> &str {
+    path.to_str().expect("a UTF-8 test path")
+}
+
+/// Starts a coordinator running `cfg` into `out` for remote workers only (`--local-workers 0`), with
+/// `extra` flags, and returns it with its port.
+pub fn start_remote_run(bins: Bins, cfg: &Path, out: &Path, extra: &[&str]) -> (Proc, u16) {
+    let mut args = vec!["--config", arg(cfg), "--out", arg(out), "--local-workers", "0"];
+    args.extend_from_slice(extra);
+    start_coordinator(bins, "coordinator", &args)
+}
+
+/// Starts a coordinator resuming the checkpointed run in `out` for remote workers only, listening on
+/// `listen` (`127.0.0.1:0` for any port), and returns it with its port.
+pub fn start_resumed_run(bins: Bins, out: &Path, listen: &str) -> (Proc, u16) {
+    start_coordinator_on(
+        bins,
+        "resumed coordinator",
+        &["--resume", arg(out), "--local-workers", "0"],
+        listen,
+    )
+}
+
+/// Runs `cfg` embedded with `threads` threads into `dir/embedded` and returns that directory: the front a
+/// distributed run of the same config must reproduce.
+pub fn embedded_run(bins: Bins, dir: &Path, cfg: &Path, threads: usize) -> PathBuf {
+    let out = dir.join("embedded");
+    let threads = threads.to_string();
+    train_embedded(bins, &["--config", arg(cfg), "--out", arg(&out), "--threads", &threads]);
+    out
 }
 
 /// Runs `gprl train` embedded (no service) with `args` and asserts it succeeds.

@@ -12,7 +12,7 @@ use clap::{Args, Parser, Subcommand};
 use gprl_worker::bytecode::{Limits, Program};
 use gprl_worker::envs::{self, EnvSpec};
 
-use crate::checkpoint::Checkpoint;
+use crate::checkpoint::{CHECKPOINT_FILE, Checkpoint};
 use crate::config::{AUTO_IMPLEMENTATION, RunConfig, check_implementation};
 use crate::embedded::EmbeddedEvaluator;
 use crate::evaluator::{EpisodeJob, Evaluator, PolicyCode};
@@ -143,15 +143,14 @@ pub fn make_evaluator(args: &EvaluatorArgs, env: &EnvSpec) -> Result<Arc<dyn Eva
         && implementation != envs::NATIVE_IMPLEMENTATION
     {
         bail!(
-            "{} implementation `{implementation}` runs only on remote workers: add --listen HOST:PORT",
-            env.id
+            "{} implementation `{implementation}` runs only on remote workers: add --listen HOST:PORT and start \
+             workers with `{} --coordinator http://HOST:PORT`",
+            env.id,
+            worker_command(implementation)
         );
     }
     if envs::make(&env.id).is_err() {
-        bail!(
-            "{} has no native implementation and no remote workers are configured",
-            env.id
-        );
+        return Err(not_native(&env.id));
     }
     let threads = args.threads.unwrap_or_else(EmbeddedEvaluator::default_threads);
     if threads == 0 {
@@ -180,9 +179,69 @@ pub fn run_evaluator(
     Ok((env, evaluator))
 }
 
-/// The spec of environment `id` (a native one).
+/// The spec of environment `id` (a native one); for any other id, the error says how to run it on workers.
 pub fn env_spec(id: &str) -> Result<EnvSpec> {
-    Ok(envs::make(id)?.spec().clone())
+    Ok(envs::make(id).map_err(|_| not_native(id))?.spec().clone())
+}
+
+/// The worker program that serves environments of `implementation`.
+fn worker_command(implementation: &str) -> &'static str {
+    if implementation == envs::NATIVE_IMPLEMENTATION || implementation == AUTO_IMPLEMENTATION {
+        "gprl-worker"
+    } else {
+        "gprl-py-worker"
+    }
+}
+
+/// The error for an environment id gprl has no native copy of: where it can run instead.
+fn not_native(id: &str) -> anyhow::Error {
+    anyhow!(
+        "{id} is not one of gprl's native environments ({}); it runs on Python workers: add --listen HOST:PORT \
+         (and --local-workers 0) and start `gprl-py-worker --coordinator http://HOST:PORT` on the machines that \
+         have gymnasium",
+        envs::NATIVE_IDS.join(", ")
+    )
+}
+
+/// The fields in which two specs differ, with both values where they are short, e.g.
+/// `implementation (gymnasium here, gprl-native there)`.
+pub fn spec_differences(policy: &EnvSpec, other: &EnvSpec) -> String {
+    let mut out = Vec::new();
+    let mut short = |name: &str, a: &dyn std::fmt::Display, b: &dyn std::fmt::Display, differ: bool| {
+        if differ {
+            out.push(format!("{name} ({a} vs {b})"));
+        }
+    };
+    short("id", &policy.id, &other.id, policy.id != other.id);
+    short(
+        "implementation",
+        &policy.implementation,
+        &other.implementation,
+        policy.implementation != other.implementation,
+    );
+    short(
+        "version",
+        &policy.version,
+        &other.version,
+        policy.version != other.version,
+    );
+    short(
+        "max_episode_steps",
+        &policy.max_episode_steps,
+        &other.max_episode_steps,
+        policy.max_episode_steps != other.max_episode_steps,
+    );
+    if policy.obs_names != other.obs_names {
+        out.push(format!(
+            "obs_names ([{}] vs [{}])",
+            policy.obs_names.join(", "),
+            other.obs_names.join(", ")
+        ));
+    }
+    if policy.action != other.action {
+        out.push(format!("action ({:?} vs {:?})", policy.action, other.action));
+    }
+    out.join(", ")
 }
 
 /// Entry point of the `gprl` binary.
@@ -208,9 +267,11 @@ pub fn main() -> ExitCode {
 fn init_tracing() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+    // Colour escapes only for a terminal: logs redirected to a file or a pipe stay plain text.
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .try_init();
 }
 
@@ -285,6 +346,17 @@ fn train(a: TrainArgs) -> Result<ExitCode> {
     let (outcome, dir) = if let Some(resume) = &a.resume {
         let dir = RunDir::new(resume);
         let ck = Checkpoint::load(&dir)?;
+        if evolve::is_finished(&dir, &ck) {
+            // Nothing left to do: the outputs stay as the run wrote them.
+            println!(
+                "{} is a finished run ({} generations of {}); nothing to resume (see it with: gprl show {})",
+                dir.path.display(),
+                ck.generation,
+                ck.env.id,
+                dir.path.display()
+            );
+            return Ok(ExitCode::SUCCESS);
+        }
         let (_, evaluator) = run_evaluator(&a.evaluator, &ck.env.id, Some(&ck.env), &stop)?;
         let signalled = install_sigint(&stop);
         let outcome = evolve::resume_from(ck, &dir, evaluator.as_ref(), &stop, progress.as_mut())?;
@@ -361,8 +433,9 @@ fn print_summary(s: &RunSummary, dir: &Path) {
         "test: {:.2} ± {:.2} over {} fresh episodes",
         p.test_mean, p.test_std, p.test_episodes
     );
+    let members: usize = s.front.front.iter().map(|e| 1 + e.duplicates).sum();
     println!(
-        "Pareto front: {} policies; outputs in {}",
+        "Pareto front: {} distinct policies ({members} members); outputs in {}",
         s.front.front.len(),
         dir.display()
     );
@@ -375,20 +448,40 @@ fn eval(a: EvalArgs) -> Result<ExitCode> {
         hex::decode(&policy.bytecode).with_context(|| format!("{}: bytecode is not hex", a.policy.display()))?;
     let program = Program::decode(&bytes, &Limits::default())
         .with_context(|| format!("{}: invalid bytecode", a.policy.display()))?;
-    let env = env_spec(&policy.env.id)?;
-    if env != policy.env {
-        bail!(
-            "{}: the policy was trained on {} but this gprl's native environment is {}",
-            a.policy.display(),
-            policy.env,
-            env
-        );
-    }
-    gprl_worker::episode::check_fits(&program, &env).with_context(|| format!("{}", a.policy.display()))?;
+    gprl_worker::episode::check_fits(&program, &policy.env).with_context(|| format!("{}", a.policy.display()))?;
     if a.episodes == 0 {
         bail!("--episodes must be at least 1");
     }
-    let evaluator = make_evaluator(&a.evaluator, &env)?;
+    let (env, evaluator) = if a.evaluator.distributed.enabled() {
+        // The same cluster as `gprl train --listen`, told the exact spec: only workers registering the policy's
+        // environment (id, implementation, version and spaces) get its episodes.
+        run_evaluator(&a.evaluator, &policy.env.id, Some(&policy.env), &StopFlag::new())?
+    } else {
+        let hint = format!(
+            "evaluate it on workers that register it: gprl eval {} --listen HOST:PORT --local-workers 0, and start \
+             `{} --coordinator http://HOST:PORT`",
+            a.policy.display(),
+            worker_command(&policy.env.implementation)
+        );
+        match envs::make(&policy.env.id).map(|e| e.spec().clone()) {
+            Ok(native) if native == policy.env => {
+                let evaluator = make_evaluator(&a.evaluator, &native)?;
+                (native, evaluator)
+            }
+            Ok(native) => bail!(
+                "{}: the policy was trained on {} but this gprl's native {} differs in {}; {hint}",
+                a.policy.display(),
+                policy.env,
+                native.id,
+                spec_differences(&policy.env, &native)
+            ),
+            Err(_) => bail!(
+                "{}: the policy was trained on {}, which gprl has no native copy of; {hint}",
+                a.policy.display(),
+                policy.env
+            ),
+        }
+    };
     let code = Arc::new(PolicyCode::new(bytes));
     let seed = a.seed.unwrap_or(policy.test_seed);
     let jobs: Vec<EpisodeJob> = (0..a.episodes)
@@ -422,9 +515,38 @@ fn eval(a: EvalArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// Why `dir` has no results to show: not a directory, not a run, or a run that has not finished.
+fn not_shown(dir: &RunDir) -> anyhow::Error {
+    let shown = dir.path.display();
+    if !dir.path.is_dir() {
+        return anyhow!("{shown}: no such directory");
+    }
+    if dir.file(CHECKPOINT_FILE).exists() {
+        return match Checkpoint::load(dir) {
+            Ok(ck) => anyhow!(
+                "run not finished (generation {} of {}); resume with `gprl train --resume {shown}`",
+                ck.generation,
+                ck.config.evolution.generations
+            ),
+            Err(e) => anyhow!("run not finished, and {e}"),
+        };
+    }
+    if dir.file("config.toml").exists() {
+        return anyhow!(
+            "run not finished (stopped before the initial population was evaluated, so nothing to resume); start it \
+             again with `gprl train --config {} --out {shown}`",
+            dir.file("config.toml").display()
+        );
+    }
+    anyhow!("{shown} is not a gprl run directory (no config.toml / checkpoint.json)")
+}
+
 /// `gprl show`.
 fn show(a: ShowArgs) -> Result<ExitCode> {
     let dir = RunDir::new(&a.dir);
+    if !(dir.file("front.json").exists() && dir.file("policy.json").exists()) {
+        return Err(not_shown(&dir));
+    }
     let front: FrontFile = dir.read_json("front.json")?;
     let policy: PolicyFile = dir.read_json("policy.json")?;
     println!(
@@ -432,16 +554,19 @@ fn show(a: ShowArgs) -> Result<ExitCode> {
         front.env, front.seed, front.generations
     );
     println!(
-        "{:>10} {:>12} {:>10} {:>6} {:>10}  formula",
-        "id", "mean", "std", "evals", "complexity"
+        "{:>10} {:>12} {:>10} {:>6} {:>10} {:>5}  formula",
+        "id", "mean", "std", "evals", "complexity", "dups"
     );
     for e in &front.front {
         let formula = e.formula.replace('\n', "; ");
         let mark = if e.chosen { "*" } else { " " };
         println!(
-            "{mark}{:>9} {:>12.2} {:>10.2} {:>6} {:>10}  {formula}",
-            e.id, e.mean, e.std, e.evaluations, e.complexity
+            "{mark}{:>9} {:>12.2} {:>10.2} {:>6} {:>10} {:>5}  {formula}",
+            e.id, e.mean, e.std, e.evaluations, e.complexity, e.duplicates
         );
+    }
+    if front.front.iter().any(|e| e.duplicates > 0) {
+        println!("(dups: other front members with the same simplified bytecode, so the same policy, listed once)");
     }
     println!();
     println!(

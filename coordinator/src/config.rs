@@ -1,8 +1,8 @@
 //! The run configuration: one [`RunConfig`] with nested sections, read from TOML.
 //!
 //! The effective configuration is built in layers: the environment's preset ([`crate::presets`]), then the
-//! user's TOML file merged over it key by key (tables merge, arrays and values replace), then command-line
-//! flags. Every section denies unknown keys, and the file is first checked on its own so that an unknown
+//! user's TOML file merged over it key by key (tables merge, arrays and values replace; `pick`, one choice,
+//! replaces as a whole), then command-line flags. Every section denies unknown keys, and the file is first checked on its own so that an unknown
 //! or ill-typed key is reported with its name, line and column.
 
 use std::path::Path;
@@ -31,7 +31,7 @@ pub struct RunConfig {
     pub ucb: UcbConfig,
     /// Budget T per generation.
     pub schedule: Schedule,
-    /// How the returned policy is chosen.
+    /// How the returned policy is chosen (`pick = "knee"`, `"best"`, `{ tolerance = 0.02 }`, …).
     pub pick: PickConfig,
     /// The final test of the chosen policy.
     pub test: TestConfig,
@@ -157,7 +157,7 @@ pub enum ConfigError {
     /// A bad `[schedule]` section.
     #[error(transparent)]
     Schedule(#[from] ScheduleError),
-    /// A bad `[pick]` section.
+    /// A bad `pick` value.
     #[error(transparent)]
     Pick(#[from] PickError),
     /// The configuration could not be turned into TOML (should not happen).
@@ -197,6 +197,10 @@ impl RunConfig {
         }
         let id = env.map(str::to_string).or(file_env).ok_or(ConfigError::NoEnv)?;
         let mut table = toml::Table::try_from(presets::preset(&id)).map_err(ConfigError::Serialize)?;
+        // `pick` names one rule: a file's `{ rule = "knee" }` must not inherit the preset's `tolerance`.
+        if user.contains_key("pick") {
+            table.remove("pick");
+        }
         merge(&mut table, user);
         let mut cfg: RunConfig = toml::Value::Table(table).try_into().map_err(|e| ConfigError::Toml {
             path: file.map_or("<preset>", |f| f.0).to_string(),

@@ -182,7 +182,6 @@ impl Cluster {
             server = Some(runtime.spawn(async move {
                 if let Err(e) = crate::service::run(listener, sched, auth, tls, shutdown(stop)).await {
                     tracing::error!("{e}");
-                    eprintln!("gprl: {e}");
                 }
             }));
         } else {
@@ -274,6 +273,10 @@ impl Drop for ClusterInner {
     fn drop(&mut self) {
         // End the run: every worker hears `shutdown` on its next poll (bounded wait), then the server stops.
         self.scheduler.finish();
+        let retried = self.scheduler.snapshot().book.retried;
+        if retried > 0 {
+            tracing::warn!("{retried} failed job attempt(s) were retried during the run");
+        }
         let grace = self.scheduler.config().heartbeat + Duration::from_millis(500);
         self.scheduler.wait_workers_told(grace);
         let _ = self.stop_server.send(true);

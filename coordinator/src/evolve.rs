@@ -251,6 +251,15 @@ pub fn train(
     Engine::new(cfg.clone(), env.clone(), evaluator, dir, stop, progress, state).run()
 }
 
+/// The files a finished run writes after its last generation, in the order they are written.
+pub const FINAL_OUTPUTS: [&str; 5] = ["front.json", "front.csv", "policy.json", "run.json", "pareto.svg"];
+
+/// Whether the run checkpointed in `dir` as `ck` has finished: every generation ran and every final output
+/// was written (a run stopped between its last generation and its test has not).
+pub fn is_finished(dir: &RunDir, ck: &Checkpoint) -> bool {
+    ck.generation >= ck.config.evolution.generations && FINAL_OUTPUTS.iter().all(|f| dir.file(f).exists())
+}
+
 /// Continues the run checkpointed in `dir` to the same final result an uninterrupted run gives.
 pub fn resume(
     dir: &RunDir,
@@ -640,7 +649,7 @@ impl<'a> Engine<'a> {
         };
         let entry = |m: &Individual| {
             let simple = m.team.simplified();
-            FrontEntry {
+            let entry = FrontEntry {
                 id: m.id,
                 mean: m.stats.mean,
                 std: m.stats.std(),
@@ -651,26 +660,38 @@ impl<'a> Engine<'a> {
                 formula: simple.formula(&self.env.obs_names, &self.env.action, self.kind),
                 bytecode: hex::encode(&m.code.bytes),
                 chosen: m.id == chosen.id,
-            }
+                duplicates: 0,
+                duplicate_ids: Vec::new(),
+            };
+            // The simplified team computes what the team computes, and so does its canonical operand order:
+            // equal bytecode, the same policy.
+            let key = simple
+                .canonical()
+                .try_compile(self.env.obs_dim(), self.kind)
+                .map_err(|error| TrainError::Compile {
+                    id: m.id,
+                    env: self.env.id.clone(),
+                    error,
+                })?;
+            Ok::<_, TrainError>((entry, key.encode()))
         };
         let points = objectives(pop);
-        let mut front: Vec<&Individual> = nsga2::non_dominated_sort(&points)
-            .first()
-            .map(|f| f.iter().map(|&i| &pop[i]).collect())
+        // The population stays as NSGA-II left it; only the report lists each distinct policy once.
+        let first_front = nsga2::non_dominated_sort(&points)
+            .into_iter()
+            .next()
             .unwrap_or_default();
-        front.sort_by(|a, b| {
-            a.complexity
-                .cmp(&b.complexity)
-                .then(b.stats.mean.total_cmp(&a.stats.mean))
-                .then(a.id.cmp(&b.id))
-        });
+        let members = first_front
+            .iter()
+            .map(|&i| entry(&pop[i]))
+            .collect::<Result<Vec<_>, _>>()?;
         let front_file = FrontFile {
             env: self.env.id.clone(),
             seed: self.cfg.seed,
             generations: self.cfg.evolution.generations,
-            front: front.iter().map(|m| entry(m)).collect(),
+            front: output::front::distinct(members),
         };
-        let chosen_entry = entry(&chosen);
+        let chosen_entry = entry(&chosen)?.0;
         let policy = PolicyFile {
             formula: chosen_entry.formula.clone(),
             formula_note: FORMULA_NOTE.to_string(),
@@ -729,11 +750,12 @@ impl<'a> Engine<'a> {
                     mean: m.stats.mean,
                 })
                 .collect(),
-            front: front
+            front: front_file
+                .front
                 .iter()
-                .map(|m| PlotPoint {
-                    complexity: m.complexity,
-                    mean: m.stats.mean,
+                .map(|e| PlotPoint {
+                    complexity: e.complexity,
+                    mean: e.mean,
                 })
                 .collect(),
             chosen: PlotPoint {

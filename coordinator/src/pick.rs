@@ -7,8 +7,18 @@
 //! `mean ≥ best − tolerance · |best|`; when `best == 0` the scale is the spread (max − min) of the
 //! candidates' means instead, so the rule never degenerates to "exactly the best". Among the qualifying
 //! ones the lowest complexity wins, then the higher mean, then the lower id.
+//!
+//! In the run configuration `pick` is one top-level value in one of these forms ([`PICK_FORMS`]):
+//! `pick = "knee"`, `pick = "best"`, `pick = { tolerance = 0.02 }`, and with the evaluation floor spelled out,
+//! `pick = { tolerance = 0.02, min_evaluations = 0.8 }` or `pick = { rule = "knee", min_evaluations = 0.8 }`
+//! (`[pick]` with the same keys is the same table). Left out, `min_evaluations` is 0.8 and the rule is the
+//! tolerance 0.02. The configuration is written back in the explicit table form.
 
-use serde::{Deserialize, Serialize};
+use std::fmt;
+
+use serde::de::{self, MapAccess, Visitor};
+use serde::ser::SerializeMap;
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 use crate::nsga2;
 
@@ -25,22 +35,159 @@ pub enum PickRule {
     Tolerance(f64),
 }
 
-/// The `[pick]` section of the run configuration.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
+/// The `pick` value of the run configuration (its TOML forms are in the module doc).
+#[derive(Clone, Debug, PartialEq)]
 pub struct PickConfig {
-    /// `"knee"`, `"best"` or `{ tolerance = 0.02 }`.
+    /// Which rule chooses among the well-evaluated candidates.
     pub rule: PickRule,
     /// Candidates need at least this fraction of the largest evaluation count in the final population.
     pub min_evaluations: f64,
 }
 
+/// The default tolerance of the tolerance rule (2 % of the best mean).
+pub const DEFAULT_TOLERANCE: f64 = 0.02;
+
+/// The default evaluation floor (the authors' code: 0.8 × the largest evaluation count).
+pub const DEFAULT_MIN_EVALUATIONS: f64 = 0.8;
+
+/// The accepted forms of `pick`, quoted by every error about it.
+pub const PICK_FORMS: &str = "pick = \"knee\", \"best\", { tolerance = 0.02 }, { tolerance = 0.02, \
+                              min_evaluations = 0.8 } or { rule = \"knee\" | \"best\", min_evaluations = 0.8 }";
+
 impl Default for PickConfig {
     fn default() -> PickConfig {
         PickConfig {
-            rule: PickRule::Tolerance(0.02),
-            min_evaluations: 0.8,
+            rule: PickRule::Tolerance(DEFAULT_TOLERANCE),
+            min_evaluations: DEFAULT_MIN_EVALUATIONS,
         }
+    }
+}
+
+impl Serialize for PickConfig {
+    /// Always the explicit table: `{ tolerance = t, min_evaluations = m }` or `{ rule = "…", min_evaluations = m }`.
+    fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        let mut map = serializer.serialize_map(Some(2))?;
+        match self.rule {
+            PickRule::Knee => map.serialize_entry("rule", "knee")?,
+            PickRule::Best => map.serialize_entry("rule", "best")?,
+            PickRule::Tolerance(t) => map.serialize_entry("tolerance", &t)?,
+        }
+        map.serialize_entry("min_evaluations", &self.min_evaluations)?;
+        map.end()
+    }
+}
+
+impl<'de> Deserialize<'de> for PickConfig {
+    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<PickConfig, D::Error> {
+        deserializer.deserialize_any(PickVisitor)
+    }
+}
+
+/// Reads the forms listed in [`PICK_FORMS`]; every error names the key and the accepted forms.
+struct PickVisitor;
+
+/// The rule named by a string (`"knee"`, `"best"`), or an error quoting the accepted forms.
+fn named_rule<E: de::Error>(key: &str, name: &str) -> Result<PickRule, E> {
+    match name {
+        "knee" => Ok(PickRule::Knee),
+        "best" => Ok(PickRule::Best),
+        "tolerance" => Err(E::custom(format!(
+            "{key} = \"tolerance\" needs its value: write pick = {{ tolerance = 0.02 }} (accepted: {PICK_FORMS})"
+        ))),
+        other => Err(E::custom(format!(
+            "{key} = \"{other}\" is not a rule (accepted: {PICK_FORMS})"
+        ))),
+    }
+}
+
+/// A number for `pick.KEY` (an integer is taken as the same number), or an error naming the key.
+fn number<'de, A: MapAccess<'de>>(map: &mut A, key: &str) -> Result<f64, A::Error> {
+    map.next_value::<f64>()
+        .map_err(|e| de::Error::custom(format!("pick.{key} must be a number: {e}")))
+}
+
+/// The value of `pick.rule`: a rule name (or, as configurations written before `pick` became one value
+/// held it, `{ tolerance = t }`).
+struct RuleValue(PickRule);
+
+impl<'de> Deserialize<'de> for RuleValue {
+    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<RuleValue, D::Error> {
+        struct RuleVisitor;
+        impl<'de> Visitor<'de> for RuleVisitor {
+            type Value = RuleValue;
+
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                write!(f, "pick.rule = \"knee\" or \"best\" ({PICK_FORMS})")
+            }
+
+            fn visit_str<E: de::Error>(self, v: &str) -> Result<RuleValue, E> {
+                named_rule("pick.rule", v).map(RuleValue)
+            }
+
+            fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<RuleValue, A::Error> {
+                let mut tolerance = None;
+                while let Some(key) = map.next_key::<String>()? {
+                    if key != "tolerance" || tolerance.is_some() {
+                        return Err(de::Error::custom(format!(
+                            "pick.rule: unexpected key `{key}` (accepted: {PICK_FORMS})"
+                        )));
+                    }
+                    tolerance = Some(number(&mut map, "rule.tolerance")?);
+                }
+                tolerance.map(|t| RuleValue(PickRule::Tolerance(t))).ok_or_else(|| {
+                    de::Error::custom(format!("pick.rule = {{}} names no rule (accepted: {PICK_FORMS})"))
+                })
+            }
+        }
+        deserializer.deserialize_any(RuleVisitor)
+    }
+}
+
+impl<'de> Visitor<'de> for PickVisitor {
+    type Value = PickConfig;
+
+    fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        f.write_str(PICK_FORMS)
+    }
+
+    fn visit_str<E: de::Error>(self, v: &str) -> Result<PickConfig, E> {
+        Ok(PickConfig {
+            rule: named_rule("pick", v)?,
+            ..PickConfig::default()
+        })
+    }
+
+    fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<PickConfig, A::Error> {
+        let (mut rule, mut tolerance, mut min_evaluations) = (None, None, None);
+        while let Some(key) = map.next_key::<String>()? {
+            let duplicate = match key.as_str() {
+                "rule" => rule.replace(map.next_value::<RuleValue>()?.0).is_some(),
+                "tolerance" => tolerance.replace(number(&mut map, "tolerance")?).is_some(),
+                "min_evaluations" => min_evaluations.replace(number(&mut map, "min_evaluations")?).is_some(),
+                other => {
+                    return Err(de::Error::custom(format!(
+                        "unknown key pick.{other} (accepted: {PICK_FORMS})"
+                    )));
+                }
+            };
+            if duplicate {
+                return Err(de::Error::custom(format!("pick.{key} is given twice")));
+            }
+        }
+        let rule = match (rule, tolerance) {
+            (Some(_), Some(_)) => {
+                return Err(de::Error::custom(format!(
+                    "pick.rule and pick.tolerance are two rules: give one (accepted: {PICK_FORMS})"
+                )));
+            }
+            (Some(r), None) => r,
+            (None, Some(t)) => PickRule::Tolerance(t),
+            (None, None) => PickRule::Tolerance(DEFAULT_TOLERANCE),
+        };
+        Ok(PickConfig {
+            rule,
+            min_evaluations: min_evaluations.unwrap_or(DEFAULT_MIN_EVALUATIONS),
+        })
     }
 }
 
@@ -64,7 +211,7 @@ pub enum PickError {
     #[error("cannot pick a policy from an empty population")]
     Empty,
     /// A tolerance that is negative or not finite.
-    #[error("pick.rule tolerance must be a finite number ≥ 0, got {0}")]
+    #[error("pick.tolerance must be a finite number ≥ 0, got {0}")]
     BadTolerance(f64),
     /// An evaluation fraction outside [0, 1].
     #[error("pick.min_evaluations must lie in [0, 1], got {0}")]

@@ -1,12 +1,14 @@
 //! Built-in run configurations per environment, from the paper's Table 3 and the authors' code (digest):
 //!
 //! - classic control (`CartPole-v1`, `Acrobot-v1`, `MountainCar-v0`, `Pendulum-v1`): μ = λ = 100, the
-//!   classic function set {+, −, ×, ÷, if}, T = 5/10/20/50 switching at generations 50/100/190, and 200
-//!   generations. The paper's Table 3 says 500 generations; the authors' code (whose schedule ends at
-//!   generation 190) ran 200, which is what the schedule was designed for, so 200 is the default here;
-//!   set `evolution.generations = 500` for the table's value. Exception, tuned: `Pendulum-v1` runs the
-//!   table's 500 generations, because with 200 one seed in four ended below the −200 target (seeds 0–3 gave
-//!   −179, −195, −158, −219 at 200 generations and −168, −158, −154, −164 at 500; about 8 s on 2 cores).
+//!   classic function set {+, −, ×, ÷, if}, T = 5/10/20/50 switching at generations 50/100/190, and the
+//!   paper's Table 3 value of [`CLASSIC_CONTROL_GENERATIONS`] = 500 generations (the schedule's last step,
+//!   T = 50, then runs from generation 190 to 500).
+//!
+//!   Option, the authors' code: it ran 200 generations (its schedule was designed to end at 190). Where the
+//!   code and the paper disagree the paper's text is the spec, so 200 is not the default; get it with a config
+//!   file holding `[evolution]` and `generations = 200` (`gprl train --env CartPole-v1 --config code.toml`),
+//!   which spends a fifth of the episodes (69 700 instead of 339 700 with μ = λ = 100, k = 16).
 //! - `MountainCarContinuous-v0`: μ = 250, λ = 500, 300 generations, T = 25/50/100/250 switching at 25/50/90.
 //! - everything else (MuJoCo, Box2D): μ = λ = 500, the extended set {+, −, ×, ÷, if, exp, log, sin},
 //!   2000 generations, T = 25/50/100/250 switching at 1000/1500/1950.
@@ -18,8 +20,12 @@ use crate::config::{EnvConfig, EvolutionConfig, RunConfig};
 use crate::schedule::Schedule;
 use crate::tree::{FunctionSet, TreeConfig};
 
-/// Generations of the `Pendulum-v1` preset (the paper's Table 3 value; see the module doc).
-pub const PENDULUM_GENERATIONS: u32 = 500;
+/// Generations of the classic-control presets (the paper's Table 3; the authors' code ran 200, see the
+/// module doc).
+pub const CLASSIC_CONTROL_GENERATIONS: u32 = 500;
+
+/// Generations of the authors' code for classic control: a documented option, not a preset.
+pub const CODE_CLASSIC_CONTROL_GENERATIONS: u32 = 200;
 
 /// Which family of presets an environment belongs to.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -43,9 +49,9 @@ pub fn family(env_id: &str) -> Family {
 
 /// The preset run configuration of `env_id` (seed 0).
 pub fn preset(env_id: &str) -> RunConfig {
-    let (mut evolution, function_set, schedule) = match family(env_id) {
+    let (evolution, function_set, schedule) = match family(env_id) {
         Family::ClassicControl => (
-            evolution(100, 100, 200),
+            evolution(100, 100, CLASSIC_CONTROL_GENERATIONS),
             FunctionSet::Classic,
             Schedule::classic_control(),
         ),
@@ -60,9 +66,6 @@ pub fn preset(env_id: &str) -> RunConfig {
             Schedule::mujoco_box2d(),
         ),
     };
-    if env_id == "Pendulum-v1" {
-        evolution.generations = PENDULUM_GENERATIONS;
-    }
     RunConfig {
         env: EnvConfig {
             id: env_id.to_string(),

@@ -1,7 +1,7 @@
 //! The run configuration: presets, TOML merging, and errors that name the key and line.
 
 use gprl_coordinator::config::{ConfigError, RunConfig};
-use gprl_coordinator::pick::PickRule;
+use gprl_coordinator::pick::{PICK_FORMS, PickConfig, PickRule};
 use gprl_coordinator::presets;
 use gprl_coordinator::schedule::Schedule;
 use gprl_coordinator::tree::FunctionSet;
@@ -15,19 +15,28 @@ fn presets_follow_the_paper() {
     let c = RunConfig::build(Some("CartPole-v1"), None, None).unwrap();
     assert_eq!(
         (c.evolution.mu, c.evolution.lambda, c.evolution.generations),
-        (100, 100, 200)
+        (100, 100, presets::CLASSIC_CONTROL_GENERATIONS)
     );
+    assert_eq!(presets::CLASSIC_CONTROL_GENERATIONS, 500, "the paper's Table 3");
     assert_eq!(c.schedule, Schedule::classic_control());
     assert_eq!(c.tree.function_set, FunctionSet::Classic);
     assert_eq!((c.ucb.k, c.ucb.c), (16, std::f64::consts::SQRT_2));
     assert_eq!(c.test.episodes, 1000);
     assert_eq!(c.pick.rule, PickRule::Tolerance(0.02));
-    let p = presets::preset("Pendulum-v1");
+    for env in ["Acrobot-v1", "MountainCar-v0", "Pendulum-v1"] {
+        let p = presets::preset(env);
+        assert_eq!((p.evolution.mu, p.evolution.generations), (100, 500), "{env}");
+        assert_eq!(p.schedule, Schedule::classic_control(), "{env}");
+    }
+    // The authors' code's 200 generations, the documented option, is one key of a config file away.
+    let code = build(Some("CartPole-v1"), "[evolution]\ngenerations = 200\n").unwrap();
+    assert_eq!(code.evolution.generations, presets::CODE_CLASSIC_CONTROL_GENERATIONS);
+    let episodes = |g| c.schedule.total_episodes(g, 100, 100, 16);
     assert_eq!(
-        (p.evolution.mu, p.evolution.generations),
-        (100, presets::PENDULUM_GENERATIONS)
+        (episodes(200), episodes(500)),
+        (69_700, 339_700),
+        "the figures of the presets doc"
     );
-    assert_eq!(p.schedule, Schedule::classic_control());
     let m = presets::preset("MountainCarContinuous-v0");
     assert_eq!(
         (m.evolution.mu, m.evolution.lambda, m.evolution.generations),
@@ -41,8 +50,7 @@ fn presets_follow_the_paper() {
 
 #[test]
 fn a_file_merges_over_the_preset_key_by_key() {
-    let text =
-        "seed = 9\n[evolution]\nmu = 10\n[schedule]\nlast = 3\n[pick]\nrule = \"knee\"\n[tree]\nmax_height = 8\n";
+    let text = "seed = 9\npick = \"knee\"\n[evolution]\nmu = 10\n[schedule]\nlast = 3\n[tree]\nmax_height = 8\n";
     let c = build(Some("Pendulum-v1"), text).unwrap();
     assert_eq!(c.env.id, "Pendulum-v1");
     assert_eq!(c.seed, 9);
@@ -70,8 +78,91 @@ fn a_file_merges_over_the_preset_key_by_key() {
     )
     .unwrap();
     assert_eq!((o.env.id.as_str(), o.seed), ("CartPole-v1", 5));
-    let tol = build(Some("CartPole-v1"), "[pick]\nrule = { tolerance = 0.1 }\n").unwrap();
+    let tol = build(Some("CartPole-v1"), "pick = { tolerance = 0.1 }\n").unwrap();
     assert_eq!(tol.pick.rule, PickRule::Tolerance(0.1));
+}
+
+#[test]
+fn pick_is_one_top_level_value_in_each_documented_form() {
+    let pick = |text: &str| {
+        build(Some("CartPole-v1"), text)
+            .unwrap_or_else(|e| panic!("{text:?}: {e}"))
+            .pick
+    };
+    let with = |rule: PickRule, min_evaluations: f64| PickConfig { rule, min_evaluations };
+    let cases = [
+        ("pick = \"knee\"\n", with(PickRule::Knee, 0.8)),
+        ("pick = \"best\"\n", with(PickRule::Best, 0.8)),
+        ("pick = { tolerance = 0.05 }\n", with(PickRule::Tolerance(0.05), 0.8)),
+        ("pick = { tolerance = 0 }\n", with(PickRule::Tolerance(0.0), 0.8)),
+        (
+            "pick = { tolerance = 0.02, min_evaluations = 0.5 }\n",
+            with(PickRule::Tolerance(0.02), 0.5),
+        ),
+        (
+            "pick = { rule = \"knee\", min_evaluations = 1 }\n",
+            with(PickRule::Knee, 1.0),
+        ),
+        ("pick = { rule = \"best\" }\n", with(PickRule::Best, 0.8)),
+        // Only the floor: the default rule (tolerance 0.02).
+        (
+            "pick = { min_evaluations = 0.6 }\n",
+            with(PickRule::Tolerance(0.02), 0.6),
+        ),
+        // The same tables as sections, and the form configurations written before this one used.
+        ("[pick]\nrule = \"knee\"\n", with(PickRule::Knee, 0.8)),
+        ("[pick]\ntolerance = 0.1\n", with(PickRule::Tolerance(0.1), 0.8)),
+        (
+            "[pick]\nrule = { tolerance = 0.1 }\nmin_evaluations = 0.7\n",
+            with(PickRule::Tolerance(0.1), 0.7),
+        ),
+    ];
+    for (text, expect) in cases {
+        assert_eq!(pick(text), expect, "{text:?}");
+    }
+    // The file's pick replaces the preset's whole: a rule does not inherit the preset's tolerance.
+    assert_eq!(pick("[pick]\nrule = \"best\"\n").rule, PickRule::Best);
+}
+
+#[test]
+fn bad_pick_forms_name_the_key_and_the_accepted_forms() {
+    let cases = [
+        ("pick = \"median\"\n", "pick = \"median\" is not a rule"),
+        ("pick = \"tolerance\"\n", "needs its value"),
+        ("pick = 0.02\n", "invalid type"),
+        ("pick = { tolerance = \"big\" }\n", "pick.tolerance must be a number"),
+        ("pick = { tolerence = 0.05 }\n", "unknown key pick.tolerence"),
+        (
+            "pick = { rule = \"knee\", tolerance = 0.05 }\n",
+            "pick.rule and pick.tolerance",
+        ),
+        ("pick = { rule = \"median\" }\n", "pick.rule = \"median\" is not a rule"),
+        ("pick = { rule = 3 }\n", "pick.rule"),
+        ("pick = { rule = { tolerance = 0.1, x = 1 } }\n", "unexpected key `x`"),
+    ];
+    for (text, needle) in cases {
+        let msg = build(Some("CartPole-v1"), text).unwrap_err().to_string();
+        assert!(msg.contains(needle), "{text:?} gave {msg:?}");
+        assert!(msg.contains("line 1"), "{text:?} gave {msg:?}");
+        assert!(!msg.contains("untagged"), "{text:?} gave {msg:?}");
+        if needle != "pick.tolerance must be a number" {
+            assert!(
+                msg.contains(PICK_FORMS),
+                "{text:?} does not list the accepted forms: {msg:?}"
+            );
+        }
+    }
+    let range = [
+        ("pick = { tolerance = -0.1 }\n", "pick.tolerance"),
+        (
+            "pick = { rule = \"knee\", min_evaluations = 1.5 }\n",
+            "pick.min_evaluations",
+        ),
+    ];
+    for (text, needle) in range {
+        let msg = build(Some("CartPole-v1"), text).unwrap_err().to_string();
+        assert!(msg.contains(needle), "{text:?} gave {msg:?}");
+    }
 }
 
 #[test]
@@ -126,7 +217,7 @@ fn out_of_range_values_are_rejected() {
             "[[schedule.steps]]\nuntil = 5\nbudget = 1\n[[schedule.steps]]\nuntil = 5\nbudget = 2\n",
             "schedule.steps[1]",
         ),
-        ("[pick]\nmin_evaluations = 2.0\n", "pick.min_evaluations"),
+        ("pick = { min_evaluations = 2.0 }\n", "pick.min_evaluations"),
         ("[tree]\ninit_depth_min = 5\ninit_depth_max = 2\n", "tree.init_depth"),
     ];
     for (text, needle) in cases {
@@ -138,17 +229,21 @@ fn out_of_range_values_are_rejected() {
 
 #[test]
 fn printed_config_parses_back_to_itself() {
-    for env in ["CartPole-v1", "MountainCarContinuous-v0", "Hopper-v5"] {
-        let mut c = RunConfig::build(
-            Some(env),
-            Some(("x.toml", "[pick]\nrule = { tolerance = 0.05 }\n")),
-            Some(17),
-        )
-        .unwrap();
+    let picks = [
+        "pick = { tolerance = 0.05 }\n",
+        "pick = \"knee\"\n",
+        "pick = { rule = \"best\", min_evaluations = 0.25 }\n",
+    ];
+    for (env, pick) in ["CartPole-v1", "MountainCarContinuous-v0", "Hopper-v5"]
+        .into_iter()
+        .zip(picks)
+    {
+        let mut c = RunConfig::build(Some(env), Some(("x.toml", pick)), Some(17)).unwrap();
         c.ucb.c = 0.1 + 0.2; // a value whose shortest form has many digits
         let text = c.to_toml().unwrap();
         let back = build(None, &text).unwrap();
         assert_eq!(back, c, "{text}");
+        assert!(text.contains("min_evaluations = "), "the floor is written out: {text}");
     }
 }
 

@@ -196,6 +196,16 @@ def _truncated(offset: int, what: str, needed: int, available: int) -> BytecodeE
     )
 
 
+
+_ESCAPES = {0x09: "\\t", 0x0D: "\\r", 0x0A: "\\n", 0x27: "\\'", 0x22: '\\"', 0x5C: "\\\\"}
+
+
+def _magic_text(found: bytes) -> str:
+    """The bytes found instead of the magic as the Rust worker writes them: ``0x45 0x4c 0x46 0x7f (b"ELF\\x7f")``."""
+    hexes = " ".join(f"0x{b:02x}" for b in found)
+    escaped = "".join(_ESCAPES.get(b) or (chr(b) if 0x20 <= b < 0x7F else f"\\x{b:02x}") for b in found)
+    return f'{hexes} (b"{escaped}")'
+
 def decode(data: bytes, limits: Limits = DEFAULT_LIMITS) -> Program:
     """Reads and validates wire bytes; the first problem found, front to back, raises :class:`BytecodeError`.
 
@@ -216,8 +226,7 @@ def decode(data: bytes, limits: Limits = DEFAULT_LIMITS) -> Program:
 
     magic = header(4, "magic")
     if magic != MAGIC:
-        found = ", ".join(f"{b:02x}" for b in magic)
-        raise BytecodeError("bad_magic", f'bad magic [{found}] at byte 0, expected "GPBC"')
+        raise BytecodeError("bad_magic", f'bad magic {_magic_text(magic)} at byte 0, expected b"GPBC"')
     version = header(1, "version")[0]
     if version != FORMAT_VERSION:
         raise BytecodeError(

@@ -145,10 +145,10 @@ def _describe(err: grpc.RpcError) -> str:
 def _refused(err: grpc.RpcError, what: str) -> WorkerError:
     code = err.code()
     if code == grpc.StatusCode.UNAUTHENTICATED:
-        return WorkerError(
-            f"the coordinator rejected this worker's token (UNAUTHENTICATED): {err.details()}; "
-            "pass the run's token with --token-file"
-        )
+        details = err.details() or ""
+        # The coordinator's message usually names --token-file already; say it once.
+        hint = "" if "--token-file" in details else "; pass the run's token with --token-file"
+        return WorkerError(f"the coordinator rejected this worker's token (UNAUTHENTICATED): {details}{hint}")
     return WorkerError(f"the coordinator refused this worker's {what} ({code.name}): {err.details()}")
 
 

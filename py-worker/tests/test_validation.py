@@ -102,3 +102,11 @@ def test_env_fit():
             bc.check_env_fit(program, shape)
         assert err.value.kind == kind
         assert shape.env in err.value.message
+
+
+def test_bad_magic_reads_as_hex_and_bytes_like_the_rust_worker():
+    # The same text as worker/src/bytecode/validate.rs's bad-magic test, so both workers say the same thing.
+    with pytest.raises(bc.BytecodeError) as err:
+        bc.decode(b"ELF\x7f" + bytes(20))
+    assert err.value.kind == "bad_magic"
+    assert 'bad magic 0x45 0x4c 0x46 0x7f (b"ELF\\x7f") at byte 0, expected b"GPBC"' in str(err.value)

@@ -160,6 +160,7 @@ def test_a_wrong_token_is_fatal_and_says_how_to_fix_it(tmp_path):
     finally:
         server.stop(None)
     assert code == 1 and "UNAUTHENTICATED" in err and "--token-file" in err
+    assert err.count("--token-file") == 1, err
     assert code_ok == 0, err_ok
 
 

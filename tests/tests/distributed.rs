@@ -8,8 +8,8 @@ use std::path::Path;
 use std::time::Duration;
 
 use gprl_tests::{
-    Proc, SMALL_CARTPOLE, assert_same_front, bins, scratch, serial, start_coordinator, start_worker, train_embedded,
-    write,
+    SMALL_CARTPOLE, arg, assert_same_front, assert_workers_done, bins, embedded_run, scratch, serial,
+    start_coordinator, start_remote_run, start_worker, start_workers, write,
 };
 
 const TMP: &str = env!("CARGO_TARGET_TMPDIR");
@@ -17,33 +17,11 @@ const TMP: &str = env!("CARGO_TARGET_TMPDIR");
 /// Runs the small CartPole config with `n` remote workers (and no local ones) into `out`.
 fn run_with_workers(dir: &Path, out: &str, workers: &[&[&str]]) {
     let cfg = write(dir, "run.toml", SMALL_CARTPOLE);
-    let out = dir.join(out);
-    let (mut coordinator, port) = start_coordinator(
-        bins!(),
-        "coordinator",
-        &[
-            "--config",
-            cfg.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--local-workers",
-            "0",
-        ],
-    );
-    let mut procs: Vec<Proc> = workers
-        .iter()
-        .enumerate()
-        .map(|(i, args)| start_worker(bins!(), &format!("worker-{i}"), port, args))
-        .collect();
-    let status = coordinator.wait(Duration::from_secs(120));
-    assert!(status.success(), "coordinator failed: {status}\n{}", coordinator.dump());
+    let (mut coordinator, port) = start_remote_run(bins!(), &cfg, &dir.join(out), &[]);
+    let mut procs = start_workers(bins!(), port, workers);
+    coordinator.assert_success(Duration::from_secs(120));
+    assert_workers_done(&mut procs);
     for w in &mut procs {
-        let st = w.wait(Duration::from_secs(30));
-        assert!(
-            st.success(),
-            "worker should exit 0 when the run ends: {st}\n{}",
-            w.dump()
-        );
         assert!(w.output().contains("run over"), "{}", w.dump());
     }
     let text = coordinator.output();
@@ -80,18 +58,7 @@ fn embedded_one_and_three_remote_workers_give_identical_fronts() {
     let _guard = serial();
     let dir = scratch(TMP, "identical");
     let cfg = write(&dir, "run.toml", SMALL_CARTPOLE);
-    let embedded = dir.join("embedded");
-    train_embedded(
-        bins!(),
-        &[
-            "--config",
-            cfg.to_str().unwrap(),
-            "--out",
-            embedded.to_str().unwrap(),
-            "--threads",
-            "2",
-        ],
-    );
+    let embedded = embedded_run(bins!(), &dir, &cfg, 2);
     run_with_workers(&dir, "one", &[&["--slots", "2"]]);
     assert_same_front(&embedded, &dir.join("one"));
     run_with_workers(
@@ -107,38 +74,16 @@ fn local_and_remote_workers_together_give_the_embedded_front() {
     let _guard = serial();
     let dir = scratch(TMP, "mixed");
     let cfg = write(&dir, "run.toml", SMALL_CARTPOLE);
-    let embedded = dir.join("embedded");
-    train_embedded(
-        bins!(),
-        &[
-            "--config",
-            cfg.to_str().unwrap(),
-            "--out",
-            embedded.to_str().unwrap(),
-            "--threads",
-            "1",
-        ],
-    );
+    let embedded = embedded_run(bins!(), &dir, &cfg, 1);
     let out = dir.join("mixed");
     let (mut coordinator, port) = start_coordinator(
         bins!(),
         "coordinator",
-        &[
-            "--config",
-            cfg.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--local-workers",
-            "1",
-        ],
+        &["--config", arg(&cfg), "--out", arg(&out), "--local-workers", "1"],
     );
     let mut worker = start_worker(bins!(), "remote", port, &["--slots", "1"]);
-    assert!(
-        coordinator.wait(Duration::from_secs(120)).success(),
-        "{}",
-        coordinator.dump()
-    );
-    assert!(worker.wait(Duration::from_secs(30)).success(), "{}", worker.dump());
+    coordinator.assert_success(Duration::from_secs(120));
+    worker.assert_success(Duration::from_secs(30));
     assert_same_front(&embedded, &out);
 }
 
@@ -153,30 +98,19 @@ fn a_non_native_environment_is_learned_from_the_registering_worker() {
         "seed = 1\n[evolution]\nmu = 8\nlambda = 8\ngenerations = 2\n[ucb]\nk = 4\n[schedule]\nlast = 2\n[test]\nepisodes = 10\n",
     );
     let out = dir.join("run");
-    let (mut coordinator, port) = start_coordinator(
+    let (mut coordinator, port) = start_remote_run(
         bins!(),
-        "coordinator",
-        &[
-            "--env",
-            "gprl-test/Instant-v0",
-            "--env-impl",
-            "gprl-test",
-            "--config",
-            cfg.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--local-workers",
-            "0",
-        ],
+        &cfg,
+        &out,
+        &["--env", "gprl-test/Instant-v0", "--env-impl", "gprl-test"],
     );
     coordinator.wait_for_line("waiting for a worker to register", Duration::from_secs(10));
     // A worker without the test environments cannot serve the run; one with them can.
     let mut worker = start_worker(bins!(), "test-envs", port, &["--slots", "1", "--test-envs"]);
-    let status = coordinator.wait(Duration::from_secs(60));
-    assert!(status.success(), "{}", coordinator.dump());
+    coordinator.assert_success(Duration::from_secs(60));
     let text = coordinator.output();
     assert!(text.contains("running gprl-test/Instant-v0 (gprl-test 1)"), "{text}");
-    assert!(worker.wait(Duration::from_secs(30)).success(), "{}", worker.dump());
+    worker.assert_success(Duration::from_secs(30));
     let policy = std::fs::read_to_string(out.join("policy.json")).expect("policy.json");
     assert!(policy.contains("gprl-test/Instant-v0"), "{policy}");
 }
@@ -196,21 +130,7 @@ fn metrics_and_health_answer_while_a_run_waits_for_workers() {
     let _guard = serial();
     let dir = scratch(TMP, "metrics");
     let cfg = write(&dir, "run.toml", SMALL_CARTPOLE);
-    let out = dir.join("run");
-    let (mut coordinator, port) = start_coordinator(
-        bins!(),
-        "coordinator",
-        &[
-            "--config",
-            cfg.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--local-workers",
-            "0",
-            "--metrics",
-            "127.0.0.1:0",
-        ],
-    );
+    let (mut coordinator, port) = start_remote_run(bins!(), &cfg, &dir.join("run"), &["--metrics", "127.0.0.1:0"]);
     let line = coordinator.wait_for_line("metrics on http://", Duration::from_secs(10));
     let addr = line
         .split("http://")
@@ -248,12 +168,8 @@ fn metrics_and_health_answer_while_a_run_waits_for_workers() {
     );
 
     let mut worker = start_worker(bins!(), "w", port, &["--slots", "2"]);
-    assert!(
-        coordinator.wait(Duration::from_secs(120)).success(),
-        "{}",
-        coordinator.dump()
-    );
-    assert!(worker.wait(Duration::from_secs(30)).success(), "{}", worker.dump());
+    coordinator.assert_success(Duration::from_secs(120));
+    worker.assert_success(Duration::from_secs(30));
 }
 
 #[test]
@@ -266,31 +182,12 @@ fn the_configs_env_implementation_chooses_what_the_run_waits_for() {
         "run.toml",
         "[env]\nid = \"CartPole-v1\"\nimplementation = \"gymnasium\"\n",
     );
-    let out = dir.join("run");
-    let (mut coordinator, _port) = start_coordinator(
-        bins!(),
-        "coordinator",
-        &[
-            "--config",
-            cfg.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--local-workers",
-            "0",
-            "--worker-wait",
-            "1",
-        ],
-    );
+    let (mut coordinator, _port) = start_remote_run(bins!(), &cfg, &dir.join("run"), &["--worker-wait", "1"]);
     coordinator.wait_for_line(
         "waiting for a worker to register CartPole-v1 (gymnasium)",
         Duration::from_secs(10),
     );
-    let status = coordinator.wait(Duration::from_secs(30));
-    assert!(
-        !status.success(),
-        "no gymnasium worker came: the run must fail\n{}",
-        coordinator.dump()
-    );
+    coordinator.assert_failure(Duration::from_secs(30), "no gymnasium worker came: the run must fail");
     assert!(
         coordinator.output().contains("no worker registered it"),
         "{}",

@@ -1,7 +1,9 @@
 //! Faults end to end: a worker SIGKILLed in the middle of a generation, a coordinator interrupted with
-//! SIGINT and resumed, a coordinator killed and restarted with its workers reconnecting, and jobs that fail
-//! on every worker. Every run that finishes must give the same `front.json` as the embedded run.
+//! SIGINT or SIGTERM and resumed, a coordinator killed and restarted with its workers reconnecting, a flaky
+//! worker whose failed jobs are retried on another, and jobs that fail on every worker. Every run that
+//! finishes must give the same `front.json` as the run without the fault.
 
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -9,8 +11,8 @@ use gprl_coordinator::distributed::{Cluster, ClusterOptions};
 use gprl_coordinator::evaluator::{EpisodeJob, EvalError, Evaluator, PolicyCode};
 use gprl_coordinator::service::SchedulerConfig;
 use gprl_tests::{
-    assert_same_front, bins, scratch, serial, start_coordinator, start_coordinator_on, start_worker, train_embedded,
-    write,
+    assert_same_front, assert_workers_done, bins, embedded_run, scratch, serial, start_remote_run, start_resumed_run,
+    start_worker, write,
 };
 
 const TMP: &str = env!("CARGO_TARGET_TMPDIR");
@@ -23,158 +25,138 @@ const LONGER_CARTPOLE: &str = "seed = 11\n\
 [schedule]\nlast = 6\n\
 [test]\nepisodes = 40\n";
 
+/// A scratch directory named `name` holding the longer run's config, and the front of its embedded run.
+fn longer_run(name: &str) -> (PathBuf, PathBuf, PathBuf) {
+    let dir = scratch(TMP, name);
+    let cfg = write(&dir, "run.toml", LONGER_CARTPOLE);
+    let embedded = embedded_run(bins!(), &dir, &cfg, 2);
+    (dir, cfg, embedded)
+}
+
 #[test]
 fn a_worker_killed_mid_generation_changes_nothing() {
     let _guard = serial();
-    let dir = scratch(TMP, "sigkill");
-    let cfg = write(&dir, "run.toml", LONGER_CARTPOLE);
-    let embedded = dir.join("embedded");
-    train_embedded(
-        bins!(),
-        &[
-            "--config",
-            cfg.to_str().unwrap(),
-            "--out",
-            embedded.to_str().unwrap(),
-            "--threads",
-            "2",
-        ],
-    );
+    let (dir, cfg, embedded) = longer_run("sigkill");
     let out = dir.join("killed");
-    let (mut coordinator, port) = start_coordinator(
-        bins!(),
-        "coordinator",
-        &[
-            "--config",
-            cfg.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--local-workers",
-            "0",
-            "--heartbeat-ms",
-            "200",
-        ],
-    );
+    let (mut coordinator, port) = start_remote_run(bins!(), &cfg, &out, &["--heartbeat-ms", "200"]);
     let mut victim = start_worker(bins!(), "victim", port, &["--slots", "2"]);
     let mut survivor = start_worker(bins!(), "survivor", port, &["--slots", "1"]);
     // Generation lines come once each generation is done; kill while generation 3 is being evaluated.
     coordinator.wait_for_line("gen 2", Duration::from_secs(60));
     victim.kill();
-    let status = coordinator.wait(Duration::from_secs(120));
-    assert!(status.success(), "{}", coordinator.dump());
+    coordinator.assert_success(Duration::from_secs(120));
     let text = coordinator.output();
     assert!(
         text.contains("victim") && text.contains("missed its heartbeats"),
         "the loss was noticed:\n{text}"
     );
-    assert!(survivor.wait(Duration::from_secs(30)).success(), "{}", survivor.dump());
+    survivor.assert_success(Duration::from_secs(30));
+    assert_same_front(&embedded, &out);
+}
+
+/// Sends `signal` to a remote-worker run after generation 2: it must checkpoint, exit non-zero saying how
+/// to `--resume`, and tell its worker to stop (which exits 0); the resumed run must give the embedded front.
+fn interrupt_and_resume(name: &str, signal: &str) {
+    let (dir, cfg, embedded) = longer_run(name);
+    let out = dir.join("interrupted");
+    let (mut coordinator, port) = start_remote_run(bins!(), &cfg, &out, &[]);
+    let mut worker = start_worker(bins!(), "w", port, &["--slots", "2"]);
+    coordinator.wait_for_line("gen 2", Duration::from_secs(60));
+    coordinator.signal(signal);
+    coordinator.assert_failure(Duration::from_secs(30), "an interrupted run exits non-zero");
+    let text = coordinator.output();
+    assert!(text.contains("--resume"), "the coordinator says how to resume:\n{text}");
+    assert!(
+        out.join("checkpoint.json").is_file(),
+        "SIG{signal} left a checkpoint\n{text}"
+    );
+    // The worker is told to stop, and exits 0.
+    worker.assert_success(Duration::from_secs(30));
+
+    let (mut resumed, port) = start_resumed_run(bins!(), &out, "127.0.0.1:0");
+    let mut worker = start_worker(bins!(), "w2", port, &["--slots", "2"]);
+    resumed.assert_success(Duration::from_secs(120));
+    worker.assert_success(Duration::from_secs(30));
     assert_same_front(&embedded, &out);
 }
 
 #[test]
 fn sigint_checkpoints_tells_workers_to_stop_and_resume_gives_the_same_front() {
     let _guard = serial();
-    let dir = scratch(TMP, "sigint");
-    let cfg = write(&dir, "run.toml", LONGER_CARTPOLE);
-    let embedded = dir.join("embedded");
-    train_embedded(
-        bins!(),
-        &[
-            "--config",
-            cfg.to_str().unwrap(),
-            "--out",
-            embedded.to_str().unwrap(),
-            "--threads",
-            "2",
-        ],
-    );
-    let out = dir.join("interrupted");
-    let (mut coordinator, port) = start_coordinator(
-        bins!(),
-        "coordinator",
-        &[
-            "--config",
-            cfg.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--local-workers",
-            "0",
-        ],
-    );
-    let mut worker = start_worker(bins!(), "w", port, &["--slots", "2"]);
-    coordinator.wait_for_line("gen 2", Duration::from_secs(60));
-    coordinator.signal("INT");
-    let status = coordinator.wait(Duration::from_secs(30));
-    assert!(
-        !status.success(),
-        "an interrupted run exits non-zero\n{}",
-        coordinator.dump()
-    );
-    let text = coordinator.output();
-    assert!(text.contains("--resume"), "the coordinator says how to resume:\n{text}");
-    assert!(
-        worker.wait(Duration::from_secs(30)).success(),
-        "the worker is told to stop\n{}",
-        worker.dump()
-    );
+    interrupt_and_resume("sigint", "INT");
+}
 
-    let (mut resumed, port) = start_coordinator(
-        bins!(),
-        "resumed",
-        &["--resume", out.to_str().unwrap(), "--local-workers", "0"],
-    );
-    let mut worker = start_worker(bins!(), "w2", port, &["--slots", "2"]);
-    assert!(resumed.wait(Duration::from_secs(120)).success(), "{}", resumed.dump());
-    assert!(worker.wait(Duration::from_secs(30)).success(), "{}", worker.dump());
-    assert_same_front(&embedded, &out);
+#[test]
+fn sigterm_checkpoints_tells_workers_to_stop_and_resume_gives_the_same_front() {
+    let _guard = serial();
+    interrupt_and_resume("sigterm", "TERM");
 }
 
 #[test]
 fn workers_reconnect_to_a_restarted_coordinator() {
     let _guard = serial();
-    let dir = scratch(TMP, "restart");
-    let cfg = write(&dir, "run.toml", LONGER_CARTPOLE);
-    let embedded = dir.join("embedded");
-    train_embedded(
-        bins!(),
-        &[
-            "--config",
-            cfg.to_str().unwrap(),
-            "--out",
-            embedded.to_str().unwrap(),
-            "--threads",
-            "2",
-        ],
-    );
+    let (dir, cfg, embedded) = longer_run("restart");
     let out = dir.join("restarted");
-    let (mut first, port) = start_coordinator(
-        bins!(),
-        "first coordinator",
-        &[
-            "--config",
-            cfg.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--local-workers",
-            "0",
-        ],
-    );
+    let (mut first, port) = start_remote_run(bins!(), &cfg, &out, &[]);
     let mut worker = start_worker(bins!(), "w", port, &["--slots", "2"]);
     first.wait_for_line("gen 2", Duration::from_secs(60));
     first.kill();
     // The same port again (it was free a moment ago): the worker, retrying, finds the new coordinator.
-    let listen = format!("127.0.0.1:{port}");
-    let (mut second, _) = start_coordinator_on(
-        bins!(),
-        "second coordinator",
-        &["--resume", out.to_str().unwrap(), "--local-workers", "0"],
-        &listen,
-    );
-    assert!(second.wait(Duration::from_secs(120)).success(), "{}", second.dump());
-    assert!(worker.wait(Duration::from_secs(30)).success(), "{}", worker.dump());
+    let (mut second, _) = start_resumed_run(bins!(), &out, &format!("127.0.0.1:{port}"));
+    second.assert_success(Duration::from_secs(120));
+    worker.assert_success(Duration::from_secs(30));
     let text = worker.output();
     assert!(text.contains("in 2 session(s)"), "the worker registered twice:\n{text}");
     assert_same_front(&embedded, &out);
+}
+
+/// A small run of the 10 ms test environment: long enough (about a second) for a second worker to join.
+const SLEEPY_RUN: &str = "seed = 5\n\
+[evolution]\nmu = 8\nlambda = 8\ngenerations = 4\n\
+[ucb]\nk = 4\n\
+[schedule]\nlast = 2\n\
+[test]\nepisodes = 10\n";
+
+/// Runs [`SLEEPY_RUN`] into `out` on a steady worker, joined by `second` (a worker started with these extra
+/// arguments) once the run is under way; returns the coordinator's output.
+fn sleepy_run(cfg: &Path, out: &Path, second: Option<&[&str]>) -> String {
+    let env = ["--env", "gprl-test/Sleep10ms-v0", "--env-impl", "gprl-test"];
+    let (mut coordinator, port) = start_remote_run(bins!(), cfg, out, &env);
+    let mut workers = vec![start_worker(bins!(), "steady", port, &["--slots", "2", "--test-envs"])];
+    // The steady worker is registered once the spec is known: jobs failing on the second can go to it.
+    coordinator.wait_for_line("running gprl-test/Sleep10ms-v0", Duration::from_secs(30));
+    if let Some(args) = second {
+        let mut args = args.to_vec();
+        args.extend(["--slots", "1", "--test-envs"]);
+        workers.push(start_worker(bins!(), "flaky", port, &args));
+    }
+    coordinator.assert_success(Duration::from_secs(120));
+    assert_workers_done(&mut workers);
+    coordinator.output()
+}
+
+#[test]
+fn jobs_failing_on_a_flaky_worker_are_retried_on_another_and_change_nothing() {
+    let _guard = serial();
+    let dir = scratch(TMP, "flaky");
+    let cfg = write(&dir, "run.toml", SLEEPY_RUN);
+    let steady = dir.join("steady");
+    sleepy_run(&cfg, &steady, None);
+    let out = dir.join("flaky");
+    // Two failures at most: a job retried on the flaky worker itself could not use up its three attempts.
+    let text = sleepy_run(&cfg, &out, Some(&["--flaky-test-episodes", "2"]));
+    assert_eq!(
+        text.matches("a job failed on worker flaky (attempt 1 of 3: env error: ")
+            .count(),
+        1,
+        "the first retry is logged, once:\n{text}"
+    );
+    assert!(text.contains("failed on purpose"), "{text}");
+    assert!(
+        text.contains("2 failed job attempt(s) were retried during the run"),
+        "the retries are counted:\n{text}"
+    );
+    assert_same_front(&steady, &out);
 }
 
 #[test]
@@ -215,5 +197,5 @@ fn a_job_failing_everywhere_fails_the_batch_naming_the_policy() {
     assert!(snapshot.book.failed_jobs >= 1, "{snapshot:?}");
     drop(evaluator);
     drop(cluster);
-    assert!(worker.wait(Duration::from_secs(30)).success(), "{}", worker.dump());
+    worker.assert_success(Duration::from_secs(30));
 }

@@ -8,7 +8,7 @@ use std::time::Duration;
 use gprl_coordinator::distributed::{Cluster, ClusterOptions};
 use gprl_proto::v1;
 use gprl_proto::v1::coordinator_client::CoordinatorClient;
-use gprl_tests::{Proc, SMALL_CARTPOLE, bins, scratch, serial, start_coordinator, start_worker, write};
+use gprl_tests::{SMALL_CARTPOLE, arg, bins, scratch, serial, start_remote_run, start_worker, start_worker_at, write};
 use tonic::Code;
 use tonic::transport::Channel;
 
@@ -22,46 +22,34 @@ fn workers_without_the_token_are_rejected_and_the_run_goes_on() {
     let token = write(&dir, "token", "correct horse battery staple\n");
     let wrong = write(&dir, "wrong", "incorrect horse\n");
     let out = dir.join("run");
-    let (mut coordinator, port) = start_coordinator(
-        bins!(),
-        "coordinator",
-        &[
-            "--config",
-            cfg.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--local-workers",
-            "0",
-            "--token-file",
-            token.to_str().unwrap(),
-        ],
-    );
-    for (name, args) in [
-        ("no token", vec![]),
-        ("wrong token", vec!["--token-file", wrong.to_str().unwrap()]),
-    ] {
+    let (mut coordinator, port) = start_remote_run(bins!(), &cfg, &out, &["--token-file", arg(&token)]);
+    for (name, args) in [("no token", vec![]), ("wrong token", vec!["--token-file", arg(&wrong)])] {
         let mut w = start_worker(bins!(), name, port, &args);
-        let status = w.wait(Duration::from_secs(30));
-        assert!(
-            !status.success(),
-            "{name}: a rejected worker exits non-zero\n{}",
-            w.dump()
-        );
+        w.assert_failure(Duration::from_secs(30), "a rejected worker exits non-zero");
         let text = w.output();
         assert!(
             text.contains("rejected this worker's token") && text.contains("UNAUTHENTICATED"),
             "{name}:\n{text}"
         );
+        // The coordinator's hint to use --token-file is given once, not repeated by the worker.
+        assert_eq!(text.matches("--token-file").count(), 1, "{name}:\n{text}");
+        // Not a terminal: no colour codes in the worker's log.
+        assert!(!text.contains('\u{1b}'), "{name}: ANSI escapes in\n{text}");
     }
-    coordinator.wait_for_line("rejected worker", Duration::from_secs(5));
-    let mut good = start_worker(bins!(), "good", port, &["--token-file", token.to_str().unwrap()]);
-    assert!(
-        coordinator.wait(Duration::from_secs(120)).success(),
-        "{}",
-        coordinator.dump()
-    );
-    assert!(good.wait(Duration::from_secs(30)).success(), "{}", good.dump());
+    coordinator.wait_for_line("rejected worker wrong token", Duration::from_secs(5));
+    let mut good = start_worker(bins!(), "good", port, &["--token-file", arg(&token)]);
+    coordinator.assert_success(Duration::from_secs(120));
+    good.assert_success(Duration::from_secs(30));
     assert!(out.join("front.json").is_file());
+    // Each rejection is logged once.
+    let text = coordinator.output();
+    for name in ["no token", "wrong token"] {
+        let lines = text
+            .lines()
+            .filter(|l| l.contains(&format!("rejected worker {name} ")))
+            .count();
+        assert_eq!(lines, 1, "{name}:\n{text}");
+    }
 }
 
 /// A cluster in this process and a gRPC client for it.
@@ -203,60 +191,82 @@ fn tls_with_generated_certificates() {
     let cert = write(&dir, "cert.pem", &cert);
     let key = write(&dir, "key.pem", &key);
     let out = dir.join("run");
-    let (mut coordinator, port) = start_coordinator(
+    let (mut coordinator, port) =
+        start_remote_run(bins!(), &cfg, &out, &["--tls-cert", arg(&cert), "--tls-key", arg(&key)]);
+    // Plain text against a TLS server: no session, and the worker gives up after its reconnect timeout
+    // (its last back-off ends at the deadline, not after it).
+    let mut plain = start_worker_at(
         bins!(),
-        "coordinator",
-        &[
-            "--config",
-            cfg.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--local-workers",
-            "0",
-            "--tls-cert",
-            cert.to_str().unwrap(),
-            "--tls-key",
-            key.to_str().unwrap(),
-        ],
+        "plain",
+        &format!("http://127.0.0.1:{port}"),
+        &["--reconnect-timeout", "1"],
     );
-    // Plain text against a TLS server: no session, and the worker gives up after its reconnect timeout.
-    let mut plain = Proc::spawn("plain", {
-        let mut c = std::process::Command::new(bins!().worker);
-        c.args([
-            "--coordinator",
-            &format!("http://127.0.0.1:{port}"),
-            "--reconnect-timeout",
-            "1",
-        ]);
-        c
-    });
-    let status = plain.wait(Duration::from_secs(30));
-    assert!(!status.success(), "{}", plain.dump());
-    assert!(plain.output().contains("unreachable"), "{}", plain.dump());
+    plain.assert_failure(Duration::from_secs(30), "a worker that cannot connect gives up");
+    let text = plain.output();
+    assert!(text.contains("unreachable for 1 s"), "{text}");
 
-    let mut worker = Proc::spawn("tls worker", {
-        let mut c = std::process::Command::new(bins!().worker);
-        c.args([
-            "--coordinator",
-            &format!("https://127.0.0.1:{port}"),
+    let mut worker = start_worker_at(
+        bins!(),
+        "tls worker",
+        &format!("https://127.0.0.1:{port}"),
+        &[
             "--tls-domain",
             "localhost",
-        ])
-        .args([
             "--tls-ca",
-            ca.to_str().unwrap(),
+            arg(&ca),
             "--slots",
             "2",
             "--reconnect-timeout",
             "20",
-        ]);
-        c
-    });
-    assert!(
-        coordinator.wait(Duration::from_secs(120)).success(),
-        "{}",
-        coordinator.dump()
+        ],
     );
-    assert!(worker.wait(Duration::from_secs(30)).success(), "{}", worker.dump());
+    coordinator.assert_success(Duration::from_secs(120));
+    worker.assert_success(Duration::from_secs(30));
     assert!(out.join("front.json").is_file());
+}
+
+#[test]
+fn a_coordinator_url_without_a_port_is_refused_before_connecting() {
+    let _guard = serial();
+    for (url, why) in [
+        ("http://127.0.0.1:", "has no port"),
+        ("http://127.0.0.1", "has no port"),
+        ("127.0.0.1:50051", "must start with http:// or https://"),
+        ("http://:50051", "has no host"),
+    ] {
+        let mut w = start_worker_at(bins!(), "bad url", url, &[]);
+        w.assert_failure(Duration::from_secs(10), "a bad URL is an error");
+        let text = w.output();
+        assert!(
+            text.contains(&format!("coordinator URL `{url}` {why}")),
+            "{url}:\n{text}"
+        );
+        assert!(
+            !text.contains("connecting to"),
+            "{url}: checked before connecting:\n{text}"
+        );
+    }
+}
+
+#[test]
+fn an_unreachable_coordinator_is_reported_without_repeated_causes() {
+    let _guard = serial();
+    // A port nobody listens on: bind one, note it, and close it again.
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("a free port")
+        .port();
+    let mut w = start_worker_at(
+        bins!(),
+        "lonely",
+        &format!("http://127.0.0.1:{port}"),
+        &["--reconnect-timeout", "0.3"],
+    );
+    w.assert_failure(Duration::from_secs(30), "nobody listens");
+    let text = w.output();
+    assert!(
+        text.contains("giving up: transport error: tcp connect error: Connection refused"),
+        "each cause once:\n{text}"
+    );
+    assert!(!text.contains('\u{1b}'), "ANSI escapes in\n{text}");
 }

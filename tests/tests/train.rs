@@ -1,5 +1,6 @@
 //! `gprl train`, `eval`, `show` and `--resume` through the real binary on CartPole-v1 with a small
-//! configuration: the run directory's files, their fields, and resume giving the uninterrupted result.
+//! configuration: the run directory's files, their fields, resume giving the uninterrupted result, and the
+//! messages for what cannot be done (non-native ids, unfinished runs, other directories).
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -167,10 +168,81 @@ fn train_writes_the_run_directory_and_eval_reproduces_the_test() {
         "{shown}"
     );
 
+    // show lists each distinct policy once; the run's members add up to the front.
+    assert!(shown.contains("dups"), "{shown}");
+    assert!(stdout.contains("distinct policies"), "{stdout}");
+
     // A second train into the same directory is refused.
     let again = gprl(&["train", "--env", "CartPole-v1", "--config", &cfg, "--out", &out_s]);
     assert!(!again.status.success());
     assert!(String::from_utf8_lossy(&again.stderr).contains("already holds a run"));
+
+    // A policy whose environment differs from the native one in a field other than id/implementation/version:
+    // the error names that field.
+    let mut edited = policy.clone();
+    edited["env"]["max_episode_steps"] = serde_json::json!(200);
+    let edited_path = base.join("edited-policy.json");
+    std::fs::write(&edited_path, serde_json::to_string(&edited).unwrap()).unwrap();
+    let out = gprl(&["eval", &edited_path.display().to_string(), "--episodes", "5"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("differs in max_episode_steps (200 vs 500)") && err.contains("--listen"),
+        "{err}"
+    );
+}
+
+#[test]
+fn messages_for_non_native_envs_unfinished_runs_and_other_directories() {
+    let base = scratch("messages");
+    // An id with no native copy: how to run it.
+    let out = gprl(&[
+        "train",
+        "--env",
+        "Hopper-v5",
+        "--out",
+        &base.join("hopper").display().to_string(),
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("Hopper-v5 is not one of gprl's native environments")
+            && err.contains("--listen")
+            && err.contains("gprl-py-worker"),
+        "{err}"
+    );
+    assert!(
+        !base.join("hopper").exists(),
+        "nothing is written for a run that cannot start"
+    );
+
+    // show on a directory that is not a run, and on one that does not exist.
+    let out = gprl(&["show", &base.display().to_string()]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    let expected = format!(
+        "{} is not a gprl run directory (no config.toml / checkpoint.json)",
+        base.display()
+    );
+    assert!(err.contains(&expected), "{err}");
+    let out = gprl(&["show", &base.join("nowhere").display().to_string()]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no such directory"));
+}
+
+#[test]
+fn tracing_output_has_no_colour_escapes_when_stderr_is_not_a_terminal() {
+    let base = scratch("ansi");
+    let cfg = write_config(&base);
+    let out = Command::new(GPRL)
+        .args(["train", "--env", "CartPole-v1", "--config", &cfg, "--out"])
+        .arg(base.join("run"))
+        .env("RUST_LOG", "gprl_coordinator=debug")
+        .output()
+        .expect("running gprl");
+    assert!(out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("generation done"), "debug logs are on: {err}");
+    assert!(!err.contains('\u{1b}'), "ANSI escapes in piped logs: {err:?}");
 }
 
 #[test]
@@ -203,11 +275,52 @@ fn resume_after_a_stop_matches_the_uninterrupted_run() {
     ]);
     assert!(stopped.contains("stopped after generation 4"), "{stopped}");
     assert!(!Path::new(&cut).join("front.json").exists());
+    // show says what to do with an interrupted run.
+    let out = gprl(&["show", &cut]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    let expected = format!("run not finished (generation 4 of 10); resume with `gprl train --resume {cut}`");
+    assert!(err.contains(&expected), "{err}");
     ok(&["train", "--resume", &cut, "--threads", "2"]);
     let a = std::fs::read(Path::new(&whole).join("front.json")).unwrap();
     let b = std::fs::read(Path::new(&cut).join("front.json")).unwrap();
     assert_eq!(a, b, "resumed front.json differs from the uninterrupted one");
     assert_eq!(json(&Path::new(&cut).join("run.json"))["sessions"], 2);
+
+    // Resuming a finished run says so, succeeds, and leaves every output as it was (run.json holds timings,
+    // so a rewrite would change its bytes; the modification times would change too).
+    let files = [
+        "run.json",
+        "policy.json",
+        "front.json",
+        "pareto.svg",
+        "checkpoint.json",
+        "config.toml",
+    ];
+    let before: Vec<(Vec<u8>, std::time::SystemTime)> = files
+        .iter()
+        .map(|f| {
+            let p = Path::new(&cut).join(f);
+            (
+                std::fs::read(&p).unwrap(),
+                std::fs::metadata(&p).unwrap().modified().unwrap(),
+            )
+        })
+        .collect();
+    let again = ok(&["train", "--resume", &cut]);
+    assert!(
+        again.contains("is a finished run") && again.contains("nothing to resume"),
+        "{again}"
+    );
+    for (f, (bytes, mtime)) in files.iter().zip(before) {
+        let p = Path::new(&cut).join(f);
+        assert_eq!(std::fs::read(&p).unwrap(), bytes, "{f} was rewritten");
+        assert_eq!(
+            std::fs::metadata(&p).unwrap().modified().unwrap(),
+            mtime,
+            "{f} was rewritten"
+        );
+    }
 }
 
 #[test]

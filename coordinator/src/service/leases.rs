@@ -64,8 +64,14 @@ pub enum Completion {
     },
     /// Not a live lease of this worker (late, duplicated or forged): ignored.
     Dropped,
-    /// The job failed and goes back to the queue for another attempt.
-    Requeued,
+    /// The job failed retryably and goes back to the queue for another attempt, on another worker if one
+    /// can run it.
+    Retried {
+        /// Attempts made so far (the failed one included).
+        attempts: u32,
+        /// What went wrong, `KIND error: MESSAGE`.
+        message: String,
+    },
     /// The worker lacks the program: the job goes back to the queue and the program must be sent again.
     MissingProgram {
         /// The program's hash.
@@ -86,6 +92,8 @@ pub struct BookStats {
     pub dropped: u64,
     /// Job attempts that failed.
     pub failed_jobs: u64,
+    /// Failed job attempts put back in the queue to be run again (retryable failures).
+    pub retried: u64,
     /// Batches submitted.
     pub batches: u64,
 }
@@ -269,18 +277,20 @@ impl LeaseBook {
                 self.stats.failed_jobs += 1;
                 batch.attempts[index] += 1;
                 let attempts = batch.attempts[index];
+                let message = format!("{} error: {}", failure.kind.as_str(), failure.message);
                 if failure.retryable && attempts < self.max_attempts {
                     batch.avoid[index] = Some(worker);
                     let env = batch.env.clone();
                     self.requeue(env, lease.job);
-                    return Completion::Requeued;
+                    self.stats.retried += 1;
+                    return Completion::Retried { attempts, message };
                 }
                 let job = &batch.jobs[index];
                 let error = EvalError::JobFailed {
                     policy_hash: job.policy.hash.clone(),
                     seed: job.seed,
                     attempts,
-                    message: format!("{} error: {}", failure.kind.as_str(), failure.message),
+                    message,
                 };
                 self.fail_batch(batch_id, error);
                 Completion::BatchFailed
@@ -496,7 +506,14 @@ mod tests {
         let mut book = LeaseBook::new(2);
         let b = book.submit(key(), jobs(2));
         let g = book.grant(1, &key(), 1, later(), true)[0];
-        assert_eq!(book.complete(1, g.lease_id, failure(true)), Completion::Requeued);
+        assert_eq!(
+            book.complete(1, g.lease_id, failure(true)),
+            Completion::Retried {
+                attempts: 1,
+                message: "env error: simulator crashed".into()
+            }
+        );
+        assert_eq!((book.stats().retried, book.stats().failed_jobs), (1, 1));
         // Worker 1 is passed over for the job it failed, while another worker exists.
         let other = book.grant(1, &key(), 1, later(), true)[0];
         assert_ne!(other.index, g.index);
@@ -518,6 +535,8 @@ mod tests {
             other => panic!("expected a failed batch, got {other:?}"),
         }
         assert_eq!(book.open_jobs(&key()), 0);
+        // The last failure failed the batch: it was not retried.
+        assert_eq!((book.stats().retried, book.stats().failed_jobs), (1, 2));
     }
 
     #[test]

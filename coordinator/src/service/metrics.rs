@@ -67,6 +67,12 @@ pub fn render(s: &Snapshot) -> String {
         s.book.failed_jobs as f64,
     );
     metric(
+        "gprl_retried_jobs_total",
+        "counter",
+        "Failed job attempts run again (retryable failures).",
+        s.book.retried as f64,
+    );
+    metric(
         "gprl_dropped_results_total",
         "counter",
         "Results ignored because their lease was no longer live.",
@@ -152,7 +158,12 @@ mod tests {
             ..Snapshot::default()
         };
         s.book.requeued = 5;
+        s.book.retried = 2;
         let text = render(&s);
+        assert!(
+            text.contains("# TYPE gprl_retried_jobs_total counter\ngprl_retried_jobs_total 2\n"),
+            "{text}"
+        );
         assert!(text.contains("gprl_workers_connected 3\n"), "{text}");
         assert!(text.contains("gprl_slots 24\n"));
         assert!(text.contains("# TYPE gprl_requeued_leases_total counter\ngprl_requeued_leases_total 5\n"));

@@ -159,6 +159,8 @@ struct Session {
     sent: HashSet<String>,
     last_seen: Instant,
     told_shutdown: bool,
+    /// Failed attempts of this session that were retried (only the first is logged as a warning).
+    retried: u64,
 }
 
 struct Inner {
@@ -199,6 +201,22 @@ pub struct Scheduler {
     local_cv: Condvar,
     env_cv: Condvar,
     remote: Notify,
+}
+
+/// Logs a failed job attempt that goes back to the queue: the first of a worker session as a warning, the
+/// rest at debug level, so a broken worker cannot flood the log (the metrics count every one).
+fn log_retry(worker: &str, earlier: u64, attempts: u32, max_attempts: u32, message: &str) {
+    if earlier == 0 {
+        tracing::warn!(
+            "a job failed on worker {worker} (attempt {attempts} of {max_attempts}: {message}); retrying it on \
+             another worker (this worker's further retries are logged at debug level and counted in \
+             gprl_retried_jobs_total)"
+        );
+    } else {
+        tracing::debug!(
+            "a job failed on worker {worker} (attempt {attempts} of {max_attempts}: {message}); retrying it"
+        );
+    }
 }
 
 /// Most slots one worker may declare.
@@ -296,6 +314,7 @@ impl Scheduler {
                 sent: HashSet::new(),
                 last_seen: Instant::now(),
                 told_shutdown: false,
+                retried: 0,
             },
         );
         drop(inner);
@@ -328,11 +347,15 @@ impl Scheduler {
         let mut batch_done = false;
         let mut requeued = false;
         let mut missing = Vec::new();
+        let mut retried = Vec::new();
         for (lease_id, outcome) in results {
             match inner.book.complete(no, lease_id, outcome) {
                 Completion::Accepted { batch_done: d } => batch_done |= d,
                 Completion::BatchFailed => batch_done = true,
-                Completion::Requeued => requeued = true,
+                Completion::Retried { attempts, message } => {
+                    retried.push((attempts, message));
+                    requeued = true;
+                }
                 Completion::MissingProgram { hash } => {
                     missing.push(hash);
                     requeued = true;
@@ -343,6 +366,16 @@ impl Scheduler {
         let session = inner.workers.get_mut(worker_id).expect("looked up above");
         for h in &missing {
             session.sent.remove(h);
+        }
+        for (attempts, message) in retried {
+            log_retry(
+                &session.name,
+                session.retried,
+                attempts,
+                self.config.max_attempts,
+                &message,
+            );
+            session.retried += 1;
         }
         let mut answer = PollAnswer::default();
         if inner.phase == Phase::Finished {

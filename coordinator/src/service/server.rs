@@ -66,9 +66,9 @@ impl CoordinatorService {
         let peer = request
             .remote_addr()
             .map_or_else(|| "unknown address".to_string(), |a| a.to_string());
+        // Each rejection is logged once, as a warning (the coordinator's log shows warnings by default).
         if let Err(e) = self.auth.check(token) {
             tracing::warn!("rejected worker {name} from {peer}: {e}");
-            eprintln!("gprl: rejected worker {name} from {peer}: {e}");
             self.scheduler.count_refused();
             return Err(e.into());
         }
@@ -78,7 +78,6 @@ impl CoordinatorService {
                 coordinator: PROTOCOL_VERSION,
             };
             tracing::warn!("rejected worker {name} from {peer}: {e}");
-            eprintln!("gprl: rejected worker {name} from {peer}: {e}");
             self.scheduler.count_refused();
             return Err(e.into());
         }
@@ -107,7 +106,6 @@ impl Coordinator for CoordinatorService {
         let name = registration.name.clone();
         let registered = self.scheduler.register(registration).inspect_err(|e| {
             tracing::warn!("refused registration of {name}: {e}");
-            eprintln!("gprl: refused worker {name}: {e}");
         })?;
         Ok(Response::new(v1::RegisterResponse {
             worker_id: registered.worker_id,

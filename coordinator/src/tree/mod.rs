@@ -323,4 +323,12 @@ impl Team {
             trees: self.trees.iter().map(simplify::simplify_tree).collect(),
         }
     }
+
+    /// The team with the operands of every `+` and `×` in canonical order ([`simplify::canonical_tree`]):
+    /// two teams that differ only by commuting them become equal (and compile to equal bytecode).
+    pub fn canonical(&self) -> Team {
+        Team {
+            trees: self.trees.iter().map(simplify::canonical_tree).collect(),
+        }
+    }
 }

@@ -6,7 +6,10 @@
 //! - `if(c, a, b)` with a constant `c` becomes `a` or `b`; `if(c, a, a)` becomes `a`; an `if` nested in a
 //!   branch of an `if` with the same condition takes that branch (`if(c, if(c, p, q), r)` → `if(c, p, r)`);
 //! - `x·1`, `1·x`, `x / 1`, `x + (−0)`, `(−0) + x`, `x − 0` become `x`;
-//! - `x / c` with a constant `|c| ≤ 1e-4` becomes `10000` (the protected result, whatever `x` is).
+//! - `x / c` with a constant `|c| ≤ 1e-4` becomes `10000` (the protected result, whatever `x` is);
+//! - `x + x` (the same subtree twice) becomes `2·x`: doubling is exact, so both give the same value for
+//!   every finite `x`, the same ±inf on overflow and for `x = ±inf`, the sign of ±0, and NaN for NaN. The
+//!   product costs 2 + c(x) against 1 + 2·c(x), so it is never more complex.
 //!
 //! Deliberately not done because they are not exact in floating point: `x + 0` (wrong for `x = −0`),
 //! `x − x` or `x·0` (NaN/inf), `x / x`, and reassociation such as `(x + 2) + 3 → x + 5` (rounding).
@@ -26,6 +29,28 @@ pub fn simplify_tree(tree: &Tree) -> Tree {
         }
     }
     e.to_tree()
+}
+
+/// The tree with the two operands of every `+` and `×` in a canonical order (by their prefix text), so that
+/// trees equal up to commuting those operands become identical. Exact: IEEE addition and multiplication are
+/// commutative (NaN payloads aside). Used to recognise copies of one policy, not to print formulas.
+pub fn canonical_tree(tree: &Tree) -> Tree {
+    canonical(Expr::from_tree(tree)).to_tree()
+}
+
+/// [`canonical_tree`] on the nested form, bottom-up.
+fn canonical(e: Expr) -> Expr {
+    match e {
+        Expr::Op(op, args) => {
+            let mut args: Vec<Expr> = args.into_iter().map(canonical).collect();
+            if matches!(op, Node::Add | Node::Mul) {
+                // The prefix text is injective (constants print in their shortest round-trip form).
+                args.sort_by_cached_key(|a| a.to_tree().to_string());
+            }
+            Expr::Op(op, args)
+        }
+        leaf => leaf,
+    }
 }
 
 /// One bottom-up pass; also says whether anything changed.
@@ -102,6 +127,10 @@ fn rewrite(op: Node, mut args: Vec<Expr>) -> Result<Expr, Vec<Expr>> {
     if let Some(k) = keep {
         return Ok(args.swap_remove(k));
     }
+    if op == Node::Add && args[0].same(&args[1]) {
+        let x = args.swap_remove(0);
+        return Ok(Expr::Op(Node::Mul, vec![Expr::Const(2.0), x]));
+    }
     if op == Node::Div
         && let Some(c) = args[1].as_const()
         && c.abs() <= DIV_EPSILON
@@ -114,6 +143,66 @@ fn rewrite(op: Node, mut args: Vec<Expr>) -> Result<Expr, Vec<Expr>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn canonical_order_identifies_commuted_sums_and_products_only() {
+        let canon = |input: &str| canonical_tree(&input.parse::<Tree>().unwrap()).to_string();
+        assert_eq!(canon("add(x3, x2)"), canon("add(x2, x3)"));
+        assert_eq!(canon("mul(x1, 2.0)"), canon("mul(2.0, x1)"));
+        assert_eq!(
+            canon("if(add(x0, mul(x1, x2)), x0, x1)"),
+            canon("if(add(mul(x2, x1), x0), x0, x1)")
+        );
+        assert_ne!(canon("sub(x0, x1)"), canon("sub(x1, x0)"));
+        assert_ne!(canon("div(x0, x1)"), canon("div(x1, x0)"));
+        assert_ne!(canon("if(x0, x1, x2)"), canon("if(x0, x2, x1)"));
+        assert_ne!(canon("add(x0, 0.0)"), canon("add(x0, -0.0)"));
+        // Same values for every input (the reordered form computes what the original computes).
+        let t: Tree = "add(mul(x1, sub(x0, 3.5)), div(x2, x0))".parse().unwrap();
+        let c = canonical_tree(&t);
+        for i in 0..1000u64 {
+            let x: Vec<f64> = (0..3)
+                .map(|k| f64::from_bits(gprl_worker::rng::mix64(3 * i + k)))
+                .collect();
+            let (a, b) = (t.eval(&x), c.eval(&x));
+            assert!(a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()), "{x:?}");
+        }
+    }
+
+    #[test]
+    fn doubling_equals_adding_a_value_to_itself_bit_for_bit() {
+        let t: Tree = "add(x0, x0)".parse().unwrap();
+        let s = simplify_tree(&t);
+        assert_eq!(s.to_string(), "mul(2.0, x0)");
+        assert!(s.complexity() <= t.complexity());
+        let specials = [
+            0.0,
+            -0.0,
+            1.0,
+            -3.5,
+            f64::MIN_POSITIVE,
+            f64::MIN_POSITIVE / 3.0, // subnormal
+            -f64::from_bits(1),      // the smallest negative subnormal
+            f64::MAX,                // overflows to inf
+            f64::MIN,
+            f64::MAX / 2.0 + 1e292,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            0.1 + 0.2,
+            1e-300,
+        ];
+        // Arbitrary bit patterns: every exponent, subnormals, NaNs.
+        let random = (0..10_000u64).map(|i| f64::from_bits(gprl_worker::rng::mix64(i)));
+        for x in specials.into_iter().chain(random) {
+            let (a, b) = (t.eval(&[x]), s.eval(&[x]));
+            if x.is_nan() {
+                assert!(a.is_nan() && b.is_nan(), "{x:e}");
+            } else {
+                assert_eq!(a.to_bits(), b.to_bits(), "x = {x:e}: {a:e} vs {b:e}");
+            }
+        }
+        assert!(s.eval(&[f64::NAN]).is_nan());
+    }
 
     #[test]
     fn rewrites_are_the_exact_ones() {
@@ -151,6 +240,11 @@ mod tests {
         check("sub(x0, x0)", "sub(x0, x0)");
         check("mul(x0, 0)", "mul(x0, 0.0)");
         check("div(x0, x0)", "div(x0, x0)");
+        check("add(x0, x0)", "mul(2.0, x0)");
+        check("add(mul(x0, x1), mul(x0, x1))", "mul(2.0, mul(x0, x1))");
+        check("add(add(x0, x0), add(x0, x0))", "mul(2.0, mul(2.0, x0))");
+        check("add(x0, x1)", "add(x0, x1)");
+        check("add(mul(x0, x1), mul(x1, x0))", "add(mul(x0, x1), mul(x1, x0))");
         check("add(add(x0, 2), 3)", "add(add(x0, 2.0), 3.0)");
         check("mul(1e200, 1e200)", "mul(1e200, 1e200)");
         check("add(x0, mul(1e200, 1e200))", "add(x0, mul(1e200, 1e200))");

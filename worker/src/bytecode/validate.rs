@@ -40,7 +40,7 @@ impl Default for Limits {
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum BytecodeError {
     /// The first four bytes are not `GPBC`.
-    #[error("bad magic {found:02x?} at byte 0, expected \"GPBC\"")]
+    #[error("bad magic {} at byte 0, expected b\"GPBC\"", magic_text(found))]
     BadMagic {
         /// The four bytes found.
         found: [u8; 4],
@@ -239,6 +239,18 @@ impl BytecodeError {
             BytecodeError::ActionKindMismatch { .. } => "action_kind_mismatch",
         }
     }
+}
+
+/// The four bytes found instead of the magic, as hex that cannot be read as decimal and as an escaped byte
+/// string: `0x45 0x4c 0x46 0x7f (b"ELF\x7f")`.
+fn magic_text(found: &[u8; 4]) -> String {
+    let hex: Vec<String> = found.iter().map(|b| format!("{b:#04x}")).collect();
+    let escaped: String = found
+        .iter()
+        .flat_map(|&b| std::ascii::escape_default(b))
+        .map(char::from)
+        .collect();
+    format!("{} (b\"{escaped}\")", hex.join(" "))
 }
 
 /// Hex SHA-256 of wire bytes: the content address under which coordinators and workers know a program.
@@ -570,4 +582,19 @@ pub fn check_env_fit(program: &Program, spec: &EnvSpec) -> Result<(), BytecodeEr
         });
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bad_magic_names_the_bytes_in_hex_and_as_a_byte_string() {
+        let err = decode(b"ELF\x7f", &Limits::default()).expect_err("not bytecode");
+        assert_eq!(
+            err.to_string(),
+            "bad magic 0x45 0x4c 0x46 0x7f (b\"ELF\\x7f\") at byte 0, expected b\"GPBC\""
+        );
+        assert_eq!(err.kind(), "bad_magic");
+    }
 }

@@ -27,6 +27,11 @@ impl Backoff {
         d
     }
 
+    /// The delay to wait now, but no longer than `left` (the time to a deadline); the following one doubles.
+    pub fn next_delay_within(&mut self, left: Duration) -> Duration {
+        self.next_delay().min(left)
+    }
+
     /// Back to the initial delay (after a success).
     pub fn reset(&mut self) {
         self.next = self.initial;
@@ -44,5 +49,23 @@ mod tests {
         assert_eq!(got, vec![100, 200, 350, 350]);
         b.reset();
         assert_eq!(b.next_delay(), Duration::from_millis(100));
+    }
+
+    #[test]
+    fn a_delay_never_passes_the_deadline() {
+        // `--reconnect-timeout 4`: after waits of 0.1 + 0.2 + 0.4 + 0.8 + 1.6 s, 0.9 s are left, not 3.2.
+        let mut b = Backoff::new(Duration::from_millis(100), Duration::from_secs(5));
+        let timeout = Duration::from_secs(4);
+        let mut waited = Duration::ZERO;
+        let mut delays = Vec::new();
+        while waited < timeout {
+            let d = b.next_delay_within(timeout - waited);
+            delays.push(d.as_millis());
+            waited += d;
+        }
+        assert_eq!(delays, vec![100, 200, 400, 800, 1600, 900]);
+        assert_eq!(waited, timeout);
+        // The cap does not change the doubling behind it.
+        assert_eq!(b.next_delay(), Duration::from_millis(5000));
     }
 }

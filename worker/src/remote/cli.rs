@@ -8,7 +8,8 @@ use std::time::Duration;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 
-use super::{RemoteError, WorkerOptions};
+use super::WorkerOptions;
+use super::url::check_coordinator_url;
 
 /// Options of the connect mode (given without a subcommand).
 #[derive(Debug, Clone, Args)]
@@ -37,6 +38,9 @@ pub struct ConnectArgs {
     /// The name shown in the coordinator's logs (default: HOST:PID).
     #[arg(long, value_name = "NAME")]
     pub name: Option<String>,
+    /// Fail the first N test-environment episodes with a retryable error (tests of the coordinator's retries).
+    #[arg(long, value_name = "N", default_value_t = 0, hide = true, requires = "test_envs")]
+    pub flaky_test_episodes: u32,
 }
 
 /// Reads a token file: its contents without surrounding whitespace, which must not be empty.
@@ -54,6 +58,8 @@ pub fn options(args: &ConnectArgs) -> Result<WorkerOptions> {
     let Some(url) = &args.coordinator else {
         bail!("no subcommand given: pass one (see --help), or --coordinator URL to work for a coordinator");
     };
+    // A malformed URL is reported before anything else happens (nothing is printed as if it connected).
+    check_coordinator_url(url)?;
     let mut opts = WorkerOptions::new(url.clone());
     if let Some(slots) = args.slots {
         if slots == 0 || slots > 4096 {
@@ -77,6 +83,7 @@ pub fn options(args: &ConnectArgs) -> Result<WorkerOptions> {
     }
     opts.reconnect_timeout = Duration::from_secs_f64(args.reconnect_timeout);
     opts.test_envs = args.test_envs;
+    opts.flaky_test_episodes = args.flaky_test_episodes;
     if let Some(name) = &args.name {
         opts.name = name.clone();
     }
@@ -94,6 +101,8 @@ pub fn connect_command(args: &ConnectArgs) -> Result<ExitCode> {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
         .with_writer(std::io::stderr)
+        // Colours only on a terminal: a log file or a pipe gets plain text.
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .try_init();
     eprintln!(
         "gprl-worker: connecting to {} with {} slot(s) as {}",
@@ -107,7 +116,6 @@ pub fn connect_command(args: &ConnectArgs) -> Result<ExitCode> {
             );
             Ok(ExitCode::SUCCESS)
         }
-        Err(e @ RemoteError::Unauthenticated(_)) => bail!("{e}"),
         Err(e) => Err(e.into()),
     }
 }

@@ -9,9 +9,11 @@ use tonic::transport::{Certificate, Channel, ClientTlsConfig, Endpoint};
 use tonic::{Code, Request, Status};
 
 use super::backoff::Backoff;
+use super::chain::error_chain;
 use super::convert::{key_from_wire, result_to_wire, spec_to_wire};
 use super::runner::{Catalog, FailureKind, JobFailure, ProgramStore};
 use super::slots::{SlotPool, Task};
+use super::url::check_coordinator_url;
 use super::{RemoteError, WorkerOptions, WorkerReport};
 
 /// Largest gRPC message accepted or sent (a Poll carries many jobs and programs).
@@ -29,7 +31,7 @@ pub fn run(opts: WorkerOptions) -> Result<WorkerReport, RemoteError> {
         .enable_all()
         .build()
         .map_err(|e| RemoteError::Startup(format!("cannot start the async runtime: {e}")))?;
-    let catalog = Arc::new(Catalog::new(opts.test_envs));
+    let catalog = Arc::new(Catalog::new(opts.test_envs).with_flaky_test_episodes(opts.flaky_test_episodes));
     runtime.block_on(run_async(opts, catalog))
 }
 
@@ -57,17 +59,20 @@ pub async fn run_async(opts: WorkerOptions, catalog: Arc<Catalog>) -> Result<Wor
             Err(Failure::Fatal(e)) => return Err(e),
             Err(Failure::Retry(why)) => {
                 let since = *unreachable_since.get_or_insert_with(Instant::now);
-                if since.elapsed() >= opts.reconnect_timeout {
+                let waited = since.elapsed();
+                if waited >= opts.reconnect_timeout {
                     return Err(RemoteError::Unreachable {
                         url: opts.coordinator.clone(),
-                        waited_s: since.elapsed().as_secs_f64(),
+                        waited_s: waited.as_secs_f64(),
                         last_error: why,
                     });
                 }
-                let delay = backoff.next_delay();
+                // The last wait ends at the deadline, so the worker gives up when it said it would.
+                let delay = backoff.next_delay_within(opts.reconnect_timeout - waited);
                 tracing::warn!(
-                    "coordinator {} unreachable ({why}); retrying in {delay:?}",
-                    opts.coordinator
+                    "coordinator {} unreachable ({why}); retrying in {} ms",
+                    opts.coordinator,
+                    delay.as_millis()
                 );
                 tokio::time::sleep(delay).await;
                 continue;
@@ -119,12 +124,7 @@ enum PollEnd {
 
 fn endpoint(opts: &WorkerOptions) -> Result<Endpoint, RemoteError> {
     let url = opts.coordinator.trim();
-    let https = url.starts_with("https://");
-    if !https && !url.starts_with("http://") {
-        return Err(RemoteError::Config(format!(
-            "coordinator URL `{url}` must start with http:// or https://"
-        )));
-    }
+    let https = check_coordinator_url(url)?.https;
     let mut ep = Endpoint::from_shared(url.to_string())
         .map_err(|e| RemoteError::Config(format!("coordinator URL `{url}`: {e}")))?
         .connect_timeout(Duration::from_secs(3))
@@ -197,18 +197,6 @@ fn classify_register(status: Status) -> Failure {
         }
         _ => Failure::Retry(format!("{:?}: {}", status.code(), status.message())),
     }
-}
-
-/// The error and its causes on one line (tonic's transport errors hide the useful part in the source).
-fn error_chain(e: &dyn std::error::Error) -> String {
-    let mut s = e.to_string();
-    let mut cur = e.source();
-    while let Some(c) = cur {
-        s.push_str(": ");
-        s.push_str(&c.to_string());
-        cur = c.source();
-    }
-    s
 }
 
 async fn poll_loop(

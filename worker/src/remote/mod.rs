@@ -7,6 +7,7 @@
 //! coordinator that restarted (it no longer knows this worker's id) is registered with again.
 
 pub mod backoff;
+pub mod chain;
 pub mod cli;
 pub mod client;
 pub mod convert;
@@ -14,6 +15,7 @@ pub mod key;
 pub mod runner;
 pub mod slots;
 pub mod test_envs;
+pub mod url;
 
 use std::time::Duration;
 
@@ -42,6 +44,9 @@ pub struct WorkerOptions {
     pub reconnect_timeout: Duration,
     /// Most programs kept in the cache.
     pub program_capacity: usize,
+    /// Fail this many test-environment episodes (retryably) before running them normally: a flaky worker,
+    /// for tests of the coordinator's retries (applied by [`run`]; [`run_async`] uses the catalog it is given).
+    pub flaky_test_episodes: u32,
 }
 
 impl WorkerOptions {
@@ -57,6 +62,7 @@ impl WorkerOptions {
             test_envs: false,
             reconnect_timeout: Duration::from_secs(300),
             program_capacity: 100_000,
+            flaky_test_episodes: 0,
         }
     }
 }
@@ -91,10 +97,8 @@ pub enum RemoteError {
     /// The coordinator URL or TLS settings are unusable.
     #[error("invalid connection settings: {0}")]
     Config(String),
-    /// The coordinator rejected our token.
-    #[error(
-        "the coordinator rejected this worker's token (UNAUTHENTICATED): {0}; pass the run's token with --token-file"
-    )]
+    /// The coordinator rejected our token (the hint to use `--token-file` is added unless its message has one).
+    #[error("the coordinator rejected this worker's token (UNAUTHENTICATED): {0}{hint}", hint = token_hint(.0))]
     Unauthenticated(String),
     /// The coordinator refused the registration (protocol version, conflicting environment spec, bad request).
     #[error("the coordinator refused this worker ({code}): {message}")]
@@ -117,4 +121,32 @@ pub enum RemoteError {
     /// The worker could not start its threads or runtime.
     #[error("worker start-up failed: {0}")]
     Startup(String),
+}
+
+/// The `--token-file` hint for a token rejection, unless the coordinator's message already gives it.
+fn token_hint(message: &str) -> &'static str {
+    if message.contains("--token-file") {
+        ""
+    } else {
+        "; pass the run's token with --token-file"
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_token_hint_is_given_once() {
+        let gprl = RemoteError::Unauthenticated(
+            "the worker's token does not match the coordinator's (check --token-file on both sides)".into(),
+        )
+        .to_string();
+        assert_eq!(gprl.matches("--token-file").count(), 1, "{gprl}");
+        let other = RemoteError::Unauthenticated("bad token".into()).to_string();
+        assert!(
+            other.ends_with("bad token; pass the run's token with --token-file"),
+            "{other}"
+        );
+    }
 }

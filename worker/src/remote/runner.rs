@@ -82,6 +82,7 @@ impl JobFailure {
 pub struct Catalog {
     native: Vec<EnvSpec>,
     test_envs: bool,
+    flaky: Arc<test_envs::Flaky>,
 }
 
 impl Catalog {
@@ -90,7 +91,29 @@ impl Catalog {
         Catalog {
             native: envs::native_specs(),
             test_envs,
+            flaky: Arc::new(test_envs::Flaky::default()),
         }
+    }
+
+    /// The same catalog, failing its first `n` test-environment episodes with a retryable error (a flaky
+    /// worker, for tests of the coordinator's retries).
+    pub fn with_flaky_test_episodes(mut self, n: u32) -> Catalog {
+        self.flaky = Arc::new(test_envs::Flaky::new(n));
+        self
+    }
+
+    /// The failure a flaky catalog gives instead of running an episode of `key`, while it has some left.
+    fn flaky_failure(&self, key: &EnvKey) -> Option<JobFailure> {
+        (self.test_envs && key.implementation == test_envs::TEST_IMPLEMENTATION && self.flaky.take()).then(|| {
+            JobFailure::new(
+                FailureKind::Env,
+                format!(
+                    "{key} failed on purpose (a worker started with --flaky-test-episodes; {} more to fail)",
+                    self.flaky.left()
+                ),
+                true,
+            )
+        })
     }
 
     /// Every spec this process can run (what a worker registers).
@@ -267,6 +290,9 @@ impl JobRunner {
         descriptor_indices: &[u32],
     ) -> Result<EpisodeOutcome, JobFailure> {
         let decoded = program.program()?;
+        if let Some(failure) = self.catalog.flaky_failure(env) {
+            return Err(failure);
+        }
         if !self.envs.contains_key(env) {
             let made = self.catalog.make(env)?;
             self.envs.insert(env.clone(), made);
@@ -348,5 +374,31 @@ mod tests {
             FailureKind::parse(FailureKind::MissingProgram.as_str()),
             FailureKind::MissingProgram
         );
+    }
+
+    #[test]
+    fn a_flaky_catalog_fails_its_first_test_episodes_retryably_then_runs_them() {
+        let mut runner = JobRunner::new(Arc::new(Catalog::new(true).with_flaky_test_episodes(2)));
+        let bytes = Program {
+            n_inputs: 1,
+            n_regs: 1,
+            action: crate::bytecode::ActionKind::Discrete2,
+            outputs: vec![0],
+            code: vec![crate::bytecode::Instr::LoadInput { dst: 0, input: 0 }],
+        }
+        .encode();
+        let program = StoredProgram::new(program_hash(&bytes), bytes);
+        let key = EnvKey {
+            id: test_envs::INSTANT_ID.into(),
+            implementation: test_envs::TEST_IMPLEMENTATION.into(),
+            version: test_envs::TEST_VERSION.into(),
+        };
+        for left in [1, 0] {
+            let err = runner.run(&program, &key, 5, &[]).expect_err("flaky");
+            assert_eq!((err.kind, err.retryable), (FailureKind::Env, true));
+            assert!(err.message.contains(&format!("{left} more to fail")), "{}", err.message);
+        }
+        let outcome = runner.run(&program, &key, 5, &[]).expect("the budget is used up");
+        assert_eq!(outcome.episode_return, test_envs::expected_return(5));
     }
 }

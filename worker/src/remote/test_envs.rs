@@ -4,9 +4,12 @@
 //! compare achieved with ideal throughput.
 //!
 //! Both are one-step episodes whose return is a pure function of the seed (`unit_f64` of the seed's stream),
-//! so a test can check every result exactly. The sleeping one sleeps to a deadline ([`sleep_until`]), so an
+//! so a test can check every result exactly. A worker can also be made flaky ([`Flaky`]): its first few
+//! test-environment episodes fail with a retryable error, so a test can watch the coordinator retry them
+//! elsewhere. The sleeping one sleeps to a deadline ([`sleep_until`]), so an
 //! episode lasts its 10 ms and little more, however late the OS wakes sleeping threads.
 
+use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
 use crate::envs::{Action, ActionSpace, Env, EnvError, EnvSpec, Step};
@@ -134,6 +137,33 @@ impl Env for OneStep {
     }
 }
 
+/// How many test-environment episodes a flaky worker still fails on purpose (shared by its slots).
+#[derive(Debug, Default)]
+pub struct Flaky {
+    left: AtomicU32,
+}
+
+impl Flaky {
+    /// Fails the next `n` episodes asked about.
+    pub fn new(n: u32) -> Flaky {
+        Flaky {
+            left: AtomicU32::new(n),
+        }
+    }
+
+    /// True, using up one failure, while failures are left.
+    pub fn take(&self) -> bool {
+        self.left
+            .fetch_update(Ordering::SeqCst, Ordering::SeqCst, |n| n.checked_sub(1))
+            .is_ok()
+    }
+
+    /// Failures left.
+    pub fn left(&self) -> u32 {
+        self.left.load(Ordering::SeqCst)
+    }
+}
+
 /// Makes a test environment by id, if it is one.
 pub fn make(id: &str) -> Option<Box<dyn Env>> {
     match id {
@@ -184,5 +214,13 @@ mod tests {
         let t0 = Instant::now();
         env.step(Action::Discrete(0), &mut obs);
         assert!(t0.elapsed() >= Duration::from_millis(10));
+    }
+
+    #[test]
+    fn a_flaky_budget_is_used_up_exactly() {
+        let flaky = Flaky::new(2);
+        assert_eq!((flaky.take(), flaky.take(), flaky.take()), (true, true, false));
+        assert_eq!(flaky.left(), 0);
+        assert!(!Flaky::default().take());
     }
 }
