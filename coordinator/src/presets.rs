@@ -8,7 +8,10 @@
 //!   Option, the authors' code: it ran 200 generations (its schedule was designed to end at 190). Where the
 //!   code and the paper disagree the paper's text is the spec, so 200 is not the default; get it with a config
 //!   file holding `[evolution]` and `generations = 200` (`gprl train --env CartPole-v1 --config code.toml`),
-//!   which spends a fifth of the episodes (69 700 instead of 339 700 with μ = λ = 100, k = 16).
+//!   which spends a fifth of the episodes (69 700 instead of 339 700 with μ = λ = 100, k = 16). Measured on
+//!   2 cores, seeds 0/1/2, 1000 test episodes: CartPole 488/500/500 at 500 generations (complexity 3/5/5,
+//!   5–9 s) and 485/500/484 at 200 (3/5/3, 2 s); Acrobot −80/−76/−76 at 500 (13–15 s) and −82/−79/−78 at
+//!   200 (3–4 s); Pendulum −168/−158/−154 at 500 (8–10 s) and −179/−195/−158 at 200.
 //! - `MountainCarContinuous-v0`: μ = 250, λ = 500, 300 generations, T = 25/50/100/250 switching at 25/50/90.
 //! - everything else (MuJoCo, Box2D): μ = λ = 500, the extended set {+, −, ×, ÷, if, exp, log, sin},
 //!   2000 generations, T = 25/50/100/250 switching at 1000/1500/1950.

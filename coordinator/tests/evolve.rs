@@ -268,6 +268,8 @@ fn resuming_gives_the_uninterrupted_result() {
         },
     );
     assert_eq!(outcome.unwrap(), TrainOutcome::Stopped { generation: Some(8) });
+    // Every generation ran but nothing was tested or written: not finished.
+    assert!(!evolve::is_finished(&last, &Checkpoint::load(&last).unwrap()));
     finished(evolve::resume(
         &last,
         &EmbeddedEvaluator::new(2),
@@ -275,6 +277,10 @@ fn resuming_gives_the_uninterrupted_result() {
         &mut Silent,
     ));
     assert_eq!(read(&whole, "front.json"), read(&last, "front.json"));
+    assert!(evolve::is_finished(&last, &Checkpoint::load(&last).unwrap()));
+    // A finished run missing one of its outputs is not finished (resuming rewrites them).
+    std::fs::remove_file(last.file("pareto.svg")).unwrap();
+    assert!(!evolve::is_finished(&last, &Checkpoint::load(&last).unwrap()));
 }
 
 #[test]

@@ -1,6 +1,6 @@
 //! Acceptance of the evolution engine (issue 3): `gprl train --env ENV` with the built-in presets and no config
 //! file must reach the paper-level scores on 1000 fresh test episodes. These are real full runs of the real
-//! binary (a few seconds each on two cores, thanks to the native environments).
+//! binary with the presets' 500 generations (about 5–15 s each on two cores, thanks to the native environments).
 
 use std::process::Command;
 use std::time::Duration;

@@ -194,10 +194,11 @@ mod tests {
 
     #[test]
     fn registers_follow_sethi_ullman() {
-        // A full binary tree of height h needs h + 1 registers; a left-deep chain needs 2.
+        // A full binary tree of height h needs h + 1 registers; a left-deep chain needs 2. (Products: the
+        // simplifier keeps `x·x` but turns `x + x` into `2·x`.)
         let mut full = "x0".to_string();
         for _ in 0..17 {
-            full = format!("add({full}, {full})");
+            full = format!("mul({full}, {full})");
         }
         let check = |t: &Tree, regs: u8| {
             let p = compile_team(std::slice::from_ref(t), 5, ActionKind::Continuous).unwrap();
@@ -284,7 +285,7 @@ mod tests {
         // 243 single-load outputs, then one full binary tree of height 12 needing 13 registers of its own.
         let mut full = "x0".to_string();
         for _ in 0..12 {
-            full = format!("add({full}, {full})");
+            full = format!("mul({full}, {full})");
         }
         let mut trees = vec![tree("x0"); 243];
         trees.push(tree(&full));
