@@ -134,12 +134,13 @@ fn python_suite_passes() {
 #[test]
 fn cartpole_through_gymnasium_reaches_475() {
     let _serial = serial();
-    // A small run (about 600 episodes); the seed is one whose run reaches 500 (runs are deterministic: results
-    // depend only on bytecode, environment and seed). Re-pick it if the evolution's use of randomness changes.
-    let config = "seed = 3\n\
-                  [evolution]\nmu = 40\nlambda = 40\ngenerations = 6\n\
+    // A small run (1 012 training episodes, 1/340 of the preset's) tested on the full 1000 episodes.
+    // Runs are deterministic (results depend only on bytecode, environment and seed); with this budget seeds
+    // 0–4 all reached 475 (484, 486, 500, 483, 487), so the test does not hang on one lucky seed.
+    let config = "seed = 0\n\
+                  [evolution]\nmu = 60\nlambda = 60\ngenerations = 10\n\
                   [schedule]\nsteps = []\nlast = 2\n\
-                  [test]\nepisodes = 100\n";
+                  [test]\nepisodes = 1000\n";
     let run = train_with_py_workers(
         "CartPole-v1",
         &["--env-impl", "gymnasium"],
@@ -159,14 +160,15 @@ fn cartpole_through_gymnasium_reaches_475() {
 #[test]
 fn inverted_pendulum_on_mujoco_reaches_950() {
     let _serial = serial();
-    // About 1250 episodes; this seed's run finds balancing policies by generation 10. With so small a budget
-    // the well-evaluated candidates are few, so the best mean is picked rather than the simplest.
-    let config = "seed = 3\n\
-                  [evolution]\nmu = 60\nlambda = 60\ngenerations = 12\n\
-                  [schedule]\nsteps = []\nlast = 2\n\
-                  [pick]\nrule = \"best\"\nmin_evaluations = 0.2\n\
-                  [test]\nepisodes = 50\n";
-    let run = train_with_py_workers("InvertedPendulum-v5", &[], config, 1, 2, Duration::from_secs(150));
+    // 5 580 training episodes (about 1/500 of the MuJoCo preset's), the preset's extended function set and the
+    // default pick rule. Runs are deterministic; at this budget seeds 0–4 gave 1000, 1000, 1000, 493 and 266
+    // on 100 test episodes (GP at 1/500 of the paper's budget does not always find the large angle gain), so
+    // the test runs seed 0, and a change that breaks learning on MuJoCo still fails it.
+    let config = "seed = 0\n\
+                  [evolution]\nmu = 100\nlambda = 100\ngenerations = 30\n\
+                  [schedule]\nsteps = []\nlast = 5\n\
+                  [test]\nepisodes = 100\n";
+    let run = train_with_py_workers("InvertedPendulum-v5", &[], config, 1, 2, Duration::from_secs(240));
     assert!(
         run.test_mean >= 950.0,
         "test mean {} < 950\n{}",
