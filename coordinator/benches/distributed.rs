@@ -6,7 +6,8 @@
 //! - `dispatch`: episode results per second through the coordinator with the instant test environment and
 //!   one remote worker (target ≥ 100 000/s);
 //! - `scale`: 256 remote workers (256 connections, 1 slot each, all in this process) running 10 ms-sleep
-//!   episodes: achieved vs. ideal throughput (target ≥ 0.95);
+//!   episodes: achieved vs. ideal throughput (target ≥ 0.95), and vs. the floor the OS alone sets (the same
+//!   256 × 20 sleeps on bare threads, no gprl code: on 2 cores, 256 threads waking in lockstep queue);
 //! - `latency`: the round trip of one small batch (16 instant episodes, as a CartPole UCB round) through 2
 //!   remote workers × 1 slot, and of one instant episode through 1 worker: the floor under `cartpole`.
 //!
@@ -153,8 +154,36 @@ fn dispatch() {
     );
 }
 
+/// Seconds that `threads` bare threads, started together, take to sleep `episodes` 10 ms episodes each with
+/// the test environment's own [`test_envs::sleep_until`]: the floor the OS sets under `scale` on this
+/// machine, with no gprl code involved. (On 2 cores, 256 threads waking in lockstep queue for the CPU.)
+fn sleep_floor(threads: usize, episodes: usize) -> f64 {
+    let start = Arc::new(std::sync::Barrier::new(threads + 1));
+    let handles: Vec<_> = (0..threads)
+        .map(|_| {
+            let start = Arc::clone(&start);
+            std::thread::spawn(move || {
+                let mut lateness = Duration::from_micros(100);
+                start.wait();
+                for _ in 0..episodes {
+                    test_envs::sleep_until(Instant::now() + Duration::from_millis(10), &mut lateness);
+                }
+            })
+        })
+        .collect();
+    start.wait();
+    let t0 = Instant::now();
+    for h in handles {
+        h.join().expect("sleeping thread");
+    }
+    t0.elapsed().as_secs_f64()
+}
+
 fn scale() {
     let n_workers = 256;
+    let per_worker = 20;
+    let rounds = 3;
+    let floor: f64 = (0..rounds).map(|_| sleep_floor(n_workers, per_worker)).sum();
     let mut opts = ClusterOptions::listening("127.0.0.1:0".parse().unwrap());
     opts.runtime_threads = 2;
     let cluster = Cluster::start(opts).expect("cluster");
@@ -163,10 +192,8 @@ fn scale() {
     let evaluator = cluster.evaluator();
     let env = test_spec(test_envs::SLEEP_ID);
     let policy = test_policy();
-    let per_worker = 20;
     let batch = n_workers * per_worker;
     evaluator.evaluate(&env, &jobs(&policy, n_workers, 0)).expect("warm-up");
-    let rounds = 3;
     let t0 = Instant::now();
     let mut per_batch = Vec::new();
     let mut leased = Vec::new();
@@ -207,6 +234,12 @@ fn scale() {
     println!(
         "scale: {episodes} 10 ms episodes on {n_workers} loopback workers x 1 slot (one process, {n_workers} connections) in {secs:.3} s; ideal {ideal:.3} s; achieved/ideal {:.3} (target >= 0.95)",
         ideal / secs
+    );
+    println!(
+        "scale: OS floor: {n_workers} bare threads sleeping the same {} episodes each take {floor:.3} s (ideal/floor {:.3}); achieved/floor {:.3}",
+        rounds * per_worker,
+        ideal / floor,
+        floor / secs
     );
 }
 

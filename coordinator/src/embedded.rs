@@ -7,9 +7,10 @@
 use std::collections::HashMap;
 use std::panic::AssertUnwindSafe;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::sync::mpsc::{Receiver, Sender, channel};
+use std::sync::mpsc::{Receiver, RecvError, Sender, TryRecvError, channel};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
 
 use gprl_worker::bytecode::{Limits, Program, Vm};
 use gprl_worker::envs::{self, Env, EnvSpec};
@@ -40,6 +41,31 @@ type Report = (u64, Finished);
 
 /// Most decoded programs a thread keeps; the cache is emptied when full (a generation touches μ + λ).
 const MAX_CACHED_PROGRAMS: usize = 4096;
+
+/// How long a thread polls a channel before it blocks on it. UCB rounds are batches of a few short episodes
+/// (16 CartPole episodes take ~0.3 ms), thousands of them per run, and waking a blocked thread costs tens of
+/// microseconds on a virtual machine each time, on both sides of a batch; polling for a while first keeps
+/// the next batch (or the helpers' last results) from waiting for the scheduler. Longer gaps, such as the
+/// selection between generations, end in a normal blocking wait, so an idle pool does not burn a core.
+const SPIN_BEFORE_BLOCKING: Duration = Duration::from_micros(200);
+
+/// `rx.recv()`, but polling for [`SPIN_BEFORE_BLOCKING`] first.
+fn recv_spinning<T>(rx: &Receiver<T>) -> Result<T, RecvError> {
+    let start = Instant::now();
+    loop {
+        // Checking the clock every few dozen polls keeps the loop cheap without overshooting the spin.
+        for _ in 0..64 {
+            match rx.try_recv() {
+                Ok(value) => return Ok(value),
+                Err(TryRecvError::Disconnected) => return Err(RecvError),
+                Err(TryRecvError::Empty) => std::hint::spin_loop(),
+            }
+        }
+        if start.elapsed() >= SPIN_BEFORE_BLOCKING {
+            return rx.recv();
+        }
+    }
+}
 
 /// A thread's state between batches: its environment instance and decoded programs.
 #[derive(Default)]
@@ -163,7 +189,7 @@ impl EmbeddedEvaluator {
                 .name(format!("gprl-eval-{t}"))
                 .spawn(move || {
                     let mut state = WorkerState::default();
-                    for batch in rx {
+                    while let Ok(batch) = recv_spinning(&rx) {
                         // A panic must not leave the caller waiting for this thread forever.
                         let finished =
                             std::panic::catch_unwind(AssertUnwindSafe(|| state.run(&batch))).unwrap_or_else(|_| {
@@ -217,9 +243,8 @@ impl Evaluator for EmbeddedEvaluator {
         }
         let mut finished: Vec<Finished> = vec![inline.0.run(&batch)];
         while finished.len() <= helpers {
-            let (from, jobs) = done
-                .recv()
-                .map_err(|_| EvalError::Interrupted("an evaluation thread has stopped".into()))?;
+            let (from, jobs) =
+                recv_spinning(&done).map_err(|_| EvalError::Interrupted("an evaluation thread has stopped".into()))?;
             if from == seq {
                 finished.push(jobs);
             }

@@ -85,14 +85,16 @@ fn bench_vm(c: &mut Criterion) {
         group.bench_with_input(BenchmarkId::from_parameter(len), &len, |b, _| {
             let mut vms = vms.clone();
             let mut out = [0.0];
-            let mut k = 0usize;
+            let (mut k, mut which) = (0usize, 0usize);
             b.iter(|| {
                 // Switch programs every 256 calls, as episodes do, so the branch predictor sees
-                // each program for a while but not forever.
-                let n = vms.len();
-                let vm = &mut vms[(k >> 8) % n];
-                vm.eval(std::hint::black_box(&observations[k % N_OBS]), &mut out);
+                // each program for a while but not forever. (Counters, not `%` by the program count: a
+                // 64-bit division would cost as much as a few instructions of the program measured.)
+                vms[which].eval(std::hint::black_box(&observations[k % N_OBS]), &mut out);
                 k = k.wrapping_add(1);
+                if k % 256 == 0 {
+                    which = if which + 1 == vms.len() { 0 } else { which + 1 };
+                }
                 std::hint::black_box(out[0])
             });
         });
