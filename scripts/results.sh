@@ -48,7 +48,7 @@ if wants speed; then
   for threads in 1 2; do
     $gprl bench --threads "$threads" 2>&1 | tail -n 3
   done
-  .peer/bin/python ../shared/peers/deap_cartpole.py --gens 20 --seed 0 2>&1 | grep SUMMARY
+  .peer/bin/python ../shared/peers/deap_cartpole.py --gens 500 --seed 0 2>&1 | grep SUMMARY   # ~90 s
 fi
 
 if wants vm; then
