@@ -2,8 +2,9 @@
 //!
 //! [`Vm::new`] flattens the program into one enum per instruction (operation and operands together, so
 //! dispatch is a single jump table), allocates the register file once and works out which registers can be
-//! read before the call has written them: only those are cleared per call (usually none or a few, instead of
-//! a memset of the whole file). [`Vm::eval`] then runs without allocating. The register file is a fixed array of 256 f64 indexed by `u8`, so register accesses need no
+//! read before the call has written them although an earlier call may have: only those are cleared per call
+//! (usually none or a few, instead of a memset of the whole file). [`Vm::eval`] then runs without
+//! allocating. The register file is a fixed array of 256 f64 indexed by `u8`, so register accesses need no
 //! bounds checks and stay in bounds even for a program that skipped validation; only `LOAD_INPUT` indexes
 //! the caller's slice with a check. No `unsafe`.
 
@@ -145,27 +146,35 @@ fn writes(ins: &Instr) -> Option<u8> {
     }
 }
 
-/// The registers (instruction operands or outputs) that some run of `program` may read before writing them.
+/// The registers that must be cleared before each call: those that some run of `program` may read (as an
+/// operand or an output) before writing them, and that some instruction does write, so a previous call may
+/// have left a value there.
 ///
 /// A skip only ever steps over the instruction right after it, so an instruction runs on every call unless
-/// a skip precedes it; only writes by such unconditional instructions count as done for later reads.
+/// a skip precedes it; only writes by such unconditional instructions count as done for later reads. A
+/// register that no instruction writes keeps the 0.0 it was created with forever and needs no clearing
+/// (random and linear-GP programs read many such registers; clearing them cost ~3 ns per call).
 fn registers_read_before_written(program: &Program) -> Box<[u8]> {
     let mut written = [false; 256];
-    let mut needs_zero = [false; 256];
+    let mut ever_written = [false; 256];
+    let mut read_early = [false; 256];
     let mut after_skip = false;
     for ins in &program.code {
         for a in reads(ins) {
-            needs_zero[a as usize] |= !written[a as usize];
+            read_early[a as usize] |= !written[a as usize];
         }
-        if let (Some(dst), false) = (writes(ins), after_skip) {
-            written[dst as usize] = true;
+        if let Some(dst) = writes(ins) {
+            ever_written[dst as usize] = true;
+            written[dst as usize] |= !after_skip;
         }
         after_skip = matches!(ins, Instr::SkipUnless { .. });
     }
     for &o in &program.outputs {
-        needs_zero[o as usize] |= !written[o as usize];
+        read_early[o as usize] |= !written[o as usize];
     }
-    (0..=255u8).filter(|&r| needs_zero[r as usize]).collect()
+    (0..=255u8)
+        .filter(|&r| read_early[r as usize] && ever_written[r as usize])
+        .collect()
 }
 
 /// A program prepared for execution, with its register file.
@@ -175,9 +184,10 @@ pub struct Vm {
     ops: Box<[Op]>,
     /// The register file; only the first `n_regs` are ever touched by a valid program.
     regs: Box<[f64; 256]>,
-    /// Registers that may be read before this call writes them, cleared at the start of each call; every
-    /// other read sees a value written earlier in the same call, so all reads see what they would if every
-    /// register started at 0.0.
+    /// Registers that may be read before this call writes them and that the program writes somewhere,
+    /// cleared at the start of each call; every other read sees a value written earlier in the same call or
+    /// a register nothing ever writes (still 0.0), so all reads see what they would if every register
+    /// started at 0.0.
     zero: Box<[u8]>,
     /// The program's input count.
     n_inputs: usize,
@@ -379,8 +389,8 @@ mod tests {
                 Instr::Mov { dst: 4, a: 3 },
             ],
         );
-        // r5 is an output nobody writes.
-        assert_eq!(&*registers_read_before_written(&p), &[1, 3, 5]);
+        // r1 and r5 (an output) are read early too, but nothing writes them: they stay 0.0 without clearing.
+        assert_eq!(&*registers_read_before_written(&p), &[3]);
         // And the VM behaves as if everything started at zero, call after call.
         let mut vm = Vm::new(&p);
         let mut out = [0.0; 3];
