@@ -5,8 +5,9 @@
 #
 #   scripts/results.sh [acceptance] [speed] [vm] [envs] [distributed] [python]
 #
-# `speed` compares `gprl bench` with the paper's own stack (DEAP + gymnasium, `../shared/peers/`), which it
-# installs into `.peer/` (pinned as the peer's README says) the first time. `python` needs `.venv`
+# `speed` compares `gprl bench` with the paper's own stack (DEAP + gymnasium): the script `$PEER` (default
+# `../shared/peers/deap_cartpole.py`, the development workspace's copy beside the repository), run in `.peer/`,
+# a venv with the peer's pinned packages that the first run creates. `python` needs `.venv`
 # (scripts/setup-python.sh).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -48,7 +49,9 @@ if wants speed; then
   for threads in 1 2; do
     $gprl bench --threads "$threads" 2>&1 | tail -n 3
   done
-  .peer/bin/python ../shared/peers/deap_cartpole.py --gens 500 --seed 0 2>&1 | grep SUMMARY   # ~90 s
+  peer=${PEER:-../shared/peers/deap_cartpole.py}
+  [ -f "$peer" ] || { echo "speed: no peer script at $peer (set PEER=path/to/deap_cartpole.py)" >&2; exit 1; }
+  .peer/bin/python "$peer" --gens 500 --seed 0 2>&1 | grep SUMMARY   # ~90 s
 fi
 
 if wants vm; then

@@ -392,8 +392,8 @@ fn train(a: TrainArgs) -> Result<ExitCode> {
         TrainOutcome::Stopped { generation } => {
             match generation {
                 Some(g) => println!(
-                    "stopped after generation {g}; continue with: gprl train --resume {}",
-                    dir.path.display()
+                    "stopped after generation {g}; continue with: {}",
+                    resume_command(&dir.path, &a.evaluator)
                 ),
                 None => println!("stopped before the initial population was evaluated; nothing to resume"),
             }
@@ -404,6 +404,48 @@ fn train(a: TrainArgs) -> Result<ExitCode> {
             })
         }
     }
+}
+
+/// The command that continues a stopped run: `gprl train --resume DIR` with the evaluator flags this run was
+/// started with, so that a distributed run resumes distributed (without `--listen` it would quietly resume
+/// on in-process workers, and its remote workers would wait for nothing).
+fn resume_command(dir: &Path, e: &EvaluatorArgs) -> String {
+    let d = &e.distributed;
+    let mut flags: Vec<(&str, String)> = Vec::new();
+    if let Some(threads) = e.threads {
+        flags.push(("threads", threads.to_string()));
+    }
+    if let Some(listen) = &d.listen {
+        flags.push(("listen", listen.clone()));
+    }
+    if let Some(n) = d.local_workers {
+        flags.push(("local-workers", n.to_string()));
+    }
+    let files = [
+        ("token-file", &d.token_file),
+        ("tls-cert", &d.tls_cert),
+        ("tls-key", &d.tls_key),
+        ("port-file", &d.port_file),
+    ];
+    for (flag, file) in files {
+        if let Some(file) = file {
+            flags.push((flag, file.display().to_string()));
+        }
+    }
+    if let Some(metrics) = &d.metrics {
+        flags.push(("metrics", metrics.clone()));
+    }
+    if d.heartbeat_ms != crate::distributed::DEFAULT_HEARTBEAT_MS {
+        flags.push(("heartbeat-ms", d.heartbeat_ms.to_string()));
+    }
+    if d.worker_wait != crate::distributed::DEFAULT_WORKER_WAIT_S {
+        flags.push(("worker-wait", d.worker_wait.to_string()));
+    }
+    let mut command = format!("gprl train --resume {}", dir.display());
+    for (flag, value) in flags {
+        command.push_str(&format!(" --{flag} {value}"));
+    }
+    command
 }
 
 /// The final summary on the terminal.

@@ -23,6 +23,11 @@ use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError, Evaluator};
 use crate::evolve::StopFlag;
 use crate::service::{Auth, EnvKey, EnvQuery, Scheduler, SchedulerConfig, Snapshot, TlsIdentity};
 
+/// `--heartbeat-ms` when not given.
+pub const DEFAULT_HEARTBEAT_MS: u64 = 1000;
+/// `--worker-wait` when not given (seconds).
+pub const DEFAULT_WORKER_WAIT_S: f64 = 600.0;
+
 /// Flags of `gprl train` (and `eval`, `bench`) that turn on distributed evaluation.
 #[derive(Debug, Clone, Default, Args)]
 pub struct DistributedArgs {
@@ -53,10 +58,10 @@ pub struct DistributedArgs {
     #[arg(long, value_name = "IMPL")]
     pub env_impl: Option<String>,
     /// Workers must poll this often (ms); one silent for three periods loses its leases.
-    #[arg(long, value_name = "MS", default_value_t = 1000)]
+    #[arg(long, value_name = "MS", default_value_t = DEFAULT_HEARTBEAT_MS)]
     pub heartbeat_ms: u64,
     /// Seconds to wait for a worker that can run the environment before failing the run.
-    #[arg(long, value_name = "SECONDS", default_value_t = 600.0)]
+    #[arg(long, value_name = "SECONDS", default_value_t = DEFAULT_WORKER_WAIT_S)]
     pub worker_wait: f64,
     /// Local workers also offer the gprl-test environments (benchmarks).
     #[arg(long, hide = true)]

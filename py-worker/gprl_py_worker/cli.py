@@ -62,7 +62,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         type=float,
         default=300.0,
         metavar="SECONDS",
-        help="keep retrying an unreachable coordinator this long",
+        help="keep retrying an unreachable coordinator this long (default: 300)",
     )
     parser.add_argument("--name", metavar="NAME", help="the name shown in the coordinator's logs (default: HOST:PID)")
     parser.add_argument("--version", action="version", version=f"gprl-py-worker {__version__}")

@@ -257,7 +257,9 @@ class Worker:
         waited = now - self._unreachable_since
         if waited >= self.opts.reconnect_timeout:
             raise WorkerError(f"coordinator {self.opts.coordinator} unreachable for {waited:.0f} s, giving up: {why}")
-        delay = self._backoff.next_delay()
+        # The last wait ends at the deadline, so the worker gives up when --reconnect-timeout says, not a
+        # whole backoff step later.
+        delay = min(self._backoff.next_delay(), self.opts.reconnect_timeout - waited)
         log.warning("coordinator %s unreachable (%s); retrying in %.1f s", self.opts.coordinator, why, delay)
         self._disconnect()
         time.sleep(delay)

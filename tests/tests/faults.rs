@@ -65,7 +65,15 @@ fn interrupt_and_resume(name: &str, signal: &str) {
     coordinator.signal(signal);
     coordinator.assert_failure(Duration::from_secs(30), "an interrupted run exits non-zero");
     let text = coordinator.output();
-    assert!(text.contains("--resume"), "the coordinator says how to resume:\n{text}");
+    // How to resume, with the flags that make the resumed run distributed again.
+    let hint = format!(
+        "continue with: gprl train --resume {} --listen 127.0.0.1:0 --local-workers 0",
+        out.display()
+    );
+    assert!(
+        text.contains(&hint),
+        "the coordinator says how to resume ({hint}):\n{text}"
+    );
     assert!(
         out.join("checkpoint.json").is_file(),
         "SIG{signal} left a checkpoint\n{text}"
