@@ -29,7 +29,7 @@ pub const DEFAULT_HEARTBEAT_MS: u64 = 1000;
 pub const DEFAULT_WORKER_WAIT_S: f64 = 600.0;
 
 /// Flags of `gprl train` (and `eval`, `bench`) that turn on distributed evaluation.
-#[derive(Debug, Clone, Default, Args)]
+#[derive(Debug, Clone, Args)]
 pub struct DistributedArgs {
     /// Accept remote workers on this address, e.g. `0.0.0.0:50051` (port 0 picks a free port; the address is
     /// printed as `listening on HOST:PORT`).
