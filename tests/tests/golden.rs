@@ -1,0 +1,108 @@
+//! Results do not drift: every classic-control preset with seeds 0–2 at reduced generations, and one
+//! distributed run (a remote `gprl-worker` plus the coordinator's local slots), must write the very
+//! `front.json` and `policy.json` recorded in `tests/golden/` (byte for byte, up to the `"genome"` line that
+//! the genome seam added). A refactor that changes any result fails here.
+//!
+//! To record the files again after a deliberate change of results, run this test with
+//! `GPRL_RECORD_GOLDEN=1` and commit `tests/golden/` with the reason.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use gprl_tests::{arg, assert_workers_done, bins, scratch, serial, start_coordinator, start_worker, train_embedded, write};
+
+const TMP: &str = env!("CARGO_TARGET_TMPDIR");
+
+/// The presets the golden files cover.
+const PRESETS: [&str; 5] = [
+    "CartPole-v1",
+    "Acrobot-v1",
+    "MountainCar-v0",
+    "MountainCarContinuous-v0",
+    "Pendulum-v1",
+];
+
+/// The presets, cut short: ten generations after the initial one and a 200-episode test. Everything else
+/// (population sizes, bandit, schedule, function set) is the preset's own.
+const REDUCED: &str = "[evolution]\ngenerations = 10\n[test]\nepisodes = 200\n";
+
+/// The files compared.
+const FILES: [&str; 2] = ["front.json", "policy.json"];
+
+/// Where the recorded files live.
+fn golden_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("golden")
+}
+
+/// `text` without the lines that name the genome (added to the files by the genome seam).
+fn without_genome(text: &str) -> String {
+    text.lines()
+        .filter(|l| !l.trim_start().starts_with("\"genome\":"))
+        .map(|l| format!("{l}\n"))
+        .collect()
+}
+
+/// Compares (or, with `GPRL_RECORD_GOLDEN=1`, records) the outputs of the run in `out` as `name`.
+fn check(name: &str, out: &Path) {
+    let golden = golden_dir().join(name);
+    let record = std::env::var_os("GPRL_RECORD_GOLDEN").is_some_and(|v| v == "1");
+    for file in FILES {
+        let got = std::fs::read_to_string(out.join(file)).unwrap_or_else(|e| panic!("{name}/{file}: {e}"));
+        let path = golden.join(file);
+        if record {
+            std::fs::create_dir_all(&golden).expect("create the golden directory");
+            std::fs::write(&path, &got).expect("write a golden file");
+            continue;
+        }
+        let want = std::fs::read_to_string(&path)
+            .unwrap_or_else(|e| panic!("{}: {e} (record with GPRL_RECORD_GOLDEN=1)", path.display()));
+        let (got, want) = (without_genome(&got), without_genome(&want));
+        if got != want {
+            let line = got
+                .lines()
+                .zip(want.lines())
+                .position(|(a, b)| a != b)
+                .map_or_else(|| "(lengths differ)".to_string(), |i| format!("line {}", i + 1));
+            panic!(
+                "{name}/{file} differs from {} at {line}:\n--- got\n{got}\n--- recorded\n{want}",
+                path.display()
+            );
+        }
+    }
+}
+
+#[test]
+fn every_preset_gives_its_recorded_front_and_policy() {
+    let _guard = serial();
+    let dir = scratch(TMP, "golden");
+    let cfg = write(&dir, "reduced.toml", REDUCED);
+    for env in PRESETS {
+        for seed in 0..3u64 {
+            let name = format!("{env}-{seed}");
+            let out = dir.join(&name);
+            let seed = seed.to_string();
+            train_embedded(
+                bins!(),
+                &["--env", env, "--seed", &seed, "--config", arg(&cfg), "--out", arg(&out)],
+            );
+            check(&name, &out);
+        }
+    }
+}
+
+#[test]
+fn a_distributed_run_gives_its_recorded_front_and_policy() {
+    let _guard = serial();
+    let dir = scratch(TMP, "golden-distributed");
+    let cfg = write(&dir, "reduced.toml", REDUCED);
+    let out = dir.join("run");
+    let (mut coordinator, port) = start_coordinator(
+        bins!(),
+        "coordinator",
+        &["--env", "Acrobot-v1", "--seed", "4", "--config", arg(&cfg), "--out", arg(&out), "--local-workers", "1"],
+    );
+    let mut workers = vec![start_worker(bins!(), "worker-0", port, &["--slots", "2"])];
+    coordinator.assert_success(Duration::from_secs(300));
+    assert_workers_done(&mut workers);
+    check("distributed-Acrobot-v1-4", &out);
+}
