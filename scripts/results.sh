@@ -6,8 +6,8 @@
 #   scripts/results.sh [acceptance] [speed] [vm] [envs] [distributed] [python]
 #
 # `speed` compares `gprl bench` with the paper's own stack (DEAP + gymnasium): the script `$PEER` (default
-# `../shared/peers/deap_cartpole.py`, the development workspace's copy beside the repository), run in `.peer/`,
-# a venv with the peer's pinned packages that the first run creates. `python` needs `.venv`
+# `scripts/baseline/deap_cartpole.py`), run in `.peer/`, a venv with the packages pinned in
+# `scripts/baseline/requirements.txt` that the first run creates. `python` needs `.venv`
 # (scripts/setup-python.sh).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -42,15 +42,15 @@ fi
 
 if wants speed; then
   echo "## speed: the whole loop on the CartPole preset vs the paper's stack (same machine, back to back)"
+  peer=${PEER:-scripts/baseline/deap_cartpole.py}
+  [ -f "$peer" ] || { echo "speed: no peer script at $peer (set PEER=path/to/deap_cartpole.py)" >&2; exit 1; }
   if [ ! -x .peer/bin/python ]; then
     python3 -m venv .peer
-    .peer/bin/pip install --quiet deap==1.4.4 gymnasium==1.4.0 numpy
+    .peer/bin/pip install --quiet -r scripts/baseline/requirements.txt
   fi
   for threads in 1 2; do
     $gprl bench --threads "$threads" 2>&1 | tail -n 3
   done
-  peer=${PEER:-../shared/peers/deap_cartpole.py}
-  [ -f "$peer" ] || { echo "speed: no peer script at $peer (set PEER=path/to/deap_cartpole.py)" >&2; exit 1; }
   .peer/bin/python "$peer" --gens 500 --seed 0 2>&1 | grep SUMMARY   # ~90 s
 fi
 
@@ -66,7 +66,7 @@ fi
 
 if wants distributed; then
   echo "## distributed: (a) cartpole, (b) dispatch, (c) scale, latency floor"
-  cargo bench --quiet -p gprl-coordinator --bench distributed 2>&1 | grep -E "^(cartpole|dispatch|scale|latency):"
+  cargo bench --quiet -p gprl-tests --bench distributed 2>&1 | grep -E "^(cartpole|dispatch|scale|latency):"
 fi
 
 if wants python; then

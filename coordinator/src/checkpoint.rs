@@ -3,8 +3,8 @@
 //! RNG's state, the id and episode counters and the history so far. Resuming from it gives the same
 //! final result, byte for byte, as a run that never stopped (f64 values round-trip exactly through JSON).
 
-use gprl_worker::envs::EnvSpec;
-use gprl_worker::rng::PortableRng;
+use gprl_core::envs::EnvSpec;
+use gprl_core::rng::PortableRng;
 use serde::{Deserialize, Serialize};
 
 use crate::config::RunConfig;

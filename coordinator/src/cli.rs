@@ -9,8 +9,8 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, anyhow, bail};
 use clap::{Args, Parser, Subcommand};
-use gprl_worker::bytecode::{Limits, Program};
-use gprl_worker::envs::{self, EnvSpec};
+use gprl_core::bytecode::{Limits, Program};
+use gprl_core::envs::{self, EnvSpec};
 
 use crate::checkpoint::{CHECKPOINT_FILE, Checkpoint};
 use crate::config::{AUTO_IMPLEMENTATION, RunConfig, check_implementation};
@@ -490,7 +490,7 @@ fn eval(a: EvalArgs) -> Result<ExitCode> {
         hex::decode(&policy.bytecode).with_context(|| format!("{}: bytecode is not hex", a.policy.display()))?;
     let program = Program::decode(&bytes, &Limits::default())
         .with_context(|| format!("{}: invalid bytecode", a.policy.display()))?;
-    gprl_worker::episode::check_fits(&program, &policy.env).with_context(|| format!("{}", a.policy.display()))?;
+    gprl_core::episode::check_fits(&program, &policy.env).with_context(|| format!("{}", a.policy.display()))?;
     if a.episodes == 0 {
         bail!("--episodes must be at least 1");
     }

@@ -63,9 +63,9 @@ pub const AUTO_IMPLEMENTATION: &str = "auto";
 /// Python workers), and the `gprl-test` environments of workers started with `--test-envs`.
 pub const ENV_IMPLEMENTATIONS: [&str; 4] = [
     AUTO_IMPLEMENTATION,
-    gprl_worker::envs::NATIVE_IMPLEMENTATION,
+    gprl_core::envs::NATIVE_IMPLEMENTATION,
     "gymnasium",
-    gprl_worker::remote::test_envs::TEST_IMPLEMENTATION,
+    gprl_core::test_envs::TEST_IMPLEMENTATION,
 ];
 
 /// Checks an implementation name against [`ENV_IMPLEMENTATIONS`]; the error lists the allowed values.

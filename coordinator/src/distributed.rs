@@ -15,8 +15,8 @@ use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use gprl_worker::envs::{EnvSpec, NATIVE_IMPLEMENTATION};
-use gprl_worker::remote::Catalog;
+use gprl_core::Catalog;
+use gprl_core::envs::{EnvSpec, NATIVE_IMPLEMENTATION};
 
 use crate::config::{AUTO_IMPLEMENTATION, check_implementation};
 use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError, Evaluator};
@@ -161,7 +161,11 @@ impl Cluster {
             .enable_all()
             .build()
             .map_err(ClusterError::Runtime)?;
-        let catalog = Arc::new(Catalog::new(opts.test_envs));
+        let catalog = Arc::new(if opts.test_envs {
+            gprl_core::test_envs::add_to(Catalog::native(), 0)
+        } else {
+            Catalog::native()
+        });
         let scheduler = Scheduler::new(opts.scheduler.clone(), catalog.specs());
         let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
         let shutdown = |mut rx: tokio::sync::watch::Receiver<bool>| async move {
@@ -400,7 +404,7 @@ pub fn start_from_args(
     opts.token = args
         .token_file
         .as_deref()
-        .map(gprl_worker::remote::cli::read_token)
+        .map(gprl_proto::token::read_token_file)
         .transpose()?;
     if let (Some(cert), Some(key)) = (&args.tls_cert, &args.tls_key) {
         opts.tls = Some(TlsIdentity {
@@ -422,7 +426,7 @@ pub fn start_from_args(
         id: env_id.to_string(),
         implementation: (implementation != AUTO_IMPLEMENTATION).then(|| implementation.to_string()),
     };
-    let native = gprl_worker::envs::make(env_id).ok().map(|e| e.spec().clone());
+    let native = gprl_core::envs::make(env_id).ok().map(|e| e.spec().clone());
     let native_wanted = query
         .implementation
         .as_deref()

@@ -1,10 +1,10 @@
 //! The embedded evaluator: native workers as a pool of OS threads inside the coordinator process (no async
-//! runtime). Each thread keeps its own environment instance, decodes and validates each policy once
-//! (cached by content hash across batches, since UCB rounds send the same policies again and again) and
-//! takes jobs one at a time from a shared counter; every result is stored at its job's index, so the
-//! batch's results are the same whatever the number of threads.
+//! runtime). Each thread runs jobs with its own [`JobRunner`] (the simulation core's one job runner, also
+//! behind the coordinator's local slots and remote workers), which keeps the thread's environment instance
+//! and VMs; a policy is decoded and validated once, in its shared [`gprl_core::PolicyCode`]. Threads take
+//! jobs one at a time from a shared counter; every result is stored at its job's index, so the batch's
+//! results are the same whatever the number of threads.
 
-use std::collections::HashMap;
 use std::panic::AssertUnwindSafe;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::mpsc::{Receiver, RecvError, Sender, TryRecvError, channel};
@@ -12,9 +12,8 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use gprl_worker::bytecode::{Limits, Program, Vm};
-use gprl_worker::envs::{self, Env, EnvSpec};
-use gprl_worker::episode::{check_fits, run_episode};
+use gprl_core::envs::EnvSpec;
+use gprl_core::{Catalog, EnvKey, FailureKind, JobRunner};
 
 use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError, Evaluator};
 
@@ -24,6 +23,8 @@ struct Batch {
     seq: u64,
     /// The environment every job runs in.
     env: EnvSpec,
+    /// Its key, as the job runner takes it.
+    key: EnvKey,
     /// The jobs, in order.
     jobs: Vec<EpisodeJob>,
     /// Index of the next job to take.
@@ -38,9 +39,6 @@ type Finished = Vec<(usize, Result<EpisodeResult, EvalError>)>;
 /// A helper's report: the batch's sequence number (stale reports of an abandoned batch are skipped) and
 /// its finished jobs.
 type Report = (u64, Finished);
-
-/// Most decoded programs a thread keeps; the cache is emptied when full (a generation touches μ + λ).
-const MAX_CACHED_PROGRAMS: usize = 4096;
 
 /// How long a thread polls a channel before it blocks on it. UCB rounds are batches of a few short episodes
 /// (16 CartPole episodes take ~0.3 ms), thousands of them per run, and waking a blocked thread costs tens of
@@ -67,53 +65,30 @@ fn recv_spinning<T>(rx: &Receiver<T>) -> Result<T, RecvError> {
     }
 }
 
-/// A thread's state between batches: its environment instance and decoded programs.
-#[derive(Default)]
+/// A thread's state between batches: its job runner, over the native environments.
 struct WorkerState {
-    /// The environment instance, made for the spec it was checked against.
-    env: Option<(EnvSpec, Box<dyn Env>)>,
-    /// Decoded, validated programs (or why they were rejected) by content hash, for that environment.
-    programs: HashMap<String, Result<Vm, String>>,
+    /// Runs this thread's jobs, keeping its environment instance and VMs.
+    runner: JobRunner,
 }
 
 impl WorkerState {
-    /// The environment instance for `spec`, making (and checking) a new one if the spec changed.
-    fn env_for(&mut self, spec: &EnvSpec) -> Result<&mut dyn Env, EvalError> {
-        if self.env.as_ref().is_none_or(|(s, _)| s != spec) {
-            let env = envs::make(&spec.id).map_err(|e| EvalError::Environment {
-                env: spec.id.clone(),
-                message: e.to_string(),
-            })?;
-            if env.spec() != spec {
-                return Err(EvalError::Environment {
-                    env: spec.id.clone(),
-                    message: format!(
-                        "the native environment is {} but the batch asks for {}",
-                        env.spec(),
-                        spec
-                    ),
-                });
-            }
-            self.env = Some((spec.clone(), env));
-            // Fitting was checked against the previous environment.
-            self.programs.clear();
+    /// A fresh state (no environment instance, no VMs yet).
+    fn new(catalog: &Arc<Catalog>) -> WorkerState {
+        WorkerState {
+            runner: JobRunner::new(Arc::clone(catalog)),
         }
-        Ok(self.env.as_mut().map(|(_, e)| e.as_mut()).expect("just set"))
     }
 
     /// Runs this thread's share of `batch`.
     fn run(&mut self, batch: &Batch) -> Finished {
         let mut done = Vec::new();
-        if self.programs.len() >= MAX_CACHED_PROGRAMS {
-            self.programs.clear();
-        }
         loop {
             if batch.failed.load(Ordering::Relaxed) {
                 break;
             }
             let i = batch.next.fetch_add(1, Ordering::Relaxed);
             let Some(job) = batch.jobs.get(i) else { break };
-            let result = self.run_job(&batch.env, job);
+            let result = self.run_job(batch, job);
             if result.is_err() {
                 batch.failed.store(true, Ordering::Relaxed);
             }
@@ -123,39 +98,21 @@ impl WorkerState {
     }
 
     /// Runs one job.
-    fn run_job(&mut self, spec: &EnvSpec, job: &EpisodeJob) -> Result<EpisodeResult, EvalError> {
-        let fail = |message: String| EvalError::JobFailed {
-            policy_hash: job.policy.hash.clone(),
-            seed: job.seed,
-            attempts: 1,
-            message,
-        };
-        self.env_for(spec)?;
-        let (Some((_, env)), programs) = (self.env.as_mut(), &mut self.programs) else {
-            unreachable!("env_for succeeded")
-        };
-        let indices: Vec<usize> = job.descriptor_indices.iter().map(|&i| i as usize).collect();
-        if let Some(&bad) = indices.iter().find(|&&i| i >= spec.obs_dim()) {
-            return Err(fail(format!(
-                "descriptor index {bad} is out of range for {} observation dimensions",
-                spec.obs_dim()
-            )));
-        }
-        let vm = programs
-            .entry(job.policy.hash.clone())
-            .or_insert_with(|| {
-                let program = Program::decode(&job.policy.bytes, &Limits::default()).map_err(|e| e.to_string())?;
-                check_fits(&program, spec).map_err(|e| e.to_string())?;
-                Ok(Vm::new(&program))
+    fn run_job(&mut self, batch: &Batch, job: &EpisodeJob) -> Result<EpisodeResult, EvalError> {
+        self.runner
+            .run(&job.policy, &batch.key, job.seed, &job.descriptor_indices)
+            .map_err(|f| match f.kind {
+                FailureKind::Env => EvalError::Environment {
+                    env: batch.env.id.clone(),
+                    message: f.message,
+                },
+                _ => EvalError::JobFailed {
+                    policy_hash: job.policy.hash().to_string(),
+                    seed: job.seed,
+                    attempts: 1,
+                    message: f.message,
+                },
             })
-            .as_mut()
-            .map_err(|e| fail(e.clone()))?;
-        let outcome = run_episode(vm, env.as_mut(), job.seed, &indices);
-        Ok(EpisodeResult {
-            episode_return: outcome.episode_return,
-            steps: outcome.steps,
-            descriptor: outcome.descriptor,
-        })
     }
 }
 
@@ -169,8 +126,10 @@ pub struct EmbeddedEvaluator {
     done: Mutex<Receiver<Report>>,
     /// The helper threads, joined on drop.
     handles: Vec<JoinHandle<()>>,
-    /// The calling thread's state (its environment instance) and the last batch sequence number.
+    /// The calling thread's state (its job runner) and the last batch sequence number.
     inline: Mutex<(WorkerState, u64)>,
+    /// The environments the threads can make (the native registry).
+    catalog: Arc<Catalog>,
     /// Number of threads simulating, the caller included.
     threads: usize,
 }
@@ -179,21 +138,23 @@ impl EmbeddedEvaluator {
     /// A pool of `threads` simulating threads (at least 1), the calling thread included.
     pub fn new(threads: usize) -> EmbeddedEvaluator {
         let threads = threads.max(1);
+        let catalog = Arc::new(Catalog::native());
         let (done_tx, done_rx) = channel::<Report>();
         let mut senders = Vec::new();
         let mut handles = Vec::new();
         for t in 1..threads {
             let (tx, rx) = channel::<Arc<Batch>>();
             let done_tx = done_tx.clone();
+            let catalog = Arc::clone(&catalog);
             let handle = std::thread::Builder::new()
                 .name(format!("gprl-eval-{t}"))
                 .spawn(move || {
-                    let mut state = WorkerState::default();
+                    let mut state = WorkerState::new(&catalog);
                     while let Ok(batch) = recv_spinning(&rx) {
                         // A panic must not leave the caller waiting for this thread forever.
                         let finished =
                             std::panic::catch_unwind(AssertUnwindSafe(|| state.run(&batch))).unwrap_or_else(|_| {
-                                state = WorkerState::default();
+                                state = WorkerState::new(&catalog);
                                 batch.failed.store(true, Ordering::Relaxed);
                                 vec![(0, Err(EvalError::Interrupted("an evaluation thread panicked".into())))]
                             });
@@ -210,7 +171,8 @@ impl EmbeddedEvaluator {
             senders,
             done: Mutex::new(done_rx),
             handles,
-            inline: Mutex::new((WorkerState::default(), 0)),
+            inline: Mutex::new((WorkerState::new(&catalog), 0)),
+            catalog,
             threads,
         }
     }
@@ -228,9 +190,27 @@ impl Evaluator for EmbeddedEvaluator {
         let mut inline = self.inline.lock().map_err(|_| poisoned())?;
         inline.1 += 1;
         let seq = inline.1;
+        let key = EnvKey::of(env);
+        // The catalog's spec must be the batch's in full, not only in its key (a spec from another build).
+        match self.catalog.spec(&key) {
+            Some(native) if native == env => {}
+            Some(native) => {
+                return Err(EvalError::Environment {
+                    env: env.id.clone(),
+                    message: format!("the native environment is {native} but the batch asks for {env}"),
+                });
+            }
+            None => {
+                return Err(EvalError::Environment {
+                    env: env.id.clone(),
+                    message: format!("{env} is not one of gprl's native environments"),
+                });
+            }
+        }
         let batch = Arc::new(Batch {
             seq,
             env: env.clone(),
+            key,
             jobs: jobs.to_vec(),
             next: AtomicUsize::new(0),
             failed: AtomicBool::new(false),

@@ -4,24 +4,10 @@
 
 use std::sync::Arc;
 
-use gprl_worker::envs::EnvSpec;
+use gprl_core::envs::EnvSpec;
 
-/// A policy ready to travel: its wire bytes and their content hash.
-#[derive(Clone, Debug, PartialEq)]
-pub struct PolicyCode {
-    /// The bytecode (`docs/bytecode.md`), as sent to workers.
-    pub bytes: Vec<u8>,
-    /// Hex SHA-256 of `bytes`; workers cache programs under it.
-    pub hash: String,
-}
-
-impl PolicyCode {
-    /// Wraps encoded bytecode, computing its hash.
-    pub fn new(bytes: Vec<u8>) -> PolicyCode {
-        let hash = gprl_worker::bytecode::validate::program_hash(&bytes);
-        PolicyCode { bytes, hash }
-    }
-}
+pub use gprl_core::PolicyCode;
+pub use gprl_core::episode::EpisodeResult;
 
 /// One episode to simulate.
 #[derive(Clone, Debug, PartialEq)]
@@ -32,17 +18,6 @@ pub struct EpisodeJob {
     pub seed: u64,
     /// Observation indices whose mean absolute value is returned as the behaviour descriptor.
     pub descriptor_indices: Vec<u32>,
-}
-
-/// The result of one episode.
-#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct EpisodeResult {
-    /// Undiscounted return.
-    pub episode_return: f64,
-    /// Steps simulated.
-    pub steps: u64,
-    /// Behaviour descriptor (empty unless requested).
-    pub descriptor: Vec<f64>,
 }
 
 /// Why a batch could not be evaluated. The run stops with this message; it never hangs.

@@ -12,9 +12,9 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
-use gprl_worker::bytecode::ActionKind;
-use gprl_worker::envs::EnvSpec;
-use gprl_worker::rng::{PortableRng, below, unit_f64};
+use gprl_core::bytecode::ActionKind;
+use gprl_core::envs::EnvSpec;
+use gprl_core::rng::{PortableRng, below, unit_f64};
 
 use crate::checkpoint::{CHECKPOINT_FILE, CHECKPOINT_FORMAT, Checkpoint, CheckpointError};
 use crate::config::{ConfigError, RunConfig};
@@ -658,7 +658,7 @@ impl<'a> Engine<'a> {
                 simplified_complexity: simple.complexity(),
                 features: feature_names(m),
                 formula: simple.formula(&self.env.obs_names, &self.env.action, self.kind),
-                bytecode: hex::encode(&m.code.bytes),
+                bytecode: hex::encode(&m.code.bytes()),
                 chosen: m.id == chosen.id,
                 duplicates: 0,
                 duplicate_ids: Vec::new(),

@@ -7,7 +7,7 @@
 
 use std::cmp::Ordering;
 
-use gprl_worker::rng::{PortableRng, below, unit_f64};
+use gprl_core::rng::{PortableRng, below, unit_f64};
 
 /// `a` dominates `b`: at least as good on every objective and strictly better on one (all maximised).
 pub fn dominates<const M: usize>(a: &[f64; M], b: &[f64; M]) -> bool {
@@ -201,7 +201,7 @@ pub fn tournament_dcd(ranking: &Ranking, n: usize, rng: &mut PortableRng) -> Vec
 #[cfg(test)]
 mod tests {
     use super::*;
-    use gprl_worker::rng::rng_from_seed;
+    use gprl_core::rng::rng_from_seed;
 
     #[test]
     fn dominance_is_strict() {

@@ -3,8 +3,8 @@
 use std::collections::BTreeSet;
 use std::sync::Arc;
 
-use gprl_worker::bytecode::ActionKind;
-use gprl_worker::envs::{ActionSpace, EnvSpec};
+use gprl_core::bytecode::ActionKind;
+use gprl_core::envs::{ActionSpace, EnvSpec};
 use serde::{Deserialize, Serialize};
 
 use crate::evaluator::PolicyCode;

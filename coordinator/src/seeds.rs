@@ -4,7 +4,7 @@
 //! The domain separates the seed streams: training episodes and the final test of the chosen policy use
 //! different domain constants, so test episodes are fresh (drawn from an independent stream).
 
-use gprl_worker::rng::{PortableRng, derive_seed, rng_from_seed};
+use gprl_core::rng::{PortableRng, derive_seed, rng_from_seed};
 
 /// Domain of the episodes simulated during evolution.
 pub const TRAIN_DOMAIN: u64 = 0x7472_6169_6e00_0001; // "train"

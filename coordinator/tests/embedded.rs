@@ -5,8 +5,8 @@ use std::sync::Arc;
 use gprl_coordinator::embedded::EmbeddedEvaluator;
 use gprl_coordinator::evaluator::{EpisodeJob, EvalError, Evaluator, PolicyCode};
 use gprl_coordinator::tree::{Node, Team, Tree};
-use gprl_worker::bytecode::ActionKind;
-use gprl_worker::envs;
+use gprl_core::bytecode::ActionKind;
+use gprl_core::envs;
 
 fn policy(nodes: Vec<Node>) -> Arc<PolicyCode> {
     let team = Team {
@@ -69,7 +69,7 @@ fn bad_bytecode_and_bad_environments_are_typed_errors() {
     let spec = envs::make("CartPole-v1").unwrap().spec().clone();
     let mut js = jobs();
     js[4].policy = Arc::new(PolicyCode::new(b"not bytecode".to_vec()));
-    let hash = js[4].policy.hash.clone();
+    let hash = js[4].policy.hash().to_string();
     for threads in [1, 2] {
         match EmbeddedEvaluator::new(threads).evaluate(&spec, &js) {
             Err(EvalError::JobFailed { policy_hash, seed, .. }) => {

@@ -11,7 +11,7 @@ use gprl_coordinator::evaluator::{EpisodeJob, EpisodeResult, EvalError, Evaluato
 use gprl_coordinator::evolve::{self, StopFlag, TrainError, TrainOutcome};
 use gprl_coordinator::output::RunDir;
 use gprl_coordinator::progress::{GenerationReport, Progress, RunStart, Silent};
-use gprl_worker::envs::{self, EnvSpec};
+use gprl_core::envs::{self, EnvSpec};
 
 const SMALL: &str = "
 seed = 11

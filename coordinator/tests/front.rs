@@ -13,7 +13,7 @@ use gprl_coordinator::output::RunDir;
 use gprl_coordinator::output::front::{FrontEntry, distinct};
 use gprl_coordinator::population::action_kind;
 use gprl_coordinator::progress::Silent;
-use gprl_worker::envs;
+use gprl_core::envs;
 
 fn entry(id: u64, mean: f64, evaluations: u64, complexity: u32, chosen: bool) -> FrontEntry {
     FrontEntry {

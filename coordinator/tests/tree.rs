@@ -4,8 +4,8 @@
 
 use gprl_coordinator::tree::init::{Method, generate};
 use gprl_coordinator::tree::{FunctionSet, Node, Team, Tree, TreeConfig, variation};
-use gprl_worker::bytecode::{ActionKind, Limits, Program, Vm};
-use gprl_worker::rng::{PortableRng, below, rng_from_seed, uniform};
+use gprl_core::bytecode::{ActionKind, Limits, Program, Vm};
+use gprl_core::rng::{PortableRng, below, rng_from_seed, uniform};
 use proptest::prelude::*;
 
 /// Same f64 bit for bit; any NaN equals any NaN (payloads are not part of the semantics).

@@ -1,7 +1,11 @@
 //! The gprl wire protocol: the code generated from `gprl/v1/gprl.proto`.
 //!
-//! This crate owns the wire and nothing else: domain types live in `gprl-worker` and `gprl-coordinator`, and
-//! each converts to and from these messages in one module of its own.
+//! This crate owns the wire and nothing else: domain types live in `gprl-core` and `gprl-coordinator`, and
+//! each side converts to and from these messages in one module of its own (`gprl-worker`'s `remote::convert`,
+//! the coordinator's `service::convert`). Besides the generated code it holds only how both sides read the
+//! run's token ([`token`]).
+
+pub mod token;
 
 /// Version 1 of the protocol.
 pub mod v1 {

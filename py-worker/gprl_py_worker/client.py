@@ -31,7 +31,7 @@ from . import spec
 from ._proto import gprl_pb2 as pb
 from ._proto import gprl_pb2_grpc as pb_grpc
 from .pool import Pool, import_modules
-from .simulator import Job, JobFailure, Result
+from .simulator import FailureKind, Job, JobFailure, Result
 
 log = logging.getLogger("gprl_py_worker")
 
@@ -164,11 +164,32 @@ def env_info_to_wire(info: spec.EnvInfo) -> pb.EnvSpec:
     )
 
 
+#: The wire enum ``JobErrorKind`` of each failure kind.
+KIND_TO_WIRE: dict[FailureKind, int] = {
+    FailureKind.BYTECODE: pb.JOB_ERROR_KIND_BYTECODE,
+    FailureKind.ENV: pb.JOB_ERROR_KIND_ENV,
+    FailureKind.MISSING_PROGRAM: pb.JOB_ERROR_KIND_MISSING_PROGRAM,
+    FailureKind.MALFORMED: pb.JOB_ERROR_KIND_MALFORMED,
+    FailureKind.INTERNAL: pb.JOB_ERROR_KIND_INTERNAL,
+}
+
+
+def error_to_wire(failure: JobFailure) -> pb.JobError:
+    """The protocol's ``JobError`` for a failure: the ``error_kind`` enum, and the deprecated ``kind`` string too,
+    for coordinators older than the enum."""
+    kind = FailureKind(failure.kind)
+    return pb.JobError(
+        message=failure.message,
+        retryable=failure.retryable,
+        kind=kind.value,
+        error_kind=KIND_TO_WIRE[kind],
+    )
+
+
 def result_to_wire(result: Result) -> pb.JobResult:
     """The protocol's ``JobResult`` for a result."""
     if result.error is not None:
-        error = pb.JobError(message=result.error.message, retryable=result.error.retryable, kind=result.error.kind)
-        return pb.JobResult(lease_id=result.lease_id, error=error)
+        return pb.JobResult(lease_id=result.lease_id, error=error_to_wire(result.error))
     return pb.JobResult(
         lease_id=result.lease_id,
         episode_return=result.episode_return,
@@ -396,12 +417,12 @@ class Worker:
                 time.sleep(min(max(response.retry_after_ms, IDLE_FLOOR_MS), 5000) / 1000.0)
 
     def _dispatch(self, job: pb.Job, response: pb.PollResponse, pool: Pool, served: set, generation: int) -> None:
-        def refuse(kind: str, message: str, retryable: bool) -> None:
+        def refuse(kind: FailureKind, message: str, retryable: bool) -> None:
             pool.fail(Result(job.lease_id, error=JobFailure(kind, message, retryable), session=generation))
 
         if job.env_index >= len(response.envs):
             refuse(
-                "malformed",
+                FailureKind.MALFORMED,
                 f"job {job.lease_id} names environment #{job.env_index} but the response lists {len(response.envs)}",
                 True,
             )
@@ -411,12 +432,14 @@ class Worker:
         key = (env.id, env.implementation or spec.IMPLEMENTATION, env.version or spec.VERSION)
         if key not in served:
             refuse(
-                "env", f"environment {env.id} ({env.implementation} {env.version}) is not served by this worker", True
+                FailureKind.ENV,
+                f"environment {env.id} ({env.implementation} {env.version}) is not served by this worker",
+                True,
             )
             return
         program = self._store.get(job.program_hash)
         if program is None:
-            refuse("missing_program", f"program {job.program_hash} is not in this worker's cache", True)
+            refuse(FailureKind.MISSING_PROGRAM, f"program {job.program_hash} is not in this worker's cache", True)
             return
         pool.submit(
             Job(

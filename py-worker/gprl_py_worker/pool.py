@@ -15,7 +15,7 @@ import multiprocessing.connection
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from .simulator import Job, JobFailure, Result, Simulator
+from .simulator import FailureKind, Job, JobFailure, Result, Simulator
 
 #: Jobs sent ahead to one process: the one it runs and the one it starts next.
 DEPTH = 2
@@ -121,7 +121,7 @@ class Pool:
         code = dead.process.exitcode
         for job in dead.jobs.values():
             message = f"simulation process {dead.process.pid} died (exit code {code}) while running this job"
-            failure = JobFailure("env", message, retryable=True)
+            failure = JobFailure(FailureKind.ENV, message, retryable=True)
             self._ready.append(Result(job.lease_id, error=failure, session=job.session))
         dead.conn.close()
         self._procs[index] = self._start()

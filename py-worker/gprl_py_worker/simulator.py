@@ -7,6 +7,7 @@ result, never an exception, so one bad job cannot stop the process serving the n
 
 from __future__ import annotations
 
+import enum
 from collections import OrderedDict
 from dataclasses import dataclass, field
 
@@ -38,12 +39,31 @@ class Job:
     session: int = 0
 
 
+class FailureKind(str, enum.Enum):
+    """What kind of failure a job had: the protocol's ``JobErrorKind`` (``client.py`` maps it onto the wire enum).
+
+    Each value is the kind's legacy string, which the deprecated ``JobError.kind`` still carries for older
+    coordinators (a kind also compares equal to its string).
+    """
+
+    #: The program is invalid or does not fit the environment.
+    BYTECODE = "bytecode"
+    #: The environment failed or is not available on this worker.
+    ENV = "env"
+    #: The worker no longer holds the program: the coordinator sends it again.
+    MISSING_PROGRAM = "missing_program"
+    #: The job itself is bad (e.g. a descriptor index outside the observation).
+    MALFORMED = "malformed"
+    #: Anything else.
+    INTERNAL = "internal"
+
+
 @dataclass(frozen=True)
 class JobFailure:
     """Why a job produced no episode (the protocol's ``JobError``)."""
 
-    #: ``bytecode``, ``env``, ``missing_program``, ``malformed`` or ``internal``.
-    kind: str
+    #: The kind of failure.
+    kind: FailureKind
     #: Human-readable description, with the exception text where there is one.
     message: str
     #: True when running the job again (elsewhere) may succeed.
@@ -145,23 +165,23 @@ class Simulator:
         try:
             slot = self._env(job.env_id)
         except spec.EnvUnavailable as err:
-            return Result(job.lease_id, error=JobFailure("env", str(err)), session=job.session)
+            return Result(job.lease_id, error=JobFailure(FailureKind.ENV, str(err)), session=job.session)
         try:
             policy, mapper = self._policy(job, slot)
         except bytecode.BytecodeError as err:
-            failure = JobFailure("bytecode", f"program {job.program_hash}: {err}")
+            failure = JobFailure(FailureKind.BYTECODE, f"program {job.program_hash}: {err}")
             return Result(job.lease_id, error=failure, session=job.session)
         obs_dim = len(slot.info.obs_names)
         bad = [i for i in job.descriptor_indices if not 0 <= i < obs_dim]
         if bad:
             message = f"descriptor indices {bad} out of range for {slot.info.label} with {obs_dim} observations"
-            return Result(job.lease_id, error=JobFailure("malformed", message), session=job.session)
+            return Result(job.lease_id, error=JobFailure(FailureKind.MALFORMED, message), session=job.session)
         try:
             out = episode.run_episode(slot.env, policy, mapper, slot.convert, job.seed, job.descriptor_indices)
         except Exception as exc:
             self.drop_env(job.env_id)
             message = f"environment {slot.info.label} raised {type(exc).__name__}: {exc}"
-            failure = JobFailure("env", message, isinstance(exc, TRANSIENT_ERRORS))
+            failure = JobFailure(FailureKind.ENV, message, isinstance(exc, TRANSIENT_ERRORS))
             return Result(job.lease_id, error=failure, session=job.session)
         return Result(job.lease_id, out.episode_return, out.steps, out.descriptor, session=job.session)
 

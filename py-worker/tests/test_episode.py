@@ -12,7 +12,7 @@ import pytest
 
 from gprl_py_worker import action, episode, spec, vm
 from gprl_py_worker import bytecode as bc
-from gprl_py_worker.simulator import Job, Simulator
+from gprl_py_worker.simulator import FailureKind, Job, Simulator
 
 
 def plain_loop(env_id, policy, seed, indices):
@@ -122,22 +122,22 @@ def test_simulator_runs_jobs_and_reports_each_failure_kind():
         want.descriptor,
     )
     bad = sim.run(job(programs.constant(3, bc.DISCRETE_2, [1.0])))
-    assert bad.error.kind == "bytecode" and "input_count_mismatch" in bad.error.message
+    assert bad.error.kind is FailureKind.BYTECODE and "input_count_mismatch" in bad.error.message
     assert not bad.error.retryable
     garbage = Job(2, "CartPole-v1", bc.program_hash(b"GPBC"), b"GPBC", 0)
-    assert sim.run(garbage).error.kind == "bytecode"
+    assert sim.run(garbage).error.kind is FailureKind.BYTECODE
     lying = Job(3, "CartPole-v1", "0" * 64, programs.cartpole_balancer().encode(), 0)
     assert "hash" in sim.run(lying).error.message
     out_of_range = sim.run(job(programs.cartpole_balancer(), indices=(4,)))
-    assert out_of_range.error.kind == "malformed"
+    assert out_of_range.error.kind is FailureKind.MALFORMED
     boom = sim.run(job(programs.constant(2, bc.DISCRETE_2, [1.0]), env_id="GprlTest/Raise-v0"))
-    assert boom.error.kind == "env" and "simulated physics blew up" in boom.error.message
+    assert boom.error.kind is FailureKind.ENV and "simulated physics blew up" in boom.error.message
     assert not boom.error.retryable
     # The simulator keeps serving, with a fresh environment instance.
     again = sim.run(job(programs.constant(2, bc.DISCRETE_2, [0.0]), env_id="GprlTest/Raise-v0"))
     assert again.error is None and again.steps == 5
     unknown = sim.run(job(programs.cartpole_balancer(), env_id="NoSuchEnv-v0"))
-    assert unknown.error.kind == "env" and "NoSuchEnv-v0" in unknown.error.message
+    assert unknown.error.kind is FailureKind.ENV and "NoSuchEnv-v0" in unknown.error.message
     sim.close()
 
 

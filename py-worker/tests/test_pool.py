@@ -9,7 +9,7 @@ import programs
 
 from gprl_py_worker import bytecode as bc
 from gprl_py_worker.pool import Pool
-from gprl_py_worker.simulator import Job, Simulator
+from gprl_py_worker.simulator import FailureKind, Job, Simulator
 
 
 def job(program, env_id, seed, lease):
@@ -47,7 +47,7 @@ def test_a_dying_process_fails_its_job_and_is_replaced():
     with Pool(1, ["gprl_test_envs"]) as pool:
         pool.submit(crash)
         (dead,) = collect_all(pool, 1).values()
-        assert dead.error.kind == "env" and dead.error.retryable
+        assert dead.error.kind is FailureKind.ENV and dead.error.retryable
         assert "died (exit code 17)" in dead.error.message
         pool.submit(fine)
         (ok,) = collect_all(pool, 1).values()

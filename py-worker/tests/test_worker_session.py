@@ -18,8 +18,9 @@ from conftest import REPO
 from fake_coordinator import FakeCoordinator, FakeJob, serve
 
 from gprl_py_worker import bytecode as bc
+from gprl_py_worker import client
 from gprl_py_worker._proto import gprl_pb2 as pb
-from gprl_py_worker.simulator import Job, Simulator
+from gprl_py_worker.simulator import FailureKind, Job, JobFailure, Result, Simulator
 
 TESTS = Path(__file__).resolve().parent
 
@@ -88,12 +89,27 @@ def test_worker_serves_a_run_and_exits_zero_on_shutdown():
             want.descriptor,
         )
     unfit, missing, raised, after = (coord.results[i] for i in (6, 7, 8, 9))
-    assert (
-        unfit.error.kind == "bytecode" and "input_count_mismatch" in unfit.error.message and not unfit.error.retryable
-    )
-    assert missing.error.kind == "missing_program" and missing.error.retryable
-    assert raised.error.kind == "env" and "simulated physics blew up" in raised.error.message
+    assert unfit.error.error_kind == pb.JOB_ERROR_KIND_BYTECODE
+    assert "input_count_mismatch" in unfit.error.message and not unfit.error.retryable
+    assert missing.error.error_kind == pb.JOB_ERROR_KIND_MISSING_PROGRAM and missing.error.retryable
+    assert raised.error.error_kind == pb.JOB_ERROR_KIND_ENV and "simulated physics blew up" in raised.error.message
+    # The deprecated string goes along for coordinators older than the enum.
+    assert [r.error.kind for r in (unfit, missing, raised)] == ["bytecode", "missing_program", "env"]
     assert not after.HasField("error") and after.steps == 5
+
+
+def test_every_failure_kind_goes_on_the_wire_as_the_enum_and_the_legacy_string():
+    wire = {v.name: v.number for v in pb.JobErrorKind.DESCRIPTOR.values}
+    assert set(client.KIND_TO_WIRE.values()) == set(wire.values()) - {pb.JOB_ERROR_KIND_UNSPECIFIED}
+    for kind in FailureKind:
+        result = client.result_to_wire(Result(7, error=JobFailure(kind, "why", retryable=True)))
+        error = result.error
+        assert result.lease_id == 7 and (error.message, error.retryable) == ("why", True)
+        assert error.error_kind == wire[f"JOB_ERROR_KIND_{kind.name}"]
+        assert error.kind == kind.value
+        # Both fields survive serialization (the enum is field 4, the string field 3).
+        again = pb.JobResult.FromString(result.SerializeToString()).error
+        assert (again.error_kind, again.kind) == (error.error_kind, error.kind)
 
 
 def test_the_runs_environment_comes_from_run_info():

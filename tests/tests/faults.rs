@@ -154,7 +154,7 @@ fn jobs_failing_on_a_flaky_worker_are_retried_on_another_and_change_nothing() {
     // Two failures at most: a job retried on the flaky worker itself could not use up its three attempts.
     let text = sleepy_run(&cfg, &out, Some(&["--flaky-test-episodes", "2"]));
     assert_eq!(
-        text.matches("a job failed on worker flaky (attempt 1 of 3: env error: ")
+        text.matches("a job failed on worker flaky (attempt 1 of 3: internal error: the simulator panicked: ")
             .count(),
         1,
         "the first retry is logged, once:\n{text}"
@@ -176,7 +176,7 @@ fn a_job_failing_everywhere_fails_the_batch_naming_the_policy() {
     let port = cluster.local_addr().expect("listening").port();
     let mut worker = start_worker(bins!(), "w", port, &["--slots", "2"]);
     let evaluator = cluster.evaluator();
-    let env = gprl_worker::envs::make("CartPole-v1").unwrap().spec().clone();
+    let env = gprl_core::envs::make("CartPole-v1").unwrap().spec().clone();
     let bad = Arc::new(PolicyCode::new(b"GPBC not really bytecode".to_vec()));
     let jobs: Vec<EpisodeJob> = (0..4)
         .map(|i| EpisodeJob {
@@ -194,12 +194,12 @@ fn a_job_failing_everywhere_fails_the_batch_naming_the_policy() {
         EvalError::JobFailed {
             policy_hash, message, ..
         } => {
-            assert_eq!(policy_hash, &bad.hash);
+            assert_eq!(policy_hash, bad.hash());
             assert!(message.contains("bytecode"), "{message}");
         }
         other => panic!("expected JobFailed, got {other:?}"),
     }
-    assert!(err.to_string().contains(&bad.hash), "{err}");
+    assert!(err.to_string().contains(bad.hash()), "{err}");
     // The cluster still works for good jobs afterwards.
     let snapshot = cluster.snapshot();
     assert!(snapshot.book.failed_jobs >= 1, "{snapshot:?}");

@@ -67,7 +67,7 @@ fn registration(version: i32, slots: u32) -> v1::RegisterRequest {
         token: String::new(),
         name: "test".into(),
         slots,
-        envs: gprl_worker::envs::native_specs()
+        envs: gprl_core::envs::native_specs()
             .iter()
             .map(gprl_worker::remote::convert::spec_to_wire)
             .collect(),

@@ -1,13 +1,13 @@
 //! The `gprl-worker` command line: one subcommand per job (`conformance`, `run`, `envs`; more are added as
 //! [`Command`] variants). The binary's `main` only calls [`main`].
 
-use crate::bytecode::{Limits, Program, Vm};
-use crate::conformance::{self, Tolerances};
-use crate::envs::{self, ActionSpace};
-use crate::episode::{check_fits, run_episode};
-use crate::rng::derive_seed;
 use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand};
+use gprl_core::bytecode::{Limits, Program, Vm};
+use gprl_core::conformance::{self, Tolerances};
+use gprl_core::envs::{self, ActionSpace};
+use gprl_core::episode::{check_fits, run_episode};
+use gprl_core::rng::derive_seed;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -117,8 +117,8 @@ fn disasm_command(args: &DisasmArgs) -> Result<ExitCode> {
         }
         None => None,
     };
-    println!("; sha256 {}", crate::bytecode::validate::program_hash(&bytes));
-    let text = crate::bytecode::disassemble(&program, names.as_deref());
+    println!("; sha256 {}", gprl_core::bytecode::validate::program_hash(&bytes));
+    let text = gprl_core::bytecode::disassemble(&program, names.as_deref());
     println!("{}", text.trim_end());
     Ok(ExitCode::SUCCESS)
 }
@@ -128,7 +128,7 @@ fn disasm_command(args: &DisasmArgs) -> Result<ExitCode> {
 /// JSON, then as hex, and if both fail the decoder reports the bad magic of the raw bytes.
 fn read_policy_bytes(path: &std::path::Path) -> Result<Vec<u8>> {
     let raw = std::fs::read(path).with_context(|| format!("reading policy {}", path.display()))?;
-    if raw.starts_with(&crate::bytecode::MAGIC) {
+    if raw.starts_with(&gprl_core::bytecode::MAGIC) {
         return Ok(raw);
     }
     let Ok(text) = std::str::from_utf8(&raw) else {

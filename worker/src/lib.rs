@@ -1,12 +1,6 @@
-//! gprl's worker library: the policy bytecode ([`bytecode`]), how outputs become actions ([`action`]),
-//! gymnasium-exact native environments ([`envs`]), episodes ([`episode`]) and the conformance check against
-//! gymnasium traces ([`conformance`]).
+//! gprl's Rust worker: the `gprl-worker` command ([`cli`]) and its connection to a coordinator ([`remote`]).
+//! Everything that simulates — bytecode, environments, episodes, the job runner — is the simulation core,
+//! `gprl-core`; this crate adds the gRPC client around it.
 
-pub mod action;
-pub mod bytecode;
 pub mod cli;
-pub mod conformance;
-pub mod envs;
-pub mod episode;
 pub mod remote;
-pub mod rng;

@@ -1,8 +1,8 @@
 //! `policy.json`: the chosen policy, everything needed to read it (formula, features, environment) and to
 //! run it again (bytecode, the seed scheme of its test episodes).
 
-use gprl_worker::bytecode::ActionKind;
-use gprl_worker::envs::EnvSpec;
+use gprl_core::bytecode::ActionKind;
+use gprl_core::envs::EnvSpec;
 use serde::{Deserialize, Serialize};
 
 use crate::pick::PickRule;

@@ -1,9 +1,9 @@
 //! Conversions between the wire messages of `gprl.v1` and the coordinator's domain types, in one place.
 //! Everything that arrives is checked here; a malformed message becomes a [`ServiceError`] naming the field.
 
+use gprl_core::envs::{ActionSpace, EnvSpec};
+use gprl_core::{FailureKind, JobFailure};
 use gprl_proto::v1;
-use gprl_worker::envs::{ActionSpace, EnvSpec};
-use gprl_worker::remote::{FailureKind, JobFailure};
 
 use super::envs::EnvKey;
 use super::scheduler::{MAX_SLOTS, PollAnswer, Registration, WorkerKind};
@@ -172,11 +172,36 @@ pub fn registration_from_wire(req: &v1::RegisterRequest) -> Result<Registration,
     })
 }
 
+/// A failure kind from the wire: the enum, or, from a worker older than it (`UNSPECIFIED`), the deprecated
+/// string. Unknown values of either count as internal failures.
+pub fn failure_kind_from_wire(kind: i32, legacy: &str) -> FailureKind {
+    match v1::JobErrorKind::try_from(kind) {
+        Ok(v1::JobErrorKind::Bytecode) => FailureKind::Bytecode,
+        Ok(v1::JobErrorKind::Env) => FailureKind::Env,
+        Ok(v1::JobErrorKind::MissingProgram) => FailureKind::MissingProgram,
+        Ok(v1::JobErrorKind::Malformed) => FailureKind::Malformed,
+        Ok(v1::JobErrorKind::Internal) | Err(_) => FailureKind::Internal,
+        Ok(v1::JobErrorKind::Unspecified) => match legacy {
+            "bytecode" => FailureKind::Bytecode,
+            "env" => FailureKind::Env,
+            "missing_program" => FailureKind::MissingProgram,
+            "malformed" => FailureKind::Malformed,
+            _ => FailureKind::Internal,
+        },
+    }
+}
+
+/// The deprecated string kind of a job error (read only as a fallback for old workers).
+#[allow(deprecated)]
+fn legacy_kind(e: &v1::JobError) -> &str {
+    &e.kind
+}
+
 /// A job's result from the wire: its lease id and its outcome.
 pub fn result_from_wire(r: v1::JobResult) -> (u64, Result<EpisodeResult, JobFailure>) {
     let outcome = match r.error {
         Some(e) => Err(JobFailure {
-            kind: FailureKind::parse(&e.kind),
+            kind: failure_kind_from_wire(e.error_kind, legacy_kind(&e)),
             message: truncate(e.message, MAX_STRING),
             retryable: e.retryable,
         }),
@@ -223,7 +248,7 @@ pub fn answer_to_wire(answer: PollAnswer, retry_after_ms: u32) -> v1::PollRespon
             .into_iter()
             .map(|j| v1::Job {
                 lease_id: j.lease_id,
-                program_hash: j.policy.hash.clone(),
+                program_hash: j.policy.hash().to_string(),
                 env_index: j.env_index,
                 seed: j.seed,
                 descriptor_indices: j.descriptor_indices,
@@ -233,8 +258,8 @@ pub fn answer_to_wire(answer: PollAnswer, retry_after_ms: u32) -> v1::PollRespon
             .programs
             .iter()
             .map(|p| v1::Program {
-                hash: p.hash.clone(),
-                bytecode: p.bytes.clone(),
+                hash: p.hash().to_string(),
+                bytecode: p.bytes().to_vec(),
             })
             .collect(),
         envs: answer.envs.iter().map(key_to_wire).collect(),
@@ -269,7 +294,7 @@ mod tests {
     }
 
     #[test]
-    fn specs_round_trip_and_get_default_names() {
+    fn specs_get_default_names() {
         let spec = spec_from_wire(&wire_spec()).expect("valid spec");
         assert_eq!(spec.obs_names, vec!["obs_0", "obs_1", "obs_2"]);
         assert_eq!(
@@ -280,8 +305,6 @@ mod tests {
                 names: vec!["action_0".into(), "action_1".into()]
             }
         );
-        let back = gprl_worker::remote::convert::spec_to_wire(&spec);
-        assert_eq!(spec_from_wire(&back).expect("round trip"), spec);
     }
 
     #[test]

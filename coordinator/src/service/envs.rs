@@ -1,8 +1,8 @@
 //! The environments the coordinator knows: its native ones and those learned from worker registrations.
 //! The identity of an environment is its [`EnvKey`]; two registrations of one key must carry the same spec.
 
-use gprl_worker::envs::{ActionSpace, EnvSpec};
-pub use gprl_worker::remote::EnvKey;
+pub use gprl_core::EnvKey;
+use gprl_core::envs::{ActionSpace, EnvSpec};
 
 use super::status::ServiceError;
 

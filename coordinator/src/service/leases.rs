@@ -9,7 +9,7 @@
 use std::collections::{HashMap, VecDeque};
 use std::time::Instant;
 
-use gprl_worker::remote::{FailureKind, JobFailure};
+use gprl_core::{FailureKind, JobFailure};
 
 use super::envs::EnvKey;
 use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError};
@@ -268,7 +268,7 @@ impl LeaseBook {
                 }
             }
             Err(failure) if failure.kind == FailureKind::MissingProgram => {
-                let hash = batch.jobs[index].policy.hash.clone();
+                let hash = batch.jobs[index].policy.hash().to_string();
                 let env = batch.env.clone();
                 self.requeue(env, lease.job);
                 Completion::MissingProgram { hash }
@@ -287,7 +287,7 @@ impl LeaseBook {
                 }
                 let job = &batch.jobs[index];
                 let error = EvalError::JobFailed {
-                    policy_hash: job.policy.hash.clone(),
+                    policy_hash: job.policy.hash().to_string(),
                     seed: job.seed,
                     attempts,
                     message,

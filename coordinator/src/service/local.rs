@@ -5,7 +5,7 @@
 use std::sync::Arc;
 use std::thread::JoinHandle;
 
-use gprl_worker::remote::{Catalog, JobRunner, ProgramStore};
+use gprl_core::{Catalog, JobRunner};
 
 use super::scheduler::{Registration, Scheduler, WorkerKind};
 use super::status::ServiceError;
@@ -20,7 +20,6 @@ pub fn spawn(
     n: usize,
     catalog: &Arc<Catalog>,
 ) -> Result<Vec<JoinHandle<()>>, ServiceError> {
-    let store = Arc::new(ProgramStore::new(65_536));
     let mut handles = Vec::with_capacity(n);
     for i in 0..n {
         let registered = scheduler.register(Registration {
@@ -32,10 +31,9 @@ pub fn spawn(
         })?;
         let scheduler = Arc::clone(scheduler);
         let catalog = Arc::clone(catalog);
-        let store = Arc::clone(&store);
         let spawned = std::thread::Builder::new()
             .name(format!("gprl-local-{i}"))
-            .spawn(move || run(&scheduler, &registered.worker_id, JobRunner::new(catalog), &store));
+            .spawn(move || run(&scheduler, &registered.worker_id, JobRunner::new(catalog)));
         match spawned {
             Ok(h) => handles.push(h),
             Err(e) => {
@@ -48,23 +46,15 @@ pub fn spawn(
     Ok(handles)
 }
 
-fn run(scheduler: &Scheduler, worker_id: &str, mut runner: JobRunner, store: &ProgramStore) {
+/// A local slot's loop: take jobs, run them (the programs are the coordinator's own `PolicyCode`s, decoded
+/// once however many slots run them), report, until the scheduler finishes.
+fn run(scheduler: &Scheduler, worker_id: &str, mut runner: JobRunner) {
     let mut results = Vec::new();
     while let Some(answer) = scheduler.local_take(worker_id, LOCAL_CHUNK) {
         results.clear();
         for job in &answer.jobs {
-            let program = store
-                .get(&job.policy.hash)
-                .unwrap_or_else(|| store.insert(job.policy.hash.clone(), job.policy.bytes.clone()));
             let env = &answer.envs[job.env_index as usize];
-            let outcome =
-                runner
-                    .run(&program, env, job.seed, &job.descriptor_indices)
-                    .map(|o| crate::evaluator::EpisodeResult {
-                        episode_return: o.episode_return,
-                        steps: o.steps,
-                        descriptor: o.descriptor,
-                    });
+            let outcome = runner.run(&job.policy, env, job.seed, &job.descriptor_indices);
             results.push((job.lease_id, outcome));
         }
         if scheduler

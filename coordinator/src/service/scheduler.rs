@@ -9,8 +9,8 @@ use std::collections::{HashMap, HashSet, VecDeque};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
-use gprl_worker::envs::EnvSpec;
-use gprl_worker::remote::JobFailure;
+use gprl_core::JobFailure;
+use gprl_core::envs::EnvSpec;
 use tokio::sync::Notify;
 
 use super::envs::{EnvKey, EnvQuery, EnvRegistry};
@@ -410,8 +410,8 @@ impl Scheduler {
                 let session = inner.workers.get_mut(worker_id).expect("looked up above");
                 for g in grants {
                     let job = inner.book.job(g.batch, g.index).expect("granted jobs exist");
-                    if !session.sent.contains(&job.policy.hash) {
-                        session.sent.insert(job.policy.hash.clone());
+                    if !session.sent.contains(job.policy.hash()) {
+                        session.sent.insert(job.policy.hash().to_string());
                         answer.programs.push(Arc::clone(&job.policy));
                     }
                     answer.jobs.push(LeasedJob {

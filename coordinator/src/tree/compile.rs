@@ -5,7 +5,7 @@
 //! registers is evaluated first, so a tree of height `h` needs at most `h + 1` registers (`2h + 1` with
 //! `if` nodes) above its output register.
 
-use gprl_worker::bytecode::{ActionKind, BinOp, Instr, Program, UnOp};
+use gprl_core::bytecode::{ActionKind, BinOp, Instr, Program, UnOp};
 
 use super::expr::Expr;
 use super::node::{Node, Tree};

@@ -7,8 +7,8 @@
 //! in the tree and its bytecode. Constants print with 4 significant digits; the stored tree and bytecode
 //! keep full precision (the prefix form, `Tree`'s `Display`, is the lossless text).
 
-use gprl_worker::bytecode::ActionKind;
-use gprl_worker::envs::ActionSpace;
+use gprl_core::bytecode::ActionKind;
+use gprl_core::envs::ActionSpace;
 
 use super::expr::Expr;
 use super::node::{Node, Tree};

@@ -2,7 +2,7 @@
 //! uniformly in `[min, max]`; `full` puts terminals only at that depth, `grow` may stop any branch once it is
 //! at least `min` deep, with probability terminals / (terminals + functions).
 
-use gprl_worker::rng::{PortableRng, below, uniform, unit_f64};
+use gprl_core::rng::{PortableRng, below, uniform, unit_f64};
 
 use super::node::{Node, Tree};
 use super::{FunctionSet, TreeConfig};

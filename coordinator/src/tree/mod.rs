@@ -15,9 +15,9 @@ pub mod variation;
 
 use std::collections::BTreeSet;
 
-use gprl_worker::bytecode::{ActionKind, Program};
-use gprl_worker::envs::ActionSpace;
-use gprl_worker::rng::{PortableRng, below};
+use gprl_core::bytecode::{ActionKind, Program};
+use gprl_core::envs::ActionSpace;
+use gprl_core::rng::{PortableRng, below};
 use serde::{Deserialize, Serialize};
 
 pub use compile::CompileError;

@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 
 // The protected operators are the VM's own functions, so the tree interpreter, compile-time folding and
 // the bytecode share one definition of the semantics.
-pub use gprl_worker::bytecode::vm::{
+pub use gprl_core::bytecode::vm::{
     DIV_EPSILON, DIV_FALLBACK, EXP_FALLBACK, EXP_LIMIT, LOG_EPSILON, LOG_FALLBACK, protected_div as pdiv,
     protected_exp as pexp, protected_log as plog,
 };

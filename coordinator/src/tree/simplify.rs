@@ -162,7 +162,7 @@ mod tests {
         let c = canonical_tree(&t);
         for i in 0..1000u64 {
             let x: Vec<f64> = (0..3)
-                .map(|k| f64::from_bits(gprl_worker::rng::mix64(3 * i + k)))
+                .map(|k| f64::from_bits(gprl_core::rng::mix64(3 * i + k)))
                 .collect();
             let (a, b) = (t.eval(&x), c.eval(&x));
             assert!(a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()), "{x:?}");
@@ -192,7 +192,7 @@ mod tests {
             1e-300,
         ];
         // Arbitrary bit patterns: every exponent, subnormals, NaNs.
-        let random = (0..10_000u64).map(|i| f64::from_bits(gprl_worker::rng::mix64(i)));
+        let random = (0..10_000u64).map(|i| f64::from_bits(gprl_core::rng::mix64(i)));
         for x in specials.into_iter().chain(random) {
             let (a, b) = (t.eval(&[x]), s.eval(&[x]));
             if x.is_nan() {

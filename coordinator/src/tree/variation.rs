@@ -2,7 +2,7 @@
 //! `full` tree, and Gaussian mutation of one ephemeral constant. Offspring higher than the configured limit
 //! are replaced by their parent (DEAP's `staticLimit`).
 
-use gprl_worker::rng::{PortableRng, below, normal, unit_f64};
+use gprl_core::rng::{PortableRng, below, normal, unit_f64};
 
 use super::TreeConfig;
 use super::init::{Method, generate};

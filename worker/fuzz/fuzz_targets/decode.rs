@@ -2,7 +2,7 @@
 //! to the same bytes, pass `Program::validate`, disassemble, and run in the VM without panicking.
 #![no_main]
 
-use gprl_worker::bytecode::{Limits, Program, Vm, disassemble};
+use gprl_core::bytecode::{Limits, Program, Vm, disassemble};
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|bytes: &[u8]| {

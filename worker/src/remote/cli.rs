@@ -45,12 +45,7 @@ pub struct ConnectArgs {
 
 /// Reads a token file: its contents without surrounding whitespace, which must not be empty.
 pub fn read_token(path: &std::path::Path) -> Result<String> {
-    let raw = std::fs::read_to_string(path).with_context(|| format!("reading token file {}", path.display()))?;
-    let token = raw.trim().to_string();
-    if token.is_empty() {
-        bail!("token file {} is empty", path.display());
-    }
-    Ok(token)
+    Ok(gprl_proto::token::read_token_file(path)?)
 }
 
 /// Turns the arguments into worker options (reading the token and CA files).

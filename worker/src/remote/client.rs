@@ -11,10 +11,10 @@ use tonic::{Code, Request, Status};
 use super::backoff::Backoff;
 use super::chain::error_chain;
 use super::convert::{key_from_wire, result_to_wire, spec_to_wire};
-use super::runner::{Catalog, FailureKind, JobFailure, ProgramStore};
 use super::slots::{SlotPool, Task};
 use super::url::check_coordinator_url;
 use super::{RemoteError, WorkerOptions, WorkerReport};
+use gprl_core::{Catalog, FailureKind, JobFailure, ProgramStore};
 
 /// Largest gRPC message accepted or sent (a Poll carries many jobs and programs).
 pub const MAX_MESSAGE_BYTES: usize = 64 * 1024 * 1024;
@@ -31,7 +31,12 @@ pub fn run(opts: WorkerOptions) -> Result<WorkerReport, RemoteError> {
         .enable_all()
         .build()
         .map_err(|e| RemoteError::Startup(format!("cannot start the async runtime: {e}")))?;
-    let catalog = Arc::new(Catalog::new(opts.test_envs).with_flaky_test_episodes(opts.flaky_test_episodes));
+    let catalog = if opts.test_envs {
+        gprl_core::test_envs::add_to(Catalog::native(), opts.flaky_test_episodes)
+    } else {
+        Catalog::native()
+    };
+    let catalog = Arc::new(catalog);
     runtime.block_on(run_async(opts, catalog))
 }
 

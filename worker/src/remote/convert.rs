@@ -2,11 +2,11 @@
 
 use gprl_proto::v1;
 
-use crate::envs::{ActionSpace, EnvSpec};
-use crate::episode::EpisodeOutcome;
+use gprl_core::envs::{ActionSpace, EnvSpec};
+use gprl_core::episode::EpisodeResult;
 
-use super::key::EnvKey;
-use super::runner::JobFailure;
+use gprl_core::EnvKey;
+use gprl_core::{FailureKind, JobFailure};
 
 /// The wire form of a spec. Observation bounds are not part of gprl's specs, so they travel as ±infinity.
 pub fn spec_to_wire(spec: &EnvSpec) -> v1::EnvSpec {
@@ -50,7 +50,7 @@ pub fn key_from_wire(env: &v1::EnvRef) -> EnvKey {
 }
 
 /// The wire result of a job.
-pub fn result_to_wire(lease_id: u64, outcome: Result<EpisodeOutcome, JobFailure>) -> v1::JobResult {
+pub fn result_to_wire(lease_id: u64, outcome: Result<EpisodeResult, JobFailure>) -> v1::JobResult {
     match outcome {
         Ok(o) => v1::JobResult {
             lease_id,
@@ -67,8 +67,22 @@ pub fn result_to_wire(lease_id: u64, outcome: Result<EpisodeOutcome, JobFailure>
             error: Some(v1::JobError {
                 message: f.message,
                 retryable: f.retryable,
+                // The string for coordinators older than `error_kind`.
+                #[allow(deprecated)]
                 kind: f.kind.as_str().to_string(),
+                error_kind: kind_to_wire(f.kind) as i32,
             }),
         },
+    }
+}
+
+/// The wire enum of a failure kind.
+pub fn kind_to_wire(kind: FailureKind) -> v1::JobErrorKind {
+    match kind {
+        FailureKind::Bytecode => v1::JobErrorKind::Bytecode,
+        FailureKind::Env => v1::JobErrorKind::Env,
+        FailureKind::MissingProgram => v1::JobErrorKind::MissingProgram,
+        FailureKind::Malformed => v1::JobErrorKind::Malformed,
+        FailureKind::Internal => v1::JobErrorKind::Internal,
     }
 }

@@ -11,17 +11,12 @@ pub mod chain;
 pub mod cli;
 pub mod client;
 pub mod convert;
-pub mod key;
-pub mod runner;
 pub mod slots;
-pub mod test_envs;
 pub mod url;
 
 use std::time::Duration;
 
 pub use client::{run, run_async};
-pub use key::EnvKey;
-pub use runner::{Catalog, FailureKind, JobFailure, JobRunner, ProgramStore};
 
 /// How a worker connects and what it offers.
 #[derive(Clone, Debug)]

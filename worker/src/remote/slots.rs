@@ -12,8 +12,8 @@ use gprl_proto::v1;
 use tokio::sync::Notify;
 
 use super::convert::result_to_wire;
-use super::key::EnvKey;
-use super::runner::{Catalog, JobRunner, StoredProgram};
+use gprl_core::EnvKey;
+use gprl_core::{Catalog, JobRunner, PolicyCode};
 
 /// One job for a slot.
 pub struct Task {
@@ -22,7 +22,7 @@ pub struct Task {
     /// The lease the result quotes.
     pub lease_id: u64,
     /// The program to run.
-    pub program: Arc<StoredProgram>,
+    pub program: Arc<PolicyCode>,
     /// The environment to run it in.
     pub env: EnvKey,
     /// The episode seed.

@@ -8,6 +8,20 @@ use super::{
 };
 use crate::rng::{rng_from_seed, uniform};
 
+/// The gymnasium id.
+pub const ID: &str = "MountainCarContinuous-v0";
+
+/// This environment's version: gymnasium 1.4.0 semantics, gprl revision 1. Bump it with any change that can
+/// alter an episode, so that workers with the old and the new code never serve one run together.
+pub const VERSION: &str = "1.4.0-gprl1";
+
+/// Its row in the native registry ([`super::NATIVE`]).
+pub const REGISTRATION: super::NativeEnv = super::NativeEnv {
+    id: ID,
+    version: VERSION,
+    make: || Box::new(MountainCarContinuous::new()),
+};
+
 const MIN_ACTION: f32 = -1.0;
 const MAX_ACTION: f32 = 1.0;
 const MIN_POSITION: f64 = -1.2;
@@ -109,9 +123,9 @@ impl MountainCarContinuous {
     pub fn new() -> Self {
         MountainCarContinuous {
             spec: EnvSpec {
-                id: "MountainCarContinuous-v0".to_string(),
+                id: ID.to_string(),
                 implementation: NATIVE_IMPLEMENTATION.to_string(),
-                version: super::NATIVE_VERSION.to_string(),
+                version: VERSION.to_string(),
                 obs_names: names(&["position", "velocity"]),
                 action: ActionSpace::Box {
                     low: vec![MIN_ACTION],

@@ -1,7 +1,7 @@
 //! The native environments' specs, seeding, time limits, reset ranges and input errors.
 
-use gprl_worker::envs::{
-    self, Action, ActionSpace, Env, EnvError, NATIVE_IDS, NATIVE_IMPLEMENTATION, NATIVE_VERSION, check_action,
+use gprl_core::envs::{
+    self, Action, ActionSpace, Env, EnvError, NATIVE, NATIVE_IDS, NATIVE_IMPLEMENTATION, check_action,
 };
 
 fn make(id: &str) -> Box<dyn Env> {
@@ -75,11 +75,13 @@ fn specs_name_observations_and_actions() {
     ];
     let specs = envs::native_specs();
     assert_eq!(specs.len(), NATIVE_IDS.len());
-    for ((id, obs, actions, limit), spec) in expected.iter().zip(&specs) {
+    for (((id, obs, actions, limit), spec), row) in expected.iter().zip(&specs).zip(&NATIVE) {
         assert_eq!(spec.id, *id);
+        assert_eq!(row.id, *id);
         assert_eq!(spec.implementation, NATIVE_IMPLEMENTATION);
-        assert_eq!(spec.version, NATIVE_VERSION);
-        assert_eq!(NATIVE_VERSION, "1.4.0-gprl1");
+        // Each environment declares its own version; every one is still gymnasium 1.4.0, gprl revision 1.
+        assert_eq!(spec.version, row.version);
+        assert_eq!(spec.version, "1.4.0-gprl1");
         assert_eq!(spec.obs_names, *obs);
         assert_eq!(spec.max_episode_steps, *limit);
         let names = match &spec.action {
@@ -306,144 +308,4 @@ fn stepping_with_an_out_of_range_action_panics_with_the_reason() {
     let mut obs = vec![0.0; 4];
     env.reset(0, &mut obs);
     env.step(Action::Discrete(2), &mut obs);
-}
-
-/// A CartPole balancing policy: push right when `theta + 0.5 theta_dot + 0.05 x + 0.1 x_dot > 0`.
-fn cartpole_policy_bytes() -> Vec<u8> {
-    use gprl_worker::bytecode::{ActionKind, BinOp, Instr, Program};
-    let mut code = Vec::new();
-    for (input, weight) in [(2u16, 1.0), (3, 0.5), (0, 0.05), (1, 0.1)] {
-        code.push(Instr::LoadInput { dst: 1, input });
-        code.push(Instr::LoadConst { dst: 2, value: weight });
-        code.push(Instr::Binary {
-            op: BinOp::Mul,
-            dst: 1,
-            a: 1,
-            b: 2,
-        });
-        code.push(Instr::Binary {
-            op: BinOp::Add,
-            dst: 0,
-            a: 0,
-            b: 1,
-        });
-    }
-    Program {
-        n_inputs: 4,
-        n_regs: 3,
-        action: ActionKind::Discrete2,
-        outputs: vec![0],
-        code,
-    }
-    .encode()
-}
-
-/// Runs the `gprl-worker` binary with `args`, returning (success, stdout, stderr).
-fn worker(args: &[&str]) -> (bool, String, String) {
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_gprl-worker"))
-        .args(args)
-        .output()
-        .unwrap();
-    (
-        out.status.success(),
-        String::from_utf8(out.stdout).unwrap(),
-        String::from_utf8(out.stderr).unwrap(),
-    )
-}
-
-#[test]
-fn cli_runs_a_policy_and_lists_envs() {
-    let dir = std::env::temp_dir().join(format!("gprl-worker-envs-test-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let policy = dir.join("cartpole.gpbc");
-    std::fs::write(&policy, cartpole_policy_bytes()).unwrap();
-    let policy = policy.to_str().unwrap();
-
-    let (ok, stdout, stderr) = worker(&[
-        "run",
-        "--env",
-        "CartPole-v1",
-        "--policy",
-        policy,
-        "--episodes",
-        "4",
-        "--seed",
-        "3",
-    ]);
-    assert!(ok, "{stderr}");
-    assert!(
-        stdout.contains("mean return 500.0000 ± 0.0000 over 4 episodes"),
-        "{stdout}"
-    );
-    assert_eq!(
-        stdout.lines().filter(|l| l.starts_with("episode ")).count(),
-        4,
-        "{stdout}"
-    );
-    // Same seed, same output.
-    assert_eq!(
-        worker(&[
-            "run",
-            "--env",
-            "CartPole-v1",
-            "--policy",
-            policy,
-            "--episodes",
-            "4",
-            "--seed",
-            "3"
-        ])
-        .1,
-        stdout
-    );
-
-    // The policy reads 4 inputs; Pendulum has 3.
-    let (ok, _, stderr) = worker(&["run", "--env", "Pendulum-v1", "--policy", policy]);
-    assert!(!ok && stderr.contains("does not fit Pendulum-v1"), "{stderr}");
-    let (ok, _, stderr) = worker(&["run", "--env", "Nope-v0", "--policy", policy]);
-    assert!(!ok && stderr.contains("unknown environment `Nope-v0`"), "{stderr}");
-    let garbage = dir.join("garbage.gpbc");
-    std::fs::write(&garbage, b"not bytecode").unwrap();
-    let (ok, _, stderr) = worker(&["run", "--env", "CartPole-v1", "--policy", garbage.to_str().unwrap()]);
-    assert!(!ok && stderr.contains("decoding policy"), "{stderr}");
-    let (ok, _, stderr) = worker(&["run", "--env", "CartPole-v1", "--policy", "/nonexistent/p.gpbc"]);
-    assert!(!ok && stderr.contains("reading policy /nonexistent/p.gpbc"), "{stderr}");
-
-    // The same policy as hex text and inside a run's policy.json gives the same episodes.
-    let as_hex = dir.join("cartpole.hex");
-    std::fs::write(&as_hex, hex::encode(cartpole_policy_bytes())).unwrap();
-    let as_json = dir.join("policy.json");
-    let json = format!(
-        "{{\"formula\": \"…\", \"bytecode\": \"{}\"}}",
-        hex::encode(cartpole_policy_bytes())
-    );
-    std::fs::write(&as_json, json).unwrap();
-    for other in [&as_hex, &as_json] {
-        let p = other.to_str().unwrap();
-        let (ok, out, stderr) = worker(&[
-            "run",
-            "--env",
-            "CartPole-v1",
-            "--policy",
-            p,
-            "--episodes",
-            "4",
-            "--seed",
-            "3",
-        ]);
-        assert!(ok, "{stderr}");
-        assert_eq!(out.replace(p, policy), stdout, "{p}");
-    }
-    let no_field = dir.join("other.json");
-    std::fs::write(&no_field, "{\"x\": 1}").unwrap();
-    let (ok, _, stderr) = worker(&["run", "--env", "CartPole-v1", "--policy", no_field.to_str().unwrap()]);
-    assert!(!ok && stderr.contains("no \"bytecode\" string field"), "{stderr}");
-    std::fs::remove_dir_all(&dir).unwrap();
-
-    let (ok, stdout, _) = worker(&["envs"]);
-    assert!(ok);
-    for id in NATIVE_IDS {
-        assert!(stdout.contains(&format!("{id} (gprl-native 1.4.0-gprl1)")), "{stdout}");
-    }
-    assert!(stdout.contains("torque [-2, 2]"), "{stdout}");
 }

@@ -4,8 +4,8 @@
 //! inverse). Run with `cargo bench -p gprl-worker --bench vm`.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use gprl_worker::bytecode::{ActionKind, BinOp, Cmp, Instr, Limits, Program, UnOp, Vm};
-use gprl_worker::rng::{PortableRng, below, normal, rng_from_seed, uniform};
+use gprl_core::bytecode::{ActionKind, BinOp, Cmp, Instr, Limits, Program, UnOp, Vm};
+use gprl_core::rng::{PortableRng, below, normal, rng_from_seed, uniform};
 
 /// Inputs of the benchmarked programs (CartPole-sized observations plus a few).
 const N_INPUTS: u16 = 6;

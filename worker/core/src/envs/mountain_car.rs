@@ -6,6 +6,20 @@ use super::{
 };
 use crate::rng::{rng_from_seed, uniform};
 
+/// The gymnasium id.
+pub const ID: &str = "MountainCar-v0";
+
+/// This environment's version: gymnasium 1.4.0 semantics, gprl revision 1. Bump it with any change that can
+/// alter an episode, so that workers with the old and the new code never serve one run together.
+pub const VERSION: &str = "1.4.0-gprl1";
+
+/// Its row in the native registry ([`super::NATIVE`]).
+pub const REGISTRATION: super::NativeEnv = super::NativeEnv {
+    id: ID,
+    version: VERSION,
+    make: || Box::new(MountainCar::new()),
+};
+
 const MIN_POSITION: f64 = -1.2;
 const MAX_POSITION: f64 = 0.6;
 const MAX_SPEED: f64 = 0.07;
@@ -42,9 +56,9 @@ impl MountainCar {
     pub fn new() -> Self {
         MountainCar {
             spec: EnvSpec {
-                id: "MountainCar-v0".to_string(),
+                id: ID.to_string(),
                 implementation: NATIVE_IMPLEMENTATION.to_string(),
-                version: super::NATIVE_VERSION.to_string(),
+                version: VERSION.to_string(),
                 obs_names: names(&["position", "velocity"]),
                 action: ActionSpace::Discrete {
                     n: 3,

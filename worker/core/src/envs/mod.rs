@@ -18,9 +18,6 @@ use std::fmt;
 /// The implementation name of gprl's own environments; gymnasium's are `"gymnasium"`.
 pub const NATIVE_IMPLEMENTATION: &str = "gprl-native";
 
-/// The version of every native environment: gymnasium 1.4.0 semantics, gprl revision 1.
-pub const NATIVE_VERSION: &str = "1.4.0-gprl1";
-
 /// An action passed to [`Env::step`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Action<'a> {
@@ -125,38 +122,54 @@ pub enum EnvError {
     BadAction { id: String, message: String },
 }
 
-/// The ids of all native environments, in a stable order.
-pub const NATIVE_IDS: [&str; 5] = [
-    "CartPole-v1",
-    "Acrobot-v1",
-    "MountainCar-v0",
-    "MountainCarContinuous-v0",
-    "Pendulum-v1",
+/// One row of the native registry: an environment's id, the version it declares, and how to make it.
+#[derive(Clone, Copy, Debug)]
+pub struct NativeEnv {
+    /// The gymnasium id, e.g. `CartPole-v1`.
+    pub id: &'static str,
+    /// The version the environment declares (its module's `VERSION`), part of its identity on the wire.
+    pub version: &'static str,
+    /// Makes a fresh instance (call [`Env::reset`] before stepping).
+    pub make: fn() -> Box<dyn Env>,
+}
+
+/// The native registry, in a stable order. A new native environment is a module of this directory with its
+/// own `ID`, `VERSION` and `REGISTRATION`, and one row here.
+pub const NATIVE: [NativeEnv; 5] = [
+    cartpole::REGISTRATION,
+    acrobot::REGISTRATION,
+    mountain_car::REGISTRATION,
+    mountain_car_continuous::REGISTRATION,
+    pendulum::REGISTRATION,
 ];
+
+/// The ids of all native environments, in the registry's order.
+pub const NATIVE_IDS: [&str; NATIVE.len()] = {
+    let mut ids = [""; NATIVE.len()];
+    let mut i = 0;
+    while i < NATIVE.len() {
+        ids[i] = NATIVE[i].id;
+        i += 1;
+    }
+    ids
+};
+
+/// The registry row of the native environment `id`.
+pub fn native(id: &str) -> Result<&'static NativeEnv, EnvError> {
+    NATIVE.iter().find(|e| e.id == id).ok_or_else(|| EnvError::Unknown {
+        id: id.to_string(),
+        known: NATIVE_IDS.join(", "),
+    })
+}
 
 /// Makes a native environment by gymnasium id.
 pub fn make(id: &str) -> Result<Box<dyn Env>, EnvError> {
-    Ok(match id {
-        "CartPole-v1" => Box::new(cartpole::CartPole::new()),
-        "Acrobot-v1" => Box::new(acrobot::Acrobot::new()),
-        "MountainCar-v0" => Box::new(mountain_car::MountainCar::new()),
-        "MountainCarContinuous-v0" => Box::new(mountain_car_continuous::MountainCarContinuous::new()),
-        "Pendulum-v1" => Box::new(pendulum::Pendulum::new()),
-        _ => {
-            return Err(EnvError::Unknown {
-                id: id.to_string(),
-                known: NATIVE_IDS.join(", "),
-            });
-        }
-    })
+    Ok((native(id)?.make)())
 }
 
 /// The specs of all native environments.
 pub fn native_specs() -> Vec<EnvSpec> {
-    NATIVE_IDS
-        .iter()
-        .map(|id| make(id).expect("every listed id is makeable").spec().clone())
-        .collect()
+    NATIVE.iter().map(|e| (e.make)().spec().clone()).collect()
 }
 
 /// Discrete action names as owned strings (for building specs).

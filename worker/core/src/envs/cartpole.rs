@@ -7,6 +7,20 @@ use super::{
 };
 use crate::rng::{rng_from_seed, uniform};
 
+/// The gymnasium id.
+pub const ID: &str = "CartPole-v1";
+
+/// This environment's version: gymnasium 1.4.0 semantics, gprl revision 1. Bump it with any change that can
+/// alter an episode, so that workers with the old and the new code never serve one run together.
+pub const VERSION: &str = "1.4.0-gprl1";
+
+/// Its row in the native registry ([`super::NATIVE`]).
+pub const REGISTRATION: super::NativeEnv = super::NativeEnv {
+    id: ID,
+    version: VERSION,
+    make: || Box::new(CartPole::new()),
+};
+
 const GRAVITY: f64 = 9.8;
 const MASSCART: f64 = 1.0;
 const MASSPOLE: f64 = 0.1;
@@ -40,9 +54,9 @@ impl CartPole {
     pub fn new() -> Self {
         CartPole {
             spec: EnvSpec {
-                id: "CartPole-v1".to_string(),
+                id: ID.to_string(),
                 implementation: NATIVE_IMPLEMENTATION.to_string(),
-                version: super::NATIVE_VERSION.to_string(),
+                version: VERSION.to_string(),
                 obs_names: names(&["x", "x_dot", "theta", "theta_dot"]),
                 action: ActionSpace::Discrete {
                     n: 2,

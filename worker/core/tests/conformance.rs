@@ -1,12 +1,12 @@
 //! The native environments against the committed gymnasium traces (`worker/testdata/traces/`), and the
 //! conformance check itself against perturbed and malformed traces.
 
-use gprl_worker::conformance::{ConformanceError, Tolerances, check_trace, check_trace_file};
-use gprl_worker::envs::{EnvError, NATIVE_IDS};
+use gprl_core::conformance::{ConformanceError, Tolerances, check_trace, check_trace_file};
+use gprl_core::envs::{EnvError, NATIVE_IDS};
 use std::path::PathBuf;
 
 fn trace_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("testdata/traces")
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../testdata/traces")
 }
 
 fn trace_path(id: &str) -> PathBuf {
@@ -18,7 +18,7 @@ fn trace_text(id: &str) -> String {
 }
 
 /// Replays `text` (a trace) with the default tolerances.
-fn check_text(text: &str) -> Result<gprl_worker::conformance::ConformanceReport, ConformanceError> {
+fn check_text(text: &str) -> Result<gprl_core::conformance::ConformanceReport, ConformanceError> {
     check_trace(text.as_bytes(), "test", Tolerances::default())
 }
 
@@ -163,55 +163,4 @@ fn malformed_traces_are_typed_errors_naming_the_line() {
     let missing = check_trace_file(&trace_dir().join("missing.jsonl"), Tolerances::default()).unwrap_err();
     assert!(matches!(missing, ConformanceError::Io { .. }));
     assert!(missing.to_string().contains("missing.jsonl"), "{missing}");
-}
-
-#[test]
-fn cli_prints_one_line_per_trace_and_fails_on_a_bad_one() {
-    let run = |args: &[&str]| {
-        let out = std::process::Command::new(env!("CARGO_BIN_EXE_gprl-worker"))
-            .args(args)
-            .output()
-            .unwrap();
-        (
-            out.status.success(),
-            String::from_utf8(out.stdout).unwrap(),
-            String::from_utf8(out.stderr).unwrap(),
-        )
-    };
-    let good: Vec<String> = NATIVE_IDS
-        .iter()
-        .map(|id| trace_path(id).display().to_string())
-        .collect();
-    let mut args = vec!["conformance"];
-    args.extend(good.iter().map(String::as_str));
-    let (ok, stdout, stderr) = run(&args);
-    assert!(ok, "{stdout}{stderr}");
-    assert_eq!(
-        stdout.lines().filter(|l| l.starts_with("PASS ")).count(),
-        NATIVE_IDS.len(),
-        "{stdout}"
-    );
-
-    let dir = std::env::temp_dir().join(format!("gprl-worker-conformance-test-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let bad = dir.join("bad.jsonl");
-    let text = trace_text("MountainCar-v0");
-    std::fs::write(
-        &bad,
-        edit_step(&text, 1, |l| l.replace("\"reward\": -1.0", "\"reward\": -2.0")),
-    )
-    .unwrap();
-    let (ok, stdout, _) = run(&["conformance", &good[0], bad.to_str().unwrap()]);
-    assert!(!ok);
-    assert!(stdout.lines().next().unwrap().starts_with("PASS "), "{stdout}");
-    assert!(stdout.lines().nth(1).unwrap().starts_with("FAIL "), "{stdout}");
-    // A tolerance of 2 accepts the changed reward.
-    let (ok, _, _) = run(&["conformance", "--tol", "2", bad.to_str().unwrap()]);
-    assert!(ok);
-    let (ok, _, stderr) = run(&["conformance", "--tol=-1", &good[0]]);
-    assert!(
-        !ok && stderr.contains("--tol must be a non-negative number"),
-        "{stderr}"
-    );
-    std::fs::remove_dir_all(&dir).unwrap();
 }

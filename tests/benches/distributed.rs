@@ -24,9 +24,10 @@ use gprl_coordinator::evaluator::{EpisodeJob, Evaluator, PolicyCode};
 use gprl_coordinator::evolve::{self, StopFlag, TrainOutcome};
 use gprl_coordinator::output::RunDir;
 use gprl_coordinator::progress::Silent;
-use gprl_worker::bytecode::{ActionKind, Instr, Program};
-use gprl_worker::envs::EnvSpec;
-use gprl_worker::remote::{Catalog, WorkerOptions, test_envs};
+use gprl_core::bytecode::{ActionKind, Instr, Program};
+use gprl_core::envs::EnvSpec;
+use gprl_core::{Catalog, test_envs};
+use gprl_worker::remote::WorkerOptions;
 
 /// Starts `n` remote workers with `slots` each for the cluster at `addr`, on a runtime of their own.
 fn spawn_workers(addr: std::net::SocketAddr, n: usize, slots: usize) -> std::thread::JoinHandle<()> {
@@ -36,7 +37,7 @@ fn spawn_workers(addr: std::net::SocketAddr, n: usize, slots: usize) -> std::thr
             .enable_all()
             .build()
             .expect("runtime");
-        let catalog = Arc::new(Catalog::new(true));
+        let catalog = Arc::new(test_envs::add_to(Catalog::native(), 0));
         rt.block_on(async move {
             let mut tasks = Vec::new();
             for i in 0..n {
@@ -79,7 +80,7 @@ fn train_steps_per_second(cfg: &RunConfig, env: &EnvSpec, evaluator: &dyn Evalua
 fn cartpole() {
     let mut cfg = RunConfig::build(Some("CartPole-v1"), None, Some(0)).expect("preset");
     cfg.test.episodes = 1;
-    let env = gprl_worker::envs::make("CartPole-v1").expect("native").spec().clone();
+    let env = gprl_core::envs::make("CartPole-v1").expect("native").spec().clone();
     let (embedded, t_e) = train_steps_per_second(&cfg, &env, &EmbeddedEvaluator::new(2));
     let cluster = Cluster::start(ClusterOptions::listening("127.0.0.1:0".parse().unwrap())).expect("cluster");
     let workers = spawn_workers(cluster.local_addr().unwrap(), 2, 1);

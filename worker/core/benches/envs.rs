@@ -9,10 +9,10 @@
 //! `run_episode` (whole episodes through `episode::run_episode`, as workers run them).
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use gprl_worker::action::map_action;
-use gprl_worker::bytecode::{ActionKind, BinOp, Instr, Program, Vm};
-use gprl_worker::envs::{self, Action, ActionSpace, Env, NATIVE_IDS};
-use gprl_worker::episode::{check_fits, run_episode};
+use gprl_core::action::map_action;
+use gprl_core::bytecode::{ActionKind, BinOp, Instr, Program, Vm};
+use gprl_core::envs::{self, Action, ActionSpace, Env, NATIVE_IDS};
+use gprl_core::episode::{check_fits, run_episode};
 use std::hint::black_box;
 
 /// Steps per benchmark iteration.

@@ -5,15 +5,21 @@
 //!
 //! Both are one-step episodes whose return is a pure function of the seed (`unit_f64` of the seed's stream),
 //! so a test can check every result exactly. A worker can also be made flaky ([`Flaky`]): its first few
-//! test-environment episodes fail with a retryable error, so a test can watch the coordinator retry them
-//! elsewhere. The sleeping one sleeps to a deadline ([`sleep_until`]), so an
+//! test-environment episodes panic in `reset`, which the job runner's panic policy turns into retryable
+//! failures, so a test can watch the coordinator retry them elsewhere.
+//!
+//! None of this is on the production job path: [`add_to`] adds these environments to a [`Catalog`] as extra
+//! rows (the flakiness lives inside their instances), and a catalog without them never looks at them. The sleeping one sleeps to a deadline ([`sleep_until`]), so an
 //! episode lasts its 10 ms and little more, however late the OS wakes sleeping threads.
 
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
+use std::sync::Arc;
+
 use crate::envs::{Action, ActionSpace, Env, EnvError, EnvSpec, Step};
 use crate::rng::{rng_from_seed, unit_f64};
+use crate::runner::Catalog;
 
 /// The implementation name of the test environments.
 pub const TEST_IMPLEMENTATION: &str = "gprl-test";
@@ -179,6 +185,60 @@ pub fn specs() -> Vec<EnvSpec> {
         .iter()
         .filter_map(|id| make(id).map(|e| e.spec().clone()))
         .collect()
+}
+
+/// `catalog` with the test environments added; their first `flaky_episodes` episodes (counted over both, and
+/// over every thread using the catalog) fail on purpose.
+pub fn add_to(mut catalog: Catalog, flaky_episodes: u32) -> Catalog {
+    let flaky = Arc::new(Flaky::new(flaky_episodes));
+    for id in TEST_IDS {
+        let flaky = Arc::clone(&flaky);
+        catalog = catalog.with(Arc::new(move || {
+            let inner = make(id).expect("every listed id is makeable");
+            Box::new(FlakyEnv {
+                inner,
+                flaky: Arc::clone(&flaky),
+            }) as Box<dyn Env>
+        }));
+    }
+    catalog
+}
+
+/// A test environment whose `reset` panics while its [`Flaky`] budget lasts (a simulator that crashes).
+struct FlakyEnv {
+    /// The environment that runs once the budget is used up.
+    inner: Box<dyn Env>,
+    /// The budget, shared by every instance of the catalog.
+    flaky: Arc<Flaky>,
+}
+
+impl Env for FlakyEnv {
+    fn spec(&self) -> &EnvSpec {
+        self.inner.spec()
+    }
+
+    fn reset(&mut self, seed: u64, obs: &mut [f64]) {
+        if self.flaky.take() {
+            panic!(
+                "{} failed on purpose (a worker started with --flaky-test-episodes; {} more to fail)",
+                self.inner.spec().id,
+                self.flaky.left()
+            );
+        }
+        self.inner.reset(seed, obs);
+    }
+
+    fn step(&mut self, action: Action<'_>, obs: &mut [f64]) -> Step {
+        self.inner.step(action, obs)
+    }
+
+    fn state(&self) -> Vec<f64> {
+        self.inner.state()
+    }
+
+    fn set_state(&mut self, state: &[f64], elapsed_steps: u32) -> Result<(), EnvError> {
+        self.inner.set_state(state, elapsed_steps)
+    }
 }
 
 #[cfg(test)]

@@ -10,6 +10,20 @@ use super::{
 use crate::rng::{rng_from_seed, uniform};
 use std::f64::consts::PI;
 
+/// The gymnasium id.
+pub const ID: &str = "Pendulum-v1";
+
+/// This environment's version: gymnasium 1.4.0 semantics, gprl revision 1. Bump it with any change that can
+/// alter an episode, so that workers with the old and the new code never serve one run together.
+pub const VERSION: &str = "1.4.0-gprl1";
+
+/// Its row in the native registry ([`super::NATIVE`]).
+pub const REGISTRATION: super::NativeEnv = super::NativeEnv {
+    id: ID,
+    version: VERSION,
+    make: || Box::new(Pendulum::new()),
+};
+
 const MAX_SPEED: f64 = 8.0;
 const MAX_TORQUE: f32 = 2.0;
 const DT: f64 = 0.05;
@@ -59,9 +73,9 @@ impl Pendulum {
     pub fn new() -> Self {
         Pendulum {
             spec: EnvSpec {
-                id: "Pendulum-v1".to_string(),
+                id: ID.to_string(),
                 implementation: NATIVE_IMPLEMENTATION.to_string(),
-                version: super::NATIVE_VERSION.to_string(),
+                version: VERSION.to_string(),
                 obs_names: names(&["cos_theta", "sin_theta", "theta_dot"]),
                 action: ActionSpace::Box {
                     low: vec![-MAX_TORQUE],

@@ -3,11 +3,11 @@
 //! outputs bit for bit (any NaN for NaN; within 1 ulp where the case says so), invalid ones the expected
 //! error kind.
 
-use gprl_worker::bytecode::{Limits, Program, Vm};
+use gprl_core::bytecode::{Limits, Program, Vm};
 use serde::Deserialize;
 
 /// The vector file, compiled in so the test rebuilds when it changes.
-const VECTORS: &str = include_str!("../../proto/testdata/vm_vectors.json");
+const VECTORS: &str = include_str!("../../../proto/testdata/vm_vectors.json");
 
 /// The file's top level.
 #[derive(Deserialize)]
@@ -90,7 +90,7 @@ fn ulps(a: f64, b: f64) -> u64 {
 fn vectors() -> Vectors {
     let v: Vectors = serde_json::from_str(VECTORS).expect("vm_vectors.json parses");
     assert_eq!(v.format, "gprl-bytecode-vectors");
-    assert_eq!(v.bytecode_version, gprl_worker::bytecode::FORMAT_VERSION);
+    assert_eq!(v.bytecode_version, gprl_core::bytecode::FORMAT_VERSION);
     v
 }
 

@@ -5,9 +5,9 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
-use gprl_worker::bytecode::validate::check_env_fit;
-use gprl_worker::bytecode::{ActionKind, BinOp, BytecodeError, Cmp, Instr, Limits, Program, UnOp, Vm};
-use gprl_worker::envs::{ActionSpace, EnvSpec};
+use gprl_core::bytecode::validate::check_env_fit;
+use gprl_core::bytecode::{ActionKind, BinOp, BytecodeError, Cmp, Instr, Limits, Program, UnOp, Vm};
+use gprl_core::envs::{ActionSpace, EnvSpec};
 use proptest::prelude::*;
 
 // --- Allocation counting (per thread, so parallel tests do not disturb each other). ---

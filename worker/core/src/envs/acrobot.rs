@@ -9,6 +9,20 @@ use super::{
 use crate::rng::{rng_from_seed, uniform};
 use std::f64::consts::PI;
 
+/// The gymnasium id.
+pub const ID: &str = "Acrobot-v1";
+
+/// This environment's version: gymnasium 1.4.0 semantics, gprl revision 1. Bump it with any change that can
+/// alter an episode, so that workers with the old and the new code never serve one run together.
+pub const VERSION: &str = "1.4.0-gprl1";
+
+/// Its row in the native registry ([`super::NATIVE`]).
+pub const REGISTRATION: super::NativeEnv = super::NativeEnv {
+    id: ID,
+    version: VERSION,
+    make: || Box::new(Acrobot::new()),
+};
+
 /// Integration time step in seconds.
 const DT: f64 = 0.2;
 const LINK_LENGTH_1: f64 = 1.0;
@@ -106,9 +120,9 @@ impl Acrobot {
     pub fn new() -> Self {
         Acrobot {
             spec: EnvSpec {
-                id: "Acrobot-v1".to_string(),
+                id: ID.to_string(),
                 implementation: NATIVE_IMPLEMENTATION.to_string(),
-                version: super::NATIVE_VERSION.to_string(),
+                version: VERSION.to_string(),
                 obs_names: names(&[
                     "cos_theta1",
                     "sin_theta1",
