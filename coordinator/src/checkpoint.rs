@@ -8,20 +8,24 @@ use gprl_core::rng::PortableRng;
 use serde::{Deserialize, Serialize};
 
 use crate::config::RunConfig;
+use crate::genome::GenomeKind;
 use crate::output::history::HistoryRow;
 use crate::output::{OutputError, RunDir};
 use crate::population::SavedIndividual;
 
 /// File name of the checkpoint inside the run directory.
 pub const CHECKPOINT_FILE: &str = "checkpoint.json";
-/// Format version of the checkpoint file.
-pub const CHECKPOINT_FORMAT: u32 = 1;
+/// Format version of the checkpoint file. 2: the genome is named (`genome`, and each member's genome under
+/// its representation's field) and members may carry a mean behaviour descriptor.
+pub const CHECKPOINT_FORMAT: u32 = 2;
 
 /// The engine's state after a completed generation.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Checkpoint {
     /// [`CHECKPOINT_FORMAT`].
     pub format: u32,
+    /// Which representation the members' genomes are.
+    pub genome: GenomeKind,
     /// The effective configuration.
     pub config: RunConfig,
     /// The environment the run evolves in.
@@ -55,7 +59,10 @@ pub enum CheckpointError {
     #[error("cannot load the checkpoint: {0}")]
     Load(OutputError),
     /// It was written by another format version.
-    #[error("{path}: checkpoint format {found}, this gprl reads format {CHECKPOINT_FORMAT}")]
+    #[error(
+        "{path}: checkpoint format {found}, but this gprl reads format {CHECKPOINT_FORMAT} only; finish the run \
+         with the gprl that started it, or start it again"
+    )]
     Format {
         /// The file.
         path: String,
@@ -80,13 +87,21 @@ impl Checkpoint {
 
     /// Reads the checkpoint of `dir`.
     pub fn load(dir: &RunDir) -> Result<Checkpoint, CheckpointError> {
-        let ck: Checkpoint = dir.read_json(CHECKPOINT_FILE).map_err(CheckpointError::Load)?;
-        if ck.format != CHECKPOINT_FORMAT {
+        // The format first: a checkpoint of another format need not parse as this one.
+        let header: Header = dir.read_json(CHECKPOINT_FILE).map_err(CheckpointError::Load)?;
+        if header.format != CHECKPOINT_FORMAT {
             return Err(CheckpointError::Format {
                 path: dir.file(CHECKPOINT_FILE).display().to_string(),
-                found: ck.format,
+                found: header.format,
             });
         }
-        Ok(ck)
+        dir.read_json(CHECKPOINT_FILE).map_err(CheckpointError::Load)
     }
+}
+
+/// The one field every checkpoint format has.
+#[derive(Deserialize)]
+struct Header {
+    /// The format version.
+    format: u32,
 }

@@ -1,36 +1,39 @@
-//! The evolution engine: a (μ+λ) NSGA-II over tree teams whose returns are estimated by the UCB bandit,
-//! checkpointed after every generation, then the pick of the returned policy and its test on fresh
-//! episodes. It is a library call ([`train`], [`resume`]) that simulates only through an [`Evaluator`],
-//! so embedded threads and remote workers are interchangeable, and a run is a pure function of its
-//! configuration (seed included).
+//! The training session: the generation loop that drives a search ([`crate::search`]) over a genome
+//! ([`crate::genome`]) with the UCB bandit's evaluation, checkpointed after every generation, then the pick
+//! of the returned policy, its test on fresh episodes and the report ([`crate::output::report`]). It is a
+//! library call ([`train`], [`resume`]) that simulates only through an [`Evaluator`], so embedded threads
+//! and remote workers are interchangeable, and a run is a pure function of its configuration (seed
+//! included).
 //!
-//! Generation 0 is the initial population (μ random teams); generations 1..=G each make λ offspring by
-//! binary tournaments on (rank, crowding) and DEAP's `varOr` (crossover, else mutation, else a copy),
-//! evaluate parents + offspring with the bandit, and keep μ by NSGA-II selection.
+//! Generation 0 is the search's initial population; generations 1..=G each add the search's offspring,
+//! evaluate the pool it names with the bandit, and tell the search the results. With the preset search,
+//! (μ+λ) NSGA-II over tree teams, that is the paper's algorithm.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
-use gprl_core::bytecode::ActionKind;
 use gprl_core::envs::EnvSpec;
-use gprl_core::rng::{PortableRng, below, unit_f64};
+use gprl_core::rng::PortableRng;
 
 use crate::checkpoint::{CHECKPOINT_FILE, CHECKPOINT_FORMAT, Checkpoint, CheckpointError};
 use crate::config::{ConfigError, RunConfig};
 use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError, Evaluator, PolicyCode};
+use crate::genome::{Genome, GenomeKind, Shape};
 use crate::nsga2;
-use crate::output::front::{FrontEntry, FrontFile};
+use crate::output::front::FrontFile;
 use crate::output::history::HistoryRow;
-use crate::output::pareto::{ParetoPlot, PlotPoint};
 use crate::output::policy::PolicyFile;
+use crate::output::report::{self, RunTotals, TestResult};
 use crate::output::run_info::RunInfo;
 use crate::output::{self, BackgroundWriter, OutputError, PendingFile, RunDir};
 use crate::pick::{self, Candidate, PickError};
-use crate::population::{Individual, action_kind, objectives};
+use crate::population::{Individual, objectives};
 use crate::progress::{GenerationReport, Progress, RunStart};
+use crate::search::nsga2::MuPlusLambda;
+use crate::search::{Breeding, Search};
 use crate::seeds;
-use crate::tree::{CompileError, FORMULA_NOTE, Team};
+use crate::tree::Team;
 use crate::ucb::{self, Arm, ReturnStats};
 
 /// Test episodes per evaluator batch (the stop flag is checked between batches).
@@ -102,7 +105,7 @@ pub enum TrainError {
     /// The checkpoint cannot be resumed.
     #[error(transparent)]
     Checkpoint(#[from] CheckpointError),
-    /// A team did not compile (a bug in the tree operators, or an environment they cannot serve).
+    /// A genome did not compile (a bug in its operators, or an environment they cannot serve).
     #[error("policy {id} does not compile for {env}: {error}")]
     Compile {
         /// The policy.
@@ -110,7 +113,7 @@ pub enum TrainError {
         /// The environment.
         env: String,
         /// Why.
-        error: CompileError,
+        error: String,
     },
     /// No policy could be chosen.
     #[error(transparent)]
@@ -164,15 +167,15 @@ impl From<PickError> for Halt {
 }
 
 /// The engine's state between generations (what a checkpoint holds).
-struct State {
+struct State<G, S> {
     /// Last completed generation.
     generation: Option<u32>,
     /// Next policy id.
     next_id: u64,
     /// The evolution RNG.
     rng: PortableRng,
-    /// The survivors, by increasing id.
-    population: Vec<Individual>,
+    /// The search, holding its members.
+    search: S,
     /// Training episodes so far.
     episodes: u64,
     /// Training steps so far.
@@ -185,18 +188,18 @@ struct State {
     sessions: u32,
     /// History rows so far.
     history: Vec<HistoryRow>,
+    /// The genome type (the search holds the genomes).
+    genome: std::marker::PhantomData<G>,
 }
 
 /// Everything a session works with.
-struct Engine<'a> {
+struct Engine<'a, G, S> {
     /// The configuration.
     cfg: RunConfig,
     /// The environment.
     env: EnvSpec,
-    /// How outputs become actions.
-    kind: ActionKind,
-    /// Trees per team.
-    n_trees: usize,
+    /// The shape of every policy.
+    shape: Shape,
     /// Where episodes run.
     evaluator: &'a dyn Evaluator,
     /// The run directory.
@@ -206,7 +209,7 @@ struct Engine<'a> {
     /// Progress events.
     progress: &'a mut dyn Progress,
     /// The state.
-    state: State,
+    state: State<G, S>,
     /// When this session started.
     started: Instant,
     /// Episodes and steps of this session (for rates).
@@ -236,17 +239,20 @@ pub fn train(
     }
     dir.create()?;
     dir.write("config.toml", cfg.to_toml()?.as_bytes())?;
+    // The one genome and search so far: tree teams under (μ+λ) NSGA-II.
+    let search = MuPlusLambda::<Team>::new(&cfg.evolution);
     let state = State {
         generation: None,
         next_id: 0,
         rng: seeds::evolution_rng(cfg.seed),
-        population: Vec::new(),
+        search,
         episodes: 0,
         steps: 0,
         batches: 0,
         wall_before: 0.0,
         sessions: 1,
         history: Vec::new(),
+        genome: std::marker::PhantomData,
     };
     Engine::new(cfg.clone(), env.clone(), evaluator, dir, stop, progress, state).run()
 }
@@ -280,39 +286,57 @@ pub fn resume_from(
     progress: &mut dyn Progress,
 ) -> Result<TrainOutcome, TrainError> {
     ck.config.validate()?;
-    let (kind, _) = action_kind(&ck.env);
-    let n_inputs = ck.env.obs_dim();
-    let mut population = Vec::with_capacity(ck.population.len());
+    match ck.genome {
+        GenomeKind::Tree => {
+            let search = MuPlusLambda::<Team>::new(&ck.config.evolution);
+            resume_with::<Team, _>(ck, search, dir, evaluator, stop, progress)
+        }
+    }
+}
+
+/// [`resume_from`] for a known genome and search.
+fn resume_with<G: Genome, S: Search<G>>(
+    ck: Checkpoint,
+    mut search: S,
+    dir: &RunDir,
+    evaluator: &dyn Evaluator,
+    stop: &StopFlag,
+    progress: &mut dyn Progress,
+) -> Result<TrainOutcome, TrainError> {
+    let shape = Shape::of(&ck.env);
+    let mut members = Vec::with_capacity(ck.population.len());
     for saved in ck.population {
         let id = saved.id;
-        population.push(
-            Individual::restore(saved, n_inputs, kind).map_err(|error| TrainError::Compile {
+        members.push(
+            Individual::<G>::restore(saved, &shape).map_err(|error| TrainError::Compile {
                 id,
                 env: ck.env.id.clone(),
                 error,
             })?,
         );
     }
+    search.restore(members);
     let state = State {
         generation: Some(ck.generation),
         next_id: ck.next_id,
         rng: ck.rng,
-        population,
+        search,
         episodes: ck.episodes,
         steps: ck.steps,
         batches: ck.batches,
         wall_before: ck.wall_seconds,
         sessions: ck.sessions + 1,
         history: ck.history,
+        genome: std::marker::PhantomData,
     };
     dir.write("config.toml", ck.config.to_toml()?.as_bytes())?;
     Engine::new(ck.config, ck.env, evaluator, dir, stop, progress, state).run()
 }
 
 /// The result of one completed generation, before it is committed.
-struct Generation {
-    /// The survivors, by id.
-    survivors: Vec<Individual>,
+struct Generation<S> {
+    /// The search after the generation.
+    search: S,
     /// The RNG after the generation.
     rng: PortableRng,
     /// The next id after the generation.
@@ -321,7 +345,7 @@ struct Generation {
     spend: (u64, u64, u64),
 }
 
-impl<'a> Engine<'a> {
+impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
     /// An engine over `state`.
     fn new(
         cfg: RunConfig,
@@ -330,14 +354,12 @@ impl<'a> Engine<'a> {
         dir: &'a RunDir,
         stop: &'a StopFlag,
         progress: &'a mut dyn Progress,
-        state: State,
-    ) -> Engine<'a> {
-        let (kind, n_trees) = action_kind(&env);
+        state: State<G, S>,
+    ) -> Engine<'a, G, S> {
         Engine {
+            shape: Shape::of(&env),
             cfg,
             env,
-            kind,
-            n_trees,
             evaluator,
             dir,
             stop,
@@ -402,31 +424,34 @@ impl<'a> Engine<'a> {
     }
 
     /// A new individual, or the compile error naming it.
-    fn individual(&self, id: u64, team: Team) -> Result<Individual, TrainError> {
-        Individual::new(id, team, self.env.obs_dim(), self.kind).map_err(|error| TrainError::Compile {
+    fn individual(&self, id: u64, genome: G) -> Result<Individual<G>, TrainError> {
+        Individual::new(id, genome, &self.shape).map_err(|error| TrainError::Compile {
             id,
             env: self.env.id.clone(),
             error,
         })
     }
 
-    /// Runs generation `g` without touching the committed state.
-    fn generation(&self, g: u32) -> Result<Generation, Halt> {
+    /// Runs generation `g` on a copy of the search, without touching the committed state.
+    fn generation(&self, g: u32) -> Result<Generation<S>, Halt> {
         let mut rng = self.state.rng.clone();
         let mut next_id = self.state.next_id;
-        let n_inputs = self.env.obs_dim();
-        let mut pool: Vec<Individual> = self.state.population.clone();
-        let teams: Vec<Team> = if g == 0 {
-            (0..self.cfg.evolution.mu)
-                .map(|_| Team::random(self.n_trees, n_inputs, &self.cfg.tree, &mut rng))
-                .collect()
-        } else {
-            self.offspring(&pool, &mut rng)
+        let mut search = self.state.search.clone();
+        let breeding = Breeding {
+            shape: &self.shape,
+            cfg: &self.cfg,
         };
-        for team in teams {
-            pool.push(self.individual(next_id, team)?);
+        let genomes = if g == 0 {
+            search.initial(&breeding, &mut rng)
+        } else {
+            search.offspring(&breeding, &mut rng)
+        };
+        let mut new = Vec::with_capacity(genomes.len());
+        for genome in genomes {
+            new.push(self.individual(next_id, genome)?);
             next_id += 1;
         }
+        let mut pool = search.pool(new);
         let budget = self.cfg.schedule.budget(g);
         let mut arms: Vec<Arm> = pool
             .iter()
@@ -437,33 +462,34 @@ impl<'a> Engine<'a> {
             })
             .collect();
         let codes: Vec<Arc<PolicyCode>> = pool.iter().map(|m| m.code.clone()).collect();
-        let mut steps = 0u64;
         let run_seed = self.cfg.seed;
-        let spend = ucb::evaluate_generation(&mut arms, budget, &self.cfg.ucb, |arms, picked| {
-            let jobs: Vec<EpisodeJob> = picked
-                .iter()
-                .map(|&i| EpisodeJob {
-                    policy: codes[i].clone(),
-                    // The episode index is the number of returns the policy already has.
-                    seed: seeds::train_seed(run_seed, arms[i].id, arms[i].stats.n),
-                    descriptor_indices: Vec::new(),
-                })
-                .collect();
-            let results = self.simulate(&jobs)?;
-            steps += results.iter().map(|r| r.steps).sum::<u64>();
-            Ok::<_, Halt>(results.into_iter().map(|r| r.episode_return).collect())
-        })?;
+        let spend = ucb::evaluate_generation(
+            &mut arms,
+            budget,
+            &self.cfg.ucb,
+            |arms, picked| {
+                let jobs: Vec<EpisodeJob> = picked
+                    .iter()
+                    .map(|&i| EpisodeJob {
+                        policy: codes[i].clone(),
+                        // The episode index is the number of returns the policy already has.
+                        seed: seeds::train_seed(run_seed, arms[i].id, arms[i].stats.n),
+                        descriptor_indices: Vec::new(),
+                    })
+                    .collect();
+                self.simulate(&jobs)
+            },
+            |i, result| pool[i].descriptor.push(&result.descriptor),
+        )?;
         for (m, a) in pool.iter_mut().zip(&arms) {
             m.stats = a.stats;
         }
-        let keep = nsga2::select(&objectives(&pool), self.cfg.evolution.mu);
-        let mut slots: Vec<Option<Individual>> = pool.into_iter().map(Some).collect();
-        let survivors = keep.into_iter().filter_map(|i| slots[i].take()).collect();
+        search.tell(pool);
         Ok(Generation {
-            survivors,
+            search,
             rng,
             next_id,
-            spend: (spend.episodes, steps, spend.batches),
+            spend: (spend.episodes, spend.steps, spend.batches),
         })
     }
 
@@ -488,52 +514,20 @@ impl<'a> Engine<'a> {
         Ok(results)
     }
 
-    /// λ offspring of `parents`: tournaments on (rank, crowding), then DEAP's `varOr`.
-    fn offspring(&self, parents: &[Individual], rng: &mut PortableRng) -> Vec<Team> {
-        let e = &self.cfg.evolution;
-        let ranking = nsga2::rank(&objectives(parents));
-        let mating: Vec<&Team> = nsga2::tournament_dcd(&ranking, e.lambda, rng)
-            .into_iter()
-            .map(|i| &parents[i].team)
-            .collect();
-        let n = mating.len() as u64;
-        let n_inputs = self.env.obs_dim();
-        (0..e.lambda)
-            .map(|_| {
-                let r = unit_f64(rng);
-                if r < e.p_crossover {
-                    // Two distinct members of the mating pool (DEAP's random.sample(pool, 2)).
-                    let a = below(rng, n) as usize;
-                    let b = if n > 1 {
-                        let b = below(rng, n - 1) as usize;
-                        if b >= a { b + 1 } else { b }
-                    } else {
-                        a
-                    };
-                    mating[a].crossover(mating[b], &self.cfg.tree, rng).0
-                } else if r < e.p_crossover + e.p_mutation {
-                    mating[below(rng, n) as usize].mutate(n_inputs, &self.cfg.tree, rng)
-                } else {
-                    mating[below(rng, n) as usize].clone()
-                }
-            })
-            .collect()
-    }
-
     /// Commits a completed generation: state, history, checkpoint, progress.
-    fn commit(&mut self, g: u32, generation: Generation, wall: f64, planned: u64) -> Result<(), TrainError> {
+    fn commit(&mut self, g: u32, generation: Generation<S>, wall: f64, planned: u64) -> Result<(), TrainError> {
         let (episodes, steps, batches) = generation.spend;
         let s = &mut self.state;
         s.generation = Some(g);
         s.rng = generation.rng;
         s.next_id = generation.next_id;
-        s.population = generation.survivors;
+        s.search = generation.search;
         s.episodes += episodes;
         s.steps += steps;
         s.batches += batches;
         self.session.0 += episodes;
         self.session.1 += steps;
-        let pop = &s.population;
+        let pop = s.search.members();
         let best = pop
             .iter()
             .min_by(|a, b| {
@@ -586,12 +580,13 @@ impl<'a> Engine<'a> {
         let s = &self.state;
         let ck = Checkpoint {
             format: CHECKPOINT_FORMAT,
+            genome: G::KIND,
             config: self.cfg.clone(),
             env: self.env.clone(),
             generation: s.generation.unwrap_or(0),
             next_id: s.next_id,
             rng: s.rng.clone(),
-            population: s.population.iter().map(Individual::save).collect(),
+            population: s.search.members().iter().map(Individual::save).collect(),
             episodes: s.episodes,
             steps: s.steps,
             batches: s.batches,
@@ -620,8 +615,8 @@ impl<'a> Engine<'a> {
     /// Picks the policy, tests it and writes every output.
     fn finish(&mut self) -> Result<RunSummary, Halt> {
         let train_wall = self.state.wall_before + self.started.elapsed().as_secs_f64();
-        let pop = &self.state.population;
-        let candidates: Vec<Candidate> = pop
+        let members = self.state.search.members();
+        let candidates: Vec<Candidate> = members
             .iter()
             .map(|m| Candidate {
                 id: m.id,
@@ -630,152 +625,46 @@ impl<'a> Engine<'a> {
                 complexity: m.complexity,
             })
             .collect();
-        let chosen_index = pick::pick(&candidates, &self.cfg.pick)?;
-        let chosen = pop[chosen_index].clone();
+        let chosen = members[pick::pick(&candidates, &self.cfg.pick)?].clone();
         self.progress.message(&format!(
             "testing policy {} (complexity {}, training mean {:.2}) on {} fresh episodes",
             chosen.id, chosen.complexity, chosen.stats.mean, self.cfg.test.episodes
         ));
         let test_started = Instant::now();
-        let (test, test_steps) = self.test(&chosen)?;
-        let test_wall = test_started.elapsed().as_secs_f64();
-
-        let names: Vec<String> = self.env.obs_names.clone();
-        let feature_names = |m: &Individual| -> Vec<String> {
-            m.features()
-                .into_iter()
-                .map(|i| names.get(usize::from(i)).cloned().unwrap_or_else(|| format!("x{i}")))
-                .collect()
-        };
-        let entry = |m: &Individual| {
-            let simple = m.team.simplified();
-            let entry = FrontEntry {
-                id: m.id,
-                mean: m.stats.mean,
-                std: m.stats.std(),
-                evaluations: m.stats.n,
-                complexity: m.complexity,
-                simplified_complexity: simple.complexity(),
-                features: feature_names(m),
-                formula: simple.formula(&self.env.obs_names, &self.env.action, self.kind),
-                bytecode: hex::encode(&m.code.bytes()),
-                chosen: m.id == chosen.id,
-                duplicates: 0,
-                duplicate_ids: Vec::new(),
-            };
-            // The simplified team computes what the team computes, and so does its canonical operand order:
-            // equal bytecode, the same policy.
-            let key = simple
-                .canonical()
-                .try_compile(self.env.obs_dim(), self.kind)
-                .map_err(|error| TrainError::Compile {
-                    id: m.id,
-                    env: self.env.id.clone(),
-                    error,
-                })?;
-            Ok::<_, TrainError>((entry, key.encode()))
-        };
-        let points = objectives(pop);
-        // The population stays as NSGA-II left it; only the report lists each distinct policy once.
-        let first_front = nsga2::non_dominated_sort(&points)
-            .into_iter()
-            .next()
-            .unwrap_or_default();
-        let members = first_front
-            .iter()
-            .map(|&i| entry(&pop[i]))
-            .collect::<Result<Vec<_>, _>>()?;
-        let front_file = FrontFile {
-            env: self.env.id.clone(),
-            seed: self.cfg.seed,
-            generations: self.cfg.evolution.generations,
-            front: output::front::distinct(members),
-        };
-        let chosen_entry = entry(&chosen)?.0;
-        let policy = PolicyFile {
-            formula: chosen_entry.formula.clone(),
-            formula_note: FORMULA_NOTE.to_string(),
-            complexity: chosen.complexity,
-            simplified_complexity: chosen_entry.simplified_complexity,
-            features: chosen_entry.features.clone(),
-            bytecode: chosen_entry.bytecode.clone(),
-            test_mean: test.mean,
-            test_std: test.std(),
-            test_episodes: test.n,
-            test_seed: self.cfg.seed,
-            id: chosen.id,
-            train_mean: chosen.stats.mean,
-            train_std: chosen.stats.std(),
-            train_evaluations: chosen.stats.n,
-            pick: self.cfg.pick.rule.clone(),
-            env: self.env.clone(),
-            obs_names: self.env.obs_names.clone(),
-            action_kind: self.kind,
-            team: chosen.team.clone(),
-        };
+        let (stats, steps) = self.test(&chosen)?;
         let s = &self.state;
-        let wall = train_wall + test_wall;
-        let run = RunInfo {
-            env: self.env.id.clone(),
-            seed: self.cfg.seed,
-            generations: self.cfg.evolution.generations,
-            episodes: s.episodes + test.n,
-            steps: s.steps + test_steps,
-            wall_seconds: wall,
-            train_episodes: s.episodes,
-            train_steps: s.steps,
-            train_wall_seconds: train_wall,
-            test_episodes: test.n,
-            test_steps,
+        let totals = RunTotals {
+            episodes: s.episodes,
+            steps: s.steps,
             batches: s.batches,
-            steps_per_second: if train_wall > 0.0 {
-                s.steps as f64 / train_wall
-            } else {
-                0.0
-            },
-            episodes_per_second: if train_wall > 0.0 {
-                s.episodes as f64 / train_wall
-            } else {
-                0.0
-            },
-            evaluator: self.evaluator.describe(),
             sessions: s.sessions,
+            train_wall,
+            test_wall: test_started.elapsed().as_secs_f64(),
+            evaluator: self.evaluator.describe(),
         };
-        let plot = ParetoPlot {
-            title: format!("{} (seed {}): mean return vs complexity", self.env.id, self.cfg.seed),
-            population: pop
-                .iter()
-                .map(|m| PlotPoint {
-                    complexity: m.complexity,
-                    mean: m.stats.mean,
-                })
-                .collect(),
-            front: front_file
-                .front
-                .iter()
-                .map(|e| PlotPoint {
-                    complexity: e.complexity,
-                    mean: e.mean,
-                })
-                .collect(),
-            chosen: PlotPoint {
-                complexity: chosen.complexity,
-                mean: chosen.stats.mean,
-            },
-        };
-        output::front::write(self.dir, &front_file)?;
-        self.dir.write_json("policy.json", &policy)?;
-        self.dir.write_json("run.json", &run)?;
-        output::pareto::write(self.dir, &plot)?;
+        let report = report::assemble(
+            &self.cfg,
+            &self.env,
+            s.search.members(),
+            &chosen,
+            TestResult { stats, steps },
+            &totals,
+        )
+        .map_err(|u| TrainError::Compile {
+            id: u.id,
+            env: self.env.id.clone(),
+            error: u.error,
+        })?;
+        report::write(self.dir, &report)?;
         Ok(RunSummary {
-            policy,
-            front: front_file,
-            run,
+            policy: report.policy,
+            front: report.front,
+            run: report.run,
         })
     }
 
     /// The chosen policy's returns on `test.episodes` fresh episodes, and the steps they took.
-    fn test(&self, chosen: &Individual) -> Result<(ReturnStats, u64), Halt> {
+    fn test(&self, chosen: &Individual<G>) -> Result<(ReturnStats, u64), Halt> {
         let total = self.cfg.test.episodes;
         let mut stats = ReturnStats::default();
         let mut steps = 0;

@@ -1,5 +1,10 @@
-//! gprl's coordinator: evolution of symbolic policies (tree GP, NSGA-II, UCB bandit evaluation) and the
-//! evaluators that simulate their episodes.
+//! gprl's coordinator: evolution of symbolic policies and the evaluators that simulate their episodes.
+//!
+//! The engine ([`evolve`]) drives a search ([`search`], (μ+λ) NSGA-II first) over a genome ([`genome`], tree
+//! teams first) and spends each generation's episodes with the UCB bandit ([`ucb`]) through an
+//! [`evaluator::Evaluator`]: threads in this process ([`embedded`]) or remote workers ([`distributed`] and
+//! [`service`]). It depends on the simulation core (`gprl-core`) and the wire (`gprl-proto`), never on the
+//! remote worker's client.
 
 pub mod checkpoint;
 pub mod cli;
@@ -8,6 +13,7 @@ pub mod distributed;
 pub mod embedded;
 pub mod evaluator;
 pub mod evolve;
+pub mod genome;
 pub mod nsga2;
 pub mod output;
 pub mod pick;
@@ -15,6 +21,7 @@ pub mod population;
 pub mod presets;
 pub mod progress;
 pub mod schedule;
+pub mod search;
 pub mod seeds;
 pub mod service;
 pub mod tree;

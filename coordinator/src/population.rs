@@ -1,68 +1,101 @@
-//! Policies under evolution: a tree team with its id, compiled bytecode, objectives and returns so far.
+//! Policies under evolution: a genome with its id, compiled bytecode, objectives and results so far.
 
 use std::collections::BTreeSet;
 use std::sync::Arc;
 
-use gprl_core::bytecode::ActionKind;
-use gprl_core::envs::{ActionSpace, EnvSpec};
+use gprl_core::episode::EpisodeResult;
 use serde::{Deserialize, Serialize};
 
 use crate::evaluator::PolicyCode;
-use crate::tree::{CompileError, Team};
+use crate::genome::{Genome, SavedGenome, Shape};
 use crate::ucb::ReturnStats;
 
-/// How a policy's outputs become an action in `env`, and how many trees a team needs for it.
-pub fn action_kind(env: &EnvSpec) -> (ActionKind, usize) {
-    match &env.action {
-        ActionSpace::Discrete { n, .. } if *n == 2 => (ActionKind::Discrete2, 1),
-        ActionSpace::Discrete { n, .. } => (ActionKind::DiscreteN, *n as usize),
-        ActionSpace::Box { low, .. } => (ActionKind::Continuous, low.len()),
+/// The running mean of a policy's behaviour descriptors (one value per requested observation index).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct DescriptorMean {
+    /// Episodes that reported a descriptor.
+    pub n: u64,
+    /// The mean descriptor over them (empty when `n == 0`).
+    pub mean: Vec<f64>,
+}
+
+impl DescriptorMean {
+    /// Records one episode's descriptor (episodes run without descriptor indices report none).
+    pub fn push(&mut self, descriptor: &[f64]) {
+        if descriptor.is_empty() {
+            return;
+        }
+        if self.mean.len() != descriptor.len() {
+            self.mean = vec![0.0; descriptor.len()];
+            self.n = 0;
+        }
+        self.n += 1;
+        let n = self.n as f64;
+        for (m, &d) in self.mean.iter_mut().zip(descriptor) {
+            *m += (d - *m) / n;
+        }
+    }
+
+    /// True when no descriptor was recorded.
+    pub fn is_empty(&self) -> bool {
+        self.n == 0
     }
 }
 
 /// One policy of the population.
 #[derive(Clone, Debug)]
-pub struct Individual {
+pub struct Individual<G> {
     /// Sequential id assigned by the coordinator (seeds derive from it).
     pub id: u64,
     /// The genome.
-    pub team: Team,
+    pub genome: G,
     /// Its bytecode, shared by all its episode jobs.
     pub code: Arc<PolicyCode>,
     /// The complexity objective (minimised).
     pub complexity: u32,
     /// Training returns so far.
     pub stats: ReturnStats,
+    /// Mean behaviour descriptor of its training episodes (empty unless the search asks for descriptors).
+    pub descriptor: DescriptorMean,
 }
 
-/// What a checkpoint keeps of an individual: everything else is recomputed from the team.
+/// What a checkpoint keeps of an individual: everything else is recomputed from the genome.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SavedIndividual {
     /// Policy id.
     pub id: u64,
     /// The genome.
-    pub team: Team,
+    #[serde(flatten)]
+    pub genome: SavedGenome,
     /// Training returns so far.
     pub stats: ReturnStats,
+    /// Mean behaviour descriptor so far.
+    #[serde(default, skip_serializing_if = "DescriptorMean::is_empty")]
+    pub descriptor: DescriptorMean,
 }
 
-impl Individual {
-    /// A new policy (no returns yet) compiled for `n_inputs` observations and `kind`.
-    pub fn new(id: u64, team: Team, n_inputs: usize, kind: ActionKind) -> Result<Individual, CompileError> {
-        let program = team.try_compile(n_inputs, kind)?;
+impl<G: Genome> Individual<G> {
+    /// A new policy (no returns yet) compiled for `shape`.
+    pub fn new(id: u64, genome: G, shape: &Shape) -> Result<Individual<G>, String> {
+        let program = genome.compile(shape)?;
         Ok(Individual {
             id,
-            complexity: team.complexity(),
+            complexity: genome.complexity(),
             code: Arc::new(PolicyCode::new(program.encode())),
-            team,
+            genome,
             stats: ReturnStats::default(),
+            descriptor: DescriptorMean::default(),
         })
     }
 
-    /// Restores a checkpointed policy.
-    pub fn restore(saved: SavedIndividual, n_inputs: usize, kind: ActionKind) -> Result<Individual, CompileError> {
-        let mut ind = Individual::new(saved.id, saved.team, n_inputs, kind)?;
+    /// Restores a checkpointed policy; `Err` names why (another genome, or a compile error).
+    pub fn restore(saved: SavedIndividual, shape: &Shape) -> Result<Individual<G>, String> {
+        let kind = saved.genome.kind();
+        let genome = G::restore(saved.genome)
+            .ok_or_else(|| format!("it is a {} genome, not {}", kind.as_str(), G::KIND.as_str()))?;
+        let mut ind = Individual::new(saved.id, genome, shape)?;
         ind.stats = saved.stats;
+        ind.descriptor = saved.descriptor;
         Ok(ind)
     }
 
@@ -70,19 +103,26 @@ impl Individual {
     pub fn save(&self) -> SavedIndividual {
         SavedIndividual {
             id: self.id,
-            team: self.team.clone(),
+            genome: self.genome.save(),
             stats: self.stats,
+            descriptor: self.descriptor.clone(),
         }
     }
 
     /// The observation indices the simplified policy reads.
     pub fn features(&self) -> BTreeSet<u16> {
-        self.team.simplified().features()
+        self.genome.features()
+    }
+
+    /// Records one training episode's result.
+    pub fn record(&mut self, result: &EpisodeResult) {
+        self.stats.push(result.episode_return);
+        self.descriptor.push(&result.descriptor);
     }
 }
 
 /// NSGA-II objectives of each individual, both maximised: (mean return, −complexity).
-pub fn objectives(members: &[Individual]) -> Vec<[f64; 2]> {
+pub fn objectives<G>(members: &[Individual<G>]) -> Vec<[f64; 2]> {
     members
         .iter()
         .map(|m| [m.stats.mean, -f64::from(m.complexity)])

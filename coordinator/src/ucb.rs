@@ -3,6 +3,7 @@
 //! as one batch (n = returns so far, n' = returns at the start of the generation, never-simulated = +∞).
 //! A generation therefore costs (new policies) + T·k episodes; parents keep their returns.
 
+use gprl_core::episode::EpisodeResult;
 use serde::{Deserialize, Serialize};
 
 /// Bandit parameters.
@@ -107,28 +108,35 @@ pub struct GenerationSpend {
     pub episodes: u64,
     /// Batches sent to the evaluator.
     pub batches: u64,
+    /// Steps those episodes took.
+    pub steps: u64,
 }
 
 /// Runs one generation of the bandit over `arms` (parents and offspring; `stats` are updated in place):
 /// one batch with every never-simulated arm, then `budget` rounds of the `k` best UCB values.
 ///
-/// `simulate(indices)` runs one episode for each listed arm (each at most once per call) and returns the
-/// returns in the same order; its error (e.g. an interrupted evaluation) stops the generation.
+/// `simulate(arms, indices)` runs one episode for each listed arm (each at most once per call) and returns
+/// the whole results in the same order; its error (e.g. an interrupted evaluation) stops the generation.
+/// Every result is also handed to `observe(arm index, result)`, in the order the bandit commits them, so the
+/// caller keeps what the bandit itself does not use (behaviour descriptors).
 pub fn evaluate_generation<E>(
     arms: &mut [Arm],
     budget: u32,
     cfg: &UcbConfig,
-    mut simulate: impl FnMut(&[Arm], &[usize]) -> Result<Vec<f64>, E>,
+    mut simulate: impl FnMut(&[Arm], &[usize]) -> Result<Vec<EpisodeResult>, E>,
+    mut observe: impl FnMut(usize, &EpisodeResult),
 ) -> Result<GenerationSpend, E> {
     let mut spend = GenerationSpend::default();
     for arm in arms.iter_mut() {
         arm.n_start = arm.stats.n;
     }
     let mut run = |arms: &mut [Arm], picked: &[usize], spend: &mut GenerationSpend| -> Result<(), E> {
-        let returns = simulate(arms, picked)?;
-        assert_eq!(returns.len(), picked.len(), "simulate must return one value per arm");
-        for (&i, r) in picked.iter().zip(returns) {
-            arms[i].stats.push(r);
+        let results = simulate(arms, picked)?;
+        assert_eq!(results.len(), picked.len(), "simulate must return one result per arm");
+        for (&i, r) in picked.iter().zip(&results) {
+            arms[i].stats.push(r.episode_return);
+            spend.steps += r.steps;
+            observe(i, r);
         }
         spend.episodes += picked.len() as u64;
         spend.batches += 1;

@@ -8,10 +8,10 @@ use gprl_coordinator::checkpoint::Checkpoint;
 use gprl_coordinator::config::RunConfig;
 use gprl_coordinator::embedded::EmbeddedEvaluator;
 use gprl_coordinator::evolve::{self, FINAL_OUTPUTS, StopFlag, TrainOutcome};
+use gprl_coordinator::genome::{SavedGenome, Shape};
 use gprl_coordinator::nsga2;
 use gprl_coordinator::output::RunDir;
 use gprl_coordinator::output::front::{FrontEntry, distinct};
-use gprl_coordinator::population::action_kind;
 use gprl_coordinator::progress::Silent;
 use gprl_core::envs;
 
@@ -106,11 +106,14 @@ fn the_reported_front_lists_each_distinct_policy_of_the_population_front_once() 
     assert_eq!(ck.population.len(), 40, "the population keeps every copy");
 
     // The population's own front, and each member's simplified bytecode.
-    let (kind, _) = action_kind(&env);
+    let kind = Shape::of(&env).kind;
+    let team = |p: &gprl_coordinator::population::SavedIndividual| match &p.genome {
+        SavedGenome::Tree { team } => team.clone(),
+    };
     let points: Vec<[f64; 2]> = ck
         .population
         .iter()
-        .map(|p| [p.stats.mean, -f64::from(p.team.complexity())])
+        .map(|p| [p.stats.mean, -f64::from(team(p).complexity())])
         .collect();
     let front_ids: BTreeSet<u64> = nsga2::non_dominated_sort(&points)[0]
         .iter()
@@ -122,7 +125,7 @@ fn the_reported_front_lists_each_distinct_policy_of_the_population_front_once() 
         .map(|p| {
             (
                 p.id,
-                p.team.simplified().canonical().compile(env.obs_dim(), kind).encode(),
+                team(p).simplified().canonical().compile(env.obs_dim(), kind).encode(),
             )
         })
         .collect();

@@ -2,7 +2,17 @@
 
 use std::f64::consts::SQRT_2;
 
+use gprl_coordinator::evaluator::EpisodeResult;
 use gprl_coordinator::ucb::{Arm, ReturnStats, UcbConfig, choose, evaluate_generation, ucb_value};
+
+/// An episode that returned `r` in `steps` steps, with descriptor `[r]`.
+fn result(r: f64, steps: u64) -> EpisodeResult {
+    EpisodeResult {
+        episode_return: r,
+        steps,
+        descriptor: vec![r],
+    }
+}
 
 fn arm(id: u64, returns: &[f64]) -> Arm {
     let stats = ReturnStats::of(returns);
@@ -47,13 +57,25 @@ fn a_generation_costs_fresh_plus_t_times_k() {
     arms.extend((6..16).map(|i| arm(i, &[])));
     let cfg = UcbConfig { c: SQRT_2, k: 4 };
     let mut batches: Vec<Vec<usize>> = Vec::new();
-    let spend = evaluate_generation(&mut arms, 3, &cfg, |arms, picked| {
-        batches.push(picked.to_vec());
-        Ok::<_, ()>(picked.iter().map(|&i| arms[i].id as f64).collect())
-    })
+    let mut observed: Vec<(usize, f64)> = Vec::new();
+    let spend = evaluate_generation(
+        &mut arms,
+        3,
+        &cfg,
+        |arms, picked| {
+            batches.push(picked.to_vec());
+            Ok::<_, ()>(picked.iter().map(|&i| result(arms[i].id as f64, 7)).collect())
+        },
+        |i, r| observed.push((i, r.descriptor[0])),
+    )
     .unwrap();
     assert_eq!(spend.episodes, 10 + 3 * 4);
     assert_eq!(spend.batches, 4);
+    // Whole results come back: every step is counted, and every result reaches the caller in commit order.
+    assert_eq!(spend.steps, 7 * (10 + 3 * 4));
+    let flat: Vec<usize> = batches.concat();
+    assert_eq!(observed.iter().map(|o| o.0).collect::<Vec<_>>(), flat);
+    assert!(observed.iter().all(|&(i, d)| d == arms[i].id as f64));
     assert_eq!(
         batches[0],
         (6..16).collect::<Vec<_>>(),
@@ -78,9 +100,13 @@ fn good_policies_get_more_episodes() {
     // Deterministic returns equal to the id: the bandit concentrates on high ids but explores.
     let mut arms: Vec<Arm> = (0..20).map(|i| arm(i, &[])).collect();
     let cfg = UcbConfig { c: 1.0, k: 2 };
-    evaluate_generation(&mut arms, 40, &cfg, |arms, picked| {
-        Ok::<_, ()>(picked.iter().map(|&i| arms[i].id as f64).collect())
-    })
+    evaluate_generation(
+        &mut arms,
+        40,
+        &cfg,
+        |arms, picked| Ok::<_, ()>(picked.iter().map(|&i| result(arms[i].id as f64, 1)).collect()),
+        |_, _| {},
+    )
     .unwrap();
     assert!(
         arms[19].stats.n > arms[0].stats.n * 5,
@@ -93,10 +119,20 @@ fn good_policies_get_more_episodes() {
 fn an_error_stops_the_generation() {
     let mut arms: Vec<Arm> = (0..4).map(|i| arm(i, &[1.0])).collect();
     let mut calls = 0;
-    let r = evaluate_generation(&mut arms, 5, &UcbConfig::default(), |_, _| {
-        calls += 1;
-        if calls == 2 { Err("stop") } else { Ok(vec![1.0; 4]) }
-    });
+    let r = evaluate_generation(
+        &mut arms,
+        5,
+        &UcbConfig::default(),
+        |_, _| {
+            calls += 1;
+            if calls == 2 {
+                Err("stop")
+            } else {
+                Ok(vec![result(1.0, 1); 4])
+            }
+        },
+        |_, _| {},
+    );
     assert_eq!(r, Err("stop"));
     assert_eq!(calls, 2);
 }

@@ -7,6 +7,7 @@ pub mod front;
 pub mod history;
 pub mod pareto;
 pub mod policy;
+pub mod report;
 pub mod run_info;
 
 use std::path::{Path, PathBuf};

@@ -5,8 +5,8 @@ use gprl_core::bytecode::ActionKind;
 use gprl_core::envs::EnvSpec;
 use serde::{Deserialize, Serialize};
 
+use crate::genome::{GenomeKind, SavedGenome};
 use crate::pick::PickRule;
-use crate::tree::Team;
 
 /// The contents of `policy.json`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -47,6 +47,10 @@ pub struct PolicyFile {
     pub obs_names: Vec<String>,
     /// How its outputs become actions.
     pub action_kind: ActionKind,
-    /// The evolved trees (lossless).
-    pub team: Team,
+    /// Which representation the policy is (`tree`); files written before this field hold tree GP.
+    #[serde(rename = "genome", default = "GenomeKind::legacy")]
+    pub genome_kind: GenomeKind,
+    /// The evolved genome, lossless: `team` (the trees) for tree GP.
+    #[serde(flatten)]
+    pub genome: SavedGenome,
 }

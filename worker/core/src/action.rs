@@ -1,4 +1,5 @@
-//! How a program's outputs become an environment action (the rules in `docs/bytecode.md`).
+//! How a program's outputs become an environment action (the rules in `docs/bytecode.md`, checked case by case
+//! against the shared vectors `proto/testdata/action_vectors.json` by `tests/action_vectors.rs`).
 
 use crate::bytecode::ActionKind;
 use crate::envs::{Action, ActionSpace};

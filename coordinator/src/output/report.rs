@@ -1,0 +1,212 @@
+//! The final report of a finished run, assembled from the search's members, the chosen policy and its test:
+//! `front.json`/`front.csv`, `policy.json`, `run.json` and `pareto.svg`. Pure data in, files out, so the
+//! engine only says what happened and this module says how it is written down.
+
+use gprl_core::envs::EnvSpec;
+
+use super::front::{self, FrontEntry, FrontFile};
+use super::pareto::{self, ParetoPlot, PlotPoint};
+use super::policy::PolicyFile;
+use super::run_info::RunInfo;
+use super::{OutputError, RunDir};
+use crate::config::RunConfig;
+use crate::genome::{Genome, Shape};
+use crate::nsga2;
+use crate::population::{Individual, objectives};
+use crate::ucb::ReturnStats;
+
+/// What the run did, besides its members: the counters of `run.json`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunTotals {
+    /// Training episodes.
+    pub episodes: u64,
+    /// Training steps.
+    pub steps: u64,
+    /// Evaluator batches.
+    pub batches: u64,
+    /// Sessions (1 + resumes).
+    pub sessions: u32,
+    /// Training wall seconds over all sessions.
+    pub train_wall: f64,
+    /// Wall seconds of the final test.
+    pub test_wall: f64,
+    /// The evaluator, as described on the progress line.
+    pub evaluator: String,
+}
+
+/// The chosen policy's test.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TestResult {
+    /// Its returns.
+    pub stats: ReturnStats,
+    /// The steps they took.
+    pub steps: u64,
+}
+
+/// Everything a finished run writes.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Report {
+    /// `front.json` (and `front.csv`).
+    pub front: FrontFile,
+    /// `policy.json`.
+    pub policy: PolicyFile,
+    /// `run.json`.
+    pub run: RunInfo,
+    /// `pareto.svg`.
+    pub plot: ParetoPlot,
+}
+
+/// Why a report cannot be assembled: a member's genome has no readable form (its id and why).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Unreadable {
+    /// The policy.
+    pub id: u64,
+    /// Why.
+    pub error: String,
+}
+
+/// The front entry of `m` and its dedup key.
+fn entry<G: Genome>(
+    m: &Individual<G>,
+    env: &EnvSpec,
+    shape: &Shape,
+    chosen: u64,
+) -> Result<(FrontEntry, Vec<u8>), Unreadable> {
+    let readable = m
+        .genome
+        .readable(env, shape)
+        .map_err(|error| Unreadable { id: m.id, error })?;
+    let features = readable
+        .features
+        .iter()
+        .map(|&i| {
+            env.obs_names
+                .get(usize::from(i))
+                .cloned()
+                .unwrap_or_else(|| format!("x{i}"))
+        })
+        .collect();
+    let entry = FrontEntry {
+        id: m.id,
+        mean: m.stats.mean,
+        std: m.stats.std(),
+        evaluations: m.stats.n,
+        complexity: m.complexity,
+        simplified_complexity: readable.simplified_complexity,
+        features,
+        formula: readable.formula,
+        bytecode: hex::encode(m.code.bytes()),
+        chosen: m.id == chosen,
+        duplicates: 0,
+        duplicate_ids: Vec::new(),
+    };
+    Ok((entry, readable.dedup_key))
+}
+
+/// Assembles the report of a run whose search holds `members`, of which `chosen` was picked and tested.
+pub fn assemble<G: Genome>(
+    cfg: &RunConfig,
+    env: &EnvSpec,
+    members: &[Individual<G>],
+    chosen: &Individual<G>,
+    test: TestResult,
+    totals: &RunTotals,
+) -> Result<Report, Unreadable> {
+    let shape = Shape::of(env);
+    let points = objectives(members);
+    // The members stay as the search left them; only the report lists each distinct policy once.
+    let first_front = nsga2::non_dominated_sort(&points)
+        .into_iter()
+        .next()
+        .unwrap_or_default();
+    let entries = first_front
+        .iter()
+        .map(|&i| entry(&members[i], env, &shape, chosen.id))
+        .collect::<Result<Vec<_>, _>>()?;
+    let front = FrontFile {
+        env: env.id.clone(),
+        seed: cfg.seed,
+        generations: cfg.evolution.generations,
+        front: front::distinct(entries),
+    };
+    let chosen_entry = entry(chosen, env, &shape, chosen.id)?.0;
+    let policy = PolicyFile {
+        formula: chosen_entry.formula.clone(),
+        formula_note: G::FORMULA_NOTE.to_string(),
+        complexity: chosen.complexity,
+        simplified_complexity: chosen_entry.simplified_complexity,
+        features: chosen_entry.features.clone(),
+        bytecode: chosen_entry.bytecode.clone(),
+        test_mean: test.stats.mean,
+        test_std: test.stats.std(),
+        test_episodes: test.stats.n,
+        test_seed: cfg.seed,
+        id: chosen.id,
+        train_mean: chosen.stats.mean,
+        train_std: chosen.stats.std(),
+        train_evaluations: chosen.stats.n,
+        pick: cfg.pick.rule.clone(),
+        env: env.clone(),
+        obs_names: env.obs_names.clone(),
+        action_kind: shape.kind,
+        genome_kind: G::KIND,
+        genome: chosen.genome.save(),
+    };
+    let wall = totals.train_wall + totals.test_wall;
+    let per_train_second = |x: u64| {
+        if totals.train_wall > 0.0 {
+            x as f64 / totals.train_wall
+        } else {
+            0.0
+        }
+    };
+    let run = RunInfo {
+        env: env.id.clone(),
+        seed: cfg.seed,
+        generations: cfg.evolution.generations,
+        episodes: totals.episodes + test.stats.n,
+        steps: totals.steps + test.steps,
+        wall_seconds: wall,
+        train_episodes: totals.episodes,
+        train_steps: totals.steps,
+        train_wall_seconds: totals.train_wall,
+        test_episodes: test.stats.n,
+        test_steps: test.steps,
+        batches: totals.batches,
+        steps_per_second: per_train_second(totals.steps),
+        episodes_per_second: per_train_second(totals.episodes),
+        evaluator: totals.evaluator.clone(),
+        sessions: totals.sessions,
+    };
+    let point = |m: &Individual<G>| PlotPoint {
+        complexity: m.complexity,
+        mean: m.stats.mean,
+    };
+    let plot = ParetoPlot {
+        title: format!("{} (seed {}): mean return vs complexity", env.id, cfg.seed),
+        population: members.iter().map(point).collect(),
+        front: front
+            .front
+            .iter()
+            .map(|e| PlotPoint {
+                complexity: e.complexity,
+                mean: e.mean,
+            })
+            .collect(),
+        chosen: point(chosen),
+    };
+    Ok(Report {
+        front,
+        policy,
+        run,
+        plot,
+    })
+}
+
+/// Writes every file of `report` into `dir`, in the order of [`crate::evolve::FINAL_OUTPUTS`].
+pub fn write(dir: &RunDir, report: &Report) -> Result<(), OutputError> {
+    front::write(dir, &report.front)?;
+    dir.write_json("policy.json", &report.policy)?;
+    dir.write_json("run.json", &report.run)?;
+    pareto::write(dir, &report.plot)
+}

@@ -1,0 +1,44 @@
+//! The search seam: how a population moves from one generation to the next, apart from how its policies are
+//! represented ([`crate::genome`]) and how they are evaluated (the bandit, driven by [`crate::evolve`]).
+//!
+//! Each generation the engine asks the search for new genomes ([`Search::initial`] for generation 0,
+//! [`Search::offspring`] after), gives them ids and bytecode, asks which individuals the bandit should spend
+//! the generation's budget on ([`Search::pool`]), evaluates them, and hands them back with their results
+//! ([`Search::tell`]). The search keeps what it wants; [`Search::members`] is what it holds now (the
+//! population, or an archive), which the checkpoint saves and the final pick chooses from.
+//!
+//! The engine runs a generation on a clone of the search and keeps the clone only when the generation
+//! completes, so a stop in the middle leaves the last checkpoint valid. (μ+λ) NSGA-II ([`nsga2::MuPlusLambda`])
+//! is the first search; a second one is a module of this directory implementing [`Search`].
+
+pub mod nsga2;
+
+use gprl_core::rng::PortableRng;
+
+use crate::config::RunConfig;
+use crate::genome::{Genome, Shape};
+use crate::population::Individual;
+
+/// What a search may use to make genomes: the policies' shape and the run's configuration.
+pub struct Breeding<'a> {
+    /// The shape of every policy in the run.
+    pub shape: &'a Shape,
+    /// The run's configuration (the genome reads its own section from it).
+    pub cfg: &'a RunConfig,
+}
+
+/// A search algorithm over genomes `G`.
+pub trait Search<G: Genome>: Clone + Send {
+    /// The genomes of the initial population, drawn from `rng`.
+    fn initial(&self, breeding: &Breeding<'_>, rng: &mut PortableRng) -> Vec<G>;
+    /// New genomes bred from the current members, drawn from `rng`.
+    fn offspring(&self, breeding: &Breeding<'_>, rng: &mut PortableRng) -> Vec<G>;
+    /// The individuals the bandit evaluates this generation, given the new ones (which it takes).
+    fn pool(&mut self, new: Vec<Individual<G>>) -> Vec<Individual<G>>;
+    /// The evaluated pool, with its returns: the search keeps what it wants.
+    fn tell(&mut self, evaluated: Vec<Individual<G>>);
+    /// What the search holds now, by increasing id.
+    fn members(&self) -> &[Individual<G>];
+    /// The search restored from checkpointed members.
+    fn restore(&mut self, members: Vec<Individual<G>>);
+}

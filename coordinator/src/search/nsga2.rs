@@ -1,0 +1,88 @@
+//! (μ+λ) NSGA-II, the paper's search: μ random policies at generation 0; then λ offspring a generation by
+//! binary tournaments on (rank, crowding) and DEAP's `varOr` (crossover with probability `p_crossover`, else
+//! mutation with `p_mutation`, else a copy); parents and offspring are evaluated together, and NSGA-II
+//! selection on (mean return, −complexity) keeps μ.
+
+use gprl_core::rng::{PortableRng, below, unit_f64};
+
+use super::{Breeding, Search};
+use crate::config::EvolutionConfig;
+use crate::genome::Genome;
+use crate::nsga2;
+use crate::population::{Individual, objectives};
+
+/// The (μ+λ) NSGA-II search.
+#[derive(Clone, Debug)]
+pub struct MuPlusLambda<G> {
+    /// μ, λ and the variation rates.
+    cfg: EvolutionConfig,
+    /// The survivors of the last generation, by increasing id.
+    population: Vec<Individual<G>>,
+}
+
+impl<G: Genome> MuPlusLambda<G> {
+    /// A search with no population yet.
+    pub fn new(cfg: &EvolutionConfig) -> MuPlusLambda<G> {
+        MuPlusLambda {
+            cfg: cfg.clone(),
+            population: Vec::new(),
+        }
+    }
+}
+
+impl<G: Genome> Search<G> for MuPlusLambda<G> {
+    fn initial(&self, b: &Breeding<'_>, rng: &mut PortableRng) -> Vec<G> {
+        (0..self.cfg.mu).map(|_| G::random(b.shape, b.cfg, rng)).collect()
+    }
+
+    fn offspring(&self, b: &Breeding<'_>, rng: &mut PortableRng) -> Vec<G> {
+        let e = &self.cfg;
+        let parents = &self.population;
+        let ranking = nsga2::rank(&objectives(parents));
+        let mating: Vec<&G> = nsga2::tournament_dcd(&ranking, e.lambda, rng)
+            .into_iter()
+            .map(|i| &parents[i].genome)
+            .collect();
+        let n = mating.len() as u64;
+        (0..e.lambda)
+            .map(|_| {
+                let r = unit_f64(rng);
+                if r < e.p_crossover {
+                    // Two distinct members of the mating pool (DEAP's random.sample(pool, 2)).
+                    let a = below(rng, n) as usize;
+                    let b2 = if n > 1 {
+                        let b2 = below(rng, n - 1) as usize;
+                        if b2 >= a { b2 + 1 } else { b2 }
+                    } else {
+                        a
+                    };
+                    mating[a].crossover(mating[b2], b.cfg, rng)
+                } else if r < e.p_crossover + e.p_mutation {
+                    mating[below(rng, n) as usize].mutate(b.shape, b.cfg, rng)
+                } else {
+                    mating[below(rng, n) as usize].clone()
+                }
+            })
+            .collect()
+    }
+
+    fn pool(&mut self, new: Vec<Individual<G>>) -> Vec<Individual<G>> {
+        let mut pool = std::mem::take(&mut self.population);
+        pool.extend(new);
+        pool
+    }
+
+    fn tell(&mut self, evaluated: Vec<Individual<G>>) {
+        let keep = nsga2::select(&objectives(&evaluated), self.cfg.mu);
+        let mut slots: Vec<Option<Individual<G>>> = evaluated.into_iter().map(Some).collect();
+        self.population = keep.into_iter().filter_map(|i| slots[i].take()).collect();
+    }
+
+    fn members(&self) -> &[Individual<G>] {
+        &self.population
+    }
+
+    fn restore(&mut self, members: Vec<Individual<G>>) {
+        self.population = members;
+    }
+}
