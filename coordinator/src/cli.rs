@@ -1,5 +1,6 @@
-//! The `gprl` command: `train`, `eval`, `show` and `bench`. Thin: it parses flags, builds the
-//! configuration and one evaluator ([`make_evaluator`]), and calls the engine ([`crate::evolve`]).
+//! The `gprl` command: `train`, `eval`, `show` and `bench`. Thin: it parses flags into typed options
+//! ([`evaluator_options`]), builds the configuration, asks [`crate::placement::evaluator_for`] where episodes
+//! run, and calls the engine ([`crate::evolve`]). Nothing below this module sees a clap type.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -10,23 +11,24 @@ use std::time::Instant;
 use anyhow::{Context, Result, anyhow, bail};
 use clap::{Args, Parser, Subcommand};
 use gprl_core::bytecode::{Limits, Program};
-use gprl_core::envs::{self, EnvSpec};
 
 use crate::checkpoint::{CHECKPOINT_FILE, Checkpoint};
 use crate::config::{AUTO_IMPLEMENTATION, RunConfig, check_implementation};
-use crate::embedded::EmbeddedEvaluator;
-use crate::evaluator::{EpisodeJob, Evaluator, PolicyCode};
+use crate::distributed::{ClusterOptions, DEFAULT_HEARTBEAT_MS, DEFAULT_WORKER_WAIT_S, DistributedOptions, EnvRequest};
+use crate::evaluator::{EpisodeJob, PolicyCode};
 use crate::evolve::{self, RunSummary, StopFlag, TrainOutcome};
 use crate::output::front::FrontFile;
 use crate::output::policy::PolicyFile;
 use crate::output::run_info::RunInfo;
 use crate::output::{RunDir, read_json};
+use crate::placement::{EvaluatorOptions, PlacementError, evaluator_for, spec_differences, worker_command};
 use crate::progress::{self, GenerationReport, Progress, RunStart, Silent};
 use crate::seeds;
+use crate::service::{SchedulerConfig, TlsIdentity};
 use crate::ucb::ReturnStats;
 
-/// Python reference cost of one simulated step on this project's 2-core machine (DEAP + gymnasium,
-/// one process; `shared/peers/README.md`).
+/// Python reference cost of one simulated step on this project's 2-core machine (DEAP + gymnasium in one
+/// process, `scripts/baseline/deap_cartpole.py`; see docs/results.md).
 pub const PYTHON_US_PER_STEP: f64 = 17.8;
 
 /// gprl: explainable reinforcement learning by multi-objective genetic programming.
@@ -59,7 +61,120 @@ pub struct EvaluatorArgs {
     pub threads: Option<usize>,
     /// Distributed evaluation (`--listen`, `--local-workers`, `--token-file`, `--tls-*`, `--metrics`).
     #[command(flatten)]
-    pub distributed: crate::distributed::DistributedArgs,
+    pub distributed: DistributedArgs,
+}
+
+/// Flags of `gprl train` (and `eval`, `bench`) that turn on distributed evaluation.
+#[derive(Debug, Clone, Args)]
+pub struct DistributedArgs {
+    /// Accept remote workers on this address, e.g. `0.0.0.0:50051` (port 0 picks a free port; the address is
+    /// printed as `listening on HOST:PORT`).
+    #[arg(long, value_name = "HOST:PORT")]
+    pub listen: Option<String>,
+    /// In-process worker threads next to the remote workers (default: the number of cores; 0: remote only).
+    #[arg(long, value_name = "N")]
+    pub local_workers: Option<usize>,
+    /// Require workers to present the token in this file.
+    #[arg(long, value_name = "FILE")]
+    pub token_file: Option<PathBuf>,
+    /// Serve TLS with this certificate chain (PEM); needs --tls-key.
+    #[arg(long, value_name = "FILE", requires = "tls_key")]
+    pub tls_cert: Option<PathBuf>,
+    /// The TLS private key (PEM); needs --tls-cert.
+    #[arg(long, value_name = "FILE", requires = "tls_cert")]
+    pub tls_key: Option<PathBuf>,
+    /// Serve Prometheus metrics at http://HOST:PORT/metrics.
+    #[arg(long, value_name = "HOST:PORT")]
+    pub metrics: Option<String>,
+    /// Also write the listening port to this file (for scripts and tests).
+    #[arg(long, value_name = "FILE")]
+    pub port_file: Option<PathBuf>,
+    /// Which implementation of the environment to run: auto (native if gprl has one), gprl-native,
+    /// gymnasium or gprl-test (overrides the config's env.implementation; default auto).
+    #[arg(long, value_name = "IMPL")]
+    pub env_impl: Option<String>,
+    /// Workers must poll this often (ms); one silent for three periods loses its leases.
+    #[arg(long, value_name = "MS", default_value_t = DEFAULT_HEARTBEAT_MS)]
+    pub heartbeat_ms: u64,
+    /// Seconds to wait for a worker that can run the environment before failing the run.
+    #[arg(long, value_name = "SECONDS", default_value_t = DEFAULT_WORKER_WAIT_S)]
+    pub worker_wait: f64,
+    /// Local workers also offer the gprl-test environments (benchmarks).
+    #[arg(long, hide = true)]
+    pub test_envs: bool,
+}
+
+/// The typed options of the evaluator flags: addresses parsed, files read, ranges checked, each error naming
+/// its flag.
+pub fn evaluator_options(args: &EvaluatorArgs) -> Result<EvaluatorOptions> {
+    let d = &args.distributed;
+    let distributed = match &d.listen {
+        None => None,
+        Some(listen) => {
+            let mut cluster = ClusterOptions::listening(parse_addr("--listen", listen)?);
+            if d.heartbeat_ms < 20 {
+                bail!("--heartbeat-ms must be at least 20, got {}", d.heartbeat_ms);
+            }
+            if !(d.worker_wait.is_finite() && d.worker_wait > 0.0) {
+                bail!(
+                    "--worker-wait must be a positive number of seconds, got {}",
+                    d.worker_wait
+                );
+            }
+            cluster.local_workers = d
+                .local_workers
+                .or(args.threads)
+                .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+            cluster.token = d
+                .token_file
+                .as_deref()
+                .map(gprl_proto::token::read_token_file)
+                .transpose()?;
+            if let (Some(cert), Some(key)) = (&d.tls_cert, &d.tls_key) {
+                cluster.tls = Some(TlsIdentity {
+                    cert_pem: read_pem(cert, "TLS certificate")?,
+                    key_pem: read_pem(key, "TLS key")?,
+                });
+            }
+            cluster.metrics = d.metrics.as_deref().map(|m| parse_addr("--metrics", m)).transpose()?;
+            cluster.scheduler = SchedulerConfig::with_heartbeat(std::time::Duration::from_millis(d.heartbeat_ms));
+            cluster.no_worker_timeout = std::time::Duration::from_secs_f64(d.worker_wait);
+            cluster.test_envs = d.test_envs;
+            Some(DistributedOptions {
+                cluster,
+                port_file: d.port_file.clone(),
+            })
+        }
+    };
+    Ok(EvaluatorOptions {
+        threads: args.threads,
+        distributed,
+    })
+}
+
+/// Reads a PEM file.
+fn read_pem(path: &Path, what: &str) -> Result<Vec<u8>> {
+    std::fs::read(path).with_context(|| format!("reading {what} {}", path.display()))
+}
+
+/// Parses `HOST:PORT` (resolving names like `localhost`).
+fn parse_addr(flag: &str, s: &str) -> Result<std::net::SocketAddr> {
+    use std::net::ToSocketAddrs;
+    s.to_socket_addrs()
+        .with_context(|| format!("{flag} `{s}` is not HOST:PORT"))?
+        .next()
+        .with_context(|| format!("{flag} `{s}` resolves to no address"))
+}
+
+/// `--env-impl`, checked: it overrides the configuration's `env.implementation`.
+fn env_impl_flag(args: &EvaluatorArgs) -> Result<Option<&str>> {
+    match args.distributed.env_impl.as_deref() {
+        None => Ok(None),
+        Some(implementation) => {
+            check_implementation(implementation).map_err(|m| anyhow!("--env-impl {implementation}: {m}"))?;
+            Ok(Some(implementation))
+        }
+    }
 }
 
 /// `gprl train`.
@@ -130,118 +245,6 @@ pub struct BenchArgs {
     /// The evaluator.
     #[command(flatten)]
     pub evaluator: EvaluatorArgs,
-}
-
-/// The evaluator for `env`: the one place that decides where episodes run.
-pub fn make_evaluator(args: &EvaluatorArgs, env: &EnvSpec) -> Result<Arc<dyn Evaluator>> {
-    if args.distributed.enabled() {
-        let stop = StopFlag::new();
-        return Ok(crate::distributed::start_from_args(&args.distributed, args.threads, &env.id, Some(env), &stop)?.1);
-    }
-    if let Some(implementation) = args.distributed.env_impl.as_deref()
-        && implementation != AUTO_IMPLEMENTATION
-        && implementation != envs::NATIVE_IMPLEMENTATION
-    {
-        bail!(
-            "{} implementation `{implementation}` runs only on remote workers: add --listen HOST:PORT and start \
-             workers with `{} --coordinator http://HOST:PORT`",
-            env.id,
-            worker_command(implementation)
-        );
-    }
-    if envs::make(&env.id).is_err() {
-        return Err(not_native(&env.id));
-    }
-    let threads = args.threads.unwrap_or_else(EmbeddedEvaluator::default_threads);
-    if threads == 0 {
-        bail!("--threads must be at least 1");
-    }
-    Ok(Arc::new(EmbeddedEvaluator::new(threads)))
-}
-
-/// A training run's environment and evaluator: with `--listen`, a distributed cluster (which may learn the
-/// spec from a registering worker); otherwise the embedded evaluator on the native environment. `known` is a
-/// resumed run's checkpointed spec.
-pub fn run_evaluator(
-    args: &EvaluatorArgs,
-    env_id: &str,
-    known: Option<&EnvSpec>,
-    stop: &StopFlag,
-) -> Result<(EnvSpec, Arc<dyn Evaluator>)> {
-    if args.distributed.enabled() {
-        return crate::distributed::start_from_args(&args.distributed, args.threads, env_id, known, stop);
-    }
-    let env = match known {
-        Some(spec) => spec.clone(),
-        None => env_spec(env_id)?,
-    };
-    let evaluator = make_evaluator(args, &env)?;
-    Ok((env, evaluator))
-}
-
-/// The spec of environment `id` (a native one); for any other id, the error says how to run it on workers.
-pub fn env_spec(id: &str) -> Result<EnvSpec> {
-    Ok(envs::make(id).map_err(|_| not_native(id))?.spec().clone())
-}
-
-/// The worker program that serves environments of `implementation`.
-fn worker_command(implementation: &str) -> &'static str {
-    if implementation == envs::NATIVE_IMPLEMENTATION || implementation == AUTO_IMPLEMENTATION {
-        "gprl-worker"
-    } else {
-        "gprl-py-worker"
-    }
-}
-
-/// The error for an environment id gprl has no native copy of: where it can run instead.
-fn not_native(id: &str) -> anyhow::Error {
-    anyhow!(
-        "{id} is not one of gprl's native environments ({}); it runs on Python workers: add --listen HOST:PORT \
-         (and --local-workers 0) and start `gprl-py-worker --coordinator http://HOST:PORT` on the machines that \
-         have gymnasium",
-        envs::NATIVE_IDS.join(", ")
-    )
-}
-
-/// The fields in which two specs differ, with both values where they are short, e.g.
-/// `implementation (gymnasium here, gprl-native there)`.
-pub fn spec_differences(policy: &EnvSpec, other: &EnvSpec) -> String {
-    let mut out = Vec::new();
-    let mut short = |name: &str, a: &dyn std::fmt::Display, b: &dyn std::fmt::Display, differ: bool| {
-        if differ {
-            out.push(format!("{name} ({a} vs {b})"));
-        }
-    };
-    short("id", &policy.id, &other.id, policy.id != other.id);
-    short(
-        "implementation",
-        &policy.implementation,
-        &other.implementation,
-        policy.implementation != other.implementation,
-    );
-    short(
-        "version",
-        &policy.version,
-        &other.version,
-        policy.version != other.version,
-    );
-    short(
-        "max_episode_steps",
-        &policy.max_episode_steps,
-        &other.max_episode_steps,
-        policy.max_episode_steps != other.max_episode_steps,
-    );
-    if policy.obs_names != other.obs_names {
-        out.push(format!(
-            "obs_names ([{}] vs [{}])",
-            policy.obs_names.join(", "),
-            other.obs_names.join(", ")
-        ));
-    }
-    if policy.action != other.action {
-        out.push(format!("action ({:?} vs {:?})", policy.action, other.action));
-    }
-    out.join(", ")
 }
 
 /// Entry point of the `gprl` binary.
@@ -357,16 +360,15 @@ fn train(a: TrainArgs) -> Result<ExitCode> {
             );
             return Ok(ExitCode::SUCCESS);
         }
-        let (_, evaluator) = run_evaluator(&a.evaluator, &ck.env.id, Some(&ck.env), &stop)?;
+        let (_, evaluator) = evaluator_for(&evaluator_options(&a.evaluator)?, EnvRequest::Known(&ck.env), &stop)?;
         let signalled = install_sigint(&stop);
         let outcome = evolve::resume_from(ck, &dir, evaluator.as_ref(), &stop, progress.as_mut())?;
         ((outcome, signalled), dir)
     } else {
         let mut cfg = RunConfig::load(a.env.as_deref(), a.config.as_deref(), a.seed)?;
         // The flag overrides the file's env.implementation; the result is what runs, prints and is saved.
-        if let Some(implementation) = &a.evaluator.distributed.env_impl {
-            check_implementation(implementation).map_err(|m| anyhow!("--env-impl {implementation}: {m}"))?;
-            cfg.env.implementation = implementation.clone();
+        if let Some(implementation) = env_impl_flag(&a.evaluator)? {
+            cfg.env.implementation = implementation.to_string();
         }
         if a.print_config {
             print!("{}", cfg.to_toml()?);
@@ -376,9 +378,11 @@ fn train(a: TrainArgs) -> Result<ExitCode> {
             .out
             .clone()
             .map_or_else(|| RunDir::default_for(&cfg.env.id, cfg.seed), RunDir::new);
-        let mut evaluator_args = a.evaluator.clone();
-        evaluator_args.distributed.env_impl = Some(cfg.env.implementation.clone());
-        let (env, evaluator) = run_evaluator(&evaluator_args, &cfg.env.id, None, &stop)?;
+        let request = EnvRequest::Configured {
+            id: &cfg.env.id,
+            implementation: &cfg.env.implementation,
+        };
+        let (env, evaluator) = evaluator_for(&evaluator_options(&a.evaluator)?, request, &stop)?;
         let signalled = install_sigint(&stop);
         let outcome = evolve::train(&cfg, &env, evaluator.as_ref(), &dir, &stop, progress.as_mut())?;
         ((outcome, signalled), dir)
@@ -435,10 +439,10 @@ fn resume_command(dir: &Path, e: &EvaluatorArgs) -> String {
     if let Some(metrics) = &d.metrics {
         flags.push(("metrics", metrics.clone()));
     }
-    if d.heartbeat_ms != crate::distributed::DEFAULT_HEARTBEAT_MS {
+    if d.heartbeat_ms != DEFAULT_HEARTBEAT_MS {
         flags.push(("heartbeat-ms", d.heartbeat_ms.to_string()));
     }
-    if d.worker_wait != crate::distributed::DEFAULT_WORKER_WAIT_S {
+    if d.worker_wait != DEFAULT_WORKER_WAIT_S {
         flags.push(("worker-wait", d.worker_wait.to_string()));
     }
     let mut command = format!("gprl train --resume {}", dir.display());
@@ -494,35 +498,34 @@ fn eval(a: EvalArgs) -> Result<ExitCode> {
     if a.episodes == 0 {
         bail!("--episodes must be at least 1");
     }
-    let (env, evaluator) = if a.evaluator.distributed.enabled() {
-        // The same cluster as `gprl train --listen`, told the exact spec: only workers registering the policy's
-        // environment (id, implementation, version and spaces) get its episodes.
-        run_evaluator(&a.evaluator, &policy.env.id, Some(&policy.env), &StopFlag::new())?
-    } else {
-        let hint = format!(
+    env_impl_flag(&a.evaluator)?;
+    let opts = evaluator_options(&a.evaluator)?;
+    // Distributed: the cluster is told the exact spec, so only workers registering the policy's environment
+    // (id, implementation, version and spaces) get its episodes. Embedded: gprl's native copy must be it.
+    let hint = || {
+        format!(
             "evaluate it on workers that register it: gprl eval {} --listen HOST:PORT --local-workers 0, and start \
              `{} --coordinator http://HOST:PORT`",
             a.policy.display(),
             worker_command(&policy.env.implementation)
-        );
-        match envs::make(&policy.env.id).map(|e| e.spec().clone()) {
-            Ok(native) if native == policy.env => {
-                let evaluator = make_evaluator(&a.evaluator, &native)?;
-                (native, evaluator)
-            }
-            Ok(native) => bail!(
-                "{}: the policy was trained on {} but this gprl's native {} differs in {}; {hint}",
-                a.policy.display(),
-                policy.env,
-                native.id,
-                spec_differences(&policy.env, &native)
-            ),
-            Err(_) => bail!(
-                "{}: the policy was trained on {}, which gprl has no native copy of; {hint}",
-                a.policy.display(),
-                policy.env
-            ),
-        }
+        )
+    };
+    let (env, evaluator) = match evaluator_for(&opts, EnvRequest::Known(&policy.env), &StopFlag::new()) {
+        Ok(placed) => placed,
+        Err(PlacementError::NativeDiffers { wanted, native }) => bail!(
+            "{}: the policy was trained on {wanted} but this gprl's native {} differs in {}; {}",
+            a.policy.display(),
+            native.id,
+            spec_differences(&wanted, &native),
+            hint()
+        ),
+        Err(PlacementError::NotNative { .. }) => bail!(
+            "{}: the policy was trained on {}, which gprl has no native copy of; {}",
+            a.policy.display(),
+            policy.env,
+            hint()
+        ),
+        Err(e) => return Err(e.into()),
     };
     let code = Arc::new(PolicyCode::new(bytes));
     let seed = a.seed.unwrap_or(policy.test_seed);
@@ -643,8 +646,11 @@ fn bench(a: BenchArgs) -> Result<ExitCode> {
     }
     // The test phase is not part of the loop being measured.
     cfg.test.episodes = 1;
-    let env = env_spec(&cfg.env.id)?;
-    let evaluator = make_evaluator(&a.evaluator, &env)?;
+    let request = EnvRequest::Configured {
+        id: &cfg.env.id,
+        implementation: env_impl_flag(&a.evaluator)?.unwrap_or(AUTO_IMPLEMENTATION),
+    };
+    let (env, evaluator) = evaluator_for(&evaluator_options(&a.evaluator)?, request, &StopFlag::new())?;
     let nanos = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_nanos());

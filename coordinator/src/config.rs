@@ -1,23 +1,21 @@
-//! The run configuration: one [`RunConfig`] with nested sections, read from TOML.
+//! The run configuration: one [`RunConfig`] with nested sections, its TOML form and its validation.
 //!
-//! The effective configuration is built in layers: the environment's preset ([`crate::presets`]), then the
-//! user's TOML file merged over it key by key (tables merge, arrays and values replace; `pick`, one choice,
-//! replaces as a whole), then command-line flags. Every section denies unknown keys, and the file is first checked on its own so that an unknown
-//! or ill-typed key is reported with its name, line and column.
-
-use std::path::Path;
+//! A `RunConfig` is always complete: it comes from a preset ([`crate::presets`], data) with the user's file
+//! and flags layered over it ([`crate::layers`]), or from a checkpoint. The sections' `Default`s are the
+//! classic-control preset's values; they fill the keys a user's file leaves out only while that file is
+//! checked on its own ([`crate::layers`]), never a run.
 
 use serde::{Deserialize, Serialize};
 
 use crate::pick::{PickConfig, PickError};
-use crate::presets;
 use crate::schedule::{Schedule, ScheduleError};
 use crate::tree::{TreeConfig, TreeConfigError};
 use crate::ucb::UcbConfig;
 
-/// Everything that determines a run's result (thread counts and output paths do not).
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
+/// Everything that determines a run's result (thread counts and output paths do not). Every key is present:
+/// there is no default environment, so there is no `Default`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct RunConfig {
     /// The run seed: episode seeds and the evolution RNG derive from it.
     pub seed: u64,
@@ -39,21 +37,18 @@ pub struct RunConfig {
 
 /// The `[env]` section.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
+#[serde(deny_unknown_fields)]
 pub struct EnvConfig {
     /// The gymnasium id, e.g. `CartPole-v1` (`--env` overrides it).
     pub id: String,
     /// Which implementation runs it, one of [`ENV_IMPLEMENTATIONS`] (`--env-impl` overrides it).
+    #[serde(default = "auto_implementation")]
     pub implementation: String,
 }
 
-impl Default for EnvConfig {
-    fn default() -> EnvConfig {
-        EnvConfig {
-            id: String::new(),
-            implementation: AUTO_IMPLEMENTATION.to_string(),
-        }
-    }
+/// [`AUTO_IMPLEMENTATION`], owned (the default of `env.implementation`).
+fn auto_implementation() -> String {
+    AUTO_IMPLEMENTATION.to_string()
 }
 
 /// `env.implementation` meaning "gprl's native copy if it has one, else whatever a worker registers".
@@ -94,11 +89,12 @@ pub struct EvolutionConfig {
 }
 
 impl Default for EvolutionConfig {
+    /// The classic-control preset's section (the paper's Table 3: 500 generations).
     fn default() -> EvolutionConfig {
         EvolutionConfig {
             mu: 100,
             lambda: 100,
-            generations: 200,
+            generations: 500,
             p_crossover: 0.1,
             p_mutation: 0.9,
         }
@@ -165,70 +161,7 @@ pub enum ConfigError {
     Serialize(toml::ser::Error),
 }
 
-/// Recursively merges `over` into `base`: tables merge key by key, anything else replaces.
-fn merge(base: &mut toml::Table, over: toml::Table) {
-    for (key, value) in over {
-        match (base.get_mut(&key), value) {
-            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
-            (_, v) => {
-                base.insert(key, v);
-            }
-        }
-    }
-}
-
 impl RunConfig {
-    /// The effective configuration: the preset of the environment (`env`, or else the file's `env.id`),
-    /// the TOML text `file` (with its display name for errors) merged over it, then `seed` if given.
-    pub fn build(env: Option<&str>, file: Option<(&str, &str)>, seed: Option<u64>) -> Result<RunConfig, ConfigError> {
-        let mut user = toml::Table::new();
-        let mut file_env = None;
-        if let Some((path, text)) = file {
-            let toml_err = |e: toml::de::Error| ConfigError::Toml {
-                path: path.to_string(),
-                error: Box::new(e),
-            };
-            // Checked alone first: errors then point at the user's own key and line.
-            let alone: RunConfig = toml::from_str(text).map_err(toml_err)?;
-            if !alone.env.id.is_empty() {
-                file_env = Some(alone.env.id.clone());
-            }
-            user = text.parse::<toml::Table>().map_err(toml_err)?;
-        }
-        let id = env.map(str::to_string).or(file_env).ok_or(ConfigError::NoEnv)?;
-        let mut table = toml::Table::try_from(presets::preset(&id)).map_err(ConfigError::Serialize)?;
-        // `pick` names one rule: a file's `{ rule = "knee" }` must not inherit the preset's `tolerance`.
-        if user.contains_key("pick") {
-            table.remove("pick");
-        }
-        merge(&mut table, user);
-        let mut cfg: RunConfig = toml::Value::Table(table).try_into().map_err(|e| ConfigError::Toml {
-            path: file.map_or("<preset>", |f| f.0).to_string(),
-            error: Box::new(e),
-        })?;
-        cfg.env.id = id;
-        if let Some(s) = seed {
-            cfg.seed = s;
-        }
-        cfg.validate()?;
-        Ok(cfg)
-    }
-
-    /// As [`RunConfig::build`], reading the file at `path`.
-    pub fn load(env: Option<&str>, path: Option<&Path>, seed: Option<u64>) -> Result<RunConfig, ConfigError> {
-        match path {
-            None => RunConfig::build(env, None, seed),
-            Some(p) => {
-                let name = p.display().to_string();
-                let text = std::fs::read_to_string(p).map_err(|error| ConfigError::Read {
-                    path: name.clone(),
-                    error,
-                })?;
-                RunConfig::build(env, Some((&name, &text)), seed)
-            }
-        }
-    }
-
     /// The configuration as TOML (what `--print-config` prints and `config.toml` holds).
     pub fn to_toml(&self) -> Result<String, ConfigError> {
         toml::to_string(self).map_err(ConfigError::Serialize)

@@ -13,12 +13,10 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-use anyhow::{Context, Result, bail};
-use clap::Args;
 use gprl_core::Catalog;
 use gprl_core::envs::{EnvSpec, NATIVE_IMPLEMENTATION};
 
-use crate::config::{AUTO_IMPLEMENTATION, check_implementation};
+use crate::config::AUTO_IMPLEMENTATION;
 use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError, Evaluator};
 use crate::evolve::StopFlag;
 use crate::service::{Auth, EnvKey, EnvQuery, Scheduler, SchedulerConfig, Snapshot, TlsIdentity};
@@ -27,53 +25,6 @@ use crate::service::{Auth, EnvKey, EnvQuery, Scheduler, SchedulerConfig, Snapsho
 pub const DEFAULT_HEARTBEAT_MS: u64 = 1000;
 /// `--worker-wait` when not given (seconds).
 pub const DEFAULT_WORKER_WAIT_S: f64 = 600.0;
-
-/// Flags of `gprl train` (and `eval`, `bench`) that turn on distributed evaluation.
-#[derive(Debug, Clone, Args)]
-pub struct DistributedArgs {
-    /// Accept remote workers on this address, e.g. `0.0.0.0:50051` (port 0 picks a free port; the address is
-    /// printed as `listening on HOST:PORT`).
-    #[arg(long, value_name = "HOST:PORT")]
-    pub listen: Option<String>,
-    /// In-process worker threads next to the remote workers (default: the number of cores; 0: remote only).
-    #[arg(long, value_name = "N")]
-    pub local_workers: Option<usize>,
-    /// Require workers to present the token in this file.
-    #[arg(long, value_name = "FILE")]
-    pub token_file: Option<PathBuf>,
-    /// Serve TLS with this certificate chain (PEM); needs --tls-key.
-    #[arg(long, value_name = "FILE", requires = "tls_key")]
-    pub tls_cert: Option<PathBuf>,
-    /// The TLS private key (PEM); needs --tls-cert.
-    #[arg(long, value_name = "FILE", requires = "tls_cert")]
-    pub tls_key: Option<PathBuf>,
-    /// Serve Prometheus metrics at http://HOST:PORT/metrics.
-    #[arg(long, value_name = "HOST:PORT")]
-    pub metrics: Option<String>,
-    /// Also write the listening port to this file (for scripts and tests).
-    #[arg(long, value_name = "FILE")]
-    pub port_file: Option<PathBuf>,
-    /// Which implementation of the environment to run: auto (native if gprl has one), gprl-native,
-    /// gymnasium or gprl-test (overrides the config's env.implementation; default auto).
-    #[arg(long, value_name = "IMPL")]
-    pub env_impl: Option<String>,
-    /// Workers must poll this often (ms); one silent for three periods loses its leases.
-    #[arg(long, value_name = "MS", default_value_t = DEFAULT_HEARTBEAT_MS)]
-    pub heartbeat_ms: u64,
-    /// Seconds to wait for a worker that can run the environment before failing the run.
-    #[arg(long, value_name = "SECONDS", default_value_t = DEFAULT_WORKER_WAIT_S)]
-    pub worker_wait: f64,
-    /// Local workers also offer the gprl-test environments (benchmarks).
-    #[arg(long, hide = true)]
-    pub test_envs: bool,
-}
-
-impl DistributedArgs {
-    /// True when the distributed evaluator is asked for.
-    pub fn enabled(&self) -> bool {
-        self.listen.is_some()
-    }
-}
 
 /// Everything a [`Cluster`] needs.
 #[derive(Clone, Debug)]
@@ -360,112 +311,114 @@ impl Evaluator for DistributedEvaluator {
     }
 }
 
-/// Reads a PEM file.
-fn read_pem(path: &std::path::Path, what: &str) -> Result<Vec<u8>> {
-    std::fs::read(path).with_context(|| format!("reading {what} {}", path.display()))
+/// Where a run's environment comes from.
+#[derive(Clone, Copy, Debug)]
+pub enum EnvRequest<'a> {
+    /// A configured id and implementation ([`AUTO_IMPLEMENTATION`]: gprl's native copy if it has one, else
+    /// whatever a worker registers for the id).
+    Configured {
+        /// The gymnasium id.
+        id: &'a str,
+        /// One of [`crate::config::ENV_IMPLEMENTATIONS`].
+        implementation: &'a str,
+    },
+    /// An exact spec (a resumed run's, a saved policy's): only workers registering it get its episodes.
+    Known(&'a EnvSpec),
 }
 
-/// Parses `HOST:PORT` (resolving names like `localhost`).
-fn parse_addr(flag: &str, s: &str) -> Result<SocketAddr> {
-    use std::net::ToSocketAddrs;
-    s.to_socket_addrs()
-        .with_context(|| format!("{flag} `{s}` is not HOST:PORT"))?
-        .next()
-        .with_context(|| format!("{flag} `{s}` resolves to no address"))
+/// A distributed run's options: the cluster's, and how the run waits for its workers.
+#[derive(Clone, Debug)]
+pub struct DistributedOptions {
+    /// The cluster (listen address, local workers, token, TLS, metrics, timing).
+    pub cluster: ClusterOptions,
+    /// Also write the listening port to this file (for scripts and tests).
+    pub port_file: Option<PathBuf>,
 }
 
-/// Starts a cluster from the command-line flags, announces its address, and resolves the environment the
-/// run evaluates: a native one from gprl's registry (`--env-impl auto` or `gprl-native`), otherwise the spec
-/// the first worker registering `env_id` sends (waiting for it, saying so on the terminal).
-/// With `known` (a resumed run's checkpointed spec), that spec is used and workers must match it exactly.
-/// Local workers default to `threads`, else the number of cores.
-pub fn start_from_args(
-    args: &DistributedArgs,
-    threads: Option<usize>,
-    env_id: &str,
-    known: Option<&EnvSpec>,
+/// Why a distributed run could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum DistributedError {
+    /// The cluster did not start.
+    #[error("starting the coordinator service: {0}")]
+    Cluster(#[from] ClusterError),
+    /// The port file could not be written.
+    #[error("writing {path}: {error}")]
+    PortFile {
+        /// The file.
+        path: String,
+        /// The I/O error.
+        error: std::io::Error,
+    },
+    /// Native evaluation was asked for an environment gprl has no native copy of.
+    #[error("{0} has no native implementation in gprl; use --env-impl auto or gymnasium")]
+    NoNative(String),
+    /// The known spec conflicts with one the cluster already holds.
+    #[error(transparent)]
+    Service(#[from] crate::service::ServiceError),
+    /// No worker registered the environment in time (or the run was stopped while waiting).
+    #[error(transparent)]
+    Wait(#[from] EvalError),
+}
+
+/// Starts a cluster, announces its address, and resolves the environment the run evaluates: for a
+/// configured id, a native one from gprl's registry (`auto` or `gprl-native`), otherwise the spec the first
+/// worker registering the id sends (waiting for it, saying so on the terminal); a known spec is used as it
+/// is, and workers must match it exactly.
+pub fn start_run(
+    opts: DistributedOptions,
+    env: EnvRequest<'_>,
     stop: &StopFlag,
-) -> Result<(EnvSpec, Arc<dyn Evaluator>)> {
-    let listen = parse_addr("--listen", args.listen.as_deref().unwrap_or("0.0.0.0:50051"))?;
-    if args.heartbeat_ms < 20 {
-        bail!("--heartbeat-ms must be at least 20, got {}", args.heartbeat_ms);
-    }
-    if !(args.worker_wait.is_finite() && args.worker_wait > 0.0) {
-        bail!(
-            "--worker-wait must be a positive number of seconds, got {}",
-            args.worker_wait
-        );
-    }
-    let mut opts = ClusterOptions::listening(listen);
-    opts.local_workers = args
-        .local_workers
-        .or(threads)
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    opts.token = args
-        .token_file
-        .as_deref()
-        .map(gprl_proto::token::read_token_file)
-        .transpose()?;
-    if let (Some(cert), Some(key)) = (&args.tls_cert, &args.tls_key) {
-        opts.tls = Some(TlsIdentity {
-            cert_pem: read_pem(cert, "TLS certificate")?,
-            key_pem: read_pem(key, "TLS key")?,
-        });
-    }
-    opts.metrics = args
-        .metrics
-        .as_deref()
-        .map(|m| parse_addr("--metrics", m))
-        .transpose()?;
-    opts.scheduler = SchedulerConfig::with_heartbeat(Duration::from_millis(args.heartbeat_ms));
-    opts.no_worker_timeout = Duration::from_secs_f64(args.worker_wait);
-    opts.test_envs = args.test_envs;
-    let implementation = args.env_impl.as_deref().unwrap_or(AUTO_IMPLEMENTATION);
-    check_implementation(implementation).map_err(|m| anyhow::anyhow!("--env-impl {implementation}: {m}"))?;
-    let query = EnvQuery {
-        id: env_id.to_string(),
-        implementation: (implementation != AUTO_IMPLEMENTATION).then(|| implementation.to_string()),
+) -> Result<(EnvSpec, Arc<dyn Evaluator>), DistributedError> {
+    let worker_wait = opts.cluster.no_worker_timeout;
+    let query = match env {
+        EnvRequest::Configured { id, implementation } => EnvQuery {
+            id: id.to_string(),
+            implementation: (implementation != AUTO_IMPLEMENTATION).then(|| implementation.to_string()),
+        },
+        EnvRequest::Known(spec) => EnvQuery {
+            id: spec.id.clone(),
+            implementation: Some(spec.implementation.clone()),
+        },
     };
-    let native = gprl_core::envs::make(env_id).ok().map(|e| e.spec().clone());
+    let native = gprl_core::envs::make(&query.id).ok().map(|e| e.spec().clone());
     let native_wanted = query
         .implementation
         .as_deref()
         .is_none_or(|i| i == NATIVE_IMPLEMENTATION);
-    let cluster = Cluster::start(opts).context("starting the coordinator service")?;
+    let cluster = Cluster::start(opts.cluster)?;
     cluster.watch_stop(stop);
     let scheduler = cluster.scheduler();
     scheduler.set_run_envs(vec![query.clone()]);
     if let Some(addr) = cluster.local_addr() {
         // A machine-readable line: tests and scripts read the port from it.
         eprintln!("listening on {addr}");
-        if let Some(path) = &args.port_file {
-            std::fs::write(path, format!("{}\n", addr.port()))
-                .with_context(|| format!("writing {}", path.display()))?;
+        if let Some(path) = &opts.port_file {
+            std::fs::write(path, format!("{}\n", addr.port())).map_err(|error| DistributedError::PortFile {
+                path: path.display().to_string(),
+                error,
+            })?;
         }
     }
     if let Some(m) = cluster.metrics_addr() {
         eprintln!("metrics on http://{m}/metrics");
     }
-    let spec = match (known, native) {
-        (Some(spec), _) => {
-            scheduler.know(spec).map_err(anyhow::Error::from)?;
+    let spec = match (env, native) {
+        (EnvRequest::Known(spec), _) => {
+            scheduler.know(spec)?;
             scheduler.set_run_key(EnvKey::of(spec));
             spec.clone()
         }
-        (None, Some(spec)) if native_wanted => {
+        (_, Some(spec)) if native_wanted => {
             scheduler.set_run_key(EnvKey::of(&spec));
             spec
         }
-        (None, _) if query.implementation.as_deref() == Some(NATIVE_IMPLEMENTATION) => {
-            bail!("{env_id} has no native implementation in gprl; use --env-impl auto or gymnasium")
+        _ if query.implementation.as_deref() == Some(NATIVE_IMPLEMENTATION) => {
+            return Err(DistributedError::NoNative(query.id.clone()));
         }
-        (None, _) => {
-            let timeout = Duration::from_secs_f64(args.worker_wait);
-            let spec = cluster
-                .wait_for_env(&query, timeout, &mut || {
-                    eprintln!("gprl: waiting for a worker to register {query} (its spec comes from the worker)");
-                })
-                .map_err(anyhow::Error::from)?;
+        _ => {
+            let spec = cluster.wait_for_env(&query, worker_wait, &mut || {
+                eprintln!("gprl: waiting for a worker to register {query} (its spec comes from the worker)");
+            })?;
             eprintln!(
                 "gprl: running {spec}: {} observations, {} action(s)",
                 spec.obs_dim(),

@@ -19,9 +19,11 @@
 //! Every preset uses c = √2, k = 16, crossover 0.1 / mutation 0.9, the tolerance pick (0.02) among
 //! policies with ≥ 0.8 × the largest evaluation count, and 1000 test episodes.
 
-use crate::config::{EnvConfig, EvolutionConfig, RunConfig};
+use crate::config::{AUTO_IMPLEMENTATION, EnvConfig, EvolutionConfig, RunConfig, TestConfig};
+use crate::pick::PickConfig;
 use crate::schedule::Schedule;
 use crate::tree::{FunctionSet, TreeConfig};
+use crate::ucb::UcbConfig;
 
 /// Generations of the classic-control presets (the paper's Table 3; the authors' code ran 200, see the
 /// module doc).
@@ -41,55 +43,94 @@ pub enum Family {
     MujocoBox2d,
 }
 
+/// What sets one family's preset apart; everything else is the same for all.
+#[derive(Clone, Copy, Debug)]
+pub struct Preset {
+    /// The family.
+    pub family: Family,
+    /// Parents μ.
+    pub mu: usize,
+    /// Offspring λ.
+    pub lambda: usize,
+    /// Generations after the initial one.
+    pub generations: u32,
+    /// The tree function set.
+    pub function_set: FunctionSet,
+    /// The budget schedule.
+    pub schedule: fn() -> Schedule,
+}
+
+/// The presets, one row per family.
+pub const PRESETS: [Preset; 3] = [
+    Preset {
+        family: Family::ClassicControl,
+        mu: 100,
+        lambda: 100,
+        generations: CLASSIC_CONTROL_GENERATIONS,
+        function_set: FunctionSet::Classic,
+        schedule: Schedule::classic_control,
+    },
+    Preset {
+        family: Family::MountainCarContinuous,
+        mu: 250,
+        lambda: 500,
+        generations: 300,
+        function_set: FunctionSet::Classic,
+        schedule: Schedule::mountain_car_continuous,
+    },
+    Preset {
+        family: Family::MujocoBox2d,
+        mu: 500,
+        lambda: 500,
+        generations: 2000,
+        function_set: FunctionSet::Extended,
+        schedule: Schedule::mujoco_box2d,
+    },
+];
+
+/// The environments with a family of their own; every other id is [`Family::MujocoBox2d`].
+pub const FAMILIES: [(&str, Family); 5] = [
+    ("CartPole-v1", Family::ClassicControl),
+    ("Acrobot-v1", Family::ClassicControl),
+    ("MountainCar-v0", Family::ClassicControl),
+    ("Pendulum-v1", Family::ClassicControl),
+    ("MountainCarContinuous-v0", Family::MountainCarContinuous),
+];
+
 /// The family of `env_id`.
 pub fn family(env_id: &str) -> Family {
-    match env_id {
-        "CartPole-v1" | "Acrobot-v1" | "MountainCar-v0" | "Pendulum-v1" => Family::ClassicControl,
-        "MountainCarContinuous-v0" => Family::MountainCarContinuous,
-        _ => Family::MujocoBox2d,
-    }
+    FAMILIES
+        .iter()
+        .find(|(id, _)| *id == env_id)
+        .map_or(Family::MujocoBox2d, |(_, f)| *f)
 }
 
 /// The preset run configuration of `env_id` (seed 0).
 pub fn preset(env_id: &str) -> RunConfig {
-    let (evolution, function_set, schedule) = match family(env_id) {
-        Family::ClassicControl => (
-            evolution(100, 100, CLASSIC_CONTROL_GENERATIONS),
-            FunctionSet::Classic,
-            Schedule::classic_control(),
-        ),
-        Family::MountainCarContinuous => (
-            evolution(250, 500, 300),
-            FunctionSet::Classic,
-            Schedule::mountain_car_continuous(),
-        ),
-        Family::MujocoBox2d => (
-            evolution(500, 500, 2000),
-            FunctionSet::Extended,
-            Schedule::mujoco_box2d(),
-        ),
-    };
+    let family = family(env_id);
+    let row = PRESETS
+        .iter()
+        .find(|p| p.family == family)
+        .expect("every family has a preset row");
     RunConfig {
+        seed: 0,
         env: EnvConfig {
             id: env_id.to_string(),
-            ..EnvConfig::default()
+            implementation: AUTO_IMPLEMENTATION.to_string(),
         },
-        evolution,
+        evolution: EvolutionConfig {
+            mu: row.mu,
+            lambda: row.lambda,
+            generations: row.generations,
+            ..EvolutionConfig::default()
+        },
         tree: TreeConfig {
-            function_set,
+            function_set: row.function_set,
             ..TreeConfig::default()
         },
-        schedule,
-        ..RunConfig::default()
-    }
-}
-
-/// An evolution section with the paper's variation rates.
-fn evolution(mu: usize, lambda: usize, generations: u32) -> EvolutionConfig {
-    EvolutionConfig {
-        mu,
-        lambda,
-        generations,
-        ..EvolutionConfig::default()
+        ucb: UcbConfig::default(),
+        schedule: (row.schedule)(),
+        pick: PickConfig::default(),
+        test: TestConfig::default(),
     }
 }

@@ -3,7 +3,8 @@
 Each process runs a :class:`~gprl_py_worker.simulator.Simulator` (its own environments and compiled programs)
 and is fed over a pipe, at most :data:`DEPTH` jobs at a time so none waits idle between polls while the rest
 stay queued here, where they can go to whichever process frees up first. A process that dies (a segfaulting
-simulator) fails its jobs with a retryable ``env`` error and is replaced.
+simulator) fails its jobs with a retryable ``internal`` error, as the Rust worker reports a panicking simulator
+(the protocol's ``JOB_ERROR_KIND_INTERNAL``: "a simulator that crashed"), and is replaced.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import collections
 import importlib
 import multiprocessing
 import multiprocessing.connection
+import signal
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -119,9 +121,19 @@ class Pool:
     def _replace(self, index: int) -> None:
         dead = self._procs[index]
         code = dead.process.exitcode
+        how = f"exit code {code}"
+        if code is not None and code < 0:
+            try:
+                how += f", {signal.Signals(-code).name}"
+            except ValueError:
+                pass
         for job in dead.jobs.values():
-            message = f"simulation process {dead.process.pid} died (exit code {code}) while running this job"
-            failure = JobFailure(FailureKind.ENV, message, retryable=True)
+            # Internal, not env: the simulator crashed, as a panicking one is in the Rust worker.
+            message = (
+                f"simulation process {dead.process.pid} died ({how}) before finishing this job "
+                f"in environment {job.env_id}; the process was replaced"
+            )
+            failure = JobFailure(FailureKind.INTERNAL, message, retryable=True)
             self._ready.append(Result(job.lease_id, error=failure, session=job.session))
         dead.conn.close()
         self._procs[index] = self._start()

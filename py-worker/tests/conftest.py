@@ -11,6 +11,8 @@ REPO = Path(__file__).resolve().parents[2]
 PROTO_ROOT = REPO / "proto"
 #: The shared bytecode vectors.
 VECTORS = PROTO_ROOT / "testdata" / "vm_vectors.json"
+#: The shared action-mapping and behaviour-descriptor vectors.
+ACTION_VECTORS = PROTO_ROOT / "testdata" / "action_vectors.json"
 
 # Test the source tree, not whatever copy of the package is installed; the tools directory holds the stub
 # generator the stub test runs.

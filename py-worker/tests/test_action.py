@@ -1,4 +1,4 @@
-"""Action mapping: the rules of worker/src/action.rs."""
+"""Action mapping: the rules of worker/core/src/action.rs and docs/bytecode.md."""
 
 from __future__ import annotations
 
@@ -48,6 +48,41 @@ def test_box_mapping_matches_cast_then_clip_on_many_values():
         outputs = (rng.standard_normal(3) * rng.choice([1e-3, 1.0, 1e3])).tolist()
         want = np.clip(np.array(outputs, dtype=np.float32), low, high)
         assert mapper(outputs).tobytes() == want.tobytes()
+
+
+def _round_then_clip(outputs, low, high):
+    """The rule of docs/bytecode.md with numpy's cast: round to float32 (NaN to 0), then the two comparisons."""
+    with np.errstate(over="ignore"):
+        rounded = np.array(outputs, dtype=np.float64).astype(np.float32).tolist()
+    vals = []
+    for v, lo, hi in zip(rounded, low, high):
+        v = 0.0 if v != v else v
+        if v < lo:
+            v = lo
+        elif v > hi:
+            v = hi
+        vals.append(v)
+    return np.array(vals, dtype=np.float32)
+
+
+def test_box_mapping_rounds_first_then_clips_keeping_signed_zeros():
+    # Outputs around every place where clipping in float64 and rounding afterwards would differ in a bit: zeros
+    # of both signs, the rounding edge +-2^-150 (and its float64 neighbours), subnormals, the float32 range.
+    half = math.ldexp(1.0, -150)
+    edges = [0.0, half, math.nextafter(half, 0.0), math.nextafter(half, 1.0), math.ldexp(1.0, -149), 1e-46,
+             math.ldexp(3.0, -151), 1e-300, 5e-324, 1.0, 3.4028234663852886e38, 3.4028235677973362e38,
+             3.4028235677973366e38, 1e300, INF]
+    values = [s * v for v in edges for s in (1.0, -1.0)] + [NAN]
+    bounds = [0.0, -0.0, 1.0, -1.0, 1e-45, -1e-45, 3.4028234663852886e38, -3.4028234663852886e38, INF, -INF]
+    boxes = [(lo, hi) for lo in bounds for hi in bounds if lo <= hi]
+    for lo, hi in boxes:
+        mapper = action.make_mapper(bc.CONTINUOUS, 0, [lo], [hi])
+        for v in values:
+            want = _round_then_clip([v], [lo], [hi]).tobytes()
+            assert mapper([v]).tobytes() == want, (v, lo, hi)
+            assert action.clip_box([v], [lo], [hi]).tobytes() == want, (v, lo, hi)
+    assert action.make_mapper(bc.CONTINUOUS, 0, [0.0], [1.0])([-1e-46]).tobytes() == np.float32(-0.0).tobytes()
+    assert action.make_mapper(bc.CONTINUOUS, 0, [-1.0], [-0.0])([1e-46]).tobytes() == np.float32(0.0).tobytes()
 
 
 def test_unbounded_box_saturates_to_infinity_like_rust_casts():

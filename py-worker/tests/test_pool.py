@@ -47,8 +47,8 @@ def test_a_dying_process_fails_its_job_and_is_replaced():
     with Pool(1, ["gprl_test_envs"]) as pool:
         pool.submit(crash)
         (dead,) = collect_all(pool, 1).values()
-        assert dead.error.kind is FailureKind.ENV and dead.error.retryable
-        assert "died (exit code 17)" in dead.error.message
+        assert dead.error.kind is FailureKind.INTERNAL and dead.error.retryable
+        assert "died (exit code 17)" in dead.error.message and "GprlTest/Crash-v0" in dead.error.message
         pool.submit(fine)
         (ok,) = collect_all(pool, 1).values()
         assert ok.error is None and ok.steps == 5

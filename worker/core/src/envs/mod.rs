@@ -133,14 +133,36 @@ pub struct NativeEnv {
     pub make: fn() -> Box<dyn Env>,
 }
 
-/// The native registry, in a stable order. A new native environment is a module of this directory with its
-/// own `ID`, `VERSION` and `REGISTRATION`, and one row here.
+/// The native registry, in a stable order. Each environment declares its own `ID` and `VERSION` in its
+/// module: gymnasium 1.4.0 semantics, then gprl's revision. A change that can alter an episode bumps that
+/// environment's version, so that workers with the old and the new code never serve one run together. A new
+/// native environment is a module of this directory and one row here.
 pub const NATIVE: [NativeEnv; 5] = [
-    cartpole::REGISTRATION,
-    acrobot::REGISTRATION,
-    mountain_car::REGISTRATION,
-    mountain_car_continuous::REGISTRATION,
-    pendulum::REGISTRATION,
+    NativeEnv {
+        id: cartpole::ID,
+        version: cartpole::VERSION,
+        make: || Box::new(cartpole::CartPole::new()),
+    },
+    NativeEnv {
+        id: acrobot::ID,
+        version: acrobot::VERSION,
+        make: || Box::new(acrobot::Acrobot::new()),
+    },
+    NativeEnv {
+        id: mountain_car::ID,
+        version: mountain_car::VERSION,
+        make: || Box::new(mountain_car::MountainCar::new()),
+    },
+    NativeEnv {
+        id: mountain_car_continuous::ID,
+        version: mountain_car_continuous::VERSION,
+        make: || Box::new(mountain_car_continuous::MountainCarContinuous::new()),
+    },
+    NativeEnv {
+        id: pendulum::ID,
+        version: pendulum::VERSION,
+        make: || Box::new(pendulum::Pendulum::new()),
+    },
 ];
 
 /// The ids of all native environments, in the registry's order.

@@ -9,16 +9,8 @@ use crate::rng::{rng_from_seed, uniform};
 /// The gymnasium id.
 pub const ID: &str = "MountainCar-v0";
 
-/// This environment's version: gymnasium 1.4.0 semantics, gprl revision 1. Bump it with any change that can
-/// alter an episode, so that workers with the old and the new code never serve one run together.
+/// This environment's version (see [`super::NATIVE`]).
 pub const VERSION: &str = "1.4.0-gprl1";
-
-/// Its row in the native registry ([`super::NATIVE`]).
-pub const REGISTRATION: super::NativeEnv = super::NativeEnv {
-    id: ID,
-    version: VERSION,
-    make: || Box::new(MountainCar::new()),
-};
 
 const MIN_POSITION: f64 = -1.2;
 const MAX_POSITION: f64 = 0.6;

@@ -13,16 +13,8 @@ use std::f64::consts::PI;
 /// The gymnasium id.
 pub const ID: &str = "Pendulum-v1";
 
-/// This environment's version: gymnasium 1.4.0 semantics, gprl revision 1. Bump it with any change that can
-/// alter an episode, so that workers with the old and the new code never serve one run together.
+/// This environment's version (see [`super::NATIVE`]).
 pub const VERSION: &str = "1.4.0-gprl1";
-
-/// Its row in the native registry ([`super::NATIVE`]).
-pub const REGISTRATION: super::NativeEnv = super::NativeEnv {
-    id: ID,
-    version: VERSION,
-    make: || Box::new(Pendulum::new()),
-};
 
 const MAX_SPEED: f64 = 8.0;
 const MAX_TORQUE: f32 = 2.0;
