@@ -56,12 +56,12 @@ fi
 
 if wants vm; then
   echo "## vm: ns per instruction (criterion; time is per call, thrpt in instructions)"
-  cargo bench --quiet -p gprl-worker --bench vm 2>&1 | grep -E "^vm/|time:|thrpt:"
+  cargo bench --quiet -p gprl-core --bench vm 2>&1 | grep -E "^vm/|time:|thrpt:"
 fi
 
 if wants envs; then
   echo "## envs: bare step vs policy step (criterion; thrpt in steps)"
-  cargo bench --quiet -p gprl-worker --bench envs 2>&1 | grep -E "^envs/|time:"
+  cargo bench --quiet -p gprl-core --bench envs 2>&1 | grep -E "^envs/|time:"
 fi
 
 if wants distributed; then

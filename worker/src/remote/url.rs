@@ -2,6 +2,8 @@
 //! with a host and an explicit port (a coordinator has no default port), so a typo is reported at once
 //! instead of as a connection that keeps failing.
 
+use http::Uri;
+
 use super::RemoteError;
 
 /// The parts of a checked coordinator URL.
@@ -16,42 +18,48 @@ pub struct CoordinatorUrl {
 }
 
 /// Checks that `url` is `http(s)://HOST:PORT` (optionally followed by `/`), naming what is wrong if not.
+///
+/// The URL is parsed by `http::Uri`, the parser tonic's `Endpoint` uses, so what passes here also connects.
 pub fn check_coordinator_url(url: &str) -> Result<CoordinatorUrl, RemoteError> {
     let bad = |why: &str| RemoteError::Config(format!("coordinator URL `{url}` {why} (expected http://HOST:PORT)"));
     let trimmed = url.trim();
-    let (https, rest) = if let Some(rest) = trimmed.strip_prefix("https://") {
-        (true, rest)
-    } else if let Some(rest) = trimmed.strip_prefix("http://") {
-        (false, rest)
-    } else {
-        return Err(bad("must start with http:// or https://"));
+    // The scheme as written: `Uri` would also take `HTTP://`, and the Python worker does not.
+    let (https, rest) = match trimmed.split_once("://") {
+        Some(("https", rest)) => (true, rest),
+        Some(("http", rest)) => (false, rest),
+        _ => return Err(bad("must start with http:// or https://")),
     };
-    let (authority, path) = rest.split_at(rest.find('/').unwrap_or(rest.len()));
-    if !(path.is_empty() || path == "/") {
+    let uri: Uri = trimmed.parse().map_err(|e| {
+        if rest.is_empty() || rest == "/" {
+            bad("has no host")
+        } else if rest.starts_with('/') {
+            bad("has a path; give only the scheme, host and port")
+        } else if rest.contains('[') && !rest.contains(']') {
+            bad("has an unclosed `[` in its host")
+        } else {
+            bad(&format!("is not a valid URL ({e})"))
+        }
+    })?;
+    // `Uri` drops a fragment without a word; it is no more wanted than a path.
+    if uri.path_and_query().is_some_and(|p| p.as_str() != "/") || trimmed.contains('#') {
         return Err(bad("has a path; give only the scheme, host and port"));
     }
+    let authority = uri.authority().map_or("", |a| a.as_str());
     if authority.contains('@') {
         return Err(bad("has user information; pass the token with --token-file instead"));
     }
-    // An IPv6 address is bracketed: the port separator is the colon after the closing bracket.
-    let (host, port) = if let Some(inner) = authority.strip_prefix('[') {
-        let Some((host, after)) = inner.split_once(']') else {
-            return Err(bad("has an unclosed `[` in its host"));
-        };
-        (host, after.strip_prefix(':'))
-    } else {
-        match authority.rsplit_once(':') {
-            Some((host, port)) => (host, Some(port)),
-            None => (authority, None),
-        }
-    };
+    // With no user information the authority is the host (IPv6 in brackets), then `:PORT`. The port is read
+    // from the text after the host, not `Uri::port`, so a bad one can be quoted.
+    let host = uri.host().unwrap_or("");
+    let port = authority
+        .strip_prefix(host)
+        .and_then(|r| r.strip_prefix(':'))
+        .filter(|p| !p.is_empty());
+    let host = host.strip_prefix('[').and_then(|h| h.strip_suffix(']')).unwrap_or(host);
     if host.is_empty() {
         return Err(bad("has no host"));
     }
-    let port = match port {
-        None | Some("") => return Err(bad("has no port")),
-        Some(p) => p,
-    };
+    let port = port.ok_or_else(|| bad("has no port"))?;
     let port: u16 = port
         .parse()
         .ok()
@@ -97,5 +105,28 @@ mod tests {
         assert!(error_of("http://u:p@h:1").contains("user information"));
         assert!(error_of("http://[::1:5").contains("unclosed"));
         assert!(error_of("http://127.0.0.1:").contains("`http://127.0.0.1:`"));
+    }
+
+    #[test]
+    fn edge_cases_keep_their_answers() {
+        assert!(error_of("HTTP://h:1").contains("must start with http://"));
+        assert!(error_of("http:/h:1").contains("must start with http://"));
+        assert!(error_of("http://").contains("has no host"));
+        assert!(error_of("http:///").contains("has no host"));
+        assert!(error_of("http:///x").contains("has a path"));
+        assert!(error_of("http://[::1]").contains("has no port"));
+        assert!(error_of("http://[::1]:").contains("has no port"));
+        assert!(error_of("http://[::1]x:5").contains("has no port"));
+        assert!(error_of("http://h:65536").contains("port `65536`"));
+        assert!(error_of("http://h:1?x").contains("has a path"));
+        assert!(error_of("http://h:1#f").contains("has a path"));
+        assert!(error_of("http://h:1/?").contains("has a path"));
+        assert!(error_of("http://@h:1").contains("user information"));
+        // What `Uri` (and so tonic's `Endpoint`) cannot parse is refused here already.
+        assert!(error_of("http://h:1:2").contains("is not a valid URL"));
+        assert!(error_of("http://h x:1").contains("is not a valid URL"));
+        let u = check_coordinator_url("  https://[fe80::1%25eth0]:5/ ").unwrap();
+        assert_eq!((u.https, u.host.as_str(), u.port), (true, "fe80::1%25eth0", 5));
+        assert_eq!(check_coordinator_url("http://h:01").unwrap().port, 1);
     }
 }
