@@ -1,4 +1,4 @@
-//! Built-in run configurations per environment, from the paper's Table 3 and the authors' code (digest):
+//! Built-in run configurations per environment, from the paper's Table 3 and the authors' published code:
 //!
 //! - classic control (`CartPole-v1`, `Acrobot-v1`, `MountainCar-v0`, `Pendulum-v1`): μ = λ = 100, the
 //!   classic function set {+, −, ×, ÷, if}, T = 5/10/20/50 switching at generations 50/100/190, and the

@@ -1,5 +1,5 @@
 //! The per-generation simulation budget T(generation) of the UCB evaluation: piecewise constant, growing
-//! as the population converges and score differences become subtle (paper §3, values in the digest).
+//! as the population converges and score differences become subtle (paper §3; the values are the authors' published code's).
 
 use serde::{Deserialize, Serialize};
 
@@ -52,17 +52,17 @@ impl Schedule {
         }
     }
 
-    /// Classic control (digest): 5 below generation 50, 10 below 100, 20 below 190, then 50.
+    /// Classic control (the authors' code): 5 below generation 50, 10 below 100, 20 below 190, then 50.
     pub fn classic_control() -> Schedule {
         Schedule::new(&[(50, 5), (100, 10), (190, 20)], 50)
     }
 
-    /// MountainCarContinuous (digest): 25 below 25, 50 below 50, 100 below 90, then 250.
+    /// MountainCarContinuous (the authors' code): 25 below 25, 50 below 50, 100 below 90, then 250.
     pub fn mountain_car_continuous() -> Schedule {
         Schedule::new(&[(25, 25), (50, 50), (90, 100)], 250)
     }
 
-    /// MuJoCo/Box2D (digest): 25 below 1000, 50 below 1500, 100 below 1950, then 250.
+    /// MuJoCo/Box2D (the authors' code): 25 below 1000, 50 below 1500, 100 below 1950, then 250.
     pub fn mujoco_box2d() -> Schedule {
         Schedule::new(&[(1000, 25), (1500, 50), (1950, 100)], 250)
     }

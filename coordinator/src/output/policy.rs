@@ -54,3 +54,22 @@ pub struct PolicyFile {
     #[serde(flatten)]
     pub genome: SavedGenome,
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_policy_file_from_before_the_genome_seam_reads_as_tree_gp_and_writes_back_the_same() {
+        // Recorded by a gprl that had no `genome` field.
+        let old = include_str!("../../../tests/golden/Acrobot-v1-0/policy.json");
+        assert!(!old.contains("\"genome\""));
+        let policy: PolicyFile = serde_json::from_str(old).expect("an old policy.json still reads");
+        assert_eq!(policy.genome_kind, GenomeKind::Tree);
+        assert_eq!(policy.genome.kind(), GenomeKind::Tree);
+        let new = serde_json::to_string_pretty(&policy).unwrap();
+        let without: Vec<&str> = new.lines().filter(|l| !l.trim_start().starts_with("\"genome\":")).collect();
+        assert_eq!(without, old.lines().collect::<Vec<_>>());
+        assert!(new.contains("\"genome\": \"tree\""));
+    }
+}

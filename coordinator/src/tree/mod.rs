@@ -59,7 +59,7 @@ impl FunctionSet {
 /// already has ~88 000 nodes, and the paper uses 4 and 2.
 pub const MAX_GENERATED_DEPTH: u32 = 10;
 
-/// Tree GP settings; the defaults are the authors' code settings (`paper-code-facts.md`).
+/// Tree GP settings; the defaults are the settings of the authors' published code.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TreeConfig {
