@@ -115,12 +115,14 @@ mod tests {
         let dir = RunDir::new(std::env::temp_dir().join(format!("gprl-ck-format-{}", std::process::id())));
         dir.create().unwrap();
         // The start of a format-1 checkpoint (before the genome was named): it must not even need to parse.
-        dir.write(CHECKPOINT_FILE, br#"{"format":1,"config":{},"population":[{"id":0,"team":{}}]}"#)
-            .unwrap();
+        dir.write(
+            CHECKPOINT_FILE,
+            br#"{"format":1,"config":{},"population":[{"id":0,"team":{}}]}"#,
+        )
+        .unwrap();
         let err = Checkpoint::load(&dir).unwrap_err().to_string();
         assert!(
-            err.contains("checkpoint format 1, but this gprl reads format 2 only")
-                && err.contains("start it again"),
+            err.contains("checkpoint format 1, but this gprl reads format 2 only") && err.contains("start it again"),
             "{err}"
         );
         std::fs::remove_dir_all(&dir.path).unwrap();

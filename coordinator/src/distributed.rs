@@ -85,21 +85,37 @@ pub enum ClusterError {
     Local(String),
 }
 
+/// What every handle of one [`Cluster`] shares; its `Drop` ends the run (scheduler finished, workers told,
+/// server stopped, runtime shut down, local threads joined). The mutexes only give interior mutability behind
+/// the shared `Arc`; `stop` is the only one locked outside `Drop`, briefly, so nothing calls for an `RwLock`.
 struct ClusterInner {
+    /// The async runtime running the gRPC server, the reaper and the metrics endpoint; `Some` until `Drop` takes
+    /// it to shut it down.
     runtime: Option<tokio::runtime::Runtime>,
+    /// The scheduler shared with the server, the metrics endpoint and the local worker threads.
     scheduler: Arc<Scheduler>,
+    /// The local worker threads, drained and joined by `Drop` once the scheduler has finished.
     local: std::sync::Mutex<Vec<JoinHandle<()>>>,
+    /// Sending `true` resolves the shutdown future of the server task and the metrics endpoint (done by `Drop`).
     stop_server: tokio::sync::watch::Sender<bool>,
+    /// The task serving gRPC (or, with no listen address, only sampling the episode rate); taken by `Drop`,
+    /// which waits up to 2 s for it.
     server: std::sync::Mutex<Option<tokio::task::JoinHandle<()>>>,
+    /// The address the gRPC server is bound to (the actual port when 0 was asked for); `None` without one.
     addr: Option<SocketAddr>,
+    /// The address the metrics endpoint is bound to, if it was started.
     metrics_addr: Option<SocketAddr>,
+    /// How long a batch may wait for a connected worker that can run its environment before it fails.
     no_worker_timeout: Duration,
+    /// The flag set by [`Cluster::watch_stop`]; each `evaluate` clones it before waiting and gives up once it
+    /// is set.
     stop: std::sync::Mutex<Option<StopFlag>>,
 }
 
 /// The running distributed evaluation: server, scheduler and local workers.
 #[derive(Clone)]
 pub struct Cluster {
+    /// The shared state; the run ends when the last clone (of a cluster or an evaluator) drops it.
     inner: Arc<ClusterInner>,
 }
 
@@ -256,6 +272,7 @@ impl Drop for ClusterInner {
 /// The [`Evaluator`] over a [`Cluster`].
 #[derive(Clone)]
 pub struct DistributedEvaluator {
+    /// The cluster whose scheduler runs this evaluator's batches; it keeps the run alive.
     cluster: Cluster,
 }
 

@@ -68,7 +68,10 @@ mod tests {
         assert_eq!(policy.genome_kind, GenomeKind::Tree);
         assert_eq!(policy.genome.kind(), GenomeKind::Tree);
         let new = serde_json::to_string_pretty(&policy).unwrap();
-        let without: Vec<&str> = new.lines().filter(|l| !l.trim_start().starts_with("\"genome\":")).collect();
+        let without: Vec<&str> = new
+            .lines()
+            .filter(|l| !l.trim_start().starts_with("\"genome\":"))
+            .collect();
         assert_eq!(without, old.lines().collect::<Vec<_>>());
         assert!(new.contains("\"genome\": \"tree\""));
     }

@@ -34,6 +34,8 @@ impl std::fmt::Display for EnvQuery {
 /// Every spec seen, in the order first seen.
 #[derive(Clone, Debug, Default)]
 pub struct EnvRegistry {
+    /// The known specs, at most one per [`EnvKey`] ([`EnvRegistry::add`] skips known keys), in the order first
+    /// seen; nothing is ever removed.
     specs: Vec<EnvSpec>,
 }
 

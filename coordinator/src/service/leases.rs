@@ -22,24 +22,41 @@ pub type BatchId = u64;
 /// A job of a batch.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 struct JobRef {
+    /// The batch the job belongs to.
     batch: BatchId,
+    /// The job's index in its batch, which is also where its result is stored.
     index: usize,
 }
 
+/// One submitted batch, kept in [`LeaseBook::batches`] from [`LeaseBook::submit`] until [`LeaseBook::take`]
+/// returns it (once finished) or [`LeaseBook::abandon`] drops it. The per-job vectors all have one entry per job.
 struct BatchState {
+    /// The environment every job of the batch runs in.
     env: EnvKey,
+    /// The jobs, in submission order.
     jobs: Vec<EpisodeJob>,
+    /// Each job's result, `Some` once accepted and never overwritten (a second result is dropped).
     results: Vec<Option<EpisodeResult>>,
+    /// Each job's failed attempts so far (missing programs do not count); a retryable failure is re-queued only
+    /// while this count, that failure included, stays below the book's `max_attempts`.
     attempts: Vec<u32>,
     /// The worker the job last failed on, which it should not go back to while others can run it.
     avoid: Vec<Option<WorkerNo>>,
+    /// How many jobs still lack a result; the batch is done when it reaches 0.
     remaining: usize,
+    /// Why the batch failed, once it has (a job failed for good, or the batch was abandoned): its queued jobs and
+    /// leases are gone, later results are dropped, and [`LeaseBook::take`] returns this error.
     failure: Option<EvalError>,
 }
 
+/// A job handed to one worker, live in [`LeaseBook::leases`] until its result is returned, the worker is
+/// revoked, the deadline passes or its batch fails.
 struct Lease {
+    /// The job leased.
     job: JobRef,
+    /// The worker session holding the lease, the only one whose result for it is accepted.
     worker: WorkerNo,
+    /// When [`LeaseBook::expire`] re-queues the job if no result came (granted as now plus the lease timeout).
     deadline: Instant,
 }
 
@@ -100,13 +117,25 @@ pub struct BookStats {
 
 /// The lease table.
 pub struct LeaseBook {
+    /// Most attempts per job before a retryable failure fails its batch (at least 1).
     max_attempts: u32,
+    /// The id the next lease gets; starts at 1 and is never reused, so a re-issued job has a new lease id and
+    /// the old lease's late result is dropped.
     next_lease: u64,
+    /// The id the next submitted batch gets; starts at 1.
     next_batch: BatchId,
+    /// Every batch submitted and not yet taken or abandoned, finished and failed ones included.
     batches: HashMap<BatchId, BatchState>,
+    /// For each environment, the jobs waiting for a worker: new ones at the back, re-queued ones at the front;
+    /// [`LeaseBook::grant`] skips any entry whose batch is gone, failed or already has that result.
     pending: HashMap<EnvKey, VecDeque<JobRef>>,
+    /// The live leases by lease id; a result is accepted only for an id found here and held by its sender,
+    /// and the lease is removed as soon as that worker returns a result for it.
     leases: HashMap<u64, Lease>,
+    /// For each environment, the jobs of unfailed batches still lacking a result (queued or leased): raised by
+    /// `submit`, lowered by each accepted result and by a batch's remaining jobs when it fails.
     open: HashMap<EnvKey, usize>,
+    /// The history counters.
     stats: BookStats,
 }
 

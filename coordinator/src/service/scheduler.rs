@@ -143,37 +143,81 @@ pub struct Snapshot {
     pub registrations_refused: u64,
 }
 
+/// Where the run stands; it starts `Running` and never returns to it.
 #[derive(Clone, Debug, PartialEq)]
 enum Phase {
+    /// Batches are accepted and jobs handed out.
     Running,
+    /// Set by [`Scheduler::interrupt`] (only from `Running`) with its reason: [`Scheduler::submit`],
+    /// [`Scheduler::wait_batch`] and [`Scheduler::wait_for_env`] fail with it, while polls still lease queued jobs.
     Interrupted(String),
+    /// Set by [`Scheduler::finish`] from any phase: every later poll answers `shutdown`, local workers exit and
+    /// [`Scheduler::submit`] fails.
     Finished,
 }
 
+/// One registered worker session, local or remote, kept in [`Inner::workers`] under its session id. A remote
+/// session is removed by [`Scheduler::reap`] when it misses its heartbeats, and any session is removed when a
+/// new registration quotes its id; [`Inner::remove_worker`] then revokes its leases. Local sessions are
+/// otherwise never removed.
 struct Session {
+    /// The session's number, which tags its leases in the [`LeaseBook`]; taken from [`Inner::next_worker`] and
+    /// never reused.
     no: WorkerNo,
+    /// The name the worker registered with, for logs.
     name: String,
+    /// Whether it is a local thread, a remote Rust worker or a remote Python worker.
     kind: WorkerKind,
+    /// The slot count it declared, added to [`Inner::slots_by_env`] for each of its environments while the
+    /// session exists.
     slots: u32,
+    /// The keys of the environments it registered, in registration order; [`Scheduler::poll_once`] leases jobs
+    /// of these environments in this order.
     envs: Vec<EnvKey>,
+    /// Hashes of the programs the worker is taken to hold: added when a poll sends a program or the worker
+    /// lists it as cached, removed when it reports one missing, so the next lease of that program sends it again.
     sent: HashSet<String>,
+    /// When the session registered or last polled; [`Scheduler::reap`] drops a remote session silent for longer
+    /// than [`SchedulerConfig::heartbeat_timeout`].
     last_seen: Instant,
+    /// Set once a poll answered `shutdown`; [`Scheduler::wait_workers_told`] waits for it on every remote session.
     told_shutdown: bool,
     /// Failed attempts of this session that were retried (only the first is logged as a warning).
     retried: u64,
 }
 
+/// The scheduler's state, all behind the one [`Scheduler::inner`] mutex so that the lease table, the sessions
+/// and their slot counts change together in each call.
 struct Inner {
+    /// The lease table: every batch not yet taken or abandoned by its evaluator, its queued jobs, live leases
+    /// and results.
     book: LeaseBook,
+    /// The live worker sessions by session id (`w<no>-<hex>`); added by [`Scheduler::register`], removed only
+    /// through [`Inner::remove_worker`].
     workers: HashMap<String, Session>,
+    /// For each environment key, the total slots of the live sessions that registered it (entries stay, at 0,
+    /// when those sessions go); used for each worker's fair share of a poll and to tell whether any connected
+    /// worker can run a batch.
     slots_by_env: HashMap<EnvKey, u64>,
+    /// Every environment spec known: the native ones, those added by registrations (each checked first against
+    /// the spec already known for its key) and by [`Scheduler::know`]; it never shrinks.
     registry: EnvRegistry,
+    /// What the run asks for, set by [`Scheduler::set_run_envs`] and reported in `RunInfo` until exact keys are
+    /// known.
     run_envs: Vec<EnvQuery>,
+    /// The exact environments the run evaluates, without duplicates, added by [`Scheduler::set_run_key`].
     run_keys: Vec<EnvKey>,
+    /// Where the run stands; changed only by [`Scheduler::interrupt`] and [`Scheduler::finish`].
     phase: Phase,
+    /// The number the next registration gets; starts at 1 and only grows.
     next_worker: WorkerNo,
+    /// Sessions dropped for missed heartbeats or replaced by a new registration quoting their id (for metrics).
     workers_lost: u64,
+    /// Registrations refused: spec conflicts found here plus those counted by [`Scheduler::count_refused`]
+    /// (bad token, protocol version or registration).
     refused: u64,
+    /// Samples (time, results accepted so far) taken by each [`Scheduler::reap`], trimmed to the last 5 s but
+    /// never below two; [`Scheduler::snapshot`] computes the episode rate from its first and last.
     rate: VecDeque<(Instant, u64)>,
 }
 
@@ -194,12 +238,23 @@ impl Inner {
 
 /// The scheduler shared by the gRPC service, the local workers and the evaluator.
 pub struct Scheduler {
+    /// All mutable state. A `Mutex`, not an `RwLock`: almost every call writes (even a poll updates its
+    /// session), and the three condition variables below wait on its guard.
     inner: Mutex<Inner>,
+    /// The timing and size settings, fixed at construction.
     config: SchedulerConfig,
+    /// 16 random bytes hashed with each worker number into its session id, so ids cannot be guessed.
     secret: [u8; 16],
+    /// Evaluator threads in [`Scheduler::wait_batch`] wait on it; notified when a poll completes or fails a
+    /// batch, when [`Scheduler::reap`] re-queues leases or drops sessions, and by `interrupt` and `finish`.
     batch_cv: Condvar,
+    /// Local worker threads in [`Scheduler::local_take`] wait on it; notified by `wake_all` (jobs queued or
+    /// re-queued, a registration, the run's end).
     local_cv: Condvar,
+    /// [`Scheduler::wait_for_env`] waits on it; notified by `register`, `interrupt` and `finish`.
     env_cv: Condvar,
+    /// Long-polling gRPC `Poll`s wait on it (see [`Scheduler::work_notify`]); woken by `wake_all` with
+    /// `notify_waiters`, which stores no permit, so a poll enables its `Notified` before it looks for jobs.
     remote: Notify,
 }
 

@@ -52,7 +52,9 @@ pub enum ServeError {
 
 /// The `Coordinator` service.
 pub struct CoordinatorService {
+    /// The scheduler the RPCs act on, shared with the evaluator, the local workers and the reaper.
     scheduler: Arc<Scheduler>,
+    /// Checks the token of `RunInfo` and `Register` requests (a poll carries no token, only its session id).
     auth: Auth,
 }
 

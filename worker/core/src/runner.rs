@@ -218,11 +218,20 @@ impl PolicyCode {
 
     /// Checks that the program fits `spec`, caching the answer for the first environment asked about.
     fn check_fit(&self, program: &Program, spec: &EnvSpec) -> Result<(), JobFailure> {
-        let key = EnvKey::of(spec);
         let compute = || check_fits(program, spec).map_err(|e| e.to_string());
-        let (cached_key, cached) = self.fit.get_or_init(|| (key.clone(), compute()));
-        let result = if *cached_key == key { cached.clone() } else { compute() };
-        result.map_err(|m| JobFailure::new(FailureKind::Bytecode, format!("program does not fit {key}: {m}"), false))
+        let (cached_key, cached) = self.fit.get_or_init(|| (EnvKey::of(spec), compute()));
+        // Compared field by field: this runs for every job, and building a key would allocate.
+        let same = cached_key.id == spec.id
+            && cached_key.implementation == spec.implementation
+            && cached_key.version == spec.version;
+        let result = if same { cached.clone() } else { compute() };
+        result.map_err(|m| {
+            JobFailure::new(
+                FailureKind::Bytecode,
+                format!("program does not fit {}: {m}", EnvKey::of(spec)),
+                false,
+            )
+        })
     }
 }
 
@@ -379,13 +388,16 @@ impl JobRunner {
             }
             self.descriptor.push(i as usize);
         }
-        if self.vms.len() >= MAX_CACHED_VMS && !self.vms.contains_key(program.hash()) {
-            self.vms.clear();
+        if !self.vms.contains_key(program.hash()) {
+            if self.vms.len() >= MAX_CACHED_VMS {
+                self.vms.clear();
+            }
+            self.vms.insert(program.hash().to_string(), Vm::new(decoded));
         }
         let vm = self
             .vms
-            .entry(program.hash().to_string())
-            .or_insert_with(|| Vm::new(decoded));
+            .get_mut(program.hash())
+            .ok_or_else(|| JobFailure::new(FailureKind::Internal, "VM vanished from the cache", true))?;
         let descriptor = &self.descriptor;
         let outcome = catch_unwind(AssertUnwindSafe(|| run_episode(vm, &mut **instance, seed, descriptor)));
         outcome.map_err(|panic| {

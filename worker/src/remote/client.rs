@@ -110,20 +110,29 @@ pub async fn run_async(opts: WorkerOptions, catalog: Arc<Catalog>) -> Result<Wor
 
 /// A registered session.
 struct Session {
+    /// The session id the coordinator assigned, quoted in every poll and, once the session is lost, sent as
+    /// `previous_worker_id` when registering again.
     worker_id: String,
+    /// The coordinator's heartbeat period (at least 20 ms); the poll loop polls at least every half of it.
     heartbeat: Duration,
 }
 
 /// A failed attempt: give up, or try again later.
 enum Failure {
+    /// The coordinator refused the worker (bad token, refused registration): the worker stops with this error.
     Fatal(RemoteError),
+    /// The coordinator could not be reached or answered with any other status, described here; the worker
+    /// retries with backoff until its reconnect timeout.
     Retry(String),
 }
 
 /// How a session ended.
 enum PollEnd {
+    /// The coordinator answered `shutdown`: the run is over.
     Shutdown,
+    /// A poll failed for another reason, described here; the worker registers again quoting the old session id.
     Lost(String),
+    /// The coordinator rejected a poll as invalid (`InvalidArgument` or `FailedPrecondition`): the worker stops.
     Fatal(RemoteError),
 }
 

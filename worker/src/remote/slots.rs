@@ -31,11 +31,18 @@ pub struct Task {
     pub descriptor: Vec<u32>,
 }
 
+/// The pool's state, behind [`Shared::state`], shared by the poll loop and the slot threads.
 #[derive(Default)]
 struct PoolState {
+    /// Jobs waiting for a slot, first in first out: [`SlotPool::submit`] appends, slot threads pop from the
+    /// front, [`SlotPool::clear`] and the pool's `Drop` empty it.
     queue: VecDeque<Task>,
+    /// Jobs a slot thread has popped and not yet finished; raised and lowered by the slot threads under the lock.
     running: usize,
+    /// Finished results with the session (generation) they were leased under, waiting for
+    /// [`SlotPool::take_results`], which drains them all and keeps only the current session's.
     results: Vec<(u64, v1::JobResult)>,
+    /// Set by the pool's `Drop`; a slot thread that sees it exits.
     stop: bool,
     /// The poll loop wants a wake-up for every result that leaves a slot about to run dry (it may fetch
     /// more work); otherwise only when the pool goes idle.
@@ -50,10 +57,18 @@ impl PoolState {
     }
 }
 
+/// What the [`SlotPool`] handle and its slot threads share.
 struct Shared {
+    /// The queue, counters and results. A `Mutex`: the poll loop and the slot threads both write it, reads
+    /// take several fields together, and the slot threads wait on `work` with its guard.
     state: Mutex<PoolState>,
+    /// Slot threads wait on it for a queued job or `stop`; notified by [`SlotPool::submit`] and the pool's `Drop`.
     work: Condvar,
+    /// The async poll loop awaits it in [`SlotPool::result_ready`]; notified with `notify_one` (which keeps a
+    /// permit if nobody waits) by slot threads when [`PoolState::wake_wanted`] says so, and by every
+    /// [`SlotPool::push_result`].
     ready: Notify,
+    /// The number of slot threads, for [`PoolState::wake_wanted`].
     slots: usize,
 }
 
@@ -77,7 +92,9 @@ pub struct Load {
 
 /// The slot threads and their queues.
 pub struct SlotPool {
+    /// The state shared with the slot threads.
     shared: Arc<Shared>,
+    /// The slot threads, one per slot, joined by `Drop` after it sets `stop`.
     threads: Vec<JoinHandle<()>>,
 }
 
