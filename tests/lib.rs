@@ -271,6 +271,62 @@ pub fn assert_workers_done(workers: &mut [Proc]) {
     }
 }
 
+/// Waits up to `limit` for `main` (a coordinator, or `gprl eval --listen`) to exit 0, then for its `workers` to
+/// exit 0 (see [`assert_workers_done`]); returns the output of all of them, for later failure messages.
+pub fn assert_done_with_workers(main: &mut Proc, workers: &mut [Proc], limit: Duration) -> String {
+    let status = main.wait(limit);
+    let mut logs = main.dump();
+    for w in workers.iter_mut() {
+        w.output();
+        logs.push('\n');
+        logs.push_str(&w.dump());
+    }
+    assert!(status.success(), "{} failed ({status})\n{logs}", main.name);
+    assert_workers_done(workers);
+    logs
+}
+
+/// The repository's root directory.
+pub fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("tests/ has a parent")
+        .to_path_buf()
+}
+
+/// How to make the Python environment, for failure messages.
+pub const PY_SETUP: &str = "create it with `scripts/setup-python.sh` (or: python3 -m venv .venv && \
+                            .venv/bin/pip install -r py-worker/requirements.txt && .venv/bin/pip install ./py-worker)";
+
+/// The `gprl-py-worker` to run: `$GPRL_PY_WORKER`, or the repository's venv's.
+pub fn py_worker() -> PathBuf {
+    let path = std::env::var_os("GPRL_PY_WORKER")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| repo().join(".venv/bin/gprl-py-worker"));
+    assert!(
+        path.is_file(),
+        "the Python worker {} does not exist: {PY_SETUP}",
+        path.display()
+    );
+    path
+}
+
+/// Starts a `gprl-py-worker` for the coordinator on `port` with `args` (e.g. `--procs 1`), retrying an
+/// unreachable coordinator for 20 s.
+pub fn start_py_worker(name: &str, port: u16, args: &[&str]) -> Proc {
+    let mut cmd = Command::new(py_worker());
+    cmd.args([
+        "--coordinator",
+        &format!("http://127.0.0.1:{port}"),
+        "--name",
+        name,
+        "--reconnect-timeout",
+        "20",
+    ])
+    .args(args);
+    Proc::spawn(name, cmd)
+}
+
 /// A path as a command-line argument (test directories are UTF-8).
 pub fn arg(path: &Path) -> &str {
     path.to_str().expect("a UTF-8 test path")

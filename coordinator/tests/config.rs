@@ -10,6 +10,11 @@ fn build(env: Option<&str>, text: &str) -> Result<RunConfig, ConfigError> {
     RunConfig::build(env, Some(("run.toml", text)), None)
 }
 
+/// The message of the error `text` gives for CartPole-v1.
+fn cartpole_error(text: &str) -> String {
+    build(Some("CartPole-v1"), text).unwrap_err().to_string()
+}
+
 #[test]
 fn presets_follow_the_paper() {
     let c = RunConfig::build(Some("CartPole-v1"), None, None).unwrap();
@@ -141,7 +146,7 @@ fn bad_pick_forms_name_the_key_and_the_accepted_forms() {
         ("pick = { rule = { tolerance = 0.1, x = 1 } }\n", "unexpected key `x`"),
     ];
     for (text, needle) in cases {
-        let msg = build(Some("CartPole-v1"), text).unwrap_err().to_string();
+        let msg = cartpole_error(text);
         assert!(msg.contains(needle), "{text:?} gave {msg:?}");
         assert!(msg.contains("line 1"), "{text:?} gave {msg:?}");
         assert!(!msg.contains("untagged"), "{text:?} gave {msg:?}");
@@ -160,7 +165,7 @@ fn bad_pick_forms_name_the_key_and_the_accepted_forms() {
         ),
     ];
     for (text, needle) in range {
-        let msg = build(Some("CartPole-v1"), text).unwrap_err().to_string();
+        let msg = cartpole_error(text);
         assert!(msg.contains(needle), "{text:?} gave {msg:?}");
     }
 }
@@ -173,32 +178,26 @@ fn unknown_keys_name_the_key_and_line() {
     assert!(msg.contains("run.toml"), "{msg}");
     assert!(msg.contains("line 4"), "{msg}");
     assert!(msg.contains("muu"), "{msg}");
-    let top = build(Some("CartPole-v1"), "\n\nthreads = 2\n").unwrap_err().to_string();
+    let top = cartpole_error("\n\nthreads = 2\n");
     assert!(top.contains("line 3") && top.contains("threads"), "{top}");
-    let section = build(Some("CartPole-v1"), "[ucbb]\nk = 2\n").unwrap_err().to_string();
+    let section = cartpole_error("[ucbb]\nk = 2\n");
     assert!(section.contains("line 1") && section.contains("ucbb"), "{section}");
-    let tree = build(Some("CartPole-v1"), "[tree]\nmax_heigth = 3\n")
-        .unwrap_err()
-        .to_string();
+    let tree = cartpole_error("[tree]\nmax_heigth = 3\n");
     assert!(tree.contains("line 2") && tree.contains("max_heigth"), "{tree}");
 }
 
 #[test]
 fn ill_typed_values_name_the_line_and_the_expected_type() {
-    let msg = build(Some("CartPole-v1"), "[evolution]\n\nmu = \"ten\"\n")
-        .unwrap_err()
-        .to_string();
+    let msg = cartpole_error("[evolution]\n\nmu = \"ten\"\n");
     assert!(
         msg.contains("line 3") && msg.contains("mu") && msg.contains("invalid type"),
         "{msg}"
     );
-    let msg = build(Some("CartPole-v1"), "[ucb]\nc = true\n").unwrap_err().to_string();
+    let msg = cartpole_error("[ucb]\nc = true\n");
     assert!(msg.contains("line 2") && msg.contains("invalid type"), "{msg}");
-    let msg = build(Some("CartPole-v1"), "[pick]\nrule = \"median\"\n")
-        .unwrap_err()
-        .to_string();
+    let msg = cartpole_error("[pick]\nrule = \"median\"\n");
     assert!(msg.contains("line 2") && msg.contains("median"), "{msg}");
-    let msg = build(Some("CartPole-v1"), "[evolution\n").unwrap_err().to_string();
+    let msg = cartpole_error("[evolution\n");
     assert!(msg.contains("line 1"), "{msg}");
 }
 
@@ -221,7 +220,7 @@ fn out_of_range_values_are_rejected() {
         ("[tree]\ninit_depth_min = 5\ninit_depth_max = 2\n", "tree.init_depth"),
     ];
     for (text, needle) in cases {
-        let msg = build(Some("CartPole-v1"), text).unwrap_err().to_string();
+        let msg = cartpole_error(text);
         assert!(msg.contains(needle), "{text:?} gave {msg:?}");
     }
     assert!(matches!(RunConfig::build(None, None, None), Err(ConfigError::NoEnv)));

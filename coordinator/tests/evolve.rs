@@ -43,6 +43,17 @@ fn read(dir: &RunDir, name: &str) -> Vec<u8> {
     std::fs::read(dir.file(name)).unwrap_or_else(|e| panic!("{}: {e}", dir.file(name).display()))
 }
 
+/// Trains `cfg` on `env` into `dir` on `threads` embedded threads, silently and without a stop.
+fn train(cfg: &RunConfig, env: &EnvSpec, threads: usize, dir: &RunDir) -> Result<TrainOutcome, TrainError> {
+    let evaluator = EmbeddedEvaluator::new(threads);
+    evolve::train(cfg, env, &evaluator, dir, &StopFlag::new(), &mut Silent)
+}
+
+/// Resumes the run in `dir` on `threads` embedded threads, silently and without a stop.
+fn resume(dir: &RunDir, threads: usize) -> Result<TrainOutcome, TrainError> {
+    evolve::resume(dir, &EmbeddedEvaluator::new(threads), &StopFlag::new(), &mut Silent)
+}
+
 fn finished(outcome: Result<TrainOutcome, TrainError>) -> Box<evolve::RunSummary> {
     match outcome.unwrap() {
         TrainOutcome::Finished(s) => s,
@@ -54,14 +65,7 @@ fn finished(outcome: Result<TrainOutcome, TrainError>) -> Box<evolve::RunSummary
 fn budget_is_mu_or_lambda_plus_t_times_k_per_generation() {
     let (cfg, env) = small("CartPole-v1");
     let dir = fresh_dir("budget");
-    let s = finished(evolve::train(
-        &cfg,
-        &env,
-        &EmbeddedEvaluator::new(2),
-        &dir,
-        &StopFlag::new(),
-        &mut Silent,
-    ));
+    let s = finished(train(&cfg, &env, 2, &dir));
     let ck = Checkpoint::load(&dir).unwrap();
     assert_eq!(ck.history.len(), 9);
     for row in &ck.history {
@@ -98,14 +102,7 @@ fn budget_is_mu_or_lambda_plus_t_times_k_per_generation() {
         &svg[..200.min(svg.len())]
     );
     // A second fresh run into the same directory is refused.
-    let again = evolve::train(
-        &cfg,
-        &env,
-        &EmbeddedEvaluator::new(1),
-        &dir,
-        &StopFlag::new(),
-        &mut Silent,
-    );
+    let again = train(&cfg, &env, 1, &dir);
     assert!(matches!(again, Err(TrainError::Exists(_))));
 }
 
@@ -115,36 +112,15 @@ fn one_or_two_threads_give_identical_fronts() {
         let (cfg, env) = small(env_id);
         let a = fresh_dir(&format!("t1-{env_id}"));
         let b = fresh_dir(&format!("t2-{env_id}"));
-        finished(evolve::train(
-            &cfg,
-            &env,
-            &EmbeddedEvaluator::new(1),
-            &a,
-            &StopFlag::new(),
-            &mut Silent,
-        ));
-        finished(evolve::train(
-            &cfg,
-            &env,
-            &EmbeddedEvaluator::new(2),
-            &b,
-            &StopFlag::new(),
-            &mut Silent,
-        ));
+        finished(train(&cfg, &env, 1, &a));
+        finished(train(&cfg, &env, 2, &b));
         assert_eq!(read(&a, "front.json"), read(&b, "front.json"), "{env_id}");
         assert_eq!(read(&a, "policy.json"), read(&b, "policy.json"), "{env_id}");
         // Another seed gives another run.
         let mut other = cfg.clone();
         other.seed += 1;
         let c = fresh_dir(&format!("seed-{env_id}"));
-        finished(evolve::train(
-            &other,
-            &env,
-            &EmbeddedEvaluator::new(2),
-            &c,
-            &StopFlag::new(),
-            &mut Silent,
-        ));
+        finished(train(&other, &env, 2, &c));
         assert_ne!(read(&a, "front.json"), read(&c, "front.json"), "{env_id}");
     }
 }
@@ -191,42 +167,29 @@ impl Evaluator for StopAfterBatches {
     }
 }
 
+/// Trains `cfg` on `env` into `dir` on 2 embedded threads, setting the stop flag once generation `at` is
+/// reported.
+fn train_until(cfg: &RunConfig, env: &EnvSpec, dir: &RunDir, at: u32) -> Result<TrainOutcome, TrainError> {
+    let stop = StopFlag::new();
+    let evaluator = EmbeddedEvaluator::new(2);
+    evolve::train(cfg, env, &evaluator, dir, &stop, &mut StopAt { at, stop: stop.clone() })
+}
+
 #[test]
 fn resuming_gives_the_uninterrupted_result() {
     let (cfg, env) = small("CartPole-v1");
     let whole = fresh_dir("whole");
-    finished(evolve::train(
-        &cfg,
-        &env,
-        &EmbeddedEvaluator::new(2),
-        &whole,
-        &StopFlag::new(),
-        &mut Silent,
-    ));
+    finished(train(&cfg, &env, 2, &whole));
 
     // Stopped at a generation boundary, then resumed (with another thread count).
     let cut = fresh_dir("cut");
-    let stop = StopFlag::new();
-    let outcome = evolve::train(
-        &cfg,
-        &env,
-        &EmbeddedEvaluator::new(2),
-        &cut,
-        &stop,
-        &mut StopAt {
-            at: 3,
-            stop: stop.clone(),
-        },
+    assert_eq!(
+        train_until(&cfg, &env, &cut, 3).unwrap(),
+        TrainOutcome::Stopped { generation: Some(3) }
     );
-    assert_eq!(outcome.unwrap(), TrainOutcome::Stopped { generation: Some(3) });
     assert!(!cut.file("front.json").exists());
     assert_eq!(Checkpoint::load(&cut).unwrap().generation, 3);
-    let resumed = finished(evolve::resume(
-        &cut,
-        &EmbeddedEvaluator::new(1),
-        &StopFlag::new(),
-        &mut Silent,
-    ));
+    let resumed = finished(resume(&cut, 1));
     assert_eq!(read(&whole, "front.json"), read(&cut, "front.json"));
     assert_eq!(read(&whole, "policy.json"), read(&cut, "policy.json"));
     assert_eq!(resumed.run.sessions, 2);
@@ -245,37 +208,18 @@ fn resuming_gives_the_uninterrupted_result() {
         TrainOutcome::Stopped { generation: Some(g) } => assert_eq!(g, 4),
         other => panic!("expected a stop, got {other:?}"),
     }
-    finished(evolve::resume(
-        &mid,
-        &EmbeddedEvaluator::new(2),
-        &StopFlag::new(),
-        &mut Silent,
-    ));
+    finished(resume(&mid, 2));
     assert_eq!(read(&whole, "front.json"), read(&mid, "front.json"));
 
     // Stopped after the last generation, before the test: resuming only picks and tests.
     let last = fresh_dir("last");
-    let stop = StopFlag::new();
-    let outcome = evolve::train(
-        &cfg,
-        &env,
-        &EmbeddedEvaluator::new(2),
-        &last,
-        &stop,
-        &mut StopAt {
-            at: 8,
-            stop: stop.clone(),
-        },
+    assert_eq!(
+        train_until(&cfg, &env, &last, 8).unwrap(),
+        TrainOutcome::Stopped { generation: Some(8) }
     );
-    assert_eq!(outcome.unwrap(), TrainOutcome::Stopped { generation: Some(8) });
     // Every generation ran but nothing was tested or written: not finished.
     assert!(!evolve::is_finished(&last, &Checkpoint::load(&last).unwrap()));
-    finished(evolve::resume(
-        &last,
-        &EmbeddedEvaluator::new(2),
-        &StopFlag::new(),
-        &mut Silent,
-    ));
+    finished(resume(&last, 2));
     assert_eq!(read(&whole, "front.json"), read(&last, "front.json"));
     assert!(evolve::is_finished(&last, &Checkpoint::load(&last).unwrap()));
     // A finished run missing one of its outputs is not finished (resuming rewrites them).
@@ -288,17 +232,9 @@ fn a_mismatched_environment_is_refused() {
     let (cfg, _) = small("CartPole-v1");
     let acrobot = envs::make("Acrobot-v1").unwrap().spec().clone();
     let dir = fresh_dir("mismatch");
-    let err = evolve::train(
-        &cfg,
-        &acrobot,
-        &EmbeddedEvaluator::new(1),
-        &dir,
-        &StopFlag::new(),
-        &mut Silent,
-    )
-    .unwrap_err();
+    let err = train(&cfg, &acrobot, 1, &dir).unwrap_err();
     assert!(matches!(err, TrainError::EnvMismatch(_)), "{err}");
     let missing = fresh_dir("missing");
-    let err = evolve::resume(&missing, &EmbeddedEvaluator::new(1), &StopFlag::new(), &mut Silent).unwrap_err();
+    let err = resume(&missing, 1).unwrap_err();
     assert!(err.to_string().contains("checkpoint.json"), "{err}");
 }

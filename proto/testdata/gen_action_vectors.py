@@ -14,11 +14,13 @@ script). The output is deterministic: random cases come from ``random.Random`` w
 
 from __future__ import annotations
 
-import json
 import math
 import random
 import struct
-from pathlib import Path
+
+# The JSON layout (one case a line) and the writing are the bytecode vectors' (run as a script, this directory
+# is on the path).
+from gen_vectors import write
 
 NAN = float("nan")
 INF = float("inf")
@@ -434,23 +436,6 @@ document = {
 }
 
 
-def dump(doc: dict) -> str:
-    # One case per line keeps the file diffable and still readable.
-    lines = ["{"]
-    items = list(doc.items())
-    for n, (key, value) in enumerate(items):
-        comma = "," if n + 1 < len(items) else ""
-        if isinstance(value, list) and value and isinstance(value[0], dict):
-            lines.append(f"  {json.dumps(key)}: [")
-            for m, item in enumerate(value):
-                lines.append("    " + json.dumps(item, separators=(", ", ": ")) + ("," if m + 1 < len(value) else ""))
-            lines.append("  ]" + comma)
-        else:
-            lines.append(f"  {json.dumps(key)}: {json.dumps(value)}{comma}")
-    lines.append("}")
-    return "\n".join(lines) + "\n"
-
-
 def self_check() -> None:
     """The hand-written float32 rounding against the C cast on values around every interesting boundary."""
     r = random.Random(7)
@@ -468,10 +453,6 @@ def self_check() -> None:
 
 if __name__ == "__main__":
     self_check()
-    for group in (actions, descriptors):
-        names = [c["name"] for c in group]
-        assert len(names) == len(set(names)), sorted(n for n in names if names.count(n) > 1)
-    path = Path(__file__).with_name("action_vectors.json")
-    path.write_text(dump(document))
+    path = write("action_vectors.json", document, actions, descriptors)
     kinds = {k: sum(1 for c in actions if c["kind"] == k) for k in ("discrete2", "discrete_n", "continuous")}
     print(f"wrote {path}: {len(actions)} action cases {kinds}, {len(descriptors)} descriptor cases")

@@ -412,10 +412,17 @@ def dump(doc: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-if __name__ == "__main__":
-    for group in (valid, invalid):
+def write(filename: str, doc: dict, *groups: list[dict]) -> Path:
+    """Writes ``doc`` as ``filename`` next to this script (also for ``gen_action_vectors.py``), after checking
+    that the case names within each group are unique; returns the path."""
+    for group in groups:
         names = [c["name"] for c in group]
         assert len(names) == len(set(names)), sorted(n for n in names if names.count(n) > 1)
-    path = Path(__file__).with_name("vm_vectors.json")
-    path.write_text(dump(document))
+    path = Path(__file__).with_name(filename)
+    path.write_text(dump(doc))
+    return path
+
+
+if __name__ == "__main__":
+    path = write("vm_vectors.json", document, valid, invalid)
     print(f"wrote {path}: {len(valid)} valid cases, {len(invalid)} invalid cases")

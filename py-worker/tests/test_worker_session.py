@@ -42,6 +42,16 @@ def finish(proc: subprocess.Popen, timeout: float = 60.0) -> tuple[int, str]:
     return proc.returncode, err
 
 
+def run_worker(coord: FakeCoordinator, *args: str) -> tuple[int, str]:
+    """Serves ``coord`` on a free port, runs a worker with ``args`` against it to its end, and returns the worker's
+    exit code and stderr."""
+    server, port = serve(coord)
+    try:
+        return finish(start_worker(port, *args))
+    finally:
+        server.stop(None)
+
+
 def gym_ref(env_id: str) -> pb.EnvRef:
     return pb.EnvRef(id=env_id, implementation="gymnasium", version=gym.__version__)
 
@@ -59,14 +69,9 @@ def test_worker_serves_a_run_and_exits_zero_on_shutdown():
     jobs.append(fake_job(programs.constant(2, bc.DISCRETE_2, [1.0]), 3, env_index=1))  # raises in step
     jobs.append(fake_job(programs.constant(2, bc.DISCRETE_2, [0.0]), 4, env_index=1))  # fine after that
     coord = FakeCoordinator(envs=[gym_ref("CartPole-v1"), gym_ref("GprlTest/Raise-v0")], jobs=jobs)
-    server, port = serve(coord)
-    try:
-        proc = start_worker(
-            port, "--procs", "2", "--import", "gprl_test_envs", "--env", "CartPole-v1", "--env", "GprlTest/Raise-v0"
-        )
-        code, err = finish(proc)
-    finally:
-        server.stop(None)
+    code, err = run_worker(
+        coord, "--procs", "2", "--import", "gprl_test_envs", "--env", "CartPole-v1", "--env", "GprlTest/Raise-v0"
+    )
     assert code == 0, err
     assert "run over; returned 10 results" in err
 
@@ -114,11 +119,7 @@ def test_every_failure_kind_goes_on_the_wire_as_the_enum_and_the_legacy_string()
 
 def test_the_runs_environment_comes_from_run_info():
     coord = FakeCoordinator(envs=[pb.EnvRef(id="CartPole-v1")], jobs=[fake_job(programs.cartpole_balancer(), 9)])
-    server, port = serve(coord)
-    try:
-        code, err = finish(start_worker(port, "--procs", "1"))
-    finally:
-        server.stop(None)
+    code, err = run_worker(coord, "--procs", "1")
     assert code == 0, err
     assert [e.id for e in coord.registrations[0].envs] == ["CartPole-v1"]
     assert coord.results[0].steps > 0
@@ -126,11 +127,7 @@ def test_the_runs_environment_comes_from_run_info():
 
 def test_unknown_environment_is_refused_before_registering():
     coord = FakeCoordinator(envs=[gym_ref("NoSuchEnv-v7")])
-    server, port = serve(coord)
-    try:
-        code, err = finish(start_worker(port, "--procs", "1"))
-    finally:
-        server.stop(None)
+    code, err = run_worker(coord, "--procs", "1")
     assert code == 1
     assert "NoSuchEnv-v7" in err and "doesn't exist" in err
     assert coord.registrations == []
@@ -138,11 +135,7 @@ def test_unknown_environment_is_refused_before_registering():
 
 def test_a_failing_import_is_one_clear_line_and_nothing_registers():
     coord = FakeCoordinator(envs=[gym_ref("CartPole-v1")])
-    server, port = serve(coord)
-    try:
-        code, err = finish(start_worker(port, "--procs", "1", "--import", "no_such_module_for_gprl"))
-    finally:
-        server.stop(None)
+    code, err = run_worker(coord, "--procs", "1", "--import", "no_such_module_for_gprl")
     assert code == 1
     assert "--import failed: ModuleNotFoundError: No module named 'no_such_module_for_gprl'" in err
     assert "Traceback" not in err
@@ -155,11 +148,7 @@ def test_native_implementation_and_other_gymnasium_versions_are_refused():
         (pb.EnvRef(id="CartPole-v1", implementation="gymnasium", version="0.29.1"), "0.29.1"),
     ]:
         coord = FakeCoordinator(envs=[ref])
-        server, port = serve(coord)
-        try:
-            code, err = finish(start_worker(port, "--procs", "1"))
-        finally:
-            server.stop(None)
+        code, err = run_worker(coord, "--procs", "1")
         assert code == 1 and words in err, err
 
 
@@ -200,11 +189,7 @@ def test_the_worker_waits_for_a_coordinator_that_starts_later():
 def test_a_lost_session_registers_again_quoting_the_old_id():
     jobs = [fake_job(programs.cartpole_balancer(), seed) for seed in range(30)]
     coord = FakeCoordinator(envs=[gym_ref("CartPole-v1")], jobs=jobs, lose_session_at_poll=3)
-    server, port = serve(coord)
-    try:
-        code, err = finish(start_worker(port, "--procs", "2"))
-    finally:
-        server.stop(None)
+    code, err = run_worker(coord, "--procs", "2")
     assert code == 0, err
     assert "lost the coordinator session" in err
     first, second = coord.registrations

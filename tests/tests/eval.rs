@@ -5,44 +5,12 @@
 //! The Python environment is `<repo>/.venv` (`scripts/setup-python.sh` makes it); `GPRL_PY_WORKER` may name
 //! another `gprl-py-worker`.
 
-use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 
-use gprl_tests::{Proc, bins, port_of, scratch, serial, start_coordinator, write};
-
-/// The `gprl-py-worker` to run: `$GPRL_PY_WORKER`, or the repository's venv's.
-fn py_worker() -> PathBuf {
-    let path = std::env::var_os("GPRL_PY_WORKER")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            Path::new(env!("CARGO_MANIFEST_DIR"))
-                .join("..")
-                .join(".venv/bin/gprl-py-worker")
-        });
-    assert!(
-        path.is_file(),
-        "the Python worker {} does not exist: create it with `scripts/setup-python.sh`",
-        path.display()
-    );
-    path
-}
-
-/// Starts a one-process `gprl-py-worker` for the coordinator on `port`.
-fn start_py_worker(name: &str, port: u16) -> Proc {
-    let mut cmd = Command::new(py_worker());
-    cmd.args([
-        "--coordinator",
-        &format!("http://127.0.0.1:{port}"),
-        "--name",
-        name,
-        "--reconnect-timeout",
-        "20",
-        "--procs",
-        "1",
-    ]);
-    Proc::spawn(name, cmd)
-}
+use gprl_tests::{
+    Proc, assert_done_with_workers, bins, port_of, scratch, serial, start_coordinator, start_py_worker, write,
+};
 
 /// A tiny run: about 300 training episodes and 30 test episodes.
 const TINY: &str = "seed = 5\n\
@@ -60,20 +28,10 @@ fn eval_on_py_worker(args: &[&str]) -> String {
         .args(["--listen", "127.0.0.1:0", "--local-workers", "0"]);
     let mut eval = Proc::spawn("gprl eval", cmd);
     let port = port_of(&eval.wait_for_line("listening on", Duration::from_secs(30)));
-    let mut worker = start_py_worker("gprl-py-worker (eval)", port);
-    let status = eval.wait(Duration::from_secs(120));
-    let transcript = eval.output();
-    worker.output();
-    assert!(
-        status.success(),
-        "gprl eval failed ({status})\n{}\n{}",
-        eval.dump(),
-        worker.dump()
-    );
+    let worker = start_py_worker("gprl-py-worker (eval)", port, &["--procs", "1"]);
     // The evaluation over, the coordinator tells its worker to stop.
-    let st = worker.wait(Duration::from_secs(30));
-    assert!(st.success(), "the worker exited with {st}\n{}", worker.dump());
-    transcript
+    assert_done_with_workers(&mut eval, &mut [worker], Duration::from_secs(120));
+    eval.output()
 }
 
 #[test]
@@ -96,17 +54,8 @@ fn a_gymnasium_policy_is_evaluated_on_python_workers_and_reproduces_its_test() {
         &out_arg,
     ];
     let (mut train, port) = start_coordinator(bins!(), "gprl train", &args);
-    let mut worker = start_py_worker("gprl-py-worker (train)", port);
-    let status = train.wait(Duration::from_secs(180));
-    worker.output();
-    assert!(
-        status.success(),
-        "training failed ({status})\n{}\n{}",
-        train.dump(),
-        worker.dump()
-    );
-    let st = worker.wait(Duration::from_secs(30));
-    assert!(st.success(), "the worker exited with {st}\n{}", worker.dump());
+    let worker = start_py_worker("gprl-py-worker (train)", port, &["--procs", "1"]);
+    assert_done_with_workers(&mut train, &mut [worker], Duration::from_secs(180));
 
     let policy_path = out.join("policy.json");
     let policy: serde_json::Value =

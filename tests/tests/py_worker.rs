@@ -6,65 +6,40 @@
 //! The Python environment is `<repo>/.venv` (`scripts/setup-python.sh` makes it); `GPRL_PY_WORKER` may name
 //! another `gprl-py-worker`. A missing one fails these tests with the commands that create it.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::Command;
 use std::time::Duration;
 
-use gprl_tests::{Proc, bins, scratch, serial, start_coordinator, write};
-
-/// How to make the Python environment, for failure messages.
-const SETUP: &str = "create it with `scripts/setup-python.sh` (or: python3 -m venv .venv && \
-                     .venv/bin/pip install -r py-worker/requirements.txt && .venv/bin/pip install ./py-worker)";
-
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .expect("tests/ has a parent")
-        .to_path_buf()
-}
-
-/// The `gprl-py-worker` to run: `$GPRL_PY_WORKER`, or the repository's venv's.
-fn py_worker() -> PathBuf {
-    let path = std::env::var_os("GPRL_PY_WORKER")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| repo().join(".venv/bin/gprl-py-worker"));
-    assert!(
-        path.is_file(),
-        "the Python worker {} does not exist: {SETUP}",
-        path.display()
-    );
-    path
-}
+use gprl_tests::{
+    PY_SETUP, Proc, assert_done_with_workers, bins, repo, scratch, serial, start_coordinator, start_py_worker, write,
+};
 
 fn venv_python() -> PathBuf {
     let path = repo().join(".venv/bin/python");
     assert!(
         path.is_file(),
-        "the Python environment {} does not exist: {SETUP}",
+        "the Python environment {} does not exist: {PY_SETUP}",
         path.display()
     );
     path
-}
-
-/// Starts a `gprl-py-worker` for the coordinator on `port` with `args`.
-fn start_py_worker(name: &str, port: u16, args: &[&str]) -> Proc {
-    let mut cmd = Command::new(py_worker());
-    cmd.args([
-        "--coordinator",
-        &format!("http://127.0.0.1:{port}"),
-        "--name",
-        name,
-        "--reconnect-timeout",
-        "20",
-    ])
-    .args(args);
-    Proc::spawn(name, cmd)
 }
 
 /// What a finished run reported.
 struct RunOutcome {
     test_mean: f64,
     coordinator_log: String,
+}
+
+impl RunOutcome {
+    /// Asserts that the chosen policy's test mean is at least `floor`.
+    fn assert_reached(&self, floor: f64) {
+        assert!(
+            self.test_mean >= floor,
+            "test mean {} < {floor}\n{}",
+            self.test_mean,
+            self.coordinator_log
+        );
+    }
 }
 
 /// Runs `gprl train` for `env` with `config` (TOML) on an ephemeral port with no local workers, and `workers`
@@ -89,19 +64,8 @@ fn train_with_py_workers(
     let mut pool: Vec<Proc> = (0..workers)
         .map(|i| start_py_worker(&format!("gprl-py-worker {i}"), port, &["--procs", &procs]))
         .collect();
-    let status = coordinator.wait(limit);
-    let mut logs = coordinator.dump();
-    for w in &mut pool {
-        w.output();
-        logs.push('\n');
-        logs.push_str(&w.dump());
-    }
-    assert!(status.success(), "gprl train failed ({status})\n{logs}");
     // The coordinator tells its workers the run is over; they exit 0.
-    for w in &mut pool {
-        let st = w.wait(Duration::from_secs(30));
-        assert!(st.success(), "{} exited with {st}\n{}\n{logs}", w.name, w.dump());
-    }
+    let logs = assert_done_with_workers(&mut coordinator, &mut pool, limit);
     let policy = out.join("policy.json");
     let text = std::fs::read_to_string(&policy).unwrap_or_else(|e| panic!("{}: {e}\n{logs}", policy.display()));
     let json: serde_json::Value = serde_json::from_str(&text).expect("policy.json is JSON");
@@ -149,12 +113,7 @@ fn cartpole_through_gymnasium_reaches_475() {
         2,
         Duration::from_secs(120),
     );
-    assert!(
-        run.test_mean >= 475.0,
-        "test mean {} < 475\n{}",
-        run.test_mean,
-        run.coordinator_log
-    );
+    run.assert_reached(475.0);
 }
 
 #[test]
@@ -169,12 +128,7 @@ fn inverted_pendulum_on_mujoco_reaches_950() {
                   [schedule]\nsteps = []\nlast = 5\n\
                   [test]\nepisodes = 100\n";
     let run = train_with_py_workers("InvertedPendulum-v5", &[], config, 1, 2, Duration::from_secs(240));
-    assert!(
-        run.test_mean >= 950.0,
-        "test mean {} < 950\n{}",
-        run.test_mean,
-        run.coordinator_log
-    );
+    run.assert_reached(950.0);
 }
 
 #[test]

@@ -45,6 +45,14 @@ fn ok(args: &[&str]) -> String {
     stdout
 }
 
+/// Runs `gprl ARGS`, asserts that it fails, and returns its stderr.
+fn failed(args: &[&str]) -> String {
+    let out = gprl(args);
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(!out.status.success(), "gprl {args:?} should have failed:\n{stderr}");
+    stderr
+}
+
 fn json(path: &Path) -> serde_json::Value {
     serde_json::from_slice(&std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))).unwrap()
 }
@@ -55,23 +63,20 @@ fn write_config(dir: &Path) -> String {
     path.display().to_string()
 }
 
+/// The arguments of `gprl train` on CartPole-v1 with the config file `cfg` into `out`, then `extra`.
+fn train_small<'a>(cfg: &'a str, out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut args = vec!["train", "--env", "CartPole-v1", "--config", cfg, "--out", out];
+    args.extend_from_slice(extra);
+    args
+}
+
 #[test]
 fn train_writes_the_run_directory_and_eval_reproduces_the_test() {
     let base = scratch("train");
     let cfg = write_config(&base);
     let out = base.join("run");
     let out_s = out.display().to_string();
-    let stdout = ok(&[
-        "train",
-        "--env",
-        "CartPole-v1",
-        "--config",
-        &cfg,
-        "--out",
-        &out_s,
-        "--threads",
-        "2",
-    ]);
+    let stdout = ok(&train_small(&cfg, &out_s, &["--threads", "2"]));
     assert!(stdout.contains("action = "), "no formula in the summary:\n{stdout}");
     assert!(stdout.contains("gen 10/10"), "no progress lines:\n{stdout}");
     assert!(stdout.contains("over 60 fresh episodes"), "{stdout}");
@@ -173,9 +178,8 @@ fn train_writes_the_run_directory_and_eval_reproduces_the_test() {
     assert!(stdout.contains("distinct policies"), "{stdout}");
 
     // A second train into the same directory is refused.
-    let again = gprl(&["train", "--env", "CartPole-v1", "--config", &cfg, "--out", &out_s]);
-    assert!(!again.status.success());
-    assert!(String::from_utf8_lossy(&again.stderr).contains("already holds a run"));
+    let err = failed(&train_small(&cfg, &out_s, &[]));
+    assert!(err.contains("already holds a run"), "{err}");
 
     // A policy whose environment differs from the native one in a field other than id/implementation/version:
     // the error names that field.
@@ -183,9 +187,7 @@ fn train_writes_the_run_directory_and_eval_reproduces_the_test() {
     edited["env"]["max_episode_steps"] = serde_json::json!(200);
     let edited_path = base.join("edited-policy.json");
     std::fs::write(&edited_path, serde_json::to_string(&edited).unwrap()).unwrap();
-    let out = gprl(&["eval", &edited_path.display().to_string(), "--episodes", "5"]);
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = failed(&["eval", &edited_path.display().to_string(), "--episodes", "5"]);
     assert!(
         err.contains("differs in max_episode_steps (200 vs 500)") && err.contains("--listen"),
         "{err}"
@@ -196,15 +198,13 @@ fn train_writes_the_run_directory_and_eval_reproduces_the_test() {
 fn messages_for_non_native_envs_unfinished_runs_and_other_directories() {
     let base = scratch("messages");
     // An id with no native copy: how to run it.
-    let out = gprl(&[
+    let err = failed(&[
         "train",
         "--env",
         "Hopper-v5",
         "--out",
         &base.join("hopper").display().to_string(),
     ]);
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
     assert!(
         err.contains("Hopper-v5 is not one of gprl's native environments")
             && err.contains("--listen")
@@ -217,16 +217,14 @@ fn messages_for_non_native_envs_unfinished_runs_and_other_directories() {
     );
 
     // show on a directory that is not a run, and on one that does not exist.
-    let out = gprl(&["show", &base.display().to_string()]);
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = failed(&["show", &base.display().to_string()]);
     let expected = format!(
         "{} is not a gprl run directory (no config.toml / checkpoint.json)",
         base.display()
     );
     assert!(err.contains(&expected), "{err}");
-    let out = gprl(&["show", &base.join("nowhere").display().to_string()]);
-    assert!(String::from_utf8_lossy(&out.stderr).contains("no such directory"));
+    let err = failed(&["show", &base.join("nowhere").display().to_string()]);
+    assert!(err.contains("no such directory"), "{err}");
 }
 
 #[test]
@@ -234,8 +232,7 @@ fn tracing_output_has_no_colour_escapes_when_stderr_is_not_a_terminal() {
     let base = scratch("ansi");
     let cfg = write_config(&base);
     let out = Command::new(GPRL)
-        .args(["train", "--env", "CartPole-v1", "--config", &cfg, "--out"])
-        .arg(base.join("run"))
+        .args(train_small(&cfg, &base.join("run").display().to_string(), &[]))
         .env("RUST_LOG", "gprl_coordinator=debug")
         .output()
         .expect("running gprl");
@@ -251,34 +248,12 @@ fn resume_after_a_stop_matches_the_uninterrupted_run() {
     let cfg = write_config(&base);
     let whole = base.join("whole").display().to_string();
     let cut = base.join("cut").display().to_string();
-    ok(&[
-        "train",
-        "--env",
-        "CartPole-v1",
-        "--config",
-        &cfg,
-        "--out",
-        &whole,
-        "--threads",
-        "1",
-    ]);
-    let stopped = ok(&[
-        "train",
-        "--env",
-        "CartPole-v1",
-        "--config",
-        &cfg,
-        "--out",
-        &cut,
-        "--stop-after-generations",
-        "4",
-    ]);
+    ok(&train_small(&cfg, &whole, &["--threads", "1"]));
+    let stopped = ok(&train_small(&cfg, &cut, &["--stop-after-generations", "4"]));
     assert!(stopped.contains("stopped after generation 4"), "{stopped}");
     assert!(!Path::new(&cut).join("front.json").exists());
     // show says what to do with an interrupted run.
-    let out = gprl(&["show", &cut]);
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = failed(&["show", &cut]);
     let expected = format!("run not finished (generation 4 of 10); resume with `gprl train --resume {cut}`");
     assert!(err.contains(&expected), "{err}");
     ok(&["train", "--resume", &cut, "--threads", "2"]);
@@ -339,14 +314,11 @@ fn print_config_and_config_errors() {
 
     let bad = base.join("bad.toml");
     std::fs::write(&bad, "[evolution]\nmu = 10\nlamda = 5\n").unwrap();
-    let out = gprl(&["train", "--env", "CartPole-v1", "--config", &bad.display().to_string()]);
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = failed(&["train", "--env", "CartPole-v1", "--config", &bad.display().to_string()]);
     assert!(err.contains("lamda") && err.contains("line 3"), "{err}");
 
-    let out = gprl(&["train", "--print-config"]);
-    assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("--env"));
+    let err = failed(&["train", "--print-config"]);
+    assert!(err.contains("--env"), "{err}");
 }
 
 #[test]
@@ -363,24 +335,20 @@ fn env_implementation_comes_from_the_config_and_the_flag_overrides_it() {
     assert!(printed.contains("implementation = \"gprl-native\""), "{printed}");
 
     // gymnasium runs only on (Python) workers: without --listen the run is refused before it starts.
-    let out = gprl(&[
+    let err = failed(&[
         "train",
         "--config",
         &cfg,
         "--out",
         &base.join("run").display().to_string(),
     ]);
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("gymnasium") && err.contains("--listen"), "{err}");
 
     let bad = base.join("bad.toml");
     std::fs::write(&bad, "[env]\nimplementation = \"bullet\"\n").unwrap();
-    let out = gprl(&["train", "--env", "CartPole-v1", "--config", &bad.display().to_string()]);
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = failed(&["train", "--env", "CartPole-v1", "--config", &bad.display().to_string()]);
     assert!(err.contains("env.implementation") && err.contains("bullet"), "{err}");
-    let out = gprl(&[
+    let err = failed(&[
         "train",
         "--env",
         "CartPole-v1",
@@ -388,7 +356,5 @@ fn env_implementation_comes_from_the_config_and_the_flag_overrides_it() {
         "bullet",
         "--print-config",
     ]);
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("--env-impl bullet") && err.contains("gymnasium"), "{err}");
 }

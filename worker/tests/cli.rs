@@ -12,15 +12,6 @@ fn trace_text(id: &str) -> String {
     std::fs::read_to_string(trace_path(id)).expect("committed trace is readable")
 }
 
-/// Replaces the `n`-th step line (1-based, after the header) by `f(line)`.
-fn edit_step(text: &str, n: usize, f: impl Fn(&str) -> String) -> String {
-    text.lines()
-        .enumerate()
-        .map(|(i, l)| if i == n { f(l) } else { l.to_string() })
-        .collect::<Vec<_>>()
-        .join("\n")
-}
-
 /// A CartPole balancing policy: push right when `theta + 0.5 theta_dot + 0.05 x + 0.1 x_dot > 0`.
 fn cartpole_policy_bytes() -> Vec<u8> {
     use gprl_core::bytecode::{ActionKind, BinOp, Instr, Program};
@@ -64,15 +55,9 @@ fn worker(args: &[&str]) -> (bool, String, String) {
     )
 }
 
-#[test]
-fn cli_runs_a_policy_and_lists_envs() {
-    let dir = std::env::temp_dir().join(format!("gprl-worker-envs-test-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let policy = dir.join("cartpole.gpbc");
-    std::fs::write(&policy, cartpole_policy_bytes()).unwrap();
-    let policy = policy.to_str().unwrap();
-
-    let (ok, stdout, stderr) = worker(&[
+/// `gprl-worker run` of the policy file `policy` on CartPole-v1: 4 episodes from seed 3.
+fn run_cartpole(policy: &str) -> (bool, String, String) {
+    worker(&[
         "run",
         "--env",
         "CartPole-v1",
@@ -82,7 +67,18 @@ fn cli_runs_a_policy_and_lists_envs() {
         "4",
         "--seed",
         "3",
-    ]);
+    ])
+}
+
+#[test]
+fn cli_runs_a_policy_and_lists_envs() {
+    let dir = std::env::temp_dir().join(format!("gprl-worker-envs-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let policy = dir.join("cartpole.gpbc");
+    std::fs::write(&policy, cartpole_policy_bytes()).unwrap();
+    let policy = policy.to_str().unwrap();
+
+    let (ok, stdout, stderr) = run_cartpole(policy);
     assert!(ok, "{stderr}");
     assert!(
         stdout.contains("mean return 500.0000 ± 0.0000 over 4 episodes"),
@@ -94,21 +90,7 @@ fn cli_runs_a_policy_and_lists_envs() {
         "{stdout}"
     );
     // Same seed, same output.
-    assert_eq!(
-        worker(&[
-            "run",
-            "--env",
-            "CartPole-v1",
-            "--policy",
-            policy,
-            "--episodes",
-            "4",
-            "--seed",
-            "3"
-        ])
-        .1,
-        stdout
-    );
+    assert_eq!(run_cartpole(policy).1, stdout);
 
     // The policy reads 4 inputs; Pendulum has 3.
     let (ok, _, stderr) = worker(&["run", "--env", "Pendulum-v1", "--policy", policy]);
@@ -133,17 +115,7 @@ fn cli_runs_a_policy_and_lists_envs() {
     std::fs::write(&as_json, json).unwrap();
     for other in [&as_hex, &as_json] {
         let p = other.to_str().unwrap();
-        let (ok, out, stderr) = worker(&[
-            "run",
-            "--env",
-            "CartPole-v1",
-            "--policy",
-            p,
-            "--episodes",
-            "4",
-            "--seed",
-            "3",
-        ]);
+        let (ok, out, stderr) = run_cartpole(p);
         assert!(ok, "{stderr}");
         assert_eq!(out.replace(p, policy), stdout, "{p}");
     }
@@ -163,24 +135,13 @@ fn cli_runs_a_policy_and_lists_envs() {
 
 #[test]
 fn cli_prints_one_line_per_trace_and_fails_on_a_bad_one() {
-    let run = |args: &[&str]| {
-        let out = std::process::Command::new(env!("CARGO_BIN_EXE_gprl-worker"))
-            .args(args)
-            .output()
-            .unwrap();
-        (
-            out.status.success(),
-            String::from_utf8(out.stdout).unwrap(),
-            String::from_utf8(out.stderr).unwrap(),
-        )
-    };
     let good: Vec<String> = NATIVE_IDS
         .iter()
         .map(|id| trace_path(id).display().to_string())
         .collect();
     let mut args = vec!["conformance"];
     args.extend(good.iter().map(String::as_str));
-    let (ok, stdout, stderr) = run(&args);
+    let (ok, stdout, stderr) = worker(&args);
     assert!(ok, "{stdout}{stderr}");
     assert_eq!(
         stdout.lines().filter(|l| l.starts_with("PASS ")).count(),
@@ -191,20 +152,19 @@ fn cli_prints_one_line_per_trace_and_fails_on_a_bad_one() {
     let dir = std::env::temp_dir().join(format!("gprl-worker-conformance-test-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let bad = dir.join("bad.jsonl");
+    // The first step's reward (the header line has none), -1.0 in the recording, becomes -2.0.
     let text = trace_text("MountainCar-v0");
-    std::fs::write(
-        &bad,
-        edit_step(&text, 1, |l| l.replace("\"reward\": -1.0", "\"reward\": -2.0")),
-    )
-    .unwrap();
-    let (ok, stdout, _) = run(&["conformance", &good[0], bad.to_str().unwrap()]);
+    let edited = text.replacen("\"reward\": -1.0", "\"reward\": -2.0", 1);
+    assert_ne!(edited, text, "the trace's first step has a reward of -1.0");
+    std::fs::write(&bad, edited).unwrap();
+    let (ok, stdout, _) = worker(&["conformance", &good[0], bad.to_str().unwrap()]);
     assert!(!ok);
     assert!(stdout.lines().next().unwrap().starts_with("PASS "), "{stdout}");
     assert!(stdout.lines().nth(1).unwrap().starts_with("FAIL "), "{stdout}");
     // A tolerance of 2 accepts the changed reward.
-    let (ok, _, _) = run(&["conformance", "--tol", "2", bad.to_str().unwrap()]);
+    let (ok, _, _) = worker(&["conformance", "--tol", "2", bad.to_str().unwrap()]);
     assert!(ok);
-    let (ok, _, stderr) = run(&["conformance", "--tol=-1", &good[0]]);
+    let (ok, _, stderr) = worker(&["conformance", "--tol=-1", &good[0]]);
     assert!(
         !ok && stderr.contains("--tol must be a non-negative number"),
         "{stderr}"

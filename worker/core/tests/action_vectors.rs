@@ -4,6 +4,9 @@
 //! descriptor and return (an expected NaN matches any NaN), both through [`DescriptorAccumulator`] directly and
 //! through [`run_episode`] on an environment that replays the recorded observations.
 
+mod common;
+
+use common::{F32, F64, assert_no_mismatches};
 use gprl_core::action::map_action;
 use gprl_core::bytecode::{ActionKind, Program, Vm};
 use gprl_core::envs::{Action, ActionSpace, Env, EnvError, EnvSpec, Step};
@@ -73,60 +76,6 @@ struct DescriptorCase {
     episode_return: F64,
     /// The expected descriptor.
     descriptor: Vec<F64>,
-}
-
-/// An f64 as a bit pattern plus a readable value.
-#[derive(Deserialize)]
-struct F64 {
-    /// 16 hex digits of the u64 bit pattern.
-    bits: String,
-    /// Python's `repr` of the value.
-    value: String,
-}
-
-impl F64 {
-    /// The value the bit pattern holds, checked against the readable form.
-    fn get(&self, case: &str) -> f64 {
-        let x = f64::from_bits(u64::from_str_radix(&self.bits, 16).unwrap_or_else(|e| panic!("{case}: bits: {e}")));
-        let readable: f64 = self
-            .value
-            .parse()
-            .unwrap_or_else(|e| panic!("{case}: value {:?}: {e}", self.value));
-        assert!(
-            (x.is_nan() && readable.is_nan()) || x.to_bits() == readable.to_bits(),
-            "{case}: bits {} and value {} disagree",
-            self.bits,
-            self.value
-        );
-        x
-    }
-}
-
-/// A float32 as a bit pattern plus the readable value widened to f64.
-#[derive(Deserialize)]
-struct F32 {
-    /// 8 hex digits of the u32 bit pattern.
-    bits: String,
-    /// Python's `repr` of the value (as an f64, which holds every float32 exactly).
-    value: String,
-}
-
-impl F32 {
-    /// The value the bit pattern holds, checked against the readable form.
-    fn get(&self, case: &str) -> f32 {
-        let x = f32::from_bits(u32::from_str_radix(&self.bits, 16).unwrap_or_else(|e| panic!("{case}: bits: {e}")));
-        let readable: f64 = self
-            .value
-            .parse()
-            .unwrap_or_else(|e| panic!("{case}: value {:?}: {e}", self.value));
-        assert!(
-            (x.is_nan() && readable.is_nan()) || f64::from(x).to_bits() == readable.to_bits(),
-            "{case}: bits {} and value {} disagree",
-            self.bits,
-            self.value
-        );
-        x
-    }
 }
 
 fn vectors() -> Vectors {
@@ -200,12 +149,7 @@ fn action_vectors_map_bit_for_bit() {
         );
     }
     let failures: Vec<String> = v.actions.iter().filter_map(|c| check_action(c).err()).collect();
-    assert!(
-        failures.is_empty(),
-        "{} mismatches:\n{}",
-        failures.len(),
-        failures.join("\n")
-    );
+    assert_no_mismatches(&failures);
 }
 
 /// A case's observations, rewards and expectations as numbers.
@@ -276,12 +220,7 @@ fn descriptor_vectors_accumulate_bit_for_bit() {
             failures.push(e);
         }
     }
-    assert!(
-        failures.is_empty(),
-        "{} mismatches:\n{}",
-        failures.len(),
-        failures.join("\n")
-    );
+    assert_no_mismatches(&failures);
 }
 
 /// An environment that gives back recorded observations and rewards, terminating at the last one.
@@ -375,10 +314,5 @@ fn descriptor_vectors_replayed_through_run_episode() {
             }
         }
     }
-    assert!(
-        failures.is_empty(),
-        "{} mismatches:\n{}",
-        failures.len(),
-        failures.join("\n")
-    );
+    assert_no_mismatches(&failures);
 }

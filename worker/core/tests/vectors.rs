@@ -3,6 +3,9 @@
 //! outputs bit for bit (any NaN for NaN; within 1 ulp where the case says so), invalid ones the expected
 //! error kind.
 
+mod common;
+
+use common::{F64, assert_no_mismatches};
 use gprl_core::bytecode::{Limits, Program, Vm};
 use serde::Deserialize;
 
@@ -32,38 +35,11 @@ struct ValidCase {
     /// Hex of the bytecode.
     program: String,
     /// The inputs.
-    inputs: Vec<Number>,
+    inputs: Vec<F64>,
     /// The expected outputs.
-    outputs: Vec<Number>,
+    outputs: Vec<F64>,
     /// Allowed distance in ulps (1 for cases through libm functions).
     ulp_tolerance: u64,
-}
-
-/// An f64 as a bit pattern plus a readable value.
-#[derive(Deserialize)]
-struct Number {
-    /// 16 hex digits of the u64 bit pattern.
-    bits: String,
-    /// Python's `repr` of the value.
-    value: String,
-}
-
-impl Number {
-    /// The value the bit pattern holds, checked against the readable form.
-    fn get(&self, case: &str) -> f64 {
-        let x = f64::from_bits(u64::from_str_radix(&self.bits, 16).unwrap_or_else(|e| panic!("{case}: bits: {e}")));
-        let readable: f64 = self
-            .value
-            .parse()
-            .unwrap_or_else(|e| panic!("{case}: value {:?}: {e}", self.value));
-        assert!(
-            (x.is_nan() && readable.is_nan()) || x.to_bits() == readable.to_bits(),
-            "{case}: bits {} and value {} disagree",
-            self.bits,
-            self.value
-        );
-        x
-    }
 }
 
 /// Bytes that must not decode.
@@ -137,12 +113,7 @@ fn valid_vectors_give_the_expected_outputs() {
             }
         }
     }
-    assert!(
-        failures.is_empty(),
-        "{} mismatches:\n{}",
-        failures.len(),
-        failures.join("\n")
-    );
+    assert_no_mismatches(&failures);
 }
 
 #[test]
@@ -163,12 +134,7 @@ fn invalid_vectors_give_the_expected_error_kind() {
             Err(_) => {}
         }
     }
-    assert!(
-        failures.is_empty(),
-        "{} mismatches:\n{}",
-        failures.len(),
-        failures.join("\n")
-    );
+    assert_no_mismatches(&failures);
 }
 
 #[test]
