@@ -62,17 +62,19 @@ pub fn check_fits(program: &Program, spec: &EnvSpec) -> Result<(), crate::byteco
 /// Runs one episode of `env` from `seed` under the policy in `vm` (built from a program that passed
 /// [`check_fits`] for this environment). `descriptor_indices` must be valid observation indices.
 pub fn run_episode(vm: &mut Vm, env: &mut dyn Env, seed: u64, descriptor_indices: &[usize]) -> EpisodeResult {
-    let spec = env.spec().clone();
-    let mut obs = vec![0.0; spec.obs_dim()];
+    let mut obs = vec![0.0; env.spec().obs_dim()];
     let mut outputs = vec![0.0; vm.n_outputs()];
-    let mut scratch = Vec::with_capacity(spec.action.len());
+    // The bounds alone, copied once: the spec cannot stay borrowed while the environment steps, and copying
+    // the names too would allocate for every episode.
+    let space = env.spec().action.bounds_only();
+    let mut scratch = Vec::with_capacity(space.len());
     let mut descriptor = DescriptorAccumulator::new(descriptor_indices);
     env.reset(seed, &mut obs);
     let mut total = 0.0;
     let mut steps = 0u64;
     loop {
         vm.eval(&obs, &mut outputs);
-        let action = map_action(vm.action_kind(), &outputs, &spec.action, &mut scratch);
+        let action = map_action(vm.action_kind(), &outputs, &space, &mut scratch);
         let step = env.step(action, &mut obs);
         total += step.reward;
         steps += 1;

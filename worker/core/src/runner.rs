@@ -170,13 +170,18 @@ pub struct PolicyCode {
     decoded: OnceLock<Result<Program, String>>,
     /// The first environment the program was checked against, and the answer.
     fit: OnceLock<(EnvKey, Result<(), String>)>,
+    /// True when `hash` was computed here from `bytes` (not received), so decoding need not hash again.
+    hash_computed: bool,
 }
 
 impl PolicyCode {
     /// Wraps encoded bytecode, computing its hash.
     pub fn new(bytes: Vec<u8>) -> PolicyCode {
         let hash = program_hash(&bytes);
-        PolicyCode::received(hash, bytes)
+        PolicyCode {
+            hash_computed: true,
+            ..PolicyCode::received(hash, bytes)
+        }
     }
 
     /// Bytes as received under `hash`; decoding checks that they match it.
@@ -186,6 +191,7 @@ impl PolicyCode {
             hash,
             decoded: OnceLock::new(),
             fit: OnceLock::new(),
+            hash_computed: false,
         }
     }
 
@@ -203,12 +209,14 @@ impl PolicyCode {
     pub fn program(&self) -> Result<&Program, JobFailure> {
         self.decoded
             .get_or_init(|| {
-                let actual = program_hash(&self.bytes);
-                if actual != self.hash {
-                    return Err(format!(
-                        "bytecode does not match its hash (sent as {}, is {actual})",
-                        self.hash
-                    ));
+                if !self.hash_computed {
+                    let actual = program_hash(&self.bytes);
+                    if actual != self.hash {
+                        return Err(format!(
+                            "bytecode does not match its hash (sent as {}, is {actual})",
+                            self.hash
+                        ));
+                    }
                 }
                 Program::decode(&self.bytes, &Limits::default()).map_err(|e| e.to_string())
             })
@@ -238,7 +246,10 @@ impl PolicyCode {
 impl Clone for PolicyCode {
     /// A copy of the bytes and hash; the copy decodes again when first run.
     fn clone(&self) -> PolicyCode {
-        PolicyCode::received(self.hash.clone(), self.bytes.clone())
+        PolicyCode {
+            hash_computed: self.hash_computed,
+            ..PolicyCode::received(self.hash.clone(), self.bytes.clone())
+        }
     }
 }
 
@@ -334,10 +345,13 @@ const MAX_CACHED_VMS: usize = 4096;
 pub struct JobRunner {
     /// Where environment instances come from.
     catalog: Arc<Catalog>,
-    /// This thread's environment instances, by key (rebuilt after a panic).
-    envs: HashMap<EnvKey, Box<dyn Env>>,
-    /// This thread's VMs, by program hash: building one costs more than a short episode's steps.
-    vms: HashMap<String, Vm>,
+    /// This thread's environment instances with their keys (rebuilt after a panic). A list: a thread serves
+    /// one environment or a few, and comparing keys costs less than hashing them for every job.
+    envs: Vec<(EnvKey, Box<dyn Env>)>,
+    /// This thread's VMs, by the address of the program they were built from, with its hash: building a VM
+    /// costs more than a short episode's steps. The hash is compared on every hit, so a program freed and
+    /// another allocated at the same address never reuses the old VM.
+    vms: HashMap<usize, (String, Vm)>,
     /// The descriptor indices of the current job, as `usize` (kept to reuse the allocation).
     descriptor: Vec<usize>,
 }
@@ -347,7 +361,7 @@ impl JobRunner {
     pub fn new(catalog: Arc<Catalog>) -> JobRunner {
         JobRunner {
             catalog,
-            envs: HashMap::new(),
+            envs: Vec::new(),
             vms: HashMap::new(),
             descriptor: Vec::new(),
         }
@@ -363,14 +377,15 @@ impl JobRunner {
         descriptor_indices: &[u32],
     ) -> Result<EpisodeResult, JobFailure> {
         let decoded = program.program()?;
-        if !self.envs.contains_key(env) {
-            let made = self.catalog.make(env)?;
-            self.envs.insert(env.clone(), made);
-        }
-        let instance = self
-            .envs
-            .get_mut(env)
-            .ok_or_else(|| JobFailure::new(FailureKind::Internal, "environment instance vanished", true))?;
+        let slot = match self.envs.iter().position(|(k, _)| k == env) {
+            Some(slot) => slot,
+            None => {
+                let made = self.catalog.make(env)?;
+                self.envs.push((env.clone(), made));
+                self.envs.len() - 1
+            }
+        };
+        let instance = &mut self.envs[slot].1;
         let spec = instance.spec();
         program.check_fit(decoded, spec)?;
         self.descriptor.clear();
@@ -388,21 +403,22 @@ impl JobRunner {
             }
             self.descriptor.push(i as usize);
         }
-        if !self.vms.contains_key(program.hash()) {
+        let address = program as *const PolicyCode as usize;
+        if self.vms.get(&address).is_none_or(|(hash, _)| hash != program.hash()) {
             if self.vms.len() >= MAX_CACHED_VMS {
                 self.vms.clear();
             }
-            self.vms.insert(program.hash().to_string(), Vm::new(decoded));
+            self.vms.insert(address, (program.hash().to_string(), Vm::new(decoded)));
         }
-        let vm = self
+        let (_, vm) = self
             .vms
-            .get_mut(program.hash())
+            .get_mut(&address)
             .ok_or_else(|| JobFailure::new(FailureKind::Internal, "VM vanished from the cache", true))?;
         let descriptor = &self.descriptor;
         let outcome = catch_unwind(AssertUnwindSafe(|| run_episode(vm, &mut **instance, seed, descriptor)));
         outcome.map_err(|panic| {
-            self.envs.remove(env);
-            self.vms.remove(program.hash());
+            self.envs.swap_remove(slot);
+            self.vms.remove(&address);
             let what = panic
                 .downcast_ref::<&str>()
                 .map(|s| s.to_string())

@@ -50,6 +50,21 @@ impl ActionSpace {
         }
     }
 
+    /// The same space without its action names (which mapping outputs to actions does not need).
+    pub fn bounds_only(&self) -> ActionSpace {
+        match self {
+            ActionSpace::Discrete { n, .. } => ActionSpace::Discrete {
+                n: *n,
+                names: Vec::new(),
+            },
+            ActionSpace::Box { low, high, .. } => ActionSpace::Box {
+                low: low.clone(),
+                high: high.clone(),
+                names: Vec::new(),
+            },
+        }
+    }
+
     /// True for a space with no actions (never the case for a valid environment).
     pub fn is_empty(&self) -> bool {
         self.len() == 0
