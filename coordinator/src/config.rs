@@ -115,6 +115,10 @@ impl Default for TestConfig {
     }
 }
 
+/// Most rounds `[ucb] lag` may put in flight ahead of the committed results: far more than keeps any cluster
+/// busy (each round in flight is k episodes), small enough that a typo cannot queue millions of jobs.
+pub const MAX_LAG: u32 = 10_000;
+
 /// Why a configuration cannot be used.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
@@ -213,6 +217,13 @@ impl RunConfig {
         }
         if self.ucb.k == 0 {
             return Err(invalid("ucb.k", &self.ucb.k, "must be at least 1"));
+        }
+        if self.ucb.lag > MAX_LAG {
+            return Err(invalid(
+                "ucb.lag",
+                &self.ucb.lag,
+                &format!("must be at most {MAX_LAG} rounds"),
+            ));
         }
         if self.test.episodes == 0 {
             return Err(invalid("test.episodes", &self.test.episodes, "must be at least 1"));

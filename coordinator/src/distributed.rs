@@ -17,7 +17,7 @@ use gprl_core::Catalog;
 use gprl_core::envs::{EnvSpec, NATIVE_IMPLEMENTATION};
 
 use crate::config::AUTO_IMPLEMENTATION;
-use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError, Evaluator};
+use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError, Evaluator, Ticket};
 use crate::evolve::StopFlag;
 use crate::service::{Auth, EnvKey, EnvQuery, Scheduler, SchedulerConfig, Snapshot, TlsIdentity};
 
@@ -285,15 +285,25 @@ impl DistributedEvaluator {
 
 impl Evaluator for DistributedEvaluator {
     fn evaluate(&self, env: &EnvSpec, jobs: &[EpisodeJob]) -> Result<Vec<EpisodeResult>, EvalError> {
+        let ticket = self.submit(env, jobs.to_vec())?;
+        self.wait(ticket)
+    }
+
+    fn submit(&self, env: &EnvSpec, jobs: Vec<EpisodeJob>) -> Result<Ticket, EvalError> {
         if jobs.is_empty() {
-            return Ok(Vec::new());
+            return Ok(Ticket::ready(Ok(Vec::new())));
         }
+        let id = self.cluster.inner.scheduler.submit(EnvKey::of(env), jobs)?;
+        Ok(Ticket::running(id))
+    }
+
+    fn wait(&self, ticket: Ticket) -> Result<Vec<EpisodeResult>, EvalError> {
+        let id = match ticket.into_state() {
+            Ok(outcome) => return outcome,
+            Err(id) => id,
+        };
         let inner = &self.cluster.inner;
-        let key = EnvKey::of(env);
-        let span = tracing::info_span!("batch", env = %key, jobs = jobs.len());
-        let _entered = span.enter();
         let started = std::time::Instant::now();
-        let id = inner.scheduler.submit(key, jobs.to_vec())?;
         let stop = inner.stop.lock().unwrap_or_else(|e| e.into_inner()).clone();
         let stopped = || stop.as_ref().is_some_and(StopFlag::is_stopped);
         let result = inner
@@ -304,11 +314,16 @@ impl Evaluator for DistributedEvaluator {
                 );
             });
         tracing::debug!(
+            batch = id,
             elapsed_ms = started.elapsed().as_secs_f64() * 1e3,
             ok = result.is_ok(),
             "batch done"
         );
         result
+    }
+
+    fn slots(&self) -> Option<usize> {
+        Some(self.cluster.snapshot().slots as usize)
     }
 
     fn describe(&self) -> String {

@@ -39,11 +39,70 @@ pub enum EvalError {
     Interrupted(String),
 }
 
+/// A submitted batch whose results are still to be collected with [`Evaluator::wait`].
+#[derive(Debug)]
+#[must_use = "a submitted batch's results must be waited for"]
+pub struct Ticket(TicketState);
+
+/// What a [`Ticket`] stands for.
+#[derive(Debug)]
+enum TicketState {
+    /// The batch already ran (evaluators that do not pipeline): its outcome.
+    Ready(Result<Vec<EpisodeResult>, EvalError>),
+    /// A batch an evaluator is running, by its own id.
+    Running(u64),
+}
+
+impl Ticket {
+    /// A ticket for a batch that already ran.
+    pub fn ready(outcome: Result<Vec<EpisodeResult>, EvalError>) -> Ticket {
+        Ticket(TicketState::Ready(outcome))
+    }
+
+    /// A ticket for batch `id` of the evaluator that issues it.
+    pub fn running(id: u64) -> Ticket {
+        Ticket(TicketState::Running(id))
+    }
+
+    /// The outcome of a batch that already ran, or the id of a running one.
+    pub fn into_state(self) -> Result<Result<Vec<EpisodeResult>, EvalError>, u64> {
+        match self.0 {
+            TicketState::Ready(outcome) => Ok(outcome),
+            TicketState::Running(id) => Err(id),
+        }
+    }
+}
+
 /// Runs batches of episodes. Implementations must return exactly one result per job, in job order, and
 /// the result of a job must depend only on (bytecode, environment, seed).
+///
+/// A batch is either evaluated at once ([`Evaluator::evaluate`]) or submitted ([`Evaluator::submit`]) and
+/// collected later ([`Evaluator::wait`]), so that several batches can be in flight: `evaluate` is `wait` after
+/// `submit`. Each ticket is waited for exactly once; the pipelined bandit waits for them in submission order.
+/// An evaluator that does not pipeline keeps the defaults, which run the batch inside `submit`.
 pub trait Evaluator: Send + Sync {
     /// Simulates every job of the batch in `env` and returns their results in job order. Blocks until done.
     fn evaluate(&self, env: &EnvSpec, jobs: &[EpisodeJob]) -> Result<Vec<EpisodeResult>, EvalError>;
+
+    /// Starts simulating the batch and returns its ticket, without waiting for the results.
+    fn submit(&self, env: &EnvSpec, jobs: Vec<EpisodeJob>) -> Result<Ticket, EvalError> {
+        Ok(Ticket::ready(self.evaluate(env, &jobs)))
+    }
+
+    /// The results of a submitted batch, in job order. Blocks until done.
+    fn wait(&self, ticket: Ticket) -> Result<Vec<EpisodeResult>, EvalError> {
+        match ticket.into_state() {
+            Ok(outcome) => outcome,
+            Err(id) => Err(EvalError::Interrupted(format!(
+                "ticket {id} was issued by another evaluator"
+            ))),
+        }
+    }
+
+    /// Slots that can simulate at once right now, when the evaluator knows (remote workers come and go).
+    fn slots(&self) -> Option<usize> {
+        None
+    }
 
     /// A short description for progress lines, e.g. `2 threads` or `3 workers, 24 slots`.
     fn describe(&self) -> String;

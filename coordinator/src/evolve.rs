@@ -18,7 +18,7 @@ use gprl_core::rng::PortableRng;
 
 use crate::checkpoint::{CHECKPOINT_FILE, CHECKPOINT_FORMAT, Checkpoint, CheckpointError};
 use crate::config::{ConfigError, RunConfig};
-use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError, Evaluator, PolicyCode};
+use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError, Evaluator, PolicyCode, Ticket};
 use crate::genome::{Genome, GenomeKind, Shape};
 use crate::nsga2;
 use crate::output::front::FrontFile;
@@ -216,6 +216,8 @@ struct Engine<'a, G, S> {
     session: (u64, u64),
     /// Writes checkpoints and the history while the next generation runs.
     writer: BackgroundWriter,
+    /// Set once the session said that the lag leaves slots idle (it says so once).
+    warned_idle: AtomicBool,
 }
 
 /// Trains from scratch in `dir` (which must not hold a checkpoint yet).
@@ -368,6 +370,7 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
             started: Instant::now(),
             session: (0, 0),
             writer: BackgroundWriter::new(),
+            warned_idle: AtomicBool::new(false),
         }
     }
 
@@ -459,6 +462,7 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
                 id: m.id,
                 stats: m.stats,
                 n_start: m.stats.n,
+                pending: 0,
             })
             .collect();
         let codes: Vec<Arc<PolicyCode>> = pool.iter().map(|m| m.code.clone()).collect();
@@ -472,15 +476,17 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
                     .iter()
                     .map(|&i| EpisodeJob {
                         policy: codes[i].clone(),
-                        // The episode index is the number of returns the policy already has.
-                        seed: seeds::train_seed(run_seed, arms[i].id, arms[i].stats.n),
+                        // The episode index counts the policy's committed and in-flight episodes.
+                        seed: seeds::train_seed(run_seed, arms[i].id, arms[i].next_episode()),
                         descriptor_indices: Vec::new(),
                     })
                     .collect();
-                self.simulate(&jobs)
+                self.submit(jobs)
             },
+            |submitted| self.collect(submitted),
             |i, result| pool[i].descriptor.push(&result.descriptor),
         )?;
+        self.warn_if_slots_idle();
         for (m, a) in pool.iter_mut().zip(&arms) {
             m.stats = a.stats;
         }
@@ -494,24 +500,58 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
     }
 
     /// Runs one batch through the evaluator, unless a stop was asked for.
-    fn simulate(&self, jobs: &[EpisodeJob]) -> Result<Vec<EpisodeResult>, Halt> {
+    fn simulate(&self, jobs: Vec<EpisodeJob>) -> Result<Vec<EpisodeResult>, Halt> {
+        let submitted = self.submit(jobs)?;
+        self.collect(submitted)
+    }
+
+    /// Submits one batch to the evaluator, unless a stop was asked for; returns its ticket and size.
+    fn submit(&self, jobs: Vec<EpisodeJob>) -> Result<(Ticket, usize), Halt> {
         if self.stop.is_stopped() {
             return Err(Halt::Stop);
         }
-        let results = match self.evaluator.evaluate(&self.env, jobs) {
-            Ok(r) => r,
-            // An interrupted evaluator (SIGINT reached it first) is a stop, not a failure.
-            Err(EvalError::Interrupted(_)) if self.stop.is_stopped() => return Err(Halt::Stop),
-            Err(e) => return Err(e.into()),
-        };
-        if results.len() != jobs.len() {
+        let n = jobs.len();
+        match self.evaluator.submit(&self.env, jobs) {
+            Ok(ticket) => Ok((ticket, n)),
+            Err(e) => Err(self.eval_halt(e)),
+        }
+    }
+
+    /// The results of a submitted batch, checked to be one per job.
+    fn collect(&self, (ticket, n): (Ticket, usize)) -> Result<Vec<EpisodeResult>, Halt> {
+        let results = self.evaluator.wait(ticket).map_err(|e| self.eval_halt(e))?;
+        if results.len() != n {
             return Err(TrainError::ResultCount {
                 got: results.len(),
-                expected: jobs.len(),
+                expected: n,
             }
             .into());
         }
         Ok(results)
+    }
+
+    /// An evaluator error as a halt: an interrupted evaluator (SIGINT reached it first) is a stop, not a
+    /// failure.
+    fn eval_halt(&self, e: EvalError) -> Halt {
+        match e {
+            EvalError::Interrupted(_) if self.stop.is_stopped() => Halt::Stop,
+            e => e.into(),
+        }
+    }
+
+    /// Says once per session when the evaluator has more slots than the bandit's lag lets run at once.
+    fn warn_if_slots_idle(&self) {
+        let Some(slots) = self.evaluator.slots() else { return };
+        let ucb = &self.cfg.ucb;
+        let in_flight = (ucb.lag as usize + 1) * ucb.k;
+        if slots > in_flight && !self.warned_idle.swap(true, Ordering::Relaxed) {
+            let lag = slots.div_ceil(ucb.k).saturating_sub(1);
+            tracing::warn!(slots, in_flight, "the bandit's lag leaves slots idle");
+            eprintln!(
+                "gprl: {slots} slots, at most {in_flight} episodes in flight: [ucb] lag = {lag} would keep them \
+                 busy (see docs/scaling.md)"
+            );
+        }
     }
 
     /// Commits a completed generation: state, history, checkpoint, progress.
@@ -678,7 +718,7 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
                     descriptor_indices: Vec::new(),
                 })
                 .collect();
-            for r in self.simulate(&jobs)? {
+            for r in self.simulate(jobs)? {
                 stats.push(r.episode_return);
                 steps += r.steps;
             }

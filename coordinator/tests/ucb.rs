@@ -3,7 +3,9 @@
 use std::f64::consts::SQRT_2;
 
 use gprl_coordinator::evaluator::EpisodeResult;
-use gprl_coordinator::ucb::{Arm, ReturnStats, UcbConfig, choose, evaluate_generation, ucb_value};
+use gprl_coordinator::ucb::{
+    Arm, ReturnStats, UcbConfig, choose, evaluate_generation, ucb_value, ucb_value_pending,
+};
 
 /// An episode that returned `r` in `steps` steps, with descriptor `[r]`.
 fn result(r: f64, steps: u64) -> EpisodeResult {
@@ -20,6 +22,7 @@ fn arm(id: u64, returns: &[f64]) -> Arm {
         id,
         stats,
         n_start: stats.n,
+        pending: 0,
     }
 }
 
@@ -55,7 +58,7 @@ fn a_generation_costs_fresh_plus_t_times_k() {
     // 6 parents with returns, 10 offspring without: 10 + 3 · 4 episodes in 1 + 3 batches.
     let mut arms: Vec<Arm> = (0..6).map(|i| arm(i, &[i as f64, i as f64])).collect();
     arms.extend((6..16).map(|i| arm(i, &[])));
-    let cfg = UcbConfig { c: SQRT_2, k: 4 };
+    let cfg = UcbConfig { c: SQRT_2, k: 4, lag: 0 };
     let mut batches: Vec<Vec<usize>> = Vec::new();
     let mut observed: Vec<(usize, f64)> = Vec::new();
     let spend = evaluate_generation(
@@ -66,6 +69,7 @@ fn a_generation_costs_fresh_plus_t_times_k() {
             batches.push(picked.to_vec());
             Ok::<_, ()>(picked.iter().map(|&i| result(arms[i].id as f64, 7)).collect())
         },
+        Ok,
         |i, r| observed.push((i, r.descriptor[0])),
     )
     .unwrap();
@@ -99,12 +103,13 @@ fn a_generation_costs_fresh_plus_t_times_k() {
 fn good_policies_get_more_episodes() {
     // Deterministic returns equal to the id: the bandit concentrates on high ids but explores.
     let mut arms: Vec<Arm> = (0..20).map(|i| arm(i, &[])).collect();
-    let cfg = UcbConfig { c: 1.0, k: 2 };
+    let cfg = UcbConfig { c: 1.0, k: 2, lag: 0 };
     evaluate_generation(
         &mut arms,
         40,
         &cfg,
         |arms, picked| Ok::<_, ()>(picked.iter().map(|&i| result(arms[i].id as f64, 1)).collect()),
+        Ok,
         |_, _| {},
     )
     .unwrap();
@@ -131,8 +136,95 @@ fn an_error_stops_the_generation() {
                 Ok(vec![result(1.0, 1); 4])
             }
         },
+        Ok,
         |_, _| {},
     );
     assert_eq!(r, Err("stop"));
     assert_eq!(calls, 2);
+}
+
+/// A pipelined generation where every result is a pure function of (arm id, episode index), recording the
+/// rounds as they are submitted and how many were in flight at each submission.
+struct Pipelined {
+    /// Each submitted round: (arm index, episode index) per job.
+    rounds: Vec<Vec<(usize, u64)>>,
+    /// Rounds in flight right after each submission.
+    depth: Vec<usize>,
+    /// The arms after the generation.
+    arms: Vec<Arm>,
+}
+
+fn pipelined(lag: u32, budget: u32) -> Pipelined {
+    // 4 parents with returns, 6 offspring without; returns favour high ids but are noisy in the episode index.
+    let mut arms: Vec<Arm> = (0..4).map(|i| arm(i, &[i as f64])).collect();
+    arms.extend((4..10).map(|i| arm(i, &[])));
+    let cfg = UcbConfig { c: SQRT_2, k: 3, lag };
+    let mut rounds: Vec<Vec<(usize, u64)>> = Vec::new();
+    let mut depth = Vec::new();
+    let mut waiting = 0usize;
+    let value = |id: u64, e: u64| id as f64 + ((id * 7 + e * 13) % 5) as f64;
+    let ids: Vec<u64> = arms.iter().map(|a| a.id).collect();
+    let waits = std::cell::Cell::new(0usize);
+    evaluate_generation(
+        &mut arms,
+        budget,
+        &cfg,
+        |arms, picked| {
+            let round: Vec<(usize, u64)> = picked.iter().map(|&i| (i, arms[i].next_episode())).collect();
+            rounds.push(round.clone());
+            waiting += 1;
+            depth.push(waiting - waits.get());
+            Ok::<_, ()>(round)
+        },
+        |round| {
+            waits.set(waits.get() + 1);
+            Ok(round.iter().map(|&(i, e)| result(value(ids[i], e), 1)).collect())
+        },
+        |_, _| {},
+    )
+    .unwrap();
+    Pipelined { rounds, depth, arms }
+}
+
+#[test]
+fn lag_zero_chooses_each_round_after_the_last_one_committed() {
+    let p = pipelined(0, 5);
+    assert_eq!(p.rounds.len(), 1 + 5);
+    assert!(p.depth.iter().all(|&d| d == 1), "{:?}", p.depth);
+}
+
+#[test]
+fn with_a_lag_rounds_overlap_but_never_more_than_lag_plus_one() {
+    for lag in [1, 2, 4] {
+        let p = pipelined(lag, 8);
+        assert_eq!(p.rounds.len(), 1 + 8, "round 0 (the offspring) and the T rounds form one stream");
+        assert_eq!(*p.depth.iter().max().unwrap(), lag as usize + 1, "lag {lag}: {:?}", p.depth);
+        // Two in-flight episodes of one policy never share an episode index, so never a seed.
+        let mut seen = std::collections::BTreeSet::new();
+        for &(i, e) in p.rounds.iter().flatten() {
+            assert!(seen.insert((i, e)), "lag {lag}: arm {i} episode {e} twice");
+        }
+        // Every episode was committed: the counts are the sums of the rounds.
+        let total: u64 = p.arms.iter().map(|a| a.stats.n).sum();
+        assert_eq!(total, 4 + 6 + 8 * 3, "lag {lag}: the parents' returns, round 0, then T rounds of k");
+        assert!(p.arms.iter().all(|a| a.pending == 0));
+        // The same inputs give the same rounds: nothing but the committed results and the lag decides.
+        assert_eq!(pipelined(lag, 8).rounds, p.rounds);
+    }
+}
+
+#[test]
+fn virtual_visits_count_in_n_but_not_in_the_mean() {
+    let s = ReturnStats::of(&[10.0, 12.0]);
+    // mean 11, n 2 committed + 2 pending = 4, n' 2, T 5: 11 + √2 · sqrt(ln 8 / 4).
+    let want = 11.0 + SQRT_2 * ((8.0f64).ln() / 4.0).sqrt();
+    assert!((ucb_value_pending(&s, 2, 2, 5, SQRT_2) - want).abs() < 1e-12);
+    assert_eq!(ucb_value_pending(&s, 0, 2, 5, SQRT_2), ucb_value(&s, 2, 5, SQRT_2));
+    // Never simulated: +∞; only in flight: it waits for its first result.
+    assert_eq!(ucb_value_pending(&ReturnStats::default(), 0, 0, 5, SQRT_2), f64::INFINITY);
+    assert_eq!(ucb_value_pending(&ReturnStats::default(), 1, 0, 5, SQRT_2), f64::NEG_INFINITY);
+    // With lag 1, round 1 is chosen while round 0 (the six offspring) is in flight: from the parents only.
+    let p = pipelined(1, 3);
+    assert_eq!(p.rounds[0].iter().map(|r| r.0).collect::<Vec<_>>(), vec![4, 5, 6, 7, 8, 9]);
+    assert!(p.rounds[1].iter().all(|&(i, _)| i < 4), "{:?}", p.rounds[1]);
 }
