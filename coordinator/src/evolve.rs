@@ -545,7 +545,8 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
         let ucb = &self.cfg.ucb;
         let in_flight = (ucb.lag as usize + 1) * ucb.k;
         if slots > in_flight && !self.warned_idle.swap(true, Ordering::Relaxed) {
-            let lag = slots.div_ceil(ucb.k).saturating_sub(1);
+            // The sizing guide's rule for episodes of equal length: two of them in flight per slot.
+            let lag = (2 * slots).div_ceil(ucb.k).saturating_sub(1);
             tracing::warn!(slots, in_flight, "the bandit's lag leaves slots idle");
             eprintln!(
                 "gprl: {slots} slots, at most {in_flight} episodes in flight: [ucb] lag = {lag} would keep them \

@@ -3,9 +3,7 @@
 use std::f64::consts::SQRT_2;
 
 use gprl_coordinator::evaluator::EpisodeResult;
-use gprl_coordinator::ucb::{
-    Arm, ReturnStats, UcbConfig, choose, evaluate_generation, ucb_value, ucb_value_pending,
-};
+use gprl_coordinator::ucb::{Arm, ReturnStats, UcbConfig, choose, evaluate_generation, ucb_value, ucb_value_pending};
 
 /// An episode that returned `r` in `steps` steps, with descriptor `[r]`.
 fn result(r: f64, steps: u64) -> EpisodeResult {
@@ -58,7 +56,11 @@ fn a_generation_costs_fresh_plus_t_times_k() {
     // 6 parents with returns, 10 offspring without: 10 + 3 · 4 episodes in 1 + 3 batches.
     let mut arms: Vec<Arm> = (0..6).map(|i| arm(i, &[i as f64, i as f64])).collect();
     arms.extend((6..16).map(|i| arm(i, &[])));
-    let cfg = UcbConfig { c: SQRT_2, k: 4, lag: 0 };
+    let cfg = UcbConfig {
+        c: SQRT_2,
+        k: 4,
+        lag: 0,
+    };
     let mut batches: Vec<Vec<usize>> = Vec::new();
     let mut observed: Vec<(usize, f64)> = Vec::new();
     let spend = evaluate_generation(
@@ -197,8 +199,17 @@ fn lag_zero_chooses_each_round_after_the_last_one_committed() {
 fn with_a_lag_rounds_overlap_but_never_more_than_lag_plus_one() {
     for lag in [1, 2, 4] {
         let p = pipelined(lag, 8);
-        assert_eq!(p.rounds.len(), 1 + 8, "round 0 (the offspring) and the T rounds form one stream");
-        assert_eq!(*p.depth.iter().max().unwrap(), lag as usize + 1, "lag {lag}: {:?}", p.depth);
+        assert_eq!(
+            p.rounds.len(),
+            1 + 8,
+            "round 0 (the offspring) and the T rounds form one stream"
+        );
+        assert_eq!(
+            *p.depth.iter().max().unwrap(),
+            lag as usize + 1,
+            "lag {lag}: {:?}",
+            p.depth
+        );
         // Two in-flight episodes of one policy never share an episode index, so never a seed.
         let mut seen = std::collections::BTreeSet::new();
         for &(i, e) in p.rounds.iter().flatten() {
@@ -206,7 +217,11 @@ fn with_a_lag_rounds_overlap_but_never_more_than_lag_plus_one() {
         }
         // Every episode was committed: the counts are the sums of the rounds.
         let total: u64 = p.arms.iter().map(|a| a.stats.n).sum();
-        assert_eq!(total, 4 + 6 + 8 * 3, "lag {lag}: the parents' returns, round 0, then T rounds of k");
+        assert_eq!(
+            total,
+            4 + 6 + 8 * 3,
+            "lag {lag}: the parents' returns, round 0, then T rounds of k"
+        );
         assert!(p.arms.iter().all(|a| a.pending == 0));
         // The same inputs give the same rounds: nothing but the committed results and the lag decides.
         assert_eq!(pipelined(lag, 8).rounds, p.rounds);
@@ -221,10 +236,19 @@ fn virtual_visits_count_in_n_but_not_in_the_mean() {
     assert!((ucb_value_pending(&s, 2, 2, 5, SQRT_2) - want).abs() < 1e-12);
     assert_eq!(ucb_value_pending(&s, 0, 2, 5, SQRT_2), ucb_value(&s, 2, 5, SQRT_2));
     // Never simulated: +∞; only in flight: it waits for its first result.
-    assert_eq!(ucb_value_pending(&ReturnStats::default(), 0, 0, 5, SQRT_2), f64::INFINITY);
-    assert_eq!(ucb_value_pending(&ReturnStats::default(), 1, 0, 5, SQRT_2), f64::NEG_INFINITY);
+    assert_eq!(
+        ucb_value_pending(&ReturnStats::default(), 0, 0, 5, SQRT_2),
+        f64::INFINITY
+    );
+    assert_eq!(
+        ucb_value_pending(&ReturnStats::default(), 1, 0, 5, SQRT_2),
+        f64::NEG_INFINITY
+    );
     // With lag 1, round 1 is chosen while round 0 (the six offspring) is in flight: from the parents only.
     let p = pipelined(1, 3);
-    assert_eq!(p.rounds[0].iter().map(|r| r.0).collect::<Vec<_>>(), vec![4, 5, 6, 7, 8, 9]);
+    assert_eq!(
+        p.rounds[0].iter().map(|r| r.0).collect::<Vec<_>>(),
+        vec![4, 5, 6, 7, 8, 9]
+    );
     assert!(p.rounds[1].iter().all(|&(i, _)| i < 4), "{:?}", p.rounds[1]);
 }

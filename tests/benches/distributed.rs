@@ -277,6 +277,174 @@ fn latency() {
     }
 }
 
+/// An evaluator that adds up the slot-time its episodes take (their durations are pure functions of the
+/// seeds, so the sum is known exactly without timing the workers).
+struct Metered<'a> {
+    /// The evaluator that runs the episodes.
+    inner: &'a dyn Evaluator,
+    /// Nanoseconds of episode time submitted so far.
+    busy_ns: std::sync::atomic::AtomicU64,
+}
+
+impl Metered<'_> {
+    fn add(&self, env: &EnvSpec, jobs: &[EpisodeJob]) {
+        let ns: u64 = jobs
+            .iter()
+            .map(|j| {
+                test_envs::episode_duration(&env.id, j.seed)
+                    .expect("a test env")
+                    .as_nanos() as u64
+            })
+            .sum();
+        self.busy_ns.fetch_add(ns, std::sync::atomic::Ordering::Relaxed);
+    }
+}
+
+impl Evaluator for Metered<'_> {
+    fn evaluate(
+        &self,
+        env: &EnvSpec,
+        jobs: &[EpisodeJob],
+    ) -> Result<Vec<gprl_coordinator::evaluator::EpisodeResult>, gprl_coordinator::evaluator::EvalError> {
+        self.add(env, jobs);
+        self.inner.evaluate(env, jobs)
+    }
+    fn submit(
+        &self,
+        env: &EnvSpec,
+        jobs: Vec<EpisodeJob>,
+    ) -> Result<gprl_coordinator::evaluator::Ticket, gprl_coordinator::evaluator::EvalError> {
+        self.add(env, &jobs);
+        self.inner.submit(env, jobs)
+    }
+    fn wait(
+        &self,
+        ticket: gprl_coordinator::evaluator::Ticket,
+    ) -> Result<Vec<gprl_coordinator::evaluator::EpisodeResult>, gprl_coordinator::evaluator::EvalError> {
+        self.inner.wait(ticket)
+    }
+    fn describe(&self) -> String {
+        self.inner.describe()
+    }
+    fn slots(&self) -> Option<usize> {
+        self.inner.slots()
+    }
+}
+
+/// Per generation after the first: (busy slot-seconds, wall seconds).
+struct GenerationMeter<'a> {
+    meter: &'a Metered<'a>,
+    /// Busy nanoseconds and time at the last report.
+    last: (u64, Instant),
+    rows: Vec<(f64, f64)>,
+}
+
+impl gprl_coordinator::progress::Progress for GenerationMeter<'_> {
+    fn start(&mut self, _: &gprl_coordinator::progress::RunStart) {
+        self.last = (0, Instant::now());
+    }
+    fn generation(&mut self, r: &gprl_coordinator::progress::GenerationReport) {
+        let busy = self.meter.busy_ns.load(std::sync::atomic::Ordering::Relaxed);
+        let now = Instant::now();
+        if r.generation > 0 {
+            self.rows.push((
+                (busy - self.last.0) as f64 * 1e-9,
+                now.duration_since(self.last.1).as_secs_f64(),
+            ));
+        }
+        self.last = (busy, now);
+    }
+    fn message(&mut self, _: &str) {}
+    fn finish(&mut self) {}
+}
+
+/// Utilisation = busy slot-time / (slots × wall) of the generations after the first, for MuJoCo-preset-shaped
+/// generations (μ = λ = 500, k = 16, budget `t`) of the test environment `env_id` on one remote worker with
+/// `slots` slots, at bandit lag `lag`.
+fn utilisation(env_id: &str, t: u32, slots: usize, lag: u32, generations: u32) -> (f64, f64) {
+    let mut cfg = RunConfig::build(Some(env_id), None, Some(0)).expect("preset");
+    cfg.env.implementation = test_envs::TEST_IMPLEMENTATION.to_string();
+    cfg.evolution.generations = generations;
+    cfg.schedule = gprl_coordinator::schedule::Schedule::new(&[], t);
+    cfg.ucb.lag = lag;
+    cfg.test.episodes = 1;
+    let env = test_spec(env_id);
+    let mut opts = ClusterOptions::listening("127.0.0.1:0".parse().unwrap());
+    opts.test_envs = true;
+    let cluster = Cluster::start(opts).expect("cluster");
+    let workers = spawn_workers(cluster.local_addr().unwrap(), 1, slots);
+    wait_workers(&cluster, 1);
+    let inner = cluster.evaluator();
+    let metered = Metered {
+        inner: &inner,
+        busy_ns: Default::default(),
+    };
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos());
+    let tmp = std::env::temp_dir().join(format!("gprl-pipe-bench-{}-{nanos}", std::process::id()));
+    let mut progress = GenerationMeter {
+        meter: &metered,
+        last: (0, Instant::now()),
+        rows: Vec::new(),
+    };
+    let outcome = evolve::train(
+        &cfg,
+        &env,
+        &metered,
+        &RunDir::new(&tmp),
+        &StopFlag::new(),
+        &mut progress,
+    );
+    let _ = std::fs::remove_dir_all(&tmp);
+    assert!(
+        matches!(outcome, Ok(TrainOutcome::Finished(_))),
+        "the benchmark run did not finish"
+    );
+    let rows = std::mem::take(&mut progress.rows);
+    drop(progress);
+    drop(metered);
+    drop(inner);
+    drop(cluster);
+    let _ = workers.join();
+    let (busy, wall): (f64, f64) = rows.iter().fold((0.0, 0.0), |(b, w), (rb, rw)| (b + rb, w + rw));
+    (busy / (slots as f64 * wall), wall / rows.len() as f64)
+}
+
+/// The lag the sizing guide (`docs/scaling.md`) recommends for `slots` slots, rounds of `k` and episodes whose
+/// longest lasts `ratio` times the mean: enough rounds in flight to keep every slot busy for two of the longest
+/// episodes, one running and one covering the results' way back and the next rounds' way out.
+fn recommended_lag(slots: usize, k: usize, ratio: f64) -> u32 {
+    ((2.0 * slots as f64 * ratio / k as f64).ceil() as u32).saturating_sub(1)
+}
+
+fn pipeline() {
+    // The longest heavy-tailed episode over the mean: 100 ms / (0.4 · 11 ms + 0.6 · 100 ms).
+    let envs = [(test_envs::SLEEP_ID, 1.0), (test_envs::HEAVY_TAIL_ID, 100.0 / 64.4)];
+    let filter = std::env::var("GPRL_PIPELINE_SLOTS").ok();
+    for (env_id, ratio) in envs {
+        for t in [25, 250] {
+            for slots in [16, 64, 256] {
+                if filter
+                    .as_deref()
+                    .is_some_and(|f| !f.split(',').any(|s| s == slots.to_string()))
+                {
+                    continue;
+                }
+                let lag = std::env::var("GPRL_PIPELINE_LAG")
+                    .ok()
+                    .and_then(|l| l.parse().ok())
+                    .unwrap_or_else(|| recommended_lag(slots, 16, ratio));
+                let (u0, g0) = utilisation(env_id, t, slots, 0, 1);
+                let (u, g) = utilisation(env_id, t, slots, lag, 1);
+                println!(
+                    "pipeline: {env_id} T = {t} W = {slots}: utilisation {u0:.3} at lag 0 ({g0:.2} s/gen), {u:.3} at lag {lag} ({g:.2} s/gen)"
+                );
+            }
+        }
+    }
+}
+
 fn main() {
     let which: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
     let wants = |name: &str| which.is_empty() || which.iter().any(|w| w == name);
@@ -291,5 +459,8 @@ fn main() {
     }
     if wants("latency") {
         latency();
+    }
+    if wants("pipeline") {
+        pipeline();
     }
 }

@@ -32,7 +32,10 @@ fn remote(cfg: &Path, out: &Path, workers: &[&[&str]], kill: bool) {
     coordinator.assert_success(Duration::from_secs(120));
     if kill {
         let text = coordinator.output();
-        assert!(text.contains("missed its heartbeats"), "the kill landed mid-run:\n{text}");
+        assert!(
+            text.contains("missed its heartbeats"),
+            "the kill landed mid-run:\n{text}"
+        );
     }
     assert_workers_done(&mut procs);
 }
@@ -78,6 +81,6 @@ fn a_remote_worker_beyond_the_lag_is_told_once() {
     coordinator.assert_success(Duration::from_secs(120));
     assert_workers_done(&mut worker);
     let text = coordinator.output();
-    let note = "16 slots, at most 4 episodes in flight: [ucb] lag = 3 would keep them busy";
+    let note = "16 slots, at most 4 episodes in flight: [ucb] lag = 7 would keep them busy";
     assert_eq!(text.matches(note).count(), 1, "said once:\n{text}");
 }

@@ -29,8 +29,32 @@ pub const TEST_VERSION: &str = "1";
 pub const INSTANT_ID: &str = "gprl-test/Instant-v0";
 /// Id of the environment whose episodes take 10 ms.
 pub const SLEEP_ID: &str = "gprl-test/Sleep10ms-v0";
+/// Id of the environment whose episodes take a heavy-tailed time that is a pure function of the seed: 40%
+/// uniform in 2–20 ms, the rest 100 ms (shaped like early falls and full-length episodes).
+pub const HEAVY_TAIL_ID: &str = "gprl-test/HeavyTail-v0";
 /// The ids of all test environments.
-pub const TEST_IDS: [&str; 2] = [INSTANT_ID, SLEEP_ID];
+pub const TEST_IDS: [&str; 3] = [INSTANT_ID, SLEEP_ID, HEAVY_TAIL_ID];
+
+/// How long an episode of test environment `id` with `seed` lasts (`None` for an id that is not one).
+pub fn episode_duration(id: &str, seed: u64) -> Option<Duration> {
+    match id {
+        INSTANT_ID => Some(Duration::ZERO),
+        SLEEP_ID => Some(Duration::from_millis(10)),
+        HEAVY_TAIL_ID => Some(heavy_tail(seed)),
+        _ => None,
+    }
+}
+
+/// The heavy-tailed duration of the episode with `seed`, from a stream of its own (the return's stream is
+/// the seed's, so duration and return are independent).
+fn heavy_tail(seed: u64) -> Duration {
+    let mut rng = rng_from_seed(seed ^ 0x6865_6176_795f_7461);
+    if unit_f64(&mut rng) < 0.4 {
+        Duration::from_micros(2_000 + (unit_f64(&mut rng) * 18_000.0) as u64)
+    } else {
+        Duration::from_millis(100)
+    }
+}
 
 /// The return every test-environment episode with `seed` yields.
 pub fn expected_return(seed: u64) -> f64 {
@@ -39,15 +63,18 @@ pub fn expected_return(seed: u64) -> f64 {
 
 /// A one-step environment that optionally sleeps in its step.
 pub struct OneStep {
+    /// Its identity and spaces.
     spec: EnvSpec,
+    /// The current episode's duration (set by `reset` from the seed).
     sleep: Duration,
+    /// The current episode's value: its observation and reward.
     value: f64,
     /// How late the OS has been waking this thread lately (see [`sleep_until`]).
     lateness: Duration,
 }
 
 impl OneStep {
-    fn new(id: &str, sleep: Duration) -> OneStep {
+    fn new(id: &str) -> OneStep {
         OneStep {
             spec: EnvSpec {
                 id: id.to_string(),
@@ -60,7 +87,7 @@ impl OneStep {
                 },
                 max_episode_steps: 1,
             },
-            sleep,
+            sleep: Duration::ZERO,
             value: 0.0,
             lateness: INITIAL_LATENESS,
         }
@@ -108,6 +135,7 @@ impl Env for OneStep {
     }
 
     fn reset(&mut self, seed: u64, obs: &mut [f64]) {
+        self.sleep = episode_duration(&self.spec.id, seed).unwrap_or_default();
         self.value = expected_return(seed);
         obs[0] = self.value;
     }
@@ -173,8 +201,7 @@ impl Flaky {
 /// Makes a test environment by id, if it is one.
 pub fn make(id: &str) -> Option<Box<dyn Env>> {
     match id {
-        INSTANT_ID => Some(Box::new(OneStep::new(INSTANT_ID, Duration::ZERO))),
-        SLEEP_ID => Some(Box::new(OneStep::new(SLEEP_ID, Duration::from_millis(10)))),
+        INSTANT_ID | SLEEP_ID | HEAVY_TAIL_ID => Some(Box::new(OneStep::new(id))),
         _ => None,
     }
 }
@@ -255,7 +282,7 @@ mod tests {
         assert!(step.terminated);
         assert_ne!(expected_return(42), expected_return(43));
         assert!(make("gprl-test/Nope-v0").is_none());
-        assert_eq!(specs().len(), 2);
+        assert_eq!(specs().len(), 3);
     }
 
     #[test]
@@ -274,6 +301,35 @@ mod tests {
         let t0 = Instant::now();
         env.step(Action::Discrete(0), &mut obs);
         assert!(t0.elapsed() >= Duration::from_millis(10));
+    }
+
+    #[test]
+    fn heavy_tailed_durations_are_a_pure_function_of_the_seed() {
+        let durations: Vec<Duration> = (0..10_000)
+            .map(|s| episode_duration(HEAVY_TAIL_ID, s).unwrap())
+            .collect();
+        assert_eq!(durations, (0..10_000).map(heavy_tail).collect::<Vec<_>>());
+        let short = durations.iter().filter(|d| **d < Duration::from_millis(100)).count();
+        assert!((3_800..4_200).contains(&short), "{short} short episodes of 10 000");
+        assert!(
+            durations
+                .iter()
+                .all(|d| *d >= Duration::from_millis(2) && *d <= Duration::from_millis(100))
+        );
+        assert!(
+            durations
+                .iter()
+                .filter(|d| **d < Duration::from_millis(100))
+                .all(|d| *d < Duration::from_millis(20))
+        );
+        let mut env = make(HEAVY_TAIL_ID).expect("heavy-tailed env exists");
+        let mut obs = [0.0];
+        let seed = (0..).find(|&s| heavy_tail(s) < Duration::from_millis(20)).unwrap();
+        env.reset(seed, &mut obs);
+        let t0 = Instant::now();
+        let step = env.step(Action::Discrete(0), &mut obs);
+        assert!(t0.elapsed() >= heavy_tail(seed));
+        assert_eq!(step.reward, expected_return(seed));
     }
 
     #[test]

@@ -233,12 +233,15 @@ async fn poll_loop(
         // Wait until a poll is useful: the heartbeat is due, the worker is idle (long-poll for work), or
         // results are ready while a slot is about to run dry and more work may be waiting. The slots wake
         // this loop only for those results (set before looking, so none is missed).
-        pool.set_eager(!starved);
+        // Results go back while slots are about to run dry even when the coordinator had no more work for
+        // us: a pipelined bandit chooses its next rounds from them, so holding them until we are idle would
+        // stall every worker of the run.
+        pool.set_eager(true);
         loop {
             let load = pool.load();
             let due = last_poll.is_none_or(|t| t.elapsed() >= heartbeat)
                 || load.queued + load.running == 0
-                || (!starved && load.ready > 0 && load.queued < slots);
+                || (load.ready > 0 && load.queued < slots);
             if due {
                 break;
             }
