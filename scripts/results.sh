@@ -66,7 +66,7 @@ fi
 
 if wants distributed; then
   echo "## distributed: (a) cartpole, (b) dispatch, (c) scale, latency floor"
-  cargo bench --quiet -p gprl-tests --bench distributed 2>&1 | grep -E "^(cartpole|dispatch|scale|latency):"
+  cargo bench --quiet -p gprl-tests --bench distributed 2>&1 | grep -E "^(cartpole|dispatch|scale|latency|pipeline):"
 fi
 
 if wants python; then

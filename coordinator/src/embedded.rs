@@ -4,7 +4,13 @@
 //! and VMs; a policy is decoded and validated once, in its shared [`gprl_core::PolicyCode`]. Threads take
 //! jobs one at a time from a shared counter; every result is stored at its job's index, so the batch's
 //! results are the same whatever the number of threads.
+//!
+//! Batches pipeline: [`Evaluator::submit`] hands a batch to the helper threads, which work through their
+//! batches in order, and returns at once; [`Evaluator::wait`] has the calling thread run what is left of it and
+//! collect the helpers' reports (keeping reports of later batches for their own wait). `evaluate` is the two in
+//! a row, as before.
 
+use std::collections::BTreeMap;
 use std::panic::AssertUnwindSafe;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::mpsc::{Receiver, RecvError, Sender, TryRecvError, channel};
@@ -15,7 +21,7 @@ use std::time::{Duration, Instant};
 use gprl_core::envs::EnvSpec;
 use gprl_core::{Catalog, EnvKey, FailureKind, JobRunner};
 
-use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError, Evaluator};
+use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError, Evaluator, Ticket};
 
 /// One batch shared by all threads.
 struct Batch {
@@ -116,6 +122,27 @@ impl WorkerState {
     }
 }
 
+/// The caller's side of the pool, behind one lock.
+struct Inline {
+    /// The calling thread's state (its job runner).
+    state: WorkerState,
+    /// The last batch sequence number handed out.
+    seq: u64,
+    /// Batches submitted and not yet waited for, by sequence number: the helpers work through them in order
+    /// while the caller does other things (the pipelined bandit chooses its next rounds).
+    open: BTreeMap<u64, Open>,
+}
+
+/// A submitted batch and the helper reports that arrived for it so far.
+struct Open {
+    /// The batch.
+    batch: Arc<Batch>,
+    /// How many helper threads it was sent to (each reports once).
+    helpers: usize,
+    /// The reports received, the caller's own added when it is waited for.
+    finished: Vec<Finished>,
+}
+
 /// A pool of native evaluation threads. The calling thread simulates too, so `threads` counts it: a pool
 /// of 2 is the caller plus one helper thread.
 pub struct EmbeddedEvaluator {
@@ -126,8 +153,9 @@ pub struct EmbeddedEvaluator {
     done: Mutex<Receiver<Report>>,
     /// The helper threads, joined on drop.
     handles: Vec<JoinHandle<()>>,
-    /// The calling thread's state (its job runner) and the last batch sequence number.
-    inline: Mutex<(WorkerState, u64)>,
+    /// The calling thread's job runner, the last batch sequence number, and the batches submitted but not yet
+    /// waited for.
+    inline: Mutex<Inline>,
     /// The environments the threads can make (the native registry).
     catalog: Arc<Catalog>,
     /// Number of threads simulating, the caller included.
@@ -171,7 +199,11 @@ impl EmbeddedEvaluator {
             senders,
             done: Mutex::new(done_rx),
             handles,
-            inline: Mutex::new((WorkerState::new(&catalog), 0)),
+            inline: Mutex::new(Inline {
+                state: WorkerState::new(&catalog),
+                seq: 0,
+                open: BTreeMap::new(),
+            }),
             catalog,
             threads,
         }
@@ -185,11 +217,14 @@ impl EmbeddedEvaluator {
 
 impl Evaluator for EmbeddedEvaluator {
     fn evaluate(&self, env: &EnvSpec, jobs: &[EpisodeJob]) -> Result<Vec<EpisodeResult>, EvalError> {
+        let ticket = self.submit(env, jobs.to_vec())?;
+        self.wait(ticket)
+    }
+
+    /// Hands the batch to the helper threads (which start at once) and returns; the calling thread joins in
+    /// when it waits for the ticket.
+    fn submit(&self, env: &EnvSpec, jobs: Vec<EpisodeJob>) -> Result<Ticket, EvalError> {
         let poisoned = || EvalError::Interrupted("an evaluation thread panicked".into());
-        let done = self.done.lock().map_err(|_| poisoned())?;
-        let mut inline = self.inline.lock().map_err(|_| poisoned())?;
-        inline.1 += 1;
-        let seq = inline.1;
         let key = EnvKey::of(env);
         // The catalog's spec must be the batch's in full, not only in its key (a spec from another build).
         match self.catalog.spec(&key) {
@@ -207,30 +242,65 @@ impl Evaluator for EmbeddedEvaluator {
                 });
             }
         }
+        let mut inline = self.inline.lock().map_err(|_| poisoned())?;
+        inline.seq += 1;
+        let seq = inline.seq;
+        // Helpers only for batches with work to share: a one-job batch runs on the caller alone.
+        let helpers = self.senders.len().min(jobs.len().saturating_sub(1));
         let batch = Arc::new(Batch {
             seq,
             env: env.clone(),
             key,
-            jobs: jobs.to_vec(),
+            jobs,
             next: AtomicUsize::new(0),
             failed: AtomicBool::new(false),
         });
-        // Helpers only for batches with work to share: a one-job batch runs on the caller alone.
-        let helpers = self.senders.len().min(jobs.len().saturating_sub(1));
         for tx in &self.senders[..helpers] {
             tx.send(batch.clone())
                 .map_err(|_| EvalError::Interrupted("an evaluation thread has stopped".into()))?;
         }
-        let mut finished: Vec<Finished> = vec![inline.0.run(&batch)];
-        while finished.len() <= helpers {
+        inline.open.insert(
+            seq,
+            Open {
+                batch,
+                helpers,
+                finished: Vec::with_capacity(helpers + 1),
+            },
+        );
+        Ok(Ticket::running(seq))
+    }
+
+    /// Runs what is left of the batch on the calling thread, then collects the helpers' reports.
+    fn wait(&self, ticket: Ticket) -> Result<Vec<EpisodeResult>, EvalError> {
+        let seq = match ticket.into_state() {
+            Ok(outcome) => return outcome,
+            Err(seq) => seq,
+        };
+        let poisoned = || EvalError::Interrupted("an evaluation thread panicked".into());
+        let done = self.done.lock().map_err(|_| poisoned())?;
+        let mut inline = self.inline.lock().map_err(|_| poisoned())?;
+        let Some(mut open) = inline.open.remove(&seq) else {
+            return Err(EvalError::Interrupted(format!(
+                "batch {seq} is not waiting to be collected"
+            )));
+        };
+        // Tickets are waited for in order: an older batch still open was abandoned (its caller stopped on an
+        // error); its late reports are dropped.
+        inline.open.retain(|&s, _| s > seq);
+        let own = inline.state.run(&open.batch);
+        open.finished.push(own);
+        while open.finished.len() <= open.helpers {
             let (from, jobs) =
                 recv_spinning(&done).map_err(|_| EvalError::Interrupted("an evaluation thread has stopped".into()))?;
             if from == seq {
-                finished.push(jobs);
+                open.finished.push(jobs);
+            } else if let Some(other) = inline.open.get_mut(&from) {
+                other.finished.push(jobs);
             }
         }
-        let mut slots: Vec<Option<Result<EpisodeResult, EvalError>>> = vec![None; jobs.len()];
-        for (i, r) in finished.into_iter().flatten() {
+        let n = open.batch.jobs.len();
+        let mut slots: Vec<Option<Result<EpisodeResult, EvalError>>> = vec![None; n];
+        for (i, r) in open.finished.into_iter().flatten() {
             slots[i] = Some(r);
         }
         // The first failure in job order, so the reported error depends as little as possible on timing.

@@ -401,9 +401,8 @@ fn utilisation(env_id: &str, t: u32, slots: usize, lag: u32, generations: u32) -
         matches!(outcome, Ok(TrainOutcome::Finished(_))),
         "the benchmark run did not finish"
     );
-    let rows = std::mem::take(&mut progress.rows);
-    drop(progress);
-    drop(metered);
+    let rows = progress.rows;
+    // The cluster ends the run (its workers are told to exit) when its last evaluator handle goes.
     drop(inner);
     drop(cluster);
     let _ = workers.join();

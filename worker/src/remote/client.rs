@@ -22,6 +22,11 @@ pub const MAX_MESSAGE_BYTES: usize = 64 * 1024 * 1024;
 const PREFETCH: usize = 64;
 /// How long the coordinator may hold a poll of an idle worker.
 const IDLE_WAIT_MS: u32 = 100;
+/// How long results may wait, once the coordinator had no more work for this worker, before they go back
+/// with slots still busy: long enough that a batch's last short episodes go back in one poll, short against
+/// the episodes that fill many slots.
+const STARVED_COALESCE: Duration = Duration::from_micros(100);
+
 /// Extra time, beyond the long-poll, that one Poll may take before the worker gives up on it.
 const POLL_TIMEOUT: Duration = Duration::from_secs(15);
 
@@ -233,19 +238,30 @@ async fn poll_loop(
         // Wait until a poll is useful: the heartbeat is due, the worker is idle (long-poll for work), or
         // results are ready while a slot is about to run dry and more work may be waiting. The slots wake
         // this loop only for those results (set before looking, so none is missed).
-        // Results go back while slots are about to run dry even when the coordinator had no more work for
-        // us: a pipelined bandit chooses its next rounds from them, so holding them until we are idle would
-        // stall every worker of the run.
+        // Results go back while slots are about to run dry, and also when the coordinator had no more work
+        // for us (a pipelined bandit chooses its next rounds from them, so holding them until we are idle
+        // would stall every worker of the run) once they have waited STARVED_COALESCE: a batch's last short
+        // episodes then still go back together, in one poll.
         pool.set_eager(true);
+        let mut ready_since: Option<Instant> = None;
         loop {
             let load = pool.load();
+            if load.ready == 0 {
+                ready_since = None;
+            } else if ready_since.is_none() {
+                ready_since = Some(Instant::now());
+            }
+            let coalesced = ready_since.is_some_and(|t| t.elapsed() >= STARVED_COALESCE);
             let due = last_poll.is_none_or(|t| t.elapsed() >= heartbeat)
                 || load.queued + load.running == 0
-                || (load.ready > 0 && load.queued < slots);
+                || (load.ready > 0 && load.queued < slots && (!starved || coalesced));
             if due {
                 break;
             }
-            let left = heartbeat.saturating_sub(last_poll.map_or(Duration::ZERO, |t| t.elapsed()));
+            let mut left = heartbeat.saturating_sub(last_poll.map_or(Duration::ZERO, |t| t.elapsed()));
+            if let (true, Some(t)) = (starved && load.ready > 0 && load.queued < slots, ready_since) {
+                left = left.min(STARVED_COALESCE.saturating_sub(t.elapsed()));
+            }
             tokio::select! {
                 () = pool.result_ready() => {}
                 () = tokio::time::sleep(left) => {}
