@@ -26,6 +26,8 @@ fn presets_follow_the_paper() {
     assert_eq!(c.schedule, Schedule::classic_control());
     assert_eq!(c.tree.function_set, FunctionSet::Classic);
     assert_eq!((c.ucb.k, c.ucb.c), (16, std::f64::consts::SQRT_2));
+    assert_eq!(c.ucb.lag, 0, "the paper's sequential rounds unless asked");
+    assert_eq!(build(Some("CartPole-v1"), "[ucb]\nlag = 15\n").unwrap().ucb.lag, 15);
     assert_eq!(c.test.episodes, 1000);
     assert_eq!(c.pick.rule, PickRule::Tolerance(0.02));
     for env in ["Acrobot-v1", "MountainCar-v0", "Pendulum-v1"] {
@@ -211,6 +213,7 @@ fn out_of_range_values_are_rejected() {
         ),
         ("[ucb]\nk = 0\n", "ucb.k"),
         ("[ucb]\nc = -1.0\n", "ucb.c"),
+        ("[ucb]\nlag = 10001\n", "ucb.lag = 10001: must be at most 10000 rounds"),
         ("[test]\nepisodes = 0\n", "test.episodes"),
         (
             "[[schedule.steps]]\nuntil = 5\nbudget = 1\n[[schedule.steps]]\nuntil = 5\nbudget = 2\n",
