@@ -284,6 +284,8 @@ struct Metered<'a> {
     inner: &'a dyn Evaluator,
     /// Nanoseconds of episode time submitted so far.
     busy_ns: std::sync::atomic::AtomicU64,
+    /// When the last batch was submitted.
+    last_submit: std::sync::Mutex<Option<Instant>>,
 }
 
 impl Metered<'_> {
@@ -315,6 +317,7 @@ impl Evaluator for Metered<'_> {
         jobs: Vec<EpisodeJob>,
     ) -> Result<gprl_coordinator::evaluator::Ticket, gprl_coordinator::evaluator::EvalError> {
         self.add(env, &jobs);
+        *self.last_submit.lock().unwrap() = Some(Instant::now());
         self.inner.submit(env, jobs)
     }
     fn wait(
@@ -331,12 +334,13 @@ impl Evaluator for Metered<'_> {
     }
 }
 
-/// Per generation after the first: (busy slot-seconds, wall seconds).
+/// Per generation after the first: (busy slot-seconds, wall seconds, drain seconds: from the last submission to
+/// the generation's end, when selection has every result).
 struct GenerationMeter<'a> {
     meter: &'a Metered<'a>,
     /// Busy nanoseconds and time at the last report.
     last: (u64, Instant),
-    rows: Vec<(f64, f64)>,
+    rows: Vec<(f64, f64, f64)>,
 }
 
 impl gprl_coordinator::progress::Progress for GenerationMeter<'_> {
@@ -347,9 +351,11 @@ impl gprl_coordinator::progress::Progress for GenerationMeter<'_> {
         let busy = self.meter.busy_ns.load(std::sync::atomic::Ordering::Relaxed);
         let now = Instant::now();
         if r.generation > 0 {
+            let submitted = self.meter.last_submit.lock().unwrap().unwrap_or(now);
             self.rows.push((
                 (busy - self.last.0) as f64 * 1e-9,
                 now.duration_since(self.last.1).as_secs_f64(),
+                now.duration_since(submitted).as_secs_f64(),
             ));
         }
         self.last = (busy, now);
@@ -361,7 +367,7 @@ impl gprl_coordinator::progress::Progress for GenerationMeter<'_> {
 /// Utilisation = busy slot-time / (slots × wall) of the generations after the first, for MuJoCo-preset-shaped
 /// generations (μ = λ = 500, k = 16, budget `t`) of the test environment `env_id` on one remote worker with
 /// `slots` slots, at bandit lag `lag`.
-fn utilisation(env_id: &str, t: u32, slots: usize, lag: u32, generations: u32) -> (f64, f64) {
+fn utilisation(env_id: &str, t: u32, slots: usize, lag: u32, generations: u32) -> (f64, f64, f64) {
     let mut cfg = RunConfig::build(Some(env_id), None, Some(0)).expect("preset");
     cfg.env.implementation = test_envs::TEST_IMPLEMENTATION.to_string();
     cfg.evolution.generations = generations;
@@ -378,6 +384,7 @@ fn utilisation(env_id: &str, t: u32, slots: usize, lag: u32, generations: u32) -
     let metered = Metered {
         inner: &inner,
         busy_ns: Default::default(),
+        last_submit: Default::default(),
     };
     let nanos = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
@@ -406,8 +413,11 @@ fn utilisation(env_id: &str, t: u32, slots: usize, lag: u32, generations: u32) -
     drop(inner);
     drop(cluster);
     let _ = workers.join();
-    let (busy, wall): (f64, f64) = rows.iter().fold((0.0, 0.0), |(b, w), (rb, rw)| (b + rb, w + rw));
-    (busy / (slots as f64 * wall), wall / rows.len() as f64)
+    let (busy, wall, drain) = rows
+        .iter()
+        .fold((0.0, 0.0, 0.0), |(b, w, d), (rb, rw, rd)| (b + rb, w + rw, d + rd));
+    let n = rows.len() as f64;
+    (busy / (slots as f64 * wall), wall / n, drain / n)
 }
 
 /// The lag the sizing guide (`docs/scaling.md`) recommends for `slots` slots, rounds of `k` and episodes whose
@@ -434,10 +444,20 @@ fn pipeline() {
                     .ok()
                     .and_then(|l| l.parse().ok())
                     .unwrap_or_else(|| recommended_lag(slots, 16, ratio));
-                let (u0, g0) = utilisation(env_id, t, slots, 0, 1);
-                let (u, g) = utilisation(env_id, t, slots, lag, 1);
+                let (u, g, d) = utilisation(env_id, t, slots, lag, 1);
+                if std::env::var_os("GPRL_PIPELINE_SKIP_LAG0").is_some() {
+                    println!(
+                        "pipeline: {env_id} T = {t} W = {slots}: utilisation {u:.3} at lag {lag} ({g:.2} s/gen, drain {:.1} ms = {:.3} of the generation)",
+                        d * 1e3,
+                        d / g
+                    );
+                    continue;
+                }
+                let (u0, g0, _) = utilisation(env_id, t, slots, 0, 1);
                 println!(
-                    "pipeline: {env_id} T = {t} W = {slots}: utilisation {u0:.3} at lag 0 ({g0:.2} s/gen), {u:.3} at lag {lag} ({g:.2} s/gen)"
+                    "pipeline: {env_id} T = {t} W = {slots}: utilisation {u0:.3} at lag 0 ({g0:.2} s/gen), {u:.3} at lag {lag} ({g:.2} s/gen, drain {:.1} ms = {:.3} of the generation)",
+                    d * 1e3,
+                    d / g
                 );
             }
         }
