@@ -13,7 +13,6 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-use gprl_core::Catalog;
 use gprl_core::envs::{EnvSpec, NATIVE_IMPLEMENTATION};
 
 use crate::config::AUTO_IMPLEMENTATION;
@@ -128,11 +127,7 @@ impl Cluster {
             .enable_all()
             .build()
             .map_err(ClusterError::Runtime)?;
-        let catalog = Arc::new(if opts.test_envs {
-            gprl_core::test_envs::add_to(Catalog::native(), 0)
-        } else {
-            Catalog::native()
-        });
+        let catalog = Arc::new(gprl_core::test_envs::catalog(opts.test_envs, 0));
         let scheduler = Scheduler::new(opts.scheduler.clone(), catalog.specs());
         let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
         let shutdown = |mut rx: tokio::sync::watch::Receiver<bool>| async move {
@@ -293,7 +288,10 @@ impl Evaluator for DistributedEvaluator {
         if jobs.is_empty() {
             return Ok(Ticket::ready(Ok(Vec::new())));
         }
-        let id = self.cluster.inner.scheduler.submit(EnvKey::of(env), jobs)?;
+        let key = EnvKey::of(env);
+        let n = jobs.len();
+        let id = self.cluster.inner.scheduler.submit(key.clone(), jobs)?;
+        tracing::debug!(batch = id, env = %key, jobs = n, "batch submitted");
         Ok(Ticket::running(id))
     }
 
@@ -303,6 +301,8 @@ impl Evaluator for DistributedEvaluator {
             Err(id) => id,
         };
         let inner = &self.cluster.inner;
+        let span = tracing::info_span!("batch", id);
+        let _entered = span.enter();
         let started = std::time::Instant::now();
         let stop = inner.stop.lock().unwrap_or_else(|e| e.into_inner()).clone();
         let stopped = || stop.as_ref().is_some_and(StopFlag::is_stopped);
@@ -314,7 +314,6 @@ impl Evaluator for DistributedEvaluator {
                 );
             });
         tracing::debug!(
-            batch = id,
             elapsed_ms = started.elapsed().as_secs_f64() * 1e3,
             ok = result.is_ok(),
             "batch done"

@@ -123,8 +123,6 @@ pub trait Genome: Clone + std::fmt::Debug + Send + Sync + 'static {
     fn complexity(&self) -> u32;
     /// The bytecode every worker runs, or why this genome cannot be compiled for `shape`.
     fn compile(&self, shape: &Shape) -> Result<Program, String>;
-    /// The observation indices the (simplified) policy reads.
-    fn features(&self) -> BTreeSet<u16>;
     /// The readable form of the policy in `env`.
     fn readable(&self, env: &EnvSpec, shape: &Shape) -> Result<Readable, String>;
     /// The file form of the genome.
@@ -156,10 +154,6 @@ impl Genome for Team {
 
     fn compile(&self, shape: &Shape) -> Result<Program, String> {
         self.try_compile(shape.n_inputs, shape.kind).map_err(|e| e.to_string())
-    }
-
-    fn features(&self) -> BTreeSet<u16> {
-        self.simplified().features()
     }
 
     fn readable(&self, env: &EnvSpec, shape: &Shape) -> Result<Readable, String> {

@@ -1,6 +1,5 @@
 //! Policies under evolution: a genome with its id, compiled bytecode, objectives and results so far.
 
-use std::collections::BTreeSet;
 use std::sync::Arc;
 
 use gprl_core::episode::EpisodeResult;
@@ -107,11 +106,6 @@ impl<G: Genome> Individual<G> {
             stats: self.stats,
             descriptor: self.descriptor.clone(),
         }
-    }
-
-    /// The observation indices the simplified policy reads.
-    pub fn features(&self) -> BTreeSet<u16> {
-        self.genome.features()
     }
 
     /// Records one training episode's result.

@@ -37,10 +37,15 @@ pub const TEST_IDS: [&str; 3] = [INSTANT_ID, SLEEP_ID, HEAVY_TAIL_ID];
 
 /// How long an episode of test environment `id` with `seed` lasts (`None` for an id that is not one).
 pub fn episode_duration(id: &str, seed: u64) -> Option<Duration> {
+    durations(id).map(|duration| duration(seed))
+}
+
+/// The duration of each episode of test environment `id`, by seed.
+fn durations(id: &str) -> Option<fn(u64) -> Duration> {
     match id {
-        INSTANT_ID => Some(Duration::ZERO),
-        SLEEP_ID => Some(Duration::from_millis(10)),
-        HEAVY_TAIL_ID => Some(heavy_tail(seed)),
+        INSTANT_ID => Some(|_| Duration::ZERO),
+        SLEEP_ID => Some(|_| Duration::from_millis(10)),
+        HEAVY_TAIL_ID => Some(heavy_tail),
         _ => None,
     }
 }
@@ -65,6 +70,8 @@ pub fn expected_return(seed: u64) -> f64 {
 pub struct OneStep {
     /// Its identity and spaces.
     spec: EnvSpec,
+    /// How long an episode with a given seed lasts (chosen once, from the id).
+    duration: fn(u64) -> Duration,
     /// The current episode's duration (set by `reset` from the seed).
     sleep: Duration,
     /// The current episode's value: its observation and reward.
@@ -87,6 +94,7 @@ impl OneStep {
                 },
                 max_episode_steps: 1,
             },
+            duration: durations(id).unwrap_or(|_| Duration::ZERO),
             sleep: Duration::ZERO,
             value: 0.0,
             lateness: INITIAL_LATENESS,
@@ -135,7 +143,7 @@ impl Env for OneStep {
     }
 
     fn reset(&mut self, seed: u64, obs: &mut [f64]) {
-        self.sleep = episode_duration(&self.spec.id, seed).unwrap_or_default();
+        self.sleep = (self.duration)(seed);
         self.value = expected_return(seed);
         obs[0] = self.value;
     }
@@ -212,6 +220,16 @@ pub fn specs() -> Vec<EnvSpec> {
         .iter()
         .filter_map(|id| make(id).map(|e| e.spec().clone()))
         .collect()
+}
+
+/// The catalog a process serves: the native environments, plus the test ones (with `flaky_episodes` failures)
+/// when `test_envs` is set (workers started with `--test-envs`).
+pub fn catalog(test_envs: bool, flaky_episodes: u32) -> Catalog {
+    if test_envs {
+        add_to(Catalog::native(), flaky_episodes)
+    } else {
+        Catalog::native()
+    }
 }
 
 /// `catalog` with the test environments added; their first `flaky_episodes` episodes (counted over both, and

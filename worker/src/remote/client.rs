@@ -36,12 +36,7 @@ pub fn run(opts: WorkerOptions) -> Result<WorkerReport, RemoteError> {
         .enable_all()
         .build()
         .map_err(|e| RemoteError::Startup(format!("cannot start the async runtime: {e}")))?;
-    let catalog = if opts.test_envs {
-        gprl_core::test_envs::add_to(Catalog::native(), opts.flaky_test_episodes)
-    } else {
-        Catalog::native()
-    };
-    let catalog = Arc::new(catalog);
+    let catalog = Arc::new(gprl_core::test_envs::catalog(opts.test_envs, opts.flaky_test_episodes));
     runtime.block_on(run_async(opts, catalog))
 }
 
