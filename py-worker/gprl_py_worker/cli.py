@@ -3,6 +3,9 @@
 ``gprl-py-worker --coordinator http://HOST:PORT [--procs N] [--token-file F] [--tls-ca F] [--import MODULE ...]
 [--env ID ...]``. Exit status 0 when the coordinator ends the run, 1 with a message on stderr when the worker
 cannot serve it (unknown environment, refused registration, coordinator unreachable), 2 for bad arguments.
+
+``gprl-py-worker --check [--env ID ...] [--import MODULE ...] [--coordinator URL]`` makes every environment the
+worker would offer and prints which work (:mod:`gprl_py_worker.check`); exit status 1 if any fails.
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from . import __version__
+from . import __version__, check
 from .client import Options, Worker, WorkerError
 
 
@@ -25,7 +28,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         description="Simulate episodes of a gprl run in gymnasium environments (MuJoCo and Box2D included).",
     )
     parser.add_argument(
-        "--coordinator", required=True, metavar="URL", help="the coordinator, e.g. http://10.0.0.5:50051"
+        "--coordinator", metavar="URL", help="the coordinator, e.g. http://10.0.0.5:50051 (required unless --check)"
     )
     parser.add_argument(
         "--procs",
@@ -65,8 +68,16 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         help="keep retrying an unreachable coordinator this long (default: 300)",
     )
     parser.add_argument("--name", metavar="NAME", help="the name shown in the coordinator's logs (default: HOST:PID)")
+    parser.add_argument(
+        "--check",
+        action="store_true",
+        help="make every environment this worker would offer (--env, the run's with --coordinator, or those "
+        "--import registers; default: the paper's), print which work, exit 1 if any fails",
+    )
     parser.add_argument("--version", action="version", version=f"gprl-py-worker {__version__}")
     args = parser.parse_args(argv)
+    if args.coordinator is None and not args.check:
+        parser.error("the following arguments are required: --coordinator (or --check)")
     if not 1 <= args.procs <= 4096:
         parser.error(f"--procs must be between 1 and 4096, got {args.procs}")
     if not args.reconnect_timeout >= 0:
@@ -102,10 +113,29 @@ def options(args: argparse.Namespace) -> Options:
     return opts
 
 
+def check_main(args: argparse.Namespace) -> int:
+    """``--check``: with ``--coordinator`` and no ``--env``, the environments are the run's (RunInfo)."""
+    run_envs = None
+    worker = None
+    try:
+        if args.coordinator is not None and not args.envs:
+            worker = Worker(options(args))
+            run_envs = worker.run_info
+        return check.run_check(args.envs, args.imports, sys.stdout, run_envs)
+    except WorkerError as err:
+        print(f"gprl-py-worker: error: {err}", file=sys.stderr)
+        return 1
+    finally:
+        if worker is not None:
+            worker.close()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Runs the worker; returns the exit status."""
     args = parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="gprl-py-worker: %(message)s", stream=sys.stderr)
+    if args.check:
+        return check_main(args)
     worker = None
     try:
         opts = options(args)
