@@ -123,19 +123,26 @@ pub async fn check(target: &Target, service: &str, timeout: Duration) -> Result<
         .timeout(timeout);
     if url.starts_with("https://") {
         let Some(ca) = &target.tls_ca else {
-            return Err(format!("{url} is https:// but no --tls-ca was given to verify its certificate"));
+            return Err(format!(
+                "{url} is https:// but no --tls-ca was given to verify its certificate"
+            ));
         };
         let pem = std::fs::read(ca).map_err(|e| format!("cannot read {}: {e}", ca.display()))?;
         let mut tls = ClientTlsConfig::new().ca_certificate(Certificate::from_pem(pem));
         if let Some(domain) = &target.tls_domain {
             tls = tls.domain_name(domain.clone());
         }
-        endpoint = endpoint.tls_config(tls).map_err(|e| format!("TLS setup for {url}: {e}"))?;
+        endpoint = endpoint
+            .tls_config(tls)
+            .map_err(|e| format!("TLS setup for {url}: {e}"))?;
     } else if !url.starts_with("http://") {
         return Err(format!("{url} must start with http:// or https://"));
     }
     let asked = async {
-        let channel = endpoint.connect().await.map_err(|e| format!("cannot connect to {url}: {e}"))?;
+        let channel = endpoint
+            .connect()
+            .await
+            .map_err(|e| format!("cannot connect to {url}: {e}"))?;
         let request = HealthCheckRequest {
             service: service.to_string(),
         };
@@ -173,7 +180,9 @@ pub fn main() -> ExitCode {
             .enable_all()
             .build()
             .map_err(|e| format!("cannot start the runtime: {e}"))?;
-        runtime.block_on(check(&target, &args.service, timeout)).map(|()| target)
+        runtime
+            .block_on(check(&target, &args.service, timeout))
+            .map(|()| target)
     });
     match outcome {
         Ok(target) => {
@@ -199,7 +208,13 @@ mod tests {
     fn the_coordinator_is_read_from_either_flag_form() {
         let spaced = argv(&["gprl-worker", "--slots", "4", "--coordinator", "http://c:50051"]);
         assert_eq!(target_in_argv(&spaced).unwrap().url, "http://c:50051");
-        let joined = argv(&["python", "gprl-py-worker", "--coordinator=https://c:1", "--tls-ca", "/ca.pem"]);
+        let joined = argv(&[
+            "python",
+            "gprl-py-worker",
+            "--coordinator=https://c:1",
+            "--tls-ca",
+            "/ca.pem",
+        ]);
         let target = target_in_argv(&joined).unwrap();
         assert_eq!(target.url, "https://c:1");
         assert_eq!(target.tls_ca, Some(PathBuf::from("/ca.pem")));
@@ -218,7 +233,16 @@ mod tests {
             std::fs::write(root.join(pid).join("cmdline"), raw).unwrap();
         };
         std::fs::create_dir_all(root.join("self")).unwrap(); // not a PID: skipped
-        write("1", &["/sbin/docker-init", "--", "gprl-worker", "--coordinator", "http://one:1"]);
+        write(
+            "1",
+            &[
+                "/sbin/docker-init",
+                "--",
+                "gprl-worker",
+                "--coordinator",
+                "http://one:1",
+            ],
+        );
         write("7", &["gprl-worker", "--coordinator", "http://seven:7"]);
         assert_eq!(worker_target(&root).unwrap().url, "http://one:1");
         write("1", &["/sbin/tini", "--", "sleep"]);

@@ -53,7 +53,11 @@ fn exit_status_follows_the_serving_status() {
 
     let serving = probe(&[&url]);
     assert_eq!(serving.status.code(), Some(0), "{}", text(&serving));
-    assert!(text(&serving).contains("is serving gprl.v1.Coordinator"), "{}", text(&serving));
+    assert!(
+        text(&serving).contains("is serving gprl.v1.Coordinator"),
+        "{}",
+        text(&serving)
+    );
 
     let paused = probe(&[&url, "--service", "paused"]);
     assert_eq!(paused.status.code(), Some(1), "{}", text(&paused));
