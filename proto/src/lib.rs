@@ -7,7 +7,7 @@
 
 pub mod token;
 
-/// Version 1 of the protocol.
+/// The protocol's messages and services (package `gprl.v1`; the protocol version inside is [`PROTOCOL_VERSION`]).
 pub mod v1 {
     tonic::include_proto!("gprl.v1");
 }

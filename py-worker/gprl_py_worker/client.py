@@ -1,4 +1,4 @@
-"""The worker's session with a coordinator: RunInfo, then Register, then Poll until the run is over.
+"""The worker's session with a coordinator: RunInfo, then Register, then a Work stream until the run is over.
 
 The flow follows the Rust worker's (``worker/src/remote/client.rs``) so both behave alike:
 
@@ -6,12 +6,15 @@ The flow follows the Rust worker's (``worker/src/remote/client.rs``) so both beh
    coordinator does not implement RunInfo). Each is made with ``gymnasium.make`` here, so an id this machine
    cannot run is refused before registering, with gymnasium's message.
 2. ``Register`` advertises their specs with ``slots = --procs``.
-3. ``Poll`` is the heartbeat and the job channel: results go in, jobs and the programs they need come out.
-   The worker polls at least twice per heartbeat period, long-polls (``wait_ms``) only when idle, and asks for
-   :data:`PREFETCH` jobs per process so none waits for the network.
+3. ``Work`` (a bidirectional stream) is the heartbeat and the job channel. The worker grants credit for
+   :data:`PREFETCH` jobs per process, so none waits for the network; the coordinator sends jobs and the programs
+   they need as they are queued, up to that credit; each result goes back as it is collected, returning one
+   credit. The worker sends a message at least twice per heartbeat period. A thread reads the coordinator's
+   side of the stream and wakes the main loop through a socket pair, so the main loop waits on the
+   simulation processes and the network at once.
 
 An unreachable coordinator is retried with capped exponential backoff for ``reconnect_timeout`` seconds; a lost
-session (coordinator restarted, poll failed) registers again, quoting the previous worker id. Refusals
+session (coordinator restarted, stream broken) registers again, quoting the previous worker id. Refusals
 (token, protocol version, conflicting spec) are fatal, with the coordinator's message.
 """
 
@@ -19,7 +22,9 @@ from __future__ import annotations
 
 import logging
 import os
+import queue
 import socket
+import threading
 import time
 from collections import OrderedDict
 from collections.abc import Sequence
@@ -35,15 +40,11 @@ from .simulator import FailureKind, Job, JobFailure, Result
 
 log = logging.getLogger("gprl_py_worker")
 
-#: Largest gRPC message accepted or sent (a Poll carries many jobs and programs).
+#: Largest gRPC message accepted or sent (a message can carry many jobs and programs).
 MAX_MESSAGE_BYTES = 64 * 1024 * 1024
-#: Jobs asked for per process, so each finds its next job queued when it finishes one.
+#: Credit granted per process, so each finds its next job queued when it finishes one.
 PREFETCH = 8
-#: How long the coordinator may hold a poll of an idle worker (ms).
-IDLE_WAIT_MS = 100
-#: Shortest pause between two polls of an idle worker that got no job (ms).
-IDLE_FLOOR_MS = 10
-#: Time one call may take beyond its long-poll before the worker gives up on it (s).
+#: Time a unary call (RunInfo, Register) may take before the worker gives up on it (s).
 CALL_TIMEOUT = 15.0
 #: Programs kept in the main process's cache.
 PROGRAM_CAPACITY = 100_000
@@ -122,6 +123,11 @@ def channel_for(opts: Options) -> grpc.Channel:
         # Fail fast while the coordinator is down; the worker's own backoff does the retrying.
         ("grpc.initial_reconnect_backoff_ms", 100),
         ("grpc.max_reconnect_backoff_ms", 1000),
+        # Ping the connection, so a coordinator that vanished without closing it (power loss, a cut link) ends
+        # the stream although it may be quiet for long.
+        ("grpc.keepalive_time_ms", 10_000),
+        ("grpc.keepalive_timeout_ms", 20_000),
+        ("grpc.keepalive_permit_without_calls", 1),
     ]
     if https:
         if opts.tls_ca_pem is None:
@@ -240,7 +246,70 @@ class _ProgramStore:
 
 
 class _SessionLost(Exception):
-    """The coordinator no longer answers this session's polls; register again."""
+    """The coordinator no longer serves this session (stream broken or refused); register again."""
+
+
+class _Stream:
+    """One Work stream: :meth:`send` queues a message for gRPC's request thread; a reader thread puts every
+    response (or the error or end that closed the stream) in :attr:`inbox` and writes a byte to :attr:`wake`'s
+    peer, so the main loop can wait on it beside the simulation processes."""
+
+    _END = object()
+
+    def __init__(self, stub: pb_grpc.CoordinatorStub, first: pb.WorkRequest) -> None:
+        self._outbox: queue.SimpleQueue = queue.SimpleQueue()
+        self._outbox.put(first)
+        self.inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self.wake, self._wake_tx = socket.socketpair()
+        self.wake.setblocking(False)
+        self._call = stub.Work(self._requests())
+        self._reader = threading.Thread(target=self._read, name="gprl-stream-reader", daemon=True)
+        self._reader.start()
+
+    def _requests(self):
+        while True:
+            message = self._outbox.get()
+            if message is self._END:
+                return
+            yield message
+
+    def _read(self) -> None:
+        try:
+            for response in self._call:
+                self.inbox.put(response)
+                self._poke()
+            self.inbox.put(None)
+        except grpc.RpcError as err:
+            self.inbox.put(err)
+        except Exception as err:  # noqa: BLE001 - anything else also ends the session, with its text
+            self.inbox.put(RuntimeError(f"{type(err).__name__}: {err}"))
+        self._poke()
+
+    def _poke(self) -> None:
+        try:
+            self._wake_tx.send(b"x")
+        except OSError:
+            pass
+
+    def send(self, message: pb.WorkRequest) -> None:
+        """Queues ``message`` for the coordinator."""
+        self._outbox.put(message)
+
+    def drain_wake(self) -> None:
+        """Empties the wake socket (the inbox is what counts)."""
+        try:
+            while self.wake.recv(4096):
+                pass
+        except (BlockingIOError, OSError):
+            pass
+
+    def close(self) -> None:
+        """Ends our side of the stream and cancels the call."""
+        self._outbox.put(self._END)
+        self._call.cancel()
+        self._reader.join(timeout=2.0)
+        self.wake.close()
+        self._wake_tx.close()
 
 
 class Worker:
@@ -362,7 +431,7 @@ class Worker:
                 self.sessions += 1
                 log.info("registered with %s as %s", self.opts.coordinator, session.worker_id)
                 try:
-                    self._poll_loop(session, pool, served)
+                    self._work_loop(session, pool, served)
                     log.info("the coordinator ended the run; %d results returned", self.results_sent)
                     return self.results_sent
                 except _SessionLost as lost:
@@ -370,53 +439,50 @@ class Worker:
                     previous_id = session.worker_id
                     pool.drop_queued()
 
-    def _poll_loop(self, session: pb.RegisterResponse, pool: Pool, served: set[tuple[str, str, str]]) -> None:
+    def _work_loop(self, session: pb.RegisterResponse, pool: Pool, served: set[tuple[str, str, str]]) -> None:
         stub = self._connect()
         generation = self.sessions
-        # Poll at least twice per heartbeat period, so one late poll never costs the leases.
+        # A message at least twice per heartbeat period, so one late message never costs the leases.
         heartbeat = max(session.heartbeat_ms, 20) / 1000.0 / 2
-        max_batch = session.max_batch or 1 << 30
-        pending: list[Result] = []
-        last_poll = 0.0
-        while True:
-            # Wait until a poll is useful: the heartbeat is due, the worker is idle, or results are ready while
-            # a process is about to run dry.
+        first = pb.WorkRequest(worker_id=session.worker_id, credit=pool.size * PREFETCH)
+        stream = _Stream(stub, first)
+        try:
+            last_sent = time.monotonic()
             while True:
-                in_flight = pool.outstanding
-                elapsed = time.monotonic() - last_poll
-                if elapsed >= heartbeat or in_flight == 0 or (pending and in_flight < pool.size):
-                    break
-                pending.extend(r for r in pool.collect(heartbeat - elapsed) if r.session == generation)
-            pending.extend(r for r in pool.collect(0.0) if r.session == generation)
-            in_flight = pool.outstanding
-            wait_ms = IDLE_WAIT_MS if in_flight == 0 and not pending else 0
-            want = max(0, min(max_batch, pool.size * PREFETCH - in_flight))
-            request = pb.PollRequest(
-                worker_id=session.worker_id,
-                results=[result_to_wire(r) for r in pending],
-                want=want,
-                wait_ms=wait_ms,
-            )
-            try:
-                response = stub.Poll(request, timeout=CALL_TIMEOUT + wait_ms / 1000.0)
-            except grpc.RpcError as err:
-                if err.code() in (grpc.StatusCode.INVALID_ARGUMENT, grpc.StatusCode.FAILED_PRECONDITION):
-                    raise _refused(err, "poll") from err
-                raise _SessionLost(_describe(err)) from err
-            last_poll = time.monotonic()
-            self.results_sent += len(pending)
-            pending = []
-            if response.shutdown:
-                return
-            for program in response.programs:
-                self._store.insert(program.hash, bytes(program.bytecode))
-            for job in response.jobs:
-                self._dispatch(job, response, pool, served, generation)
-            if not response.jobs and pool.outstanding == 0:
-                # The coordinator's hint, or a short pause so a coordinator that ignores wait_ms is not spun on.
-                time.sleep(min(max(response.retry_after_ms, IDLE_FLOOR_MS), 5000) / 1000.0)
+                wait = max(0.0, heartbeat - (time.monotonic() - last_sent))
+                results = [r for r in pool.collect(wait, wake=stream.wake) if r.session == generation]
+                stream.drain_wake()
+                if results:
+                    # Every result was one credit; granting it back brings the next job.
+                    stream.send(pb.WorkRequest(results=[result_to_wire(r) for r in results], credit=len(results)))
+                    self.results_sent += len(results)
+                    last_sent = time.monotonic()
+                elif time.monotonic() - last_sent >= heartbeat:
+                    stream.send(pb.WorkRequest())
+                    last_sent = time.monotonic()
+                while True:
+                    try:
+                        item = stream.inbox.get_nowait()
+                    except queue.Empty:
+                        break
+                    if item is None:
+                        raise _SessionLost("the coordinator closed the job stream")
+                    if isinstance(item, grpc.RpcError):
+                        if item.code() in (grpc.StatusCode.INVALID_ARGUMENT, grpc.StatusCode.FAILED_PRECONDITION):
+                            raise _refused(item, "job stream")
+                        raise _SessionLost(_describe(item))
+                    if isinstance(item, Exception):
+                        raise _SessionLost(str(item))
+                    if item.shutdown:
+                        return
+                    for program in item.programs:
+                        self._store.insert(program.hash, bytes(program.bytecode))
+                    for job in item.jobs:
+                        self._dispatch(job, item, pool, served, generation)
+        finally:
+            stream.close()
 
-    def _dispatch(self, job: pb.Job, response: pb.PollResponse, pool: Pool, served: set, generation: int) -> None:
+    def _dispatch(self, job: pb.Job, response: pb.WorkResponse, pool: Pool, served: set, generation: int) -> None:
         def refuse(kind: FailureKind, message: str, retryable: bool) -> None:
             pool.fail(Result(job.lease_id, error=JobFailure(kind, message, retryable), session=generation))
 

@@ -138,10 +138,14 @@ class Pool:
         dead.conn.close()
         self._procs[index] = self._start()
 
-    def collect(self, timeout: float) -> list[Result]:
-        """Waits up to ``timeout`` seconds for at least one result and returns every result available."""
+    def collect(self, timeout: float, wake: object | None = None) -> list[Result]:
+        """Waits up to ``timeout`` seconds for at least one result, or until ``wake`` (a socket or connection,
+        anything :func:`multiprocessing.connection.wait` accepts) is readable, and returns every result
+        available."""
         if not self._ready:
             waitables = [p.conn for p in self._procs if p.jobs] + [p.process.sentinel for p in self._procs]
+            if wake is not None:
+                waitables.append(wake)
             multiprocessing.connection.wait(waitables, timeout)
         for i, p in enumerate(self._procs):
             try:

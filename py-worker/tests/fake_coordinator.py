@@ -1,6 +1,6 @@
-"""A scripted in-process coordinator for the worker's tests: it serves RunInfo, Register and Poll, hands out
-the jobs it was given (sending each program once per session), records what comes back and ends the run when
-every job has a result."""
+"""A scripted in-process coordinator for the worker's tests: it serves RunInfo, Register, Poll and the Work
+stream, hands out the jobs it was given (sending each program once per session, at most the credit the worker
+granted on a stream), records what comes back and ends the run when every job has a result."""
 
 from __future__ import annotations
 
@@ -35,9 +35,13 @@ class FakeCoordinator(pb_grpc.CoordinatorServicer):
     heartbeat_ms: int = 2000
     registrations: list[pb.RegisterRequest] = field(default_factory=list)
     results: dict[int, pb.JobResult] = field(default_factory=dict)
+    #: Polls and Work-stream messages received.
     polls: int = 0
-    #: Answer this poll (1-based count) with NOT_FOUND, as a restarted coordinator would; 0: never.
+    #: Answer this poll or stream message (1-based count) with NOT_FOUND, as a restarted coordinator would;
+    #: 0: never.
     lose_session_at_poll: int = 0
+    #: The credit granted on each stream message received, in order.
+    credits: list[int] = field(default_factory=list)
     done: threading.Event = field(default_factory=threading.Event)
     _lock: threading.Lock = field(default_factory=threading.Lock)
     _leased: set = field(default_factory=set)
@@ -71,25 +75,50 @@ class FakeCoordinator(pb_grpc.CoordinatorServicer):
                 self.done.set()
                 return pb.PollResponse(shutdown=True)
             response = pb.PollResponse(envs=self.envs, retry_after_ms=20)
-            for lease, job in enumerate(self.jobs):
-                if len(response.jobs) >= request.want:
-                    break
-                if lease in self.results or lease in self._leased:
-                    continue
-                self._leased.add(lease)
-                response.jobs.append(
-                    pb.Job(
-                        lease_id=lease,
-                        program_hash=job.program_hash,
-                        env_index=job.env_index,
-                        seed=job.seed,
-                        descriptor_indices=job.descriptor_indices,
-                    )
-                )
-                if job.program is not None and job.program_hash not in self._sent:
-                    self._sent.add(job.program_hash)
-                    response.programs.append(pb.Program(hash=job.program_hash, bytecode=job.program))
+            self._lease(response, request.want)
             return response
+
+    def Work(self, request_iterator, context):
+        credit = 0
+        for request in request_iterator:
+            with self._lock:
+                self.polls += 1
+                self.credits.append(request.credit)
+                if self.polls == self.lose_session_at_poll:
+                    context.abort(grpc.StatusCode.NOT_FOUND, f"unknown worker {request.worker_id}")
+                credit += request.credit
+                for r in request.results:
+                    self.results[r.lease_id] = r
+                if len(self.results) == len(self.jobs):
+                    self.done.set()
+                    yield pb.WorkResponse(shutdown=True)
+                    return
+                response = pb.PollResponse(envs=self.envs)
+                self._lease(response, credit)
+                credit -= len(response.jobs)
+            if response.jobs:
+                yield pb.WorkResponse(jobs=response.jobs, programs=response.programs, envs=response.envs)
+
+    def _lease(self, response, want: int) -> None:
+        """Adds up to ``want`` jobs not yet leased in this session (and their programs) to ``response``."""
+        for lease, job in enumerate(self.jobs):
+            if len(response.jobs) >= want:
+                break
+            if lease in self.results or lease in self._leased:
+                continue
+            self._leased.add(lease)
+            response.jobs.append(
+                pb.Job(
+                    lease_id=lease,
+                    program_hash=job.program_hash,
+                    env_index=job.env_index,
+                    seed=job.seed,
+                    descriptor_indices=job.descriptor_indices,
+                )
+            )
+            if job.program is not None and job.program_hash not in self._sent:
+                self._sent.add(job.program_hash)
+                response.programs.append(pb.Program(hash=job.program_hash, bytecode=job.program))
 
 
 def serve(servicer: FakeCoordinator, port: int = 0, tls: tuple[bytes, bytes] | None = None) -> tuple[grpc.Server, int]:

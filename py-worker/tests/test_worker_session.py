@@ -77,6 +77,9 @@ def test_worker_serves_a_run_and_exits_zero_on_shutdown():
 
     (reg,) = coord.registrations
     assert reg.kind == pb.WORKER_KIND_PYTHON and reg.slots == 2
+    # Credit: the window first (PREFETCH per process), then one back per result sent.
+    assert coord.credits[0] == 2 * client.PREFETCH
+    assert sum(coord.credits[1:]) == 10
     assert reg.protocol_version == pb.PROTOCOL_VERSION_CURRENT
     cart = {e.id: e for e in reg.envs}["CartPole-v1"]
     assert (cart.implementation, cart.version, cart.max_episode_steps) == ("gymnasium", gym.__version__, 500)

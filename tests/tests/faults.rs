@@ -46,8 +46,11 @@ fn a_worker_killed_mid_generation_changes_nothing() {
     victim.kill();
     coordinator.assert_success(Duration::from_secs(120));
     let text = coordinator.output();
+    // A killed worker's connection closes, which ends its Work stream and its session at once (no wait for
+    // the heartbeat timeout).
     assert!(
-        text.contains("victim") && text.contains("missed its heartbeats"),
+        text.lines()
+            .any(|l| l.contains("worker victim") && l.contains("left: its Work stream") && l.contains("re-queued")),
         "the loss was noticed:\n{text}"
     );
     survivor.assert_success(Duration::from_secs(30));

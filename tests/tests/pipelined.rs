@@ -32,8 +32,9 @@ fn remote(cfg: &Path, out: &Path, workers: &[&[&str]], kill: bool) {
     coordinator.assert_success(Duration::from_secs(120));
     if kill {
         let text = coordinator.output();
+        // The killed worker's connection closed, which ended its Work stream and its session.
         assert!(
-            text.contains("missed its heartbeats"),
+            text.contains("left: its Work stream"),
             "the kill landed mid-run:\n{text}"
         );
     }

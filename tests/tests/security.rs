@@ -6,8 +6,8 @@ use std::io::Write;
 use std::time::Duration;
 
 use gprl_coordinator::distributed::{Cluster, ClusterOptions};
-use gprl_proto::v1;
 use gprl_proto::v1::coordinator_client::CoordinatorClient;
+use gprl_proto::{PROTOCOL_VERSION, v1};
 use gprl_tests::{SMALL_CARTPOLE, arg, bins, scratch, serial, start_remote_run, start_worker, start_worker_at, write};
 use tonic::Code;
 use tonic::transport::Channel;
@@ -81,12 +81,12 @@ fn a_protocol_version_mismatch_is_a_failed_precondition_naming_both_versions() {
     let runtime = tokio::runtime::Runtime::new().unwrap();
     let (_cluster, mut client) = cluster_and_client(&runtime);
     let status = runtime
-        .block_on(client.register(registration(2, 1)))
-        .expect_err("version 2 is refused");
+        .block_on(client.register(registration(1, 1)))
+        .expect_err("version 1 (a worker from before the Work stream) is refused");
     assert_eq!(status.code(), Code::FailedPrecondition);
     assert!(
-        status.message().contains("worker speaks version 2")
-            && status.message().contains("coordinator speaks version 1"),
+        status.message().contains("worker speaks version 1")
+            && status.message().contains("coordinator speaks version 2"),
         "{}",
         status.message()
     );
@@ -106,13 +106,13 @@ fn malformed_requests_get_errors_and_the_service_survives() {
     let runtime = tokio::runtime::Runtime::new().unwrap();
     let (cluster, mut client) = cluster_and_client(&runtime);
     let status = runtime
-        .block_on(client.register(registration(1, 0)))
+        .block_on(client.register(registration(PROTOCOL_VERSION, 0)))
         .expect_err("0 slots");
     assert_eq!(status.code(), Code::InvalidArgument);
     assert!(status.message().contains("slots is 0"), "{}", status.message());
 
     // A spec that contradicts the coordinator's own CartPole-v1 is refused, naming the difference.
-    let mut conflicting = registration(1, 1);
+    let mut conflicting = registration(PROTOCOL_VERSION, 1);
     conflicting.envs[0].max_episode_steps = 200;
     let status = runtime
         .block_on(client.register(conflicting))
@@ -142,7 +142,7 @@ fn malformed_requests_get_errors_and_the_service_survives() {
     drop(raw);
 
     let registered = runtime
-        .block_on(client.register(registration(1, 1)))
+        .block_on(client.register(registration(PROTOCOL_VERSION, 1)))
         .expect("a valid registration")
         .into_inner();
     // A result for a lease this worker never had is dropped, not counted.
@@ -160,10 +160,62 @@ fn malformed_requests_get_errors_and_the_service_survives() {
         wait_ms: 0,
     };
     runtime
-        .block_on(client.poll(forged))
+        .block_on(client.poll(forged.clone()))
         .expect("a poll with a stale result is fine");
     let snap = cluster.snapshot();
     assert_eq!((snap.book.accepted, snap.book.dropped), (0, 1));
+
+    // The same on a Work stream: a forged result is dropped and the stream stays open.
+    let first = v1::WorkRequest {
+        worker_id: forged.worker_id.clone(),
+        results: forged.results.clone(),
+        credit: 0,
+        cached_programs: vec![],
+    };
+    let (tx, rx) = tokio::sync::mpsc::channel(4);
+    tx.blocking_send(first).unwrap();
+    let mut responses = runtime
+        .block_on(client.work(tokio_stream::wrappers::ReceiverStream::new(rx)))
+        .expect("a stream of a registered session opens")
+        .into_inner();
+    let snap = cluster.snapshot();
+    assert_eq!((snap.book.accepted, snap.book.dropped), (0, 2));
+    // Closing our side ends the session at once (its leases would be re-queued).
+    drop(tx);
+    let end =
+        runtime.block_on(async { tokio::time::timeout(std::time::Duration::from_secs(10), responses.message()).await });
+    assert!(
+        matches!(end, Ok(Ok(None))),
+        "the stream ends when the worker closes it: {end:?}"
+    );
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+    while cluster.snapshot().workers_lost == 0 && std::time::Instant::now() < deadline {
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    assert_eq!(
+        cluster.snapshot().workers_lost,
+        1,
+        "the closed stream ended its session"
+    );
+
+    // A stream quoting a session the coordinator does not know is NOT_FOUND (register again), and one that
+    // ends before its first message is INVALID_ARGUMENT.
+    let (tx, rx) = tokio::sync::mpsc::channel(4);
+    tx.blocking_send(v1::WorkRequest {
+        worker_id: "w99-000000000000000000000000".into(),
+        ..Default::default()
+    })
+    .unwrap();
+    let status = runtime
+        .block_on(client.work(tokio_stream::wrappers::ReceiverStream::new(rx)))
+        .expect_err("unknown session");
+    assert_eq!(status.code(), Code::NotFound, "{}", status.message());
+    let (tx, rx) = tokio::sync::mpsc::channel::<v1::WorkRequest>(1);
+    drop(tx);
+    let status = runtime
+        .block_on(client.work(tokio_stream::wrappers::ReceiverStream::new(rx)))
+        .expect_err("empty stream");
+    assert_eq!(status.code(), Code::InvalidArgument, "{}", status.message());
 }
 
 /// A CA and a certificate for `localhost` signed by it: (ca pem, cert pem, key pem).

@@ -268,6 +268,18 @@ pub fn answer_to_wire(answer: PollAnswer, retry_after_ms: u32) -> v1::PollRespon
     }
 }
 
+/// The `WorkResponse` for what one grant on a Work stream hands out: the same jobs, programs and environments
+/// as a `PollResponse` (streams have no retry hint: the coordinator sends when work is there).
+pub fn answer_to_work(answer: PollAnswer) -> v1::WorkResponse {
+    let poll = answer_to_wire(answer, 0);
+    v1::WorkResponse {
+        jobs: poll.jobs,
+        programs: poll.programs,
+        envs: poll.envs,
+        shutdown: poll.shutdown,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

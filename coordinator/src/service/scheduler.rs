@@ -489,6 +489,29 @@ impl Scheduler {
         Ok(answer)
     }
 
+    /// Ends session `worker_id` at once because its connection is gone (`why`, e.g. "it closed its Work
+    /// stream"): its leases are re-queued without waiting for its heartbeat to lapse. Nothing happens if the
+    /// session is already gone or was told the run is over.
+    pub fn end_session(&self, worker_id: &str, why: &str) {
+        let mut inner = self.lock();
+        let Some(session) = inner.workers.get(worker_id) else {
+            return;
+        };
+        if session.told_shutdown {
+            return;
+        }
+        let name = session.name.clone();
+        let n = inner.remove_worker(worker_id);
+        inner.workers_lost += 1;
+        let finished = inner.phase == Phase::Finished;
+        drop(inner);
+        if !finished {
+            tracing::warn!("worker {name} ({worker_id}) left: {why}; {n} lease(s) re-queued");
+        }
+        self.wake_all();
+        self.batch_cv.notify_all();
+    }
+
     /// Queues a batch; fails if the run was interrupted or is over.
     pub fn submit(&self, env: EnvKey, jobs: Vec<EpisodeJob>) -> Result<BatchId, EvalError> {
         let mut inner = self.lock();

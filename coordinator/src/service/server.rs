@@ -1,20 +1,25 @@
-//! The gRPC face of the scheduler: `RunInfo`, `Register` and `Poll` (a long-poll that is also the
-//! heartbeat), plus the standard health service, served by tonic over plain TCP or rustls TLS.
+//! The gRPC face of the scheduler: `RunInfo`, `Register`, the `Work` stream (credit-based: jobs go out as
+//! they are queued, up to the credit the worker granted, and results come back as they finish), `Poll` (the
+//! same exchange as a long-poll, for simple clients), plus the standard health service, served by tonic over
+//! plain TCP or rustls TLS. Every message of a worker is its heartbeat.
 
 use std::future::Future;
+use std::pin::Pin;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use gprl_proto::v1::coordinator_server::{Coordinator, CoordinatorServer};
 use gprl_proto::{PROTOCOL_VERSION, v1};
 use tokio::net::TcpListener;
+use tokio::sync::mpsc;
+use tokio_stream::StreamExt;
 use tonic::transport::server::TcpIncoming;
 use tonic::transport::{Identity, Server, ServerTlsConfig};
-use tonic::{Request, Response, Status};
+use tonic::{Request, Response, Status, Streaming};
 
 use super::auth::Auth;
-use super::convert::{answer_to_wire, key_to_wire, registration_from_wire, result_from_wire};
-use super::scheduler::Scheduler;
+use super::convert::{answer_to_wire, answer_to_work, key_to_wire, registration_from_wire, result_from_wire};
+use super::scheduler::{PollAnswer, Scheduler};
 use super::status::ServiceError;
 
 /// Largest gRPC message accepted or sent.
@@ -23,6 +28,16 @@ pub const MAX_MESSAGE_BYTES: usize = 64 * 1024 * 1024;
 const MAX_RESULTS: usize = 1 << 20;
 /// Suggested wait before the next poll of a worker that got nothing, for workers that do not long-poll.
 const RETRY_AFTER_MS: u32 = 20;
+/// How often a Work stream that holds credit looks for jobs on its own, besides the wake-ups of queued work and
+/// the worker's messages: jobs it could not take at a wake-up (its fair share was used, or they failed on it
+/// before and wait for another worker) are looked at again this often, not only at the worker's next message.
+const STREAM_RECHECK: Duration = Duration::from_millis(100);
+/// Responses a Work stream may have queued for the transport before it stops granting (backpressure: a worker
+/// that does not read its stream is not sent more).
+const STREAM_BUFFER: usize = 4;
+
+/// The response stream of `Work`.
+type WorkStream = Pin<Box<dyn tokio_stream::Stream<Item = Result<v1::WorkResponse, Status>> + Send + 'static>>;
 
 /// A TLS certificate chain and key, PEM-encoded.
 #[derive(Clone)]
@@ -116,15 +131,36 @@ impl Coordinator for CoordinatorService {
         }))
     }
 
+    type WorkStream = WorkStream;
+
+    async fn work(&self, request: Request<Streaming<v1::WorkRequest>>) -> Result<Response<WorkStream>, Status> {
+        let mut inbound = request.into_inner();
+        let first = match inbound.next().await {
+            Some(message) => message?,
+            None => {
+                return Err(
+                    ServiceError::InvalidArgument("the Work stream ended before its first message".into()).into(),
+                );
+            }
+        };
+        check_results(first.results.len())?;
+        let worker_id = first.worker_id.clone();
+        let mut stream = StreamState {
+            worker_id,
+            credit: u64::from(first.credit),
+        };
+        // The first grant happens here, so a session id the coordinator does not know is the call's status
+        // (NOT_FOUND: register again), as it is for a poll.
+        let results = first.results.into_iter().map(result_from_wire).collect();
+        let answer = stream.grant(&self.scheduler, results, &first.cached_programs)?;
+        let (tx, rx) = mpsc::channel(STREAM_BUFFER);
+        tokio::spawn(serve_stream(Arc::clone(&self.scheduler), stream, answer, inbound, tx));
+        Ok(Response::new(Box::pin(tokio_stream::wrappers::ReceiverStream::new(rx))))
+    }
+
     async fn poll(&self, request: Request<v1::PollRequest>) -> Result<Response<v1::PollResponse>, Status> {
         let req = request.into_inner();
-        if req.results.len() > MAX_RESULTS {
-            return Err(ServiceError::InvalidArgument(format!(
-                "{} results in one poll, more than the {MAX_RESULTS} allowed",
-                req.results.len()
-            ))
-            .into());
-        }
+        check_results(req.results.len())?;
         let wait = Duration::from_millis(u64::from(req.wait_ms)).min(self.scheduler.config().max_wait);
         let deadline = Instant::now() + wait;
         let want = req.want as usize;
@@ -145,6 +181,113 @@ impl Coordinator for CoordinatorService {
             let _ = tokio::time::timeout_at(deadline.into(), notified).await;
         }
     }
+}
+
+/// Refuses a message carrying more results than [`MAX_RESULTS`].
+fn check_results(n: usize) -> Result<(), Status> {
+    if n > MAX_RESULTS {
+        return Err(ServiceError::InvalidArgument(format!(
+            "{n} results in one message, more than the {MAX_RESULTS} allowed"
+        ))
+        .into());
+    }
+    Ok(())
+}
+
+/// One open Work stream.
+struct StreamState {
+    /// The session the stream serves, from its first message.
+    worker_id: String,
+    /// Jobs the worker can still take: the sum of its grants minus the jobs sent on this stream.
+    credit: u64,
+}
+
+impl StreamState {
+    /// Records `results` and leases as many jobs as the credit allows (and the scheduler's fair share gives).
+    fn grant(
+        &mut self,
+        scheduler: &Scheduler,
+        results: Vec<(u64, Result<crate::evaluator::EpisodeResult, gprl_core::JobFailure>)>,
+        cached: &[String],
+    ) -> Result<PollAnswer, ServiceError> {
+        let want = usize::try_from(self.credit).unwrap_or(usize::MAX);
+        let answer = scheduler.poll_once(&self.worker_id, results, want, cached)?;
+        self.credit -= answer.jobs.len() as u64;
+        Ok(answer)
+    }
+}
+
+/// Runs one Work stream until the run ends (it sends `shutdown` and closes the stream), the worker closes its
+/// side, or the transport fails; in the last two cases the session ends at once and its leases are re-queued,
+/// since a worker whose stream broke registers again and would not answer for them.
+async fn serve_stream(
+    scheduler: Arc<Scheduler>,
+    mut stream: StreamState,
+    first: PollAnswer,
+    mut inbound: Streaming<v1::WorkRequest>,
+    tx: mpsc::Sender<Result<v1::WorkResponse, Status>>,
+) {
+    let mut answer = Some(first);
+    let why = loop {
+        // A grant that leased jobs is not followed by another at once: the fair share is computed from the
+        // open jobs, so granting again without an event in between would take the whole batch.
+        let mut just_granted = false;
+        if let Some(a) = answer.take() {
+            let shutdown = a.shutdown;
+            just_granted = !a.jobs.is_empty();
+            if (shutdown || just_granted) && tx.send(Ok(answer_to_work(a))).await.is_err() {
+                break "its Work stream was closed";
+            }
+            if shutdown {
+                return;
+            }
+        }
+        // Register for wake-ups before granting, so a batch queued in between is not missed.
+        let notified = scheduler.work_notify().notified();
+        tokio::pin!(notified);
+        notified.as_mut().enable();
+        if stream.credit > 0 && !just_granted {
+            match stream.grant(&scheduler, Vec::new(), &[]) {
+                Ok(a) if a.shutdown || !a.jobs.is_empty() => {
+                    answer = Some(a);
+                    continue;
+                }
+                Ok(_) => {}
+                Err(e) => {
+                    let _ = tx.send(Err(e.into())).await;
+                    return;
+                }
+            }
+        }
+        let message = tokio::select! {
+            message = inbound.next() => message,
+            () = &mut notified => continue,
+            () = tx.closed() => break "its Work stream was closed",
+            () = tokio::time::sleep(STREAM_RECHECK), if stream.credit > 0 => continue,
+        };
+        let request = match message {
+            Some(Ok(request)) => request,
+            Some(Err(status)) => {
+                tracing::debug!("Work stream of {} failed: {status}", stream.worker_id);
+                break "its Work stream failed";
+            }
+            None => break "it closed its Work stream",
+        };
+        if let Err(status) = check_results(request.results.len()) {
+            let _ = tx.send(Err(status)).await;
+            break "it sent an oversized message";
+        }
+        stream.credit = stream.credit.saturating_add(u64::from(request.credit));
+        let results = request.results.into_iter().map(result_from_wire).collect();
+        match stream.grant(&scheduler, results, &request.cached_programs) {
+            Ok(a) => answer = Some(a),
+            Err(e) => {
+                let _ = tx.send(Err(e.into())).await;
+                return;
+            }
+        }
+    };
+    scheduler.end_session(&stream.worker_id, why);
 }
 
 /// Serves the coordinator and health services on `listener` (TLS when `tls` is given), and runs the

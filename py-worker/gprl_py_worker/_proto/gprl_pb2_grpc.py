@@ -49,6 +49,11 @@ class CoordinatorStub:
                 request_serializer=gprl_dot_v1_dot_gprl__pb2.PollRequest.SerializeToString,
                 response_deserializer=gprl_dot_v1_dot_gprl__pb2.PollResponse.FromString,
                 _registered_method=True)
+        self.Work = channel.stream_stream(
+                '/gprl.v1.Coordinator/Work',
+                request_serializer=gprl_dot_v1_dot_gprl__pb2.WorkRequest.SerializeToString,
+                response_deserializer=gprl_dot_v1_dot_gprl__pb2.WorkResponse.FromString,
+                _registered_method=True)
 
 
 class CoordinatorServicer:
@@ -73,6 +78,14 @@ class CoordinatorServicer:
         context.set_details('Method not implemented!')
         raise NotImplementedError('Method not implemented!')
 
+    def Work(self, request_iterator, context):
+        """The job stream of a registered session (protocol version 2). A stream that ends or breaks ends its
+        session at once: its leases are re-queued, and the worker registers again quoting the old id.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
 
 def add_CoordinatorServicer_to_server(servicer, server):
     rpc_method_handlers = {
@@ -90,6 +103,11 @@ def add_CoordinatorServicer_to_server(servicer, server):
                     servicer.Poll,
                     request_deserializer=gprl_dot_v1_dot_gprl__pb2.PollRequest.FromString,
                     response_serializer=gprl_dot_v1_dot_gprl__pb2.PollResponse.SerializeToString,
+            ),
+            'Work': grpc.stream_stream_rpc_method_handler(
+                    servicer.Work,
+                    request_deserializer=gprl_dot_v1_dot_gprl__pb2.WorkRequest.FromString,
+                    response_serializer=gprl_dot_v1_dot_gprl__pb2.WorkResponse.SerializeToString,
             ),
     }
     generic_handler = grpc.method_handlers_generic_handler(
@@ -173,6 +191,33 @@ class Coordinator:
             '/gprl.v1.Coordinator/Poll',
             gprl_dot_v1_dot_gprl__pb2.PollRequest.SerializeToString,
             gprl_dot_v1_dot_gprl__pb2.PollResponse.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def Work(request_iterator,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.stream_stream(
+            request_iterator,
+            target,
+            '/gprl.v1.Coordinator/Work',
+            gprl_dot_v1_dot_gprl__pb2.WorkRequest.SerializeToString,
+            gprl_dot_v1_dot_gprl__pb2.WorkResponse.FromString,
             options,
             channel_credentials,
             insecure,

@@ -1,10 +1,12 @@
-//! The worker's client loop: connect, register, then poll (results in, jobs out) until told to shut down.
+//! The worker's client loop: connect, register, then serve a Work stream (jobs in as the coordinator queues
+//! them, up to the credit granted; results out as they finish) until told to shut down.
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use gprl_proto::v1::coordinator_client::CoordinatorClient;
 use gprl_proto::{PROTOCOL_VERSION, v1};
+use tokio_stream::StreamExt;
 use tonic::transport::{Certificate, Channel, ClientTlsConfig, Endpoint};
 use tonic::{Code, Request, Status};
 
@@ -18,17 +20,22 @@ use gprl_core::{Catalog, FailureKind, JobFailure, ProgramStore};
 
 /// Largest gRPC message accepted or sent (a Poll carries many jobs and programs).
 pub const MAX_MESSAGE_BYTES: usize = 64 * 1024 * 1024;
-/// Jobs asked for per free slot, so a slot finds its next job queued when it finishes one.
+/// Credit granted per slot: the jobs a slot may have queued, so it finds its next job there when it finishes
+/// one, even when episodes are far shorter than a round trip. The coordinator's fair share, not this window,
+/// keeps one worker from taking a small batch that others could share.
 const PREFETCH: usize = 64;
-/// How long the coordinator may hold a poll of an idle worker.
-const IDLE_WAIT_MS: u32 = 100;
-/// How long results may wait, once the coordinator had no more work for this worker, before they go back
-/// with slots still busy: long enough that a batch's last short episodes go back in one poll, short against
-/// the episodes that fill many slots.
-const STARVED_COALESCE: Duration = Duration::from_micros(100);
+/// How long a finished result may wait, while every slot still has work queued, for others to go back with
+/// it in one message: short against any episode that fills a slot for long, long enough to batch the
+/// thousands of tiny episodes a second a CartPole slot finishes.
+const COALESCE: Duration = Duration::from_micros(100);
 
-/// Extra time, beyond the long-poll, that one Poll may take before the worker gives up on it.
-const POLL_TIMEOUT: Duration = Duration::from_secs(15);
+/// Longest time a Register call may take before the worker gives up on it.
+const CALL_TIMEOUT: Duration = Duration::from_secs(15);
+/// How often the HTTP/2 connection is pinged, and how long a ping may go unanswered, so a coordinator that
+/// vanished without closing the connection (a host that lost power, a cut link) is noticed although the
+/// stream itself may be quiet for long.
+const KEEPALIVE_INTERVAL: Duration = Duration::from_secs(10);
+const KEEPALIVE_TIMEOUT: Duration = Duration::from_secs(20);
 
 /// Runs a worker until the coordinator ends the run, on a runtime of its own.
 pub fn run(opts: WorkerOptions) -> Result<WorkerReport, RemoteError> {
@@ -94,13 +101,13 @@ pub async fn run_async(opts: WorkerOptions, catalog: Arc<Catalog>) -> Result<Wor
             session.worker_id,
             pool.slots()
         );
-        match poll_loop(client, &session, generation, &pool, &store, &mut report).await {
-            PollEnd::Shutdown => {
+        match work_loop(client, &session, generation, &pool, &store, &mut report).await {
+            SessionEnd::Shutdown => {
                 tracing::info!("the coordinator ended the run; {} results returned", report.results);
                 return Ok(report);
             }
-            PollEnd::Fatal(e) => return Err(e),
-            PollEnd::Lost(why) => {
+            SessionEnd::Fatal(e) => return Err(e),
+            SessionEnd::Lost(why) => {
                 tracing::warn!("lost the coordinator session ({why}); registering again");
                 previous_id = session.worker_id.clone();
             }
@@ -110,10 +117,10 @@ pub async fn run_async(opts: WorkerOptions, catalog: Arc<Catalog>) -> Result<Wor
 
 /// A registered session.
 struct Session {
-    /// The session id the coordinator assigned, quoted in every poll and, once the session is lost, sent as
+    /// The session id the coordinator assigned, quoted in the first message of its Work stream and, once the session is lost, sent as
     /// `previous_worker_id` when registering again.
     worker_id: String,
-    /// The coordinator's heartbeat period (at least 20 ms); the poll loop polls at least every half of it.
+    /// The coordinator's heartbeat period (at least 20 ms); the work loop sends a message at least every half of it.
     heartbeat: Duration,
 }
 
@@ -127,12 +134,13 @@ enum Failure {
 }
 
 /// How a session ended.
-enum PollEnd {
+enum SessionEnd {
     /// The coordinator answered `shutdown`: the run is over.
     Shutdown,
-    /// A poll failed for another reason, described here; the worker registers again quoting the old session id.
+    /// The stream failed or closed for another reason, described here; the worker registers again quoting the
+    /// old session id.
     Lost(String),
-    /// The coordinator rejected a poll as invalid (`InvalidArgument` or `FailedPrecondition`): the worker stops.
+    /// The coordinator rejected the stream as invalid (`InvalidArgument` or `FailedPrecondition`): the worker stops.
     Fatal(RemoteError),
 }
 
@@ -142,7 +150,10 @@ fn endpoint(opts: &WorkerOptions) -> Result<Endpoint, RemoteError> {
     let mut ep = Endpoint::from_shared(url.to_string())
         .map_err(|e| RemoteError::Config(format!("coordinator URL `{url}`: {e}")))?
         .connect_timeout(Duration::from_secs(3))
-        .tcp_nodelay(true);
+        .tcp_nodelay(true)
+        .http2_keep_alive_interval(KEEPALIVE_INTERVAL)
+        .keep_alive_timeout(KEEPALIVE_TIMEOUT)
+        .keep_alive_while_idle(true);
     match (&opts.tls_ca_pem, https) {
         (Some(ca), true) => {
             let mut tls = ClientTlsConfig::new().ca_certificate(Certificate::from_pem(ca));
@@ -188,7 +199,7 @@ async fn register(
         previous_worker_id: previous_id.to_string(),
     };
     let mut request = Request::new(request);
-    request.set_timeout(POLL_TIMEOUT);
+    request.set_timeout(CALL_TIMEOUT);
     let response = client.register(request).await.map_err(classify_register)?.into_inner();
     let heartbeat = Duration::from_millis(u64::from(response.heartbeat_ms.max(20)));
     Ok((
@@ -213,93 +224,92 @@ fn classify_register(status: Status) -> Failure {
     }
 }
 
-async fn poll_loop(
+/// Serves one session over a Work stream: grants the coordinator `slots × PREFETCH` jobs of credit, runs the
+/// jobs it sends, and sends results back as they finish (one credit each), with a message at least twice per
+/// heartbeat period.
+async fn work_loop(
     mut client: CoordinatorClient<Channel>,
     session: &Session,
     generation: u64,
     pool: &SlotPool,
     store: &ProgramStore,
     report: &mut WorkerReport,
-) -> PollEnd {
+) -> SessionEnd {
     let slots = pool.slots();
-    // Poll at least twice per heartbeat period, so one late poll never costs the leases.
+    // A message at least twice per heartbeat period, so one late message never costs the leases.
     let heartbeat = session.heartbeat / 2;
-    let mut last_poll: Option<Instant> = None;
-    // The last poll got fewer jobs than it asked for: the coordinator has nothing more queued for us now, so
-    // polling again before we are idle would only cost a round trip (new work comes with the next batch,
-    // which waits for our results; the heartbeat covers anything else).
-    let mut starved = false;
+    let (tx, rx) = tokio::sync::mpsc::channel::<v1::WorkRequest>(16);
+    let window = u32::try_from(slots.saturating_mul(PREFETCH)).unwrap_or(u32::MAX);
+    let first = v1::WorkRequest {
+        worker_id: session.worker_id.clone(),
+        results: Vec::new(),
+        credit: window,
+        cached_programs: Vec::new(),
+    };
+    if tx.send(first).await.is_err() {
+        return SessionEnd::Lost("the job stream closed before it opened".into());
+    }
+    let mut inbound = match client.work(tokio_stream::wrappers::ReceiverStream::new(rx)).await {
+        Ok(response) => response.into_inner(),
+        Err(status) => return lost_or_fatal(&status),
+    };
+    let mut last_sent = Instant::now();
+    // When the oldest result not yet sent was finished.
+    let mut ready_since: Option<Instant> = None;
     loop {
-        // Wait until a poll is useful: the heartbeat is due, the worker is idle (long-poll for work), or
-        // results are ready while a slot is about to run dry and more work may be waiting. The slots wake
-        // this loop only for those results (set before looking, so none is missed).
-        // Results go back while slots are about to run dry, and also when the coordinator had no more work
-        // for us (a pipelined bandit chooses its next rounds from them, so holding them until we are idle
-        // would stall every worker of the run) once they have waited STARVED_COALESCE: a batch's last short
-        // episodes then still go back together, in one poll.
-        pool.set_eager(true);
-        let mut ready_since: Option<Instant> = None;
-        loop {
-            let load = pool.load();
-            if load.ready == 0 {
+        let load = pool.load();
+        if load.ready == 0 {
+            ready_since = None;
+        } else {
+            let since = *ready_since.get_or_insert_with(Instant::now);
+            // Results go back at once when a slot is about to run dry (their credit brings the next jobs) or
+            // the pool is idle; while every slot has work queued, those that finish within COALESCE of the
+            // first go back together, in one message.
+            if load.queued < slots || since.elapsed() >= COALESCE {
+                let results = pool.take_results(generation);
+                let n = results.len();
+                let message = v1::WorkRequest {
+                    worker_id: String::new(),
+                    credit: u32::try_from(n).unwrap_or(u32::MAX),
+                    results,
+                    cached_programs: Vec::new(),
+                };
+                if tx.send(message).await.is_err() {
+                    return SessionEnd::Lost("the job stream closed".into());
+                }
+                report.results += n as u64;
+                last_sent = Instant::now();
                 ready_since = None;
-            } else if ready_since.is_none() {
-                ready_since = Some(Instant::now());
-            }
-            let coalesced = ready_since.is_some_and(|t| t.elapsed() >= STARVED_COALESCE);
-            let due = last_poll.is_none_or(|t| t.elapsed() >= heartbeat)
-                || load.queued + load.running == 0
-                || (load.ready > 0 && load.queued < slots && (!starved || coalesced));
-            if due {
-                break;
-            }
-            let mut left = heartbeat.saturating_sub(last_poll.map_or(Duration::ZERO, |t| t.elapsed()));
-            if let (true, Some(t)) = (starved && load.ready > 0 && load.queued < slots, ready_since) {
-                left = left.min(STARVED_COALESCE.saturating_sub(t.elapsed()));
-            }
-            tokio::select! {
-                () = pool.result_ready() => {}
-                () = tokio::time::sleep(left) => {}
+                continue;
             }
         }
-        let results = pool.take_results(generation);
-        let load = pool.load();
-        let in_flight = load.queued + load.running;
-        // Long-poll only when nothing is running: the results sent now are recorded before the coordinator
-        // waits, and no later result can be held back by the wait.
-        let wait_ms = if in_flight == 0 { IDLE_WAIT_MS } else { 0 };
-        let n_results = results.len() as u64;
-        let want = u32::try_from((slots * PREFETCH).saturating_sub(in_flight)).unwrap_or(u32::MAX);
-        let mut request = Request::new(v1::PollRequest {
-            worker_id: session.worker_id.clone(),
-            results,
-            want,
-            cached_programs: Vec::new(),
-            wait_ms,
-        });
-        request.set_timeout(POLL_TIMEOUT + Duration::from_millis(u64::from(wait_ms)));
-        let sent = Instant::now();
-        let response = match client.poll(request).await {
-            Ok(r) => r.into_inner(),
-            Err(status) => {
-                return match status.code() {
-                    Code::InvalidArgument | Code::FailedPrecondition => PollEnd::Fatal(RemoteError::Refused {
-                        code: format!("{:?}", status.code()),
-                        message: status.message().to_string(),
-                    }),
-                    _ => PollEnd::Lost(format!("{:?}: {}", status.code(), status.message())),
-                };
+        if last_sent.elapsed() >= heartbeat {
+            let beat = v1::WorkRequest::default();
+            if tx.send(beat).await.is_err() {
+                return SessionEnd::Lost("the job stream closed".into());
             }
+            last_sent = Instant::now();
+        }
+        let mut left = heartbeat.saturating_sub(last_sent.elapsed());
+        if let Some(t) = ready_since {
+            left = left.min(COALESCE.saturating_sub(t.elapsed()));
+        }
+        let message = tokio::select! {
+            message = inbound.next() => message,
+            () = pool.result_ready() => continue,
+            () = tokio::time::sleep(left) => continue,
         };
-        last_poll = Some(Instant::now());
-        report.results += n_results;
+        let response = match message {
+            Some(Ok(response)) => response,
+            Some(Err(status)) => return lost_or_fatal(&status),
+            None => return SessionEnd::Lost("the coordinator closed the job stream".into()),
+        };
         if response.shutdown {
-            return PollEnd::Shutdown;
+            return SessionEnd::Shutdown;
         }
         for p in response.programs {
             store.insert(p.hash, p.bytecode);
         }
-        starved = response.jobs.len() < want as usize;
         let mut tasks = Vec::with_capacity(response.jobs.len());
         for job in response.jobs {
             let Some(env) = response.envs.get(job.env_index as usize) else {
@@ -334,14 +344,18 @@ async fn poll_loop(
                 descriptor: job.descriptor_indices,
             });
         }
-        let got_jobs = !tasks.is_empty();
         pool.submit(tasks);
-        // An empty answer to a poll the coordinator held open means "nothing yet": poll again at once, so a
-        // batch queued now reaches this worker without delay. Only an empty answer that came back quicker
-        // than the wait asked for (a coordinator that does not hold polls) is followed by the suggested pause.
-        let held = sent.elapsed() >= Duration::from_millis(u64::from(wait_ms / 2));
-        if !got_jobs && in_flight == 0 && response.retry_after_ms > 0 && !(wait_ms > 0 && held) {
-            tokio::time::sleep(Duration::from_millis(u64::from(response.retry_after_ms.min(5_000)))).await;
-        }
+    }
+}
+
+/// How a failed call or stream ends the session: the coordinator rejected it as invalid (`InvalidArgument`,
+/// `FailedPrecondition`: the worker stops), or anything else (register again).
+fn lost_or_fatal(status: &Status) -> SessionEnd {
+    match status.code() {
+        Code::InvalidArgument | Code::FailedPrecondition => SessionEnd::Fatal(RemoteError::Refused {
+            code: format!("{:?}", status.code()),
+            message: status.message().to_string(),
+        }),
+        _ => SessionEnd::Lost(format!("{:?}: {}", status.code(), status.message())),
     }
 }

@@ -1,7 +1,8 @@
 //! The Rust worker's connection to a coordinator: `gprl-worker --coordinator http://HOST:PORT` registers the
-//! environments this process can run, then pulls batches of episode jobs (each Poll is also its heartbeat),
-//! simulates them on `slots` blocking threads and returns the results in its next Poll, until the
-//! coordinator says the run is over.
+//! environments this process can run, then opens a Work stream: it grants credit for `slots × 64` jobs, the
+//! coordinator sends jobs as they are queued, the worker simulates them on `slots` blocking threads and sends
+//! each result back as it finishes (every message is also its heartbeat), until the coordinator says the run
+//! is over.
 //!
 //! An unreachable coordinator is retried with capped exponential backoff for `reconnect_timeout`; a
 //! coordinator that restarted (it no longer knows this worker's id) is registered with again.

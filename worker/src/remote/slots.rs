@@ -1,4 +1,4 @@
-//! The worker's slots: `slots` blocking threads that run episode jobs, fed by the poll loop and reporting
+//! The worker's slots: `slots` blocking threads that run episode jobs, fed by the work loop and reporting
 //! results back to it. Simulation never runs on the async runtime.
 //!
 //! Each job is tagged with the session (generation) it was leased under; when the worker registers again,
@@ -31,7 +31,7 @@ pub struct Task {
     pub descriptor: Vec<u32>,
 }
 
-/// The pool's state, behind [`Shared::state`], shared by the poll loop and the slot threads.
+/// The pool's state, behind [`Shared::state`], shared by the work loop and the slot threads.
 #[derive(Default)]
 struct PoolState {
     /// Jobs waiting for a slot, first in first out: [`SlotPool::submit`] appends, slot threads pop from the
@@ -44,27 +44,26 @@ struct PoolState {
     results: Vec<(u64, v1::JobResult)>,
     /// Set by the pool's `Drop`; a slot thread that sees it exits.
     stop: bool,
-    /// The poll loop wants a wake-up for every result that leaves a slot about to run dry (it may fetch
-    /// more work); otherwise only when the pool goes idle.
-    eager: bool,
 }
 
 impl PoolState {
-    /// Whether a result just pushed is worth waking the poll loop for: every wake-up is a thread hand-off,
-    /// and on a small machine a dozen useless ones per batch cost more than the batch's own episodes.
+    /// Whether a result just pushed is worth waking the work loop for: when the pool went idle or a slot is
+    /// about to run dry (the loop sends results at once then), and for the first result waiting (the loop
+    /// starts its coalescing timer). Every wake-up is a thread hand-off, and on a small machine one per tiny
+    /// episode would cost more than the episodes.
     fn wake_wanted(&self, slots: usize) -> bool {
-        self.queue.len() + self.running == 0 || (self.eager && self.queue.len() < slots)
+        self.queue.len() + self.running == 0 || self.queue.len() < slots || self.results.len() == 1
     }
 }
 
 /// What the [`SlotPool`] handle and its slot threads share.
 struct Shared {
-    /// The queue, counters and results. A `Mutex`: the poll loop and the slot threads both write it, reads
+    /// The queue, counters and results. A `Mutex`: the work loop and the slot threads both write it, reads
     /// take several fields together, and the slot threads wait on `work` with its guard.
     state: Mutex<PoolState>,
     /// Slot threads wait on it for a queued job or `stop`; notified by [`SlotPool::submit`] and the pool's `Drop`.
     work: Condvar,
-    /// The async poll loop awaits it in [`SlotPool::result_ready`]; notified with `notify_one` (which keeps a
+    /// The async work loop awaits it in [`SlotPool::result_ready`]; notified with `notify_one` (which keeps a
     /// permit if nobody waits) by slot threads when [`PoolState::wake_wanted`] says so, and by every
     /// [`SlotPool::push_result`].
     ready: Notify,
@@ -153,12 +152,6 @@ impl SlotPool {
         st.results.clear();
     }
 
-    /// Sets when finished results wake [`SlotPool::result_ready`]: with `eager`, whenever fewer jobs are
-    /// queued than there are slots (more work may be fetched); without, only once the pool is idle.
-    pub fn set_eager(&self, eager: bool) {
-        self.shared.lock().eager = eager;
-    }
-
     /// Current queue lengths.
     pub fn load(&self) -> Load {
         let st = self.shared.lock();
@@ -169,8 +162,8 @@ impl SlotPool {
         }
     }
 
-    /// Resolves when a result worth polling for was added (see [`SlotPool::set_eager`]) since the last call,
-    /// or immediately if one is pending a wake-up.
+    /// Resolves when a result worth sending was added (see `PoolState::wake_wanted`) since the last call, or
+    /// immediately if one is pending a wake-up.
     pub async fn result_ready(&self) {
         self.shared.ready.notified().await;
     }
