@@ -115,6 +115,16 @@ impl Default for TestConfig {
     }
 }
 
+/// Most policies one generation may evaluate, μ + λ (and so the most either may be). NSGA-II's non-dominated
+/// sort compares every pair of the pool and keeps, per policy, the list of those it dominates: up to n²/2
+/// indices, 400 MB at this bound and 4 GB at ten times it, every generation. The paper's runs use 200–1000.
+pub const MAX_POOL: usize = 10_000;
+
+/// Most generations a run may have: every checkpoint holds one history row per generation (about 250 bytes)
+/// and is rewritten after each, so the last checkpoints of a run at this bound are 25 MB. The paper's longest
+/// runs have 2000.
+pub const MAX_GENERATIONS: u32 = 100_000;
+
 /// Most rounds `[ucb] lag` may put in flight ahead of the committed results: far more than keeps any cluster
 /// busy (each round in flight is k episodes), small enough that a typo cannot queue millions of jobs.
 pub const MAX_LAG: u32 = 10_000;
@@ -188,11 +198,33 @@ impl RunConfig {
             return Err(invalid("seed", &self.seed, "must be at most 9223372036854775807"));
         }
         let e = &self.evolution;
-        if e.mu == 0 {
-            return Err(invalid("evolution.mu", &e.mu, "must be at least 1"));
+        // Sizes are checked before anything is allocated or written: μ = 10¹² used to abort the process on a
+        // failed allocation after config.toml was written.
+        let pool_bound = format!("must be at least 1 and at most {MAX_POOL}, the largest pool mu + lambda");
+        if e.mu == 0 || e.mu > MAX_POOL {
+            return Err(invalid("evolution.mu", &e.mu, &pool_bound));
         }
-        if e.lambda == 0 {
-            return Err(invalid("evolution.lambda", &e.lambda, "must be at least 1"));
+        if e.lambda == 0 || e.lambda > MAX_POOL {
+            return Err(invalid("evolution.lambda", &e.lambda, &pool_bound));
+        }
+        if e.mu + e.lambda > MAX_POOL {
+            return Err(invalid(
+                "evolution.lambda",
+                &e.lambda,
+                &format!(
+                    "mu + lambda = {} is the pool each generation sorts, and must be at most {MAX_POOL} (mu = {})",
+                    e.mu + e.lambda,
+                    e.mu
+                ),
+            ));
+        }
+        // Zero would be a run of the initial population only: no evolution, a typo rather than a wish.
+        if e.generations == 0 || e.generations > MAX_GENERATIONS {
+            return Err(invalid(
+                "evolution.generations",
+                &e.generations,
+                &format!("must be at least 1 and at most {MAX_GENERATIONS}"),
+            ));
         }
         for (key, p) in [
             ("evolution.p_crossover", e.p_crossover),

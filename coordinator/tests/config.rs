@@ -221,12 +221,45 @@ fn out_of_range_values_are_rejected() {
         ),
         ("pick = { min_evaluations = 2.0 }\n", "pick.min_evaluations"),
         ("[tree]\ninit_depth_min = 5\ninit_depth_max = 2\n", "tree.init_depth"),
+        // Sizes: bounded before anything is allocated or written (μ = 10¹² used to abort on allocation).
+        (
+            "[evolution]\nmu = 1000000000000\n",
+            "evolution.mu = 1000000000000: must be at least 1 and at most 10000",
+        ),
+        ("[evolution]\nlambda = 0\n", "evolution.lambda = 0: must be at least 1"),
+        ("[evolution]\nlambda = 20000\n", "evolution.lambda = 20000"),
+        (
+            "[evolution]\nmu = 6000\nlambda = 5000\n",
+            "evolution.lambda = 5000: mu + lambda = 11000 is the pool each generation sorts, and must be at most 10000",
+        ),
+        (
+            "[evolution]\ngenerations = 0\n",
+            "evolution.generations = 0: must be at least 1 and at most 100000",
+        ),
+        ("[evolution]\ngenerations = 100001\n", "evolution.generations = 100001"),
     ];
     for (text, needle) in cases {
         let msg = cartpole_error(text);
         assert!(msg.contains(needle), "{text:?} gave {msg:?}");
     }
     assert!(matches!(RunConfig::build(None, None, None), Err(ConfigError::NoEnv)));
+    // The bounds themselves are allowed.
+    let edge = build(
+        Some("CartPole-v1"),
+        "[evolution]\nmu = 5000\nlambda = 5000\ngenerations = 100000\n",
+    )
+    .unwrap();
+    assert_eq!(
+        (edge.evolution.mu + edge.evolution.lambda, edge.evolution.generations),
+        (10_000, 100_000)
+    );
+    assert_eq!(
+        build(Some("CartPole-v1"), "[evolution]\ngenerations = 1\n")
+            .unwrap()
+            .evolution
+            .generations,
+        1
+    );
 }
 
 #[test]
