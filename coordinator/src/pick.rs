@@ -8,6 +8,10 @@
 //! candidates' means instead, so the rule never degenerates to "exactly the best". Among the qualifying
 //! ones the lowest complexity wins, then the higher mean, then the lower id.
 //!
+//! A candidate whose mean is not finite never qualifies under any rule. The engine never passes one (a policy
+//! with a non-finite return is invalid and dropped before selection, see [`crate::ucb`]), but the picker does
+//! not rely on it: a NaN would otherwise order above every number and leave no candidate "within tolerance".
+//!
 //! In the run configuration `pick` is one top-level value in one of these forms ([`PICK_FORMS`]):
 //! `pick = "knee"`, `pick = "best"`, `pick = { tolerance = 0.02 }`, and with the evaluation floor spelled out,
 //! `pick = { tolerance = 0.02, min_evaluations = 0.8 }` or `pick = { rule = "knee", min_evaluations = 0.8 }`
@@ -207,8 +211,8 @@ pub struct Candidate {
 /// Why no policy could be picked.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PickError {
-    /// The population was empty.
-    #[error("cannot pick a policy from an empty population")]
+    /// The population was empty, or held no candidate with a finite mean.
+    #[error("cannot pick a policy: the population holds no candidate with a finite mean return")]
     Empty,
     /// A tolerance that is negative or not finite.
     #[error("pick.tolerance must be a finite number ≥ 0, got {0}")]
@@ -233,12 +237,19 @@ impl PickConfig {
     }
 }
 
-/// Indices of the candidates evaluated at least `fraction` × the largest evaluation count.
+/// Indices of the candidates with a finite mean evaluated at least `fraction` × the largest evaluation count
+/// among those.
 pub fn well_evaluated(candidates: &[Candidate], fraction: f64) -> Vec<usize> {
-    let max = candidates.iter().map(|c| c.evaluations).max().unwrap_or(0);
+    let finite = |c: &Candidate| c.mean.is_finite();
+    let max = candidates
+        .iter()
+        .filter(|c| finite(c))
+        .map(|c| c.evaluations)
+        .max()
+        .unwrap_or(0);
     let needed = fraction * max as f64;
     (0..candidates.len())
-        .filter(|&i| candidates[i].evaluations as f64 >= needed)
+        .filter(|&i| finite(&candidates[i]) && candidates[i].evaluations as f64 >= needed)
         .collect()
 }
 
@@ -269,11 +280,12 @@ pub fn pick(candidates: &[Candidate], cfg: &PickConfig) -> Result<usize, PickErr
                 best_mean - lo
             };
             let threshold = best_mean - tol * scale;
-            *pool
-                .iter()
-                .filter(|&&i| c(i).mean >= threshold)
-                .min_by(|&&a, &&b| c(a).complexity.cmp(&c(b).complexity).then(better(a, b)))
-                .expect("the best candidate always qualifies")
+            // With finite means and tol ≥ 0 the best always qualifies; falling back to it keeps this panic-free.
+            pool.iter()
+                .copied()
+                .filter(|&i| c(i).mean >= threshold)
+                .min_by(|&a, &b| c(a).complexity.cmp(&c(b).complexity).then(better(a, b)))
+                .unwrap_or(best)
         }
         PickRule::Knee => knee(candidates, &pool),
     })

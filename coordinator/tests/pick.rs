@@ -68,3 +68,18 @@ fn bad_settings_and_empty_populations_are_errors() {
     };
     assert_eq!(pick(&pop, &frac), Err(PickError::BadFraction(1.5)));
 }
+
+#[test]
+fn a_candidate_with_a_non_finite_mean_never_qualifies_and_never_panics() {
+    // Before: a NaN best made the tolerance threshold NaN, no candidate qualified and pick panicked.
+    for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+        let pop = [c(1, bad, 100, 1), c(2, 10.0, 90, 5), c(3, 9.9, 90, 3)];
+        for r in [PickRule::Tolerance(0.02), PickRule::Best, PickRule::Knee] {
+            let got = pick(&pop, &rule(r.clone()));
+            assert!(matches!(got, Ok(1) | Ok(2)), "{bad} {r:?}: {got:?}");
+        }
+        // Its evaluations do not set the floor either: 90 of the others' 90 qualify.
+        assert_eq!(pick(&pop, &PickConfig::default()), Ok(2));
+        assert_eq!(pick(&[c(1, bad, 10, 1)], &PickConfig::default()), Err(PickError::Empty));
+    }
+}
