@@ -1,4 +1,11 @@
 //! Policies under evolution: a genome with its id, compiled bytecode, objectives and results so far.
+//!
+//! Results enter an individual's statistics through [`ReturnStats::push`], which rejects a return that is NaN,
+//! infinite or beyond ±1e100 and marks the policy invalid (the decision and its reasons are in the doc of
+//! [`crate::ucb`]); [`Individual::is_valid`] says which. Descriptors are folded the same way: one with a
+//! component that is not admissible is not recorded, so a [`DescriptorMean`] too is always finite. Invalid
+//! individuals never reach the search ([`crate::evolve`] drops them), so every member a search holds, a
+//! checkpoint saves or a report lists has finite statistics.
 
 use std::sync::Arc;
 
@@ -7,7 +14,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::evaluator::PolicyCode;
 use crate::genome::{Genome, SavedGenome, Shape};
-use crate::ucb::ReturnStats;
+use crate::ucb::{ReturnStats, admissible};
 
 /// The running mean of a policy's behaviour descriptors (one value per requested observation index).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -19,9 +26,11 @@ pub struct DescriptorMean {
 }
 
 impl DescriptorMean {
-    /// Records one episode's descriptor (episodes run without descriptor indices report none).
+    /// Records one episode's descriptor (episodes run without descriptor indices report none). A descriptor
+    /// with a component that is not [`admissible`] (NaN, ±inf, beyond ±1e100) is left out, so the mean stays
+    /// finite (the episode's return decides whether the policy is valid).
     pub fn push(&mut self, descriptor: &[f64]) {
-        if descriptor.is_empty() {
+        if descriptor.is_empty() || !descriptor.iter().all(|&d| admissible(d)) {
             return;
         }
         if self.mean.len() != descriptor.len() {
@@ -112,6 +121,11 @@ impl<G: Genome> Individual<G> {
     pub fn record(&mut self, result: &EpisodeResult) {
         self.stats.push(result.episode_return);
         self.descriptor.push(&result.descriptor);
+    }
+
+    /// Whether every return recorded so far was admissible; an invalid policy leaves selection.
+    pub fn is_valid(&self) -> bool {
+        self.stats.is_valid()
     }
 }
 

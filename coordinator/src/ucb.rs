@@ -12,6 +12,20 @@
 //! committed in round order, never in arrival order, and ties break by id, so a generation is a pure function
 //! of (arms, budget, lag) whatever the evaluator's timing. `L = 0` is the paper's algorithm exactly: each round
 //! is chosen after every earlier one is committed.
+//!
+//! **Returns that are not numbers.** This is where episode results are folded into a policy's statistics
+//! ([`ReturnStats::push`]), and only returns of magnitude at most [`MAX_ABS_RETURN`] (1e100) enter them. An
+//! episode is a pure function of (bytecode, environment, seed), so a NaN or infinite return (a simulation the
+//! policy drove into a blow-up) is a property of the policy, the same on every worker, and so is a return beyond
+//! ±1e100, which no honest reward scale reaches. Such a return is *rejected*: it is counted
+//! ([`ReturnStats::rejected`]) and never added to `n`, the mean or the variance, which therefore stay finite; the
+//! policy is **invalid** from then on. The bandit never chooses an invalid arm again ([`choose`]), and the engine
+//! drops invalid policies before the search selects ([`crate::evolve`]): they are never parents, never on the
+//! front, never picked, and `run.json` counts them (`invalid_policies`, `invalid_episodes`). The bound is what
+//! makes "finite" hold by construction: with every accepted return within ±1e100, the mean stays within it and
+//! the sum of squared deviations stays below 2⁶⁴ · (2e100)² ≈ 7e219 for any number of episodes, so no
+//! statistic, sum or checkpoint value can overflow to infinity. Step counts add saturating (a worker cannot make
+//! them wrap). A run in which no return is rejected is exactly the run it was before rejection existed.
 
 use std::collections::VecDeque;
 
@@ -41,24 +55,56 @@ impl Default for UcbConfig {
     }
 }
 
+/// Largest magnitude of a return that enters the statistics; NaN, ±inf and anything beyond are rejected (see
+/// the module doc for why 1e100: it keeps every statistic finite for any number of episodes).
+pub const MAX_ABS_RETURN: f64 = 1e100;
+
+/// Whether `x` may enter a policy's statistics: finite and within ±[`MAX_ABS_RETURN`] (false for NaN).
+pub fn admissible(x: f64) -> bool {
+    x.abs() <= MAX_ABS_RETURN
+}
+
 /// Running statistics of a policy's returns (Welford's algorithm, so the variance stays accurate).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct ReturnStats {
-    /// Number of returns recorded.
+    /// Number of returns recorded (admissible ones only).
     pub n: u64,
     /// Their mean (0 when `n == 0`).
     pub mean: f64,
     /// Sum of squared deviations from the mean.
     pub m2: f64,
+    /// Returns rejected as not [`admissible`] (NaN, ±inf, beyond ±1e100); any makes the policy invalid. Written
+    /// only when non-zero, so statistics without rejections serialise as before.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub rejected: u64,
+}
+
+/// For `skip_serializing_if`: a zero count is left out.
+fn is_zero(n: &u64) -> bool {
+    *n == 0
 }
 
 impl ReturnStats {
-    /// Records one return.
+    /// Records one return, or counts it as rejected when it is not [`admissible`].
     pub fn push(&mut self, x: f64) {
+        if !admissible(x) {
+            self.rejected = self.rejected.saturating_add(1);
+            return;
+        }
         self.n += 1;
         let delta = x - self.mean;
         self.mean += delta / self.n as f64;
         self.m2 += delta * (x - self.mean);
+    }
+
+    /// Whether every return so far was admissible: a policy with a rejected return is invalid (module doc).
+    pub fn is_valid(&self) -> bool {
+        self.rejected == 0
+    }
+
+    /// Episodes recorded, admissible or not (the next episode's index, so a seed is never used twice).
+    pub fn episodes(&self) -> u64 {
+        self.n.saturating_add(self.rejected)
     }
 
     /// Population standard deviation of the returns (0 for fewer than two).
@@ -116,21 +162,22 @@ pub struct Arm {
 }
 
 impl Arm {
-    /// The index of this arm's next episode: committed plus in flight, so two in-flight episodes of one
-    /// policy never share a seed.
+    /// The index of this arm's next episode: committed (rejected ones included) plus in flight, so two
+    /// episodes of one policy never share a seed.
     pub fn next_episode(&self) -> u64 {
-        self.stats.n + self.pending
+        self.stats.episodes() + self.pending
     }
 }
 
-/// Indices of the `k` arms with the highest UCB value (ties: lower id first), best first. Returns all
-/// arms when there are fewer than `k`.
+/// Indices of the `k` valid arms with the highest UCB value (ties: lower id first), best first. Returns all
+/// valid arms when there are fewer than `k`; an invalid arm (a rejected return, see the module doc) is never
+/// chosen: more of its episodes could not make it valid.
 pub fn choose(arms: &[Arm], k: usize, budget: u32, c: f64) -> Vec<usize> {
     let values: Vec<f64> = arms
         .iter()
         .map(|a| ucb_value_pending(&a.stats, a.pending, a.n_start, budget, c))
         .collect();
-    let mut order: Vec<usize> = (0..arms.len()).collect();
+    let mut order: Vec<usize> = (0..arms.len()).filter(|&i| arms[i].stats.is_valid()).collect();
     let better = |&a: &usize, &b: &usize| values[b].total_cmp(&values[a]).then(arms[a].id.cmp(&arms[b].id));
     // Partition out the k best (a total order, so the set is unique), then sort only those.
     if k < order.len() {
@@ -193,14 +240,15 @@ pub fn evaluate_generation<T, E>(
         for (&i, r) in picked.iter().zip(&results) {
             arms[i].pending -= 1;
             arms[i].stats.push(r.episode_return);
-            spend.steps += r.steps;
+            // Saturating: a step count is a worker's number, and a sum that wraps would be a lie.
+            spend.steps = spend.steps.saturating_add(r.steps);
             observe(i, r);
         }
         spend.episodes += picked.len() as u64;
         spend.batches += 1;
         Ok(())
     };
-    let fresh: Vec<usize> = (0..arms.len()).filter(|&i| arms[i].stats.n == 0).collect();
+    let fresh: Vec<usize> = (0..arms.len()).filter(|&i| arms[i].stats.episodes() == 0).collect();
     if !fresh.is_empty() {
         send(arms, fresh, &mut in_flight)?;
     }
@@ -233,5 +281,49 @@ mod tests {
         assert!((s.mean - 4.5).abs() < 1e-12);
         let var = xs.iter().map(|x| (x - 4.5f64).powi(2)).sum::<f64>() / 4.0;
         assert!((s.std() - var.sqrt()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn non_finite_and_huge_returns_are_rejected_and_the_statistics_stay_finite() {
+        let mut s = ReturnStats::of(&[1.0, 3.0]);
+        let before = s;
+        for x in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 1e308, -1e101] {
+            s.push(x);
+        }
+        assert_eq!((s.n, s.mean, s.m2), (before.n, before.mean, before.m2));
+        assert_eq!((s.rejected, s.episodes()), (5, 7));
+        assert!(!s.is_valid() && before.is_valid());
+        // The largest admissible returns, alternating, for a long time: nothing overflows.
+        let mut big = ReturnStats::default();
+        for i in 0..100_000 {
+            big.push(if i % 2 == 0 { MAX_ABS_RETURN } else { -MAX_ABS_RETURN });
+        }
+        assert!(big.is_valid() && big.mean.is_finite() && big.m2.is_finite() && big.std().is_finite());
+        assert!((big.std() - MAX_ABS_RETURN).abs() / MAX_ABS_RETURN < 1e-9);
+        // Without rejections the serialised form is what it always was; with them, the count is kept.
+        assert_eq!(
+            serde_json::to_string(&before).unwrap(),
+            r#"{"n":2,"mean":2.0,"m2":2.0}"#
+        );
+        let back: ReturnStats = serde_json::from_str(&serde_json::to_string(&s).unwrap()).unwrap();
+        assert_eq!(back, s);
+    }
+
+    #[test]
+    fn an_invalid_arm_is_never_chosen() {
+        let arm = |id, x: f64| {
+            let stats = ReturnStats::of(&[x]);
+            Arm {
+                id,
+                stats,
+                n_start: stats.n,
+                pending: 0,
+            }
+        };
+        // The NaN arm has no admissible return (n = 0), which alone would make its value +inf.
+        let arms = [arm(0, 1.0), arm(1, f64::NAN), arm(2, 2.0)];
+        assert_eq!(choose(&arms, 2, 1, 1.0), vec![2, 0]);
+        assert_eq!(choose(&arms, 5, 1, 1.0), vec![2, 0]);
+        assert!(choose(&[arm(0, f64::INFINITY)], 1, 1, 1.0).is_empty());
     }
 }

@@ -35,7 +35,9 @@ pub trait Search<G: Genome>: Clone + Send {
     fn offspring(&self, breeding: &Breeding<'_>, rng: &mut PortableRng) -> Vec<G>;
     /// The individuals the bandit evaluates this generation, given the new ones (which it takes).
     fn pool(&mut self, new: Vec<Individual<G>>) -> Vec<Individual<G>>;
-    /// The evaluated pool, with its returns: the search keeps what it wants.
+    /// The evaluated pool, with its returns: the search keeps what it wants. The engine has already dropped the
+    /// invalid individuals (a rejected return, see [`crate::ucb`]), so every statistic it gets is finite; the pool
+    /// may then be smaller than [`Search::pool`] returned, even empty.
     fn tell(&mut self, evaluated: Vec<Individual<G>>);
     /// What the search holds now, by increasing id.
     fn members(&self) -> &[Individual<G>];
