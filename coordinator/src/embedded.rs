@@ -156,7 +156,7 @@ pub struct EmbeddedEvaluator {
     /// The calling thread's job runner, the last batch sequence number, and the batches submitted but not yet
     /// waited for.
     inline: Mutex<Inline>,
-    /// The environments the threads can make (the native registry).
+    /// The environments the threads can make (the native registry, or what [`EmbeddedEvaluator::with_catalog`] got).
     catalog: Arc<Catalog>,
     /// Number of threads simulating, the caller included.
     threads: usize,
@@ -165,8 +165,14 @@ pub struct EmbeddedEvaluator {
 impl EmbeddedEvaluator {
     /// A pool of `threads` simulating threads (at least 1), the calling thread included.
     pub fn new(threads: usize) -> EmbeddedEvaluator {
+        EmbeddedEvaluator::with_catalog(threads, Catalog::native())
+    }
+
+    /// As [`EmbeddedEvaluator::new`], running the environments of `catalog` (e.g. the native ones plus the
+    /// test environments of [`gprl_core::test_envs::catalog`], for tests of the engine).
+    pub fn with_catalog(threads: usize, catalog: Catalog) -> EmbeddedEvaluator {
         let threads = threads.max(1);
-        let catalog = Arc::new(Catalog::native());
+        let catalog = Arc::new(catalog);
         let (done_tx, done_rx) = channel::<Report>();
         let mut senders = Vec::new();
         let mut handles = Vec::new();

@@ -1,10 +1,12 @@
 //! Environments for testing and benchmarking the distributed machinery, served only when a worker is started
 //! with `--test-envs` (implementation `gprl-test`): `gprl-test/Instant-v0` costs nothing, so a benchmark
 //! measures dispatch alone; `gprl-test/Sleep10ms-v0` takes a fixed 10 ms per episode, so a benchmark can
-//! compare achieved with ideal throughput.
+//! compare achieved with ideal throughput; `gprl-test/HeavyTail-v0` takes a heavy-tailed time; and
+//! `gprl-test/NaN-v0` returns rewards that are not numbers for some actions (as a simulation that blows up
+//! does), so a test can watch the coordinator treat such policies as invalid ([`nan_reward`]).
 //!
-//! Both are one-step episodes whose return is a pure function of the seed (`unit_f64` of the seed's stream),
-//! so a test can check every result exactly. A worker can also be made flaky ([`Flaky`]): its first few
+//! All are one-step episodes whose return is a pure function of the seed (`unit_f64` of the seed's stream) and,
+//! for `NaN-v0`, of the action, so a test can check every result exactly. A worker can also be made flaky ([`Flaky`]): its first few
 //! test-environment episodes panic in `reset`, which the job runner's panic policy turns into retryable
 //! failures, so a test can watch the coordinator retry them elsewhere.
 //!
@@ -32,8 +34,11 @@ pub const SLEEP_ID: &str = "gprl-test/Sleep10ms-v0";
 /// Id of the environment whose episodes take a heavy-tailed time that is a pure function of the seed: 40%
 /// uniform in 2–20 ms, the rest 100 ms (shaped like early falls and full-length episodes).
 pub const HEAVY_TAIL_ID: &str = "gprl-test/HeavyTail-v0";
+/// Id of the instant environment whose reward for action 1 ("right") is NaN, ±inf or 1e308 for some seeds
+/// ([`nan_reward`]).
+pub const NAN_ID: &str = "gprl-test/NaN-v0";
 /// The ids of all test environments.
-pub const TEST_IDS: [&str; 3] = [INSTANT_ID, SLEEP_ID, HEAVY_TAIL_ID];
+pub const TEST_IDS: [&str; 4] = [INSTANT_ID, SLEEP_ID, HEAVY_TAIL_ID, NAN_ID];
 
 /// How long an episode of test environment `id` with `seed` lasts (`None` for an id that is not one).
 pub fn episode_duration(id: &str, seed: u64) -> Option<Duration> {
@@ -43,7 +48,7 @@ pub fn episode_duration(id: &str, seed: u64) -> Option<Duration> {
 /// The duration of each episode of test environment `id`, by seed.
 fn durations(id: &str) -> Option<fn(u64) -> Duration> {
     match id {
-        INSTANT_ID => Some(|_| Duration::ZERO),
+        INSTANT_ID | NAN_ID => Some(|_| Duration::ZERO),
         SLEEP_ID => Some(|_| Duration::from_millis(10)),
         HEAVY_TAIL_ID => Some(heavy_tail),
         _ => None,
@@ -61,9 +66,31 @@ fn heavy_tail(seed: u64) -> Duration {
     }
 }
 
-/// The return every test-environment episode with `seed` yields.
+/// The return every test-environment episode with `seed` yields (for `NaN-v0`: with action 0).
 pub fn expected_return(seed: u64) -> f64 {
     unit_f64(&mut rng_from_seed(seed))
+}
+
+/// The reward of `NaN-v0` for `action` when the episode's value (its observation, [`expected_return`]) is `x`:
+/// `x` for action 0; for action 1, NaN below 0.1, +inf below 0.2, −inf below 0.3, 1e308 (finite, but beyond any
+/// reward scale) below 0.5, and `2x` from 0.5 on. So the policy "right when x ≥ 0.5" is valid and best (mean
+/// 0.875), and a policy that goes right below 0.5 is invalid as soon as one of its seeds lands there.
+pub fn nan_reward(x: f64, action: Action<'_>) -> f64 {
+    match action {
+        Action::Discrete(1) => match x {
+            x if x < 0.1 => f64::NAN,
+            x if x < 0.2 => f64::INFINITY,
+            x if x < 0.3 => f64::NEG_INFINITY,
+            x if x < 0.5 => 1e308,
+            x => 2.0 * x,
+        },
+        _ => x,
+    }
+}
+
+/// The reward of the other test environments: the episode's value, whatever the action.
+fn value_reward(x: f64, _action: Action<'_>) -> f64 {
+    x
 }
 
 /// A one-step environment that optionally sleeps in its step.
@@ -72,6 +99,8 @@ pub struct OneStep {
     spec: EnvSpec,
     /// How long an episode with a given seed lasts (chosen once, from the id).
     duration: fn(u64) -> Duration,
+    /// The reward of the step, from the episode's value and the action (chosen once, from the id).
+    reward: fn(f64, Action<'_>) -> f64,
     /// The current episode's duration (set by `reset` from the seed).
     sleep: Duration,
     /// The current episode's value: its observation and reward.
@@ -95,6 +124,7 @@ impl OneStep {
                 max_episode_steps: 1,
             },
             duration: durations(id).unwrap_or(|_| Duration::ZERO),
+            reward: if id == NAN_ID { nan_reward } else { value_reward },
             sleep: Duration::ZERO,
             value: 0.0,
             lateness: INITIAL_LATENESS,
@@ -148,13 +178,13 @@ impl Env for OneStep {
         obs[0] = self.value;
     }
 
-    fn step(&mut self, _action: Action<'_>, obs: &mut [f64]) -> Step {
+    fn step(&mut self, action: Action<'_>, obs: &mut [f64]) -> Step {
         if !self.sleep.is_zero() {
             sleep_until(Instant::now() + self.sleep, &mut self.lateness);
         }
         obs[0] = self.value;
         Step {
-            reward: self.value,
+            reward: (self.reward)(self.value, action),
             terminated: true,
             truncated: false,
         }
@@ -209,7 +239,7 @@ impl Flaky {
 /// Makes a test environment by id, if it is one.
 pub fn make(id: &str) -> Option<Box<dyn Env>> {
     match id {
-        INSTANT_ID | SLEEP_ID | HEAVY_TAIL_ID => Some(Box::new(OneStep::new(id))),
+        INSTANT_ID | SLEEP_ID | HEAVY_TAIL_ID | NAN_ID => Some(Box::new(OneStep::new(id))),
         _ => None,
     }
 }
@@ -300,7 +330,37 @@ mod tests {
         assert!(step.terminated);
         assert_ne!(expected_return(42), expected_return(43));
         assert!(make("gprl-test/Nope-v0").is_none());
-        assert_eq!(specs().len(), 3);
+        assert_eq!(specs().len(), 4);
+    }
+
+    #[test]
+    fn the_nan_environment_returns_non_numbers_for_action_1_below_one_half() {
+        let mut env = make(NAN_ID).expect("NaN env exists");
+        let mut obs = [0.0];
+        let step = |env: &mut Box<dyn Env>, seed: u64, action: u32| {
+            let mut obs = [0.0];
+            env.reset(seed, &mut obs);
+            (obs[0], env.step(Action::Discrete(action), &mut obs).reward)
+        };
+        let mut seen = [false; 5];
+        for seed in 0..200 {
+            let (x, left) = step(&mut env, seed, 0);
+            assert_eq!((x, left), (expected_return(seed), expected_return(seed)));
+            let (_, right) = step(&mut env, seed, 1);
+            let band = match x {
+                x if x < 0.1 => right.is_nan().then_some(0),
+                x if x < 0.2 => (right == f64::INFINITY).then_some(1),
+                x if x < 0.3 => (right == f64::NEG_INFINITY).then_some(2),
+                x if x < 0.5 => (right == 1e308).then_some(3),
+                x => (right == 2.0 * x).then_some(4),
+            };
+            seen[band.unwrap_or_else(|| panic!("seed {seed}: x = {x}, right = {right}"))] = true;
+            // A pure function of (seed, action): the same again.
+            assert_eq!(step(&mut env, seed, 1).1.to_bits(), right.to_bits());
+        }
+        assert_eq!(seen, [true; 5], "200 seeds reach every band");
+        env.reset(0, &mut obs);
+        assert!(env.step(Action::Discrete(0), &mut obs).terminated);
     }
 
     #[test]
