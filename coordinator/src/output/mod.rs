@@ -1,16 +1,22 @@
 //! The run directory and the files written into it: the effective `config.toml`, `checkpoint.json`,
 //! `front.csv`/`front.json` ([`front`]), `policy.json` ([`policy`]), `history.csv` ([`history`]),
 //! `run.json` ([`run_info`]) and `pareto.svg` ([`pareto`]). Every file is written atomically (a temporary
-//! file renamed over the target), so a reader or a crash never sees half a file.
+//! file renamed over the target, and removed again when the write fails), so a reader or a crash never sees
+//! half a file and a failed write (a full disk) leaves no `*.tmp` behind. A process that writes a run holds the
+//! directory's lock ([`lock`]), so two processes never write one run.
 
 pub mod front;
 pub mod history;
+pub mod lock;
 pub mod pareto;
 pub mod policy;
 pub mod report;
 pub mod run_info;
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use lock::RunLock;
 
 /// An I/O or encoding failure on a named file.
 #[derive(Debug, thiserror::Error)]
@@ -39,19 +45,72 @@ pub enum OutputError {
         /// What went wrong.
         message: String,
     },
+    /// Another process holds the run directory's lock.
+    #[error(
+        "{path} is in use by another gprl ({holder}; lock file {path}/{}): wait for it to finish or stop it, or \
+         choose another directory",
+        lock::LOCK_FILE
+    )]
+    InUse {
+        /// The run directory.
+        path: String,
+        /// Who holds it, as its lock file says (`pid 1234 on host h`).
+        holder: String,
+    },
+    /// A value that the file cannot hold faithfully (e.g. a non-finite number, which JSON writes as `null`).
+    #[error("{path}: refusing to write it: {problem}")]
+    Unwritable {
+        /// The file.
+        path: String,
+        /// What is wrong with the value.
+        problem: String,
+    },
 }
 
-/// The directory of one run (default `runs/<env>-<seed>`).
-#[derive(Clone, Debug, PartialEq, Eq)]
+/// The directory of one run (default `runs/<env>-<seed>`), possibly with its lock held.
+#[derive(Clone, Debug)]
 pub struct RunDir {
     /// Its path.
     pub path: PathBuf,
+    /// The directory's lock, when this value (or a clone it was made from) holds it; released when the last
+    /// clone goes (the writer thread holds one while it writes).
+    lock: Option<Arc<RunLock>>,
 }
 
+/// Two run directories are the same directory by path, whether or not either holds the lock.
+impl PartialEq for RunDir {
+    fn eq(&self, other: &RunDir) -> bool {
+        self.path == other.path
+    }
+}
+
+impl Eq for RunDir {}
+
 impl RunDir {
-    /// A run directory at `path` (not created until [`RunDir::create`]).
+    /// A run directory at `path` (not created until [`RunDir::create`]), its lock not held.
     pub fn new(path: impl Into<PathBuf>) -> RunDir {
-        RunDir { path: path.into() }
+        RunDir {
+            path: path.into(),
+            lock: None,
+        }
+    }
+
+    /// This directory with its lock held (see [`lock`]): a clone of `self` if it already holds it, else the lock
+    /// is taken, creating the directory first when `create` is set (without it, a missing directory is an
+    /// error). Fails with [`OutputError::InUse`], naming the holder, when another process holds it.
+    pub fn locked(&self, create: bool) -> Result<RunDir, OutputError> {
+        if self.lock.is_some() {
+            return Ok(self.clone());
+        }
+        Ok(RunDir {
+            path: self.path.clone(),
+            lock: Some(Arc::new(RunLock::acquire(&self.path, create)?)),
+        })
+    }
+
+    /// Whether this value holds the directory's lock.
+    pub fn is_locked(&self) -> bool {
+        self.lock.is_some()
     }
 
     /// The default directory of a run: `runs/<env>-<seed>`.
@@ -111,24 +170,38 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), OutputError> {
     write_atomic_with(path, bytes, true)
 }
 
+/// The temporary file [`write_atomic`] writes beside `path` before renaming it over `path`.
+pub fn temp_path(path: &Path) -> PathBuf {
+    let mut tmp_name = path.file_name().map(|n| n.to_os_string()).unwrap_or_default();
+    tmp_name.push(".tmp");
+    path.with_file_name(tmp_name)
+}
+
 /// As [`write_atomic`]; `sync` chooses whether the data is flushed to the device before the rename (the
-/// rename alone is atomic for readers and process crashes; the flush also covers power loss).
+/// rename alone is atomic for readers and process crashes; the flush also covers power loss). On failure the
+/// temporary file is removed: a full disk must not leave a partial `checkpoint.json.tmp` beside the intact
+/// checkpoint.
 pub fn write_atomic_with(path: &Path, bytes: &[u8], sync: bool) -> Result<(), OutputError> {
     use std::io::Write;
     let io = |p: &Path, error| OutputError::Io {
         path: p.display().to_string(),
         error,
     };
-    let mut tmp_name = path.file_name().map(|n| n.to_os_string()).unwrap_or_default();
-    tmp_name.push(".tmp");
-    let tmp = path.with_file_name(tmp_name);
-    let mut f = std::fs::File::create(&tmp).map_err(|e| io(&tmp, e))?;
-    f.write_all(bytes).map_err(|e| io(&tmp, e))?;
-    if sync {
-        f.sync_all().map_err(|e| io(&tmp, e))?;
+    let tmp = temp_path(path);
+    let written = (|| {
+        let mut f = std::fs::File::create(&tmp).map_err(|e| io(&tmp, e))?;
+        f.write_all(bytes).map_err(|e| io(&tmp, e))?;
+        if sync {
+            f.sync_all().map_err(|e| io(&tmp, e))?;
+        }
+        drop(f);
+        std::fs::rename(&tmp, path).map_err(|e| io(path, e))
+    })();
+    if written.is_err() {
+        // Best effort: the error that matters is the write's; a file that cannot be removed is named by it.
+        let _ = std::fs::remove_file(&tmp);
     }
-    drop(f);
-    std::fs::rename(&tmp, path).map_err(|e| io(path, e))
+    written
 }
 
 /// A file for [`BackgroundWriter`].
@@ -277,5 +350,30 @@ pub fn csv_field(s: &str) -> String {
         format!("\"{}\"", s.replace('"', "\"\""))
     } else {
         s.to_string()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_failed_write_leaves_no_temporary_file_and_the_old_file_intact() {
+        let dir = std::env::temp_dir().join(format!("gprl-atomic-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        // The rename fails: the target is a directory that is not empty (as a write fails on a full disk).
+        let target = dir.join("checkpoint.json");
+        std::fs::create_dir_all(target.join("inside")).unwrap();
+        let err = write_atomic(&target, b"{}").unwrap_err().to_string();
+        assert!(err.contains("checkpoint.json"), "{err}");
+        assert!(!temp_path(&target).exists(), "the temporary file is left behind");
+        assert!(target.join("inside").is_dir());
+        // A write that succeeds leaves only its target.
+        let ok = dir.join("run.json");
+        write_atomic(&ok, b"{}").unwrap();
+        assert_eq!(std::fs::read(&ok).unwrap(), b"{}");
+        assert!(!temp_path(&ok).exists());
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
