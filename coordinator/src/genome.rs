@@ -121,6 +121,10 @@ pub trait Genome: Clone + std::fmt::Debug + Send + Sync + 'static {
     fn crossover(&self, other: &Self, cfg: &RunConfig, rng: &mut PortableRng) -> Self;
     /// The complexity objective (minimised).
     fn complexity(&self) -> u32;
+    /// An upper bound, in bytes, on what one genome of [`Genome::random`] for `shape` under `cfg` takes with its
+    /// compiled bytecode: the engine checks the initial population's total against a limit before a run
+    /// writes anything, so a configuration too large for memory is an error naming its keys, not an abort.
+    fn random_size_bound(shape: &Shape, cfg: &RunConfig) -> u64;
     /// The bytecode every worker runs, or why this genome cannot be compiled for `shape`.
     fn compile(&self, shape: &Shape) -> Result<Program, String>;
     /// The readable form of the policy in `env`.
@@ -130,6 +134,10 @@ pub trait Genome: Clone + std::fmt::Debug + Send + Sync + 'static {
     /// The genome of a file form, or `None` when it holds another representation.
     fn restore(saved: SavedGenome) -> Option<Self>;
 }
+
+/// What one tree node costs at most, counted generously: the 16-byte node, its encoded instruction and its share
+/// of the decoded program a job runner caches, and of the vectors that hold them.
+const TREE_BYTES_PER_NODE: u64 = 64;
 
 impl Genome for Team {
     const KIND: GenomeKind = GenomeKind::Tree;
@@ -150,6 +158,27 @@ impl Genome for Team {
 
     fn complexity(&self) -> u32 {
         Team::complexity(self)
+    }
+
+    fn random_size_bound(shape: &Shape, cfg: &RunConfig) -> u64 {
+        // A random tree is at most the full tree of height init_depth_max over the widest function.
+        let arity = cfg
+            .tree
+            .function_set
+            .functions()
+            .iter()
+            .map(|f| f.arity())
+            .max()
+            .unwrap_or(0) as u64;
+        let mut nodes: u64 = 0;
+        let mut level: u64 = 1;
+        for _ in 0..=cfg.tree.init_depth_max {
+            nodes = nodes.saturating_add(level);
+            level = level.saturating_mul(arity);
+        }
+        (shape.n_outputs as u64)
+            .saturating_mul(nodes)
+            .saturating_mul(TREE_BYTES_PER_NODE)
     }
 
     fn compile(&self, shape: &Shape) -> Result<Program, String> {
