@@ -2,6 +2,13 @@
 //! exactly where it stopped — configuration, environment, the survivors with their returns, the evolution
 //! RNG's state, the id and episode counters and the history so far. Resuming from it gives the same
 //! final result, byte for byte, as a run that never stopped (f64 values round-trip exactly through JSON).
+//!
+//! Every number it holds is finite by construction (non-finite returns never enter the statistics, see
+//! [`crate::ucb`]; the configuration's numbers are validated finite), so JSON, which has no NaN and writes one as
+//! `null`, holds every value faithfully. [`Checkpoint::check`] says so before each write and after each read, and
+//! also checks what the engine relies on (a non-empty population by increasing id below the next id, a history
+//! row per generation, the environment the configuration names): a damaged or edited checkpoint is a clear
+//! error naming what is wrong, never a panic in the middle of a resumed run.
 
 use gprl_core::envs::EnvSpec;
 use gprl_core::rng::PortableRng;
@@ -48,6 +55,13 @@ pub struct Checkpoint {
     pub wall_seconds: f64,
     /// Sessions so far (1 + resumes).
     pub sessions: u32,
+    /// Policies dropped so far because a training return was not admissible (see [`crate::ucb`]); 0 in
+    /// checkpoints written before the count existed.
+    #[serde(default)]
+    pub invalid_policies: u64,
+    /// Training episodes whose return was rejected so far (all of them episodes of those policies).
+    #[serde(default)]
+    pub invalid_episodes: u64,
     /// One row per completed generation.
     pub history: Vec<HistoryRow>,
 }
@@ -58,6 +72,17 @@ pub enum CheckpointError {
     /// It could not be read or decoded.
     #[error("cannot load the checkpoint: {0}")]
     Load(OutputError),
+    /// It decodes, but holds something the engine cannot continue from (see [`Checkpoint::check`]).
+    #[error(
+        "{path}: the checkpoint is inconsistent: {problem}; it was damaged or edited since gprl wrote it: restore \
+         a copy, or start the run again"
+    )]
+    Inconsistent {
+        /// The file.
+        path: String,
+        /// What is wrong.
+        problem: String,
+    },
     /// It was written by another format version.
     #[error(
         "{path}: checkpoint format {found}, but this gprl reads format {CHECKPOINT_FORMAT} only; finish the run \
@@ -77,12 +102,85 @@ impl Checkpoint {
         dir.write(CHECKPOINT_FILE, &self.to_bytes(dir)?)
     }
 
-    /// The file's bytes: compact JSON (it is written every generation and read only by gprl).
+    /// The file's bytes: compact JSON (it is written every generation and read only by gprl). A checkpoint that
+    /// fails [`Checkpoint::check`] is refused rather than written: it could not be resumed.
     pub fn to_bytes(&self, dir: &RunDir) -> Result<Vec<u8>, OutputError> {
-        serde_json::to_vec(self).map_err(|error| OutputError::Json {
-            path: dir.file(CHECKPOINT_FILE).display().to_string(),
-            error,
-        })
+        let path = || dir.file(CHECKPOINT_FILE).display().to_string();
+        self.check()
+            .map_err(|problem| OutputError::Unwritable { path: path(), problem })?;
+        serde_json::to_vec(self).map_err(|error| OutputError::Json { path: path(), error })
+    }
+
+    /// What the engine needs of a checkpoint beyond its decoding, or what is wrong (see the module doc). The
+    /// configuration's own ranges are [`RunConfig::validate`]'s.
+    pub fn check(&self) -> Result<(), String> {
+        let finite = |what: &str, x: f64| {
+            if x.is_finite() {
+                Ok(())
+            } else {
+                Err(format!("{what} is {x}, not a finite number"))
+            }
+        };
+        if self.env.id != self.config.env.id {
+            return Err(format!(
+                "its environment is {} but its configuration is for {}",
+                self.env.id, self.config.env.id
+            ));
+        }
+        check_env(&self.env)?;
+        if self.population.is_empty() {
+            return Err("the population is empty".to_string());
+        }
+        let mut previous: Option<u64> = None;
+        for m in &self.population {
+            let who = format!("policy {}", m.id);
+            if previous.is_some_and(|p| p >= m.id) {
+                return Err(format!(
+                    "{who} is out of order (members are listed by increasing id, once each)"
+                ));
+            }
+            previous = Some(m.id);
+            if m.id >= self.next_id {
+                return Err(format!("{who} is not below the next id {}", self.next_id));
+            }
+            if m.stats.n == 0 || !m.stats.is_valid() {
+                return Err(format!(
+                    "{who} has {} admissible and {} rejected returns (a member has at least one and none rejected)",
+                    m.stats.n, m.stats.rejected
+                ));
+            }
+            finite(&format!("{who}'s mean return"), m.stats.mean)?;
+            finite(&format!("{who}'s squared deviations"), m.stats.m2)?;
+            for &d in &m.descriptor.mean {
+                finite(&format!("{who}'s mean descriptor"), d)?;
+            }
+        }
+        if self.generation > self.config.evolution.generations {
+            return Err(format!(
+                "generation {} is past the configured {}",
+                self.generation, self.config.evolution.generations
+            ));
+        }
+        if self.history.len() != self.generation as usize + 1
+            || self.history.iter().enumerate().any(|(i, r)| r.generation as usize != i)
+        {
+            return Err(format!(
+                "its history has {} rows, not one for each of generations 0..={}",
+                self.history.len(),
+                self.generation
+            ));
+        }
+        for r in &self.history {
+            let g = r.generation;
+            finite(&format!("generation {g}'s best mean"), r.best_mean)?;
+            finite(&format!("generation {g}'s population mean"), r.population_mean)?;
+            finite(&format!("generation {g}'s wall seconds"), r.wall_seconds)?;
+        }
+        finite("wall_seconds", self.wall_seconds)?;
+        if self.sessions == 0 {
+            return Err("it counts 0 sessions".to_string());
+        }
+        Ok(())
     }
 
     /// Reads the checkpoint of `dir`.
@@ -95,8 +193,43 @@ impl Checkpoint {
                 found: header.format,
             });
         }
-        dir.read_json(CHECKPOINT_FILE).map_err(CheckpointError::Load)
+        let ck: Checkpoint = dir.read_json(CHECKPOINT_FILE).map_err(|e| match e {
+            // An older gprl wrote a NaN mean as null: say what it is, not only where.
+            OutputError::Json { path, error } if error.to_string().contains("invalid type: null, expected f64") => {
+                CheckpointError::Inconsistent {
+                    path,
+                    problem: format!(
+                        "it holds null where a number belongs ({error}): a NaN or infinite value, which an older \
+                         gprl wrote as null"
+                    ),
+                }
+            }
+            e => CheckpointError::Load(e),
+        })?;
+        ck.check().map_err(|problem| CheckpointError::Inconsistent {
+            path: dir.file(CHECKPOINT_FILE).display().to_string(),
+            problem,
+        })?;
+        Ok(ck)
     }
+}
+
+/// Checks that an environment's spec holds only what its files can: JSON has no infinity, so a box with an
+/// infinite bound would be written as `null` and could not be read back.
+pub fn check_env(env: &EnvSpec) -> Result<(), String> {
+    if let gprl_core::envs::ActionSpace::Box { low, high, .. } = &env.action
+        && let Some((i, (l, h))) = low
+            .iter()
+            .zip(high)
+            .enumerate()
+            .find(|(_, (l, h))| !(l.is_finite() && h.is_finite()))
+    {
+        return Err(format!(
+            "{}'s action bounds must be finite, but dimension {i} is [{l}, {h}]",
+            env.id
+        ));
+    }
+    Ok(())
 }
 
 /// The one field every checkpoint format has.

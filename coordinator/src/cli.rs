@@ -347,7 +347,9 @@ fn train(a: TrainArgs) -> Result<ExitCode> {
         });
     }
     let (outcome, dir) = if let Some(resume) = &a.resume {
-        let dir = RunDir::new(resume);
+        // Locked first: a second resume of the directory stops here, naming the first, before it starts a
+        // service or waits for workers.
+        let dir = RunDir::new(resume).locked(false)?;
         let ck = Checkpoint::load(&dir)?;
         if evolve::is_finished(&dir, &ck) {
             // Nothing left to do: the outputs stay as the run wrote them.
@@ -374,10 +376,12 @@ fn train(a: TrainArgs) -> Result<ExitCode> {
             print!("{}", cfg.to_toml()?);
             return Ok(ExitCode::SUCCESS);
         }
+        // The configuration is valid: now the directory may be created, and locked before anything else waits.
         let dir = a
             .out
             .clone()
-            .map_or_else(|| RunDir::default_for(&cfg.env.id, cfg.seed), RunDir::new);
+            .map_or_else(|| RunDir::default_for(&cfg.env.id, cfg.seed), RunDir::new)
+            .locked(true)?;
         let request = EnvRequest::Configured {
             id: &cfg.env.id,
             implementation: &cfg.env.implementation,
@@ -476,9 +480,18 @@ fn print_summary(s: &RunSummary, dir: &Path) {
         println!("    {line}");
     }
     println!(
-        "test: {:.2} ± {:.2} over {} fresh episodes",
-        p.test_mean, p.test_std, p.test_episodes
+        "test: {:.2} ± {:.2} over {} fresh episodes{}",
+        p.test_mean,
+        p.test_std,
+        p.test_episodes,
+        invalid_note(p.test_invalid_episodes)
     );
+    if r.invalid_policies > 0 {
+        println!(
+            "{} policies were dropped as invalid ({} episodes returned NaN, an infinity or beyond ±1e100)",
+            r.invalid_policies, r.invalid_episodes
+        );
+    }
     let members: usize = s.front.front.iter().map(|e| 1 + e.duplicates).sum();
     println!(
         "Pareto front: {} distinct policies ({members} members); outputs in {}",
@@ -487,11 +500,32 @@ fn print_summary(s: &RunSummary, dir: &Path) {
     );
 }
 
+/// `(k of them NaN, infinite or beyond ±1e100, not in the mean)` for `k` > 0 rejected returns, else nothing.
+fn invalid_note(k: u64) -> String {
+    if k == 0 {
+        String::new()
+    } else {
+        format!(" ({k} of them NaN, infinite or beyond ±1e100, not in the mean)")
+    }
+}
+
+/// Reads the policy file at `path` and checks it against its genome ([`PolicyFile::verify`]); returns it with
+/// the bytecode to run.
+fn verified_policy(path: &Path) -> Result<(PolicyFile, Vec<u8>)> {
+    let policy: PolicyFile = read_json(path)?;
+    let bytes = policy
+        .verify()
+        .with_context(|| format!("{}: the policy does not match itself", path.display()))?;
+    Ok((policy, bytes))
+}
+
+/// Episodes `gprl eval` hands the evaluator at once: the jobs of a long evaluation are made batch by batch, so
+/// `--episodes 1000000000000` costs time, not memory.
+const EVAL_BATCH: u64 = 10_000;
+
 /// `gprl eval`.
 fn eval(a: EvalArgs) -> Result<ExitCode> {
-    let policy: PolicyFile = read_json(&a.policy)?;
-    let bytes =
-        hex::decode(&policy.bytecode).with_context(|| format!("{}: bytecode is not hex", a.policy.display()))?;
+    let (policy, bytes) = verified_policy(&a.policy)?;
     let program = Program::decode(&bytes, &Limits::default())
         .with_context(|| format!("{}: invalid bytecode", a.policy.display()))?;
     gprl_core::episode::check_fits(&program, &policy.env).with_context(|| format!("{}", a.policy.display()))?;
@@ -529,28 +563,37 @@ fn eval(a: EvalArgs) -> Result<ExitCode> {
     };
     let code = Arc::new(PolicyCode::new(bytes));
     let seed = a.seed.unwrap_or(policy.test_seed);
-    let jobs: Vec<EpisodeJob> = (0..a.episodes)
-        .map(|i| EpisodeJob {
-            policy: code.clone(),
-            seed: seeds::test_seed(seed, policy.id, i),
-            descriptor_indices: Vec::new(),
-        })
-        .collect();
     let t0 = Instant::now();
-    let results = evaluator.evaluate(&env, &jobs)?;
-    let stats = ReturnStats::of(&results.iter().map(|r| r.episode_return).collect::<Vec<_>>());
-    let steps: u64 = results.iter().map(|r| r.steps).sum();
+    let (mut stats, mut steps) = (ReturnStats::default(), 0u64);
+    let mut start = 0;
+    while start < a.episodes {
+        let end = start.saturating_add(EVAL_BATCH).min(a.episodes);
+        let jobs: Vec<EpisodeJob> = (start..end)
+            .map(|i| EpisodeJob {
+                policy: code.clone(),
+                seed: seeds::test_seed(seed, policy.id, i),
+                descriptor_indices: Vec::new(),
+            })
+            .collect();
+        for r in evaluator.evaluate(&env, &jobs)? {
+            stats.push(r.episode_return);
+            steps = steps.saturating_add(r.steps);
+        }
+        start = end;
+    }
+    // Verified above: this is the formula of the bytecode that ran.
     println!("{}", policy.formula);
     println!(
-        "{}: {:.2} ± {:.2} over {} episodes (seed {seed}; {steps} steps in {:.2} s)",
+        "{}: {:.2} ± {:.2} over {} episodes{} (seed {seed}; {steps} steps in {:.2} s)",
         env.id,
         stats.mean,
         stats.std(),
-        stats.n,
+        stats.episodes(),
+        invalid_note(stats.rejected),
         t0.elapsed().as_secs_f64()
     );
     if a.seed.is_none_or(|s| s == policy.test_seed) && a.episodes == policy.test_episodes {
-        let same = stats.mean == policy.test_mean;
+        let same = stats.mean == policy.test_mean && stats.rejected == policy.test_invalid_episodes;
         println!(
             "recorded test mean {:.2}: {}",
             policy.test_mean,
@@ -593,7 +636,7 @@ fn show(a: ShowArgs) -> Result<ExitCode> {
         return Err(not_shown(&dir));
     }
     let front: FrontFile = dir.read_json("front.json")?;
-    let policy: PolicyFile = dir.read_json("policy.json")?;
+    let (policy, _) = verified_policy(&dir.file("policy.json"))?;
     println!(
         "{} seed {} after {} generations",
         front.env, front.seed, front.generations
@@ -624,8 +667,11 @@ fn show(a: ShowArgs) -> Result<ExitCode> {
         println!("    {line}");
     }
     println!(
-        "test: {:.2} ± {:.2} over {} episodes",
-        policy.test_mean, policy.test_std, policy.test_episodes
+        "test: {:.2} ± {:.2} over {} episodes{}",
+        policy.test_mean,
+        policy.test_std,
+        policy.test_episodes,
+        invalid_note(policy.test_invalid_episodes)
     );
     if let Ok(run) = dir.read_json::<RunInfo>("run.json") {
         println!(

@@ -8,6 +8,14 @@
 //! Generation 0 is the search's initial population; generations 1..=G each add the search's offspring,
 //! evaluate the pool it names with the bandit, and tell the search the results. With the preset search,
 //! (μ+λ) NSGA-II over tree teams, that is the paper's algorithm.
+//!
+//! After a generation's evaluation, policies with a rejected return (NaN, infinite, beyond ±1e100: invalid, see
+//! [`crate::ucb`]) are dropped before the search is told the results, so a search only ever sees finite
+//! statistics, and the counts go to the checkpoint and `run.json`. A generation that leaves the search with
+//! no member is an error ([`TrainError::NoValidPolicy`]). Before anything is written, [`train`] checks the
+//! configuration, the environment's spec (it must be writable to the run's files) and the initial population's
+//! size against [`MAX_INITIAL_BYTES`], and takes the run directory's lock ([`crate::output::lock`]), which the
+//! session holds until its last file is written.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -16,7 +24,7 @@ use std::time::Instant;
 use gprl_core::envs::EnvSpec;
 use gprl_core::rng::PortableRng;
 
-use crate::checkpoint::{CHECKPOINT_FILE, CHECKPOINT_FORMAT, Checkpoint, CheckpointError};
+use crate::checkpoint::{self as ck_file, CHECKPOINT_FILE, CHECKPOINT_FORMAT, Checkpoint, CheckpointError};
 use crate::config::{ConfigError, RunConfig};
 use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError, Evaluator, PolicyCode, Ticket};
 use crate::genome::{Genome, GenomeKind, Shape};
@@ -38,6 +46,10 @@ use crate::ucb::{self, Arm, ReturnStats};
 
 /// Test episodes per evaluator batch (the stop flag is checked between batches).
 const TEST_BATCH: usize = 250;
+
+/// Most bytes the initial population's genomes may take by [`Genome::random_size_bound`] (μ of them): a
+/// configuration past it is refused before the run writes anything, instead of aborting on a failed allocation.
+pub const MAX_INITIAL_BYTES: u64 = 2 << 30;
 
 /// A shared flag that asks the engine to stop at the next batch boundary (e.g. on SIGINT). The last
 /// completed generation's checkpoint stays valid, so `--resume` continues from there.
@@ -124,6 +136,21 @@ pub enum TrainError {
     /// The output directory already holds a run.
     #[error("{0} already holds a run (checkpoint.json): resume it with --resume or choose another --out")]
     Exists(String),
+    /// A generation left the search without a member: every policy it held was invalid.
+    #[error(
+        "every policy of generation {generation} is invalid ({invalid} dropped this generation: an episode return \
+         was NaN, infinite or beyond ±1e100), so nothing is left to evolve; the environment's rewards are not \
+         numbers for these policies (see docs/runs.md)"
+    )]
+    NoValidPolicy {
+        /// The generation.
+        generation: u32,
+        /// Policies dropped in it.
+        invalid: u64,
+    },
+    /// The environment's spec cannot be written to the run's files.
+    #[error("environment {0}")]
+    UnsupportedEnv(String),
     /// The evaluator returned the wrong number of results.
     #[error("the evaluator returned {got} results for {expected} jobs")]
     ResultCount {
@@ -186,6 +213,10 @@ struct State<G, S> {
     wall_before: f64,
     /// Sessions including this one.
     sessions: u32,
+    /// Policies dropped as invalid so far.
+    invalid_policies: u64,
+    /// Training episodes with a rejected return so far.
+    invalid_episodes: u64,
     /// History rows so far.
     history: Vec<HistoryRow>,
     /// The genome type (the search holds the genomes).
@@ -218,6 +249,8 @@ struct Engine<'a, G, S> {
     writer: BackgroundWriter,
     /// Set once the session said that the lag leaves slots idle (it says so once).
     warned_idle: AtomicBool,
+    /// Set once the session said that invalid policies were dropped (it says so once; run.json counts them).
+    warned_invalid: bool,
 }
 
 /// Trains from scratch in `dir` (which must not hold a checkpoint yet).
@@ -236,10 +269,13 @@ pub fn train(
             cfg.env.id, env.id
         )));
     }
+    ck_file::check_env(env).map_err(TrainError::UnsupportedEnv)?;
+    check_initial_size::<Team>(cfg, env)?;
+    // Locked before the checkpoint is looked for: a run in progress that has not checkpointed yet is in use.
+    let dir = &dir.locked(true)?;
     if dir.file(CHECKPOINT_FILE).exists() {
         return Err(TrainError::Exists(dir.path.display().to_string()));
     }
-    dir.create()?;
     dir.write("config.toml", cfg.to_toml()?.as_bytes())?;
     // The one genome and search so far: tree teams under (μ+λ) NSGA-II.
     let search = MuPlusLambda::<Team>::new(&cfg.evolution);
@@ -253,10 +289,37 @@ pub fn train(
         batches: 0,
         wall_before: 0.0,
         sessions: 1,
+        invalid_policies: 0,
+        invalid_episodes: 0,
         history: Vec::new(),
         genome: std::marker::PhantomData,
     };
     Engine::new(cfg.clone(), env.clone(), evaluator, dir, stop, progress, state).run()
+}
+
+/// Refuses a configuration whose initial population could take more than [`MAX_INITIAL_BYTES`] for `env`.
+fn check_initial_size<G: Genome>(cfg: &RunConfig, env: &EnvSpec) -> Result<(), ConfigError> {
+    let each = G::random_size_bound(&Shape::of(env), cfg);
+    let mu = cfg.evolution.mu;
+    let total = each.saturating_mul(mu as u64);
+    if total <= MAX_INITIAL_BYTES {
+        return Ok(());
+    }
+    let gb = |b: u64| b as f64 / 1e9;
+    Err(ConfigError::Invalid {
+        key: "evolution.mu",
+        value: mu.to_string(),
+        message: format!(
+            "{mu} initial {} genomes for {} could take up to {:.1} GB ({:.3} GB each at most, from the genome's \
+             own settings: for tree GP tree.init_depth_max and tree.function_set), more than the {:.1} GB a run may \
+             start with; lower evolution.mu or the initial depth",
+            G::KIND.as_str(),
+            env.id,
+            gb(total),
+            gb(each),
+            gb(MAX_INITIAL_BYTES)
+        ),
+    })
 }
 
 /// The files a finished run writes after its last generation, in the order they are written.
@@ -288,6 +351,12 @@ pub fn resume_from(
     progress: &mut dyn Progress,
 ) -> Result<TrainOutcome, TrainError> {
     ck.config.validate()?;
+    // A checkpoint the caller did not load with `Checkpoint::load` is checked too: it must not panic a run.
+    ck.check().map_err(|problem| CheckpointError::Inconsistent {
+        path: dir.file(CHECKPOINT_FILE).display().to_string(),
+        problem,
+    })?;
+    let dir = &dir.locked(false)?;
     match ck.genome {
         GenomeKind::Tree => {
             let search = MuPlusLambda::<Team>::new(&ck.config.evolution);
@@ -327,7 +396,9 @@ fn resume_with<G: Genome, S: Search<G>>(
         steps: ck.steps,
         batches: ck.batches,
         wall_before: ck.wall_seconds,
-        sessions: ck.sessions + 1,
+        sessions: ck.sessions.saturating_add(1),
+        invalid_policies: ck.invalid_policies,
+        invalid_episodes: ck.invalid_episodes,
         history: ck.history,
         genome: std::marker::PhantomData,
     };
@@ -345,6 +416,8 @@ struct Generation<S> {
     next_id: u64,
     /// Episodes, steps and batches spent.
     spend: (u64, u64, u64),
+    /// Policies dropped as invalid, and their rejected episodes.
+    invalid: (u64, u64),
 }
 
 impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
@@ -371,6 +444,7 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
             session: (0, 0),
             writer: BackgroundWriter::new(),
             warned_idle: AtomicBool::new(false),
+            warned_invalid: false,
         }
     }
 
@@ -490,12 +564,27 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
         for (m, a) in pool.iter_mut().zip(&arms) {
             m.stats = a.stats;
         }
-        search.tell(pool);
+        // Invalid policies leave here, in id order as the rest stays: with none, the search sees what it always did.
+        let (valid, invalid): (Vec<_>, Vec<_>) = pool.into_iter().partition(Individual::is_valid);
+        let rejected = invalid.iter().map(|m| m.stats.rejected).fold(0u64, u64::saturating_add);
+        if !invalid.is_empty() {
+            let ids: Vec<u64> = invalid.iter().map(|m| m.id).collect();
+            tracing::debug!(generation = g, ?ids, rejected, "invalid policies dropped");
+        }
+        search.tell(valid);
+        if search.members().is_empty() {
+            return Err(TrainError::NoValidPolicy {
+                generation: g,
+                invalid: invalid.len() as u64,
+            }
+            .into());
+        }
         Ok(Generation {
             search,
             rng,
             next_id,
             spend: (spend.episodes, spend.steps, spend.batches),
+            invalid: (invalid.len() as u64, rejected),
         })
     }
 
@@ -558,16 +647,27 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
     /// Commits a completed generation: state, history, checkpoint, progress.
     fn commit(&mut self, g: u32, generation: Generation<S>, wall: f64, planned: u64) -> Result<(), TrainError> {
         let (episodes, steps, batches) = generation.spend;
+        let (invalid_policies, invalid_episodes) = generation.invalid;
+        if invalid_policies > 0 && !self.warned_invalid {
+            self.warned_invalid = true;
+            self.progress.message(&format!(
+                "generation {g}: {invalid_policies} policies dropped as invalid (an episode return was NaN, infinite \
+                 or beyond ±1e100); they never survive, and run.json counts them (see docs/runs.md)"
+            ));
+        }
         let s = &mut self.state;
         s.generation = Some(g);
         s.rng = generation.rng;
         s.next_id = generation.next_id;
         s.search = generation.search;
-        s.episodes += episodes;
-        s.steps += steps;
-        s.batches += batches;
-        self.session.0 += episodes;
-        self.session.1 += steps;
+        // Saturating: the counts are sums of workers' numbers (steps) and must never wrap.
+        s.episodes = s.episodes.saturating_add(episodes);
+        s.steps = s.steps.saturating_add(steps);
+        s.batches = s.batches.saturating_add(batches);
+        s.invalid_policies = s.invalid_policies.saturating_add(invalid_policies);
+        s.invalid_episodes = s.invalid_episodes.saturating_add(invalid_episodes);
+        self.session.0 = self.session.0.saturating_add(episodes);
+        self.session.1 = self.session.1.saturating_add(steps);
         let pop = s.search.members();
         let best = pop
             .iter()
@@ -578,7 +678,7 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
                     .then(a.complexity.cmp(&b.complexity))
                     .then(a.id.cmp(&b.id))
             })
-            .expect("μ ≥ 1 survivors");
+            .expect("generation() refuses a search left without members");
         let front_size = nsga2::non_dominated_sort(&objectives(pop)).first().map_or(0, Vec::len);
         let row = HistoryRow {
             generation: g,
@@ -633,6 +733,8 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
             batches: s.batches,
             wall_seconds: s.wall_before + session_elapsed,
             sessions: s.sessions,
+            invalid_policies: s.invalid_policies,
+            invalid_episodes: s.invalid_episodes,
             history: s.history.clone(),
         };
         let dir = self.dir.clone();
@@ -673,12 +775,25 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
         ));
         let test_started = Instant::now();
         let (stats, steps) = self.test(&chosen)?;
+        if stats.rejected > 0 {
+            // Fresh seeds found what training did not: said, and recorded (policy.json's test_invalid_episodes).
+            self.progress.message(&format!(
+                "policy {} returned NaN, an infinity or a return beyond ±1e100 in {} of its {} test episodes; the \
+                 test mean is over the other {}",
+                chosen.id,
+                stats.rejected,
+                stats.episodes(),
+                stats.n
+            ));
+        }
         let s = &self.state;
         let totals = RunTotals {
             episodes: s.episodes,
             steps: s.steps,
             batches: s.batches,
             sessions: s.sessions,
+            invalid_policies: s.invalid_policies,
+            invalid_episodes: s.invalid_episodes,
             train_wall,
             test_wall: test_started.elapsed().as_secs_f64(),
             evaluator: self.evaluator.describe(),
@@ -708,10 +823,10 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
     fn test(&self, chosen: &Individual<G>) -> Result<(ReturnStats, u64), Halt> {
         let total = self.cfg.test.episodes;
         let mut stats = ReturnStats::default();
-        let mut steps = 0;
+        let mut steps = 0u64;
         let mut start = 0u64;
         while start < total {
-            let end = (start + TEST_BATCH as u64).min(total);
+            let end = start.saturating_add(TEST_BATCH as u64).min(total);
             let jobs: Vec<EpisodeJob> = (start..end)
                 .map(|i| EpisodeJob {
                     policy: chosen.code.clone(),
@@ -721,7 +836,7 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
                 .collect();
             for r in self.simulate(jobs)? {
                 stats.push(r.episode_return);
-                steps += r.steps;
+                steps = steps.saturating_add(r.steps);
             }
             start = end;
         }

@@ -1,7 +1,8 @@
 //! Results do not drift: every classic-control preset with seeds 0–2 at reduced generations, and one
 //! distributed run (a remote `gprl-worker` plus the coordinator's local slots), must write the very
 //! `front.json` and `policy.json` recorded in `tests/golden/` (byte for byte, up to the `"genome"` line that
-//! the genome seam added). A refactor that changes any result fails here.
+//! the genome seam added and the `"bytecode_sha256"` line that policy files carry since; the hash is a function
+//! of the `"bytecode"` line, which is compared). A refactor that changes any result fails here.
 //!
 //! To record the files again after a deliberate change of results, run this test with
 //! `GPRL_RECORD_GOLDEN=1` and commit `tests/golden/` with the reason.
@@ -36,10 +37,14 @@ fn golden_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("golden")
 }
 
-/// `text` without the lines that name the genome (added to the files by the genome seam).
+/// The keys added to the files after they were recorded, whose lines the comparison leaves out: the genome's
+/// name (the genome seam) and the bytecode's hash (derived from the bytecode, which is compared).
+const ADDED_KEYS: [&str; 2] = ["\"genome\":", "\"bytecode_sha256\":"];
+
+/// `text` without the lines of [`ADDED_KEYS`].
 fn without_genome(text: &str) -> String {
     text.lines()
-        .filter(|l| !l.trim_start().starts_with("\"genome\":"))
+        .filter(|l| !ADDED_KEYS.iter().any(|k| l.trim_start().starts_with(k)))
         .map(|l| format!("{l}\n"))
         .collect()
 }

@@ -26,6 +26,10 @@ pub struct RunTotals {
     pub batches: u64,
     /// Sessions (1 + resumes).
     pub sessions: u32,
+    /// Training policies dropped as invalid (see [`crate::ucb`]).
+    pub invalid_policies: u64,
+    /// Training episodes whose return was rejected.
+    pub invalid_episodes: u64,
     /// Training wall seconds over all sessions.
     pub train_wall: f64,
     /// Wall seconds of the final test.
@@ -37,7 +41,7 @@ pub struct RunTotals {
 /// The chosen policy's test.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TestResult {
-    /// Its returns.
+    /// Its returns (the rejected ones counted in `stats.rejected`).
     pub stats: ReturnStats,
     /// The steps they took.
     pub steps: u64,
@@ -65,6 +69,19 @@ pub struct Unreadable {
     pub error: String,
 }
 
+/// The names of the observation indices `features` in `env` (`x7` for an index it does not name).
+pub fn feature_names(env: &EnvSpec, features: &std::collections::BTreeSet<u16>) -> Vec<String> {
+    features
+        .iter()
+        .map(|&i| {
+            env.obs_names
+                .get(usize::from(i))
+                .cloned()
+                .unwrap_or_else(|| format!("x{i}"))
+        })
+        .collect()
+}
+
 /// The front entry of `m` and its dedup key.
 fn entry<G: Genome>(
     m: &Individual<G>,
@@ -76,16 +93,7 @@ fn entry<G: Genome>(
         .genome
         .readable(env, shape)
         .map_err(|error| Unreadable { id: m.id, error })?;
-    let features = readable
-        .features
-        .iter()
-        .map(|&i| {
-            env.obs_names
-                .get(usize::from(i))
-                .cloned()
-                .unwrap_or_else(|| format!("x{i}"))
-        })
-        .collect();
+    let features = feature_names(env, &readable.features);
     let entry = FrontEntry {
         id: m.id,
         mean: m.stats.mean,
@@ -137,9 +145,11 @@ pub fn assemble<G: Genome>(
         simplified_complexity: chosen_entry.simplified_complexity,
         features: chosen_entry.features.clone(),
         bytecode: chosen_entry.bytecode.clone(),
+        bytecode_sha256: Some(chosen.code.hash().to_string()),
         test_mean: test.stats.mean,
         test_std: test.stats.std(),
-        test_episodes: test.stats.n,
+        test_episodes: test.stats.episodes(),
+        test_invalid_episodes: test.stats.rejected,
         test_seed: cfg.seed,
         id: chosen.id,
         train_mean: chosen.stats.mean,
@@ -164,19 +174,21 @@ pub fn assemble<G: Genome>(
         env: env.id.clone(),
         seed: cfg.seed,
         generations: cfg.evolution.generations,
-        episodes: totals.episodes + test.stats.n,
-        steps: totals.steps + test.steps,
+        episodes: totals.episodes.saturating_add(test.stats.episodes()),
+        steps: totals.steps.saturating_add(test.steps),
         wall_seconds: wall,
         train_episodes: totals.episodes,
         train_steps: totals.steps,
         train_wall_seconds: totals.train_wall,
-        test_episodes: test.stats.n,
+        test_episodes: test.stats.episodes(),
         test_steps: test.steps,
         batches: totals.batches,
         steps_per_second: per_train_second(totals.steps),
         episodes_per_second: per_train_second(totals.episodes),
         evaluator: totals.evaluator.clone(),
         sessions: totals.sessions,
+        invalid_policies: totals.invalid_policies,
+        invalid_episodes: totals.invalid_episodes.saturating_add(test.stats.rejected),
     };
     let point = |m: &Individual<G>| PlotPoint {
         complexity: m.complexity,

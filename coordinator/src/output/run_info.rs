@@ -37,4 +37,11 @@ pub struct RunInfo {
     pub evaluator: String,
     /// Number of sessions (1 + resumes).
     pub sessions: u32,
+    /// Training policies dropped because a return was NaN, infinite or beyond ±1e100 (a property of the policy:
+    /// see `docs/runs.md`); 0 in files written before the count existed.
+    #[serde(default)]
+    pub invalid_policies: u64,
+    /// Episodes (training and test) whose return was rejected so; they count in `episodes` and `steps`.
+    #[serde(default)]
+    pub invalid_episodes: u64,
 }
