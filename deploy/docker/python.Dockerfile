@@ -16,7 +16,7 @@ RUN --mount=type=cache,target=/root/.cache/pip \
     && /opt/gprl/bin/pip install /src/py-worker
 
 FROM ${PYTHON_IMAGE}
-RUN useradd --system --uid 10001 --user-group --no-create-home --home-dir /nonexistent \
+RUN useradd --uid 10001 --user-group --no-create-home --home-dir /nonexistent \
         --shell /usr/sbin/nologin gprl
 COPY --from=build /opt/gprl /opt/gprl
 ENV PATH=/opt/gprl/bin:$PATH \

@@ -28,7 +28,7 @@ RUN --mount=type=cache,target=/usr/local/cargo/registry \
 # What both images share: a non-root user and the health probe. No packages are added: TLS uses the certificate
 # files given with --tls-ca, not a system store.
 FROM ${RUNTIME_IMAGE} AS runtime
-RUN useradd --system --uid 10001 --user-group --no-create-home --home-dir /nonexistent \
+RUN useradd --uid 10001 --user-group --no-create-home --home-dir /nonexistent \
         --shell /usr/sbin/nologin gprl
 COPY --from=build /out/gprl-health /usr/local/bin/gprl-health
 
