@@ -1002,13 +1002,17 @@ fn sbatch(dir: &Path, bin: &Path, restart: u32) -> Proc {
     Proc::spawn("gprl-train.sbatch", cmd)
 }
 
-/// Kills what the srun stand-in started and is still running (by the PIDs it recorded).
+/// Kills what the srun stand-in started and is still running: the PIDs it recorded, each only while it is still
+/// this crate's `gprl` or `gprl-worker` (a PID whose step exited may have been reused by another process).
 fn kill_steps(dir: &Path) {
     for pid in std::fs::read_to_string(dir.join("pids"))
         .unwrap_or_default()
         .split_whitespace()
     {
-        let _ = Command::new("kill").args(["-KILL", pid]).output();
+        let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+        if String::from_utf8_lossy(&cmdline).contains("e2e-gprl") {
+            let _ = Command::new("kill").args(["-KILL", pid]).output();
+        }
     }
     let _ = std::fs::remove_file(dir.join("pids"));
 }
