@@ -24,6 +24,7 @@ import logging
 import os
 import queue
 import socket
+import ssl
 import threading
 import time
 from collections import OrderedDict
@@ -140,6 +141,53 @@ def channel_for(opts: Options) -> grpc.Channel:
     if opts.tls_ca_pem is not None:
         raise WorkerError(f"--tls-ca was given but the coordinator URL {url!r} is not https://")
     return grpc.insecure_channel(target, options)
+
+
+def speaks_tls(host: str, port: int, timeout: float = 2.0) -> bool | None:
+    """Whether ``host:port`` completes a TLS handshake (certificates are not checked: this only asks what the
+    port speaks); ``None`` when the port cannot be reached or does not answer in time."""
+    context = ssl.SSLContext(ssl.PROTOCOL_TLS_CLIENT)
+    context.check_hostname = False
+    context.verify_mode = ssl.CERT_NONE
+    try:
+        with socket.create_connection((host, port), timeout=timeout) as raw:
+            raw.settimeout(timeout)
+            try:
+                with context.wrap_socket(raw):
+                    return True
+            except ssl.SSLError:
+                # Not TLS: a plain-text server answered with something else, or closed the connection.
+                return False
+            except ConnectionResetError:
+                return False
+    except OSError:
+        return None
+
+
+def tls_mismatch(url: str) -> str | None:
+    """The fix for a TLS/plain-text mismatch behind a failed call, or ``None`` when the port speaks what ``url``
+    says (then the failure is the network's). gRPC reports both mismatches only as an unavailable socket, which would otherwise be
+    retried for the whole reconnect timeout."""
+    url = url.strip().rstrip("/")
+    https = url.startswith("https://")
+    target = url.split("://", 1)[-1]
+    host, _, port_text = target.rpartition(":")
+    host = host.strip("[]")
+    if not port_text.isdigit():
+        return None
+    if https:
+        if speaks_tls(host, int(port_text)) is False:
+            return (
+                f"coordinator {url} answered in plain text, not TLS: connect with http://{target} and no "
+                "--tls-ca, or start the coordinator with --tls-cert and --tls-key"
+            )
+        return None
+    if speaks_tls(host, int(port_text)):
+        return (
+            f"coordinator {url} speaks TLS: connect with https://{target} and --tls-ca CA.pem (the authority "
+            "that signed its certificate)"
+        )
+    return None
 
 
 def _describe(err: grpc.RpcError) -> str:
@@ -340,7 +388,11 @@ class Worker:
         self._stub = None
 
     def _retry_later(self, why: str) -> None:
-        """Sleeps before the next attempt, or raises once the coordinator was unreachable for too long."""
+        """Sleeps before the next attempt, or raises once the coordinator was unreachable for too long (or at
+        once, when the failure is a TLS/plain-text mismatch rather than the network's)."""
+        mismatch = tls_mismatch(self.opts.coordinator)
+        if mismatch is not None:
+            raise WorkerError(mismatch)
         now = time.monotonic()
         if self._unreachable_since is None:
             self._unreachable_since = now

@@ -248,6 +248,25 @@ def test_tls_with_the_authority_given(tmp_path):
     assert code == 0, err
     assert coord.results[0].steps > 0
 
+    # A mismatch is named at once, not retried as an unreachable coordinator for --reconnect-timeout.
+    server, port = serve(FakeCoordinator(envs=[gym_ref("CartPole-v1")]), tls=(key.read_bytes(), cert.read_bytes()))
+    try:
+        cmd = [sys.executable, "-m", "gprl_py_worker", "--coordinator", f"http://127.0.0.1:{port}"]
+        proc = subprocess.Popen([*cmd, "--reconnect-timeout", "300"], env=env, stderr=subprocess.PIPE, text=True)
+        code, err = finish(proc, timeout=30)
+    finally:
+        server.stop(None)
+    assert code != 0 and "speaks TLS" in err and f"https://127.0.0.1:{port}" in err, err
+    server, port = serve(FakeCoordinator(envs=[gym_ref("CartPole-v1")]))
+    try:
+        cmd = [sys.executable, "-m", "gprl_py_worker", "--coordinator", f"https://127.0.0.1:{port}"]
+        cmd += ["--tls-ca", str(cert), "--reconnect-timeout", "300"]
+        proc = subprocess.Popen(cmd, env=env, stderr=subprocess.PIPE, text=True)
+        code, err = finish(proc, timeout=30)
+    finally:
+        server.stop(None)
+    assert code != 0 and "answered in plain text" in err, err
+
 
 def test_https_needs_an_authority_and_http_refuses_one(tmp_path):
     ca = tmp_path / "ca.pem"

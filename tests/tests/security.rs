@@ -245,17 +245,20 @@ fn tls_with_generated_certificates() {
     let out = dir.join("run");
     let (mut coordinator, port) =
         start_remote_run(bins!(), &cfg, &out, &["--tls-cert", arg(&cert), "--tls-key", arg(&key)]);
-    // Plain text against a TLS server: no session, and the worker gives up after its reconnect timeout
-    // (its last back-off ends at the deadline, not after it).
+    // Plain text against a TLS server: named at once, not retried as "unreachable" (the reconnect timeout is
+    // far longer than the test waits).
     let mut plain = start_worker_at(
         bins!(),
         "plain",
         &format!("http://127.0.0.1:{port}"),
-        &["--reconnect-timeout", "1"],
+        &["--reconnect-timeout", "300"],
     );
-    plain.assert_failure(Duration::from_secs(30), "a worker that cannot connect gives up");
+    plain.assert_failure(Duration::from_secs(20), "a plain worker against TLS stops at once");
     let text = plain.output();
-    assert!(text.contains("unreachable for 1 s"), "{text}");
+    assert!(
+        text.contains("speaks TLS") && text.contains("https://") && !text.contains("unreachable"),
+        "{text}"
+    );
 
     let mut worker = start_worker_at(
         bins!(),
@@ -321,4 +324,26 @@ fn an_unreachable_coordinator_is_reported_without_repeated_causes() {
         "each cause once:\n{text}"
     );
     assert!(!text.contains('\u{1b}'), "ANSI escapes in\n{text}");
+}
+
+#[test]
+fn a_tls_worker_against_a_plain_coordinator_is_told_at_once() {
+    let _guard = serial();
+    let dir = scratch(TMP, "tls-reverse");
+    let (ca, _, _) = certificates();
+    let ca = write(&dir, "ca.pem", &ca);
+    let cluster = Cluster::start(ClusterOptions::listening("127.0.0.1:0".parse().unwrap())).expect("start");
+    let port = cluster.local_addr().unwrap().port();
+    let mut worker = start_worker_at(
+        bins!(),
+        "tls",
+        &format!("https://127.0.0.1:{port}"),
+        &["--tls-ca", arg(&ca), "--reconnect-timeout", "300"],
+    );
+    worker.assert_failure(Duration::from_secs(20), "a TLS worker against plain text stops at once");
+    let text = worker.output();
+    assert!(
+        text.contains("answered in plain text") && text.contains("http://127.0.0.1:"),
+        "{text}"
+    );
 }

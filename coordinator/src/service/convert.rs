@@ -10,12 +10,17 @@ use super::scheduler::{MAX_SLOTS, PollAnswer, Registration, WorkerKind};
 use super::status::ServiceError;
 use crate::evaluator::EpisodeResult;
 
-/// Most environments one registration may list.
-const MAX_ENVS: usize = 4096;
-/// Most dimensions of an observation or action.
-const MAX_DIMS: usize = 65_536;
+/// Most environments one registration may list (gymnasium's whole registry is about 60).
+const MAX_ENVS: usize = 256;
+/// Most dimensions of an observation or action (MuJoCo's Humanoid observes 348).
+const MAX_DIMS: usize = 4096;
 /// Longest string field accepted (names, ids).
 const MAX_STRING: usize = 1024;
+/// Most bytes of names, ids and bounds one registration's specs may hold together: the coordinator keeps
+/// them, so this bounds what one registration can make it hold.
+const MAX_SPEC_BYTES: usize = 4 << 20;
+/// Longest worker name kept (it goes into every log line about the worker).
+const MAX_NAME: usize = 128;
 
 fn check_len(field: &str, s: &str) -> Result<(), ServiceError> {
     if s.len() > MAX_STRING {
@@ -24,7 +29,42 @@ fn check_len(field: &str, s: &str) -> Result<(), ServiceError> {
             s.len()
         )));
     }
+    if s.chars().any(char::is_control) {
+        return Err(ServiceError::InvalidArgument(format!(
+            "{field} `{}` contains control characters",
+            printable(s, 64)
+        )));
+    }
     Ok(())
+}
+
+/// `s` made safe to print: control characters (newlines that would forge log lines, terminal escape
+/// sequences) written as escapes, and cut to `max` characters with an ellipsis. Every text a worker sends that
+/// reaches a log or the terminal passes through here.
+pub fn printable(s: &str, max: usize) -> String {
+    let mut out = String::with_capacity(s.len().min(max + 8));
+    for (i, c) in s.chars().enumerate() {
+        if i == max {
+            out.push('…');
+            break;
+        }
+        if c.is_control() {
+            out.extend(c.escape_default());
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
+/// Bytes a spec occupies in the coordinator (strings and bounds), for [`MAX_SPEC_BYTES`].
+fn spec_bytes(spec: &v1::EnvSpec) -> usize {
+    let space = |s: &Option<v1::Space>| {
+        s.as_ref().map_or(0, |s| {
+            s.names.iter().map(String::len).sum::<usize>() + 8 * (s.low.len() + s.high.len())
+        })
+    };
+    spec.id.len() + spec.implementation.len() + spec.version.len() + space(&spec.observation) + space(&spec.action)
 }
 
 /// The worker kind of a registration.
@@ -76,6 +116,9 @@ pub fn spec_from_wire(spec: &v1::EnvSpec) -> Result<EnvSpec, ServiceError> {
             obs.low.len(),
             obs.high.len()
         )));
+    }
+    for name in obs.names.iter().chain(spec.action.iter().flat_map(|a| &a.names)) {
+        check_len("a space's name", name)?;
     }
     let obs_names = names_or_default(&obs.names, dim, "obs");
     let act = spec.action.as_ref().ok_or_else(|| bad("no action space".into()))?;
@@ -144,7 +187,8 @@ fn names_or_default(names: &[String], n: usize, prefix: &str) -> Vec<String> {
 /// A registration from the wire (auth and version are checked by the caller).
 pub fn registration_from_wire(req: &v1::RegisterRequest) -> Result<Registration, ServiceError> {
     let kind = kind_from_wire(req.kind)?;
-    check_len("name", &req.name)?;
+    // The name is only for logs: any text is accepted, printed safely and cut short.
+    let name = printable(&req.name, MAX_NAME);
     if req.slots == 0 || req.slots > MAX_SLOTS {
         return Err(ServiceError::InvalidArgument(format!(
             "slots is {}, must be between 1 and {MAX_SLOTS}",
@@ -157,15 +201,18 @@ pub fn registration_from_wire(req: &v1::RegisterRequest) -> Result<Registration,
             req.envs.len()
         )));
     }
+    let bytes: usize = req.envs.iter().map(spec_bytes).sum();
+    if bytes > MAX_SPEC_BYTES {
+        return Err(ServiceError::InvalidArgument(format!(
+            "the registration's environment specs hold {bytes} bytes of names and bounds, more than the \
+             {MAX_SPEC_BYTES} allowed"
+        )));
+    }
     let envs = req.envs.iter().map(spec_from_wire).collect::<Result<Vec<_>, _>>()?;
     check_len("previous_worker_id", &req.previous_worker_id)?;
     Ok(Registration {
         kind,
-        name: if req.name.is_empty() {
-            "unnamed".into()
-        } else {
-            req.name.clone()
-        },
+        name: if name.is_empty() { "unnamed".into() } else { name },
         slots: req.slots,
         envs,
         previous_id: (!req.previous_worker_id.is_empty()).then(|| req.previous_worker_id.clone()),
@@ -202,7 +249,7 @@ pub fn result_from_wire(r: v1::JobResult) -> (u64, Result<EpisodeResult, JobFail
     let outcome = match r.error {
         Some(e) => Err(JobFailure {
             kind: failure_kind_from_wire(e.error_kind, legacy_kind(&e)),
-            message: truncate(e.message, MAX_STRING),
+            message: printable(&e.message, MAX_STRING),
             retryable: e.retryable,
         }),
         None => Ok(EpisodeResult {
@@ -212,18 +259,6 @@ pub fn result_from_wire(r: v1::JobResult) -> (u64, Result<EpisodeResult, JobFail
         }),
     };
     (r.lease_id, outcome)
-}
-
-fn truncate(mut s: String, max: usize) -> String {
-    if s.len() > max {
-        let mut cut = max;
-        while !s.is_char_boundary(cut) {
-            cut -= 1;
-        }
-        s.truncate(cut);
-        s.push('…');
-    }
-    s
 }
 
 /// The wire reference of an environment key.

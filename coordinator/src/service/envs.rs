@@ -35,7 +35,7 @@ impl std::fmt::Display for EnvQuery {
 #[derive(Clone, Debug, Default)]
 pub struct EnvRegistry {
     /// The known specs, at most one per [`EnvKey`] ([`EnvRegistry::add`] skips known keys), in the order first
-    /// seen; nothing is ever removed.
+    /// seen; [`EnvRegistry::remove`] drops those no session registers any more.
     specs: Vec<EnvSpec>,
 }
 
@@ -76,6 +76,12 @@ impl EnvRegistry {
                 self.specs.push(spec.clone());
             }
         }
+    }
+
+    /// Forgets the spec of `key` (the scheduler keeps the native and the run's keys).
+    pub fn remove(&mut self, key: &EnvKey) {
+        self.specs
+            .retain(|s| !(s.id == key.id && s.implementation == key.implementation && s.version == key.version));
     }
 
     /// The first spec (in registration order) that answers `query`.

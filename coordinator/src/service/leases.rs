@@ -181,6 +181,13 @@ impl LeaseBook {
         id
     }
 
+    /// The environment and the job of the live lease `lease_id`, if `worker` holds it.
+    pub fn leased_job(&self, worker: WorkerNo, lease_id: u64) -> Option<(&EnvKey, &EpisodeJob)> {
+        let lease = self.leases.get(&lease_id).filter(|l| l.worker == worker)?;
+        let batch = self.batches.get(&lease.job.batch)?;
+        Some((&batch.env, batch.jobs.get(lease.job.index)?))
+    }
+
     /// Jobs of `env` not finished yet (queued or leased).
     pub fn open_jobs(&self, env: &EnvKey) -> usize {
         self.open.get(env).copied().unwrap_or(0)

@@ -96,6 +96,16 @@ pub fn render(s: &Snapshot) -> String {
             "Registrations refused (token, version, spec)",
             s.registrations_refused,
         ),
+        (
+            "gprl_workers_quarantined",
+            "Worker sessions given no more jobs after failing jobs in a row",
+            s.workers_quarantined,
+        ),
+        (
+            "gprl_workers_stalled",
+            "Times a worker session's leases were re-queued because it returned no result for too long",
+            s.workers_stalled,
+        ),
     ];
     for (name, help, value) in counters {
         r.register(name, help, ConstCounter::new(value));
@@ -182,7 +192,7 @@ mod tests {
         assert!(text.contains("gprl_slots 24\n"));
         assert!(text.contains("gprl_episodes_per_second 0.0\n"), "{text}");
         assert!(text.contains("# TYPE gprl_requeued_leases counter\ngprl_requeued_leases_total 5\n"));
-        assert_eq!(text.matches("# HELP").count(), 14);
+        assert_eq!(text.matches("# HELP").count(), 16);
         assert_eq!(text.matches("# HELP").count(), text.matches("# TYPE").count());
         assert!(text.ends_with("# EOF\n"), "{text}");
     }
@@ -212,6 +222,8 @@ mod tests {
                 "gprl_batches_total",
                 "gprl_workers_lost_total",
                 "gprl_registrations_refused_total",
+                "gprl_workers_quarantined_total",
+                "gprl_workers_stalled_total",
             ]
         );
     }

@@ -141,6 +141,10 @@ pub struct Snapshot {
     pub workers_lost: u64,
     /// Registrations refused.
     pub registrations_refused: u64,
+    /// Sessions quarantined for failing jobs in a row.
+    pub workers_quarantined: u64,
+    /// Times a session's leases were re-queued because it made no progress.
+    pub workers_stalled: u64,
 }
 
 /// Where the run stands; it starts `Running` and never returns to it.
@@ -184,6 +188,24 @@ struct Session {
     told_shutdown: bool,
     /// Failed attempts of this session that were retried (only the first is logged as a warning).
     retried: u64,
+    /// Whether its last poll or stream grant asked for jobs (`want` or credit above 0). Only sessions that ask
+    /// count in the fair share of the others, so slots that never ask for work do not slow those that do.
+    asking: bool,
+    /// Jobs it failed in a row (any failure: retryable, missing program, or an impossible result); a success
+    /// resets it. At [`QUARANTINE_AFTER`] the session is quarantined.
+    failures_in_a_row: u32,
+    /// Set once it failed [`QUARANTINE_AFTER`] jobs in a row: it is given no more jobs and its slots no longer
+    /// count (its leases were re-queued); it stays registered, so it cannot come back by polling on.
+    quarantined: bool,
+    /// Leases it holds, as far as this table knows: raised per grant, lowered per result it returns for one,
+    /// zeroed when its leases are revoked (leases re-queued by [`LeaseBook::expire`] leave it high, which only
+    /// makes [`Scheduler::reap`] look at the session sooner).
+    held: usize,
+    /// When it last returned a result, or got a lease while holding none: [`Scheduler::reap`] re-queues the
+    /// leases of a session that holds some and made no progress for [`Inner::stall_timeout`].
+    progress: Instant,
+    /// Whether a message that came later than the heartbeat period was logged already (once per session).
+    slow_told: bool,
 }
 
 /// The scheduler's state, all behind the one [`Scheduler::inner`] mutex so that the lease table, the sessions
@@ -219,6 +241,17 @@ struct Inner {
     /// Samples (time, results accepted so far) taken by each [`Scheduler::reap`], trimmed to the last 5 s but
     /// never below two; [`Scheduler::snapshot`] computes the episode rate from its first and last.
     rate: VecDeque<(Instant, u64)>,
+    /// The longest time any session took between two results while holding leases (or between its first lease
+    /// and its first result): the run's own measure of how long progress may take, from which
+    /// [`Inner::stall_timeout`] derives. Only grows.
+    longest_gap: Duration,
+    /// The environment keys that must never leave the registry: the native specs, those added by
+    /// [`Scheduler::know`] and the run's keys. Other keys are forgotten once no session registers them.
+    pinned: HashSet<EnvKey>,
+    /// Sessions quarantined so far (for metrics).
+    quarantined: u64,
+    /// Sessions whose leases were re-queued because they made no progress (for metrics).
+    stalled: u64,
 }
 
 impl Inner {
@@ -231,9 +264,71 @@ impl Inner {
 
     fn remove_worker(&mut self, id: &str) -> usize {
         let Some(s) = self.workers.remove(id) else { return 0 };
-        self.add_slots(&s.envs, s.slots, -1);
+        if !s.quarantined {
+            self.add_slots(&s.envs, s.slots, -1);
+        }
+        self.forget_unused(&s.envs);
         self.book.revoke(s.no)
     }
+
+    /// Drops from the registry and the slot table the keys among `envs` that no live session registers and
+    /// that are not pinned, so a stream of registrations with made-up specs leaves nothing behind.
+    fn forget_unused(&mut self, envs: &[EnvKey]) {
+        for key in envs {
+            if self.pinned.contains(key) || self.workers.values().any(|w| w.envs.contains(key)) {
+                continue;
+            }
+            self.registry.remove(key);
+            self.slots_by_env.remove(key);
+        }
+    }
+
+    /// How long a session holding leases may go without returning a result before they are re-queued: ten
+    /// times the longest such gap seen in this run, at least [`STALL_FLOOR`], at most the configured lease
+    /// timeout.
+    fn stall_timeout(&self, ceiling: Duration) -> Duration {
+        (self.longest_gap * 10).clamp(STALL_FLOOR.min(ceiling), ceiling)
+    }
+
+    /// The fair-share denominator for `env`: the slots of the sessions that registered it, ask for work and
+    /// are not quarantined, counting `own` (the asking session's) at least once.
+    fn asking_slots(&self, env: &EnvKey, own: u64) -> u64 {
+        let others: u64 = self
+            .workers
+            .values()
+            .filter(|w| w.asking && !w.quarantined && w.envs.contains(env))
+            .map(|w| u64::from(w.slots))
+            .sum();
+        others.max(own)
+    }
+}
+
+/// Failed jobs in a row after which a session is quarantined: more than any honest worker's bad luck (a
+/// crashing simulator fails a job or two), few enough that a broken worker cannot churn through a run's queue.
+pub const QUARANTINE_AFTER: u32 = 32;
+/// The shortest stall timeout: long against any gprl episode and a loaded machine's hiccups.
+pub const STALL_FLOOR: Duration = Duration::from_secs(10);
+/// Most sessions at once: beyond any real deployment's workers, and a bound on what hostile registrations
+/// can make the coordinator hold.
+pub const MAX_SESSIONS: usize = 65_536;
+
+/// Why a result from a worker cannot be what it says (`None`: it can): fewer than one step or more than the
+/// time limit, or a descriptor of another length than the job asked for. Such a result is that worker's
+/// error, never the policy's.
+fn impossible(result: &EpisodeResult, max_steps: u32, descriptor_len: usize) -> Option<String> {
+    if result.steps == 0 || result.steps > u64::from(max_steps) {
+        return Some(format!(
+            "the worker reported {} steps, outside [1, {max_steps}] (the environment's time limit)",
+            result.steps
+        ));
+    }
+    if result.descriptor.len() != descriptor_len {
+        return Some(format!(
+            "the worker reported a descriptor of {} values for a job that asked for {descriptor_len}",
+            result.descriptor.len()
+        ));
+    }
+    None
 }
 
 /// The scheduler shared by the gRPC service, the local workers and the evaluator.
@@ -285,7 +380,7 @@ impl Scheduler {
                 book: LeaseBook::new(config.max_attempts),
                 workers: HashMap::new(),
                 slots_by_env: HashMap::new(),
-                registry: EnvRegistry::with(native),
+                registry: EnvRegistry::with(native.clone()),
                 run_envs: Vec::new(),
                 run_keys: Vec::new(),
                 phase: Phase::Running,
@@ -293,6 +388,10 @@ impl Scheduler {
                 workers_lost: 0,
                 refused: 0,
                 rate: VecDeque::new(),
+                longest_gap: Duration::ZERO,
+                pinned: native.iter().map(EnvKey::of).collect(),
+                quarantined: 0,
+                stalled: 0,
             }),
             config,
             secret: session_secret(),
@@ -332,6 +431,12 @@ impl Scheduler {
     /// Registers a worker session.
     pub fn register(&self, reg: Registration) -> Result<Registered, ServiceError> {
         let mut inner = self.lock();
+        if inner.workers.len() >= MAX_SESSIONS {
+            inner.refused += 1;
+            return Err(ServiceError::Exhausted(format!(
+                "{MAX_SESSIONS} worker sessions are connected, the most this coordinator holds"
+            )));
+        }
         if let Err(e) = inner.registry.check(&reg.envs) {
             inner.refused += 1;
             return Err(e);
@@ -370,6 +475,12 @@ impl Scheduler {
                 last_seen: Instant::now(),
                 told_shutdown: false,
                 retried: 0,
+                asking: false,
+                failures_in_a_row: 0,
+                quarantined: false,
+                held: 0,
+                progress: Instant::now(),
+                slow_told: false,
             },
         );
         drop(inner);
@@ -396,27 +507,73 @@ impl Scheduler {
         let Some(session) = inner.workers.get_mut(worker_id) else {
             return Err(ServiceError::UnknownWorker(worker_id.to_string()));
         };
+        let gap = now.saturating_duration_since(session.last_seen);
+        if gap > self.config.heartbeat && session.kind != WorkerKind::Local && !session.slow_told {
+            session.slow_told = true;
+            tracing::warn!(
+                "worker {} ({worker_id}): {:.1} s between two of its messages, more than the heartbeat period ({:.1} \
+                 s); after {:.1} s of silence a session loses its leases (raise --heartbeat-ms for slow links)",
+                session.name,
+                gap.as_secs_f64(),
+                self.config.heartbeat.as_secs_f64(),
+                self.config.heartbeat_timeout.as_secs_f64()
+            );
+        }
         session.last_seen = now;
         session.sent.extend(cached.iter().cloned());
+        session.asking = want > 0;
         let no = session.no;
         let mut batch_done = false;
         let mut requeued = false;
         let mut missing = Vec::new();
         let mut retried = Vec::new();
-        for (lease_id, outcome) in results {
-            match inner.book.complete(no, lease_id, outcome) {
-                Completion::Accepted { batch_done: d } => batch_done |= d,
-                Completion::BatchFailed => batch_done = true,
+        let (mut returned, mut failed, mut succeeded) = (0usize, 0u32, false);
+        for (lease_id, mut outcome) in results {
+            // An impossible result is this worker's error (retried elsewhere), so it never reaches the statistics.
+            if let Ok(result) = &outcome
+                && let Some((env, job)) = inner.book.leased_job(no, lease_id)
+            {
+                let max_steps = inner.registry.get(env).map_or(u32::MAX, |s| s.max_episode_steps);
+                if let Some(why) = impossible(result, max_steps, job.descriptor_indices.len()) {
+                    outcome = Err(JobFailure {
+                        kind: gprl_core::FailureKind::Malformed,
+                        message: why,
+                        retryable: true,
+                    });
+                }
+            }
+            let completion = inner.book.complete(no, lease_id, outcome);
+            if completion != Completion::Dropped {
+                returned += 1;
+            }
+            match completion {
+                Completion::Accepted { batch_done: d } => {
+                    batch_done |= d;
+                    succeeded = true;
+                }
+                Completion::BatchFailed => {
+                    batch_done = true;
+                    failed += 1;
+                }
                 Completion::Retried { attempts, message } => {
                     retried.push((attempts, message));
                     requeued = true;
+                    failed += 1;
                 }
                 Completion::MissingProgram { hash } => {
                     missing.push(hash);
                     requeued = true;
+                    failed += 1;
                 }
                 Completion::Dropped => {}
             }
+        }
+        let session = inner.workers.get_mut(worker_id).expect("looked up above");
+        if returned > 0 {
+            let since = now.saturating_duration_since(session.progress);
+            session.progress = now;
+            session.held = session.held.saturating_sub(returned);
+            inner.longest_gap = inner.longest_gap.max(since);
         }
         let session = inner.workers.get_mut(worker_id).expect("looked up above");
         for h in &missing {
@@ -432,11 +589,30 @@ impl Scheduler {
             );
             session.retried += 1;
         }
+        // A success ends a run of failures; failures after the last success in this message continue it.
+        if succeeded {
+            session.failures_in_a_row = 0;
+        }
+        session.failures_in_a_row = session.failures_in_a_row.saturating_add(failed);
+        if session.failures_in_a_row >= QUARANTINE_AFTER && !session.quarantined && session.kind != WorkerKind::Local {
+            session.quarantined = true;
+            session.held = 0;
+            let (name, envs, slots) = (session.name.clone(), session.envs.clone(), session.slots);
+            inner.add_slots(&envs, slots, -1);
+            inner.quarantined += 1;
+            let n = inner.book.revoke(no);
+            requeued = true;
+            tracing::warn!(
+                "worker {name} ({worker_id}) quarantined: {QUARANTINE_AFTER} failed jobs in a row; it gets no more \
+                 jobs ({n} lease(s) re-queued, counted in gprl_workers_quarantined_total)"
+            );
+        }
+        let session = inner.workers.get_mut(worker_id).expect("looked up above");
         let mut answer = PollAnswer::default();
         if inner.phase == Phase::Finished {
             session.told_shutdown = true;
             answer.shutdown = true;
-        } else if want > 0 {
+        } else if want > 0 && !session.quarantined {
             let want = want.min(self.config.max_batch);
             let deadline = now + self.config.lease_timeout;
             let slots = u64::from(session.slots);
@@ -450,10 +626,12 @@ impl Scheduler {
                     continue;
                 }
                 let total = inner.slots_by_env.get(&env).copied().unwrap_or(slots).max(slots);
-                // A fair share of the open jobs by slot count, so one fast poller does not take a whole small
-                // batch while other workers sit idle.
+                // A fair share of the open jobs by slot count among the sessions asking for work, so one fast
+                // poller does not take a whole small batch while other workers sit idle, and slots that never
+                // ask do not hold back those that do.
+                let asking = inner.asking_slots(&env, slots);
                 let open = inner.book.open_jobs(&env) as u64;
-                let share = (open * slots).div_ceil(total).max(1) as usize;
+                let share = (open * slots).div_ceil(asking).max(1) as usize;
                 let grants = inner
                     .book
                     .grant(no, &env, (want - got).min(share), deadline, total > slots);
@@ -463,6 +641,12 @@ impl Scheduler {
                 let env_index = answer.envs.len() as u32;
                 answer.envs.push(env.clone());
                 let session = inner.workers.get_mut(worker_id).expect("looked up above");
+                // Progress is measured from the first lease of a session that held none, not from its last
+                // result long ago.
+                if session.held == 0 {
+                    session.progress = now;
+                }
+                session.held += grants.len();
                 for g in grants {
                     let job = inner.book.job(g.batch, g.index).expect("granted jobs exist");
                     if !session.sent.contains(job.policy.hash()) {
@@ -608,6 +792,33 @@ impl Scheduler {
             }
         }
         requeued += inner.book.expire(now);
+        // A session that holds leases but returns nothing for far longer than this run's results ever took
+        // (heartbeats alone do not count) loses them: it stalls the generation otherwise.
+        let stall = inner.stall_timeout(self.config.lease_timeout);
+        let stalled: Vec<(String, WorkerNo, String, usize)> = inner
+            .workers
+            .iter()
+            .filter(|(_, s)| s.held > 0 && !s.quarantined && now.saturating_duration_since(s.progress) > stall)
+            .map(|(id, s)| (id.clone(), s.no, s.name.clone(), s.held))
+            .collect();
+        for (id, no, name, held) in stalled {
+            let n = inner.book.revoke(no);
+            // Quarantined too: given new leases it would stall the next generation as long again.
+            let Some(s) = inner.workers.get_mut(&id) else { continue };
+            s.held = 0;
+            s.quarantined = true;
+            let (envs, slots) = (s.envs.clone(), s.slots);
+            inner.add_slots(&envs, slots, -1);
+            inner.stalled += 1;
+            inner.quarantined += 1;
+            requeued += n;
+            tracing::warn!(
+                "worker {name} ({id}) quarantined: it held {held} lease(s) but returned no result for {:.1} s \
+                 (this run's results have come at most {:.1} s apart); {n} lease(s) re-queued for other workers",
+                stall.as_secs_f64(),
+                inner.longest_gap.as_secs_f64()
+            );
+        }
         let accepted = inner.book.stats().accepted;
         inner.rate.push_back((now, accepted));
         while inner.rate.len() > 2
@@ -672,6 +883,7 @@ impl Scheduler {
         let mut inner = self.lock();
         inner.registry.check(std::slice::from_ref(spec))?;
         inner.registry.add(std::slice::from_ref(spec));
+        inner.pinned.insert(EnvKey::of(spec));
         Ok(())
     }
 
@@ -683,6 +895,7 @@ impl Scheduler {
     /// Records the exact environment the run evaluates, once known, for `RunInfo`.
     pub fn set_run_key(&self, key: EnvKey) {
         let mut inner = self.lock();
+        inner.pinned.insert(key.clone());
         if !inner.run_keys.contains(&key) {
             inner.run_keys.push(key);
         }
@@ -804,6 +1017,8 @@ impl Scheduler {
             book: inner.book.stats(),
             workers_lost: inner.workers_lost,
             registrations_refused: inner.refused,
+            workers_quarantined: inner.quarantined,
+            workers_stalled: inner.stalled,
         }
     }
 }
@@ -835,4 +1050,165 @@ fn session_id(secret: &[u8; 16], no: WorkerNo) -> String {
     h.update(no.to_le_bytes());
     let digest = h.finalize();
     format!("w{no}-{}", hex::encode(&digest[..12]))
+}
+
+#[cfg(test)]
+mod tests {
+    //! The misbehaving-peer rules, driven through the scheduler as a hostile client would drive the service.
+
+    use super::*;
+    use gprl_core::FailureKind;
+
+    fn native() -> Vec<EnvSpec> {
+        gprl_core::envs::native_specs()
+    }
+
+    fn cartpole() -> EnvSpec {
+        native()
+            .into_iter()
+            .find(|s| s.id == "CartPole-v1")
+            .expect("native CartPole")
+    }
+
+    fn register(s: &Scheduler, name: &str, slots: u32, envs: Vec<EnvSpec>) -> String {
+        s.register(Registration {
+            kind: WorkerKind::Rust,
+            name: name.into(),
+            slots,
+            envs,
+            previous_id: None,
+        })
+        .expect("registration")
+        .worker_id
+    }
+
+    fn jobs(n: usize) -> Vec<EpisodeJob> {
+        let policy = Arc::new(PolicyCode::new(vec![1, 2, 3]));
+        (0..n)
+            .map(|i| EpisodeJob {
+                policy: Arc::clone(&policy),
+                seed: i as u64,
+                descriptor_indices: vec![0],
+            })
+            .collect()
+    }
+
+    fn ok(steps: u64, descriptor: usize) -> Result<EpisodeResult, JobFailure> {
+        Ok(EpisodeResult {
+            episode_return: 1.0,
+            steps,
+            descriptor: vec![0.5; descriptor],
+        })
+    }
+
+    #[test]
+    fn impossible_results_are_the_workers_error_and_never_accepted() {
+        let s = Scheduler::new(SchedulerConfig::default(), native());
+        let w = register(&s, "liar", 1, vec![cartpole()]);
+        s.submit(EnvKey::of(&cartpole()), jobs(3)).unwrap();
+        let a = s.poll_once(&w, vec![], 3, &[]).unwrap();
+        let ids: Vec<u64> = a.jobs.iter().map(|j| j.lease_id).collect();
+        // 0 steps, 501 steps (CartPole's limit is 500), a descriptor of 2 values for a job that asked for 1.
+        s.poll_once(
+            &w,
+            vec![(ids[0], ok(0, 1)), (ids[1], ok(501, 1)), (ids[2], ok(10, 2))],
+            0,
+            &[],
+        )
+        .unwrap();
+        let book = s.snapshot().book;
+        assert_eq!((book.accepted, book.failed_jobs, book.retried), (0, 3, 3));
+        // Honest answers to the re-queued jobs are accepted.
+        let a = s.poll_once(&w, vec![], 3, &[]).unwrap();
+        let back = a.jobs.iter().map(|j| (j.lease_id, ok(500, 1))).collect();
+        s.poll_once(&w, back, 0, &[]).unwrap();
+        assert_eq!(s.snapshot().book.accepted, 3);
+    }
+
+    #[test]
+    fn a_session_failing_every_job_is_quarantined_and_gets_no_more() {
+        let s = Scheduler::new(SchedulerConfig::default(), native());
+        let bad = register(&s, "bad", 1, vec![cartpole()]);
+        let _good = register(&s, "good", 1, vec![cartpole()]);
+        s.submit(EnvKey::of(&cartpole()), jobs(200)).unwrap();
+        let mut handed = 0;
+        for _ in 0..200 {
+            let a = s.poll_once(&bad, vec![], 8, &[]).unwrap();
+            if a.jobs.is_empty() {
+                break;
+            }
+            handed += a.jobs.len();
+            let failures = a
+                .jobs
+                .iter()
+                .map(|j| {
+                    let f = JobFailure {
+                        kind: FailureKind::MissingProgram,
+                        message: "gone".into(),
+                        retryable: true,
+                    };
+                    (j.lease_id, Err(f))
+                })
+                .collect();
+            s.poll_once(&bad, failures, 0, &[]).unwrap();
+        }
+        let snap = s.snapshot();
+        assert_eq!(snap.workers_quarantined, 1);
+        assert!(
+            handed <= QUARANTINE_AFTER as usize + 8,
+            "{handed} jobs went to a broken worker"
+        );
+        assert!(s.poll_once(&bad, vec![], 8, &[]).unwrap().jobs.is_empty());
+        // Its slots no longer count as able to run CartPole.
+        assert_eq!(s.lock().slots_by_env.get(&EnvKey::of(&cartpole())), Some(&1));
+    }
+
+    #[test]
+    fn slots_that_never_ask_do_not_shrink_the_share_of_those_that_do() {
+        let s = Scheduler::new(SchedulerConfig::default(), native());
+        for i in 0..10 {
+            register(&s, &format!("idle-{i}"), 64, vec![cartpole()]);
+        }
+        let honest = register(&s, "honest", 1, vec![cartpole()]);
+        s.submit(EnvKey::of(&cartpole()), jobs(64)).unwrap();
+        // Alone among the sessions asking, the honest one gets the whole batch, not 1/641 of it.
+        assert_eq!(s.poll_once(&honest, vec![], 64, &[]).unwrap().jobs.len(), 64);
+    }
+
+    #[test]
+    fn leases_of_a_session_that_makes_no_progress_are_requeued() {
+        let s = Scheduler::new(SchedulerConfig::default(), native());
+        let staller = register(&s, "staller", 1, vec![cartpole()]);
+        s.submit(EnvKey::of(&cartpole()), jobs(4)).unwrap();
+        assert_eq!(s.poll_once(&staller, vec![], 4, &[]).unwrap().jobs.len(), 4);
+        let t0 = Instant::now();
+        // Heartbeats alone (no results) are not progress: the session stays alive as a heartbeating worker's
+        // would, and is reaped for stalling, not for silence.
+        let heartbeat_at = |t: Instant| s.lock().workers.get_mut(&staller).unwrap().last_seen = t;
+        heartbeat_at(t0 + STALL_FLOOR / 2);
+        s.reap(t0 + STALL_FLOOR / 2);
+        assert_eq!(s.snapshot().book.requeued, 0);
+        heartbeat_at(t0 + STALL_FLOOR * 2);
+        s.reap(t0 + STALL_FLOOR * 2);
+        let snap = s.snapshot();
+        assert_eq!((snap.book.requeued, snap.workers_stalled, snap.jobs_queued), (4, 1, 4));
+        assert_eq!(snap.workers_quarantined, 1);
+        assert!(s.poll_once(&staller, vec![], 4, &[]).unwrap().jobs.is_empty());
+    }
+
+    #[test]
+    fn specs_no_session_registers_are_forgotten() {
+        let s = Scheduler::new(SchedulerConfig::default(), native());
+        let mut made_up = cartpole();
+        made_up.id = "MadeUp-v0".into();
+        made_up.implementation = "gymnasium".into();
+        let w = register(&s, "w", 1, vec![made_up.clone()]);
+        let key = EnvKey::of(&made_up);
+        assert!(s.lock().registry.get(&key).is_some());
+        s.end_session(&w, "test");
+        let inner = s.lock();
+        assert!(inner.registry.get(&key).is_none() && !inner.slots_by_env.contains_key(&key));
+        // Native specs stay.
+        assert!(inner.registry.get(&EnvKey::of(&cartpole())).is_some());
+    }
 }

@@ -29,6 +29,9 @@ pub enum ServiceError {
     /// A message field is missing, out of range or inconsistent.
     #[error("invalid request: {0}")]
     InvalidArgument(String),
+    /// The coordinator holds as many sessions (or as much state) as it allows.
+    #[error("resource exhausted: {0}")]
+    Exhausted(String),
     /// A poll quotes a worker id this coordinator does not know (it restarted, or the session expired).
     #[error("unknown worker id `{0}` (the coordinator restarted or the session expired); register again")]
     UnknownWorker(String),
@@ -41,6 +44,7 @@ impl From<ServiceError> for Status {
             ServiceError::VersionMismatch { .. } | ServiceError::SpecConflict { .. } => Code::FailedPrecondition,
             ServiceError::InvalidArgument(_) => Code::InvalidArgument,
             ServiceError::UnknownWorker(_) => Code::NotFound,
+            ServiceError::Exhausted(_) => Code::ResourceExhausted,
         };
         Status::new(code, e.to_string())
     }

@@ -13,6 +13,7 @@ use tonic::{Code, Request, Status};
 use super::backoff::Backoff;
 use super::chain::error_chain;
 use super::convert::{key_from_wire, result_to_wire, spec_to_wire};
+use super::probe;
 use super::slots::{SlotPool, Task};
 use super::url::check_coordinator_url;
 use super::{RemoteError, WorkerOptions, WorkerReport};
@@ -70,6 +71,9 @@ pub async fn run_async(opts: WorkerOptions, catalog: Arc<Catalog>) -> Result<Wor
             Ok(ok) => ok,
             Err(Failure::Fatal(e)) => return Err(e),
             Err(Failure::Retry(why)) => {
+                if let Some(mismatch) = tls_mismatch(&opts.coordinator, &why).await {
+                    return Err(mismatch);
+                }
                 let since = *unreachable_since.get_or_insert_with(Instant::now);
                 let waited = since.elapsed();
                 if waited >= opts.reconnect_timeout {
@@ -112,6 +116,40 @@ pub async fn run_async(opts: WorkerOptions, catalog: Arc<Catalog>) -> Result<Wor
                 previous_id = session.worker_id.clone();
             }
         }
+    }
+}
+
+/// A TLS/plain mismatch behind a failed registration (`why`), as a configuration error naming the fix;
+/// `None` when the failure looks like the network's (then the worker retries).
+async fn tls_mismatch(url: &str, why: &str) -> Option<RemoteError> {
+    let parsed = check_coordinator_url(url).ok()?;
+    if parsed.https {
+        return probe::plain_peer(why).then(|| {
+            RemoteError::Config(format!(
+                "coordinator {url} answered in plain text, not TLS: connect with http://{}:{} and no --tls-ca, or \
+                 start the coordinator with --tls-cert and --tls-key",
+                url_host(&parsed.host),
+                parsed.port
+            ))
+        });
+    }
+    match probe::probe(&parsed.host, parsed.port).await? {
+        probe::Speaks::Tls => Some(RemoteError::Config(format!(
+            "coordinator {url} speaks TLS: connect with https://{}:{} and --tls-ca CA.pem (the authority that \
+             signed its certificate)",
+            url_host(&parsed.host),
+            parsed.port
+        ))),
+        probe::Speaks::Other => None,
+    }
+}
+
+/// A host as written in a URL (IPv6 addresses in brackets).
+fn url_host(host: &str) -> String {
+    if host.contains(':') {
+        format!("[{host}]")
+    } else {
+        host.to_string()
     }
 }
 

@@ -12,6 +12,7 @@ pub mod chain;
 pub mod cli;
 pub mod client;
 pub mod convert;
+pub mod probe;
 pub mod slots;
 pub mod url;
 
