@@ -74,9 +74,14 @@ pub struct DistributedArgs {
     /// In-process worker threads next to the remote workers (default: the number of cores; 0: remote only).
     #[arg(long, value_name = "N")]
     pub local_workers: Option<usize>,
-    /// Require workers to present the token in this file.
+    /// Require workers to present the token in this file. Without it, a --listen address other than loopback
+    /// gets a generated token (saved in the run directory and printed with the worker command), unless
+    /// --insecure is given.
     #[arg(long, value_name = "FILE")]
     pub token_file: Option<PathBuf>,
+    /// Accept workers without a token although --listen is reachable from other machines.
+    #[arg(long, conflicts_with = "token_file")]
+    pub insecure: bool,
     /// Serve TLS with this certificate chain (PEM); needs --tls-key.
     #[arg(long, value_name = "FILE", requires = "tls_key")]
     pub tls_cert: Option<PathBuf>,
@@ -105,8 +110,9 @@ pub struct DistributedArgs {
 }
 
 /// The typed options of the evaluator flags: addresses parsed, files read, ranges checked, each error naming
-/// its flag.
-pub fn evaluator_options(args: &EvaluatorArgs) -> Result<EvaluatorOptions> {
+/// its flag. `token_dir` is where a generated worker token is kept (the run directory, so a resumed run keeps
+/// its workers' token); `None` puts it in the system's temporary directory.
+pub fn evaluator_options(args: &EvaluatorArgs, token_dir: Option<&Path>) -> Result<EvaluatorOptions> {
     let d = &args.distributed;
     let distributed = match &d.listen {
         None => None,
@@ -130,6 +136,20 @@ pub fn evaluator_options(args: &EvaluatorArgs) -> Result<EvaluatorOptions> {
                 .as_deref()
                 .map(gprl_proto::token::read_token_file)
                 .transpose()?;
+            if cluster.token.is_none() && !d.insecure && cluster.listen.is_some_and(|a| !a.ip().is_loopback()) {
+                // Safe by default: an address other machines reach is not open to any client that finds it.
+                let (token, path) = generated_token(token_dir)?;
+                eprintln!(
+                    "--listen {listen} is reachable from other machines and no --token-file was given, so workers \
+                     must present the token in {} (generated for this run; --insecure accepts any worker). Copy \
+                     that file to each worker's machine and start it with:\n  gprl-worker --coordinator \
+                     http://THIS_HOST:PORT --token-file {}",
+                    path.display(),
+                    path.file_name()
+                        .map_or_else(|| path.display().to_string(), |n| n.to_string_lossy().into_owned())
+                );
+                cluster.token = Some(token);
+            }
             if let (Some(cert), Some(key)) = (&d.tls_cert, &d.tls_key) {
                 cluster.tls = Some(TlsIdentity {
                     cert_pem: read_pem(cert, "TLS certificate")?,
@@ -150,6 +170,43 @@ pub fn evaluator_options(args: &EvaluatorArgs) -> Result<EvaluatorOptions> {
         threads: args.threads,
         distributed,
     })
+}
+
+/// The file name of a generated worker token.
+const GENERATED_TOKEN: &str = "worker-token";
+
+/// The worker token kept in `dir` (the run directory) or, without one, in the temporary directory: read back
+/// when it exists (a resumed run keeps its token, so its workers reconnect), else 32 random bytes from the OS,
+/// in hex, written readable by the owner only.
+fn generated_token(dir: Option<&Path>) -> Result<(String, PathBuf)> {
+    let path = match dir {
+        Some(d) => d.join(GENERATED_TOKEN),
+        None => std::env::temp_dir().join(format!("gprl-{}-{GENERATED_TOKEN}", std::process::id())),
+    };
+    if path.is_file() {
+        return Ok((gprl_proto::token::read_token_file(&path)?, path));
+    }
+    let mut bytes = [0u8; 32];
+    {
+        use std::io::Read;
+        std::fs::File::open("/dev/urandom")
+            .and_then(|mut f| f.read_exact(&mut bytes))
+            .context("reading /dev/urandom for a worker token (give one with --token-file, or --insecure)")?;
+    }
+    let token = hex::encode(bytes);
+    let mut options = std::fs::OpenOptions::new();
+    options.write(true).create_new(true);
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::OpenOptionsExt;
+        options.mode(0o600);
+    }
+    let mut file = options
+        .open(&path)
+        .with_context(|| format!("writing the generated worker token to {}", path.display()))?;
+    std::io::Write::write_all(&mut file, format!("{token}\n").as_bytes())
+        .with_context(|| format!("writing the generated worker token to {}", path.display()))?;
+    Ok((token, path))
 }
 
 /// Reads a PEM file.
@@ -362,7 +419,8 @@ fn train(a: TrainArgs) -> Result<ExitCode> {
             );
             return Ok(ExitCode::SUCCESS);
         }
-        let (_, evaluator) = evaluator_for(&evaluator_options(&a.evaluator)?, EnvRequest::Known(&ck.env), &stop)?;
+        let opts = evaluator_options(&a.evaluator, Some(&dir.path))?;
+        let (_, evaluator) = evaluator_for(&opts, EnvRequest::Known(&ck.env), &stop)?;
         let signalled = install_sigint(&stop);
         let outcome = evolve::resume_from(ck, &dir, evaluator.as_ref(), &stop, progress.as_mut())?;
         ((outcome, signalled), dir)
@@ -386,7 +444,7 @@ fn train(a: TrainArgs) -> Result<ExitCode> {
             id: &cfg.env.id,
             implementation: &cfg.env.implementation,
         };
-        let (env, evaluator) = evaluator_for(&evaluator_options(&a.evaluator)?, request, &stop)?;
+        let (env, evaluator) = evaluator_for(&evaluator_options(&a.evaluator, Some(&dir.path))?, request, &stop)?;
         let signalled = install_sigint(&stop);
         let outcome = evolve::train(&cfg, &env, evaluator.as_ref(), &dir, &stop, progress.as_mut())?;
         ((outcome, signalled), dir)
@@ -443,6 +501,9 @@ fn resume_command(dir: &Path, e: &EvaluatorArgs) -> String {
     if let Some(metrics) = &d.metrics {
         flags.push(("metrics", metrics.clone()));
     }
+    if d.insecure {
+        flags.push(("insecure", String::new()));
+    }
     if d.heartbeat_ms != DEFAULT_HEARTBEAT_MS {
         flags.push(("heartbeat-ms", d.heartbeat_ms.to_string()));
     }
@@ -451,7 +512,11 @@ fn resume_command(dir: &Path, e: &EvaluatorArgs) -> String {
     }
     let mut command = format!("gprl train --resume {}", dir.display());
     for (flag, value) in flags {
-        command.push_str(&format!(" --{flag} {value}"));
+        if value.is_empty() {
+            command.push_str(&format!(" --{flag}"));
+        } else {
+            command.push_str(&format!(" --{flag} {value}"));
+        }
     }
     command
 }
@@ -533,7 +598,7 @@ fn eval(a: EvalArgs) -> Result<ExitCode> {
         bail!("--episodes must be at least 1");
     }
     env_impl_flag(&a.evaluator)?;
-    let opts = evaluator_options(&a.evaluator)?;
+    let opts = evaluator_options(&a.evaluator, None)?;
     // Distributed: the cluster is told the exact spec, so only workers registering the policy's environment
     // (id, implementation, version and spaces) get its episodes. Embedded: gprl's native copy must be it.
     let hint = || {
@@ -696,7 +761,7 @@ fn bench(a: BenchArgs) -> Result<ExitCode> {
         id: &cfg.env.id,
         implementation: env_impl_flag(&a.evaluator)?.unwrap_or(AUTO_IMPLEMENTATION),
     };
-    let (env, evaluator) = evaluator_for(&evaluator_options(&a.evaluator)?, request, &StopFlag::new())?;
+    let (env, evaluator) = evaluator_for(&evaluator_options(&a.evaluator, None)?, request, &StopFlag::new())?;
     let nanos = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_nanos());

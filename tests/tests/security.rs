@@ -347,3 +347,31 @@ fn a_tls_worker_against_a_plain_coordinator_is_told_at_once() {
         "{text}"
     );
 }
+
+#[test]
+fn a_listen_address_other_machines_reach_gets_a_generated_token() {
+    let _guard = serial();
+    let dir = scratch(TMP, "generated-token");
+    let cfg = write(&dir, "run.toml", SMALL_CARTPOLE);
+    let out = dir.join("run");
+    let args = ["--config", arg(&cfg), "--out", arg(&out), "--local-workers", "0"];
+    let (mut coordinator, port) = gprl_tests::start_coordinator_on(bins!(), "coordinator", &args, "0.0.0.0:0");
+    let token = out.join("worker-token");
+    let text = coordinator.output();
+    assert!(
+        text.contains("no --token-file was given") && text.contains("--token-file worker-token"),
+        "{text}"
+    );
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let mode = std::fs::metadata(&token).expect("the token file").permissions().mode();
+        assert_eq!(mode & 0o077, 0, "the token file is readable by others: {mode:o}");
+    }
+    let mut anyone = start_worker(bins!(), "anyone", port, &[]);
+    anyone.assert_failure(Duration::from_secs(30), "a worker without the token is refused");
+    assert!(anyone.output().contains("UNAUTHENTICATED"), "{}", anyone.output());
+    let mut good = start_worker(bins!(), "good", port, &["--token-file", arg(&token)]);
+    coordinator.assert_success(Duration::from_secs(120));
+    good.assert_success(Duration::from_secs(30));
+}
