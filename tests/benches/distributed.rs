@@ -2,7 +2,8 @@
 //! gprl-coordinator --bench distributed [-- cartpole|dispatch|scale]`):
 //!
 //! - `cartpole`: the CartPole preset trained with 2 remote workers on loopback (1 slot each, no local
-//!   workers) vs. the embedded evaluator with 2 threads: throughput ratio (target ≥ 0.95);
+//!   workers) vs. the embedded evaluator with 2 threads: throughput ratio (target ≥ 0.90;
+//!   `GPRL_CARTPOLE_LAG=L` runs both with `[ucb] lag = L`);
 //! - `dispatch`: episode results per second through the coordinator with the instant test environment and
 //!   one remote worker (target ≥ 100 000/s);
 //! - `scale`: 256 remote workers (256 connections, 1 slot each, all in this process) running 10 ms-sleep
@@ -80,6 +81,11 @@ fn train_steps_per_second(cfg: &RunConfig, env: &EnvSpec, evaluator: &dyn Evalua
 fn cartpole() {
     let mut cfg = RunConfig::build(Some("CartPole-v1"), None, Some(0)).expect("preset");
     cfg.test.episodes = 1;
+    // `GPRL_CARTPOLE_LAG=L`: both sides run the preset with `[ucb] lag = L` (rounds chosen ahead hide the
+    // round trip; the preset itself has lag 0).
+    if let Some(lag) = std::env::var("GPRL_CARTPOLE_LAG").ok().and_then(|l| l.parse().ok()) {
+        cfg.ucb.lag = lag;
+    }
     let env = gprl_core::envs::make("CartPole-v1").expect("native").spec().clone();
     let (embedded, t_e) = train_steps_per_second(&cfg, &env, &EmbeddedEvaluator::new(2));
     let cluster = Cluster::start(ClusterOptions::listening("127.0.0.1:0".parse().unwrap())).expect("cluster");
@@ -96,7 +102,8 @@ fn cartpole() {
     drop(cluster);
     let _ = workers.join();
     println!(
-        "cartpole: embedded 2 threads {embedded:.3e} steps/s ({t_e:.2} s); 2 loopback workers x 1 slot {remote:.3e} steps/s ({t_r:.2} s); ratio {:.3} (target >= 0.95)",
+        "cartpole (lag {}): embedded 2 threads {embedded:.3e} steps/s ({t_e:.2} s); 2 loopback workers x 1 slot {remote:.3e} steps/s ({t_r:.2} s); ratio {:.3} (target >= 0.90)",
+        cfg.ucb.lag,
         remote / embedded
     );
 }

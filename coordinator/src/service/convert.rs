@@ -408,3 +408,86 @@ mod tests {
         assert_eq!((reg.kind, reg.slots, reg.previous_id), (WorkerKind::Python, 2, None));
     }
 }
+
+/// The same properties as the fuzz target `coordinator/fuzz/fuzz_targets/requests.rs`, on random messages in
+/// the normal test suite: conversion never panics, and what it keeps is bounded and printable.
+#[cfg(test)]
+mod properties {
+    use super::*;
+    use proptest::prelude::*;
+    use prost::Message;
+
+    proptest! {
+        #[test]
+        fn any_bytes_as_a_registration_convert_without_panicking(bytes in proptest::collection::vec(any::<u8>(), 0..512)) {
+            if let Ok(req) = v1::RegisterRequest::decode(bytes.as_slice())
+                && let Ok(reg) = registration_from_wire(&req)
+            {
+                prop_assert!(reg.name.chars().all(|c| !c.is_control()));
+                prop_assert!(reg.name.chars().count() <= MAX_NAME + 1);
+            }
+            if let Ok(req) = v1::WorkRequest::decode(bytes.as_slice()) {
+                for r in req.results {
+                    if let (_, Err(failure)) = result_from_wire(r) {
+                        prop_assert!(failure.message.chars().all(|c| !c.is_control()));
+                    }
+                }
+            }
+        }
+
+        #[test]
+        fn worker_text_is_printable_and_cut(text in ".{0,300}", max in 1usize..200) {
+            let out = printable(&text, max);
+            prop_assert!(out.chars().all(|c| !c.is_control()));
+            if text.chars().count() <= max && !text.chars().any(char::is_control) {
+                prop_assert_eq!(out, text);
+            }
+        }
+    }
+
+    #[test]
+    fn names_are_escaped_and_cut() {
+        let mut req = v1::RegisterRequest {
+            protocol_version: gprl_proto::PROTOCOL_VERSION,
+            kind: v1::WorkerKind::Rust as i32,
+            name: "evil\nWARN forged line \u{1b}[31m".into(),
+            slots: 1,
+            envs: gprl_core::envs::native_specs().iter().map(spec_wire).collect(),
+            ..Default::default()
+        };
+        let reg = registration_from_wire(&req).unwrap();
+        assert_eq!(reg.name, "evil\\nWARN forged line \\u{1b}[31m");
+        req.name = "x".repeat(1 << 20);
+        assert_eq!(registration_from_wire(&req).unwrap().name.chars().count(), MAX_NAME + 1);
+        // Control characters in what identifies an environment are refused, not escaped.
+        req.envs[0].id = "Cart\nPole".into();
+        let err = registration_from_wire(&req).unwrap_err().to_string();
+        assert!(err.contains("control characters"), "{err}");
+    }
+
+    fn spec_wire(spec: &EnvSpec) -> v1::EnvSpec {
+        let space = |low: Vec<f64>, high: Vec<f64>, names: Vec<String>, n: u32| v1::Space {
+            discrete_n: n,
+            low,
+            high,
+            names,
+        };
+        let action = match &spec.action {
+            ActionSpace::Discrete { n, names } => space(vec![], vec![], names.clone(), *n),
+            ActionSpace::Box { low, high, names } => space(
+                low.iter().map(|&v| f64::from(v)).collect(),
+                high.iter().map(|&v| f64::from(v)).collect(),
+                names.clone(),
+                0,
+            ),
+        };
+        v1::EnvSpec {
+            id: spec.id.clone(),
+            implementation: spec.implementation.clone(),
+            version: spec.version.clone(),
+            observation: Some(space(vec![], vec![], spec.obs_names.clone(), 0)),
+            action: Some(action),
+            max_episode_steps: spec.max_episode_steps,
+        }
+    }
+}
