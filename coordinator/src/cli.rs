@@ -17,6 +17,7 @@ use crate::config::{AUTO_IMPLEMENTATION, RunConfig, check_implementation};
 use crate::distributed::{ClusterOptions, DEFAULT_HEARTBEAT_MS, DEFAULT_WORKER_WAIT_S, DistributedOptions, EnvRequest};
 use crate::evaluator::{EpisodeJob, PolicyCode};
 use crate::evolve::{self, RunSummary, StopFlag, TrainOutcome};
+use crate::genome::GenomeKind;
 use crate::output::front::FrontFile;
 use crate::output::policy::PolicyFile;
 use crate::output::run_info::RunInfo;
@@ -246,6 +247,10 @@ pub struct TrainArgs {
     /// The run seed (overrides the config file's).
     #[arg(long)]
     pub seed: Option<u64>,
+    /// The genome: tree (tree GP, the default) or linear (linear GP, with its own preset); overrides the config
+    /// file's genome.kind.
+    #[arg(long, value_parser = ["tree", "linear"])]
+    pub genome: Option<String>,
     /// The run directory (default runs/<env>-<seed>).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -253,7 +258,7 @@ pub struct TrainArgs {
     #[arg(long)]
     pub print_config: bool,
     /// Continue the checkpointed run in this directory.
-    #[arg(long, conflicts_with_all = ["env", "config", "seed", "out", "print_config"])]
+    #[arg(long, conflicts_with_all = ["env", "config", "seed", "genome", "out", "print_config"])]
     pub resume: Option<PathBuf>,
     /// Stop (with a valid checkpoint) after this generation completes (for testing resume).
     #[arg(long, hide = true)]
@@ -425,7 +430,9 @@ fn train(a: TrainArgs) -> Result<ExitCode> {
         let outcome = evolve::resume_from(ck, &dir, evaluator.as_ref(), &stop, progress.as_mut())?;
         ((outcome, signalled), dir)
     } else {
-        let mut cfg = RunConfig::load(a.env.as_deref(), a.config.as_deref(), a.seed)?;
+        // The parser admits only the names `from_name` knows.
+        let genome = a.genome.as_deref().and_then(GenomeKind::from_name);
+        let mut cfg = RunConfig::load_for(a.env.as_deref(), genome, a.config.as_deref(), a.seed)?;
         // The flag overrides the file's env.implementation; the result is what runs, prints and is saved.
         if let Some(implementation) = env_impl_flag(&a.evaluator)? {
             cfg.env.implementation = implementation.to_string();

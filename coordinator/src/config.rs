@@ -7,6 +7,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::genome::GenomeConfig;
+use crate::linear::{LinearConfig, LinearConfigError};
 use crate::pick::{PickConfig, PickError};
 use crate::schedule::{Schedule, ScheduleError};
 use crate::tree::{TreeConfig, TreeConfigError};
@@ -21,10 +23,16 @@ pub struct RunConfig {
     pub seed: u64,
     /// Which environment.
     pub env: EnvConfig,
-    /// Population sizes, generations and variation rates.
+    /// Which genome (tree GP unless it says otherwise; configurations written before it existed are tree GP).
+    #[serde(default)]
+    pub genome: GenomeConfig,
+    /// Population sizes, generations, variation rates and selection.
     pub evolution: EvolutionConfig,
     /// Tree GP settings (function set, depths, constants).
     pub tree: TreeConfig,
+    /// Linear GP settings (registers, lengths, variation); used when `genome.kind = "linear"`.
+    #[serde(default)]
+    pub linear: LinearConfig,
     /// The UCB bandit evaluation.
     pub ucb: UcbConfig,
     /// Budget T per generation.
@@ -72,7 +80,22 @@ pub fn check_implementation(value: &str) -> Result<(), String> {
     }
 }
 
-/// The `[evolution]` section: a (μ+λ) NSGA-II with DEAP's `varOr` variation.
+/// How the survivors of a generation are chosen from parents and offspring.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Selection {
+    /// NSGA-II on (mean return, complexity) ([`crate::search::nsga2`]), tree GP's in the paper.
+    #[default]
+    Nsga2,
+    /// Tournaments of `tournament_size` on the mean return alone ([`crate::search::tournament`]), linear GP's in
+    /// the paper.
+    Tournament,
+}
+
+/// The paper's tournament size for linear GP.
+pub const DEFAULT_TOURNAMENT_SIZE: usize = 5;
+
+/// The `[evolution]` section: a (μ+λ) search with DEAP's `varOr` variation.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EvolutionConfig {
@@ -86,6 +109,10 @@ pub struct EvolutionConfig {
     pub p_crossover: f64,
     /// Probability that an offspring comes from mutation (the rest are copies).
     pub p_mutation: f64,
+    /// How survivors are chosen (`nsga2` or `tournament`).
+    pub selection: Selection,
+    /// Contestants per tournament when `selection = "tournament"` (5).
+    pub tournament_size: usize,
 }
 
 impl Default for EvolutionConfig {
@@ -97,6 +124,8 @@ impl Default for EvolutionConfig {
             generations: 500,
             p_crossover: 0.1,
             p_mutation: 0.9,
+            selection: Selection::Nsga2,
+            tournament_size: DEFAULT_TOURNAMENT_SIZE,
         }
     }
 }
@@ -164,6 +193,9 @@ pub enum ConfigError {
     /// A bad `[tree]` section.
     #[error("tree.{0}")]
     Tree(TreeConfigError),
+    /// A bad `[linear]` section.
+    #[error("linear.{0}")]
+    Linear(LinearConfigError),
     /// A bad `[schedule]` section.
     #[error(transparent)]
     Schedule(#[from] ScheduleError),
@@ -244,6 +276,13 @@ impl RunConfig {
                 ),
             ));
         }
+        if e.tournament_size == 0 || e.tournament_size > MAX_POOL {
+            return Err(invalid(
+                "evolution.tournament_size",
+                &e.tournament_size,
+                &format!("must be at least 1 and at most {MAX_POOL}"),
+            ));
+        }
         if !(self.ucb.c.is_finite() && self.ucb.c >= 0.0) {
             return Err(invalid("ucb.c", &self.ucb.c, "must be a finite number ≥ 0"));
         }
@@ -261,6 +300,7 @@ impl RunConfig {
             return Err(invalid("test.episodes", &self.test.episodes, "must be at least 1"));
         }
         self.tree.validate().map_err(ConfigError::Tree)?;
+        self.linear.validate().map_err(ConfigError::Linear)?;
         self.schedule.validate()?;
         self.pick.validate()?;
         Ok(())

@@ -25,9 +25,10 @@ use gprl_core::envs::EnvSpec;
 use gprl_core::rng::PortableRng;
 
 use crate::checkpoint::{self as ck_file, CHECKPOINT_FILE, CHECKPOINT_FORMAT, Checkpoint, CheckpointError};
-use crate::config::{ConfigError, RunConfig};
+use crate::config::{ConfigError, RunConfig, Selection};
 use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError, Evaluator, PolicyCode, Ticket};
 use crate::genome::{Genome, GenomeKind, Shape};
+use crate::linear::LinearProgram;
 use crate::nsga2;
 use crate::output::front::FrontFile;
 use crate::output::history::HistoryRow;
@@ -39,6 +40,7 @@ use crate::pick::{self, Candidate, PickError};
 use crate::population::{Individual, objectives};
 use crate::progress::{GenerationReport, Progress, RunStart};
 use crate::search::nsga2::MuPlusLambda;
+use crate::search::tournament::MuPlusLambdaTournament;
 use crate::search::{Breeding, Search};
 use crate::seeds;
 use crate::tree::Team;
@@ -270,15 +272,60 @@ pub fn train(
         )));
     }
     ck_file::check_env(env).map_err(TrainError::UnsupportedEnv)?;
-    check_initial_size::<Team>(cfg, env)?;
+    match cfg.genome.kind {
+        GenomeKind::Tree => train_genome::<Team>(cfg, env, evaluator, dir, stop, progress),
+        GenomeKind::Linear => train_genome::<LinearProgram>(cfg, env, evaluator, dir, stop, progress),
+    }
+}
+
+/// [`train`] for a known genome: the search is the configuration's `evolution.selection`.
+fn train_genome<G: Genome>(
+    cfg: &RunConfig,
+    env: &EnvSpec,
+    evaluator: &dyn Evaluator,
+    dir: &RunDir,
+    stop: &StopFlag,
+    progress: &mut dyn Progress,
+) -> Result<TrainOutcome, TrainError> {
+    check_initial_size::<G>(cfg, env)?;
     // Locked before the checkpoint is looked for: a run in progress that has not checkpointed yet is in use.
     let dir = &dir.locked(true)?;
     if dir.file(CHECKPOINT_FILE).exists() {
         return Err(TrainError::Exists(dir.path.display().to_string()));
     }
     dir.write("config.toml", cfg.to_toml()?.as_bytes())?;
-    // The one genome and search so far: tree teams under (μ+λ) NSGA-II.
-    let search = MuPlusLambda::<Team>::new(&cfg.evolution);
+    match cfg.evolution.selection {
+        Selection::Nsga2 => start(
+            cfg,
+            env,
+            evaluator,
+            dir,
+            stop,
+            progress,
+            MuPlusLambda::<G>::new(&cfg.evolution),
+        ),
+        Selection::Tournament => start(
+            cfg,
+            env,
+            evaluator,
+            dir,
+            stop,
+            progress,
+            MuPlusLambdaTournament::<G>::new(&cfg.evolution),
+        ),
+    }
+}
+
+/// Starts generation 0 of a fresh run with `search`.
+fn start<G: Genome, S: Search<G>>(
+    cfg: &RunConfig,
+    env: &EnvSpec,
+    evaluator: &dyn Evaluator,
+    dir: &RunDir,
+    stop: &StopFlag,
+    progress: &mut dyn Progress,
+    search: S,
+) -> Result<TrainOutcome, TrainError> {
     let state = State {
         generation: None,
         next_id: 0,
@@ -311,8 +358,9 @@ fn check_initial_size<G: Genome>(cfg: &RunConfig, env: &EnvSpec) -> Result<(), C
         value: mu.to_string(),
         message: format!(
             "{mu} initial {} genomes for {} could take up to {:.1} GB ({:.3} GB each at most, from the genome's \
-             own settings: for tree GP tree.init_depth_max and tree.function_set), more than the {:.1} GB a run may \
-             start with; lower evolution.mu or the initial depth",
+             own settings: for tree GP tree.init_depth_max and tree.function_set, for linear GP \
+             linear.init_length_max), more than the {:.1} GB a run may start with; lower evolution.mu or the initial \
+             size",
             G::KIND.as_str(),
             env.id,
             gb(total),
@@ -356,11 +404,37 @@ pub fn resume_from(
         path: dir.file(CHECKPOINT_FILE).display().to_string(),
         problem,
     })?;
+    if ck.genome != ck.config.genome.kind {
+        return Err(CheckpointError::Inconsistent {
+            path: dir.file(CHECKPOINT_FILE).display().to_string(),
+            problem: format!(
+                "its members are {} genomes but its configuration's genome.kind is {}",
+                ck.genome.as_str(),
+                ck.config.genome.kind.as_str()
+            ),
+        }
+        .into());
+    }
     let dir = &dir.locked(false)?;
     match ck.genome {
-        GenomeKind::Tree => {
-            let search = MuPlusLambda::<Team>::new(&ck.config.evolution);
-            resume_with::<Team, _>(ck, search, dir, evaluator, stop, progress)
+        GenomeKind::Tree => resume_genome::<Team>(ck, dir, evaluator, stop, progress),
+        GenomeKind::Linear => resume_genome::<LinearProgram>(ck, dir, evaluator, stop, progress),
+    }
+}
+
+/// [`resume_from`] for a known genome: the search is the configuration's `evolution.selection`.
+fn resume_genome<G: Genome>(
+    ck: Checkpoint,
+    dir: &RunDir,
+    evaluator: &dyn Evaluator,
+    stop: &StopFlag,
+    progress: &mut dyn Progress,
+) -> Result<TrainOutcome, TrainError> {
+    let e = ck.config.evolution.clone();
+    match e.selection {
+        Selection::Nsga2 => resume_with::<G, _>(ck, MuPlusLambda::new(&e), dir, evaluator, stop, progress),
+        Selection::Tournament => {
+            resume_with::<G, _>(ck, MuPlusLambdaTournament::new(&e), dir, evaluator, stop, progress)
         }
     }
 }
@@ -571,7 +645,7 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
             let ids: Vec<u64> = invalid.iter().map(|m| m.id).collect();
             tracing::debug!(generation = g, ?ids, rejected, "invalid policies dropped");
         }
-        search.tell(valid);
+        search.tell(valid, &mut rng);
         if search.members().is_empty() {
             return Err(TrainError::NoValidPolicy {
                 generation: g,

@@ -3,8 +3,9 @@
 //! A genome is made at random, varied (mutation, crossover), scored for complexity (the second NSGA-II
 //! objective), compiled to the validated bytecode every worker runs, and made readable (a formula over the
 //! observation names, the features it reads, and a key under which two genomes that compute the same policy
-//! are one front entry). Tree teams ([`crate::tree::Team`]) are the first genome; a second one is a module of
-//! its own that implements [`Genome`] and adds a variant to [`GenomeKind`] and [`SavedGenome`].
+//! are one front entry). Tree teams ([`crate::tree::Team`]) are the first genome and linear programs
+//! ([`crate::linear::LinearProgram`]) the second; another one is a module of its own that implements [`Genome`]
+//! and adds a variant to [`GenomeKind`] and [`SavedGenome`].
 //!
 //! Everything a genome needs from the run's configuration it reads from [`RunConfig`] (its own section, such
 //! as `[tree]`), so the engine passes the configuration through without knowing what is in it.
@@ -17,14 +18,19 @@ use gprl_core::rng::PortableRng;
 use serde::{Deserialize, Serialize};
 
 use crate::config::RunConfig;
+use crate::linear::LinearProgram;
 use crate::tree::Team;
 
 /// Which representation a policy is: named in `policy.json` and in the checkpoint.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum GenomeKind {
-    /// Tree GP: one expression tree per output ([`crate::tree::Team`]).
+    /// Tree GP: one expression tree per output ([`crate::tree::Team`]); the genome of every preset unless
+    /// `[genome] kind` or `--genome` says otherwise.
+    #[default]
     Tree,
+    /// Linear GP: a register program ([`crate::linear::LinearProgram`]).
+    Linear,
 }
 
 impl GenomeKind {
@@ -37,12 +43,30 @@ impl GenomeKind {
     pub fn as_str(self) -> &'static str {
         match self {
             GenomeKind::Tree => "tree",
+            GenomeKind::Linear => "linear",
+        }
+    }
+
+    /// The kind named `name` in files and on the command line, if any.
+    pub fn from_name(name: &str) -> Option<GenomeKind> {
+        match name {
+            "tree" => Some(GenomeKind::Tree),
+            "linear" => Some(GenomeKind::Linear),
+            _ => None,
         }
     }
 }
 
+/// The `[genome]` section: which representation a run evolves.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GenomeConfig {
+    /// `tree` (the default; settings in `[tree]`) or `linear` (settings in `[linear]`).
+    pub kind: GenomeKind,
+}
+
 /// A genome as files hold it, whichever representation it is: the field names tell them apart (`team` for
-/// tree GP), so the files of older versions, which have only `team`, read unchanged.
+/// tree GP, `linear` for linear GP), so the files of older versions, which have only `team`, read unchanged.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]
 pub enum SavedGenome {
@@ -51,6 +75,11 @@ pub enum SavedGenome {
         /// The evolved trees (lossless).
         team: Team,
     },
+    /// A linear program.
+    Linear {
+        /// The program, all of it (effective or not: the non-effective code is where variation explores).
+        linear: LinearProgram,
+    },
 }
 
 impl SavedGenome {
@@ -58,6 +87,7 @@ impl SavedGenome {
     pub fn kind(&self) -> GenomeKind {
         match self {
             SavedGenome::Tree { .. } => GenomeKind::Tree,
+            SavedGenome::Linear { .. } => GenomeKind::Linear,
         }
     }
 }
@@ -208,6 +238,7 @@ impl Genome for Team {
     fn restore(saved: SavedGenome) -> Option<Team> {
         match saved {
             SavedGenome::Tree { team } => Some(team),
+            SavedGenome::Linear { .. } => None,
         }
     }
 }

@@ -12,6 +12,8 @@ use std::path::Path;
 use serde::Deserialize;
 
 use crate::config::{ConfigError, EvolutionConfig, RunConfig, TestConfig};
+use crate::genome::{GenomeConfig, GenomeKind};
+use crate::linear::LinearConfig;
 use crate::pick::PickConfig;
 use crate::presets;
 use crate::schedule::Schedule;
@@ -29,10 +31,14 @@ struct FileConfig {
     seed: Option<u64>,
     /// `[env]`.
     env: Option<FileEnv>,
+    /// `[genome]`.
+    genome: Option<GenomeConfig>,
     /// `[evolution]`.
     evolution: Option<EvolutionConfig>,
     /// `[tree]`.
     tree: Option<TreeConfig>,
+    /// `[linear]`.
+    linear: Option<LinearConfig>,
     /// `[ucb]`.
     ucb: Option<UcbConfig>,
     /// `[schedule]`.
@@ -70,8 +76,20 @@ impl RunConfig {
     /// The effective configuration: the preset of the environment (`env`, or else the file's `env.id`),
     /// the TOML text `file` (with its display name for errors) merged over it, then `seed` if given.
     pub fn build(env: Option<&str>, file: Option<(&str, &str)>, seed: Option<u64>) -> Result<RunConfig, ConfigError> {
+        RunConfig::build_for(env, None, file, seed)
+    }
+
+    /// As [`RunConfig::build`] for the genome `genome` (`--genome`), or else the file's `genome.kind`, or else
+    /// tree GP: the preset is that genome's ([`presets::preset_for`]), and `genome` also overrides the file.
+    pub fn build_for(
+        env: Option<&str>,
+        genome: Option<GenomeKind>,
+        file: Option<(&str, &str)>,
+        seed: Option<u64>,
+    ) -> Result<RunConfig, ConfigError> {
         let mut user = toml::Table::new();
         let mut file_env = None;
+        let mut file_genome = None;
         if let Some((path, text)) = file {
             let toml_err = |e: toml::de::Error| ConfigError::Toml {
                 path: path.to_string(),
@@ -80,10 +98,12 @@ impl RunConfig {
             // Checked alone first: errors then point at the user's own key and line.
             let alone: FileConfig = toml::from_str(text).map_err(toml_err)?;
             file_env = alone.env.and_then(|e| e.id).filter(|id| !id.is_empty());
+            file_genome = alone.genome.map(|g| g.kind);
             user = text.parse::<toml::Table>().map_err(toml_err)?;
         }
         let id = env.map(str::to_string).or(file_env).ok_or(ConfigError::NoEnv)?;
-        let mut table = toml::Table::try_from(presets::preset(&id)).map_err(ConfigError::Serialize)?;
+        let kind = genome.or(file_genome).unwrap_or_default();
+        let mut table = toml::Table::try_from(presets::preset_for(&id, kind)).map_err(ConfigError::Serialize)?;
         // `pick` names one rule: a file's `{ rule = "knee" }` must not inherit the preset's `tolerance`.
         if user.contains_key("pick") {
             table.remove("pick");
@@ -94,6 +114,7 @@ impl RunConfig {
             error: Box::new(e),
         })?;
         cfg.env.id = id;
+        cfg.genome.kind = kind;
         if let Some(s) = seed {
             cfg.seed = s;
         }
@@ -103,15 +124,25 @@ impl RunConfig {
 
     /// As [`RunConfig::build`], reading the file at `path`.
     pub fn load(env: Option<&str>, path: Option<&Path>, seed: Option<u64>) -> Result<RunConfig, ConfigError> {
+        RunConfig::load_for(env, None, path, seed)
+    }
+
+    /// As [`RunConfig::build_for`], reading the file at `path`.
+    pub fn load_for(
+        env: Option<&str>,
+        genome: Option<GenomeKind>,
+        path: Option<&Path>,
+        seed: Option<u64>,
+    ) -> Result<RunConfig, ConfigError> {
         match path {
-            None => RunConfig::build(env, None, seed),
+            None => RunConfig::build_for(env, genome, None, seed),
             Some(p) => {
                 let name = p.display().to_string();
                 let text = std::fs::read_to_string(p).map_err(|error| ConfigError::Read {
                     path: name.clone(),
                     error,
                 })?;
-                RunConfig::build(env, Some((&name, &text)), seed)
+                RunConfig::build_for(env, genome, Some((&name, &text)), seed)
             }
         }
     }

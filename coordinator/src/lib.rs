@@ -15,6 +15,7 @@ pub mod evaluator;
 pub mod evolve;
 pub mod genome;
 pub mod layers;
+pub mod linear;
 pub mod nsga2;
 pub mod output;
 pub mod pick;

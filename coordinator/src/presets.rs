@@ -18,9 +18,17 @@
 //!
 //! Every preset uses c = √2, k = 16, crossover 0.1 / mutation 0.9, the tolerance pick (0.02) among
 //! policies with ≥ 0.8 × the largest evaluation count, and 1000 test episodes.
+//!
+//! Linear GP ([`preset_for`] with [`GenomeKind::Linear`], `--genome linear`) takes the same family's sizes,
+//! generations, schedule and function-set family, with the paper's linear-GP search: mutation only
+//! (crossover 0, mutation 1), tournaments of 5 in (μ+λ), and the best mean returned ("for linear GP, the best
+//! individual according to the score", §4.1); its `[linear]` section is the authors' code's
+//! ([`crate::linear::LinearConfig`]'s defaults).
 
-use crate::config::{AUTO_IMPLEMENTATION, EnvConfig, EvolutionConfig, RunConfig, TestConfig};
-use crate::pick::PickConfig;
+use crate::config::{AUTO_IMPLEMENTATION, EnvConfig, EvolutionConfig, RunConfig, Selection, TestConfig};
+use crate::genome::{GenomeConfig, GenomeKind};
+use crate::linear::LinearConfig;
+use crate::pick::{PickConfig, PickRule};
 use crate::schedule::Schedule;
 use crate::tree::{FunctionSet, TreeConfig};
 use crate::ucb::UcbConfig;
@@ -105,19 +113,25 @@ pub fn family(env_id: &str) -> Family {
         .map_or(Family::MujocoBox2d, |(_, f)| *f)
 }
 
-/// The preset run configuration of `env_id` (seed 0).
+/// The preset run configuration of `env_id` (seed 0), tree GP.
 pub fn preset(env_id: &str) -> RunConfig {
+    preset_for(env_id, GenomeKind::Tree)
+}
+
+/// The preset run configuration of `env_id` (seed 0) for genome `kind` (see the module doc).
+pub fn preset_for(env_id: &str, kind: GenomeKind) -> RunConfig {
     let family = family(env_id);
     let row = PRESETS
         .iter()
         .find(|p| p.family == family)
         .expect("every family has a preset row");
-    RunConfig {
+    let mut cfg = RunConfig {
         seed: 0,
         env: EnvConfig {
             id: env_id.to_string(),
             implementation: AUTO_IMPLEMENTATION.to_string(),
         },
+        genome: GenomeConfig { kind },
         evolution: EvolutionConfig {
             mu: row.mu,
             lambda: row.lambda,
@@ -128,9 +142,23 @@ pub fn preset(env_id: &str) -> RunConfig {
             function_set: row.function_set,
             ..TreeConfig::default()
         },
+        linear: LinearConfig {
+            function_set: row.function_set,
+            ..LinearConfig::default()
+        },
         ucb: UcbConfig::default(),
         schedule: (row.schedule)(),
         pick: PickConfig::default(),
         test: TestConfig::default(),
+    };
+    match kind {
+        GenomeKind::Tree => {}
+        GenomeKind::Linear => {
+            cfg.evolution.p_crossover = 0.0;
+            cfg.evolution.p_mutation = 1.0;
+            cfg.evolution.selection = Selection::Tournament;
+            cfg.pick.rule = PickRule::Best;
+        }
     }
+    cfg
 }

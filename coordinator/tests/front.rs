@@ -109,6 +109,7 @@ fn the_reported_front_lists_each_distinct_policy_of_the_population_front_once() 
     let kind = Shape::of(&env).kind;
     let team = |p: &gprl_coordinator::population::SavedIndividual| match &p.genome {
         SavedGenome::Tree { team } => team.clone(),
+        SavedGenome::Linear { .. } => panic!("a tree run holds tree genomes"),
     };
     let points: Vec<[f64; 2]> = ck
         .population

@@ -13,6 +13,7 @@ use gprl_core::envs::EnvSpec;
 use serde::{Deserialize, Serialize};
 
 use crate::genome::{Genome, GenomeKind, SavedGenome, Shape};
+use crate::linear::LinearProgram;
 use crate::pick::PickRule;
 use crate::tree::Team;
 
@@ -63,10 +64,10 @@ pub struct PolicyFile {
     pub obs_names: Vec<String>,
     /// How its outputs become actions.
     pub action_kind: ActionKind,
-    /// Which representation the policy is (`tree`); files written before this field hold tree GP.
+    /// Which representation the policy is (`tree`, `linear`); files written before this field hold tree GP.
     #[serde(rename = "genome", default = "GenomeKind::legacy")]
     pub genome_kind: GenomeKind,
-    /// The evolved genome, lossless: `team` (the trees) for tree GP.
+    /// The evolved genome, lossless: `team` (the trees) for tree GP, `linear` (the program) for linear GP.
     #[serde(flatten)]
     pub genome: SavedGenome,
 }
@@ -131,6 +132,7 @@ impl PolicyFile {
     pub fn verify(&self) -> Result<Vec<u8>, PolicyError> {
         match self.genome_kind {
             GenomeKind::Tree => self.verify_with::<Team>(),
+            GenomeKind::Linear => self.verify_with::<LinearProgram>(),
         }
     }
 

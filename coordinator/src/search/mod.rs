@@ -9,9 +9,11 @@
 //!
 //! The engine runs a generation on a clone of the search and keeps the clone only when the generation
 //! completes, so a stop in the middle leaves the last checkpoint valid. (μ+λ) NSGA-II ([`nsga2::MuPlusLambda`])
-//! is the first search; a second one is a module of this directory implementing [`Search`].
+//! is the first search and (μ+λ) with tournaments ([`tournament::MuPlusLambdaTournament`], linear GP's in the
+//! paper) the second; another one is a module of this directory implementing [`Search`].
 
 pub mod nsga2;
+pub mod tournament;
 
 use gprl_core::rng::PortableRng;
 
@@ -37,8 +39,9 @@ pub trait Search<G: Genome>: Clone + Send {
     fn pool(&mut self, new: Vec<Individual<G>>) -> Vec<Individual<G>>;
     /// The evaluated pool, with its returns: the search keeps what it wants. The engine has already dropped the
     /// invalid individuals (a rejected return, see [`crate::ucb`]), so every statistic it gets is finite; the pool
-    /// may then be smaller than [`Search::pool`] returned, even empty.
-    fn tell(&mut self, evaluated: Vec<Individual<G>>);
+    /// may then be smaller than [`Search::pool`] returned, even empty. A selection that draws at random (the
+    /// tournaments of [`tournament`]) draws from `rng`, the generation's stream, which the checkpoint saves.
+    fn tell(&mut self, evaluated: Vec<Individual<G>>, rng: &mut PortableRng);
     /// What the search holds now, by increasing id.
     fn members(&self) -> &[Individual<G>];
     /// The search restored from checkpointed members.

@@ -72,7 +72,8 @@ impl<G: Genome> Search<G> for MuPlusLambda<G> {
         pool
     }
 
-    fn tell(&mut self, evaluated: Vec<Individual<G>>) {
+    fn tell(&mut self, evaluated: Vec<Individual<G>>, _rng: &mut PortableRng) {
+        // NSGA-II's selection is deterministic: it draws nothing (so tree runs keep their results).
         let keep = nsga2::select(&objectives(&evaluated), self.cfg.mu);
         let mut slots: Vec<Option<Individual<G>>> = evaluated.into_iter().map(Some).collect();
         self.population = keep.into_iter().filter_map(|i| slots[i].take()).collect();
