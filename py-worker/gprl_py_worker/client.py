@@ -438,8 +438,15 @@ class Worker:
                 return list(self.opts.envs)
             return choose_envs(response.envs)
 
-    def register(self, infos: Sequence[spec.EnvInfo], slots: int, previous_id: str) -> pb.RegisterResponse:
-        """Registers (retrying while the coordinator is unreachable) and returns the session."""
+    def register(
+        self,
+        infos: Sequence[spec.EnvInfo],
+        slots: int,
+        previous_id: str,
+        unavailable: Sequence[tuple[str, str]] = (),
+    ) -> pb.RegisterResponse:
+        """Registers (retrying while the coordinator is unreachable) and returns the session. ``unavailable``
+        lists (id, error) of environments this machine cannot make, so the coordinator can say why it waits."""
         request = pb.RegisterRequest(
             protocol_version=pb.PROTOCOL_VERSION_CURRENT,
             kind=pb.WORKER_KIND_PYTHON,
@@ -448,6 +455,7 @@ class Worker:
             slots=slots,
             envs=[env_info_to_wire(i) for i in infos],
             previous_worker_id=previous_id,
+            unavailable_envs=[pb.EnvFailure(id=i, error=e) for i, e in unavailable],
         )
         while True:
             stub = self._connect()
@@ -461,6 +469,22 @@ class Worker:
             self._reached()
             return response
 
+    def report_unavailable(self, unavailable: Sequence[tuple[str, str]]) -> None:
+        """Sends a registration that only reports environments this worker cannot make; the coordinator
+        records it and refuses the session, as expected. A coordinator that cannot be reached is not waited for."""
+        request = pb.RegisterRequest(
+            protocol_version=pb.PROTOCOL_VERSION_CURRENT,
+            kind=pb.WORKER_KIND_PYTHON,
+            token=self.opts.token,
+            name=self.opts.name,
+            slots=self.opts.procs,
+            unavailable_envs=[pb.EnvFailure(id=i, error=e) for i, e in unavailable],
+        )
+        try:
+            self._connect().Register(request, timeout=CALL_TIMEOUT)
+        except grpc.RpcError as err:
+            log.debug("the coordinator answered the report with %s", _describe(err))
+
     def run(self) -> int:
         """Serves the run until the coordinator ends it; returns the number of results sent."""
         try:
@@ -469,17 +493,24 @@ class Worker:
             raise WorkerError(f"--import failed: {type(err).__name__}: {err}") from err
         env_ids = self.run_info()
         infos = []
+        unavailable: list[tuple[str, str]] = []
         for env_id in env_ids:
             try:
                 infos.append(spec.probe(env_id))
             except spec.EnvUnavailable as err:
-                raise WorkerError(str(err)) from err
+                log.warning("%s", err)
+                unavailable.append((env_id, str(err)))
+        if not infos:
+            # Tell the coordinator why this worker cannot help (its log and its wait message name us and the
+            # error), then stop with the same error.
+            self.report_unavailable(unavailable)
+            raise WorkerError(unavailable[0][1])
         served = {(i.id, i.implementation, i.version) for i in infos}
         log.info("running %s with %d simulation process(es)", ", ".join(i.label for i in infos), self.opts.procs)
         with Pool(self.opts.procs, self.opts.imports) as pool:
             previous_id = ""
             while True:
-                session = self.register(infos, pool.size, previous_id)
+                session = self.register(infos, pool.size, previous_id, unavailable)
                 self.sessions += 1
                 log.info("registered with %s as %s", self.opts.coordinator, session.worker_id)
                 try:

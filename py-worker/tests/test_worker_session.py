@@ -128,12 +128,16 @@ def test_the_runs_environment_comes_from_run_info():
     assert coord.results[0].steps > 0
 
 
-def test_unknown_environment_is_refused_before_registering():
+def test_unknown_environment_is_reported_to_the_coordinator_and_ends_the_worker():
     coord = FakeCoordinator(envs=[gym_ref("NoSuchEnv-v7")])
     code, err = run_worker(coord, "--procs", "1")
     assert code == 1
     assert "NoSuchEnv-v7" in err and "doesn't exist" in err
-    assert coord.registrations == []
+    # Only a report: no environment to serve, the one it could not make and why.
+    (report,) = coord.registrations
+    assert list(report.envs) == []
+    (failure,) = report.unavailable_envs
+    assert failure.id == "NoSuchEnv-v7" and "doesn't exist" in failure.error
 
 
 def test_a_failing_import_is_one_clear_line_and_nothing_registers():

@@ -38,6 +38,7 @@ fn registration(name: &str, slots: u32) -> v1::RegisterRequest {
             .map(gprl_worker::remote::convert::spec_to_wire)
             .collect(),
         previous_worker_id: String::new(),
+        unavailable_envs: Vec::new(),
     }
 }
 

@@ -152,7 +152,7 @@ fn an_unknown_environment_is_refused_at_registration_time() {
     let _serial = serial();
     let dir = scratch(env!("CARGO_TARGET_TMPDIR"), "py_worker-unknown");
     // The coordinator waits for a worker that can run the id; the Python worker learns it from RunInfo, cannot
-    // make it, and exits before registering.
+    // make it, reports that to the coordinator (a registration that is only a report) and exits.
     let config = write(
         &dir,
         "config.toml",
@@ -185,5 +185,8 @@ fn an_unknown_environment_is_refused_at_registration_time() {
         "the worker must not register\n{}",
         worker.dump()
     );
+    // The coordinator was told why: its log names the worker, the environment and gymnasium's error.
+    let line = coordinator.wait_for_line("cannot run NoSuchEnv-v3", Duration::from_secs(10));
+    assert!(line.contains("doesn't exist"), "{line}");
     drop(coordinator);
 }

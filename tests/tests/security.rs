@@ -72,6 +72,7 @@ fn registration(version: i32, slots: u32) -> v1::RegisterRequest {
             .map(gprl_worker::remote::convert::spec_to_wire)
             .collect(),
         previous_worker_id: String::new(),
+        unavailable_envs: Vec::new(),
     }
 }
 

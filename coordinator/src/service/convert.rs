@@ -195,7 +195,13 @@ pub fn registration_from_wire(req: &v1::RegisterRequest) -> Result<Registration,
             req.slots
         )));
     }
-    if req.envs.is_empty() || req.envs.len() > MAX_ENVS {
+    let unavailable: Vec<(String, String)> = req
+        .unavailable_envs
+        .iter()
+        .take(MAX_ENVS)
+        .map(|f| (printable(&f.id, 128), printable(&f.error, MAX_STRING)))
+        .collect();
+    if (req.envs.is_empty() && unavailable.is_empty()) || req.envs.len() > MAX_ENVS {
         return Err(ServiceError::InvalidArgument(format!(
             "the registration lists {} environments (1 to {MAX_ENVS} allowed)",
             req.envs.len()
@@ -216,6 +222,7 @@ pub fn registration_from_wire(req: &v1::RegisterRequest) -> Result<Registration,
         slots: req.slots,
         envs,
         previous_id: (!req.previous_worker_id.is_empty()).then(|| req.previous_worker_id.clone()),
+        unavailable,
     })
 }
 
@@ -388,6 +395,7 @@ mod tests {
             slots: 0,
             envs: vec![wire_spec()],
             previous_worker_id: String::new(),
+            unavailable_envs: Vec::new(),
         };
         assert!(
             registration_from_wire(&req)

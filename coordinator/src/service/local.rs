@@ -28,6 +28,7 @@ pub fn spawn(
             slots: 1,
             envs: catalog.specs(),
             previous_id: None,
+            unavailable: Vec::new(),
         })?;
         let scheduler = Arc::clone(scheduler);
         let catalog = Arc::clone(catalog);

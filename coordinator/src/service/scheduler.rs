@@ -79,6 +79,8 @@ pub struct Registration {
     pub envs: Vec<EnvSpec>,
     /// Its previous session's id, if it registers again.
     pub previous_id: Option<String>,
+    /// Environments it was asked for but cannot make: (id, error), escaped and cut.
+    pub unavailable: Vec<(String, String)>,
 }
 
 /// The answer to a registration.
@@ -252,7 +254,13 @@ struct Inner {
     quarantined: u64,
     /// Sessions whose leases were re-queued because they made no progress (for metrics).
     stalled: u64,
+    /// The latest reports of environments a worker could not make: (worker name, env id, error), at most
+    /// [`MAX_ENV_REPORTS`], oldest dropped first; named by [`Scheduler::env_reports`] while the run waits.
+    env_reports: VecDeque<(String, String, String)>,
 }
+
+/// Reports of unavailable environments kept for the wait messages.
+const MAX_ENV_REPORTS: usize = 16;
 
 impl Inner {
     fn add_slots(&mut self, envs: &[EnvKey], slots: u32, sign: i64) {
@@ -392,6 +400,7 @@ impl Scheduler {
                 pinned: native.iter().map(EnvKey::of).collect(),
                 quarantined: 0,
                 stalled: 0,
+                env_reports: VecDeque::new(),
             }),
             config,
             secret: session_secret(),
@@ -431,6 +440,23 @@ impl Scheduler {
     /// Registers a worker session.
     pub fn register(&self, reg: Registration) -> Result<Registered, ServiceError> {
         let mut inner = self.lock();
+        for (id, error) in &reg.unavailable {
+            tracing::warn!("worker {} cannot run {id}: {error}", reg.name);
+            if inner.env_reports.len() == MAX_ENV_REPORTS {
+                inner.env_reports.pop_front();
+            }
+            inner
+                .env_reports
+                .push_back((reg.name.clone(), id.clone(), error.clone()));
+        }
+        if reg.envs.is_empty() {
+            drop(inner);
+            self.env_cv.notify_all();
+            return Err(ServiceError::NothingToRun(format!(
+                "worker {} can run none of the environments it was asked for; the coordinator logged why",
+                reg.name
+            )));
+        }
         if inner.workers.len() >= MAX_SESSIONS {
             inner.refused += 1;
             return Err(ServiceError::Exhausted(format!(
@@ -671,6 +697,16 @@ impl Scheduler {
             self.wake_all();
         }
         Ok(answer)
+    }
+
+    /// What workers reported about environment `id` they could not make, as `worker W: error` lines.
+    pub fn env_reports(&self, id: &str) -> Vec<String> {
+        self.lock()
+            .env_reports
+            .iter()
+            .filter(|(_, env, _)| env == id)
+            .map(|(worker, _, error)| format!("worker {worker}: {error}"))
+            .collect()
     }
 
     /// Ends session `worker_id` at once because its connection is gone (`why`, e.g. "it closed its Work
@@ -938,12 +974,27 @@ impl Scheduler {
             }
             let now = Instant::now();
             if now >= deadline {
-                return Err(EvalError::Environment {
-                    env: query.to_string(),
-                    message: format!(
+                let reports: Vec<String> = inner
+                    .env_reports
+                    .iter()
+                    .filter(|(_, env, _)| *env == query.id)
+                    .map(|(worker, _, error)| format!("worker {worker} cannot make it: {error}"))
+                    .collect();
+                let message = if reports.is_empty() {
+                    format!(
                         "no worker registered it within {:.0} s (is a worker with this environment running?)",
                         timeout.as_secs_f64()
-                    ),
+                    )
+                } else {
+                    format!(
+                        "no worker registered it within {:.0} s; {}",
+                        timeout.as_secs_f64(),
+                        reports.join("; ")
+                    )
+                };
+                return Err(EvalError::Environment {
+                    env: query.to_string(),
+                    message,
                 });
             }
             if !told {
@@ -1077,6 +1128,7 @@ mod tests {
             slots,
             envs,
             previous_id: None,
+            unavailable: Vec::new(),
         })
         .expect("registration")
         .worker_id

@@ -29,6 +29,9 @@ pub enum ServiceError {
     /// A message field is missing, out of range or inconsistent.
     #[error("invalid request: {0}")]
     InvalidArgument(String),
+    /// A registration that only reports environments the worker cannot make.
+    #[error("{0}")]
+    NothingToRun(String),
     /// The coordinator holds as many sessions (or as much state) as it allows.
     #[error("resource exhausted: {0}")]
     Exhausted(String),
@@ -45,6 +48,7 @@ impl From<ServiceError> for Status {
             ServiceError::InvalidArgument(_) => Code::InvalidArgument,
             ServiceError::UnknownWorker(_) => Code::NotFound,
             ServiceError::Exhausted(_) => Code::ResourceExhausted,
+            ServiceError::NothingToRun(_) => Code::FailedPrecondition,
         };
         Status::new(code, e.to_string())
     }

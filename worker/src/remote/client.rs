@@ -235,6 +235,7 @@ async fn register(
         slots: u32::try_from(opts.slots).unwrap_or(u32::MAX),
         envs: catalog.specs().iter().map(spec_to_wire).collect(),
         previous_worker_id: previous_id.to_string(),
+        unavailable_envs: Vec::new(),
     };
     let mut request = Request::new(request);
     request.set_timeout(CALL_TIMEOUT);
