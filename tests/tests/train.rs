@@ -358,3 +358,42 @@ fn env_implementation_comes_from_the_config_and_the_flag_overrides_it() {
     ]);
     assert!(err.contains("--env-impl bullet") && err.contains("gymnasium"), "{err}");
 }
+
+#[test]
+fn linear_gp_trains_shows_and_evals_through_the_binary() {
+    let base = scratch("linear");
+    let config = write_config(&base);
+    let out = base.join("run");
+    let out_s = out.display().to_string();
+    let printed = ok(&["train", "--env", "CartPole-v1", "--genome", "linear", "--print-config"]);
+    assert!(
+        printed.contains("kind = \"linear\"")
+            && printed.contains("selection = \"tournament\"")
+            && printed.contains("[linear]"),
+        "{printed}"
+    );
+    ok(&[
+        "train",
+        "--env",
+        "CartPole-v1",
+        "--genome",
+        "linear",
+        "--config",
+        &config,
+        "--out",
+        &out_s,
+    ]);
+    let policy = json(&out.join("policy.json"));
+    assert_eq!(policy["genome"], "linear");
+    assert!(policy["linear"]["code"].is_array(), "{policy}");
+    assert!(policy["formula"].as_str().unwrap().contains("action = "), "{policy}");
+    // show prints the straight-line code; eval re-derives it from the program and reproduces the test.
+    let shown = ok(&["show", &out_s]);
+    assert!(shown.contains("action = ") && shown.contains("chosen"), "{shown}");
+    let policy_path = out.join("policy.json").display().to_string();
+    let eval = ok(&["eval", &policy_path, "--episodes", "60"]);
+    assert!(eval.contains("reproduced exactly"), "{eval}");
+    // A resumed linear run is refused a genome flag (the checkpoint names its genome).
+    let err = failed(&["train", "--resume", &out_s, "--genome", "tree"]);
+    assert!(err.contains("--genome"), "{err}");
+}
