@@ -22,8 +22,8 @@
 //! Linear GP ([`preset_for`] with [`GenomeKind::Linear`], `--genome linear`) takes the same family's sizes,
 //! generations, schedule and function-set family, with the paper's linear-GP search: mutation only
 //! (crossover 0, mutation 1), tournaments of 5 in (μ+λ), and the best mean returned ("for linear GP, the best
-//! individual according to the score", §4.1); its `[linear]` section is the authors' code's
-//! ([`crate::linear::LinearConfig`]'s defaults).
+//! individual according to the score", §4.1); its `[linear]` section is the authors' code's but for 3
+//! constants instead of 10 ([`crate::linear::LinearConfig`]'s defaults, [`crate::linear::DEFAULT_CONSTANTS`]).
 
 use crate::config::{AUTO_IMPLEMENTATION, EnvConfig, EvolutionConfig, RunConfig, Selection, TestConfig};
 use crate::genome::{GenomeConfig, GenomeKind};

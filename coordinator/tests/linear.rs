@@ -239,7 +239,10 @@ fn variation_keeps_programs_valid() {
             (0..20).map(|_| random_program(&shape, &cfg.linear, &mut rng)).collect();
         for p in &population {
             assert!((2..=5).contains(&p.code.len()));
-            assert_eq!(p.constants, (1..=10).map(f64::from).collect::<Vec<_>>());
+            assert_eq!(
+                p.constants,
+                (1..=cfg.linear.constants).map(|c| c as f64).collect::<Vec<_>>()
+            );
             assert!(usize::from(p.calc) >= n_outputs.max(4));
         }
         for step in 0..3000 {

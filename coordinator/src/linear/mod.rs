@@ -257,7 +257,16 @@ pub const MAX_LENGTH_LIMIT: usize = 2048;
 /// Most calculation registers or constants: with the inputs' loads they must fit the bytecode's 255 registers.
 pub const MAX_REGISTERS: usize = 128;
 
-/// Linear GP settings (the `[linear]` section); the defaults are the authors' code's (paper-code-facts.md).
+/// Default number of constant registers. The authors' code had 10, but here operands are drawn uniformly from
+/// the whole register space, so with 10 constants, 4 calculation registers and Pendulum's 3 inputs 10 of 17
+/// operands are constants, and most random instructions compute nothing from the state: at the preset budget
+/// (seeds 0–2, 1000 test episodes) Pendulum-v1 reached −220/−606/−482 with 10 and −160/−162/−166 with 3 (the
+/// paper: −164.66), while CartPole-v1 and Acrobot-v1 did as well with 3 (docs/results.md). The code's 10 is the
+/// option `[linear] constants = 10`.
+pub const DEFAULT_CONSTANTS: usize = 3;
+
+/// Linear GP settings (the `[linear]` section); the defaults are the authors' code's (paper-code-facts.md)
+/// except the number of constants, see [`DEFAULT_CONSTANTS`].
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LinearConfig {
@@ -265,7 +274,7 @@ pub struct LinearConfig {
     pub function_set: FunctionSet,
     /// Calculation registers (4); raised to the output count where an environment needs more.
     pub calc_registers: usize,
-    /// Constant registers (10), initialised to 1, 2, …, n.
+    /// Constant registers ([`DEFAULT_CONSTANTS`] = 3; the authors' code had 10), initialised to 1, 2, …, n.
     pub constants: usize,
     /// Standard deviation of the Gaussian noise a constant mutation adds (1.0: the authors' N(0, 1)).
     pub const_sigma: f64,
@@ -292,7 +301,7 @@ impl Default for LinearConfig {
         LinearConfig {
             function_set: FunctionSet::Classic,
             calc_registers: 4,
-            constants: 10,
+            constants: DEFAULT_CONSTANTS,
             const_sigma: 1.0,
             init_length_min: 2,
             init_length_max: 5,
