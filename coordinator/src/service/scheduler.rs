@@ -519,13 +519,32 @@ impl Scheduler {
         })
     }
 
-    /// One poll round for worker `worker_id`: records `results`, then leases up to `want` jobs.
+    /// One poll round for worker `worker_id`, on a message from it (also its heartbeat): records `results`,
+    /// then leases up to `want` jobs.
     pub fn poll_once(
         &self,
         worker_id: &str,
         results: Vec<(u64, Result<EpisodeResult, JobFailure>)>,
         want: usize,
         cached: &[String],
+    ) -> Result<PollAnswer, ServiceError> {
+        self.round(worker_id, results, want, cached, true)
+    }
+
+    /// Leases up to `want` jobs to `worker_id` on the coordinator's own initiative (a Work stream woken by
+    /// queued work): the same as [`Scheduler::poll_once`] without results, but it is not a heartbeat, so a
+    /// worker that went silent is still found out.
+    pub fn grant(&self, worker_id: &str, want: usize) -> Result<PollAnswer, ServiceError> {
+        self.round(worker_id, Vec::new(), want, &[], false)
+    }
+
+    fn round(
+        &self,
+        worker_id: &str,
+        results: Vec<(u64, Result<EpisodeResult, JobFailure>)>,
+        want: usize,
+        cached: &[String],
+        heard: bool,
     ) -> Result<PollAnswer, ServiceError> {
         let now = Instant::now();
         let mut guard = self.lock();
@@ -534,7 +553,7 @@ impl Scheduler {
             return Err(ServiceError::UnknownWorker(worker_id.to_string()));
         };
         let gap = now.saturating_duration_since(session.last_seen);
-        if gap > self.config.heartbeat && session.kind != WorkerKind::Local && !session.slow_told {
+        if heard && gap > self.config.heartbeat && session.kind != WorkerKind::Local && !session.slow_told {
             session.slow_told = true;
             tracing::warn!(
                 "worker {} ({worker_id}): {:.1} s between two of its messages, more than the heartbeat period ({:.1} \
@@ -545,7 +564,9 @@ impl Scheduler {
                 self.config.heartbeat_timeout.as_secs_f64()
             );
         }
-        session.last_seen = now;
+        if heard {
+            session.last_seen = now;
+        }
         session.sent.extend(cached.iter().cloned());
         session.asking = want > 0;
         let no = session.no;

@@ -152,7 +152,7 @@ impl Coordinator for CoordinatorService {
         // The first grant happens here, so a session id the coordinator does not know is the call's status
         // (NOT_FOUND: register again), as it is for a poll.
         let results = first.results.into_iter().map(result_from_wire).collect();
-        let answer = stream.grant(&self.scheduler, results, &first.cached_programs)?;
+        let answer = stream.heard(&self.scheduler, results, &first.cached_programs)?;
         let (tx, rx) = mpsc::channel(STREAM_BUFFER);
         tokio::spawn(serve_stream(Arc::clone(&self.scheduler), stream, answer, inbound, tx));
         Ok(Response::new(Box::pin(tokio_stream::wrappers::ReceiverStream::new(rx))))
@@ -203,8 +203,9 @@ struct StreamState {
 }
 
 impl StreamState {
-    /// Records `results` and leases as many jobs as the credit allows (and the scheduler's fair share gives).
-    fn grant(
+    /// On a message from the worker (its heartbeat): records `results` and leases as many jobs as the credit
+    /// allows (and the scheduler's fair share gives).
+    fn heard(
         &mut self,
         scheduler: &Scheduler,
         results: Vec<(u64, Result<crate::evaluator::EpisodeResult, gprl_core::JobFailure>)>,
@@ -212,6 +213,14 @@ impl StreamState {
     ) -> Result<PollAnswer, ServiceError> {
         let want = usize::try_from(self.credit).unwrap_or(usize::MAX);
         let answer = scheduler.poll_once(&self.worker_id, results, want, cached)?;
+        self.credit -= answer.jobs.len() as u64;
+        Ok(answer)
+    }
+
+    /// On the coordinator's initiative (work queued): leases as many jobs as the credit allows. Not a heartbeat.
+    fn offer(&mut self, scheduler: &Scheduler) -> Result<PollAnswer, ServiceError> {
+        let want = usize::try_from(self.credit).unwrap_or(usize::MAX);
+        let answer = scheduler.grant(&self.worker_id, want)?;
         self.credit -= answer.jobs.len() as u64;
         Ok(answer)
     }
@@ -247,7 +256,7 @@ async fn serve_stream(
         tokio::pin!(notified);
         notified.as_mut().enable();
         if stream.credit > 0 && !just_granted {
-            match stream.grant(&scheduler, Vec::new(), &[]) {
+            match stream.offer(&scheduler) {
                 Ok(a) if a.shutdown || !a.jobs.is_empty() => {
                     answer = Some(a);
                     continue;
@@ -279,7 +288,7 @@ async fn serve_stream(
         }
         stream.credit = stream.credit.saturating_add(u64::from(request.credit));
         let results = request.results.into_iter().map(result_from_wire).collect();
-        match stream.grant(&scheduler, results, &request.cached_programs) {
+        match stream.heard(&scheduler, results, &request.cached_programs) {
             Ok(a) => answer = Some(a),
             Err(e) => {
                 let _ = tx.send(Err(e.into())).await;
