@@ -132,6 +132,9 @@ pub struct LeaseBook {
     /// The live leases by lease id; a result is accepted only for an id found here and held by its sender,
     /// and the lease is removed as soon as that worker returns a result for it.
     leases: HashMap<u64, Lease>,
+    /// For each worker, how many of `leases` it holds (entries at 0 are removed): kept with every insertion and
+    /// removal of a lease, so a fair share can bound what a worker holds.
+    held: HashMap<WorkerNo, usize>,
     /// For each environment, the jobs of unfailed batches still lacking a result (queued or leased): raised by
     /// `submit`, lowered by each accepted result and by a batch's remaining jobs when it fails.
     open: HashMap<EnvKey, usize>,
@@ -152,8 +155,23 @@ impl LeaseBook {
             batches: HashMap::new(),
             pending: HashMap::new(),
             leases: HashMap::new(),
+            held: HashMap::new(),
             open: HashMap::new(),
             stats: BookStats::default(),
+        }
+    }
+
+    /// Leases `worker` holds now.
+    pub fn held_by(&self, worker: WorkerNo) -> usize {
+        self.held.get(&worker).copied().unwrap_or(0)
+    }
+
+    fn release(&mut self, worker: WorkerNo) {
+        if let Some(n) = self.held.get_mut(&worker) {
+            *n -= 1;
+            if *n == 0 {
+                self.held.remove(&worker);
+            }
         }
     }
 
@@ -248,6 +266,7 @@ impl LeaseBook {
             let lease_id = self.next_lease;
             self.next_lease += 1;
             self.leases.insert(lease_id, Lease { job, worker, deadline });
+            *self.held.entry(worker).or_default() += 1;
             out.push(Grant {
                 lease_id,
                 batch: job.batch,
@@ -282,6 +301,7 @@ impl LeaseBook {
         let Some(lease) = self.leases.remove(&lease_id) else {
             return Completion::Dropped;
         };
+        self.release(lease.worker);
         let JobRef { batch: batch_id, index } = lease.job;
         let Some(batch) = self.batches.get_mut(&batch_id) else {
             self.stats.dropped += 1;
@@ -368,8 +388,9 @@ impl LeaseBook {
         let mut sorted = ids.to_vec();
         sorted.sort_unstable();
         for id in sorted {
-            if let Some(lease) = self.leases.remove(&id)
-                && let Some(batch) = self.batches.get(&lease.job.batch)
+            let Some(lease) = self.leases.remove(&id) else { continue };
+            self.release(lease.worker);
+            if let Some(batch) = self.batches.get(&lease.job.batch)
                 && batch.failure.is_none()
                 && batch.results[lease.job.index].is_none()
             {
@@ -425,6 +446,15 @@ impl LeaseBook {
         }
         if let Some(queue) = self.pending.get_mut(&env) {
             queue.retain(|j| j.batch != batch_id);
+        }
+        let gone: Vec<WorkerNo> = self
+            .leases
+            .values()
+            .filter(|l| l.job.batch == batch_id)
+            .map(|l| l.worker)
+            .collect();
+        for w in gone {
+            self.release(w);
         }
         self.leases.retain(|_, l| l.job.batch != batch_id);
     }

@@ -199,10 +199,6 @@ struct Session {
     /// Set once it failed [`QUARANTINE_AFTER`] jobs in a row: it is given no more jobs and its slots no longer
     /// count (its leases were re-queued); it stays registered, so it cannot come back by polling on.
     quarantined: bool,
-    /// Leases it holds, as far as this table knows: raised per grant, lowered per result it returns for one,
-    /// zeroed when its leases are revoked (leases re-queued by [`LeaseBook::expire`] leave it high, which only
-    /// makes [`Scheduler::reap`] look at the session sooner).
-    held: usize,
     /// When it last returned a result, or got a lease while holding none: [`Scheduler::reap`] re-queues the
     /// leases of a session that holds some and made no progress for [`Inner::stall_timeout`].
     progress: Instant,
@@ -219,6 +215,10 @@ struct Inner {
     /// The live worker sessions by session id (`w<no>-<hex>`); added by [`Scheduler::register`], removed only
     /// through [`Inner::remove_worker`].
     workers: HashMap<String, Session>,
+    /// For each environment key, the slots of the live, unquarantined sessions that registered it and ask for
+    /// work: the fair-share denominator, kept by [`Inner::set_asking`], [`Inner::quarantine`] and
+    /// [`Inner::remove_worker`].
+    asking_by_env: HashMap<EnvKey, u64>,
     /// For each environment key, the total slots of the live sessions that registered it (entries stay, at 0,
     /// when those sessions go); used for each worker's fair share of a poll and to tell whether any connected
     /// worker can run a batch.
@@ -274,6 +274,9 @@ impl Inner {
         let Some(s) = self.workers.remove(id) else { return 0 };
         if !s.quarantined {
             self.add_slots(&s.envs, s.slots, -1);
+            if s.asking {
+                self.add_asking(&s.envs, -i64::from(s.slots));
+            }
         }
         self.forget_unused(&s.envs);
         self.book.revoke(s.no)
@@ -288,6 +291,7 @@ impl Inner {
             }
             self.registry.remove(key);
             self.slots_by_env.remove(key);
+            self.asking_by_env.remove(key);
         }
     }
 
@@ -301,13 +305,48 @@ impl Inner {
     /// The fair-share denominator for `env`: the slots of the sessions that registered it, ask for work and
     /// are not quarantined, counting `own` (the asking session's) at least once.
     fn asking_slots(&self, env: &EnvKey, own: u64) -> u64 {
-        let others: u64 = self
-            .workers
-            .values()
-            .filter(|w| w.asking && !w.quarantined && w.envs.contains(env))
-            .map(|w| u64::from(w.slots))
-            .sum();
-        others.max(own)
+        self.asking_by_env.get(env).copied().unwrap_or(0).max(own)
+    }
+
+    /// Sets whether session `worker_id` asks for work, keeping [`Inner::asking_by_env`] in step (a lookup per
+    /// message: the table is not rebuilt from every session on every result).
+    fn set_asking(&mut self, worker_id: &str, asking: bool) {
+        let Some(s) = self.workers.get_mut(worker_id) else {
+            return;
+        };
+        if s.asking == asking {
+            return;
+        }
+        s.asking = asking;
+        if s.quarantined {
+            return;
+        }
+        let (envs, slots) = (s.envs.clone(), i64::from(s.slots));
+        self.add_asking(&envs, if asking { slots } else { -slots });
+    }
+
+    fn add_asking(&mut self, envs: &[EnvKey], delta: i64) {
+        for k in envs {
+            let e = self.asking_by_env.entry(k.clone()).or_default();
+            *e = (*e as i64 + delta).max(0) as u64;
+        }
+    }
+
+    /// Quarantines session `worker_id`: its slots leave both slot tables.
+    fn quarantine(&mut self, worker_id: &str) {
+        let Some(s) = self.workers.get_mut(worker_id) else {
+            return;
+        };
+        if s.quarantined {
+            return;
+        }
+        s.quarantined = true;
+        let (envs, slots, asking) = (s.envs.clone(), s.slots, s.asking);
+        self.add_slots(&envs, slots, -1);
+        if asking {
+            self.add_asking(&envs, -i64::from(slots));
+        }
+        self.quarantined += 1;
     }
 }
 
@@ -388,6 +427,7 @@ impl Scheduler {
                 book: LeaseBook::new(config.max_attempts),
                 workers: HashMap::new(),
                 slots_by_env: HashMap::new(),
+                asking_by_env: HashMap::new(),
                 registry: EnvRegistry::with(native.clone()),
                 run_envs: Vec::new(),
                 run_keys: Vec::new(),
@@ -504,7 +544,6 @@ impl Scheduler {
                 asking: false,
                 failures_in_a_row: 0,
                 quarantined: false,
-                held: 0,
                 progress: Instant::now(),
                 slow_told: false,
             },
@@ -568,8 +607,8 @@ impl Scheduler {
             session.last_seen = now;
         }
         session.sent.extend(cached.iter().cloned());
-        session.asking = want > 0;
         let no = session.no;
+        inner.set_asking(worker_id, want > 0);
         let mut batch_done = false;
         let mut requeued = false;
         let mut missing = Vec::new();
@@ -619,7 +658,6 @@ impl Scheduler {
         if returned > 0 {
             let since = now.saturating_duration_since(session.progress);
             session.progress = now;
-            session.held = session.held.saturating_sub(returned);
             inner.longest_gap = inner.longest_gap.max(since);
         }
         let session = inner.workers.get_mut(worker_id).expect("looked up above");
@@ -642,11 +680,8 @@ impl Scheduler {
         }
         session.failures_in_a_row = session.failures_in_a_row.saturating_add(failed);
         if session.failures_in_a_row >= QUARANTINE_AFTER && !session.quarantined && session.kind != WorkerKind::Local {
-            session.quarantined = true;
-            session.held = 0;
-            let (name, envs, slots) = (session.name.clone(), session.envs.clone(), session.slots);
-            inner.add_slots(&envs, slots, -1);
-            inner.quarantined += 1;
+            let name = session.name.clone();
+            inner.quarantine(worker_id);
             let n = inner.book.revoke(no);
             requeued = true;
             tracing::warn!(
@@ -679,21 +714,28 @@ impl Scheduler {
                 let asking = inner.asking_slots(&env, slots);
                 let open = inner.book.open_jobs(&env) as u64;
                 let share = (open * slots).div_ceil(asking).max(1) as usize;
+                // The share bounds what the session holds, not what one grant adds: a worker that asks again
+                // after every result (a Work stream returns a credit per result) would otherwise take a new
+                // share each time and leave the batch's tail queued behind it while other workers idle.
+                let room = share.saturating_sub(inner.book.held_by(no));
+                if room == 0 {
+                    continue;
+                }
                 let grants = inner
                     .book
-                    .grant(no, &env, (want - got).min(share), deadline, total > slots);
+                    .grant(no, &env, (want - got).min(room), deadline, total > slots);
                 if grants.is_empty() {
                     continue;
                 }
                 let env_index = answer.envs.len() as u32;
                 answer.envs.push(env.clone());
-                let session = inner.workers.get_mut(worker_id).expect("looked up above");
                 // Progress is measured from the first lease of a session that held none, not from its last
                 // result long ago.
-                if session.held == 0 {
+                let held_none = inner.book.held_by(no) == grants.len();
+                let session = inner.workers.get_mut(worker_id).expect("looked up above");
+                if held_none {
                     session.progress = now;
                 }
-                session.held += grants.len();
                 for g in grants {
                     let job = inner.book.job(g.batch, g.index).expect("granted jobs exist");
                     if !session.sent.contains(job.policy.hash()) {
@@ -855,19 +897,19 @@ impl Scheduler {
         let stalled: Vec<(String, WorkerNo, String, usize)> = inner
             .workers
             .iter()
-            .filter(|(_, s)| s.held > 0 && !s.quarantined && now.saturating_duration_since(s.progress) > stall)
-            .map(|(id, s)| (id.clone(), s.no, s.name.clone(), s.held))
+            .filter(|(_, s)| {
+                inner.book.held_by(s.no) > 0 && !s.quarantined && now.saturating_duration_since(s.progress) > stall
+            })
+            .map(|(id, s)| (id.clone(), s.no, s.name.clone(), inner.book.held_by(s.no)))
             .collect();
         for (id, no, name, held) in stalled {
             let n = inner.book.revoke(no);
             // Quarantined too: given new leases it would stall the next generation as long again.
-            let Some(s) = inner.workers.get_mut(&id) else { continue };
-            s.held = 0;
-            s.quarantined = true;
-            let (envs, slots) = (s.envs.clone(), s.slots);
-            inner.add_slots(&envs, slots, -1);
+            if !inner.workers.contains_key(&id) {
+                continue;
+            }
+            inner.quarantine(&id);
             inner.stalled += 1;
-            inner.quarantined += 1;
             requeued += n;
             tracing::warn!(
                 "worker {name} ({id}) quarantined: it held {held} lease(s) but returned no result for {:.1} s \
@@ -1246,6 +1288,27 @@ mod tests {
         s.submit(EnvKey::of(&cartpole()), jobs(64)).unwrap();
         // Alone among the sessions asking, the honest one gets the whole batch, not 1/641 of it.
         assert_eq!(s.poll_once(&honest, vec![], 64, &[]).unwrap().jobs.len(), 64);
+    }
+
+    #[test]
+    fn a_session_asking_after_every_result_holds_no_more_than_its_share() {
+        let s = Scheduler::new(SchedulerConfig::default(), native());
+        let a = register(&s, "a", 1, vec![cartpole()]);
+        let b = register(&s, "b", 1, vec![cartpole()]);
+        // Both ask (as Work streams holding credit do) before the batch comes.
+        for w in [&a, &b] {
+            assert!(s.poll_once(w, vec![], 64, &[]).unwrap().jobs.is_empty());
+        }
+        s.submit(EnvKey::of(&cartpole()), jobs(20)).unwrap();
+        let first = s.poll_once(&a, vec![], 64, &[]).unwrap().jobs;
+        assert_eq!(first.len(), 10, "half of 20 open jobs");
+        // One result back, asking again: the share of 19 open jobs is 10, and 9 are held.
+        let again = s
+            .poll_once(&a, vec![(first[0].lease_id, ok(10, 1))], 64, &[])
+            .unwrap()
+            .jobs;
+        assert_eq!(again.len(), 1);
+        assert_eq!(s.poll_once(&b, vec![], 64, &[]).unwrap().jobs.len(), 9);
     }
 
     #[test]

@@ -11,7 +11,6 @@ use std::time::{Duration, Instant};
 use gprl_proto::v1::coordinator_server::{Coordinator, CoordinatorServer};
 use gprl_proto::{PROTOCOL_VERSION, v1};
 use tokio::net::TcpListener;
-use tokio::sync::mpsc;
 use tokio_stream::StreamExt;
 use tonic::transport::server::TcpIncoming;
 use tonic::transport::{Identity, Server, ServerTlsConfig};
@@ -32,9 +31,6 @@ const RETRY_AFTER_MS: u32 = 20;
 /// the worker's messages: jobs it could not take at a wake-up (its fair share was used, or they failed on it
 /// before and wait for another worker) are looked at again this often, not only at the worker's next message.
 const STREAM_RECHECK: Duration = Duration::from_millis(100);
-/// Responses a Work stream may have queued for the transport before it stops granting (backpressure: a worker
-/// that does not read its stream is not sent more).
-const STREAM_BUFFER: usize = 4;
 
 /// The response stream of `Work`.
 type WorkStream = Pin<Box<dyn tokio_stream::Stream<Item = Result<v1::WorkResponse, Status>> + Send + 'static>>;
@@ -153,9 +149,24 @@ impl Coordinator for CoordinatorService {
         // (NOT_FOUND: register again), as it is for a poll.
         let results = first.results.into_iter().map(result_from_wire).collect();
         let answer = stream.heard(&self.scheduler, results, &first.cached_programs)?;
-        let (tx, rx) = mpsc::channel(STREAM_BUFFER);
-        tokio::spawn(serve_stream(Arc::clone(&self.scheduler), stream, answer, inbound, tx));
-        Ok(Response::new(Box::pin(tokio_stream::wrappers::ReceiverStream::new(rx))))
+        let served = Served {
+            scheduler: Arc::clone(&self.scheduler),
+            stream,
+            inbound,
+            answer: Some(answer),
+            just_granted: false,
+            done: false,
+            guard: EndGuard {
+                scheduler: Arc::clone(&self.scheduler),
+                worker_id: first.worker_id,
+                why: Some("its Work stream was closed"),
+            },
+        };
+        // The response stream drives the session itself (no task of its own): it is polled by the transport's
+        // task for this call, which the worker's messages and the scheduler's wake-ups wake directly, one
+        // hand-off fewer per event than a task feeding a channel.
+        let responses = futures_util::stream::unfold(served, Served::next_response);
+        Ok(Response::new(Box::pin(responses)))
     }
 
     async fn poll(&self, request: Request<v1::PollRequest>) -> Result<Response<v1::PollResponse>, Status> {
@@ -226,77 +237,118 @@ impl StreamState {
     }
 }
 
-/// Runs one Work stream until the run ends (it sends `shutdown` and closes the stream), the worker closes its
-/// side, or the transport fails; in the last two cases the session ends at once and its leases are re-queued,
-/// since a worker whose stream broke registers again and would not answer for them.
-async fn serve_stream(
+/// One open Work stream, driven by the transport polling its responses: it records the worker's messages,
+/// leases jobs up to the credit and sends them, until the run ends (it sends `shutdown`), the worker closes its
+/// side, or the transport fails.
+struct Served {
+    /// The scheduler the stream acts on.
     scheduler: Arc<Scheduler>,
-    mut stream: StreamState,
-    first: PollAnswer,
-    mut inbound: Streaming<v1::WorkRequest>,
-    tx: mpsc::Sender<Result<v1::WorkResponse, Status>>,
-) {
-    let mut answer = Some(first);
-    let why = loop {
-        // A grant that leased jobs is not followed by another at once: the fair share is computed from the
-        // open jobs, so granting again without an event in between would take the whole batch.
-        let mut just_granted = false;
-        if let Some(a) = answer.take() {
-            let shutdown = a.shutdown;
-            just_granted = !a.jobs.is_empty();
-            if (shutdown || just_granted) && tx.send(Ok(answer_to_work(a))).await.is_err() {
-                break "its Work stream was closed";
-            }
-            if shutdown {
-                return;
-            }
+    /// The session and its credit.
+    stream: StreamState,
+    /// The worker's messages.
+    inbound: Streaming<v1::WorkRequest>,
+    /// An answer to send before anything else (jobs granted, or shutdown).
+    answer: Option<PollAnswer>,
+    /// The last answer sent leased jobs: the next grant waits for an event, since the fair share is computed
+    /// from the open jobs and granting again at once would take more than the share.
+    just_granted: bool,
+    /// The stream is over; the next poll ends it.
+    done: bool,
+    /// Ends the session when the stream goes, however it goes, unless the run told it to shut down.
+    guard: EndGuard,
+}
+
+/// Ends a Work stream's session when dropped (the worker closed the stream, the transport failed, or the call
+/// was cancelled), so its leases are re-queued at once: a worker whose stream broke registers again and would
+/// not answer for them.
+struct EndGuard {
+    /// The scheduler holding the session.
+    scheduler: Arc<Scheduler>,
+    /// The session.
+    worker_id: String,
+    /// Why the stream ended, for the log; `None` once the session needs no ending (the run told it to stop).
+    why: Option<&'static str>,
+}
+
+impl Drop for EndGuard {
+    fn drop(&mut self) {
+        if let Some(why) = self.why {
+            self.scheduler.end_session(&self.worker_id, why);
         }
-        // Register for wake-ups before granting, so a batch queued in between is not missed.
-        let notified = scheduler.work_notify().notified();
-        tokio::pin!(notified);
-        notified.as_mut().enable();
-        if stream.credit > 0 && !just_granted {
-            match stream.offer(&scheduler) {
-                Ok(a) if a.shutdown || !a.jobs.is_empty() => {
-                    answer = Some(a);
-                    continue;
+    }
+}
+
+impl Served {
+    /// The next response of the stream, or `None` when it ends.
+    async fn next_response(mut self) -> Option<(Result<v1::WorkResponse, Status>, Served)> {
+        loop {
+            if self.done {
+                return None;
+            }
+            if let Some(a) = self.answer.take() {
+                if a.shutdown {
+                    self.done = true;
+                    self.guard.why = None;
+                    return Some((Ok(answer_to_work(a)), self));
                 }
-                Ok(_) => {}
+                if !a.jobs.is_empty() {
+                    self.just_granted = true;
+                    return Some((Ok(answer_to_work(a)), self));
+                }
+            }
+            let scheduler = Arc::clone(&self.scheduler);
+            // Register for wake-ups before granting, so a batch queued in between is not missed.
+            let notified = scheduler.work_notify().notified();
+            tokio::pin!(notified);
+            notified.as_mut().enable();
+            if self.stream.credit > 0 && !self.just_granted {
+                match self.stream.offer(&scheduler) {
+                    Ok(a) if a.shutdown || !a.jobs.is_empty() => {
+                        self.answer = Some(a);
+                        continue;
+                    }
+                    Ok(_) => {}
+                    Err(e) => {
+                        self.done = true;
+                        return Some((Err(e.into()), self));
+                    }
+                }
+            }
+            self.just_granted = false;
+            let credit = self.stream.credit;
+            let message = tokio::select! {
+                message = self.inbound.next() => message,
+                () = &mut notified => continue,
+                () = tokio::time::sleep(STREAM_RECHECK), if credit > 0 => continue,
+            };
+            let request = match message {
+                Some(Ok(request)) => request,
+                Some(Err(status)) => {
+                    tracing::debug!("Work stream of {} failed: {status}", self.stream.worker_id);
+                    self.guard.why = Some("its Work stream failed");
+                    return None;
+                }
+                None => {
+                    self.guard.why = Some("it closed its Work stream");
+                    return None;
+                }
+            };
+            if let Err(status) = check_results(request.results.len()) {
+                self.guard.why = Some("it sent an oversized message");
+                self.done = true;
+                return Some((Err(status), self));
+            }
+            self.stream.credit = self.stream.credit.saturating_add(u64::from(request.credit));
+            let results = request.results.into_iter().map(result_from_wire).collect();
+            match self.stream.heard(&scheduler, results, &request.cached_programs) {
+                Ok(a) => self.answer = Some(a),
                 Err(e) => {
-                    let _ = tx.send(Err(e.into())).await;
-                    return;
+                    self.done = true;
+                    return Some((Err(e.into()), self));
                 }
             }
         }
-        let message = tokio::select! {
-            message = inbound.next() => message,
-            () = &mut notified => continue,
-            () = tx.closed() => break "its Work stream was closed",
-            () = tokio::time::sleep(STREAM_RECHECK), if stream.credit > 0 => continue,
-        };
-        let request = match message {
-            Some(Ok(request)) => request,
-            Some(Err(status)) => {
-                tracing::debug!("Work stream of {} failed: {status}", stream.worker_id);
-                break "its Work stream failed";
-            }
-            None => break "it closed its Work stream",
-        };
-        if let Err(status) = check_results(request.results.len()) {
-            let _ = tx.send(Err(status)).await;
-            break "it sent an oversized message";
-        }
-        stream.credit = stream.credit.saturating_add(u64::from(request.credit));
-        let results = request.results.into_iter().map(result_from_wire).collect();
-        match stream.heard(&scheduler, results, &request.cached_programs) {
-            Ok(a) => answer = Some(a),
-            Err(e) => {
-                let _ = tx.send(Err(e.into())).await;
-                return;
-            }
-        }
-    };
-    scheduler.end_session(&stream.worker_id, why);
+    }
 }
 
 /// Serves the coordinator and health services on `listener` (TLS when `tls` is given), and runs the
