@@ -83,6 +83,10 @@ pub struct DistributedArgs {
     /// Accept workers without a token although --listen is reachable from other machines.
     #[arg(long, conflicts_with = "token_file")]
     pub insecure: bool,
+    /// Run this fraction of the episodes (0 to 1) on a second worker too: a result counts once two workers
+    /// agree bit for bit; a disagreement is settled by a third, and the worker proven wrong is quarantined.
+    #[arg(long, value_name = "F", default_value_t = 0.0)]
+    pub verify_fraction: f64,
     /// Serve TLS with this certificate chain (PEM); needs --tls-key.
     #[arg(long, value_name = "FILE", requires = "tls_key")]
     pub tls_cert: Option<PathBuf>,
@@ -159,6 +163,10 @@ pub fn evaluator_options(args: &EvaluatorArgs, token_dir: Option<&Path>) -> Resu
             }
             cluster.metrics = d.metrics.as_deref().map(|m| parse_addr("--metrics", m)).transpose()?;
             cluster.scheduler = SchedulerConfig::with_heartbeat(std::time::Duration::from_millis(d.heartbeat_ms));
+            if !(0.0..=1.0).contains(&d.verify_fraction) {
+                bail!("--verify-fraction must be between 0 and 1, got {}", d.verify_fraction);
+            }
+            cluster.scheduler.verify_fraction = d.verify_fraction;
             cluster.no_worker_timeout = std::time::Duration::from_secs_f64(d.worker_wait);
             cluster.test_envs = d.test_envs;
             Some(DistributedOptions {
@@ -510,6 +518,9 @@ fn resume_command(dir: &Path, e: &EvaluatorArgs) -> String {
     }
     if d.insecure {
         flags.push(("insecure", String::new()));
+    }
+    if d.verify_fraction > 0.0 {
+        flags.push(("verify-fraction", d.verify_fraction.to_string()));
     }
     if d.heartbeat_ms != DEFAULT_HEARTBEAT_MS {
         flags.push(("heartbeat-ms", d.heartbeat_ms.to_string()));

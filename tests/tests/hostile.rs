@@ -24,6 +24,8 @@ enum Behaviour {
     Missing,
     /// Registers and never opens its stream (asks for nothing).
     Idle,
+    /// Answers each at once with a made-up, plausible result (1 step, return 123).
+    Lie,
 }
 
 fn registration(name: &str, slots: u32) -> v1::RegisterRequest {
@@ -78,6 +80,17 @@ async fn hostile(port: u16, name: &str, slots: u32, behaviour: Behaviour, stop: 
             message = inbound.message() => {
                 let Ok(Some(message)) = message else { break };
                 sent += message.jobs.len();
+                if let Behaviour::Lie = behaviour {
+                    let results = message.jobs.iter().map(|j| v1::JobResult {
+                        lease_id: j.lease_id,
+                        episode_return: 123.0,
+                        steps: 1,
+                        descriptor: vec![0.0; j.descriptor_indices.len()],
+                        error: None,
+                    });
+                    let n = message.jobs.len() as u32;
+                    let _ = tx.send(v1::WorkRequest { results: results.collect(), credit: n, ..Default::default() }).await;
+                }
                 if let Behaviour::Missing = behaviour {
                     let results = message.jobs.iter().map(|j| v1::JobResult {
                         lease_id: j.lease_id,
@@ -163,4 +176,37 @@ fn hoarding_failing_and_idle_sessions_cost_the_run_nothing_but_their_own_work() 
     );
     // The hoarder cost one stall timeout (10 s), not the 600 s lease limit.
     assert!(took < Duration::from_secs(60), "the run took {took:?}");
+}
+
+#[test]
+fn a_lying_worker_is_caught_by_replication_and_changes_nothing() {
+    let _guard = serial();
+    let dir = scratch(TMP, "liar");
+    let cfg = write(&dir, "run.toml", SMALL_CARTPOLE);
+    let embedded = embedded_run(bins!(), &dir, &cfg, 2);
+    let out = dir.join("run");
+    let (mut coordinator, port) = start_remote_run(bins!(), &cfg, &out, &["--verify-fraction", "1"]);
+    let stop = Arc::new(AtomicBool::new(false));
+    let runtime = tokio::runtime::Runtime::new().unwrap();
+    let liar = runtime.spawn(hostile(port, "liar", 2, Behaviour::Lie, stop.clone()));
+    std::thread::sleep(Duration::from_millis(300));
+    let mut honest: Vec<_> = ["honest-1", "honest-2"]
+        .into_iter()
+        .map(|name| start_worker(bins!(), name, port, &["--slots", "1"]))
+        .collect();
+    coordinator.assert_success(Duration::from_secs(120));
+    stop.store(true, Ordering::Relaxed);
+    for w in &mut honest {
+        w.assert_success(Duration::from_secs(30));
+    }
+    let lies = runtime.block_on(liar).unwrap();
+    // Every episode ran on two workers that agreed: the liar's answers never counted.
+    assert_same_front(&embedded, &out);
+    let text = coordinator.output();
+    assert!(lies > 0, "the liar got work");
+    assert!(
+        text.lines()
+            .any(|l| l.contains("worker liar") && l.contains("quarantined") && l.contains("proves its results wrong")),
+        "{text}"
+    );
 }

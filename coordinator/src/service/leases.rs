@@ -44,9 +44,51 @@ struct BatchState {
     avoid: Vec<Option<WorkerNo>>,
     /// How many jobs still lack a result; the batch is done when it reaches 0.
     remaining: usize,
+    /// The worker whose result was accepted for each job (so a worker proven faulty has its results redone).
+    by: Vec<Option<WorkerNo>>,
+    /// Replication state of each job sampled for verification (see [`Check`]).
+    check: Vec<Check>,
     /// Why the batch failed, once it has (a job failed for good, or the batch was abandoned): its queued jobs and
     /// leases are gone, later results are dropped, and [`LeaseBook::take`] returns this error.
     failure: Option<EvalError>,
+}
+
+/// Where a job sampled for verification stands: a result is accepted only once two workers agree bit for bit.
+#[derive(Clone, Debug, Default)]
+enum Check {
+    /// Not sampled, or no result yet.
+    #[default]
+    None,
+    /// One worker's result, waiting for another worker's.
+    First(WorkerNo, EpisodeResult),
+    /// Two workers disagreed; a third settles which one is faulty.
+    Disputed([(WorkerNo, EpisodeResult); 2]),
+}
+
+/// Two results of one episode agree: the same bits (an episode is a pure function of bytecode, environment and
+/// seed, so any difference proves a faulty or dishonest worker).
+fn same(a: &EpisodeResult, b: &EpisodeResult) -> bool {
+    a.episode_return.to_bits() == b.episode_return.to_bits()
+        && a.steps == b.steps
+        && a.descriptor.len() == b.descriptor.len()
+        && a.descriptor
+            .iter()
+            .zip(&b.descriptor)
+            .all(|(x, y)| x.to_bits() == y.to_bits())
+}
+
+/// Whether a job is replicated for verification: a hash of its policy and seed below `fraction` of the range,
+/// so the sample is the same in every run and worker count.
+fn sampled(job: &EpisodeJob, fraction: f64) -> bool {
+    if fraction <= 0.0 {
+        return false;
+    }
+    // FNV-1a over the policy hash and the seed.
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in job.policy.hash().bytes().chain(job.seed.to_le_bytes()) {
+        h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+    }
+    (h as f64) < fraction * (u64::MAX as f64)
 }
 
 /// A job handed to one worker, live in [`LeaseBook::leases`] until its result is returned, the worker is
@@ -96,6 +138,20 @@ pub enum Completion {
     },
     /// The job failed for good, and with it its batch.
     BatchFailed,
+    /// The result is held until another worker's agrees (verification): the job went back to the queue.
+    Verifying,
+    /// Two workers disagreed on the job; it went back to the queue for a third.
+    Disputed,
+    /// A third worker settled a dispute: `faulty` returned a result two others contradict. The agreed result
+    /// was accepted; the scheduler quarantines `faulty` and redoes its results ([`LeaseBook::redo`]).
+    Faulty {
+        /// The worker proven wrong.
+        faulty: WorkerNo,
+        /// The batch now has all its results.
+        batch_done: bool,
+        /// What differed, for the log.
+        evidence: String,
+    },
 }
 
 /// Counters of the table's history.
@@ -113,12 +169,18 @@ pub struct BookStats {
     pub retried: u64,
     /// Batches submitted.
     pub batches: u64,
+    /// Results held for verification (a second worker's run of the same episode was asked for).
+    pub verifications: u64,
+    /// Replicated episodes on which two workers disagreed.
+    pub mismatches: u64,
 }
 
 /// The lease table.
 pub struct LeaseBook {
     /// Most attempts per job before a retryable failure fails its batch (at least 1).
     max_attempts: u32,
+    /// Fraction of jobs replicated on a second worker before their result counts (0: none).
+    verify_fraction: f64,
     /// The id the next lease gets; starts at 1 and is never reused, so a re-issued job has a new lease id and
     /// the old lease's late result is dropped.
     next_lease: u64,
@@ -150,6 +212,7 @@ impl LeaseBook {
     pub fn new(max_attempts: u32) -> LeaseBook {
         LeaseBook {
             max_attempts: max_attempts.max(1),
+            verify_fraction: 0.0,
             next_lease: 1,
             next_batch: 1,
             batches: HashMap::new(),
@@ -159,6 +222,36 @@ impl LeaseBook {
             open: HashMap::new(),
             stats: BookStats::default(),
         }
+    }
+
+    /// Replicates `fraction` (0 to 1) of the jobs on a second worker before their results count.
+    pub fn set_verify_fraction(&mut self, fraction: f64) {
+        self.verify_fraction = fraction.clamp(0.0, 1.0);
+    }
+
+    /// Puts back in the queue every job of an unfinished batch whose accepted result came from `worker`
+    /// (proven faulty); returns how many. Results of batches already taken by the evaluator are beyond reach.
+    pub fn redo(&mut self, worker: WorkerNo) -> usize {
+        let mut again = Vec::new();
+        for (&id, batch) in &mut self.batches {
+            if batch.failure.is_some() {
+                continue;
+            }
+            for index in 0..batch.jobs.len() {
+                if batch.by[index] == Some(worker) && batch.results[index].is_some() {
+                    batch.results[index] = None;
+                    batch.by[index] = None;
+                    batch.check[index] = Check::None;
+                    batch.remaining += 1;
+                    again.push((batch.env.clone(), JobRef { batch: id, index }));
+                }
+            }
+        }
+        for (env, job) in &again {
+            *self.open.entry(env.clone()).or_default() += 1;
+            self.requeue(env.clone(), *job);
+        }
+        again.len()
     }
 
     /// Leases `worker` holds now.
@@ -192,6 +285,8 @@ impl LeaseBook {
                 attempts: vec![0; n],
                 avoid: vec![None; n],
                 remaining: n,
+                by: vec![None; n],
+                check: vec![Check::None; n],
                 failure: None,
             },
         );
@@ -311,16 +406,95 @@ impl LeaseBook {
             self.stats.dropped += 1;
             return Completion::Dropped;
         }
+        let mut faulty = None;
+        let outcome = match outcome {
+            Ok(result) if sampled(&batch.jobs[index], self.verify_fraction) => {
+                match std::mem::take(&mut batch.check[index]) {
+                    Check::None => {
+                        batch.check[index] = Check::First(worker, result);
+                        batch.avoid[index] = Some(worker);
+                        self.stats.verifications += 1;
+                        let env = batch.env.clone();
+                        self.requeue(env, lease.job);
+                        return Completion::Verifying;
+                    }
+                    Check::First(w0, r0) if w0 == worker => {
+                        // The same worker ran it again (no other could take it): no independent evidence yet.
+                        batch.check[index] = Check::First(w0, r0);
+                        let env = batch.env.clone();
+                        self.requeue(env, lease.job);
+                        return Completion::Verifying;
+                    }
+                    Check::First(w0, r0) if !same(&r0, &result) => {
+                        self.stats.mismatches += 1;
+                        batch.check[index] = Check::Disputed([(w0, r0), (worker, result)]);
+                        batch.avoid[index] = Some(worker);
+                        let env = batch.env.clone();
+                        self.requeue(env, lease.job);
+                        return Completion::Disputed;
+                    }
+                    Check::First(..) => Ok(result),
+                    Check::Disputed([a, b]) if worker == a.0 || worker == b.0 => {
+                        batch.check[index] = Check::Disputed([a, b]);
+                        let env = batch.env.clone();
+                        self.requeue(env, lease.job);
+                        return Completion::Disputed;
+                    }
+                    Check::Disputed([a, b]) => {
+                        let (wrong, right) = if same(&result, &a.1) {
+                            (b, a)
+                        } else if same(&result, &b.1) {
+                            (a, b)
+                        } else {
+                            let job = &batch.jobs[index];
+                            let error = EvalError::JobFailed {
+                                policy_hash: job.policy.hash().to_string(),
+                                seed: job.seed,
+                                attempts: 3,
+                                message: format!(
+                                    "three workers returned three different results for one episode ({}, {}, {}): \
+                                     the environment is not reproducible, or several workers are faulty",
+                                    a.1.episode_return, b.1.episode_return, result.episode_return
+                                ),
+                            };
+                            self.fail_batch(batch_id, error);
+                            return Completion::BatchFailed;
+                        };
+                        faulty = Some((
+                            wrong.0,
+                            format!(
+                                "policy {} seed {}: it returned {} in {} steps, two other workers {} in {}",
+                                &batch.jobs[index].policy.hash()[..12.min(batch.jobs[index].policy.hash().len())],
+                                batch.jobs[index].seed,
+                                wrong.1.episode_return,
+                                wrong.1.steps,
+                                right.1.episode_return,
+                                right.1.steps
+                            ),
+                        ));
+                        Ok(result)
+                    }
+                }
+            }
+            other => other,
+        };
         match outcome {
             Ok(result) => {
                 batch.results[index] = Some(result);
+                batch.by[index] = Some(worker);
                 batch.remaining -= 1;
                 self.stats.accepted += 1;
                 if let Some(open) = self.open.get_mut(&batch.env) {
                     *open = open.saturating_sub(1);
                 }
-                Completion::Accepted {
-                    batch_done: batch.remaining == 0,
+                let batch_done = batch.remaining == 0;
+                match faulty {
+                    Some((faulty, evidence)) => Completion::Faulty {
+                        faulty,
+                        batch_done,
+                        evidence,
+                    },
+                    None => Completion::Accepted { batch_done },
                 }
             }
             Err(failure) if failure.kind == FailureKind::MissingProgram => {
@@ -554,6 +728,79 @@ mod tests {
         assert!(out.iter().all(|r| r.episode_return == 1.0));
         let stats = book.stats();
         assert_eq!((stats.accepted, stats.requeued, stats.dropped), (2, 2, 4));
+    }
+
+    fn returned(v: f64) -> Result<EpisodeResult, JobFailure> {
+        Ok(EpisodeResult {
+            episode_return: v,
+            steps: 3,
+            descriptor: vec![],
+        })
+    }
+
+    #[test]
+    fn a_verified_result_counts_once_two_workers_agree_and_a_third_settles_a_dispute() {
+        let mut book = LeaseBook::new(3);
+        book.set_verify_fraction(1.0);
+        let b = book.submit(key(), jobs(2));
+        // Job 0: workers 1 and 2 agree.
+        let g = book.grant(1, &key(), 1, later(), true)[0];
+        assert_eq!(book.complete(1, g.lease_id, returned(5.0)), Completion::Verifying);
+        // Worker 1 is passed over for the replica while another worker exists.
+        let r = book.grant(2, &key(), 2, later(), true);
+        let replica = r.iter().find(|x| x.index == g.index).expect("the replica is queued");
+        assert_eq!(
+            book.complete(2, replica.lease_id, returned(5.0)),
+            Completion::Accepted { batch_done: false }
+        );
+        // Job 1: worker 2 lies (7.0), worker 1 says 6.0, worker 3 settles it for worker 1.
+        let other = r.iter().find(|x| x.index != g.index).expect("job 1");
+        assert_eq!(book.complete(2, other.lease_id, returned(7.0)), Completion::Verifying);
+        let again = book.grant(1, &key(), 1, later(), true)[0];
+        assert_eq!(book.complete(1, again.lease_id, returned(6.0)), Completion::Disputed);
+        let third = book.grant(3, &key(), 1, later(), true)[0];
+        match book.complete(3, third.lease_id, returned(6.0)) {
+            Completion::Faulty {
+                faulty,
+                batch_done,
+                evidence,
+            } => {
+                assert_eq!((faulty, batch_done), (2, true));
+                assert!(
+                    evidence.contains("returned 7 in 3 steps, two other workers 6"),
+                    "{evidence}"
+                );
+            }
+            other => panic!("{other:?}"),
+        }
+        // The liar's accepted result (job 0's replica) is redone.
+        assert_eq!(book.redo(2), 1);
+        assert_eq!(book.queued(&key()), 1);
+        let redo = book.grant(3, &key(), 1, later(), true)[0];
+        assert_eq!(book.complete(3, redo.lease_id, returned(5.0)), Completion::Verifying);
+        let last = book.grant(1, &key(), 1, later(), true)[0];
+        book.complete(1, last.lease_id, returned(5.0));
+        let results = book.take(b).expect("done").expect("ok");
+        let means: Vec<f64> = results.iter().map(|r| r.episode_return).collect();
+        assert_eq!(means, vec![5.0, 6.0]);
+        assert_eq!((book.stats().verifications, book.stats().mismatches), (3, 1));
+    }
+
+    #[test]
+    fn three_different_results_fail_the_batch_naming_the_episode() {
+        let mut book = LeaseBook::new(3);
+        book.set_verify_fraction(1.0);
+        let b = book.submit(key(), jobs(1));
+        for (worker, v, want) in [
+            (1, 1.0, Completion::Verifying),
+            (2, 2.0, Completion::Disputed),
+            (3, 3.0, Completion::BatchFailed),
+        ] {
+            let g = book.grant(worker, &key(), 1, later(), true)[0];
+            assert_eq!(book.complete(worker, g.lease_id, returned(v)), want);
+        }
+        let err = book.take(b).expect("done").expect_err("failed").to_string();
+        assert!(err.contains("not reproducible"), "{err}");
     }
 
     #[test]

@@ -90,6 +90,16 @@ pub fn render(s: &Snapshot) -> String {
             s.book.dropped,
         ),
         ("gprl_batches", "Batches submitted by the evolution", s.book.batches),
+        (
+            "gprl_verified_episodes",
+            "Episodes replicated on a second worker (--verify-fraction)",
+            s.book.verifications,
+        ),
+        (
+            "gprl_verification_mismatches",
+            "Replicated episodes on which two workers disagreed",
+            s.book.mismatches,
+        ),
         ("gprl_workers_lost", "Remote worker sessions lost", s.workers_lost),
         (
             "gprl_registrations_refused",
@@ -192,7 +202,7 @@ mod tests {
         assert!(text.contains("gprl_slots 24\n"));
         assert!(text.contains("gprl_episodes_per_second 0.0\n"), "{text}");
         assert!(text.contains("# TYPE gprl_requeued_leases counter\ngprl_requeued_leases_total 5\n"));
-        assert_eq!(text.matches("# HELP").count(), 16);
+        assert_eq!(text.matches("# HELP").count(), 18);
         assert_eq!(text.matches("# HELP").count(), text.matches("# TYPE").count());
         assert!(text.ends_with("# EOF\n"), "{text}");
     }
@@ -220,6 +230,8 @@ mod tests {
                 "gprl_retried_jobs_total",
                 "gprl_dropped_results_total",
                 "gprl_batches_total",
+                "gprl_verified_episodes_total",
+                "gprl_verification_mismatches_total",
                 "gprl_workers_lost_total",
                 "gprl_registrations_refused_total",
                 "gprl_workers_quarantined_total",

@@ -33,6 +33,9 @@ pub struct SchedulerConfig {
     pub max_batch: usize,
     /// Longest a poll is held open waiting for jobs.
     pub max_wait: Duration,
+    /// Fraction of episodes replicated on a second worker before their result counts (`--verify-fraction`;
+    /// 0: none). A mismatch is settled by a third worker, and the worker proven wrong is quarantined.
+    pub verify_fraction: f64,
 }
 
 impl Default for SchedulerConfig {
@@ -51,6 +54,7 @@ impl SchedulerConfig {
             max_attempts: 3,
             max_batch: 8192,
             max_wait: Duration::from_millis(100),
+            verify_fraction: 0.0,
         }
     }
 }
@@ -424,7 +428,11 @@ impl Scheduler {
     pub fn new(config: SchedulerConfig, native: Vec<EnvSpec>) -> Arc<Scheduler> {
         Arc::new(Scheduler {
             inner: Mutex::new(Inner {
-                book: LeaseBook::new(config.max_attempts),
+                book: {
+                    let mut book = LeaseBook::new(config.max_attempts);
+                    book.set_verify_fraction(config.verify_fraction);
+                    book
+                },
                 workers: HashMap::new(),
                 slots_by_env: HashMap::new(),
                 asking_by_env: HashMap::new(),
@@ -614,6 +622,7 @@ impl Scheduler {
         let mut missing = Vec::new();
         let mut retried = Vec::new();
         let (mut returned, mut failed, mut succeeded) = (0usize, 0u32, false);
+        let mut proven: Vec<(WorkerNo, String)> = Vec::new();
         for (lease_id, mut outcome) in results {
             // An impossible result is this worker's error (retried elsewhere), so it never reaches the statistics.
             if let Ok(result) = &outcome
@@ -651,8 +660,41 @@ impl Scheduler {
                     requeued = true;
                     failed += 1;
                 }
+                Completion::Verifying | Completion::Disputed => {
+                    requeued = true;
+                    succeeded = true;
+                }
+                Completion::Faulty {
+                    faulty,
+                    batch_done: d,
+                    evidence,
+                } => {
+                    batch_done |= d;
+                    succeeded = true;
+                    requeued = true;
+                    proven.push((faulty, evidence));
+                }
                 Completion::Dropped => {}
             }
+        }
+        // Workers proven wrong by replication: quarantined, named, their leases and still-open results redone.
+        for (faulty, evidence) in proven {
+            let Some((id, name)) = inner
+                .workers
+                .iter()
+                .find(|(_, s)| s.no == faulty)
+                .map(|(id, s)| (id.clone(), s.name.clone()))
+            else {
+                continue;
+            };
+            inner.quarantine(&id);
+            let revoked = inner.book.revoke(faulty);
+            let redone = inner.book.redo(faulty);
+            batch_done = true;
+            tracing::warn!(
+                "worker {name} ({id}) quarantined: a replicated episode proves its results wrong ({evidence}); \
+                 {redone} of its accepted result(s) and {revoked} lease(s) are redone on other workers"
+            );
         }
         let session = inner.workers.get_mut(worker_id).expect("looked up above");
         if returned > 0 {
