@@ -265,8 +265,10 @@ pub const MAX_REGISTERS: usize = 128;
 /// option `[linear] constants = 10`.
 pub const DEFAULT_CONSTANTS: usize = 3;
 
-/// Linear GP settings (the `[linear]` section); the defaults are the authors' code's (paper-code-facts.md)
-/// except the number of constants, see [`DEFAULT_CONSTANTS`].
+/// Linear GP settings (the `[linear]` section). The defaults are the linear-GP settings of Videau, Leite,
+/// Teytaud and Schoenauer, "Multi-Objective Genetic Programming for Explainable Reinforcement Learning"
+/// (EuroGP 2022, §4.1, and the authors' published code), written out below, except the number of constants,
+/// see [`DEFAULT_CONSTANTS`].
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LinearConfig {

@@ -1,4 +1,6 @@
-//! Random linear programs and their variation (the authors' code, paper-code-facts.md): a mutation is one
+//! Random linear programs and their variation, as in the linear GP of Videau et al., "Multi-Objective Genetic
+//! Programming for Explainable Reinforcement Learning" (EuroGP 2022; rates in [`super::LinearConfig`]'s
+//! defaults): a mutation is one
 //! macro step (delete an instruction, insert a random one, or swap two, by the weights `p_delete`,
 //! `p_insert`, `p_swap`), then with probability `p_micro` a micro step on one instruction (a register, the
 //! operation, or a constant it reads, a third of the time each); crossover exchanges segments. Every operator

@@ -15,7 +15,7 @@
 pub mod nsga2;
 pub mod tournament;
 
-use gprl_core::rng::PortableRng;
+use gprl_core::rng::{PortableRng, below, unit_f64};
 
 use crate::config::RunConfig;
 use crate::genome::{Genome, Shape};
@@ -46,4 +46,36 @@ pub trait Search<G: Genome>: Clone + Send {
     fn members(&self) -> &[Individual<G>];
     /// The search restored from checkpointed members.
     fn restore(&mut self, members: Vec<Individual<G>>);
+}
+
+/// DEAP's `varOr`: `lambda` offspring from the parents `pool`, each by crossover of two distinct members (with
+/// probability `p_crossover`), mutation of one (`p_mutation`) or a copy of one. Both (μ+λ) searches breed with
+/// it; the order of the random draws is part of every run's result.
+pub fn vary<G: Genome>(
+    pool: &[&G],
+    b: &Breeding<'_>,
+    e: &crate::config::EvolutionConfig,
+    rng: &mut PortableRng,
+) -> Vec<G> {
+    let n = pool.len() as u64;
+    (0..e.lambda)
+        .map(|_| {
+            let r = unit_f64(rng);
+            if r < e.p_crossover {
+                // Two distinct members of the pool (DEAP's random.sample(pool, 2)).
+                let a = below(rng, n) as usize;
+                let b2 = if n > 1 {
+                    let b2 = below(rng, n - 1) as usize;
+                    if b2 >= a { b2 + 1 } else { b2 }
+                } else {
+                    a
+                };
+                pool[a].crossover(pool[b2], b.cfg, rng)
+            } else if r < e.p_crossover + e.p_mutation {
+                pool[below(rng, n) as usize].mutate(b.shape, b.cfg, rng)
+            } else {
+                pool[below(rng, n) as usize].clone()
+            }
+        })
+        .collect()
 }

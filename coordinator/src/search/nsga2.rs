@@ -3,9 +3,9 @@
 //! mutation with `p_mutation`, else a copy); parents and offspring are evaluated together, and NSGA-II
 //! selection on (mean return, −complexity) keeps μ.
 
-use gprl_core::rng::{PortableRng, below, unit_f64};
+use gprl_core::rng::PortableRng;
 
-use super::{Breeding, Search};
+use super::{Breeding, Search, vary};
 use crate::config::EvolutionConfig;
 use crate::genome::Genome;
 use crate::nsga2;
@@ -43,27 +43,7 @@ impl<G: Genome> Search<G> for MuPlusLambda<G> {
             .into_iter()
             .map(|i| &parents[i].genome)
             .collect();
-        let n = mating.len() as u64;
-        (0..e.lambda)
-            .map(|_| {
-                let r = unit_f64(rng);
-                if r < e.p_crossover {
-                    // Two distinct members of the mating pool (DEAP's random.sample(pool, 2)).
-                    let a = below(rng, n) as usize;
-                    let b2 = if n > 1 {
-                        let b2 = below(rng, n - 1) as usize;
-                        if b2 >= a { b2 + 1 } else { b2 }
-                    } else {
-                        a
-                    };
-                    mating[a].crossover(mating[b2], b.cfg, rng)
-                } else if r < e.p_crossover + e.p_mutation {
-                    mating[below(rng, n) as usize].mutate(b.shape, b.cfg, rng)
-                } else {
-                    mating[below(rng, n) as usize].clone()
-                }
-            })
-            .collect()
+        vary(&mating, b, e, rng)
     }
 
     fn pool(&mut self, new: Vec<Individual<G>>) -> Vec<Individual<G>> {

@@ -9,9 +9,9 @@
 //! share its statistics), so each winner leaves the pool before the next tournament; the contestants of a
 //! tournament are drawn with replacement among those left.
 
-use gprl_core::rng::{PortableRng, below, unit_f64};
+use gprl_core::rng::{PortableRng, below};
 
-use super::{Breeding, Search};
+use super::{Breeding, Search, vary};
 use crate::config::EvolutionConfig;
 use crate::genome::Genome;
 use crate::population::Individual;
@@ -67,27 +67,8 @@ impl<G: Genome> Search<G> for MuPlusLambdaTournament<G> {
     fn offspring(&self, b: &Breeding<'_>, rng: &mut PortableRng) -> Vec<G> {
         let e = &self.cfg;
         let parents = &self.population;
-        let n = parents.len() as u64;
-        (0..e.lambda)
-            .map(|_| {
-                let r = unit_f64(rng);
-                if r < e.p_crossover {
-                    // Two distinct parents (DEAP's random.sample(population, 2)).
-                    let a = below(rng, n) as usize;
-                    let b2 = if n > 1 {
-                        let b2 = below(rng, n - 1) as usize;
-                        if b2 >= a { b2 + 1 } else { b2 }
-                    } else {
-                        a
-                    };
-                    parents[a].genome.crossover(&parents[b2].genome, b.cfg, rng)
-                } else if r < e.p_crossover + e.p_mutation {
-                    parents[below(rng, n) as usize].genome.mutate(b.shape, b.cfg, rng)
-                } else {
-                    parents[below(rng, n) as usize].genome.clone()
-                }
-            })
-            .collect()
+        let pool: Vec<&G> = parents.iter().map(|p| &p.genome).collect();
+        vary(&pool, b, e, rng)
     }
 
     fn pool(&mut self, new: Vec<Individual<G>>) -> Vec<Individual<G>> {
