@@ -259,7 +259,7 @@ struct Inner {
     /// Sessions whose leases were re-queued because they made no progress (for metrics).
     stalled: u64,
     /// The latest reports of environments a worker could not make: (worker name, env id, error), at most
-    /// [`MAX_ENV_REPORTS`], oldest dropped first; named by [`Scheduler::env_reports`] while the run waits.
+    /// [`MAX_ENV_REPORTS`], oldest dropped first; named in [`Scheduler::wait_for_env`]'s timeout message.
     env_reports: VecDeque<(String, String, String)>,
 }
 
@@ -802,16 +802,6 @@ impl Scheduler {
             self.wake_all();
         }
         Ok(answer)
-    }
-
-    /// What workers reported about environment `id` they could not make, as `worker W: error` lines.
-    pub fn env_reports(&self, id: &str) -> Vec<String> {
-        self.lock()
-            .env_reports
-            .iter()
-            .filter(|(_, env, _)| env == id)
-            .map(|(worker, _, error)| format!("worker {worker}: {error}"))
-            .collect()
     }
 
     /// Ends session `worker_id` at once because its connection is gone (`why`, e.g. "it closed its Work
