@@ -13,6 +13,7 @@ pub mod distributed;
 pub mod embedded;
 pub mod evaluator;
 pub mod evolve;
+pub mod export;
 pub mod genome;
 pub mod layers;
 pub mod linear;
