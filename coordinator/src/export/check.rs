@@ -153,19 +153,18 @@ pub fn vm_actions(x: &Exportable, rows: &[Vec<f64>]) -> Vec<String> {
         .collect()
 }
 
-/// An action in the harnesses' text form, for people: float32 values with their bits.
+/// An action in the harnesses' text form, for people: float32 values with their bits (anything else as it is).
 fn readable_action(text: &str) -> String {
-    let dims: Vec<String> = text
-        .split_whitespace()
-        .map(|h| match (h.len(), u32::from_str_radix(h, 16)) {
-            (8, Ok(bits)) => format!("{:?} (0x{h})", f32::from_bits(bits)),
-            _ => h.to_string(),
-        })
+    let bits: Option<Vec<u32>> = text
+        .split(' ')
+        .map(|h| if h.len() == 8 { u32::from_str_radix(h, 16).ok() } else { None })
         .collect();
-    if dims.len() == 1 && !text.contains(' ') && text.len() != 8 {
-        dims[0].clone()
-    } else {
-        format!("[{}]", dims.join(", "))
+    match bits {
+        Some(bits) => {
+            let dims: Vec<String> = bits.iter().map(|&b| format!("{:?} (0x{b:08x})", f32::from_bits(b))).collect();
+            format!("[{}]", dims.join(", "))
+        }
+        None => text.to_string(),
     }
 }
 

@@ -205,7 +205,8 @@ impl Straight {
                 },
                 Some(cond) => {
                     // Writing what the register already holds changes nothing.
-                    if folded.is_some_and(|v| v.same(before)) || expr == Expr::Value(before) {
+                    let copies_itself = matches!(expr, Expr::Value(v) if v.same(before));
+                    if copies_itself || folded.is_some_and(|v| v.same(before)) {
                         continue;
                     }
                     let expr = folded.map_or(expr, Expr::Value);
