@@ -873,15 +873,22 @@ fn export(a: ExportArgs) -> Result<ExitCode> {
     // The file to check, when it is not a fresh export: --code, or -o once written.
     let given: Option<(PathBuf, Lang)> = match (&a.code, &a.output) {
         (Some(path), _) | (None, Some(path)) => {
-            let by_extension = path.extension().and_then(|e| e.to_str()).and_then(|e| e.parse::<Lang>().ok());
+            let by_extension = path
+                .extension()
+                .and_then(|e| e.to_str())
+                .and_then(|e| e.parse::<Lang>().ok());
             let l = lang.or(by_extension).ok_or_else(|| {
-                anyhow!("{}: say which language it is with --lang (python, c or rust)", path.display())
+                anyhow!(
+                    "{}: say which language it is with --lang (python, c or rust)",
+                    path.display()
+                )
             })?;
             if l == Lang::Latex {
                 bail!("{}: --check runs code, not LaTeX", path.display());
             }
             if a.code.is_none() {
-                std::fs::write(path, export::export(&x, l)?).with_context(|| format!("cannot write {}", path.display()))?;
+                std::fs::write(path, export::export(&x, l)?)
+                    .with_context(|| format!("cannot write {}", path.display()))?;
             }
             Some((path.clone(), l))
         }
@@ -901,7 +908,9 @@ fn export(a: ExportArgs) -> Result<ExitCode> {
     let (mut checked, mut failed) = (0, 0);
     for l in langs {
         let code = match &given {
-            Some((path, _)) => std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?,
+            Some((path, _)) => {
+                std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?
+            }
             None => export::export(&x, l)?,
         };
         let outcome = check::check(&x, l, &code, &obs, &work.join(l.name()));

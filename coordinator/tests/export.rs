@@ -50,7 +50,13 @@ fn outcomes(x: &Exportable, obs: &Observations, name: &str, code: Option<(Lang, 
 fn check_identical(x: &Exportable, obs: &Observations, name: &str) {
     for (lang, outcome) in outcomes(x, obs, name, None) {
         assert!(outcome.passed(), "{name}, {lang}: {outcome}");
-        assert_eq!(outcome, Outcome::Identical { checked: obs.rows.len() }, "{name}, {lang}");
+        assert_eq!(
+            outcome,
+            Outcome::Identical {
+                checked: obs.rows.len()
+            },
+            "{name}, {lang}"
+        );
     }
 }
 
@@ -154,7 +160,9 @@ fn every_opcode_and_edge_case_computes_the_vms_action() {
             b: 1,
         },
     ];
-    let outputs = vec![3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 17, 19, 20, 21, 22, 23, 0, 19];
+    let outputs = vec![
+        3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 17, 19, 20, 21, 22, 23, 0, 19,
+    ];
     let n = outputs.len();
     let mut low = vec![f32::NEG_INFINITY; n];
     let mut high = vec![f32::INFINITY; n];
@@ -185,18 +193,36 @@ fn every_opcode_and_edge_case_computes_the_vms_action() {
     let out = vm_outputs(&program, &obs);
     let both = |k: usize, fallback: f64, what: &str| {
         assert!(out.iter().any(|o| o[k] == fallback), "{what}: no fallback");
-        assert!(out.iter().any(|o| o[k] != fallback && o[k].is_finite()), "{what}: no computed value");
+        assert!(
+            out.iter().any(|o| o[k] != fallback && o[k].is_finite()),
+            "{what}: no computed value"
+        );
     };
     both(0, 10000.0, "division");
     both(1, 100000.0, "exp");
     both(2, 10000.0, "log");
     assert!(out.iter().any(|o| o[0].is_nan()), "a NaN quotient");
     assert!(out.iter().any(|o| o[14].is_infinite()), "an infinite product");
-    assert!(out.iter().any(|o| o[14].is_finite() && (o[14] as f32).is_infinite()), "a float32 overflow");
-    assert!(out.iter().any(|o| o[10].to_bits() == (-0.0f64).to_bits()), "-0.0 from NEG");
-    assert!(out.iter().any(|o| o[17].to_bits() == (-0.0f64).to_bits()), "a guarded -0.0");
-    assert!(out.iter().any(|o| o[15] == 1.5) && out.iter().any(|o| o[15] != 1.5), "the skip chain both ways");
-    assert!(obs.rows.iter().any(|r| r[0] == -0.0 && r[0].is_sign_negative()), "-0.0 observed");
+    assert!(
+        out.iter().any(|o| o[14].is_finite() && (o[14] as f32).is_infinite()),
+        "a float32 overflow"
+    );
+    assert!(
+        out.iter().any(|o| o[10].to_bits() == (-0.0f64).to_bits()),
+        "-0.0 from NEG"
+    );
+    assert!(
+        out.iter().any(|o| o[17].to_bits() == (-0.0f64).to_bits()),
+        "a guarded -0.0"
+    );
+    assert!(
+        out.iter().any(|o| o[15] == 1.5) && out.iter().any(|o| o[15] != 1.5),
+        "the skip chain both ways"
+    );
+    assert!(
+        obs.rows.iter().any(|r| r[0] == -0.0 && r[0].is_sign_negative()),
+        "-0.0 observed"
+    );
     check_identical(&x, &obs, "every-opcode");
 
     // The straight-line code folded the constants and kept the observation's operations.
@@ -227,12 +253,18 @@ fn argmax_ties_nan_and_signed_zeros_on_real_acrobot_episodes() {
     assert!(obs.source.contains("episodes of Acrobot-v1"), "{}", obs.source);
     let out = vm_outputs(&program, &obs);
     let tie = |o: &Vec<f64>| {
-        let best = o.iter().cloned().fold(f64::NEG_INFINITY, |a, b| if b > a { b } else { a });
+        let best = o
+            .iter()
+            .cloned()
+            .fold(f64::NEG_INFINITY, |a, b| if b > a { b } else { a });
         o.iter().filter(|&&v| v == best).count() >= 2
     };
     assert!(out.iter().any(tie), "ties at the maximum");
     assert!(out.iter().any(|o| o[0].is_nan()), "a NaN output");
-    assert!(out.iter().any(|o| o[0].to_bits() == (-0.0f64).to_bits() && o[1] == 0.0), "-0.0 ties 0.0");
+    assert!(
+        out.iter().any(|o| o[0].to_bits() == (-0.0f64).to_bits() && o[1] == 0.0),
+        "-0.0 ties 0.0"
+    );
     check_identical(&x, &obs, "argmax");
 }
 
@@ -252,11 +284,7 @@ fn tree_teams_compiled_from_formulas_compute_the_vms_action() {
         ),
         (
             "Acrobot-v1",
-            team(&[
-                "div(x4, x5)",
-                "if(x1, log(x4), exp(x5))",
-                "mul(sin(x0), add(x4, 1e-5))",
-            ]),
+            team(&["div(x4, x5)", "if(x1, log(x4), exp(x5))", "mul(sin(x0), add(x4, 1e-5))"]),
         ),
     ];
     for (id, team) in cases {
@@ -297,7 +325,12 @@ fn linear_programs_with_chained_comparisons_compute_the_vms_action() {
     let shape = Shape::of(&env);
     let program = Genome::compile(&p, &shape).unwrap();
     assert!(
-        program.code.iter().filter(|i| matches!(i, Instr::SkipUnless { .. })).count() == 3,
+        program
+            .code
+            .iter()
+            .filter(|i| matches!(i, Instr::SkipUnless { .. }))
+            .count()
+            == 3,
         "{program:?}"
     );
     let x = Exportable::from_program(program, env, "linear".to_string()).unwrap();

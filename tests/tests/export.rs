@@ -20,7 +20,10 @@ fn gprl(args: &[&str], env: &[(&str, &str)]) -> Output {
 /// Runs gprl, which must succeed; its stdout.
 fn ok(args: &[&str]) -> String {
     let out = gprl(args, &[]);
-    let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+    );
     assert!(out.status.success(), "gprl {args:?} failed:\n{stdout}\n{stderr}");
     stdout.into_owned()
 }
@@ -39,7 +42,10 @@ fn failed(args: &[&str], env: &[(&str, &str)]) -> String {
 
 /// True when `tool --version` runs.
 fn installed(tool: &str) -> bool {
-    Command::new(tool).arg("--version").output().is_ok_and(|o| o.status.success())
+    Command::new(tool)
+        .arg("--version")
+        .output()
+        .is_ok_and(|o| o.status.success())
 }
 
 /// `gprl export POLICY --check` passes, and says so for every installed toolchain (rustc always is: cargo
@@ -85,7 +91,11 @@ fn tree_policies_of_every_native_environment_pass_the_check() {
         check_passes(&golden(name));
     }
     // A run directory works as well as its policy.json.
-    let dir = Path::new(&golden("Pendulum-v1-1")).parent().unwrap().display().to_string();
+    let dir = Path::new(&golden("Pendulum-v1-1"))
+        .parent()
+        .unwrap()
+        .display()
+        .to_string();
     check_passes(&dir);
 }
 
@@ -123,7 +133,10 @@ fn linear_policies_pass_the_check_and_have_latex() {
         let p = policy.display().to_string();
         check_passes(&p);
         let latex = ok(&["export", &p, "--latex"]);
-        assert!(latex.starts_with("% gprl policy for ") && latex.contains("\\text{"), "{latex}");
+        assert!(
+            latex.starts_with("% gprl policy for ") && latex.contains("\\text{"),
+            "{latex}"
+        );
     }
 }
 
@@ -163,7 +176,11 @@ fn a_tampered_file_fails_the_check_naming_the_observation_and_both_actions() {
         assert!(err.contains("did not compute the VM's actions"), "{err}");
     }
     // Code that does not build is a failure too, not a pass.
-    let broken = write(&base, "broken.rs", "pub fn policy(obs: &[f64; 3]) -> [f32; 1] { nonsense }\n");
+    let broken = write(
+        &base,
+        "broken.rs",
+        "pub fn policy(obs: &[f64; 3]) -> [f32; 1] { nonsense }\n",
+    );
     let err = failed(
         &["export", &policy, "--check", "--code", &broken.display().to_string()],
         &[],
@@ -179,7 +196,10 @@ fn a_missing_toolchain_is_skipped_and_said_so() {
     let out = gprl(&["export", &policy, "--check"], &missing);
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{stdout}");
-    assert!(stdout.contains("c (/nonexistent/cc): skipped: `/nonexistent/cc` not found"), "{stdout}");
+    assert!(
+        stdout.contains("c (/nonexistent/cc): skipped: `/nonexistent/cc` not found"),
+        "{stdout}"
+    );
     assert!(stdout.contains("rust (rustc): checked"), "{stdout}");
     // Nothing checked at all is a failure, not a vacuous pass.
     let err = failed(&["export", &policy, "--check", "--lang", "c"], &missing);
@@ -197,9 +217,15 @@ fn export_writes_files_refuses_bad_input_and_edited_policies() {
     assert_eq!(std::fs::read_to_string(&file).unwrap(), printed);
     let formula: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&policy).unwrap()).unwrap();
     let formula = formula["formula"].as_str().unwrap();
-    assert!(printed.starts_with("/*\n * gprl policy for Acrobot-v1 (gprl-native "), "{printed}");
+    assert!(
+        printed.starts_with("/*\n * gprl policy for Acrobot-v1 (gprl-native "),
+        "{printed}"
+    );
     assert!(printed.contains(&format!(" *     {formula}\n")), "{printed}");
-    assert!(printed.contains(" * test: ") && printed.contains("int policy(const double obs[6])"), "{printed}");
+    assert!(
+        printed.contains(" * test: ") && printed.contains("int policy(const double obs[6])"),
+        "{printed}"
+    );
 
     let latex = ok(&["export", &policy, "--lang", "latex"]);
     assert!(latex.contains("\\operatorname{argmax}"), "{latex}");
@@ -211,7 +237,9 @@ fn export_writes_files_refuses_bad_input_and_edited_policies() {
     let err = failed(&["export", &policy, "--check", "--lang", "latex"], &[]);
     assert!(err.contains("LaTeX is a formula"), "{err}");
     // An edited formula: the file does not match its genome, and nothing is exported.
-    let text = std::fs::read_to_string(&policy).unwrap().replacen("\"formula\": \"", "\"formula\": \"x", 1);
+    let text = std::fs::read_to_string(&policy)
+        .unwrap()
+        .replacen("\"formula\": \"", "\"formula\": \"x", 1);
     let edited = write(&base, "edited.json", &text);
     let err = failed(&["export", &edited.display().to_string(), "--lang", "python"], &[]);
     assert!(err.contains("the policy does not match itself: formula is"), "{err}");

@@ -114,7 +114,9 @@ pub fn render(x: &Exportable) -> String {
         }
         _ => format!("int policy(const double obs[{n}])"),
     };
-    out.push_str(&format!("\n/* The action for one observation of {n} doubles. */\n{signature}\n{{\n"));
+    out.push_str(&format!(
+        "\n/* The action for one observation of {n} doubles. */\n{signature}\n{{\n"
+    ));
     for i in s.inputs_read() {
         let i = usize::from(i);
         out.push_str(&format!("    const double {} = obs[{i}];\n", names[i]));

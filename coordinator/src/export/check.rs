@@ -147,7 +147,11 @@ pub fn vm_actions(x: &Exportable, rows: &[Vec<f64>]) -> Vec<String> {
             vm.eval(obs, &mut outputs);
             match map_action(vm.action_kind(), &outputs, &space, &mut scratch) {
                 Action::Discrete(a) => a.to_string(),
-                Action::Continuous(v) => v.iter().map(|f| format!("{:08x}", f.to_bits())).collect::<Vec<_>>().join(" "),
+                Action::Continuous(v) => v
+                    .iter()
+                    .map(|f| format!("{:08x}", f.to_bits()))
+                    .collect::<Vec<_>>()
+                    .join(" "),
             }
         })
         .collect()
@@ -157,11 +161,20 @@ pub fn vm_actions(x: &Exportable, rows: &[Vec<f64>]) -> Vec<String> {
 fn readable_action(text: &str) -> String {
     let bits: Option<Vec<u32>> = text
         .split(' ')
-        .map(|h| if h.len() == 8 { u32::from_str_radix(h, 16).ok() } else { None })
+        .map(|h| {
+            if h.len() == 8 {
+                u32::from_str_radix(h, 16).ok()
+            } else {
+                None
+            }
+        })
         .collect();
     match bits {
         Some(bits) => {
-            let dims: Vec<String> = bits.iter().map(|&b| format!("{:?} (0x{b:08x})", f32::from_bits(b))).collect();
+            let dims: Vec<String> = bits
+                .iter()
+                .map(|&b| format!("{:?} (0x{b:08x})", f32::from_bits(b)))
+                .collect();
             format!("[{}]", dims.join(", "))
         }
         None => text.to_string(),
@@ -233,7 +246,10 @@ pub fn tool(lang: Lang) -> String {
         Lang::Rust => ("GPRL_RUSTC", "rustc"),
         Lang::Latex => ("", ""),
     };
-    std::env::var(var).ok().filter(|s| !s.is_empty()).unwrap_or_else(|| default.to_string())
+    std::env::var(var)
+        .ok()
+        .filter(|s| !s.is_empty())
+        .unwrap_or_else(|| default.to_string())
 }
 
 /// Checks `code` (the exported file's text, in `lang`) against the VM on `obs`, working in `work` (a
@@ -272,7 +288,13 @@ pub fn compare(vm: &[String], got: &[String], rows: &[Vec<f64>]) -> Outcome {
 
 /// Writes the code and its harness into `work`, builds and runs it; the output lines, or the outcome that
 /// ends the check early.
-fn run_harness(x: &Exportable, lang: Lang, code: &str, obs: &Observations, work: &Path) -> Result<Vec<String>, Outcome> {
+fn run_harness(
+    x: &Exportable,
+    lang: Lang,
+    code: &str,
+    obs: &Observations,
+    work: &Path,
+) -> Result<Vec<String>, Outcome> {
     let io = |what: &str, e: std::io::Error| Outcome::Failed(format!("{what} in {}: {e}", work.display()));
     std::fs::create_dir_all(work).map_err(|e| io("cannot create the work directory", e))?;
     let obs_file = work.join("observations.txt");
@@ -280,7 +302,11 @@ fn run_harness(x: &Exportable, lang: Lang, code: &str, obs: &Observations, work:
         .rows
         .iter()
         .map(|r| {
-            let mut line = r.iter().map(|v| format!("{:016x}", v.to_bits())).collect::<Vec<_>>().join(" ");
+            let mut line = r
+                .iter()
+                .map(|v| format!("{:016x}", v.to_bits()))
+                .collect::<Vec<_>>()
+                .join(" ");
             line.push('\n');
             line
         })
@@ -347,8 +373,10 @@ fn run_tool(mut cmd: Command, work: &Path, what: &str) -> Result<String, Outcome
     let out_path: PathBuf = work.join(format!("{what}.stdout"));
     let err_path: PathBuf = work.join(format!("{what}.stderr"));
     let failed = |m: String| Outcome::Failed(m);
-    let out = std::fs::File::create(&out_path).map_err(|e| failed(format!("cannot create {}: {e}", out_path.display())))?;
-    let err = std::fs::File::create(&err_path).map_err(|e| failed(format!("cannot create {}: {e}", err_path.display())))?;
+    let out =
+        std::fs::File::create(&out_path).map_err(|e| failed(format!("cannot create {}: {e}", out_path.display())))?;
+    let err =
+        std::fs::File::create(&err_path).map_err(|e| failed(format!("cannot create {}: {e}", err_path.display())))?;
     let shown = format!("{cmd:?}");
     let mut child = cmd
         .stdin(Stdio::null())
@@ -364,7 +392,10 @@ fn run_tool(mut cmd: Command, work: &Path, what: &str) -> Result<String, Outcome
             Ok(None) => {
                 let _ = child.kill();
                 let _ = child.wait();
-                return Err(failed(format!("{what} took more than {} s: {shown}", TOOL_TIMEOUT.as_secs())));
+                return Err(failed(format!(
+                    "{what} took more than {} s: {shown}",
+                    TOOL_TIMEOUT.as_secs()
+                )));
             }
             Err(e) => return Err(failed(format!("cannot wait for {shown}: {e}"))),
         }
@@ -372,7 +403,15 @@ fn run_tool(mut cmd: Command, work: &Path, what: &str) -> Result<String, Outcome
     let stdout = std::fs::read_to_string(&out_path).unwrap_or_default();
     if !status.success() {
         let stderr = std::fs::read_to_string(&err_path).unwrap_or_default();
-        let tail: String = stderr.lines().rev().take(20).collect::<Vec<_>>().into_iter().rev().collect::<Vec<_>>().join("\n");
+        let tail: String = stderr
+            .lines()
+            .rev()
+            .take(20)
+            .collect::<Vec<_>>()
+            .into_iter()
+            .rev()
+            .collect::<Vec<_>>()
+            .join("\n");
         return Err(failed(format!("{what} failed ({status}): {shown}\n{tail}")));
     }
     Ok(stdout)

@@ -18,7 +18,9 @@ use crate::tree::{Node, Tree};
 /// Binding strength: atoms bind tightest.
 #[derive(Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Debug)]
 enum Prec {
-    /// Sums, differences and `cases` blocks.
+    /// A `cases` block: bracketed wherever it is an operand.
+    Cases,
+    /// Sums and differences.
     Sum,
     /// `a \cdot b`.
     Product,
@@ -106,7 +108,7 @@ fn tree_at(nodes: &[Node], at: &mut usize, names: &[String]) -> (String, Prec) {
             let (c, _) = arg(at);
             let (a, _) = arg(at);
             let (b, _) = arg(at);
-            (cases(&a, &format!("{c} > 0"), &b), Prec::Sum)
+            (cases(&a, &format!("{c} > 0"), &b), Prec::Cases)
         }
         Node::Exp => (format!("\\exp\\left({}\\right)", arg(at).0), Prec::Atom),
         Node::Log => (format!("\\ln\\left|{}\\right|", arg(at).0), Prec::Atom),
@@ -142,24 +144,28 @@ fn action_names(space: &ActionSpace) -> Vec<String> {
 fn action(outputs: &[String], space: &ActionSpace, kind: ActionKind) -> String {
     let names = action_names(space);
     match kind {
-        ActionKind::Discrete2 => format!(
-            "\\text{{action}} = {}",
-            cases("1", &format!("{} > 0", outputs[0]), "0")
-        ),
+        ActionKind::Discrete2 => format!("\\text{{action}} = {}", cases("1", &format!("{} > 0", outputs[0]), "0")),
         ActionKind::DiscreteN => {
             let parts: Vec<String> = outputs
                 .iter()
                 .enumerate()
                 .map(|(i, o)| format!("{}: {o}", names.get(i).cloned().unwrap_or_else(|| format!("a_{{{i}}}"))))
                 .collect();
-            format!("\\text{{action}} = \\operatorname{{argmax}}\\left({}\\right)", parts.join(",\\; "))
+            format!(
+                "\\text{{action}} = \\operatorname{{argmax}}\\left({}\\right)",
+                parts.join(",\\; ")
+            )
         }
         ActionKind::Continuous => {
             let name = |i: usize| names.get(i).cloned().unwrap_or_else(|| format!("a_{{{i}}}"));
             if outputs.len() == 1 {
                 format!("{} = {}", name(0), outputs[0])
             } else {
-                let lines: Vec<String> = outputs.iter().enumerate().map(|(i, o)| format!("{} &= {o}", name(i))).collect();
+                let lines: Vec<String> = outputs
+                    .iter()
+                    .enumerate()
+                    .map(|(i, o)| format!("{} &= {o}", name(i)))
+                    .collect();
                 format!("\\begin{{aligned}}\n{}\n\\end{{aligned}}", lines.join(" \\\\\n"))
             }
         }
@@ -201,7 +207,13 @@ pub fn linear(p: &LinearProgram, env: &EnvSpec, kind: ActionKind) -> String {
         written[usize::from(ins.dst)] = true;
     }
     let outs: Vec<String> = (0..usize::from(p.outputs))
-        .map(|k| if written[k] { format!("r_{{{k}}}") } else { "0".to_string() })
+        .map(|k| {
+            if written[k] {
+                format!("r_{{{k}}}")
+            } else {
+                "0".to_string()
+            }
+        })
         .collect();
     let last = action(&outs, &env.action, kind);
     // The action line joins the alignment at its `=`.
@@ -268,12 +280,18 @@ mod tests {
 
     #[test]
     fn trees_as_latex_worked_by_hand() {
-        check("add(x3, mul(0.5, x2))", "\\mathit{theta\\_dot} + 0.5 \\cdot \\mathit{theta}");
+        check(
+            "add(x3, mul(0.5, x2))",
+            "\\mathit{theta\\_dot} + 0.5 \\cdot \\mathit{theta}",
+        );
         check(
             "sub(x0, add(x1, x2))",
             "\\mathit{x} - \\left(\\mathit{x\\_dot} + \\mathit{theta}\\right)",
         );
-        check("add(sub(x0, x1), x2)", "\\mathit{x} - \\mathit{x\\_dot} + \\mathit{theta}");
+        check(
+            "add(sub(x0, x1), x2)",
+            "\\mathit{x} - \\mathit{x\\_dot} + \\mathit{theta}",
+        );
         check("add(x0, -3.25)", "\\mathit{x} - 3.25");
         check("sub(x0, -3.25)", "\\mathit{x} + 3.25");
         check("mul(x0, -2)", "\\mathit{x} \\cdot \\left(-2\\right)");
@@ -297,7 +315,16 @@ mod tests {
             "\\mathit{x} \\cdot \\left(\\begin{cases} 1 & \\text{if } \\mathit{x\\_dot} > 0 \\\\ 2 & \
              \\text{otherwise} \\end{cases}\\right)",
         );
-        check("sin(add(x7, 0.000015))", "\\sin\\left(x_{7} + 1.5 \\cdot 10^{-5}\\right)");
+        // ... and so is one on either side of a sum.
+        check(
+            "sub(if(x0, 1, 2), x1)",
+            "\\left(\\begin{cases} 1 & \\text{if } \\mathit{x} > 0 \\\\ 2 & \\text{otherwise} \\end{cases}\\right) \
+             - \\mathit{x\\_dot}",
+        );
+        check(
+            "sin(add(x7, 0.000015))",
+            "\\sin\\left(x_{7} + 1.5 \\cdot 10^{-5}\\right)",
+        );
     }
 
     #[test]

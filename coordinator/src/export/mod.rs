@@ -111,7 +111,11 @@ pub enum ExportError {
 
 /// The policy at `path`: a `policy.json`, or a run directory holding one.
 pub fn load(path: &Path) -> Result<Exportable, ExportError> {
-    let file = if path.is_dir() { path.join("policy.json") } else { path.to_path_buf() };
+    let file = if path.is_dir() {
+        path.join("policy.json")
+    } else {
+        path.to_path_buf()
+    };
     let policy: PolicyFile = crate::output::read_json(&file)?;
     Exportable::from_policy(&policy)
 }
@@ -157,7 +161,10 @@ impl Exportable {
                 p.id,
                 p.complexity
             ),
-            format!("bytecode sha256 {}", gprl_core::bytecode::validate::program_hash(&bytes)),
+            format!(
+                "bytecode sha256 {}",
+                gprl_core::bytecode::validate::program_hash(&bytes)
+            ),
         ];
         x.latex = Some(match (&p.genome_kind, &p.genome) {
             (GenomeKind::Tree, SavedGenome::Tree { team }) => {
@@ -196,7 +203,12 @@ impl Exportable {
         lines.extend(self.formula.lines().map(|l| format!("    {l}")));
         lines.push(String::new());
         lines.extend(self.about.iter().cloned());
-        let inputs: Vec<String> = env.obs_names.iter().enumerate().map(|(i, n)| format!("{i} {n}")).collect();
+        let inputs: Vec<String> = env
+            .obs_names
+            .iter()
+            .enumerate()
+            .map(|(i, n)| format!("{i} {n}"))
+            .collect();
         lines.push(format!("observation obs[i]: {}", inputs.join(", ")));
         lines.push(format!("action: {}", action_text(self.program.action, &env.action)));
         lines.push(String::new());
@@ -204,10 +216,22 @@ impl Exportable {
             "Exact: this computes the action gprl's VM computes, bit for bit: IEEE binary64 arithmetic in the VM's"
                 .to_string(),
         );
-        lines.push("order; div(a, b) is a / b unless |b| <= 1e-4 (then 10000); exp(x) is e^x unless |x| >= 32 (then".to_string());
-        lines.push("100000); log(x) is ln|x| unless |x| <= 1e-5 (then 10000); NaN fails every test, so div(a, NaN) =".to_string());
-        lines.push("10000, exp(NaN) = 100000, log(NaN) = 10000. sin, cos, tanh, exp and log are the C library's (same".to_string());
-        lines.push("bits on the machine gprl ran on; another libm may differ by 1 ulp). Checked by `gprl export --check`.".to_string());
+        lines.push(
+            "order; div(a, b) is a / b unless |b| <= 1e-4 (then 10000); exp(x) is e^x unless |x| >= 32 (then"
+                .to_string(),
+        );
+        lines.push(
+            "100000); log(x) is ln|x| unless |x| <= 1e-5 (then 10000); NaN fails every test, so div(a, NaN) ="
+                .to_string(),
+        );
+        lines.push(
+            "10000, exp(NaN) = 100000, log(NaN) = 10000. sin, cos, tanh, exp and log are the C library's (same"
+                .to_string(),
+        );
+        lines.push(
+            "bits on the machine gprl ran on; another libm may differ by 1 ulp). Checked by `gprl export --check`."
+                .to_string(),
+        );
         lines
     }
 
@@ -251,20 +275,129 @@ fn action_text(kind: ActionKind, space: &ActionSpace) -> String {
 /// itself, and the math library's.
 const RESERVED: &[&str] = &[
     // Python
-    "False", "None", "True", "and", "as", "assert", "async", "await", "break", "class", "continue", "def", "del",
-    "elif", "else", "except", "finally", "for", "from", "global", "if", "import", "in", "is", "lambda",
-    "nonlocal", "not", "or", "pass", "raise", "return", "try", "while", "with", "yield", "math", "array", "abs",
-    "float", "int", "len", "list", "print", "range",
+    "False",
+    "None",
+    "True",
+    "and",
+    "as",
+    "assert",
+    "async",
+    "await",
+    "break",
+    "class",
+    "continue",
+    "def",
+    "del",
+    "elif",
+    "else",
+    "except",
+    "finally",
+    "for",
+    "from",
+    "global",
+    "if",
+    "import",
+    "in",
+    "is",
+    "lambda",
+    "nonlocal",
+    "not",
+    "or",
+    "pass",
+    "raise",
+    "return",
+    "try",
+    "while",
+    "with",
+    "yield",
+    "math",
+    "array",
+    "abs",
+    "float",
+    "int",
+    "len",
+    "list",
+    "print",
+    "range",
     // C
-    "auto", "case", "char", "const", "default", "do", "double", "enum", "extern", "goto", "inline", "long",
-    "register", "restrict", "short", "signed", "sizeof", "static", "struct", "switch", "typedef", "union",
-    "unsigned", "void", "volatile", "exp", "log", "sin", "cos", "tanh", "fabs", "copysign", "isnan", "main",
+    "auto",
+    "case",
+    "char",
+    "const",
+    "default",
+    "do",
+    "double",
+    "enum",
+    "extern",
+    "goto",
+    "inline",
+    "long",
+    "register",
+    "restrict",
+    "short",
+    "signed",
+    "sizeof",
+    "static",
+    "struct",
+    "switch",
+    "typedef",
+    "union",
+    "unsigned",
+    "void",
+    "volatile",
+    "exp",
+    "log",
+    "sin",
+    "cos",
+    "tanh",
+    "fabs",
+    "copysign",
+    "isnan",
+    "main",
     // Rust
-    "crate", "dyn", "extern", "fn", "impl", "let", "loop", "match", "mod", "move", "mut", "pub", "ref", "self",
-    "Self", "super", "trait", "type", "unsafe", "use", "where", "f32", "f64", "usize", "u32", "std", "core",
+    "crate",
+    "dyn",
+    "extern",
+    "fn",
+    "impl",
+    "let",
+    "loop",
+    "match",
+    "mod",
+    "move",
+    "mut",
+    "pub",
+    "ref",
+    "self",
+    "Self",
+    "super",
+    "trait",
+    "type",
+    "unsafe",
+    "use",
+    "where",
+    "f32",
+    "f64",
+    "usize",
+    "u32",
+    "std",
+    "core",
     // the generated code's own names
-    "obs", "action", "best", "value", "policy", "pdiv", "pexp", "plog", "psin", "pcos", "to_f32", "clip",
-    "ACTION_LOW", "ACTION_HIGH", "F32_OVERFLOW",
+    "obs",
+    "action",
+    "best",
+    "value",
+    "policy",
+    "pdiv",
+    "pexp",
+    "plog",
+    "psin",
+    "pcos",
+    "to_f32",
+    "clip",
+    "ACTION_LOW",
+    "ACTION_HIGH",
+    "F32_OVERFLOW",
 ];
 
 /// One identifier per observation dimension, valid in Python, C and Rust alike: the observation's name with
@@ -317,7 +450,9 @@ pub fn export(x: &Exportable, lang: Lang) -> Result<String, ExportError> {
             for l in x.header().iter().take(1) {
                 out.push_str(&format!("% {l}\n"));
             }
-            out.push_str("% Protected operators: a/b is a/b unless |b| <= 1e-4 (then 10000); exp(x) is e^x unless |x| >= 32\n");
+            out.push_str(
+                "% Protected operators: a/b is a/b unless |b| <= 1e-4 (then 10000); exp(x) is e^x unless |x| >= 32\n",
+            );
             out.push_str("% (then 100000); log(x) is ln|x| unless |x| <= 1e-5 (then 10000).\n");
             out.push_str(body);
             out.push('\n');
@@ -349,7 +484,10 @@ mod tests {
         assert_eq!(finite_literal(10000.0).unwrap(), "10000.0");
         assert_eq!(finite_literal(f64::NAN), None);
         for x in [1.0 / 3.0, -18.04266615778468, 5e-324, f64::MAX] {
-            assert_eq!(finite_literal(x).unwrap().parse::<f64>().unwrap().to_bits(), x.to_bits());
+            assert_eq!(
+                finite_literal(x).unwrap().parse::<f64>().unwrap().to_bits(),
+                x.to_bits()
+            );
         }
     }
 
@@ -359,6 +497,12 @@ mod tests {
         assert_eq!("rs".parse::<Lang>().unwrap(), Lang::Rust);
         assert_eq!("C".parse::<Lang>().unwrap(), Lang::C);
         assert_eq!("tex".parse::<Lang>().unwrap(), Lang::Latex);
-        assert!("java".parse::<Lang>().unwrap_err().to_string().contains("python, c, rust and latex"));
+        assert!(
+            "java"
+                .parse::<Lang>()
+                .unwrap_err()
+                .to_string()
+                .contains("python, c, rust and latex")
+        );
     }
 }

@@ -88,7 +88,7 @@ pub fn render(x: &Exportable) -> String {
         out.push('\n');
     }
     out.push_str(
-        "\"\"\"Usage: `from policy import policy; action = policy(observation)`.\"\"\"\n\nimport math\nfrom array import array\n\n",
+        "\"\"\"Usage: `from policy import policy; action = policy(observation)`.\"\"\"\n\nimport math\nfrom array import array\n\n\n",
     );
     out.push_str(HELPERS);
     out.push_str("\n\ndef policy(obs):\n");
@@ -140,7 +140,13 @@ pub fn render(x: &Exportable) -> String {
             let dims: Vec<String> = outs
                 .iter()
                 .enumerate()
-                .map(|(i, o)| format!("clip(to_f32({o}), {}, {})", lit(f64::from(low[i])), lit(f64::from(high[i]))))
+                .map(|(i, o)| {
+                    format!(
+                        "clip(to_f32({o}), {}, {})",
+                        lit(f64::from(low[i])),
+                        lit(f64::from(high[i]))
+                    )
+                })
                 .collect();
             out.push_str(&format!("    return [{}]\n", dims.join(", ")));
         }

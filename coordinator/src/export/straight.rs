@@ -349,9 +349,7 @@ impl Straight {
         for s in &self.stmts {
             match s {
                 Stmt::Set { expr, .. } => expr_values(expr, &mut see),
-                Stmt::SetIf {
-                    cond, before, expr, ..
-                } => {
+                Stmt::SetIf { cond, before, expr, .. } => {
                     see(*before);
                     cond_values(cond, &mut see);
                     expr_values(expr, &mut see);
@@ -394,7 +392,9 @@ mod tests {
 
     fn bits(v: &[f64]) -> Vec<u64> {
         // Every NaN is "NaN" (docs/bytecode.md): compare them as one.
-        v.iter().map(|x| if x.is_nan() { u64::MAX } else { x.to_bits() }).collect()
+        v.iter()
+            .map(|x| if x.is_nan() { u64::MAX } else { x.to_bits() })
+            .collect()
     }
 
     fn instr(n_regs: u8, n_inputs: u16) -> impl Strategy<Value = Instr> {
