@@ -137,6 +137,10 @@ fn linear_policies_pass_the_check_and_have_latex() {
             latex.starts_with("% gprl policy for ") && latex.contains("\\text{"),
             "{latex}"
         );
+        assert!(
+            latex.contains("\n% test: ") && latex.contains("\n% formula: "),
+            "{latex}"
+        );
     }
 }
 

@@ -386,6 +386,14 @@ const RESERVED: &[&str] = &[
     "obs",
     "action",
     "best",
+    "best_value",
+    "outputs",
+    "enumerate",
+    "ValueError",
+    "NAN",
+    "INFINITY",
+    "HUGE_VAL",
+    "NULL",
     "value",
     "policy",
     "pdiv",
@@ -447,8 +455,12 @@ pub fn export(x: &Exportable, lang: Lang) -> Result<String, ExportError> {
         Lang::Latex => {
             let body = x.latex.as_ref().ok_or(ExportError::NoGenome)?;
             let mut out = String::new();
-            for l in x.header().iter().take(1) {
+            let header = x.header();
+            for l in header.iter().take(1).chain(&x.about) {
                 out.push_str(&format!("% {l}\n"));
+            }
+            for l in x.formula.lines() {
+                out.push_str(&format!("% formula: {l}\n"));
             }
             out.push_str(
                 "% Protected operators: a/b is a/b unless |b| <= 1e-4 (then 10000); exp(x) is e^x unless |x| >= 32\n",
