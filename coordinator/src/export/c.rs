@@ -3,7 +3,7 @@
 //!
 //! Every operation is its own statement on `double`s, in the VM's order. The two things a C compiler may
 //! otherwise change are ruled out in the file and its build line: contraction of `a * b + c` into a fused
-//! multiply-add (`#pragma STDC FP_CONTRACT OFF`, and `-ffp-contract=off` for GCC, which ignores the pragma;
+//! multiply-add (`#pragma STDC FP_CONTRACT OFF` for Clang, `-ffp-contract=off` for GCC, which ignores the pragma;
 //! `-std=c99` alone also turns it off in GCC) and `-ffast-math` (never). The float32 rounding saturates by an
 //! explicit test before the cast, since C leaves the cast of an out-of-range double undefined.
 
@@ -105,7 +105,8 @@ pub fn render(x: &Exportable) -> String {
         " *\n * Build: cc {} -c policy.c (link with -lm); never with -ffast-math.\n */\n",
         CFLAGS.join(" ")
     ));
-    out.push_str("#include <math.h>\n\n#pragma STDC FP_CONTRACT OFF\n\n");
+    // Clang honours the standard pragma; GCC ignores it (and warns), so it gets -ffp-contract=off instead.
+    out.push_str("#include <math.h>\n\n#ifdef __clang__\n#pragma STDC FP_CONTRACT OFF\n#endif\n\n");
     out.push_str(HELPERS);
     let n = s.n_inputs;
     let signature = match s.action {
