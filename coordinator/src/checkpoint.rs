@@ -23,7 +23,9 @@ use crate::population::SavedIndividual;
 /// File name of the checkpoint inside the run directory.
 pub const CHECKPOINT_FILE: &str = "checkpoint.json";
 /// Format version of the checkpoint file. 2: the genome is named (`genome`, and each member's genome under
-/// its representation's field) and members may carry a mean behaviour descriptor.
+/// its representation's field) and members may carry a mean behaviour descriptor; a MAP-Elites run in its
+/// NSGA-II pass also holds `archive` (a gprl that does not know MAP-Elites refuses its configuration's
+/// `selection = "map_elites"` before it reads any further).
 pub const CHECKPOINT_FORMAT: u32 = 2;
 
 /// The engine's state after a completed generation.
@@ -45,6 +47,10 @@ pub struct Checkpoint {
     pub rng: PortableRng,
     /// The survivors of that generation, by increasing id.
     pub population: Vec<SavedIndividual>,
+    /// What the search keeps besides them ([`crate::search::Search::archive`]: MAP-Elites' archive during its
+    /// NSGA-II pass), by increasing id; absent for every other search.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub archive: Option<Vec<SavedIndividual>>,
     /// Training episodes so far.
     pub episodes: u64,
     /// Training steps so far.
@@ -114,13 +120,6 @@ impl Checkpoint {
     /// What the engine needs of a checkpoint beyond its decoding, or what is wrong (see the module doc). The
     /// configuration's own ranges are [`RunConfig::validate`]'s.
     pub fn check(&self) -> Result<(), String> {
-        let finite = |what: &str, x: f64| {
-            if x.is_finite() {
-                Ok(())
-            } else {
-                Err(format!("{what} is {x}, not a finite number"))
-            }
-        };
         if self.env.id != self.config.env.id {
             return Err(format!(
                 "its environment is {} but its configuration is for {}",
@@ -131,29 +130,12 @@ impl Checkpoint {
         if self.population.is_empty() {
             return Err("the population is empty".to_string());
         }
-        let mut previous: Option<u64> = None;
-        for m in &self.population {
-            let who = format!("policy {}", m.id);
-            if previous.is_some_and(|p| p >= m.id) {
-                return Err(format!(
-                    "{who} is out of order (members are listed by increasing id, once each)"
-                ));
+        self.check_members("policy", &self.population)?;
+        if let Some(archive) = &self.archive {
+            if archive.is_empty() {
+                return Err("its archive is empty".to_string());
             }
-            previous = Some(m.id);
-            if m.id >= self.next_id {
-                return Err(format!("{who} is not below the next id {}", self.next_id));
-            }
-            if m.stats.n == 0 || !m.stats.is_valid() {
-                return Err(format!(
-                    "{who} has {} admissible and {} rejected returns (a member has at least one and none rejected)",
-                    m.stats.n, m.stats.rejected
-                ));
-            }
-            finite(&format!("{who}'s mean return"), m.stats.mean)?;
-            finite(&format!("{who}'s squared deviations"), m.stats.m2)?;
-            for &d in &m.descriptor.mean {
-                finite(&format!("{who}'s mean descriptor"), d)?;
-            }
+            self.check_members("archive policy", archive)?;
         }
         if self.generation > self.config.evolution.generations {
             return Err(format!(
@@ -179,6 +161,36 @@ impl Checkpoint {
         finite("wall_seconds", self.wall_seconds)?;
         if self.sessions == 0 {
             return Err("it counts 0 sessions".to_string());
+        }
+        Ok(())
+    }
+
+    /// Checks one list of members (`what` names one of them in messages): by increasing id below the next id,
+    /// each with at least one return and none rejected, every number finite.
+    fn check_members(&self, what: &str, list: &[SavedIndividual]) -> Result<(), String> {
+        let mut previous: Option<u64> = None;
+        for m in list {
+            let who = format!("{what} {}", m.id);
+            if previous.is_some_and(|p| p >= m.id) {
+                return Err(format!(
+                    "{who} is out of order (members are listed by increasing id, once each)"
+                ));
+            }
+            previous = Some(m.id);
+            if m.id >= self.next_id {
+                return Err(format!("{who} is not below the next id {}", self.next_id));
+            }
+            if m.stats.n == 0 || !m.stats.is_valid() {
+                return Err(format!(
+                    "{who} has {} admissible and {} rejected returns (a member has at least one and none rejected)",
+                    m.stats.n, m.stats.rejected
+                ));
+            }
+            finite(&format!("{who}'s mean return"), m.stats.mean)?;
+            finite(&format!("{who}'s squared deviations"), m.stats.m2)?;
+            for &d in &m.descriptor.mean {
+                finite(&format!("{who}'s mean descriptor"), d)?;
+            }
         }
         Ok(())
     }
@@ -211,6 +223,15 @@ impl Checkpoint {
             problem,
         })?;
         Ok(ck)
+    }
+}
+
+/// `Ok` when `x` is finite, else the error naming `what`.
+fn finite(what: &str, x: f64) -> Result<(), String> {
+    if x.is_finite() {
+        Ok(())
+    } else {
+        Err(format!("{what} is {x}, not a finite number"))
     }
 }
 

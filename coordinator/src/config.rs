@@ -10,6 +10,7 @@ use serde::{Deserialize, Serialize};
 use crate::genome::GenomeConfig;
 use crate::linear::{LinearConfig, LinearConfigError};
 use crate::pick::{PickConfig, PickError};
+use crate::search::map_elites::MapElitesConfig;
 use crate::schedule::{Schedule, ScheduleError};
 use crate::tree::{TreeConfig, TreeConfigError};
 use crate::ucb::UcbConfig;
@@ -41,6 +42,9 @@ pub struct RunConfig {
     pub pick: PickConfig,
     /// The final test of the chosen policy.
     pub test: TestConfig,
+    /// MAP-Elites' grid and phases; present exactly when `evolution.selection = "map_elites"`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub map_elites: Option<MapElitesConfig>,
 }
 
 /// The `[env]` section.
@@ -90,6 +94,9 @@ pub enum Selection {
     /// Tournaments of `tournament_size` on the mean return alone ([`crate::search::tournament`]), linear GP's in
     /// the paper.
     Tournament,
+    /// MAP-Elites with noisy fitness over two behaviour features, then an NSGA-II pass seeded from its archive
+    /// ([`crate::search::map_elites`], settings in `[map_elites]`), the paper's search for locomotion.
+    MapElites,
 }
 
 /// The paper's tournament size for linear GP.
@@ -303,6 +310,31 @@ impl RunConfig {
         self.linear.validate().map_err(ConfigError::Linear)?;
         self.schedule.validate()?;
         self.pick.validate()?;
+        match (&self.map_elites, self.evolution.selection) {
+            (Some(m), Selection::MapElites) => m
+                .validate(&self.evolution)
+                .map_err(|(key, value, message)| ConfigError::Invalid { key, value, message })?,
+            (None, Selection::MapElites) => {
+                return Err(invalid(
+                    "evolution.selection",
+                    &"map_elites",
+                    &format!(
+                        "MAP-Elites needs a [map_elites] section with two behaviour features; {} has no MAP-Elites \
+                         preset (BipedalWalker-v3, Hopper-v5 and MountainCarContinuous-v0 have), so give \
+                         [[map_elites.features]] with index, low and high",
+                        self.env.id
+                    ),
+                ));
+            }
+            (Some(_), _) => {
+                return Err(invalid(
+                    "map_elites",
+                    &"(a section)",
+                    "is used only with evolution.selection = \"map_elites\": set that, or leave the section out",
+                ));
+            }
+            (None, _) => {}
+        }
         Ok(())
     }
 }

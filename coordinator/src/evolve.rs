@@ -39,9 +39,10 @@ use crate::output::{self, BackgroundWriter, OutputError, PendingFile, RunDir};
 use crate::pick::{self, Candidate, PickError};
 use crate::population::{Individual, objectives};
 use crate::progress::{GenerationReport, Progress, RunStart};
+use crate::search::map_elites::MapElites;
 use crate::search::nsga2::MuPlusLambda;
 use crate::search::tournament::MuPlusLambdaTournament;
-use crate::search::{Breeding, Search};
+use crate::search::{Breeding, FileContext, Search, SearchFile};
 use crate::seeds;
 use crate::tree::Team;
 use crate::ucb::{self, Arm, ReturnStats};
@@ -313,7 +314,37 @@ fn train_genome<G: Genome>(
             progress,
             MuPlusLambdaTournament::<G>::new(&cfg.evolution),
         ),
+        Selection::MapElites => {
+            let m = map_elites_config(cfg, env)?;
+            start(cfg, env, evaluator, dir, stop, progress, MapElites::<G>::new(&cfg.evolution, m))
+        }
     }
+}
+
+/// The `[map_elites]` section of a MAP-Elites run, checked against the environment: its features must be
+/// observations of `env` (validation has made sure the section is there).
+fn map_elites_config<'c>(
+    cfg: &'c RunConfig,
+    env: &EnvSpec,
+) -> Result<&'c crate::search::map_elites::MapElitesConfig, ConfigError> {
+    let invalid = |value: String, message: String| ConfigError::Invalid {
+        key: "map_elites.features",
+        value,
+        message,
+    };
+    let m = cfg.map_elites.as_ref().ok_or_else(|| {
+        invalid(
+            "(none)".to_string(),
+            "evolution.selection = \"map_elites\" needs a [map_elites] section".to_string(),
+        )
+    })?;
+    if let Some(f) = m.features.iter().find(|f| f.index as usize >= env.obs_dim()) {
+        return Err(invalid(
+            format!("index {}", f.index),
+            format!("{} has {} observations (indices 0..{})", env.id, env.obs_dim(), env.obs_dim()),
+        ));
+    }
+    Ok(m)
 }
 
 /// Starts generation 0 of a fresh run with `search`.
@@ -347,7 +378,11 @@ fn start<G: Genome, S: Search<G>>(
 /// Refuses a configuration whose initial population could take more than [`MAX_INITIAL_BYTES`] for `env`.
 fn check_initial_size<G: Genome>(cfg: &RunConfig, env: &EnvSpec) -> Result<(), ConfigError> {
     let each = G::random_size_bound(&Shape::of(env), cfg);
-    let mu = cfg.evolution.mu;
+    // MAP-Elites starts from its own number of random policies.
+    let mu = match (&cfg.map_elites, cfg.evolution.selection) {
+        (Some(m), Selection::MapElites) => m.initial.max(cfg.evolution.mu),
+        _ => cfg.evolution.mu,
+    };
     let total = each.saturating_mul(mu as u64);
     if total <= MAX_INITIAL_BYTES {
         return Ok(());
@@ -436,6 +471,10 @@ fn resume_genome<G: Genome>(
         Selection::Tournament => {
             resume_with::<G, _>(ck, MuPlusLambdaTournament::new(&e), dir, evaluator, stop, progress)
         }
+        Selection::MapElites => {
+            let search = MapElites::new(&e, map_elites_config(&ck.config, &ck.env)?);
+            resume_with::<G, _>(ck, search, dir, evaluator, stop, progress)
+        }
     }
 }
 
@@ -460,7 +499,23 @@ fn resume_with<G: Genome, S: Search<G>>(
             })?,
         );
     }
-    search.restore(members);
+    let mut archive = None;
+    for saved in ck.archive.into_iter().flatten() {
+        let id = saved.id;
+        archive.get_or_insert_with(Vec::new).push(
+            Individual::<G>::restore(saved, &shape).map_err(|error| TrainError::Compile {
+                id,
+                env: ck.env.id.clone(),
+                error,
+            })?,
+        );
+    }
+    search
+        .restore_at(ck.generation, members, archive)
+        .map_err(|problem| CheckpointError::Inconsistent {
+            path: dir.file(CHECKPOINT_FILE).display().to_string(),
+            problem,
+        })?;
     let state = State {
         generation: Some(ck.generation),
         next_id: ck.next_id,
@@ -525,10 +580,11 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
     /// Runs the remaining generations, then picks, tests and writes the outputs.
     fn run(mut self) -> Result<TrainOutcome, TrainError> {
         let e = &self.cfg.evolution;
-        let planned = self
-            .cfg
-            .schedule
-            .total_episodes(e.generations, e.mu, e.lambda, self.cfg.ucb.k);
+        let planned = self.state.search.planned_episodes(&self.cfg).unwrap_or_else(|| {
+            self.cfg
+                .schedule
+                .total_episodes(e.generations, e.mu, e.lambda, self.cfg.ucb.k)
+        });
         let first = self.state.generation.map_or(0, |g| g + 1);
         self.progress.start(&RunStart {
             env: self.env.id.clone(),
@@ -615,8 +671,10 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
             .collect();
         let codes: Vec<Arc<PolicyCode>> = pool.iter().map(|m| m.code.clone()).collect();
         let run_seed = self.cfg.seed;
-        let spend = ucb::evaluate_generation(
+        let descriptor_indices = search.descriptor_indices();
+        let spend = ucb::evaluate_generation_with(
             &mut arms,
+            search.first_episodes(),
             budget,
             &self.cfg.ucb,
             |arms, picked| {
@@ -626,7 +684,7 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
                         policy: codes[i].clone(),
                         // The episode index counts the policy's committed and in-flight episodes.
                         seed: seeds::train_seed(run_seed, arms[i].id, arms[i].next_episode()),
-                        descriptor_indices: Vec::new(),
+                        descriptor_indices: descriptor_indices.clone(),
                     })
                     .collect();
                 self.submit(jobs)
@@ -802,6 +860,7 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
             next_id: s.next_id,
             rng: s.rng.clone(),
             population: s.search.members().iter().map(Individual::save).collect(),
+            archive: s.search.archive().map(|a| a.iter().map(Individual::save).collect()),
             episodes: s.episodes,
             steps: s.steps,
             batches: s.batches,
@@ -812,8 +871,9 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
             history: s.history.clone(),
         };
         let dir = self.dir.clone();
+        let extra = self.search_files(None);
         Ok(self.writer.submit(Box::new(move || {
-            Ok(vec![
+            let mut files = vec![
                 PendingFile {
                     path: dir.file(CHECKPOINT_FILE),
                     bytes: ck.to_bytes(&dir)?,
@@ -825,8 +885,22 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
                     bytes: output::history::render(&ck.history).into_bytes(),
                     sync: false,
                 },
-            ])
+            ];
+            for f in extra {
+                files.push(render_search_file(&dir, f)?);
+            }
+            Ok(files)
         }))?)
+    }
+
+    /// The search's own files ([`Search::files`]) after the last completed generation.
+    fn search_files(&self, chosen: Option<u64>) -> Vec<SearchFile> {
+        self.state.search.files(&FileContext {
+            env: &self.env,
+            shape: &self.shape,
+            generation: self.state.generation.unwrap_or(0),
+            chosen,
+        })
     }
 
     /// Picks the policy, tests it and writes every output.
@@ -885,6 +959,16 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
             env: self.env.id.clone(),
             error: u.error,
         })?;
+        // Before the report: a run whose report files exist has its search's files too. After the writer's
+        // last checkpoint, which must not replace them with its own.
+        let files = self.search_files(Some(chosen.id));
+        if !files.is_empty() {
+            self.writer.wait()?;
+        }
+        for f in files {
+            let file = render_search_file(self.dir, f)?;
+            output::write_atomic_with(&file.path, &file.bytes, false)?;
+        }
         report::write(self.dir, &report)?;
         Ok(RunSummary {
             policy: report.policy,
@@ -916,4 +1000,18 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
         }
         Ok((stats, steps))
     }
+}
+
+/// Renders one of the search's files for `dir`.
+fn render_search_file(dir: &RunDir, f: SearchFile) -> Result<PendingFile, OutputError> {
+    let path = dir.file(f.name);
+    let bytes = (f.render)().map_err(|problem| OutputError::Unwritable {
+        path: path.display().to_string(),
+        problem,
+    })?;
+    Ok(PendingFile {
+        path,
+        bytes,
+        sync: false,
+    })
 }

@@ -11,9 +11,10 @@ use std::path::Path;
 
 use serde::Deserialize;
 
-use crate::config::{ConfigError, EvolutionConfig, RunConfig, TestConfig};
+use crate::config::{ConfigError, EvolutionConfig, RunConfig, Selection, TestConfig};
 use crate::genome::{GenomeConfig, GenomeKind};
 use crate::linear::LinearConfig;
+use crate::search::map_elites::MapElitesConfig;
 use crate::pick::PickConfig;
 use crate::presets;
 use crate::schedule::Schedule;
@@ -47,6 +48,8 @@ struct FileConfig {
     pick: Option<PickConfig>,
     /// `[test]`.
     test: Option<TestConfig>,
+    /// `[map_elites]`.
+    map_elites: Option<MapElitesConfig>,
 }
 
 /// The `[env]` section of a user's file.
@@ -90,6 +93,7 @@ impl RunConfig {
         let mut user = toml::Table::new();
         let mut file_env = None;
         let mut file_genome = None;
+        let mut file_selection = None;
         if let Some((path, text)) = file {
             let toml_err = |e: toml::de::Error| ConfigError::Toml {
                 path: path.to_string(),
@@ -99,11 +103,15 @@ impl RunConfig {
             let alone: FileConfig = toml::from_str(text).map_err(toml_err)?;
             file_env = alone.env.and_then(|e| e.id).filter(|id| !id.is_empty());
             file_genome = alone.genome.map(|g| g.kind);
+            // The search, like the genome, chooses the preset's layer (MAP-Elites has one of its own).
+            file_selection = alone.evolution.as_ref().map(|e| e.selection);
             user = text.parse::<toml::Table>().map_err(toml_err)?;
         }
         let id = env.map(str::to_string).or(file_env).ok_or(ConfigError::NoEnv)?;
         let kind = genome.or(file_genome).unwrap_or_default();
-        let mut table = toml::Table::try_from(presets::preset_for(&id, kind)).map_err(ConfigError::Serialize)?;
+        let selection: Selection = file_selection.unwrap_or_default();
+        let mut table =
+            toml::Table::try_from(presets::preset_with(&id, kind, selection)).map_err(ConfigError::Serialize)?;
         // `pick` names one rule: a file's `{ rule = "knee" }` must not inherit the preset's `tolerance`.
         if user.contains_key("pick") {
             table.remove("pick");

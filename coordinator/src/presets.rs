@@ -24,11 +24,20 @@
 //! (crossover 0, mutation 1), tournaments of 5 in (μ+λ), and the best mean returned ("for linear GP, the best
 //! individual according to the score", §4.1); its `[linear]` section is the authors' code's but for 3
 //! constants instead of 10 ([`crate::linear::LinearConfig`]'s defaults, [`crate::linear::DEFAULT_CONSTANTS`]).
+//!
+//! MAP-Elites ([`preset_with`] with [`Selection::MapElites`]; a file's `[evolution] selection = "map_elites"`
+//! chooses it, see [`crate::layers`]) is a layer over the genome's preset: the paper's §5.2.2 (a 10 × 10 grid
+//! over the two features of the environment's [`MAP_ELITES`] row, 10 policies per cell, 1000 initial random
+//! policies, 3 episodes per new policy, mutation only) for the family's generations, then the 100-generation
+//! NSGA-II pass, so `evolution.generations` is the family's + 100 (2000 + 100 for BipedalWalker-v3 and
+//! Hopper-v5); everything else (λ, μ of the pass, bandit, schedule, pick) stays the genome's preset's, and linear
+//! GP gets 16 calculation registers, the authors' code's for MAP-Elites.
 
 use crate::config::{AUTO_IMPLEMENTATION, EnvConfig, EvolutionConfig, RunConfig, Selection, TestConfig};
 use crate::genome::{GenomeConfig, GenomeKind};
 use crate::linear::LinearConfig;
 use crate::pick::{PickConfig, PickRule};
+use crate::search::map_elites::{Feature, MapElitesConfig};
 use crate::schedule::Schedule;
 use crate::tree::{FunctionSet, TreeConfig};
 use crate::ucb::UcbConfig;
@@ -113,6 +122,75 @@ pub fn family(env_id: &str) -> Family {
         .map_or(Family::MujocoBox2d, |(_, f)| *f)
 }
 
+/// One environment's MAP-Elites behaviour features: (observation index, low, high) for each axis.
+#[derive(Clone, Copy, Debug)]
+pub struct MapElitesPreset {
+    /// The gymnasium id.
+    pub env: &'static str,
+    /// The two axes: the mean |obs[index]| over the episode binned over [low, high].
+    pub features: [(u32, f64, f64); 2],
+}
+
+/// The environments with MAP-Elites features: the paper's (BipedalWalker's hip angles; Hopper's leg and foot
+/// joint angles, which are gymnasium Hopper-v5's observations 3 and 4, where the paper's pybullet Hopper had 11
+/// and 13), and MountainCarContinuous-v0's |position| and |velocity| as a native test bed.
+pub const MAP_ELITES: [MapElitesPreset; 3] = [
+    MapElitesPreset {
+        env: "BipedalWalker-v3",
+        features: [(4, 0.0, 2.5), (9, 0.0, 2.5)],
+    },
+    MapElitesPreset {
+        env: "Hopper-v5",
+        features: [(3, 0.0, 1.2), (4, 0.0, 1.2)],
+    },
+    MapElitesPreset {
+        env: "MountainCarContinuous-v0",
+        features: [(0, 0.0, 1.2), (1, 0.0, 0.07)],
+    },
+];
+
+/// Generations of the NSGA-II pass that follows MAP-Elites (the paper: "a hundred").
+pub const MAP_ELITES_NSGA2_GENERATIONS: u32 = 100;
+
+/// Linear GP's calculation registers under MAP-Elites (the authors' code: 16, against 4 otherwise).
+pub const MAP_ELITES_LINEAR_CALC_REGISTERS: usize = 16;
+
+/// The preset of `env_id` for genome `kind` and search `selection`: [`preset_for`], with the MAP-Elites layer
+/// of the module doc for [`Selection::MapElites`] (its features empty for an environment without a
+/// [`MAP_ELITES`] row: the user's file must give them).
+pub fn preset_with(env_id: &str, kind: GenomeKind, selection: Selection) -> RunConfig {
+    let mut cfg = preset_for(env_id, kind);
+    if selection != Selection::MapElites {
+        return cfg;
+    }
+    let features = MAP_ELITES
+        .iter()
+        .find(|p| p.env == env_id)
+        .map(|p| {
+            p.features
+                .iter()
+                .map(|&(index, low, high)| Feature {
+                    index,
+                    low,
+                    high,
+                    bins: 10,
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    cfg.evolution.selection = Selection::MapElites;
+    cfg.evolution.generations += MAP_ELITES_NSGA2_GENERATIONS;
+    cfg.map_elites = Some(MapElitesConfig {
+        features,
+        nsga2_generations: MAP_ELITES_NSGA2_GENERATIONS,
+        ..MapElitesConfig::default()
+    });
+    if kind == GenomeKind::Linear {
+        cfg.linear.calc_registers = MAP_ELITES_LINEAR_CALC_REGISTERS;
+    }
+    cfg
+}
+
 /// The preset run configuration of `env_id` (seed 0), tree GP.
 pub fn preset(env_id: &str) -> RunConfig {
     preset_for(env_id, GenomeKind::Tree)
@@ -150,6 +228,7 @@ pub fn preset_for(env_id: &str, kind: GenomeKind) -> RunConfig {
         schedule: (row.schedule)(),
         pick: PickConfig::default(),
         test: TestConfig::default(),
+        map_elites: None,
     };
     match kind {
         GenomeKind::Tree => {}

@@ -215,6 +215,22 @@ pub fn evaluate_generation<T, E>(
     arms: &mut [Arm],
     budget: u32,
     cfg: &UcbConfig,
+    submit: impl FnMut(&[Arm], &[usize]) -> Result<T, E>,
+    wait: impl FnMut(T) -> Result<Vec<EpisodeResult>, E>,
+    observe: impl FnMut(usize, &EpisodeResult),
+) -> Result<GenerationSpend, E> {
+    evaluate_generation_with(arms, 1, budget, cfg, submit, wait, observe)
+}
+
+/// [`evaluate_generation`] with `first` forced episodes for every never-simulated arm instead of one
+/// (MAP-Elites' three, [`crate::search::map_elites`]): rounds 0..first each hold every such arm, and are all sent
+/// before the UCB rounds (what they hold does not depend on any result). `first = 1` is
+/// [`evaluate_generation`]; `first = 0` forces none.
+pub fn evaluate_generation_with<T, E>(
+    arms: &mut [Arm],
+    first: u32,
+    budget: u32,
+    cfg: &UcbConfig,
     mut submit: impl FnMut(&[Arm], &[usize]) -> Result<T, E>,
     mut wait: impl FnMut(T) -> Result<Vec<EpisodeResult>, E>,
     mut observe: impl FnMut(usize, &EpisodeResult),
@@ -250,7 +266,9 @@ pub fn evaluate_generation<T, E>(
     };
     let fresh: Vec<usize> = (0..arms.len()).filter(|&i| arms[i].stats.episodes() == 0).collect();
     if !fresh.is_empty() {
-        send(arms, fresh, &mut in_flight)?;
+        for _ in 0..first {
+            send(arms, fresh.clone(), &mut in_flight)?;
+        }
     }
     for _ in 0..budget {
         while in_flight.len() > lag {

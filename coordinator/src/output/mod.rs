@@ -5,6 +5,7 @@
 //! half a file and a failed write (a full disk) leaves no `*.tmp` behind. A process that writes a run holds the
 //! directory's lock ([`lock`]), so two processes never write one run.
 
+pub mod archive;
 pub mod front;
 pub mod history;
 pub mod lock;

@@ -10,12 +10,18 @@
 //! The engine runs a generation on a clone of the search and keeps the clone only when the generation
 //! completes, so a stop in the middle leaves the last checkpoint valid. (μ+λ) NSGA-II ([`nsga2::MuPlusLambda`])
 //! is the first search and (μ+λ) with tournaments ([`tournament::MuPlusLambdaTournament`], linear GP's in the
-//! paper) the second; another one is a module of this directory implementing [`Search`].
+//! paper) the second, MAP-Elites with noisy fitness followed by an NSGA-II pass ([`map_elites::MapElites`]) the
+//! third; another one is a module of this directory implementing [`Search`]. The provided methods (descriptors,
+//! first episodes, an archive beside the members, files of its own) are what MAP-Elites needed beyond the (μ+λ)
+//! searches, which keep their defaults.
 
+pub mod map_elites;
 pub mod nsga2;
 pub mod tournament;
 
 use gprl_core::rng::{PortableRng, below, unit_f64};
+
+use gprl_core::envs::EnvSpec;
 
 use crate::config::RunConfig;
 use crate::genome::{Genome, Shape};
@@ -46,6 +52,75 @@ pub trait Search<G: Genome>: Clone + Send {
     fn members(&self) -> &[Individual<G>];
     /// The search restored from checkpointed members.
     fn restore(&mut self, members: Vec<Individual<G>>);
+
+    /// The observation indices whose mean `|obs[i]|` every training episode reports (the behaviour descriptor
+    /// folded into [`Individual::descriptor`]); none by default.
+    fn descriptor_indices(&self) -> Vec<u32> {
+        Vec::new()
+    }
+
+    /// Episodes each new policy of the pool gets before the bandit's rounds (asked after [`Search::pool`]); 1,
+    /// the paper's bandit, by default.
+    fn first_episodes(&self) -> u32 {
+        1
+    }
+
+    /// Policies the checkpoint must keep besides [`Search::members`] (MAP-Elites' archive during its NSGA-II
+    /// pass), by increasing id; none by default.
+    fn archive(&self) -> Option<&[Individual<G>]> {
+        None
+    }
+
+    /// The search restored from the checkpoint after `generation`: its members and the [`Search::archive`] it
+    /// kept; `Err` says why they do not fit this search. By default there is no archive and the generation
+    /// does not matter.
+    fn restore_at(
+        &mut self,
+        generation: u32,
+        members: Vec<Individual<G>>,
+        archive: Option<Vec<Individual<G>>>,
+    ) -> Result<(), String> {
+        if archive.is_some() {
+            return Err(format!(
+                "it holds an archive after generation {generation}, which this search does not keep"
+            ));
+        }
+        self.restore(members);
+        Ok(())
+    }
+
+    /// The training episodes the whole run plans, when this search spends other than the engine's
+    /// `fresh + T·k` per generation ([`crate::schedule::Schedule::total_episodes`]); for progress only.
+    fn planned_episodes(&self, _cfg: &RunConfig) -> Option<u64> {
+        None
+    }
+
+    /// Files of the search's own that the run directory gets with every checkpoint and once more after the
+    /// final pick (MAP-Elites: `archive.json` and `archive.svg`); none by default.
+    fn files(&self, _ctx: &FileContext<'_>) -> Vec<SearchFile> {
+        Vec::new()
+    }
+}
+
+/// What [`Search::files`] may use.
+pub struct FileContext<'a> {
+    /// The run's environment (observation names).
+    pub env: &'a EnvSpec,
+    /// The shape of every policy.
+    pub shape: &'a Shape,
+    /// The last completed generation.
+    pub generation: u32,
+    /// The returned policy, once the run has picked it (the final files); `None` with a checkpoint.
+    pub chosen: Option<u64>,
+}
+
+/// A file a search writes into the run directory: its name and how to make its bytes, run on the engine's
+/// writer thread (so rendering does not hold up the next generation). `Err` says why it cannot be made.
+pub struct SearchFile {
+    /// The file name inside the run directory.
+    pub name: &'static str,
+    /// Makes the contents.
+    pub render: Box<dyn FnOnce() -> Result<Vec<u8>, String> + Send>,
 }
 
 /// DEAP's `varOr`: `lambda` offspring from the parents `pool`, each by crossover of two distinct members (with
