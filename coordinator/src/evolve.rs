@@ -273,6 +273,9 @@ pub fn train(
         )));
     }
     ck_file::check_env(env).map_err(TrainError::UnsupportedEnv)?;
+    if cfg.evolution.selection == Selection::MapElites {
+        map_elites_config(cfg, env)?;
+    }
     match cfg.genome.kind {
         GenomeKind::Tree => train_genome::<Team>(cfg, env, evaluator, dir, stop, progress),
         GenomeKind::Linear => train_genome::<LinearProgram>(cfg, env, evaluator, dir, stop, progress),
