@@ -10,8 +10,8 @@ use serde::{Deserialize, Serialize};
 use crate::genome::GenomeConfig;
 use crate::linear::{LinearConfig, LinearConfigError};
 use crate::pick::{PickConfig, PickError};
-use crate::search::map_elites::MapElitesConfig;
 use crate::schedule::{Schedule, ScheduleError};
+use crate::search::map_elites::MapElitesConfig;
 use crate::tree::{TreeConfig, TreeConfigError};
 use crate::ucb::UcbConfig;
 

@@ -319,7 +319,15 @@ fn train_genome<G: Genome>(
         ),
         Selection::MapElites => {
             let m = map_elites_config(cfg, env)?;
-            start(cfg, env, evaluator, dir, stop, progress, MapElites::<G>::new(&cfg.evolution, m))
+            start(
+                cfg,
+                env,
+                evaluator,
+                dir,
+                stop,
+                progress,
+                MapElites::<G>::new(&cfg.evolution, m),
+            )
         }
     }
 }
@@ -344,7 +352,12 @@ fn map_elites_config<'c>(
     if let Some(f) = m.features.iter().find(|f| f.index as usize >= env.obs_dim()) {
         return Err(invalid(
             format!("index {}", f.index),
-            format!("{} has {} observations (indices 0..{})", env.id, env.obs_dim(), env.obs_dim()),
+            format!(
+                "{} has {} observations (indices 0..{})",
+                env.id,
+                env.obs_dim(),
+                env.obs_dim()
+            ),
         ));
     }
     Ok(m)
@@ -505,13 +518,15 @@ fn resume_with<G: Genome, S: Search<G>>(
     let mut archive = None;
     for saved in ck.archive.into_iter().flatten() {
         let id = saved.id;
-        archive.get_or_insert_with(Vec::new).push(
-            Individual::<G>::restore(saved, &shape).map_err(|error| TrainError::Compile {
-                id,
-                env: ck.env.id.clone(),
-                error,
-            })?,
-        );
+        archive
+            .get_or_insert_with(Vec::new)
+            .push(
+                Individual::<G>::restore(saved, &shape).map_err(|error| TrainError::Compile {
+                    id,
+                    env: ck.env.id.clone(),
+                    error,
+                })?,
+            );
     }
     search
         .restore_at(ck.generation, members, archive)

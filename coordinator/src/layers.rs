@@ -14,10 +14,10 @@ use serde::Deserialize;
 use crate::config::{ConfigError, EvolutionConfig, RunConfig, Selection, TestConfig};
 use crate::genome::{GenomeConfig, GenomeKind};
 use crate::linear::LinearConfig;
-use crate::search::map_elites::MapElitesConfig;
 use crate::pick::PickConfig;
 use crate::presets;
 use crate::schedule::Schedule;
+use crate::search::map_elites::MapElitesConfig;
 use crate::tree::TreeConfig;
 use crate::ucb::UcbConfig;
 

@@ -37,8 +37,8 @@ use crate::config::{AUTO_IMPLEMENTATION, EnvConfig, EvolutionConfig, RunConfig, 
 use crate::genome::{GenomeConfig, GenomeKind};
 use crate::linear::LinearConfig;
 use crate::pick::{PickConfig, PickRule};
-use crate::search::map_elites::{Feature, MapElitesConfig};
 use crate::schedule::Schedule;
+use crate::search::map_elites::{Feature, MapElitesConfig};
 use crate::tree::{FunctionSet, TreeConfig};
 use crate::ucb::UcbConfig;
 

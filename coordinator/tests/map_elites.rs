@@ -85,7 +85,10 @@ fn check(capacity: usize, policies: Vec<Individual<()>>, want: &[([u32; 2], &[u6
 fn binning_clamps_out_of_range_values_to_the_edge_cells() {
     let f = UNIT[0];
     // floor(10·v): 0.05 → 0, 0.1 → 1, 0.55 → 5, 0.99 → 9.
-    assert_eq!([bin(&f, 0.05), bin(&f, 0.1), bin(&f, 0.55), bin(&f, 0.99)], [0, 1, 5, 9]);
+    assert_eq!(
+        [bin(&f, 0.05), bin(&f, 0.1), bin(&f, 0.55), bin(&f, 0.99)],
+        [0, 1, 5, 9]
+    );
     // Below low: the first interval; at or above high: the last.
     assert_eq!([bin(&f, -0.3), bin(&f, 1.0), bin(&f, 7.5)], [0, 9, 9]);
     // A range that does not start at 0: [0, 2.5] in 10 → width 0.25; 0.6 → floor(2.4) = 2.
@@ -103,7 +106,10 @@ fn binning_clamps_out_of_range_values_to_the_edge_cells() {
         bins: 4,
     };
     // (v + 1)/2·4: −1 → 0, −0.01 → 1.98 → 1, 0 → 2, 0.5 → 3.
-    assert_eq!([bin(&odd, -1.0), bin(&odd, -0.01), bin(&odd, 0.0), bin(&odd, 0.5)], [0, 1, 2, 3]);
+    assert_eq!(
+        [bin(&odd, -1.0), bin(&odd, -0.01), bin(&odd, 0.0), bin(&odd, 0.5)],
+        [0, 1, 2, 3]
+    );
     assert_eq!(cell_of(&UNIT, &[0.31, 2.0]), Some([3, 9]));
     assert_eq!(cell_of(&UNIT, &[]), None, "no descriptor, no cell");
 }
@@ -124,7 +130,11 @@ fn insertion_fills_a_cell_then_replaces_its_worst() {
     let kept = check(2, vec![a(), c(), d(), e, f], &[([0, 0], &[3]), ([1, 2], &[1, 4])]);
     assert_eq!(kept.iter().map(|m| m.id).collect::<Vec<_>>(), vec![1, 3, 4]);
     // The order policies come in does not matter, and placing an archive again gives the same archive.
-    let again = check(2, kept.into_iter().rev().collect(), &[([0, 0], &[3]), ([1, 2], &[1, 4])]);
+    let again = check(
+        2,
+        kept.into_iter().rev().collect(),
+        &[([0, 0], &[3]), ([1, 2], &[1, 4])],
+    );
     assert_eq!(again.len(), 3);
     // A policy without a descriptor has no cell and leaves.
     check(2, vec![policy(9, 100.0, 1, &[])], &[]);
@@ -177,7 +187,10 @@ fn parents_are_a_uniform_cell_then_a_uniform_member() {
     }
     assert!((8_500..9_500).contains(&counts[0]), "{counts:?}");
     assert!(counts[1..].iter().all(|&c| (800..1_200).contains(&c)), "{counts:?}");
-    assert_eq!(parents(&archive, 5, &mut rng_from_seed(1)), parents(&archive, 5, &mut rng_from_seed(1)));
+    assert_eq!(
+        parents(&archive, 5, &mut rng_from_seed(1)),
+        parents(&archive, 5, &mut rng_from_seed(1))
+    );
     assert!(parents(&place::<()>(&UNIT, 10, Vec::new()), 5, &mut rng).is_empty());
 }
 
@@ -207,11 +220,7 @@ fn new_policies_get_their_first_episodes_with_distinct_seeds() {
     };
     let mut arms = vec![arm(0, &[1.0, 1.0]), arm(1, &[5.0]), arm(2, &[]), arm(3, &[])];
     let mut sent: Vec<Vec<(u64, u64)>> = Vec::new();
-    let cfg = UcbConfig {
-        c: 0.0,
-        k: 2,
-        lag: 0,
-    };
+    let cfg = UcbConfig { c: 0.0, k: 2, lag: 0 };
     let spend = evaluate_generation_with(
         &mut arms,
         3,
@@ -332,7 +341,12 @@ fn a_run_is_the_same_on_any_thread_count_and_after_a_resume_in_either_phase() {
         let one = fresh_dir(&format!("one-{}", kind.as_str()));
         train(&cfg, &env, 1, &one, None);
         for f in SAME {
-            assert_eq!(read(&whole, f), read(&one, f), "{} {f}: 1 thread against 2", kind.as_str());
+            assert_eq!(
+                read(&whole, f),
+                read(&one, f),
+                "{} {f}: 1 thread against 2",
+                kind.as_str()
+            );
         }
         // Stopped in the grid phase (generation 3) and in the NSGA-II pass (generation 10), resumed on another
         // thread count: the uninterrupted result.
@@ -350,7 +364,12 @@ fn a_run_is_the_same_on_any_thread_count_and_after_a_resume_in_either_phase() {
             assert!(live["chosen"].is_null());
             evolve::resume(&cut, &EmbeddedEvaluator::new(1), &StopFlag::new(), &mut Silent).unwrap();
             for f in SAME {
-                assert_eq!(read(&whole, f), read(&cut, f), "{} {f}: resumed after {at}", kind.as_str());
+                assert_eq!(
+                    read(&whole, f),
+                    read(&cut, f),
+                    "{} {f}: resumed after {at}",
+                    kind.as_str()
+                );
             }
         }
         // The archive file: the shape other programs read.
@@ -381,7 +400,10 @@ fn a_run_is_the_same_on_any_thread_count_and_after_a_resume_in_either_phase() {
             }
         }
         let svg = String::from_utf8(read(&whole, "archive.svg")).unwrap();
-        assert!(svg.starts_with("<svg") && svg.contains("#FF0000"), "the chosen cell is marked");
+        assert!(
+            svg.starts_with("<svg") && svg.contains("#FF0000"),
+            "the chosen cell is marked"
+        );
         let _ = std::fs::remove_dir_all(&whole.path);
     }
 }
@@ -408,7 +430,8 @@ fn mutations_keep_programs_valid_for_both_genomes() {
         for g in search.initial(&b, &mut rng).into_iter().take(60) {
             let mut ind = Individual::new(next_id, g, &shape).unwrap();
             ind.stats = ReturnStats::of(&[next_id as f64]);
-            ind.descriptor.push(&[(next_id % 7) as f64 * 0.15, (next_id % 5) as f64 * 0.2]);
+            ind.descriptor
+                .push(&[(next_id % 7) as f64 * 0.15, (next_id % 5) as f64 * 0.2]);
             members.push(ind);
             next_id += 1;
         }
@@ -420,7 +443,8 @@ fn mutations_keep_programs_valid_for_both_genomes() {
                 program.validate(&Limits::default()).unwrap();
                 let mut ind = Individual::new(next_id, g, &shape).unwrap();
                 ind.stats = ReturnStats::of(&[(next_id % 13) as f64]);
-                ind.descriptor.push(&[(next_id % 9) as f64 * 0.13, (next_id % 4) as f64 * 0.3]);
+                ind.descriptor
+                    .push(&[(next_id % 9) as f64 * 0.13, (next_id % 4) as f64 * 0.3]);
                 kids.push(ind);
                 next_id += 1;
             }
@@ -449,12 +473,22 @@ fn presets_and_configuration() {
     let axes: Vec<(u32, f64, f64, u32)> = m.features.iter().map(|f| (f.index, f.low, f.high, f.bins)).collect();
     assert_eq!(axes, vec![(4, 0.0, 2.5, 10), (9, 0.0, 2.5, 10)]);
     assert_eq!(
-        (m.initial, m.episodes, m.cell_capacity, m.nsga2_generations, m.seed_threshold),
+        (
+            m.initial,
+            m.episodes,
+            m.cell_capacity,
+            m.nsga2_generations,
+            m.seed_threshold
+        ),
         (1000, 3, 10, 100, None)
     );
     // The MuJoCo/Box2D family's budget: 2000 generations of the grid, then the 100 of the pass; μ = λ = 500.
     assert_eq!(
-        (walker.evolution.generations, walker.evolution.mu, walker.evolution.lambda),
+        (
+            walker.evolution.generations,
+            walker.evolution.mu,
+            walker.evolution.lambda
+        ),
         (2100, 500, 500)
     );
     let hopper = presets::preset_with("Hopper-v5", GenomeKind::Linear, Selection::MapElites);
@@ -474,7 +508,10 @@ fn presets_and_configuration() {
     // The printed configuration reads back to itself.
     let text = walker.to_toml().unwrap();
     assert!(text.contains("[[map_elites.features]]"), "{text}");
-    assert_eq!(RunConfig::build(None, Some(("config.toml", &text)), None).unwrap(), walker);
+    assert_eq!(
+        RunConfig::build(None, Some(("config.toml", &text)), None).unwrap(),
+        walker
+    );
     // An environment without MAP-Elites features needs them.
     let err = RunConfig::build(
         Some("Pendulum-v1"),
@@ -483,7 +520,10 @@ fn presets_and_configuration() {
     )
     .unwrap_err()
     .to_string();
-    assert!(err.contains("map_elites.features") && err.contains("exactly two"), "{err}");
+    assert!(
+        err.contains("map_elites.features") && err.contains("exactly two"),
+        "{err}"
+    );
     let ok = "[evolution]\nselection = \"map_elites\"\n[[map_elites.features]]\nindex = 2\nlow = 0.0\nhigh = 8.0\n\
               [[map_elites.features]]\nindex = 0\nlow = 0\nhigh = 1\nbins = 5\n";
     let p = RunConfig::build(Some("Pendulum-v1"), Some(("qd.toml", ok)), None).unwrap();
@@ -491,7 +531,10 @@ fn presets_and_configuration() {
     // Bad values name their key.
     for (text, key) in [
         ("[map_elites]\ncell_capacity = 0\n", "map_elites.cell_capacity"),
-        ("[map_elites]\nnsga2_generations = 2100\n", "map_elites.nsga2_generations"),
+        (
+            "[map_elites]\nnsga2_generations = 2100\n",
+            "map_elites.nsga2_generations",
+        ),
         ("[map_elites]\ninitial = 0\n", "map_elites.initial"),
         ("[map_elites]\nepisodes = 0\n", "map_elites.episodes"),
         (
@@ -506,17 +549,31 @@ fn presets_and_configuration() {
         }
     }
     // A [map_elites] section without the search that uses it is a mistake, said so.
-    let err = RunConfig::build(Some("BipedalWalker-v3"), Some(("qd.toml", "[map_elites]\ninitial = 5\n")), None)
-        .unwrap_err()
-        .to_string();
+    let err = RunConfig::build(
+        Some("BipedalWalker-v3"),
+        Some(("qd.toml", "[map_elites]\ninitial = 5\n")),
+        None,
+    )
+    .unwrap_err()
+    .to_string();
     assert!(err.contains("selection = \"map_elites\""), "{err}");
     // A feature index past the environment's observations is refused before the run writes anything.
     let (mut cfg, env) = small(GenomeKind::Tree);
     cfg.map_elites.as_mut().unwrap().features[1].index = 2;
     let dir = fresh_dir("bad-index");
-    let err = evolve::train(&cfg, &env, &EmbeddedEvaluator::new(1), &dir, &StopFlag::new(), &mut Silent)
-        .unwrap_err()
-        .to_string();
-    assert!(err.contains("map_elites.features") && err.contains("2 observations"), "{err}");
+    let err = evolve::train(
+        &cfg,
+        &env,
+        &EmbeddedEvaluator::new(1),
+        &dir,
+        &StopFlag::new(),
+        &mut Silent,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("map_elites.features") && err.contains("2 observations"),
+        "{err}"
+    );
     assert!(!dir.file("config.toml").exists());
 }

@@ -28,6 +28,8 @@ fn venv_python() -> PathBuf {
 struct RunOutcome {
     test_mean: f64,
     coordinator_log: String,
+    /// The run directory.
+    out: PathBuf,
 }
 
 impl RunOutcome {
@@ -75,6 +77,7 @@ fn train_with_py_workers(
     RunOutcome {
         test_mean,
         coordinator_log: logs,
+        out,
     }
 }
 
@@ -145,6 +148,43 @@ fn lunar_lander_continuous_run_completes_with_two_workers() {
         run.test_mean,
         run.coordinator_log
     );
+}
+
+#[test]
+fn bipedal_walker_map_elites_run_completes_and_plots_its_archive() {
+    let _serial = serial();
+    // MAP-Elites over the hip angles (the preset's features and grid), at a small budget: 16 random policies,
+    // 3 grid generations of 8 offspring (3 episodes each) and 2 of the NSGA-II pass, 5 test episodes.
+    let config = "seed = 0\n\
+                  [evolution]\nselection = \"map_elites\"\nmu = 8\nlambda = 8\ngenerations = 5\n\
+                  [map_elites]\ninitial = 16\nnsga2_generations = 2\n\
+                  [ucb]\nk = 2\n\
+                  [schedule]\nsteps = []\nlast = 1\n\
+                  [test]\nepisodes = 5\n";
+    let run = train_with_py_workers("BipedalWalker-v3", &[], config, 1, 2, Duration::from_secs(120));
+    assert!(
+        run.test_mean.is_finite(),
+        "test mean {}\n{}",
+        run.test_mean,
+        run.coordinator_log
+    );
+    let svg = std::fs::read_to_string(run.out.join("archive.svg")).expect("archive.svg is written");
+    assert!(
+        svg.starts_with("<svg") && svg.contains("#FF0000"),
+        "a heatmap with the chosen cell marked"
+    );
+    let text = std::fs::read_to_string(run.out.join("archive.json")).expect("archive.json is written");
+    let archive: serde_json::Value = serde_json::from_str(&text).expect("archive.json is JSON");
+    assert_eq!(archive["generation"], 5);
+    let names: Vec<&str> = archive["features"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["hip1_angle", "hip2_angle"], "{text}");
+    assert!(!archive["cells"].as_array().unwrap().is_empty(), "{text}");
+    assert!(archive["chosen"].as_u64().is_some(), "{text}");
 }
 
 #[test]

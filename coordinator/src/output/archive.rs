@@ -201,7 +201,9 @@ pub fn render(plot: &ArchivePlot) -> Result<String, String> {
         let (lo, hi) = plot
             .best
             .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &(_, m)| (l.min(m), h.max(m)));
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &(_, m)| {
+                (l.min(m), h.max(m))
+            });
         let span = if hi > lo { hi - lo } else { 1.0 };
         let corner = |c: Cell| {
             let (w, h) = ((fx.high - fx.low) / bx, (fy.high - fy.low) / by);

@@ -147,7 +147,11 @@ impl MapElitesConfig {
             );
         }
         if self.episodes == 0 || self.episodes > 1000 {
-            return bad("map_elites.episodes", &self.episodes, "must be at least 1 and at most 1000".to_string());
+            return bad(
+                "map_elites.episodes",
+                &self.episodes,
+                "must be at least 1 and at most 1000".to_string(),
+            );
         }
         let cells = self.features.iter().map(|f| f.bins as usize).product::<usize>();
         if self.cell_capacity == 0 || self.cell_capacity.saturating_mul(cells).saturating_add(e.lambda) > MAX_POOL {
@@ -447,7 +451,11 @@ impl<G: Genome> Search<G> for MapElites<G> {
             g if g <= grid_end => e.lambda as u64 * u64::from(self.cfg.episodes),
             _ => e.lambda as u64,
         };
-        Some((0..=e.generations).map(|g| fresh(g) + u64::from(cfg.schedule.budget(g)) * k).sum())
+        Some(
+            (0..=e.generations)
+                .map(|g| fresh(g) + u64::from(cfg.schedule.budget(g)) * k)
+                .sum(),
+        )
     }
 
     fn files(&self, ctx: &super::FileContext<'_>) -> Vec<super::SearchFile> {
