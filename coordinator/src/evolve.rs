@@ -690,9 +690,11 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
         let codes: Vec<Arc<PolicyCode>> = pool.iter().map(|m| m.code.clone()).collect();
         let run_seed = self.cfg.seed;
         let descriptor_indices = search.descriptor_indices();
+        let again = search.again(&pool);
         let spend = ucb::evaluate_generation_with(
             &mut arms,
             search.first_episodes(),
+            &again,
             budget,
             &self.cfg.ucb,
             |arms, picked| {

@@ -219,16 +219,20 @@ pub fn evaluate_generation<T, E>(
     wait: impl FnMut(T) -> Result<Vec<EpisodeResult>, E>,
     observe: impl FnMut(usize, &EpisodeResult),
 ) -> Result<GenerationSpend, E> {
-    evaluate_generation_with(arms, 1, budget, cfg, submit, wait, observe)
+    evaluate_generation_with(arms, 1, &[], budget, cfg, submit, wait, observe)
 }
 
 /// [`evaluate_generation`] with `first` forced episodes for every never-simulated arm instead of one
 /// (MAP-Elites' three, [`crate::search::map_elites`]): rounds 0..first each hold every such arm, and are all sent
-/// before the UCB rounds (what they hold does not depend on any result). `first = 1` is
+/// before the UCB rounds (what they hold does not depend on any result), followed by one round holding the
+/// arms listed in `again` (MAP-Elites' cell elites re-simulated every generation; indices into `arms`, each at
+/// most once, none of them never-simulated), when there are any. `first = 1` with no `again` is
 /// [`evaluate_generation`]; `first = 0` forces none.
+#[allow(clippy::too_many_arguments)]
 pub fn evaluate_generation_with<T, E>(
     arms: &mut [Arm],
     first: u32,
+    again: &[usize],
     budget: u32,
     cfg: &UcbConfig,
     mut submit: impl FnMut(&[Arm], &[usize]) -> Result<T, E>,
@@ -269,6 +273,10 @@ pub fn evaluate_generation_with<T, E>(
         for _ in 0..first {
             send(arms, fresh.clone(), &mut in_flight)?;
         }
+    }
+    let again: Vec<usize> = again.iter().copied().filter(|&i| arms[i].stats.is_valid()).collect();
+    if !again.is_empty() {
+        send(arms, again, &mut in_flight)?;
     }
     for _ in 0..budget {
         while in_flight.len() > lag {

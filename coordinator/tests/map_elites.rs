@@ -210,7 +210,7 @@ fn the_nsga2_pass_is_seeded_above_the_threshold_or_with_the_best_mu() {
 }
 
 #[test]
-fn new_policies_get_their_first_episodes_with_distinct_seeds() {
+fn new_policies_get_their_first_episodes_and_elites_one_more_with_distinct_seeds() {
     // Two parents with returns and two new policies; 3 first episodes, then one UCB round of k = 2.
     let arm = |id, xs: &[f64]| Arm {
         id,
@@ -221,9 +221,11 @@ fn new_policies_get_their_first_episodes_with_distinct_seeds() {
     let mut arms = vec![arm(0, &[1.0, 1.0]), arm(1, &[5.0]), arm(2, &[]), arm(3, &[])];
     let mut sent: Vec<Vec<(u64, u64)>> = Vec::new();
     let cfg = UcbConfig { c: 0.0, k: 2, lag: 0 };
+    // Policy 0, a cell's elite, is re-simulated once more before the bandit's round.
     let spend = evaluate_generation_with(
         &mut arms,
         3,
+        &[0],
         1,
         &cfg,
         |arms, picked| {
@@ -243,19 +245,21 @@ fn new_policies_get_their_first_episodes_with_distinct_seeds() {
         |_, _| {},
     )
     .unwrap();
-    // Rounds 0, 1, 2: both new policies, episode indices 0, 1, 2; then the 2 best means with c = 0: policy 1
-    // (5, its episode 1) and policy 3 (3, its episode 3), not 2 (2) or 0 (1).
+    // Rounds 0, 1, 2: both new policies, episode indices 0, 1, 2; round 3: policy 0's episode 2 (its return
+    // 0 takes its mean to 2/3); then the 2 best means with c = 0: policy 1 (5, its episode 1) and policy 3
+    // (3, its episode 3), not 2 (2) or 0 (2/3).
     assert_eq!(
         sent,
         vec![
             vec![(2, 0), (3, 0)],
             vec![(2, 1), (3, 1)],
             vec![(2, 2), (3, 2)],
+            vec![(0, 2)],
             vec![(1, 1), (3, 3)]
         ]
     );
-    assert_eq!(spend.episodes, 8);
-    assert_eq!(arms.iter().map(|a| a.stats.n).collect::<Vec<_>>(), vec![2, 2, 3, 4]);
+    assert_eq!(spend.episodes, 9);
+    assert_eq!(arms.iter().map(|a| a.stats.n).collect::<Vec<_>>(), vec![3, 2, 3, 4]);
 }
 
 /// A small MAP-Elites run on MountainCarContinuous-v0: 8 generations of the grid then 4 of the NSGA-II pass.

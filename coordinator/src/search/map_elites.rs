@@ -17,11 +17,12 @@
 //! cell when it is better, and is dropped otherwise.
 //!
 //! **Noisy fitness.** The pool the bandit evaluates each generation is the whole archive plus the new policies.
-//! Each new policy gets `episodes` (3) episodes first; then the generation's budget of the engine's bandit, T(g)
-//! rounds of the k (16) highest upper confidence bounds ([`crate::ucb`]), re-simulates policies of the pool:
-//! T(g)·k episodes per generation, most of them for the elites whose mean is high on few episodes, which is
-//! exactly where a lucky mean sits. Means (and descriptors) are running means over every episode, so a lucky
-//! policy's mean falls back as it is re-simulated and it loses its place to a better one. Every episode goes
+//! Each new policy gets `episodes` (3) episodes first, and the best policy of every non-empty cell one more
+//! episode (at most one per cell, so at most 100 a generation on a 10 × 10 grid: every cell's elite is
+//! re-simulated every generation); then the generation's budget of the engine's bandit, T(g) rounds of the k
+//! (16) highest upper confidence bounds ([`crate::ucb`]), re-simulates the policies of the pool whose mean is
+//! high on few episodes, where a lucky mean sits. Means (and descriptors) are running means over every episode,
+//! so a lucky elite's mean falls back as it is re-simulated and it loses its place to a better one. Every episode goes
 //! through the engine's [`crate::evaluator::Evaluator`] with seeds from [`crate::seeds`], so the run is the same
 //! for any number of workers.
 //!
@@ -310,6 +311,8 @@ pub struct MapElites<G> {
     nsga: Option<MuPlusLambda<G>>,
     /// The last generation told (`None` before generation 0).
     told: Option<u32>,
+    /// The ids of the cells' best policies when the archive went into this generation's pool (re-simulated).
+    heads: Vec<u64>,
 }
 
 impl<G: Genome> MapElites<G> {
@@ -321,6 +324,7 @@ impl<G: Genome> MapElites<G> {
             archive: Archive::default(),
             nsga: None,
             told: None,
+            heads: Vec::new(),
         }
     }
 
@@ -374,12 +378,25 @@ impl<G: Genome> Search<G> for MapElites<G> {
             self.nsga = Some(pass);
             return pool;
         }
-        let mut pool = std::mem::take(&mut self.archive).members;
+        let archive = std::mem::take(&mut self.archive);
+        self.heads = archive.cells.values().map(|list| archive.members[list[0]].id).collect();
+        self.heads.sort_unstable();
+        let mut pool = archive.members;
         pool.extend(new);
         pool
     }
 
+    fn again(&self, pool: &[Individual<G>]) -> Vec<usize> {
+        if self.nsga.is_some() {
+            return Vec::new();
+        }
+        (0..pool.len())
+            .filter(|&i| self.heads.binary_search(&pool[i].id).is_ok())
+            .collect()
+    }
+
     fn tell(&mut self, evaluated: Vec<Individual<G>>, rng: &mut PortableRng) {
+        self.heads.clear();
         match &mut self.nsga {
             Some(pass) => pass.tell(evaluated, rng),
             None => self.archive = place(&self.cfg.features, self.cfg.cell_capacity, evaluated),
@@ -404,6 +421,7 @@ impl<G: Genome> Search<G> for MapElites<G> {
     }
 
     fn first_episodes(&self) -> u32 {
+        // After `pool`: the pass has started when the generation is one of its.
         if self.nsga.is_some() { 1 } else { self.cfg.episodes }
     }
 

@@ -65,6 +65,12 @@ pub trait Search<G: Genome>: Clone + Send {
         1
     }
 
+    /// The members of `pool` (what [`Search::pool`] returned, indices into it) that get one more episode this
+    /// generation before the bandit's rounds (MAP-Elites: the best of every cell); none by default.
+    fn again(&self, _pool: &[Individual<G>]) -> Vec<usize> {
+        Vec::new()
+    }
+
     /// Policies the checkpoint must keep besides [`Search::members`] (MAP-Elites' archive during its NSGA-II
     /// pass), by increasing id; none by default.
     fn archive(&self) -> Option<&[Individual<G>]> {
