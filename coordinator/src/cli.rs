@@ -21,6 +21,7 @@ use crate::genome::GenomeKind;
 use crate::output::front::FrontFile;
 use crate::output::policy::PolicyFile;
 use crate::output::run_info::RunInfo;
+use crate::output::tensorboard::TensorBoardLog;
 use crate::output::{RunDir, read_json};
 use crate::placement::{EvaluatorOptions, PlacementError, evaluator_for, spec_differences, worker_command};
 use crate::progress::{self, GenerationReport, Progress, RunStart, Silent};
@@ -271,6 +272,9 @@ pub struct TrainArgs {
     /// Stop (with a valid checkpoint) after this generation completes (for testing resume).
     #[arg(long, hide = true)]
     pub stop_after_generations: Option<u32>,
+    /// Write no TensorBoard event files (by default each session adds one to the run directory's tb/).
+    #[arg(long)]
+    pub no_tensorboard: bool,
     /// The evaluator.
     #[command(flatten)]
     pub evaluator: EvaluatorArgs,
@@ -405,6 +409,15 @@ impl Progress for StopAfter {
     }
 }
 
+/// `progress`, with each generation also logged to `dir/tb/` unless `off` (`--no-tensorboard`).
+fn with_tensorboard(progress: Box<dyn Progress>, dir: &RunDir, off: bool) -> Box<dyn Progress> {
+    if off {
+        progress
+    } else {
+        Box::new(TensorBoardLog::new(&dir.path, progress))
+    }
+}
+
 /// `gprl train`.
 fn train(a: TrainArgs) -> Result<ExitCode> {
     let stop = StopFlag::new();
@@ -435,6 +448,7 @@ fn train(a: TrainArgs) -> Result<ExitCode> {
         let opts = evaluator_options(&a.evaluator, Some(&dir.path))?;
         let (_, evaluator) = evaluator_for(&opts, EnvRequest::Known(&ck.env), &stop)?;
         let signalled = install_sigint(&stop);
+        let mut progress = with_tensorboard(progress, &dir, a.no_tensorboard);
         let outcome = evolve::resume_from(ck, &dir, evaluator.as_ref(), &stop, progress.as_mut())?;
         ((outcome, signalled), dir)
     } else {
@@ -461,6 +475,7 @@ fn train(a: TrainArgs) -> Result<ExitCode> {
         };
         let (env, evaluator) = evaluator_for(&evaluator_options(&a.evaluator, Some(&dir.path))?, request, &stop)?;
         let signalled = install_sigint(&stop);
+        let mut progress = with_tensorboard(progress, &dir, a.no_tensorboard);
         let outcome = evolve::train(&cfg, &env, evaluator.as_ref(), &dir, &stop, progress.as_mut())?;
         ((outcome, signalled), dir)
     };

@@ -16,7 +16,7 @@ use std::time::Duration;
 use gprl_core::envs::{EnvSpec, NATIVE_IMPLEMENTATION};
 
 use crate::config::AUTO_IMPLEMENTATION;
-use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError, Evaluator, Ticket};
+use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError, Evaluator, Occupancy, Ticket};
 use crate::evolve::StopFlag;
 use crate::service::{Auth, EnvKey, EnvQuery, Scheduler, SchedulerConfig, Snapshot, TlsIdentity};
 
@@ -339,6 +339,11 @@ impl Evaluator for DistributedEvaluator {
     fn live_status(&self) -> Option<String> {
         // Workers join and leave during a run: the count at each generation is the one worth showing.
         Some(self.describe())
+    }
+
+    /// The scheduler's estimate from the leases its sessions hold ([`crate::service::Scheduler::occupancy`]).
+    fn occupancy(&self) -> Option<Occupancy> {
+        Some(self.cluster.inner.scheduler.occupancy())
     }
 }
 

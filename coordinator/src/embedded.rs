@@ -12,7 +12,7 @@
 
 use std::collections::BTreeMap;
 use std::panic::AssertUnwindSafe;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::mpsc::{Receiver, RecvError, Sender, TryRecvError, channel};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
@@ -21,7 +21,7 @@ use std::time::{Duration, Instant};
 use gprl_core::envs::EnvSpec;
 use gprl_core::{Catalog, EnvKey, FailureKind, JobRunner};
 
-use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError, Evaluator, Ticket};
+use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError, Evaluator, Occupancy, Ticket};
 
 /// One batch shared by all threads.
 struct Batch {
@@ -160,6 +160,19 @@ pub struct EmbeddedEvaluator {
     catalog: Arc<Catalog>,
     /// Number of threads simulating, the caller included.
     threads: usize,
+    /// Nanoseconds all threads spent running their shares of batches (for [`Evaluator::occupancy`]); two clock
+    /// reads per thread and batch, never per episode.
+    busy_nanos: Arc<AtomicU64>,
+    /// When the pool started.
+    started: Instant,
+}
+
+/// Runs `f`, adding the time it took to `busy` (in nanoseconds).
+fn timed<T>(busy: &AtomicU64, f: impl FnOnce() -> T) -> T {
+    let t0 = Instant::now();
+    let out = f();
+    busy.fetch_add(t0.elapsed().as_nanos().try_into().unwrap_or(u64::MAX), Ordering::Relaxed);
+    out
 }
 
 impl EmbeddedEvaluator {
@@ -176,18 +189,22 @@ impl EmbeddedEvaluator {
         let (done_tx, done_rx) = channel::<Report>();
         let mut senders = Vec::new();
         let mut handles = Vec::new();
+        let busy_nanos = Arc::new(AtomicU64::new(0));
         for t in 1..threads {
             let (tx, rx) = channel::<Arc<Batch>>();
             let done_tx = done_tx.clone();
             let catalog = Arc::clone(&catalog);
+            let busy = Arc::clone(&busy_nanos);
             let handle = std::thread::Builder::new()
                 .name(format!("gprl-eval-{t}"))
                 .spawn(move || {
                     let mut state = WorkerState::new(&catalog);
                     while let Ok(batch) = recv_spinning(&rx) {
                         // A panic must not leave the caller waiting for this thread forever.
-                        let finished =
-                            std::panic::catch_unwind(AssertUnwindSafe(|| state.run(&batch))).unwrap_or_else(|_| {
+                        let finished = timed(&busy, || {
+                            std::panic::catch_unwind(AssertUnwindSafe(|| state.run(&batch)))
+                        })
+                        .unwrap_or_else(|_| {
                                 state = WorkerState::new(&catalog);
                                 batch.failed.store(true, Ordering::Relaxed);
                                 vec![(0, Err(EvalError::Interrupted("an evaluation thread panicked".into())))]
@@ -212,6 +229,8 @@ impl EmbeddedEvaluator {
             }),
             catalog,
             threads,
+            busy_nanos,
+            started: Instant::now(),
         }
     }
 
@@ -293,7 +312,7 @@ impl Evaluator for EmbeddedEvaluator {
         // Tickets are waited for in order: an older batch still open was abandoned (its caller stopped on an
         // error); its late reports are dropped.
         inline.open.retain(|&s, _| s > seq);
-        let own = inline.state.run(&open.batch);
+        let own = timed(&self.busy_nanos, || inline.state.run(&open.batch));
         open.finished.push(own);
         while open.finished.len() <= open.helpers {
             let (from, jobs) =
@@ -317,6 +336,15 @@ impl Evaluator for EmbeddedEvaluator {
             .into_iter()
             .map(|s| s.expect("without a failure every job ran"))
             .collect::<Result<Vec<_>, _>>()
+    }
+
+    /// The threads' time in batches against their number × the pool's age: the time a thread waits for work
+    /// (the engine selecting, a thread done with its share of a batch before the others) is idle.
+    fn occupancy(&self) -> Option<Occupancy> {
+        Some(Occupancy {
+            busy_slot_seconds: self.busy_nanos.load(Ordering::Relaxed) as f64 * 1e-9,
+            slot_seconds: self.threads as f64 * self.started.elapsed().as_secs_f64(),
+        })
     }
 
     fn describe(&self) -> String {

@@ -112,4 +112,29 @@ pub trait Evaluator: Send + Sync {
     fn live_status(&self) -> Option<String> {
         None
     }
+
+    /// How busy the slots have been since the evaluator started, when it knows (`None`, the default, when it
+    /// does not). Only ever read for reports; it never influences a result.
+    fn occupancy(&self) -> Option<Occupancy> {
+        None
+    }
+}
+
+/// Slot-seconds an evaluator offered and spent simulating, each summed since it started: the busy share of an
+/// interval is the ratio of the two counts' growth over it ([`Occupancy::busy_share_since`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Occupancy {
+    /// Seconds × slots spent running episodes.
+    pub busy_slot_seconds: f64,
+    /// Seconds × slots there were.
+    pub slot_seconds: f64,
+}
+
+impl Occupancy {
+    /// The busy share of the slots between `earlier` and `self`, in [0, 1]; `None` when no slot-time passed.
+    pub fn busy_share_since(&self, earlier: &Occupancy) -> Option<f64> {
+        let offered = self.slot_seconds - earlier.slot_seconds;
+        let busy = self.busy_slot_seconds - earlier.busy_slot_seconds;
+        (offered > 0.0 && busy.is_finite()).then(|| (busy / offered).clamp(0.0, 1.0))
+    }
 }

@@ -26,7 +26,7 @@ use gprl_core::rng::PortableRng;
 
 use crate::checkpoint::{self as ck_file, CHECKPOINT_FILE, CHECKPOINT_FORMAT, Checkpoint, CheckpointError};
 use crate::config::{ConfigError, RunConfig, Selection};
-use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError, Evaluator, PolicyCode, Ticket};
+use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError, Evaluator, Occupancy, PolicyCode, Ticket};
 use crate::genome::{Genome, GenomeKind, Shape};
 use crate::linear::LinearProgram;
 use crate::nsga2;
@@ -253,6 +253,9 @@ struct Engine<'a, G, S> {
     warned_idle: AtomicBool,
     /// Set once the session said that invalid policies were dropped (it says so once; run.json counts them).
     warned_invalid: bool,
+    /// The evaluator's occupancy when the last generation was reported (the session's start at first), for the
+    /// next report's utilisation.
+    occupancy: Option<Occupancy>,
 }
 
 /// Trains from scratch in `dir` (which must not hold a checkpoint yet).
@@ -519,6 +522,7 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
             writer: BackgroundWriter::new(),
             warned_idle: AtomicBool::new(false),
             warned_invalid: false,
+            occupancy: evaluator.occupancy(),
         }
     }
 
@@ -773,6 +777,10 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
         let elapsed = self.started.elapsed().as_secs_f64();
         self.checkpoint(elapsed)?;
         let rate = |x: u64| if elapsed > 0.0 { x as f64 / elapsed } else { 0.0 };
+        let occupancy = self.evaluator.occupancy();
+        let utilisation = occupancy.zip(self.occupancy).and_then(|(now, then)| now.busy_share_since(&then));
+        self.occupancy = occupancy;
+        let pick_complexity = pick_complexity(self.state.search.members(), &self.cfg.pick).unwrap_or(row.best_complexity);
         self.progress.generation(&GenerationReport {
             generation: g,
             generations: self.cfg.evolution.generations,
@@ -785,6 +793,9 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
             front_size,
             generation_episodes_per_second: if wall > 0.0 { episodes as f64 / wall } else { 0.0 },
             evaluator_status: self.evaluator.live_status(),
+            population_mean: row.population_mean,
+            pick_complexity,
+            utilisation,
         });
         Ok(())
     }
@@ -916,4 +927,20 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
         }
         Ok((stats, steps))
     }
+}
+
+/// The complexity of the policy `pick` would choose from `members` now (`None` only if it can choose none, which a
+/// validated configuration and a non-empty search rule out). It reads training means only and is cheap beside a
+/// generation (a sort of μ candidates), so every generation's report has it.
+fn pick_complexity<G: Genome>(members: &[Individual<G>], pick: &pick::PickConfig) -> Option<u32> {
+    let candidates: Vec<Candidate> = members
+        .iter()
+        .map(|m| Candidate {
+            id: m.id,
+            mean: m.stats.mean,
+            evaluations: m.stats.n,
+            complexity: m.complexity,
+        })
+        .collect();
+    pick::pick(&candidates, pick).ok().map(|i| members[i].complexity)
 }

@@ -48,6 +48,14 @@ pub struct GenerationReport {
     pub generation_episodes_per_second: f64,
     /// The evaluator's live figures ([`crate::evaluator::Evaluator::live_status`]), e.g. connected workers.
     pub evaluator_status: Option<String>,
+    /// Mean of the survivors' mean returns.
+    pub population_mean: f64,
+    /// Complexity of the policy the run's `pick` rule would choose from the survivors now (the same rule that
+    /// chooses the returned policy after the last generation, on training means; no test episodes).
+    pub pick_complexity: u32,
+    /// The busy share of the evaluator's slots during this generation, in [0, 1], when the evaluator knows it
+    /// ([`crate::evaluator::Evaluator::occupancy`]).
+    pub utilisation: Option<f64>,
 }
 
 /// Receives the engine's progress events.
@@ -215,6 +223,9 @@ mod tests {
             front_size: 2,
             generation_episodes_per_second: 1234.4,
             evaluator_status: status.map(str::to_string),
+            population_mean: 250.0,
+            pick_complexity: 3,
+            utilisation: None,
         }
     }
 

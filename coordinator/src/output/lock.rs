@@ -156,7 +156,7 @@ fn holder_of(path: &Path) -> String {
 }
 
 /// This machine's name, for the lock file (the pid alone is ambiguous on a shared file system).
-fn hostname() -> String {
+pub(crate) fn hostname() -> String {
     std::fs::read_to_string("/proc/sys/kernel/hostname")
         .ok()
         .or_else(|| std::env::var("HOSTNAME").ok())

@@ -3,7 +3,8 @@
 //! `run.json` ([`run_info`]) and `pareto.svg` ([`pareto`]). Every file is written atomically (a temporary
 //! file renamed over the target, and removed again when the write fails), so a reader or a crash never sees
 //! half a file and a failed write (a full disk) leaves no `*.tmp` behind. A process that writes a run holds the
-//! directory's lock ([`lock`]), so two processes never write one run.
+//! directory's lock ([`lock`]), so two processes never write one run. Only the TensorBoard log in `tb/`
+//! ([`tensorboard`]) is appended to instead, while the run goes on, as TensorBoard's reader expects.
 
 pub mod front;
 pub mod history;
@@ -12,6 +13,7 @@ pub mod pareto;
 pub mod policy;
 pub mod report;
 pub mod run_info;
+pub mod tensorboard;
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;

@@ -16,7 +16,7 @@ use tokio::sync::Notify;
 use super::envs::{EnvKey, EnvQuery, EnvRegistry};
 use super::leases::{BatchId, BookStats, Completion, LeaseBook, WorkerNo};
 use super::status::ServiceError;
-use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError, PolicyCode};
+use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError, Occupancy, PolicyCode};
 
 /// Timing and size settings of the scheduler.
 #[derive(Clone, Debug)]
@@ -261,12 +261,32 @@ struct Inner {
     /// The latest reports of environments a worker could not make: (worker name, env id, error), at most
     /// [`MAX_ENV_REPORTS`], oldest dropped first; named in [`Scheduler::wait_for_env`]'s timeout message.
     env_reports: VecDeque<(String, String, String)>,
+    /// Slot-seconds offered and leased since the first [`Scheduler::reap`], integrated by each reap (see
+    /// [`Scheduler::occupancy`]), and when the last sample was taken.
+    occupancy: (Occupancy, Option<Instant>),
 }
 
 /// Reports of unavailable environments kept for the wait messages.
 const MAX_ENV_REPORTS: usize = 16;
 
 impl Inner {
+    /// Adds the time since the last sample at the current occupancy: every session's slots as offered, as many of
+    /// them as it holds leases (at most all) as busy.
+    fn sample_occupancy(&mut self, now: Instant) {
+        let (mut busy, mut slots) = (0u64, 0u64);
+        for s in self.workers.values() {
+            slots += u64::from(s.slots);
+            busy += (self.book.held_by(s.no) as u64).min(u64::from(s.slots));
+        }
+        let (total, last) = &mut self.occupancy;
+        if let Some(last) = *last {
+            let dt = now.saturating_duration_since(last).as_secs_f64();
+            total.busy_slot_seconds += dt * busy as f64;
+            total.slot_seconds += dt * slots as f64;
+        }
+        *last = Some(now);
+    }
+
     fn add_slots(&mut self, envs: &[EnvKey], slots: u32, sign: i64) {
         for k in envs {
             let e = self.slots_by_env.entry(k.clone()).or_default();
@@ -449,6 +469,7 @@ impl Scheduler {
                 quarantined: 0,
                 stalled: 0,
                 env_reports: VecDeque::new(),
+                occupancy: (Occupancy::default(), None),
             }),
             config,
             secret: session_secret(),
@@ -950,6 +971,7 @@ impl Scheduler {
                 inner.longest_gap.as_secs_f64()
             );
         }
+        inner.sample_occupancy(now);
         let accepted = inner.book.stats().accepted;
         inner.rate.push_back((now, accepted));
         while inner.rate.len() > 2
@@ -1135,6 +1157,14 @@ impl Scheduler {
                 .wait_timeout(inner, wait)
                 .unwrap_or_else(|e| e.into_inner());
         }
+    }
+
+    /// Slot-seconds the sessions offered and held leases for since the first [`Scheduler::reap`], sampled at each
+    /// reap (every quarter heartbeat): a session counts as busy on as many slots as it holds leases, at most all of
+    /// them (a worker holds more leases than slots ahead of time). An estimate of the busy share, not a clock on
+    /// each slot: a remote worker reports no busy time.
+    pub fn occupancy(&self) -> Occupancy {
+        self.lock().occupancy.0
     }
 
     /// A snapshot of the counters and gauges.
