@@ -171,7 +171,10 @@ pub struct EmbeddedEvaluator {
 fn timed<T>(busy: &AtomicU64, f: impl FnOnce() -> T) -> T {
     let t0 = Instant::now();
     let out = f();
-    busy.fetch_add(t0.elapsed().as_nanos().try_into().unwrap_or(u64::MAX), Ordering::Relaxed);
+    busy.fetch_add(
+        t0.elapsed().as_nanos().try_into().unwrap_or(u64::MAX),
+        Ordering::Relaxed,
+    );
     out
 }
 
@@ -205,10 +208,10 @@ impl EmbeddedEvaluator {
                             std::panic::catch_unwind(AssertUnwindSafe(|| state.run(&batch)))
                         })
                         .unwrap_or_else(|_| {
-                                state = WorkerState::new(&catalog);
-                                batch.failed.store(true, Ordering::Relaxed);
-                                vec![(0, Err(EvalError::Interrupted("an evaluation thread panicked".into())))]
-                            });
+                            state = WorkerState::new(&catalog);
+                            batch.failed.store(true, Ordering::Relaxed);
+                            vec![(0, Err(EvalError::Interrupted("an evaluation thread panicked".into())))]
+                        });
                         if done_tx.send((batch.seq, finished)).is_err() {
                             break;
                         }

@@ -778,9 +778,12 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
         self.checkpoint(elapsed)?;
         let rate = |x: u64| if elapsed > 0.0 { x as f64 / elapsed } else { 0.0 };
         let occupancy = self.evaluator.occupancy();
-        let utilisation = occupancy.zip(self.occupancy).and_then(|(now, then)| now.busy_share_since(&then));
+        let utilisation = occupancy
+            .zip(self.occupancy)
+            .and_then(|(now, then)| now.busy_share_since(&then));
         self.occupancy = occupancy;
-        let pick_complexity = pick_complexity(self.state.search.members(), &self.cfg.pick).unwrap_or(row.best_complexity);
+        let pick_complexity =
+            pick_complexity(self.state.search.members(), &self.cfg.pick).unwrap_or(row.best_complexity);
         self.progress.generation(&GenerationReport {
             generation: g,
             generations: self.cfg.evolution.generations,

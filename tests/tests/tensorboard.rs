@@ -10,6 +10,8 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 
+use gprl_coordinator::output::tensorboard;
+use gprl_coordinator::progress::GenerationReport;
 use gprl_tests::{PY_SETUP, Proc, SMALL_CARTPOLE, arg, assert_same_front, bins, repo, scratch, serial, write};
 
 /// The generations of [`SMALL_CARTPOLE`].
@@ -59,9 +61,17 @@ fn read_curves(run: &Path) -> Curves {
         .output()
         .expect("running the venv's python");
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "TensorBoard's reader failed on {}:\n{stderr}", tb.display());
-    let json: serde_json::Value = serde_json::from_slice(&out.stdout)
-        .unwrap_or_else(|e| panic!("the reader printed no JSON ({e}):\n{}\n{stderr}", String::from_utf8_lossy(&out.stdout)));
+    assert!(
+        out.status.success(),
+        "TensorBoard's reader failed on {}:\n{stderr}",
+        tb.display()
+    );
+    let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+        panic!(
+            "the reader printed no JSON ({e}):\n{}\n{stderr}",
+            String::from_utf8_lossy(&out.stdout)
+        )
+    });
     json.as_object()
         .expect("an object of tags")
         .iter()
@@ -108,7 +118,9 @@ fn f32_of(x: f64) -> f64 {
 
 /// The values of `tag`, asserting one point per generation at steps 0..=G in order.
 fn values(curves: &Curves, tag: &str) -> Vec<f64> {
-    let points = curves.get(tag).unwrap_or_else(|| panic!("no {tag} curve among {:?}", curves.keys()));
+    let points = curves
+        .get(tag)
+        .unwrap_or_else(|| panic!("no {tag} curve among {:?}", curves.keys()));
     let steps: Vec<i64> = points.iter().map(|p| p.0).collect();
     assert_eq!(steps, (0..=GENERATIONS).collect::<Vec<_>>(), "{tag}: steps");
     points.iter().map(|p| p.1).collect()
@@ -137,15 +149,54 @@ fn check(run: &Path) -> Curves {
     let policy: serde_json::Value =
         serde_json::from_slice(&std::fs::read(run.join("policy.json")).expect("policy.json")).unwrap();
     let picks = values(&curves, "complexity/pick");
-    assert_eq!(picks.last().copied(), policy["complexity"].as_f64(), "the last pick's complexity");
+    assert_eq!(
+        picks.last().copied(),
+        policy["complexity"].as_f64(),
+        "the last pick's complexity"
+    );
     for tag in ["workers/utilisation", "episodes/fraction_of_plan"] {
         let v = values(&curves, tag);
         assert!(v.iter().all(|x| (0.0..=1.0).contains(x)), "{tag} outside [0, 1]: {v:?}");
     }
-    assert!(values(&curves, "workers/utilisation").iter().any(|&u| u > 0.0), "slots never busy");
-    assert_eq!(values(&curves, "episodes/fraction_of_plan").last(), Some(&1.0), "the plan is spent at the end");
+    assert!(
+        values(&curves, "workers/utilisation").iter().any(|&u| u > 0.0),
+        "slots never busy"
+    );
+    assert_eq!(
+        values(&curves, "episodes/fraction_of_plan").last(),
+        Some(&1.0),
+        "the plan is spent at the end"
+    );
     assert!(values(&curves, "speed/episodes_per_second").iter().all(|&r| r > 0.0));
     curves
+}
+
+/// Appends to `file` an event for `generation` with made-up values (-1 everywhere).
+fn append_orphan_generation(file: &Path, generation: u32) {
+    use std::io::Write;
+    let report = GenerationReport {
+        generation,
+        generations: GENERATIONS as u32,
+        episodes: 1,
+        planned_episodes: 1,
+        episodes_per_second: -1.0,
+        steps_per_second: -1.0,
+        best_mean: -1.0,
+        best_complexity: 1000,
+        front_size: 1000,
+        generation_episodes_per_second: -1.0,
+        evaluator_status: None,
+        population_mean: -1.0,
+        pick_complexity: 1000,
+        utilisation: Some(-1.0),
+    };
+    let mut bytes = Vec::new();
+    tensorboard::frame_event(&tensorboard::generation_event(&report, 0.0), &mut bytes);
+    let mut f = std::fs::OpenOptions::new()
+        .append(true)
+        .open(file)
+        .expect("open the event file");
+    f.write_all(&bytes).expect("append to the event file");
 }
 
 /// The event files in `run/tb`.
@@ -170,22 +221,53 @@ fn tensorboard_reads_one_value_per_generation_and_a_resumed_run_continues_the_cu
     assert!(name.starts_with("events.out.tfevents."), "{name}");
     let uninterrupted = check(&full);
 
-    // Stopped after generation 2 and resumed: a second file, the same curves.
+    // Stopped after generation 2 and resumed: a second file, the same curves. The first session's file also
+    // gets a made-up generation 3, as a session killed after logging it (before its checkpoint was on disk)
+    // leaves: the resumed session's restart marker makes the reader drop it.
     let cut = dir.join("cut");
-    gprl_train(&["--config", arg(&cfg), "--out", arg(&cut), "--threads", "2", "--stop-after-generations", "2"]);
-    assert_eq!(event_files(&cut).len(), 1);
+    gprl_train(&[
+        "--config",
+        arg(&cfg),
+        "--out",
+        arg(&cut),
+        "--threads",
+        "2",
+        "--stop-after-generations",
+        "2",
+    ]);
+    let files = event_files(&cut);
+    assert_eq!(files.len(), 1);
+    append_orphan_generation(&files[0], 3);
     gprl_train(&["--resume", arg(&cut), "--threads", "1"]);
     let files = event_files(&cut);
     assert_eq!(files.len(), 2, "{files:?}");
     let resumed = check(&cut);
-    for tag in ["score/best_mean", "score/population_mean", "front/size", "complexity/pick", "episodes/total"] {
+    for tag in [
+        "score/best_mean",
+        "score/population_mean",
+        "front/size",
+        "complexity/pick",
+        "episodes/total",
+    ] {
         assert_eq!(resumed[tag], uninterrupted[tag], "{tag}: resumed against uninterrupted");
     }
 
     // The log changes nothing: without it, or when it cannot be written (a warning), the run is the same.
     let off = dir.join("off");
-    gprl_train(&["--config", arg(&cfg), "--out", arg(&off), "--threads", "2", "--no-tensorboard"]);
-    assert!(!off.join("tb").exists(), "--no-tensorboard wrote {}", off.join("tb").display());
+    gprl_train(&[
+        "--config",
+        arg(&cfg),
+        "--out",
+        arg(&off),
+        "--threads",
+        "2",
+        "--no-tensorboard",
+    ]);
+    assert!(
+        !off.join("tb").exists(),
+        "--no-tensorboard wrote {}",
+        off.join("tb").display()
+    );
     assert_same_front(&full, &off);
     let blocked = dir.join("blocked");
     std::fs::create_dir_all(&blocked).unwrap();

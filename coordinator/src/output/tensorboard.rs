@@ -10,7 +10,7 @@
 //!
 //! around a `tensorflow.Event` protocol buffer (`tensorboard/compat/proto/event.proto`): `wall_time` (double,
 //! 1), `step` (int64, 2) and one of `file_version` (string, 3; the first record says `brain.Event:2`), `summary`
-//! (5: repeated `Value { tag = 1, simple_value (float) = 2 }`) or `session_log` (6: `{ status = 1 }`). The
+//! (5: repeated `Value { tag = 1, simple_value (float) = 2 }`) or `session_log` (7: `{ status = 1 }`). The
 //! messages are written with prost from the structs below, declared by hand because these few fields are all
 //! gprl writes (the Rust crates that write the format are unmaintained or pull in a whole protobuf runtime).
 //!
@@ -56,7 +56,7 @@ pub struct Event {
     #[prost(int64, tag = "2")]
     pub step: i64,
     /// What the event holds.
-    #[prost(oneof = "What", tags = "3, 5, 6")]
+    #[prost(oneof = "What", tags = "3, 5, 7")]
     pub what: Option<What>,
 }
 
@@ -69,8 +69,8 @@ pub enum What {
     /// Scalars.
     #[prost(message, tag = "5")]
     Summary(Summary),
-    /// A session's start.
-    #[prost(message, tag = "6")]
+    /// A session's start (field 6 is the deprecated `log_message`).
+    #[prost(message, tag = "7")]
     SessionLog(SessionLog),
 }
 
@@ -131,7 +131,9 @@ pub fn frame_event(event: &Event, out: &mut Vec<u8>) {
 
 /// Seconds since the Unix epoch now (0 before 1970: a clock that wrong only mislabels the log).
 fn now() -> f64 {
-    SystemTime::now().duration_since(UNIX_EPOCH).map_or(0.0, |d| d.as_secs_f64())
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64())
 }
 
 /// The scalars of one generation: `(tag, value)`, in the order they are written. Which tags there are, and
@@ -211,7 +213,13 @@ fn file_seconds(name: &str) -> Option<u64> {
 fn host_for_file_name() -> String {
     super::lock::hostname()
         .chars()
-        .map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' })
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
         .collect()
 }
 
@@ -368,7 +376,10 @@ mod tests {
         while !bytes.is_empty() {
             let len_bytes: [u8; 8] = bytes[..8].try_into().unwrap();
             let len = u64::from_le_bytes(len_bytes) as usize;
-            assert_eq!(u32::from_le_bytes(bytes[8..12].try_into().unwrap()), masked_crc32c(&len_bytes));
+            assert_eq!(
+                u32::from_le_bytes(bytes[8..12].try_into().unwrap()),
+                masked_crc32c(&len_bytes)
+            );
             let data = &bytes[12..12 + len];
             let crc = u32::from_le_bytes(bytes[12 + len..16 + len].try_into().unwrap());
             assert_eq!(crc, masked_crc32c(data));
@@ -430,13 +441,13 @@ mod tests {
             })),
         };
         let data: Vec<u8> = [
-            &[0x09][..],                                     // field 1, 64-bit: wall_time
-            &[0, 0, 0, 0, 0, 0, 0xf8, 0x3f],                 // 1.5 as a little-endian double
-            &[0x10, 0x03],                                   // field 2, varint: step 3
-            &[0x2a, 0x0a],                                   // field 5, 10 bytes: summary
-            &[0x0a, 0x08],                                   //   field 1, 8 bytes: one value
-            &[0x0a, 0x01, b'a'],                             //     field 1, 1 byte: tag "a"
-            &[0x15, 0x00, 0x00, 0x00, 0x40],                 //     field 2, 32-bit: 2.0f
+            &[0x09][..],                     // field 1, 64-bit: wall_time
+            &[0, 0, 0, 0, 0, 0, 0xf8, 0x3f], // 1.5 as a little-endian double
+            &[0x10, 0x03],                   // field 2, varint: step 3
+            &[0x2a, 0x0a],                   // field 5, 10 bytes: summary
+            &[0x0a, 0x08],                   //   field 1, 8 bytes: one value
+            &[0x0a, 0x01, b'a'],             //     field 1, 1 byte: tag "a"
+            &[0x15, 0x00, 0x00, 0x00, 0x40], //     field 2, 32-bit: 2.0f
         ]
         .concat();
         assert_eq!(event.encode_to_vec(), data);
@@ -454,6 +465,11 @@ mod tests {
     fn a_session_opens_with_the_file_version_and_its_start() {
         let recs = records(&session_header(7, 10.0));
         assert_eq!(recs.len(), 2);
+        // By hand: wall_time 10.0 (0x4024000000000000), then file_version (field 3, 13 bytes); step 0 is left out.
+        let wall = [0x09, 0, 0, 0, 0, 0, 0, 0x24, 0x40];
+        assert_eq!(recs[0], [&wall[..], &[0x1a, 13], b"brain.Event:2"].concat());
+        // step 7 (field 2), session_log (field 7, 2 bytes) with status START (field 1 = 1).
+        assert_eq!(recs[1], [&wall[..], &[0x10, 0x07, 0x3a, 0x02, 0x08, 0x01]].concat());
         let version = Event::decode(&recs[0][..]).unwrap();
         assert_eq!(version.step, 0);
         assert_eq!(version.what, Some(What::FileVersion(FILE_VERSION.into())));
@@ -467,7 +483,9 @@ mod tests {
     fn a_generation_is_one_event_at_its_step_with_every_scalar() {
         let e = generation_event(&report(), 2.0);
         assert_eq!(e.step, 3);
-        let Some(What::Summary(s)) = e.what else { panic!("not a summary: {e:?}") };
+        let Some(What::Summary(s)) = e.what else {
+            panic!("not a summary: {e:?}")
+        };
         let got: Vec<(&str, f32)> = s.value.iter().map(|v| (v.tag.as_str(), v.simple_value)).collect();
         assert_eq!(
             got,
@@ -507,7 +525,13 @@ mod tests {
         std::fs::write(&first, b"").unwrap();
         // A clock that went back, or a second session within the same second, still sorts later.
         let second = new_file_path(&tb, 1_600_000_000);
-        assert!(second.file_name().unwrap().to_string_lossy().starts_with("events.out.tfevents.1700000001."));
+        assert!(
+            second
+                .file_name()
+                .unwrap()
+                .to_string_lossy()
+                .starts_with("events.out.tfevents.1700000001.")
+        );
         assert!(second > first);
         std::fs::remove_dir_all(&tb).unwrap();
     }
