@@ -138,3 +138,26 @@ impl Occupancy {
         (offered > 0.0 && busy.is_finite()).then(|| (busy / offered).clamp(0.0, 1.0))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn at(busy: f64, offered: f64) -> Occupancy {
+        Occupancy {
+            busy_slot_seconds: busy,
+            slot_seconds: offered,
+        }
+    }
+
+    #[test]
+    fn the_busy_share_is_the_growth_of_busy_time_over_the_growth_of_slot_time() {
+        // 3 of the 4 slot-seconds that passed were busy.
+        assert_eq!(at(5.0, 10.0).busy_share_since(&at(2.0, 6.0)), Some(0.75));
+        // No slot-time passed: no share (not 0, not NaN).
+        assert_eq!(at(5.0, 10.0).busy_share_since(&at(5.0, 10.0)), None);
+        // Rounding of the two sums never leaves [0, 1].
+        assert_eq!(at(5.0 + 1e-9, 6.0).busy_share_since(&at(0.0, 1.0)), Some(1.0));
+        assert_eq!(at(1.0 - 1e-9, 2.0).busy_share_since(&at(1.0, 1.0)), Some(0.0));
+    }
+}

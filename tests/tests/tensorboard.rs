@@ -31,6 +31,17 @@ const TAGS: [&str; 10] = [
     "workers/utilisation",
 ];
 
+/// The tags whose values depend on the run's configuration and seed only (not on timing).
+const DETERMINISTIC: [&str; 7] = [
+    "score/best_mean",
+    "score/population_mean",
+    "front/size",
+    "complexity/pick",
+    "complexity/best",
+    "episodes/total",
+    "episodes/fraction_of_plan",
+];
+
 /// Reads a directory of event files with TensorBoard's reader and prints `{tag: [[step, value], ...]}`.
 const READER: &str = r#"
 import json, sys
@@ -158,10 +169,6 @@ fn check(run: &Path) -> Curves {
         let v = values(&curves, tag);
         assert!(v.iter().all(|x| (0.0..=1.0).contains(x)), "{tag} outside [0, 1]: {v:?}");
     }
-    assert!(
-        values(&curves, "workers/utilisation").iter().any(|&u| u > 0.0),
-        "slots never busy"
-    );
     assert_eq!(
         values(&curves, "episodes/fraction_of_plan").last(),
         Some(&1.0),
@@ -220,6 +227,9 @@ fn tensorboard_reads_one_value_per_generation_and_a_resumed_run_continues_the_cu
     let name = files[0].file_name().unwrap().to_string_lossy().into_owned();
     assert!(name.starts_with("events.out.tfevents."), "{name}");
     let uninterrupted = check(&full);
+    // The embedded threads time their batches: some of that time was busy.
+    let busy = values(&uninterrupted, "workers/utilisation");
+    assert!(busy.iter().any(|&u| u > 0.0), "slots never busy: {busy:?}");
 
     // Stopped after generation 2 and resumed: a second file, the same curves. The first session's file also
     // gets a made-up generation 3, as a session killed after logging it (before its checkpoint was on disk)
@@ -242,14 +252,20 @@ fn tensorboard_reads_one_value_per_generation_and_a_resumed_run_continues_the_cu
     let files = event_files(&cut);
     assert_eq!(files.len(), 2, "{files:?}");
     let resumed = check(&cut);
-    for tag in [
-        "score/best_mean",
-        "score/population_mean",
-        "front/size",
-        "complexity/pick",
-        "episodes/total",
-    ] {
+    for tag in DETERMINISTIC {
         assert_eq!(resumed[tag], uninterrupted[tag], "{tag}: resumed against uninterrupted");
+    }
+
+    // The distributed evaluator (here with in-process slots only) estimates its utilisation too; same curves.
+    let local = dir.join("local");
+    gprl_train(&["--config", arg(&cfg), "--out", arg(&local), "--local-workers", "2"]);
+    let distributed = check(&local);
+    assert_same_front(&full, &local);
+    for tag in DETERMINISTIC {
+        assert_eq!(
+            distributed[tag], uninterrupted[tag],
+            "{tag}: distributed against embedded"
+        );
     }
 
     // The log changes nothing: without it, or when it cannot be written (a warning), the run is the same.

@@ -261,17 +261,17 @@ struct Inner {
     /// The latest reports of environments a worker could not make: (worker name, env id, error), at most
     /// [`MAX_ENV_REPORTS`], oldest dropped first; named in [`Scheduler::wait_for_env`]'s timeout message.
     env_reports: VecDeque<(String, String, String)>,
-    /// Slot-seconds offered and leased since the first [`Scheduler::reap`], integrated by each reap (see
-    /// [`Scheduler::occupancy`]), and when the last sample was taken.
-    occupancy: (Occupancy, Option<Instant>),
+    /// Slot-seconds offered and leased since the first [`Scheduler::reap`], integrated by each reap and each
+    /// [`Scheduler::occupancy`], and the last sample: when it was taken, the busy slots and the slots it saw.
+    occupancy: (Occupancy, Option<(Instant, u64, u64)>),
 }
 
 /// Reports of unavailable environments kept for the wait messages.
 const MAX_ENV_REPORTS: usize = 16;
 
 impl Inner {
-    /// Adds the time since the last sample at the current occupancy: every session's slots as offered, as many of
-    /// them as it holds leases (at most all) as busy.
+    /// Adds the time since the last sample at the occupancy that sample saw, and takes a new one: every session's
+    /// slots as offered, as many of them as it holds leases (at most all) as busy.
     fn sample_occupancy(&mut self, now: Instant) {
         let (mut busy, mut slots) = (0u64, 0u64);
         for s in self.workers.values() {
@@ -279,12 +279,12 @@ impl Inner {
             busy += (self.book.held_by(s.no) as u64).min(u64::from(s.slots));
         }
         let (total, last) = &mut self.occupancy;
-        if let Some(last) = *last {
-            let dt = now.saturating_duration_since(last).as_secs_f64();
-            total.busy_slot_seconds += dt * busy as f64;
-            total.slot_seconds += dt * slots as f64;
+        if let Some((at, busy_then, slots_then)) = *last {
+            let dt = now.saturating_duration_since(at).as_secs_f64();
+            total.busy_slot_seconds += dt * busy_then as f64;
+            total.slot_seconds += dt * slots_then as f64;
         }
-        *last = Some(now);
+        *last = Some((now, busy, slots));
     }
 
     fn add_slots(&mut self, envs: &[EnvKey], slots: u32, sign: i64) {
@@ -1160,11 +1160,21 @@ impl Scheduler {
     }
 
     /// Slot-seconds the sessions offered and held leases for since the first [`Scheduler::reap`], sampled at each
-    /// reap (every quarter heartbeat): a session counts as busy on as many slots as it holds leases, at most all of
-    /// them (a worker holds more leases than slots ahead of time). An estimate of the busy share, not a clock on
-    /// each slot: a remote worker reports no busy time.
+    /// reap (every quarter heartbeat) and at this call, each sample standing for the time until the next: a
+    /// session counts as busy on as many slots as it holds leases, at most all of them (a worker holds more leases
+    /// than slots ahead of time). An estimate of the busy share, not a clock on each slot: a remote worker
+    /// reports no busy time.
     pub fn occupancy(&self) -> Occupancy {
-        self.lock().occupancy.0
+        self.occupancy_at(Instant::now())
+    }
+
+    /// [`Scheduler::occupancy`] as of `now`.
+    fn occupancy_at(&self, now: Instant) -> Occupancy {
+        let mut inner = self.lock();
+        if inner.occupancy.1.is_some() {
+            inner.sample_occupancy(now);
+        }
+        inner.occupancy.0
     }
 
     /// A snapshot of the counters and gauges.
@@ -1392,6 +1402,42 @@ mod tests {
         assert_eq!((snap.book.requeued, snap.workers_stalled, snap.jobs_queued), (4, 1, 4));
         assert_eq!(snap.workers_quarantined, 1);
         assert!(s.poll_once(&staller, vec![], 4, &[]).unwrap().jobs.is_empty());
+    }
+
+    #[test]
+    fn occupancy_counts_a_session_busy_on_as_many_slots_as_it_holds_leases_at_most_all() {
+        let s = Scheduler::new(SchedulerConfig::default(), native());
+        let a = register(&s, "a", 4, vec![cartpole()]);
+        let b = register(&s, "b", 2, vec![cartpole()]);
+        s.submit(EnvKey::of(&cartpole()), jobs(12)).unwrap();
+        // a holds more leases than slots (work ahead), b fewer.
+        assert_eq!(s.poll_once(&a, vec![], 6, &[]).unwrap().jobs.len(), 6);
+        assert_eq!(s.poll_once(&b, vec![], 1, &[]).unwrap().jobs.len(), 1);
+        let t0 = Instant::now();
+        let heartbeats_at = |t: Instant| {
+            for w in [&a, &b] {
+                s.lock().workers.get_mut(w).unwrap().last_seen = t;
+            }
+        };
+        // The first reap starts the clock: nothing has passed yet.
+        heartbeats_at(t0);
+        s.reap(t0);
+        let first = s.occupancy_at(t0);
+        assert_eq!(first, Occupancy::default());
+        // b returns its one result after 1 s: from then on it is idle.
+        {
+            let mut inner = s.lock();
+            let no = inner.workers[&b].no;
+            inner.book.revoke(no);
+        }
+        heartbeats_at(t0 + Duration::from_secs(1));
+        s.reap(t0 + Duration::from_secs(1));
+        // Each sample stands for the time until the next: 1 s × (min(6, 4) + min(1, 2)), then 2 s × 4, busy,
+        // of 3 s × 6 slots.
+        let o = s.occupancy_at(t0 + Duration::from_secs(3));
+        assert_eq!((o.busy_slot_seconds, o.slot_seconds), (13.0, 18.0));
+        assert_eq!(o.busy_share_since(&first), Some(13.0 / 18.0));
+        assert_eq!(o.busy_share_since(&o), None, "no time passed");
     }
 
     #[test]
