@@ -933,8 +933,9 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
 }
 
 /// The complexity of the policy `pick` would choose from `members` now (`None` only if it can choose none, which a
-/// validated configuration and a non-empty search rule out). It reads training means only and is cheap beside a
-/// generation (a sort of μ candidates), so every generation's report has it.
+/// validated configuration and a non-empty search rule out). It reads training means only and costs at most a
+/// non-dominated sort of the survivors (the knee rule), as the front size already does, so every generation's
+/// report has it.
 fn pick_complexity<G: Genome>(members: &[Individual<G>], pick: &pick::PickConfig) -> Option<u32> {
     let candidates: Vec<Candidate> = members
         .iter()
