@@ -3,7 +3,8 @@
 //! `<repo>/.venv`): one value per generation and tag at steps 0..=G, equal to the run's `history.csv` (as
 //! `float32`, what the format holds), the last pick complexity that of `policy.json`; a stopped and resumed run
 //! logs the same curves in two files; `--no-tensorboard` writes none, and neither it nor a log that cannot be
-//! written changes the run.
+//! written changes the run. And `tensorboard --logdir` itself (its server, with its fast data loader) lists two
+//! runs of one directory and serves their curves as the reader reads them.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -294,5 +295,98 @@ fn tensorboard_reads_one_value_per_generation_and_a_resumed_run_continues_the_cu
         "no warning:\n{output}"
     );
     assert_same_front(&full, &blocked);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The body of `GET path` from the HTTP server on `127.0.0.1:port`, or `None` while it does not answer 200.
+fn http_get(port: u16, path: &str) -> Option<String> {
+    use std::io::{Read, Write};
+    let mut stream = std::net::TcpStream::connect(("127.0.0.1", port)).ok()?;
+    stream.set_read_timeout(Some(Duration::from_secs(10))).ok()?;
+    write!(stream, "GET {path} HTTP/1.0\r\nHost: 127.0.0.1\r\n\r\n").ok()?;
+    let mut response = String::new();
+    stream.read_to_string(&mut response).ok()?;
+    let (head, body) = response.split_once("\r\n\r\n")?;
+    // The status line: `HTTP/1.x 200 OK`.
+    (head.split(' ').nth(1) == Some("200")).then(|| body.to_string())
+}
+
+#[test]
+fn the_tensorboard_server_shows_every_run_of_the_directory_side_by_side() {
+    let _serial = serial();
+    let dir = scratch(env!("CARGO_TARGET_TMPDIR"), "tensorboard-serve");
+    let cfg = write(&dir, "small.toml", SMALL_CARTPOLE);
+    let runs = dir.join("runs");
+    for (name, seed) in [("a", "7"), ("b", "8")] {
+        gprl_train(&["--config", arg(&cfg), "--out", arg(&runs.join(name)), "--seed", seed]);
+    }
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("a free port")
+        .port();
+    let tensorboard = repo().join(".venv/bin/tensorboard");
+    assert!(
+        tensorboard.is_file(),
+        "{} does not exist: {PY_SETUP}",
+        tensorboard.display()
+    );
+    let mut cmd = Command::new(tensorboard);
+    cmd.args([
+        "--logdir",
+        arg(&runs),
+        "--host",
+        "127.0.0.1",
+        "--port",
+        &port.to_string(),
+    ]);
+    let mut server = Proc::spawn("tensorboard", cmd);
+    // It loads the directory in the background: bounded polling until both runs are there.
+    let deadline = std::time::Instant::now() + Duration::from_secs(90);
+    let listed = loop {
+        let runs = http_get(port, "/data/runs").unwrap_or_default();
+        if runs.contains("a/tb") && runs.contains("b/tb") {
+            break runs;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "tensorboard did not list both runs: {runs}\n{}",
+            server.output()
+        );
+        std::thread::sleep(Duration::from_millis(250));
+    };
+    for name in ["a", "b"] {
+        let want = values(&read_curves(&runs.join(name)), "score/best_mean");
+        let run = format!("{name}%2Ftb");
+        // Its points come as [wall_time, step, value].
+        let points: Vec<(i64, f64)> = loop {
+            let body = http_get(
+                port,
+                &format!("/data/plugin/scalars/scalars?run={run}&tag=score%2Fbest_mean"),
+            );
+            let json: serde_json::Value = body.and_then(|b| serde_json::from_str(&b).ok()).unwrap_or_default();
+            let points: Vec<(i64, f64)> = json
+                .as_array()
+                .map(|a| {
+                    a.iter()
+                        .map(|p| (p[1].as_i64().unwrap_or(-1), p[2].as_f64().unwrap_or(f64::NAN)))
+                        .collect()
+                })
+                .unwrap_or_default();
+            if points.len() as i64 > GENERATIONS || std::time::Instant::now() >= deadline {
+                break points;
+            }
+            std::thread::sleep(Duration::from_millis(250));
+        };
+        let got: Vec<i64> = points.iter().map(|p| p.0).collect();
+        assert_eq!(
+            got,
+            (0..=GENERATIONS).collect::<Vec<_>>(),
+            "run {name} as served (runs: {listed})"
+        );
+        let served: Vec<f32> = points.iter().map(|p| p.1 as f32).collect();
+        let read: Vec<f32> = want.iter().map(|&v| v as f32).collect();
+        assert_eq!(served, read, "run {name}: the server against the reader");
+    }
+    drop(server);
     let _ = std::fs::remove_dir_all(&dir);
 }
