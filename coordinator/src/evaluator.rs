@@ -112,4 +112,52 @@ pub trait Evaluator: Send + Sync {
     fn live_status(&self) -> Option<String> {
         None
     }
+
+    /// How busy the slots have been since the evaluator started, when it knows (`None`, the default, when it
+    /// does not). Only ever read for reports; it never influences a result.
+    fn occupancy(&self) -> Option<Occupancy> {
+        None
+    }
+}
+
+/// Slot-seconds an evaluator offered and spent simulating, each summed since it started: the busy share of an
+/// interval is the ratio of the two counts' growth over it ([`Occupancy::busy_share_since`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Occupancy {
+    /// Seconds × slots spent running episodes.
+    pub busy_slot_seconds: f64,
+    /// Seconds × slots there were.
+    pub slot_seconds: f64,
+}
+
+impl Occupancy {
+    /// The busy share of the slots between `earlier` and `self`, in [0, 1]; `None` when no slot-time passed.
+    pub fn busy_share_since(&self, earlier: &Occupancy) -> Option<f64> {
+        let offered = self.slot_seconds - earlier.slot_seconds;
+        let busy = self.busy_slot_seconds - earlier.busy_slot_seconds;
+        (offered > 0.0 && busy.is_finite()).then(|| (busy / offered).clamp(0.0, 1.0))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn at(busy: f64, offered: f64) -> Occupancy {
+        Occupancy {
+            busy_slot_seconds: busy,
+            slot_seconds: offered,
+        }
+    }
+
+    #[test]
+    fn the_busy_share_is_the_growth_of_busy_time_over_the_growth_of_slot_time() {
+        // 3 of the 4 slot-seconds that passed were busy.
+        assert_eq!(at(5.0, 10.0).busy_share_since(&at(2.0, 6.0)), Some(0.75));
+        // No slot-time passed: no share (not 0, not NaN).
+        assert_eq!(at(5.0, 10.0).busy_share_since(&at(5.0, 10.0)), None);
+        // Rounding of the two sums never leaves [0, 1].
+        assert_eq!(at(5.0 + 1e-9, 6.0).busy_share_since(&at(0.0, 1.0)), Some(1.0));
+        assert_eq!(at(1.0 - 1e-9, 2.0).busy_share_since(&at(1.0, 1.0)), Some(0.0));
+    }
 }
