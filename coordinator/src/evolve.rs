@@ -1048,6 +1048,8 @@ fn render_search_file(dir: &RunDir, f: SearchFile) -> Result<PendingFile, Output
         bytes,
         sync: false,
     })
+}
+
 /// The complexity of the policy `pick` would choose from `members` now (`None` only if it can choose none, which a
 /// validated configuration and a non-empty search rule out). It reads training means only and costs at most a
 /// non-dominated sort of the survivors (the knee rule), as the front size already does, so every generation's
