@@ -39,7 +39,7 @@ use crate::output::{self, BackgroundWriter, OutputError, PendingFile, RunDir};
 use crate::pick::{self, Candidate, PickError};
 use crate::population::{Individual, objectives};
 use crate::progress::{GenerationReport, Progress, RunStart};
-use crate::search::map_elites::MapElites;
+use crate::search::map_elites::{self, MapElites};
 use crate::search::nsga2::MuPlusLambda;
 use crate::search::tournament::MuPlusLambdaTournament;
 use crate::search::{Breeding, FileContext, Search, SearchFile};
@@ -274,7 +274,7 @@ pub fn train(
     }
     ck_file::check_env(env).map_err(TrainError::UnsupportedEnv)?;
     if cfg.evolution.selection == Selection::MapElites {
-        map_elites_config(cfg, env)?;
+        map_elites::run_config(cfg, env)?;
     }
     match cfg.genome.kind {
         GenomeKind::Tree => train_genome::<Team>(cfg, env, evaluator, dir, stop, progress),
@@ -318,7 +318,7 @@ fn train_genome<G: Genome>(
             MuPlusLambdaTournament::<G>::new(&cfg.evolution),
         ),
         Selection::MapElites => {
-            let m = map_elites_config(cfg, env)?;
+            let m = map_elites::run_config(cfg, env)?;
             start(
                 cfg,
                 env,
@@ -330,37 +330,6 @@ fn train_genome<G: Genome>(
             )
         }
     }
-}
-
-/// The `[map_elites]` section of a MAP-Elites run, checked against the environment: its features must be
-/// observations of `env` (validation has made sure the section is there).
-fn map_elites_config<'c>(
-    cfg: &'c RunConfig,
-    env: &EnvSpec,
-) -> Result<&'c crate::search::map_elites::MapElitesConfig, ConfigError> {
-    let invalid = |value: String, message: String| ConfigError::Invalid {
-        key: "map_elites.features",
-        value,
-        message,
-    };
-    let m = cfg.map_elites.as_ref().ok_or_else(|| {
-        invalid(
-            "(none)".to_string(),
-            "evolution.selection = \"map_elites\" needs a [map_elites] section".to_string(),
-        )
-    })?;
-    if let Some(f) = m.features.iter().find(|f| f.index as usize >= env.obs_dim()) {
-        return Err(invalid(
-            format!("index {}", f.index),
-            format!(
-                "{} has {} observations (indices 0..{})",
-                env.id,
-                env.obs_dim(),
-                env.obs_dim()
-            ),
-        ));
-    }
-    Ok(m)
 }
 
 /// Starts generation 0 of a fresh run with `search`.
@@ -488,7 +457,7 @@ fn resume_genome<G: Genome>(
             resume_with::<G, _>(ck, MuPlusLambdaTournament::new(&e), dir, evaluator, stop, progress)
         }
         Selection::MapElites => {
-            let search = MapElites::new(&e, map_elites_config(&ck.config, &ck.env)?);
+            let search = MapElites::new(&e, map_elites::run_config(&ck.config, &ck.env)?);
             resume_with::<G, _>(ck, search, dir, evaluator, stop, progress)
         }
     }

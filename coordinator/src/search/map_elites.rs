@@ -43,12 +43,13 @@
 
 use std::collections::BTreeMap;
 
+use gprl_core::envs::EnvSpec;
 use gprl_core::rng::{PortableRng, below};
 use serde::{Deserialize, Serialize};
 
 use super::nsga2::MuPlusLambda;
 use super::{Breeding, Search};
-use crate::config::{EvolutionConfig, MAX_POOL};
+use crate::config::{ConfigError, EvolutionConfig, MAX_POOL, RunConfig};
 use crate::genome::Genome;
 use crate::population::Individual;
 
@@ -193,6 +194,30 @@ impl MapElitesConfig {
     pub fn grid_end(&self, e: &EvolutionConfig) -> u32 {
         e.generations.saturating_sub(self.nsga2_generations)
     }
+}
+
+/// The `[map_elites]` section of a MAP-Elites run, checked against its environment: every feature must be an
+/// observation of `env` (an index past them would fail every episode on the workers).
+pub fn run_config<'c>(cfg: &'c RunConfig, env: &EnvSpec) -> Result<&'c MapElitesConfig, ConfigError> {
+    let invalid = |value: String, message: String| ConfigError::Invalid {
+        key: "map_elites.features",
+        value,
+        message,
+    };
+    let m = cfg.map_elites.as_ref().ok_or_else(|| {
+        invalid(
+            "(none)".to_string(),
+            "evolution.selection = \"map_elites\" needs a [map_elites] section".to_string(),
+        )
+    })?;
+    if let Some(f) = m.features.iter().find(|f| f.index as usize >= env.obs_dim()) {
+        let n = env.obs_dim();
+        return Err(invalid(
+            format!("index {}", f.index),
+            format!("{} has {n} observations (indices 0..{n})", env.id),
+        ));
+    }
+    Ok(m)
 }
 
 /// A cell of the grid: its interval on each feature.
@@ -461,7 +486,7 @@ impl<G: Genome> Search<G> for MapElites<G> {
         Ok(())
     }
 
-    fn planned_episodes(&self, cfg: &crate::config::RunConfig) -> Option<u64> {
+    fn planned_episodes(&self, cfg: &RunConfig) -> Option<u64> {
         let (e, k) = (&self.evolution, cfg.ucb.k as u64);
         let grid_end = self.cfg.grid_end(e);
         let fresh = |g: u32| match g {
