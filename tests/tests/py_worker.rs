@@ -1,6 +1,6 @@
 //! End-to-end tests of the Python worker: a real `gprl train` coordinator serving gymnasium environments to
 //! real `gprl-py-worker` processes (CartPole-v1 through gymnasium, InvertedPendulum-v5 on MuJoCo,
-//! LunarLanderContinuous-v3 on Box2D), and the Python worker's pytest suite, so that the one test command
+//! LunarLanderContinuous-v3 on Box2D, a MAP-Elites run on BipedalWalker-v3), and the Python worker's pytest suite, so that the one test command
 //! (`cargo test --workspace --release`) covers Python too.
 //!
 //! The Python environment is `<repo>/.venv` (`scripts/setup-python.sh` makes it); `GPRL_PY_WORKER` may name
