@@ -569,6 +569,9 @@ fn print_summary(s: &RunSummary, dir: &Path) {
         p.test_episodes,
         invalid_note(p.test_invalid_episodes)
     );
+    if let Some(line) = crate::output::report::means_line(p) {
+        println!("{line}");
+    }
     if r.invalid_policies > 0 {
         println!(
             "{} policies were dropped as invalid ({} episodes returned NaN, an infinity or beyond ±1e100)",

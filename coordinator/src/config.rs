@@ -12,7 +12,9 @@ use crate::linear::{LinearConfig, LinearConfigError};
 use crate::pick::{PickConfig, PickError};
 use crate::schedule::{Schedule, ScheduleError};
 use crate::tree::{TreeConfig, TreeConfigError};
+use crate::tune::TuningConfig;
 use crate::ucb::UcbConfig;
+use crate::validate::ValidationConfig;
 
 /// Everything that determines a run's result (thread counts and output paths do not). Every key is present:
 /// there is no default environment, so there is no `Default`.
@@ -41,6 +43,14 @@ pub struct RunConfig {
     pub pick: PickConfig,
     /// The final test of the chosen policy.
     pub test: TestConfig,
+    /// The validation of the final front before the pick ([`crate::validate`]); off (and left out of the
+    /// file) unless `episodes > 0`.
+    #[serde(default, skip_serializing_if = "ValidationConfig::is_off")]
+    pub validation: ValidationConfig,
+    /// The constant tuning of the best front members ([`crate::tune`]); off (and left out of the file) unless
+    /// `members > 0`.
+    #[serde(default, skip_serializing_if = "TuningConfig::is_off")]
+    pub tuning: TuningConfig,
 }
 
 /// The `[env]` section.
@@ -303,6 +313,21 @@ impl RunConfig {
         self.linear.validate().map_err(ConfigError::Linear)?;
         self.schedule.validate()?;
         self.pick.validate()?;
+        let section = |(key, value, message): (&'static str, String, String)| ConfigError::Invalid {
+            key,
+            value,
+            message,
+        };
+        self.validation.validate().map_err(section)?;
+        self.tuning.validate().map_err(section)?;
+        if !self.tuning.is_off() && self.validation.is_off() {
+            return Err(invalid(
+                "tuning.members",
+                &self.tuning.members,
+                "tuning needs validation: set [validation] episodes > 0 (a tuned policy's mean on the episodes it \
+                 was tuned on is biased upward, so the pick compares validation means), or tuning.members = 0",
+            ));
+        }
         Ok(())
     }
 }

@@ -27,6 +27,7 @@ use gprl_core::rng::PortableRng;
 use crate::checkpoint::{self as ck_file, CHECKPOINT_FILE, CHECKPOINT_FORMAT, Checkpoint, CheckpointError};
 use crate::config::{ConfigError, RunConfig, Selection};
 use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError, Evaluator, PolicyCode, Ticket};
+use crate::final_pick;
 use crate::genome::{Genome, GenomeKind, Shape};
 use crate::linear::LinearProgram;
 use crate::nsga2;
@@ -832,17 +833,24 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
     /// Picks the policy, tests it and writes every output.
     fn finish(&mut self) -> Result<RunSummary, Halt> {
         let train_wall = self.state.wall_before + self.started.elapsed().as_secs_f64();
+        // With [validation] (and [tuning]) the pick is on fresh episodes: crate::final_pick.
+        let finalists = self.final_pick()?;
         let members = self.state.search.members();
-        let candidates: Vec<Candidate> = members
-            .iter()
-            .map(|m| Candidate {
-                id: m.id,
-                mean: m.stats.mean,
-                evaluations: m.stats.n,
-                complexity: m.complexity,
-            })
-            .collect();
-        let chosen = members[pick::pick(&candidates, &self.cfg.pick)?].clone();
+        let chosen = match &finalists {
+            Some(f) => f.members[f.chosen].clone(),
+            None => {
+                let candidates: Vec<Candidate> = members
+                    .iter()
+                    .map(|m| Candidate {
+                        id: m.id,
+                        mean: m.stats.mean,
+                        evaluations: m.stats.n,
+                        complexity: m.complexity,
+                    })
+                    .collect();
+                members[pick::pick(&candidates, &self.cfg.pick)?].clone()
+            }
+        };
         self.progress.message(&format!(
             "testing policy {} (complexity {}, training mean {:.2}) on {} fresh episodes",
             chosen.id, chosen.complexity, chosen.stats.mean, self.cfg.test.episodes
@@ -871,6 +879,8 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
             train_wall,
             test_wall: test_started.elapsed().as_secs_f64(),
             evaluator: self.evaluator.describe(),
+            validation: finalists.as_ref().map_or_else(Default::default, |f| f.validation_spend),
+            tuning: finalists.as_ref().map_or_else(Default::default, |f| f.tuning_spend),
         };
         let report = report::assemble(
             &self.cfg,
@@ -879,6 +889,11 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
             &chosen,
             TestResult { stats, steps },
             &totals,
+            finalists.as_ref().map(|f| report::Validation {
+                finalists: &f.members,
+                stats: &f.validation,
+                tuned_from: &f.tuned_from,
+            }),
         )
         .map_err(|u| TrainError::Compile {
             id: u.id,
@@ -891,6 +906,32 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
             front: report.front,
             run: report.run,
         })
+    }
+
+    /// The final phase of a run with `[validation]` ([`crate::final_pick`]: validation, tuning, the pick on
+    /// validation means); `None` when validation is off. A pure function of the committed state, so a stop in it
+    /// resumes from the last checkpoint to the same result.
+    fn final_pick(&mut self) -> Result<Option<final_pick::Finalists<G>>, Halt> {
+        if self.cfg.validation.is_off() {
+            return Ok(None);
+        }
+        let tuning = if self.cfg.tuning.is_off() {
+            String::new()
+        } else {
+            format!(
+                ", tuning the constants of up to {} of them (at most {} episodes)",
+                self.cfg.tuning.members,
+                self.cfg.tuning.max_episodes()
+            )
+        };
+        self.progress.message(&format!(
+            "validating the final front on {} fresh episodes each{tuning}",
+            self.cfg.validation.episodes
+        ));
+        let members = self.state.search.members();
+        let mut simulate = |jobs: Vec<EpisodeJob>| self.simulate(jobs);
+        let f = final_pick::choose(members, &self.cfg, &self.shape, self.state.next_id, &mut simulate)?;
+        Ok(Some(f))
     }
 
     /// The chosen policy's returns on `test.episodes` fresh episodes, and the steps they took.

@@ -163,6 +163,12 @@ pub trait Genome: Clone + std::fmt::Debug + Send + Sync + 'static {
     fn save(&self) -> SavedGenome;
     /// The genome of a file form, or `None` when it holds another representation.
     fn restore(saved: SavedGenome) -> Option<Self>;
+    /// The numeric constants the constant tuning ([`crate::tune`]) may change, in a fixed order; changing them
+    /// never changes [`Genome::complexity`].
+    fn constants(&self) -> Vec<f64>;
+    /// The genome with [`Genome::constants`] set to `values`, or `None` when the length differs or a value is
+    /// not finite.
+    fn with_constants(&self, values: &[f64]) -> Option<Self>;
 }
 
 /// What one tree node costs at most, counted generously: the 16-byte node, its encoded instruction and its share
@@ -240,5 +246,13 @@ impl Genome for Team {
             SavedGenome::Tree { team } => Some(team),
             SavedGenome::Linear { .. } => None,
         }
+    }
+
+    fn constants(&self) -> Vec<f64> {
+        Team::constants(self)
+    }
+
+    fn with_constants(&self, values: &[f64]) -> Option<Team> {
+        Team::with_constants(self, values)
     }
 }

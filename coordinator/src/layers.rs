@@ -18,7 +18,9 @@ use crate::pick::PickConfig;
 use crate::presets;
 use crate::schedule::Schedule;
 use crate::tree::TreeConfig;
+use crate::tune::TuningConfig;
 use crate::ucb::UcbConfig;
+use crate::validate::ValidationConfig;
 
 /// A user's configuration file as written: [`RunConfig`]'s keys, every one optional (the preset gives the
 /// rest). Read only to check the file on its own, so that errors point at the user's line; a test checks that
@@ -47,6 +49,10 @@ struct FileConfig {
     pick: Option<PickConfig>,
     /// `[test]`.
     test: Option<TestConfig>,
+    /// `[validation]`.
+    validation: Option<ValidationConfig>,
+    /// `[tuning]`.
+    tuning: Option<TuningConfig>,
 }
 
 /// The `[env]` section of a user's file.

@@ -31,6 +31,8 @@ use crate::linear::LinearConfig;
 use crate::pick::{PickConfig, PickRule};
 use crate::schedule::Schedule;
 use crate::tree::{FunctionSet, TreeConfig};
+use crate::tune::TuningConfig;
+use crate::validate::ValidationConfig;
 use crate::ucb::UcbConfig;
 
 /// Generations of the classic-control presets (the paper's Table 3; the authors' code ran 200, see the
@@ -150,6 +152,8 @@ pub fn preset_for(env_id: &str, kind: GenomeKind) -> RunConfig {
         schedule: (row.schedule)(),
         pick: PickConfig::default(),
         test: TestConfig::default(),
+        validation: ValidationConfig::default(),
+        tuning: TuningConfig::default(),
     };
     match kind {
         GenomeKind::Tree => {}

@@ -27,6 +27,9 @@ fn entry(id: u64, mean: f64, evaluations: u64, complexity: u32, chosen: bool) ->
         formula: format!("policy {id}"),
         bytecode: String::new(),
         chosen,
+        validation_mean: None,
+        validation_std: None,
+        tuned_from: None,
         duplicates: 0,
         duplicate_ids: Vec::new(),
     }

@@ -14,6 +14,7 @@
 //! the readable straight-line code and the one-expression form in [`readable`].
 
 pub mod compile;
+pub mod constants;
 pub mod readable;
 pub mod variation;
 
@@ -463,5 +464,13 @@ impl Genome for LinearProgram {
             SavedGenome::Linear { linear } => Some(linear),
             SavedGenome::Tree { .. } => None,
         }
+    }
+
+    fn constants(&self) -> Vec<f64> {
+        self.tunable_constants()
+    }
+
+    fn with_constants(&self, values: &[f64]) -> Option<LinearProgram> {
+        self.with_tunable_constants(values)
     }
 }

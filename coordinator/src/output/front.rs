@@ -34,6 +34,15 @@ pub struct FrontEntry {
     pub bytecode: String,
     /// Whether this is the chosen policy.
     pub chosen: bool,
+    /// Mean validation return (runs with `[validation]`: the front is then over validation means).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub validation_mean: Option<f64>,
+    /// Standard deviation of the validation returns.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub validation_std: Option<f64>,
+    /// The id of the policy whose constants were tuned into this one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tuned_from: Option<u64>,
     /// How many other front members are the same policy (same simplified, canonically ordered bytecode) and
     /// are not listed.
     #[serde(default)]

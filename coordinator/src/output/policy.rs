@@ -56,6 +56,20 @@ pub struct PolicyFile {
     pub train_std: f64,
     /// Number of training episodes.
     pub train_evaluations: u64,
+    /// Mean return over the validation episodes the pick compared (runs with `[validation]` only): episode `i`
+    /// runs with `seeds::validation_seed(test_seed, i)`, the same seeds for every validated policy.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub validation_mean: Option<f64>,
+    /// Standard deviation (population) of the validation returns.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub validation_std: Option<f64>,
+    /// Number of validation episodes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub validation_episodes: Option<u64>,
+    /// The id of the policy whose constants were tuned into this one (runs with `[tuning]`, when the pick chose a
+    /// tuned policy); its training statistics are then those of its last tuning comparison.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tuned_from: Option<u64>,
     /// The rule that chose it.
     pub pick: PickRule,
     /// The environment it was trained in.

@@ -14,6 +14,7 @@ use crate::genome::{Genome, Shape};
 use crate::nsga2;
 use crate::population::{Individual, objectives};
 use crate::ucb::ReturnStats;
+use crate::validate::Spend;
 
 /// What the run did, besides its members: the counters of `run.json`.
 #[derive(Clone, Debug, PartialEq)]
@@ -36,6 +37,22 @@ pub struct RunTotals {
     pub test_wall: f64,
     /// The evaluator, as described on the progress line.
     pub evaluator: String,
+    /// What the validation of the final front spent (zero without `[validation]`).
+    pub validation: Spend,
+    /// What the constant tuning spent (zero without `[tuning]`).
+    pub tuning: Spend,
+}
+
+/// The validated finalists of a run with `[validation]` ([`crate::final_pick`]): the front the report lists is
+/// theirs, over validation means.
+#[derive(Debug)]
+pub struct Validation<'a, G> {
+    /// The training front, then the tuned policies.
+    pub finalists: &'a [Individual<G>],
+    /// Their validation statistics, aligned.
+    pub stats: &'a [ReturnStats],
+    /// For each tuned policy, its id and its original's id.
+    pub tuned_from: &'a [(u64, u64)],
 }
 
 /// The chosen policy's test.
@@ -95,6 +112,9 @@ fn entry<G: Genome>(
         .map_err(|error| Unreadable { id: m.id, error })?;
     let features = feature_names(env, &readable.features);
     let entry = FrontEntry {
+        validation_mean: None,
+        validation_std: None,
+        tuned_from: None,
         id: m.id,
         mean: m.stats.mean,
         std: m.stats.std(),
@@ -111,7 +131,8 @@ fn entry<G: Genome>(
     Ok((entry, readable.dedup_key))
 }
 
-/// Assembles the report of a run whose search holds `members`, of which `chosen` was picked and tested.
+/// Assembles the report of a run whose search holds `members`, of which `chosen` was picked and tested; with
+/// `validation`, among its finalists, whose front (over validation means) is the one listed.
 pub fn assemble<G: Genome>(
     cfg: &RunConfig,
     env: &EnvSpec,
@@ -119,18 +140,50 @@ pub fn assemble<G: Genome>(
     chosen: &Individual<G>,
     test: TestResult,
     totals: &RunTotals,
+    validation: Option<Validation<'_, G>>,
 ) -> Result<Report, Unreadable> {
     let shape = Shape::of(env);
-    let points = objectives(members);
-    // The members stay as the search left them; only the report lists each distinct policy once.
-    let first_front = nsga2::non_dominated_sort(&points)
-        .into_iter()
-        .next()
-        .unwrap_or_default();
-    let entries = first_front
-        .iter()
-        .map(|&i| entry(&members[i], env, &shape, chosen.id))
-        .collect::<Result<Vec<_>, _>>()?;
+    let entries = match &validation {
+        None => {
+            let points = objectives(members);
+            // The members stay as the search left them; only the report lists each distinct policy once.
+            let first_front = nsga2::non_dominated_sort(&points)
+                .into_iter()
+                .next()
+                .unwrap_or_default();
+            first_front
+                .iter()
+                .map(|&i| entry(&members[i], env, &shape, chosen.id))
+                .collect::<Result<Vec<_>, _>>()?
+        }
+        Some(v) => {
+            let points: Vec<[f64; 2]> = v
+                .finalists
+                .iter()
+                .zip(v.stats)
+                .map(|(m, s)| [s.mean, -f64::from(m.complexity)])
+                .collect();
+            let first_front = nsga2::non_dominated_sort(&points)
+                .into_iter()
+                .next()
+                .unwrap_or_default();
+            first_front
+                .iter()
+                .map(|&i| {
+                    let m = &v.finalists[i];
+                    let (mut e, key) = entry(m, env, &shape, chosen.id)?;
+                    e.validation_mean = Some(v.stats[i].mean);
+                    e.validation_std = Some(v.stats[i].std());
+                    e.tuned_from = v.tuned_from.iter().find(|t| t.0 == m.id).map(|t| t.1);
+                    Ok((e, key))
+                })
+                .collect::<Result<Vec<_>, _>>()?
+        }
+    };
+    let chosen_validation = validation.as_ref().and_then(|v| {
+        let i = v.finalists.iter().position(|m| m.id == chosen.id)?;
+        Some((v.stats[i], v.tuned_from.iter().find(|t| t.0 == chosen.id).map(|t| t.1)))
+    });
     let front = FrontFile {
         env: env.id.clone(),
         seed: cfg.seed,
@@ -155,6 +208,10 @@ pub fn assemble<G: Genome>(
         train_mean: chosen.stats.mean,
         train_std: chosen.stats.std(),
         train_evaluations: chosen.stats.n,
+        validation_mean: chosen_validation.map(|(s, _)| s.mean),
+        validation_std: chosen_validation.map(|(s, _)| s.std()),
+        validation_episodes: chosen_validation.map(|(s, _)| s.episodes()),
+        tuned_from: chosen_validation.and_then(|(_, t)| t),
         pick: cfg.pick.rule.clone(),
         env: env.clone(),
         obs_names: env.obs_names.clone(),
@@ -174,8 +231,16 @@ pub fn assemble<G: Genome>(
         env: env.id.clone(),
         seed: cfg.seed,
         generations: cfg.evolution.generations,
-        episodes: totals.episodes.saturating_add(test.stats.episodes()),
-        steps: totals.steps.saturating_add(test.steps),
+        episodes: totals
+            .episodes
+            .saturating_add(test.stats.episodes())
+            .saturating_add(totals.validation.episodes)
+            .saturating_add(totals.tuning.episodes),
+        steps: totals
+            .steps
+            .saturating_add(test.steps)
+            .saturating_add(totals.validation.steps)
+            .saturating_add(totals.tuning.steps),
         wall_seconds: wall,
         train_episodes: totals.episodes,
         train_steps: totals.steps,
@@ -189,14 +254,22 @@ pub fn assemble<G: Genome>(
         sessions: totals.sessions,
         invalid_policies: totals.invalid_policies,
         invalid_episodes: totals.invalid_episodes.saturating_add(test.stats.rejected),
+        validation_episodes: totals.validation.episodes,
+        validation_steps: totals.validation.steps,
+        tuning_episodes: totals.tuning.episodes,
+        tuning_steps: totals.tuning.steps,
     };
     let point = |m: &Individual<G>| PlotPoint {
         complexity: m.complexity,
         mean: m.stats.mean,
     };
+    // Tuned policies are in the population the plot shows too.
+    let tuned = validation
+        .iter()
+        .flat_map(|v| v.finalists.iter().filter(|m| v.tuned_from.iter().any(|t| t.0 == m.id)));
     let plot = ParetoPlot {
         title: format!("{} (seed {}): mean return vs complexity", env.id, cfg.seed),
-        population: members.iter().map(point).collect(),
+        population: members.iter().chain(tuned).map(point).collect(),
         front: front
             .front
             .iter()
@@ -213,6 +286,20 @@ pub fn assemble<G: Genome>(
         run,
         plot,
     })
+}
+
+/// The line of the printed summary that puts the chosen policy's training, validation and test means side by
+/// side (runs with `[validation]`; `None` otherwise), e.g. `means: training 99.27 (43 episodes), validation
+/// 93.10 ± 20.40 (500), test 92.85 ± 21.02 (1000)`, and whose constants it was tuned from.
+pub fn means_line(p: &PolicyFile) -> Option<String> {
+    let (mean, std, n) = (p.validation_mean?, p.validation_std?, p.validation_episodes?);
+    let tuned = p
+        .tuned_from
+        .map_or(String::new(), |id| format!("; constants tuned from policy #{id}"));
+    Some(format!(
+        "means: training {:.2} ({} episodes), validation {mean:.2} ± {std:.2} ({n}), test {:.2} ± {:.2} ({}){tuned}",
+        p.train_mean, p.train_evaluations, p.test_mean, p.test_std, p.test_episodes
+    ))
 }
 
 /// Writes every file of `report` into `dir`, in the order of [`crate::evolve::FINAL_OUTPUTS`].

@@ -44,4 +44,22 @@ pub struct RunInfo {
     /// Episodes (training and test) whose return was rejected so; they count in `episodes` and `steps`.
     #[serde(default)]
     pub invalid_episodes: u64,
+    /// Validation episodes of the final front and the tuned policies (runs with `[validation]`); they count in
+    /// `episodes`.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub validation_episodes: u64,
+    /// Their steps (in `steps`).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub validation_steps: u64,
+    /// Episodes of the constant tuning (runs with `[tuning]`); they count in `episodes`.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub tuning_episodes: u64,
+    /// Their steps (in `steps`).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub tuning_steps: u64,
+}
+
+/// For `skip_serializing_if`: a zero count is left out (files of runs without the phase read as before).
+fn is_zero(n: &u64) -> bool {
+    *n == 0
 }

@@ -1,10 +1,11 @@
 //! Tree GP genomes (paper §4.1): parse trees over {+, −, ×, ÷, if} (and exp, log, sin for the extended
 //! set), one tree per policy output, grouped in a [`Team`]. This module holds the configuration and the
 //! team-level API; the parts live in submodules: nodes and protected operators ([`node`]), random trees
-//! ([`init`]), variation ([`variation`]), compilation to bytecode ([`compile`]), exact simplification
+//! ([`init`]), variation ([`variation`]), the constants the tuning sets ([`constants`]), compilation to bytecode ([`compile`]), exact simplification
 //! ([`simplify`]), readable formulas ([`formula`]) and the lossless prefix text form ([`parse`]).
 
 pub mod compile;
+pub mod constants;
 mod expr;
 pub mod formula;
 pub mod init;
