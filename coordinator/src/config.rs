@@ -313,11 +313,8 @@ impl RunConfig {
         self.linear.validate().map_err(ConfigError::Linear)?;
         self.schedule.validate()?;
         self.pick.validate()?;
-        let section = |(key, value, message): (&'static str, String, String)| ConfigError::Invalid {
-            key,
-            value,
-            message,
-        };
+        let section =
+            |(key, value, message): (&'static str, String, String)| ConfigError::Invalid { key, value, message };
         self.validation.validate().map_err(section)?;
         self.tuning.validate().map_err(section)?;
         if !self.tuning.is_off() && self.validation.is_off() {

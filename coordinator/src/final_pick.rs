@@ -85,7 +85,9 @@ pub fn choose<G: Genome, E: From<PickError>>(
         while targets.len() < cfg.tuning.members && !left.is_empty() {
             let pool: Vec<Individual<G>> = left.iter().map(|&i| finalists[i].clone()).collect();
             let stats: Vec<ReturnStats> = left.iter().map(|&i| validation[i]).collect();
-            let Ok(k) = pick::pick(&candidates(&pool, &stats), &cfg.pick) else { break };
+            let Ok(k) = pick::pick(&candidates(&pool, &stats), &cfg.pick) else {
+                break;
+            };
             let i = left.remove(k);
             if !finalists[i].genome.constants().is_empty() {
                 targets.push(i);
@@ -98,7 +100,9 @@ pub fn choose<G: Genome, E: From<PickError>>(
         let mut new = Vec::new();
         for t in tuned {
             // The tuner compiled every genome it accepted; one that did not would simply not join.
-            let Ok(mut m) = Individual::new(id, t.genome, shape) else { continue };
+            let Ok(mut m) = Individual::new(id, t.genome, shape) else {
+                continue;
+            };
             m.stats = t.stats;
             tuned_from.push((id, finalists[targets[t.origin]].id));
             new.push(m);

@@ -32,8 +32,8 @@ use crate::pick::{PickConfig, PickRule};
 use crate::schedule::Schedule;
 use crate::tree::{FunctionSet, TreeConfig};
 use crate::tune::TuningConfig;
-use crate::validate::ValidationConfig;
 use crate::ucb::UcbConfig;
+use crate::validate::ValidationConfig;
 
 /// Generations of the classic-control presets (the paper's Table 3; the authors' code ran 200, see the
 /// module doc).

@@ -100,7 +100,11 @@ impl TuningConfig {
     pub fn validate(&self) -> Result<(), (&'static str, String, String)> {
         let bound = |key: &'static str, v: u64, low: u64| {
             if v < low || v > MAX_TUNING {
-                Err((key, v.to_string(), format!("must be at least {low} and at most {MAX_TUNING}")))
+                Err((
+                    key,
+                    v.to_string(),
+                    format!("must be at least {low} and at most {MAX_TUNING}"),
+                ))
             } else {
                 Ok(())
             }
@@ -216,6 +220,9 @@ pub struct Tuned<G> {
     pub stats: ReturnStats,
 }
 
+/// A genome and its compiled code.
+type Compiled<G> = (G, Arc<PolicyCode>);
+
 /// A member being tuned.
 struct Slot<G> {
     /// Index into the targets.
@@ -223,7 +230,7 @@ struct Slot<G> {
     /// The strategy.
     es: OnePlusOne,
     /// The parent's genome and code.
-    parent: (G, Arc<PolicyCode>),
+    parent: Compiled<G>,
     /// The parent's returns in its last comparison.
     parent_stats: ReturnStats,
     /// Whether any child was accepted.
@@ -260,7 +267,7 @@ pub fn tune<G: Genome, E>(
     let e = u64::from(cfg.episodes);
     for t in 0..cfg.iterations {
         // Each slot's child, compiled (a child that does not compile is a failed comparison, not simulated).
-        let children: Vec<(Vec<f64>, Option<(G, Arc<PolicyCode>)>)> = slots
+        let children: Vec<(Vec<f64>, Option<Compiled<G>>)> = slots
             .iter_mut()
             .map(|s| {
                 let x = s.es.propose();

@@ -141,7 +141,13 @@ fn every_final_phase_episode_is_counted_and_comparisons_use_common_seeds() {
         run.episodes,
         run.train_episodes + run.test_episodes + run.validation_episodes + run.tuning_episodes
     );
-    let count = |s: Stream| batches.iter().flatten().filter(|(_, seed)| stream(cfg.seed, *seed) == s).count() as u64;
+    let count = |s: Stream| {
+        batches
+            .iter()
+            .flatten()
+            .filter(|(_, seed)| stream(cfg.seed, *seed) == s)
+            .count() as u64
+    };
     assert_eq!(run.validation_episodes, count(Stream::Validation));
     assert_eq!(run.tuning_episodes, count(Stream::Tuning));
     assert!(run.tuning_episodes > 0 && run.tuning_episodes <= cfg.tuning.max_episodes());
@@ -192,8 +198,28 @@ fn every_final_phase_episode_is_counted_and_comparisons_use_common_seeds() {
 fn one_or_two_threads_give_the_same_tuned_result() {
     let (cfg, env) = config("Pendulum-v1", TUNED);
     let (a, b) = (fresh_dir("t1"), fresh_dir("t2"));
-    finished(evolve::train(&cfg, &env, &EmbeddedEvaluator::new(1), &a, &StopFlag::new(), &mut Silent).unwrap());
-    finished(evolve::train(&cfg, &env, &EmbeddedEvaluator::new(2), &b, &StopFlag::new(), &mut Silent).unwrap());
+    finished(
+        evolve::train(
+            &cfg,
+            &env,
+            &EmbeddedEvaluator::new(1),
+            &a,
+            &StopFlag::new(),
+            &mut Silent,
+        )
+        .unwrap(),
+    );
+    finished(
+        evolve::train(
+            &cfg,
+            &env,
+            &EmbeddedEvaluator::new(2),
+            &b,
+            &StopFlag::new(),
+            &mut Silent,
+        )
+        .unwrap(),
+    );
     for f in ["front.json", "policy.json"] {
         assert_eq!(read(&a, f), read(&b, f), "{f}");
     }
@@ -207,8 +233,22 @@ fn one_or_two_threads_give_the_same_tuned_result() {
 fn a_stop_in_the_validation_the_tuning_or_the_test_resumes_to_the_uninterrupted_result() {
     let (cfg, env) = config("Pendulum-v1", TUNED);
     let whole = fresh_dir("whole");
-    finished(evolve::train(&cfg, &env, &EmbeddedEvaluator::new(2), &whole, &StopFlag::new(), &mut Silent).unwrap());
-    for (name, s) in [("val", Stream::Validation), ("tune", Stream::Tuning), ("test", Stream::Other)] {
+    finished(
+        evolve::train(
+            &cfg,
+            &env,
+            &EmbeddedEvaluator::new(2),
+            &whole,
+            &StopFlag::new(),
+            &mut Silent,
+        )
+        .unwrap(),
+    );
+    for (name, s) in [
+        ("val", Stream::Validation),
+        ("tune", Stream::Tuning),
+        ("test", Stream::Other),
+    ] {
         let dir = fresh_dir(name);
         let stop = StopFlag::new();
         // Stream::Other: the first batch of training already holds one, so stop only in the final phase.
@@ -233,13 +273,18 @@ fn a_stop_in_the_validation_the_tuning_or_the_test_resumes_to_the_uninterrupted_
             "{name}"
         );
         assert!(!dir.file("policy.json").exists(), "{name}");
-        let resumed = finished(evolve::resume(&dir, &EmbeddedEvaluator::new(1), &StopFlag::new(), &mut Silent).unwrap());
+        let resumed =
+            finished(evolve::resume(&dir, &EmbeddedEvaluator::new(1), &StopFlag::new(), &mut Silent).unwrap());
         for f in ["front.json", "policy.json"] {
             assert_eq!(read(&whole, f), read(&dir, f), "{name}: {f}");
         }
         let w = json(&whole, "run.json");
         for k in ["episodes", "validation_episodes", "tuning_episodes"] {
-            assert_eq!(w[k], serde_json::json!(resumed.run.clone()).get(k).cloned().unwrap(), "{name}: {k}");
+            assert_eq!(
+                w[k],
+                serde_json::json!(resumed.run.clone()).get(k).cloned().unwrap(),
+                "{name}: {k}"
+            );
         }
     }
 }
@@ -352,7 +397,13 @@ fn the_sections_are_checked_and_off_leaves_the_configuration_as_it_was() {
     let text = on.to_toml().unwrap();
     assert!(text.contains("[validation]") && text.contains("[tuning]"), "{text}");
     let off = build("[validation]\nepisodes = 0\n").unwrap();
-    assert_eq!(off.to_toml().unwrap(), gprl_coordinator::presets::preset("Pendulum-v1").to_toml().unwrap());
+    assert_eq!(
+        off.to_toml().unwrap(),
+        gprl_coordinator::presets::preset("Pendulum-v1").to_toml().unwrap()
+    );
     // What a configuration writes, it reads back.
-    assert_eq!(RunConfig::build(Some("Pendulum-v1"), Some(("y.toml", &text)), None).unwrap(), on);
+    assert_eq!(
+        RunConfig::build(Some("Pendulum-v1"), Some(("y.toml", &text)), None).unwrap(),
+        on
+    );
 }

@@ -5,8 +5,7 @@
 use std::time::Duration;
 
 use gprl_tests::{
-    assert_same_front, assert_workers_done, bins, embedded_run, scratch, serial, start_remote_run, start_workers,
-    write,
+    assert_same_front, assert_workers_done, bins, embedded_run, scratch, serial, start_remote_run, start_workers, write,
 };
 
 const TMP: &str = env!("CARGO_TARGET_TMPDIR");
@@ -38,5 +37,9 @@ fn validation_and_tuning_give_the_embedded_result_on_remote_workers() {
     let run: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("run.json")).unwrap()).unwrap();
     assert!(run["validation_episodes"].as_u64().unwrap() > 0, "{run}");
     assert!(run["tuning_episodes"].as_u64().unwrap() > 0, "{run}");
-    assert!(coordinator.output().contains("means: training "), "{}", coordinator.output());
+    assert!(
+        coordinator.output().contains("means: training "),
+        "{}",
+        coordinator.output()
+    );
 }

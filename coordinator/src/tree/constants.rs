@@ -63,7 +63,10 @@ mod tests {
         assert_eq!(tuned.trees[0].nodes(), &[Add, Const(0.5), Mul, Var(0), Const(4.0)]);
         assert_eq!(tuned.trees[1], team.trees[1]);
         assert_eq!(tuned.complexity(), team.complexity());
-        assert!(team.with_constants(&[1.0, 2.0]).is_none(), "a length mismatch is refused");
+        assert!(
+            team.with_constants(&[1.0, 2.0]).is_none(),
+            "a length mismatch is refused"
+        );
         assert!(team.with_constants(&[1.0, f64::NAN, 2.0]).is_none(), "a NaN is refused");
     }
 }
