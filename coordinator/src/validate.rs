@@ -15,11 +15,14 @@
 //!
 //! How many episodes: the tolerance rule keeps the simplest policy within `tolerance · |best|` of the best
 //! validation mean, so the validation means must be trusted to well under that. With `V` episodes the standard
-//! error of a mean is `σ / √V` (`σ` the standard deviation of one policy's returns); the preset value, 500,
-//! puts it at 4.5 % of `σ`, e.g. at 0.5–1 for Acrobot (σ ≈ 10–20 against a tolerance of 1.5) and at 2–4 for
-//! Pendulum (σ ≈ 50–90 against 3), and the paired difference of two similar policies is tighter still
-//! (docs/results.md gives the measured figures). `episodes = 0` turns validation off: the pick is then on the
-//! training means, as in the paper.
+//! error of a mean is `σ / √V` (`σ` the standard deviation of one policy's returns); at the default, 500, it is
+//! 4.5 % of `σ`. Measured on the chosen policies of the classic-control presets (docs/results.md): Acrobot σ =
+//! 12–18, standard error 0.55–0.8 against a tolerance of about 1.5; MountainCarContinuous σ = 0.07–12, at most 0.53
+//! against 2; CartPole σ = 49, 2.2 against 9.7. Pendulum is the exception: σ = 94–107, so a mean's standard
+//! error (4.2–4.8) is above its tolerance (about 3.1); there the common seeds carry the comparison (the paired
+//! difference of two policies removes the initial states' share of σ), and `episodes = 2000` halves the error
+//! for about 4 % of the preset's training episodes (a front of 6–8 policies). `episodes = 0` turns validation off: the pick is then on
+//! the training means, as in the paper.
 
 use std::sync::Arc;
 
