@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Measures the validation pick and the constant tuning (docs/results.md, "Validation pick and constant tuning"):
-# for each environment and seed, three runs of the preset that differ only after evolution:
+# for each environment and seed, four runs of the preset that differ only after evolution or in its length:
 #
 #   off    the preset as it is (pick on training means);
 #   val    the preset with [validation] (pick on 500 fresh episodes per front policy, common seeds);
@@ -11,11 +11,11 @@
 #          (the same final population), while `tuned` against `val` is the comparison at equal total episodes.
 #
 # A run is a pure function of its configuration and seed, and generations 0..G' of a run with G generations are
-# those of a run with G' generations, so the three share one evolution: `tuned` trains G' generations; `val`
+# those of a run with G' generations, so the four share one evolution: `tuned` trains G' generations; `val`
 # resumes its checkpoint with the preset's G generations and no [tuning]; `off` resumes `val`'s checkpoint
 # without [validation]; `valcut` resumes `tuned`'s checkpoint without [tuning] (so only their final phases are
-# simulated again). `CHECK=1` also runs `off` from scratch
-# for the first seed and compares its policy.json and front.json byte for byte.
+# simulated again). `CHECK=1` also runs `off` from scratch for the first seed and compares its policy.json and
+# front.json byte for byte.
 #
 #   scripts/tuning.sh [OUT] [ENV...]       (SEEDS="0 1 2 3 4", THREADS=2, GPRL=target/release/gprl)
 #   scripts/tuning.sh --table OUT          (the tables of docs/results.md from the runs in OUT)
