@@ -19,7 +19,9 @@ use crate::presets;
 use crate::schedule::Schedule;
 use crate::search::map_elites::MapElitesConfig;
 use crate::tree::TreeConfig;
+use crate::tune::TuningConfig;
 use crate::ucb::UcbConfig;
+use crate::validate::ValidationConfig;
 
 /// A user's configuration file as written: [`RunConfig`]'s keys, every one optional (the preset gives the
 /// rest). Read only to check the file on its own, so that errors point at the user's line; a test checks that
@@ -50,6 +52,10 @@ struct FileConfig {
     test: Option<TestConfig>,
     /// `[map_elites]`.
     map_elites: Option<MapElitesConfig>,
+    /// `[validation]`.
+    validation: Option<ValidationConfig>,
+    /// `[tuning]`.
+    tuning: Option<TuningConfig>,
 }
 
 /// The `[env]` section of a user's file.

@@ -40,7 +40,9 @@ use crate::pick::{PickConfig, PickRule};
 use crate::schedule::Schedule;
 use crate::search::map_elites::{Feature, MapElitesConfig};
 use crate::tree::{FunctionSet, TreeConfig};
+use crate::tune::TuningConfig;
 use crate::ucb::UcbConfig;
+use crate::validate::ValidationConfig;
 
 /// Generations of the classic-control presets (the paper's Table 3; the authors' code ran 200, see the
 /// module doc).
@@ -229,6 +231,8 @@ pub fn preset_for(env_id: &str, kind: GenomeKind) -> RunConfig {
         pick: PickConfig::default(),
         test: TestConfig::default(),
         map_elites: None,
+        validation: ValidationConfig::default(),
+        tuning: TuningConfig::default(),
     };
     match kind {
         GenomeKind::Tree => {}
