@@ -111,6 +111,16 @@ fn workers_reconnect_to_a_restarted_coordinator() {
     let (mut first, port) = start_remote_run(bins!(), &cfg, &out, &[]);
     let mut worker = start_worker(bins!(), "w", port, &["--slots", "2"]);
     first.wait_for_line("gen 2", Duration::from_secs(60));
+    // Checkpoints are written in the background (a newer one may replace one not yet written), so on a loaded
+    // machine "gen 2" can come before any checkpoint is on disk: kill only once one is, or nothing resumes.
+    let checkpoint = out.join("checkpoint.json");
+    for _ in 0..600 {
+        if checkpoint.exists() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    assert!(checkpoint.exists(), "no checkpoint within 60 s of generation 2");
     first.kill();
     // The same port again (it was free a moment ago): the worker, retrying, finds the new coordinator.
     let (mut second, _) = start_resumed_run(bins!(), &out, &format!("127.0.0.1:{port}"));
