@@ -979,7 +979,12 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
         })?;
         // Before the report: a run whose report files exist has its search's files too. After the writer's
         // last checkpoint, which must not replace them with its own.
-        let files = self.search_files(Some(chosen.id));
+        // A tuned policy is not in the search's archive: its original (same structure, other constants) is.
+        let in_archive = finalists
+            .as_ref()
+            .and_then(|f| f.tuned_from.iter().find(|(id, _)| *id == chosen.id).map(|&(_, from)| from))
+            .unwrap_or(chosen.id);
+        let files = self.search_files(Some(in_archive));
         if !files.is_empty() {
             self.writer.wait()?;
         }

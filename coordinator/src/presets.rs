@@ -17,7 +17,11 @@
 //!   2000 generations, T = 25/50/100/250 switching at 1000/1500/1950.
 //!
 //! Every preset uses c = √2, k = 16, crossover 0.1 / mutation 0.9, the tolerance pick (0.02) among
-//! policies with ≥ 0.8 × the largest evaluation count, and 1000 test episodes.
+//! policies with ≥ 0.8 × the largest evaluation count, and 1000 test episodes. Beyond the paper, tree GP's
+//! MountainCarContinuous and Pendulum presets pick on validation episodes (`[validation] episodes = 500`,
+//! [`crate::validate`]) and MountainCarContinuous's also tunes the constants of its first three choices
+//! (`[tuning] members = 3`, [`crate::tune`]), where both measured better; `[validation] episodes = 0` and
+//! `[tuning] members = 0` give the paper's protocol.
 //!
 //! Linear GP ([`preset_for`] with [`GenomeKind::Linear`], `--genome linear`) takes the same family's sizes,
 //! generations, schedule and function-set family, with the paper's linear-GP search: mutation only
@@ -40,9 +44,9 @@ use crate::pick::{PickConfig, PickRule};
 use crate::schedule::Schedule;
 use crate::search::map_elites::{Feature, MapElitesConfig};
 use crate::tree::{FunctionSet, TreeConfig};
-use crate::tune::TuningConfig;
+use crate::tune::{DEFAULT_TUNING_MEMBERS, TuningConfig};
 use crate::ucb::UcbConfig;
-use crate::validate::ValidationConfig;
+use crate::validate::{DEFAULT_VALIDATION_EPISODES, ValidationConfig};
 
 /// Generations of the classic-control presets (the paper's Table 3; the authors' code ran 200, see the
 /// module doc).
@@ -235,7 +239,24 @@ pub fn preset_for(env_id: &str, kind: GenomeKind) -> RunConfig {
         tuning: TuningConfig::default(),
     };
     match kind {
-        GenomeKind::Tree => {}
+        GenomeKind::Tree => {
+            // Measured on seeds 0–4 (docs/results.md, "Validation pick and constant tuning"): picking on 500
+            // validation episodes per front policy lifted the mean test score of MountainCarContinuous
+            // (93.42 → 96.13) and Pendulum (−162.60 → −159.86), where the pick on training means kept lucky
+            // policies; tuning the constants lifted MountainCarContinuous again (→ 97.91), and nothing else.
+            // Acrobot (−1.02) and CartPole (no change) keep the paper's pick on training means.
+            if family == Family::MountainCarContinuous || env_id == "Pendulum-v1" {
+                cfg.validation = ValidationConfig {
+                    episodes: DEFAULT_VALIDATION_EPISODES,
+                };
+            }
+            if family == Family::MountainCarContinuous {
+                cfg.tuning = TuningConfig {
+                    members: DEFAULT_TUNING_MEMBERS,
+                    ..TuningConfig::default()
+                };
+            }
+        }
         GenomeKind::Linear => {
             cfg.evolution.p_crossover = 0.0;
             cfg.evolution.p_mutation = 1.0;

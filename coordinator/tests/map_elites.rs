@@ -381,7 +381,10 @@ fn a_run_is_the_same_on_any_thread_count_and_after_a_resume_in_either_phase() {
         let policy: serde_json::Value = serde_json::from_slice(&read(&whole, "policy.json")).unwrap();
         assert_eq!(a["format"], 1);
         assert_eq!(a["generation"], 12);
-        assert_eq!(a["chosen"], policy["id"]);
+        // The chosen policy's archive entry: a tuned policy (the MountainCarContinuous preset tunes) is marked at
+        // the cell of the policy it was tuned from.
+        let in_archive = if policy["tuned_from"].is_null() { &policy["id"] } else { &policy["tuned_from"] };
+        assert_eq!(&a["chosen"], in_archive);
         assert_eq!(a["features"][0]["name"], "position");
         assert_eq!(a["features"][1]["name"], "velocity");
         assert_eq!(a["features"][1]["high"], 0.07);

@@ -25,9 +25,11 @@ const PRESETS: [&str; 5] = [
     "Pendulum-v1",
 ];
 
-/// The presets, cut short: ten generations after the initial one and a 200-episode test. Everything else
+/// The presets, cut short: ten generations after the initial one and a 200-episode test, with the final phases
+/// the files were recorded without (validation and tuning, on in some presets since) off. Everything else
 /// (population sizes, bandit, schedule, function set) is the preset's own.
-const REDUCED: &str = "[evolution]\ngenerations = 10\n[test]\nepisodes = 200\n";
+const REDUCED: &str =
+    "[evolution]\ngenerations = 10\n[test]\nepisodes = 200\n[validation]\nepisodes = 0\n[tuning]\nmembers = 0\n";
 
 /// The files compared.
 const FILES: [&str; 2] = ["front.json", "policy.json"];
