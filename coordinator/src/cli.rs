@@ -172,6 +172,7 @@ pub fn evaluator_options(args: &EvaluatorArgs, token_dir: Option<&Path>) -> Resu
             Some(DistributedOptions {
                 cluster,
                 port_file: d.port_file.clone(),
+                events: None,
             })
         }
     };
@@ -271,6 +272,10 @@ pub struct TrainArgs {
     /// Stop (with a valid checkpoint) after this generation completes (for testing resume).
     #[arg(long, hide = true)]
     pub stop_after_generations: Option<u32>,
+    /// Serve a live page of the run at http://HOST:PORT/ (port 0 picks a free port; the address is printed as
+    /// `page on http://HOST:PORT/`). An address other than loopback requires the run's token (see docs/runs.md).
+    #[arg(long, value_name = "HOST:PORT")]
+    pub http: Option<String>,
     /// The evaluator.
     #[command(flatten)]
     pub evaluator: EvaluatorArgs,
@@ -298,6 +303,9 @@ pub struct EvalArgs {
 pub struct ShowArgs {
     /// A run directory.
     pub dir: PathBuf,
+    /// Serve the run's page at http://HOST:PORT/ until Ctrl-C instead of printing (finished or interrupted runs).
+    #[arg(long, value_name = "HOST:PORT")]
+    pub http: Option<String>,
 }
 
 /// `gprl bench`.
@@ -403,20 +411,104 @@ impl Progress for StopAfter {
     fn finish(&mut self) {
         self.inner.finish();
     }
+
+    fn wants_detail(&self) -> bool {
+        self.inner.wants_detail()
+    }
+
+    fn detail(&mut self, detail: &crate::progress::GenerationDetail) {
+        self.inner.detail(detail);
+    }
+
+    fn checkpoint_written(&mut self, generation: u32) -> Option<crate::progress::Written> {
+        self.inner.checkpoint_written(generation)
+    }
+}
+
+/// The token a page on `http` requires: none on loopback, else `--token-file`'s or the run's generated one.
+fn page_token(http: &std::net::SocketAddr, token_file: Option<&Path>, dir: &Path) -> Result<Option<(String, PathBuf)>> {
+    if http.ip().is_loopback() {
+        return Ok(None);
+    }
+    match token_file {
+        Some(file) => Ok(Some((gprl_proto::token::read_token_file(file)?, file.to_path_buf()))),
+        None => generated_token(Some(dir)).map(Some),
+    }
+}
+
+/// Starts the run's live view in `dir`: `events.jsonl` always, the page with `--http`, worker events from the
+/// cluster `opts` will start; `progress` is wrapped to feed it. `/metrics` moves to the page's server when
+/// `--metrics` names the same address.
+fn live_view(
+    a: &TrainArgs,
+    dir: &RunDir,
+    opts: &mut EvaluatorOptions,
+    progress: Box<dyn Progress>,
+) -> Result<(crate::web::Live, Box<dyn Progress>)> {
+    let http = a.http.as_deref().map(|h| parse_addr("--http", h)).transpose()?;
+    let mut live_opts = crate::web::LiveOptions {
+        dir: Some(dir.path.clone()),
+        http,
+        ..crate::web::LiveOptions::default()
+    };
+    if let Some(addr) = &http {
+        let token = page_token(addr, a.evaluator.distributed.token_file.as_deref(), &dir.path)?;
+        if let Some((token, path)) = token {
+            eprintln!(
+                "--http {addr} is reachable from other machines: the page needs the run's token, in {}; open                  http://HOST:{}/?token=TOKEN once (a cookie keeps it)",
+                path.display(),
+                addr.port()
+            );
+            live_opts.token = Some(token);
+        }
+        if let Some(d) = &mut opts.distributed
+            && d.cluster.metrics == Some(*addr)
+        {
+            d.cluster.metrics = None;
+            live_opts.metrics = true;
+        }
+    }
+    let live = crate::web::Live::start(live_opts)?;
+    if let Some(addr) = live.addr() {
+        // A machine-readable line: tests and scripts read the address from it.
+        eprintln!("page on http://{addr}/");
+    }
+    if let Some(d) = &mut opts.distributed {
+        d.events = Some(live.worker_sink());
+    }
+    let progress: Box<dyn Progress> = Box::new(live.progress(progress));
+    Ok((live, progress))
+}
+
+/// Records how a training call ended in the live view.
+fn record_end(live: &crate::web::Live, outcome: &Result<TrainOutcome, evolve::TrainError>) {
+    use crate::web::RunEnd;
+    live.ended(match outcome {
+        Ok(TrainOutcome::Finished(s)) => RunEnd::Finished {
+            policy: s.policy.id,
+            test_mean: s.policy.test_mean,
+        },
+        Ok(TrainOutcome::Stopped { generation }) => RunEnd::Stopped(*generation),
+        Err(e) => RunEnd::Failed(e.to_string()),
+    });
 }
 
 /// `gprl train`.
 fn train(a: TrainArgs) -> Result<ExitCode> {
     let stop = StopFlag::new();
-    let mut progress: Box<dyn Progress> = progress::for_stdout();
-    if let Some(after) = a.stop_after_generations {
-        progress = Box::new(StopAfter {
-            inner: progress,
-            after,
-            stop: stop.clone(),
-        });
-    }
-    let (outcome, dir) = if let Some(resume) = &a.resume {
+    let progress: Box<dyn Progress> = progress::for_stdout();
+    // The live view wraps the reporter; the stop after a generation wraps both.
+    let with_stop = |progress: Box<dyn Progress>| -> Box<dyn Progress> {
+        match a.stop_after_generations {
+            Some(after) => Box::new(StopAfter {
+                inner: progress,
+                after,
+                stop: stop.clone(),
+            }),
+            None => progress,
+        }
+    };
+    let (outcome, dir, _live) = if let Some(resume) = &a.resume {
         // Locked first: a second resume of the directory stops here, naming the first, before it starts a
         // service or waits for workers.
         let dir = RunDir::new(resume).locked(false)?;
@@ -432,11 +524,15 @@ fn train(a: TrainArgs) -> Result<ExitCode> {
             );
             return Ok(ExitCode::SUCCESS);
         }
-        let opts = evaluator_options(&a.evaluator, Some(&dir.path))?;
+        let mut opts = evaluator_options(&a.evaluator, Some(&dir.path))?;
+        let (live, progress) = live_view(&a, &dir, &mut opts, progress)?;
+        let mut progress = with_stop(progress);
         let (_, evaluator) = evaluator_for(&opts, EnvRequest::Known(&ck.env), &stop)?;
+        live.set_evaluator(evaluator.clone());
         let signalled = install_sigint(&stop);
-        let outcome = evolve::resume_from(ck, &dir, evaluator.as_ref(), &stop, progress.as_mut())?;
-        ((outcome, signalled), dir)
+        let outcome = evolve::resume_from(ck, &dir, evaluator.as_ref(), &stop, progress.as_mut());
+        record_end(&live, &outcome);
+        ((outcome?, signalled), dir, live)
     } else {
         // The parser admits only the names `from_name` knows.
         let genome = a.genome.as_deref().and_then(GenomeKind::from_name);
@@ -459,10 +555,15 @@ fn train(a: TrainArgs) -> Result<ExitCode> {
             id: &cfg.env.id,
             implementation: &cfg.env.implementation,
         };
-        let (env, evaluator) = evaluator_for(&evaluator_options(&a.evaluator, Some(&dir.path))?, request, &stop)?;
+        let mut opts = evaluator_options(&a.evaluator, Some(&dir.path))?;
+        let (live, progress) = live_view(&a, &dir, &mut opts, progress)?;
+        let mut progress = with_stop(progress);
+        let (env, evaluator) = evaluator_for(&opts, request, &stop)?;
+        live.set_evaluator(evaluator.clone());
         let signalled = install_sigint(&stop);
-        let outcome = evolve::train(&cfg, &env, evaluator.as_ref(), &dir, &stop, progress.as_mut())?;
-        ((outcome, signalled), dir)
+        let outcome = evolve::train(&cfg, &env, evaluator.as_ref(), &dir, &stop, progress.as_mut());
+        record_end(&live, &outcome);
+        ((outcome?, signalled), dir, live)
     };
     let (outcome, signalled) = outcome;
     match outcome {
@@ -715,6 +816,21 @@ fn not_shown(dir: &RunDir) -> anyhow::Error {
 /// `gprl show`.
 fn show(a: ShowArgs) -> Result<ExitCode> {
     let dir = RunDir::new(&a.dir);
+    if let Some(http) = &a.http {
+        let addr = parse_addr("--http", http)?;
+        let token = page_token(&addr, None, &dir.path)?;
+        if let Some((_, path)) = &token {
+            eprintln!(
+                "--http {addr} is reachable from other machines: the page needs the run's token, in {}; open                  http://HOST:{}/?token=TOKEN once (a cookie keeps it)",
+                path.display(),
+                addr.port()
+            );
+        }
+        crate::web::show(&dir.path, addr, token.map(|(t, _)| t), |addr| {
+            eprintln!("page on http://{addr}/ (Ctrl-C to stop)");
+        })?;
+        return Ok(ExitCode::SUCCESS);
+    }
     if !(dir.file("front.json").exists() && dir.file("policy.json").exists()) {
         return Err(not_shown(&dir));
     }

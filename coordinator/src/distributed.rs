@@ -18,7 +18,7 @@ use gprl_core::envs::{EnvSpec, NATIVE_IMPLEMENTATION};
 use crate::config::AUTO_IMPLEMENTATION;
 use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError, Evaluator, Ticket};
 use crate::evolve::StopFlag;
-use crate::service::{Auth, EnvKey, EnvQuery, Scheduler, SchedulerConfig, Snapshot, TlsIdentity};
+use crate::service::{Auth, EnvKey, EnvQuery, Scheduler, SchedulerConfig, Snapshot, TlsIdentity, WorkerEventSink};
 
 /// `--heartbeat-ms` when not given.
 pub const DEFAULT_HEARTBEAT_MS: u64 = 1000;
@@ -340,6 +340,10 @@ impl Evaluator for DistributedEvaluator {
         // Workers join and leave during a run: the count at each generation is the one worth showing.
         Some(self.describe())
     }
+
+    fn workers(&self) -> Option<Snapshot> {
+        Some(self.cluster.snapshot())
+    }
 }
 
 /// Where a run's environment comes from.
@@ -364,6 +368,8 @@ pub struct DistributedOptions {
     pub cluster: ClusterOptions,
     /// Also write the listening port to this file (for scripts and tests).
     pub port_file: Option<PathBuf>,
+    /// Where worker events go (the run's `events.jsonl`), if anywhere.
+    pub events: Option<WorkerEventSink>,
 }
 
 /// Why a distributed run could not start.
@@ -419,6 +425,9 @@ pub fn start_run(
     let cluster = Cluster::start(opts.cluster)?;
     cluster.watch_stop(stop);
     let scheduler = cluster.scheduler();
+    if let Some(sink) = opts.events {
+        scheduler.set_event_sink(sink);
+    }
     scheduler.set_run_envs(vec![query.clone()]);
     if let Some(addr) = cluster.local_addr() {
         // A machine-readable line: tests and scripts read the port from it.

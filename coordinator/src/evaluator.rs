@@ -112,4 +112,10 @@ pub trait Evaluator: Send + Sync {
     fn live_status(&self) -> Option<String> {
         None
     }
+
+    /// The workers' gauges and counters (connected, slots, leases, losses), for the live page; `None` (the
+    /// default) for an evaluator without a scheduler.
+    fn workers(&self) -> Option<crate::service::Snapshot> {
+        None
+    }
 }

@@ -492,6 +492,8 @@ struct Generation<S> {
     spend: (u64, u64, u64),
     /// Policies dropped as invalid, and their rejected episodes.
     invalid: (u64, u64),
+    /// Episodes each policy of the pool got, as (id, episodes), for the live page.
+    spread: Vec<(u64, u64)>,
 }
 
 impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
@@ -638,6 +640,7 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
         for (m, a) in pool.iter_mut().zip(&arms) {
             m.stats = a.stats;
         }
+        let spread = arms.iter().map(|a| (a.id, a.stats.n.saturating_sub(a.n_start))).collect();
         // Invalid policies leave here, in id order as the rest stays: with none, the search sees what it always did.
         let (valid, invalid): (Vec<_>, Vec<_>) = pool.into_iter().partition(Individual::is_valid);
         let rejected = invalid.iter().map(|m| m.stats.rejected).fold(0u64, u64::saturating_add);
@@ -659,6 +662,7 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
             next_id,
             spend: (spend.episodes, spend.steps, spend.batches),
             invalid: (invalid.len() as u64, rejected),
+            spread,
         })
     }
 
@@ -772,6 +776,10 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
         s.history.push(row.clone());
         let elapsed = self.started.elapsed().as_secs_f64();
         self.checkpoint(elapsed)?;
+        if self.progress.wants_detail() {
+            let detail = self.detail(g, generation.spread, row.population_mean);
+            self.progress.detail(&detail);
+        }
         let rate = |x: u64| if elapsed > 0.0 { x as f64 / elapsed } else { 0.0 };
         self.progress.generation(&GenerationReport {
             generation: g,
@@ -812,7 +820,8 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
             history: s.history.clone(),
         };
         let dir = self.dir.clone();
-        Ok(self.writer.submit(Box::new(move || {
+        let written = self.progress.checkpoint_written(ck.generation);
+        Ok(self.writer.submit_then(Box::new(move || {
             Ok(vec![
                 PendingFile {
                     path: dir.file(CHECKPOINT_FILE),
@@ -826,7 +835,31 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
                     sync: false,
                 },
             ])
-        }))?)
+        }), written)?)
+    }
+
+    /// The live page's view of committed generation `g` (only built when a progress wants it): the pick, and
+    /// the front as `front.json` would list it now.
+    fn detail(&self, g: u32, spread: Vec<(u64, u64)>, population_mean: f64) -> crate::progress::GenerationDetail {
+        let members = self.state.search.members();
+        let candidates: Vec<Candidate> = members
+            .iter()
+            .map(|m| Candidate {
+                id: m.id,
+                mean: m.stats.mean,
+                evaluations: m.stats.n,
+                complexity: m.complexity,
+            })
+            .collect();
+        let pick = pick::pick(&candidates, &self.cfg.pick).ok().map(|i| members[i].id);
+        crate::progress::GenerationDetail {
+            generation: g,
+            budget: self.cfg.schedule.budget(g),
+            spread,
+            population_mean,
+            pick,
+            front: report::live_front(&self.env, members, pick),
+        }
     }
 
     /// Picks the policy, tests it and writes every output.

@@ -29,3 +29,4 @@ pub mod seeds;
 pub mod service;
 pub mod tree;
 pub mod ucb;
+pub mod web;

@@ -50,6 +50,27 @@ pub struct GenerationReport {
     pub evaluator_status: Option<String>,
 }
 
+/// What a finished generation shows beyond its [`GenerationReport`], for the live page ([`crate::web`]): only
+/// built when a [`Progress`] asks for it ([`Progress::wants_detail`]), since the formulas cost time.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GenerationDetail {
+    /// The generation just completed.
+    pub generation: u32,
+    /// The bandit's budget of this generation (UCB rounds T).
+    pub budget: u32,
+    /// Episodes each evaluated policy got in this generation, as (policy id, episodes), in pool order.
+    pub spread: Vec<(u64, u64)>,
+    /// Mean of the members' mean returns.
+    pub population_mean: f64,
+    /// The policy the run would return now ([`crate::pick`] over the members), if one can be picked.
+    pub pick: Option<u64>,
+    /// The members' Pareto front, each distinct policy once, as `front.json` lists it.
+    pub front: Vec<crate::output::front::FrontEntry>,
+}
+
+/// A callback run on the file writer's thread once a checkpoint is on disk.
+pub type Written = Box<dyn FnOnce() + Send>;
+
 /// Receives the engine's progress events.
 pub trait Progress {
     /// The run (or session) starts.
@@ -60,6 +81,17 @@ pub trait Progress {
     fn message(&mut self, text: &str);
     /// The run ended (finished or stopped).
     fn finish(&mut self);
+    /// Whether [`Progress::detail`] should be called (default: no, and the engine builds none).
+    fn wants_detail(&self) -> bool {
+        false
+    }
+    /// A completed generation's detail, just before its [`Progress::generation`] (only if wanted).
+    fn detail(&mut self, _detail: &GenerationDetail) {}
+    /// A callback to run once the checkpoint of `generation` is on disk (a checkpoint replaced by a newer one
+    /// before it was written never runs its callback). Default: none.
+    fn checkpoint_written(&mut self, _generation: u32) -> Option<Written> {
+        None
+    }
 }
 
 /// Reports nothing.

@@ -224,6 +224,8 @@ pub type FileJob = Box<dyn FnOnce() -> Result<Vec<PendingFile>, OutputError> + S
 struct WriterSlot {
     /// The newest set not yet started; a newer submission replaces it (only the latest state matters).
     next: Option<FileJob>,
+    /// Run once `next` is on disk (dropped with it when a newer set replaces it).
+    next_done: Option<Box<dyn FnOnce() + Send>>,
     /// The writer is writing a set.
     busy: bool,
     /// The first error, reported by the next `submit` or `wait`.
@@ -260,7 +262,7 @@ impl BackgroundWriter {
                         loop {
                             if let Some(job) = slot.next.take() {
                                 slot.busy = true;
-                                break job;
+                                break (job, slot.next_done.take());
                             }
                             if slot.closed {
                                 return;
@@ -271,11 +273,15 @@ impl BackgroundWriter {
                             };
                         }
                     };
+                    let (job, done) = job;
                     let result = job().and_then(|files| {
                         files
                             .iter()
                             .try_for_each(|f| write_atomic_with(&f.path, &f.bytes, f.sync))
                     });
+                    if let (Ok(()), Some(done)) = (&result, done) {
+                        done();
+                    }
                     let Ok(mut slot) = lock.lock() else { return };
                     slot.busy = false;
                     if let Err(e) = result {
@@ -293,12 +299,19 @@ impl BackgroundWriter {
 
     /// Queues `job`, replacing a queued set that has not started; returns an earlier write's error.
     pub fn submit(&mut self, job: FileJob) -> Result<(), OutputError> {
+        self.submit_then(job, None)
+    }
+
+    /// As [`BackgroundWriter::submit`], and runs `done` on the writer thread once the set is on disk (never, if a
+    /// newer set replaces it before it starts or its write fails).
+    pub fn submit_then(&mut self, job: FileJob, done: Option<Box<dyn FnOnce() + Send>>) -> Result<(), OutputError> {
         let (lock, cv) = &*self.shared;
         let mut slot = lock.lock().map_err(|_| writer_gone())?;
         if let Some(e) = slot.error.take() {
             return Err(e);
         }
         slot.next = Some(job);
+        slot.next_done = done;
         cv.notify_all();
         Ok(())
     }

@@ -111,6 +111,21 @@ fn entry<G: Genome>(
     Ok((entry, readable.dedup_key))
 }
 
+/// The front of `members` as `front.json` would list it with `chosen` picked, for the live page: members whose
+/// genome has no readable form are left out (the final report names them as an error).
+pub fn live_front<G: Genome>(env: &EnvSpec, members: &[Individual<G>], chosen: Option<u64>) -> Vec<FrontEntry> {
+    let shape = Shape::of(env);
+    let first_front = nsga2::non_dominated_sort(&objectives(members))
+        .into_iter()
+        .next()
+        .unwrap_or_default();
+    let entries = first_front
+        .iter()
+        .filter_map(|&i| entry(&members[i], env, &shape, chosen.unwrap_or(u64::MAX)).ok())
+        .collect();
+    front::distinct(entries)
+}
+
 /// Assembles the report of a run whose search holds `members`, of which `chosen` was picked and tested.
 pub fn assemble<G: Genome>(
     cfg: &RunConfig,

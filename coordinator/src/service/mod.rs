@@ -21,6 +21,6 @@ pub mod status;
 
 pub use auth::Auth;
 pub use envs::{EnvKey, EnvQuery};
-pub use scheduler::{Scheduler, SchedulerConfig, Snapshot};
+pub use scheduler::{Scheduler, SchedulerConfig, Snapshot, WorkerEvent, WorkerEventSink};
 pub use server::{ServeError, TlsIdentity, run};
 pub use status::ServiceError;

@@ -382,6 +382,55 @@ fn impossible(result: &EpisodeResult, max_steps: u32, descriptor_len: usize) -> 
     None
 }
 
+/// A change of a remote worker session, for the run's event log (`events.jsonl`, [`crate::web::events`]). Events
+/// only ever leave the scheduler: nothing reads them back, so they cannot change a result.
+#[derive(Clone, Debug, PartialEq)]
+pub enum WorkerEvent {
+    /// A remote worker registered.
+    Joined {
+        /// The name it registered with.
+        name: String,
+        /// Its session id.
+        id: String,
+        /// `Rust` or `Python`.
+        kind: String,
+        /// The slots it declared.
+        slots: u32,
+    },
+    /// A remote worker session ended before the run did (its stream closed, its heartbeats lapsed, or a new
+    /// registration replaced it).
+    Left {
+        /// The name it registered with.
+        name: String,
+        /// Its session id.
+        id: String,
+        /// Why.
+        why: String,
+        /// Leases re-queued for other workers.
+        requeued: usize,
+    },
+    /// A worker session gets no more jobs.
+    Quarantined {
+        /// The name it registered with.
+        name: String,
+        /// Its session id.
+        id: String,
+        /// Why.
+        why: String,
+    },
+}
+
+/// Where [`WorkerEvent`]s go; called with the scheduler's lock held, so it must only hand the event on (e.g. to a
+/// channel) and never call back into the scheduler.
+#[derive(Clone)]
+pub struct WorkerEventSink(pub Arc<dyn Fn(WorkerEvent) + Send + Sync>);
+
+impl std::fmt::Debug for WorkerEventSink {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("WorkerEventSink")
+    }
+}
+
 /// The scheduler shared by the gRPC service, the local workers and the evaluator.
 pub struct Scheduler {
     /// All mutable state. A `Mutex`, not an `RwLock`: almost every call writes (even a poll updates its
@@ -402,6 +451,8 @@ pub struct Scheduler {
     /// Long-polling gRPC `Poll`s wait on it (see [`Scheduler::work_notify`]); woken by `wake_all` with
     /// `notify_waiters`, which stores no permit, so a poll enables its `Notified` before it looks for jobs.
     remote: Notify,
+    /// Where worker events go, if anywhere ([`Scheduler::set_event_sink`]).
+    events: Mutex<Option<WorkerEventSink>>,
 }
 
 /// Logs a failed job attempt that goes back to the queue: the first of a worker session as a warning, the
@@ -456,7 +507,21 @@ impl Scheduler {
             local_cv: Condvar::new(),
             env_cv: Condvar::new(),
             remote: Notify::new(),
+            events: Mutex::new(None),
         })
+    }
+
+    /// Sends every later [`WorkerEvent`] to `sink`.
+    pub fn set_event_sink(&self, sink: WorkerEventSink) {
+        *self.events.lock().unwrap_or_else(|e| e.into_inner()) = Some(sink);
+    }
+
+    /// Hands `event` to the sink, if there is one.
+    fn emit(&self, event: WorkerEvent) {
+        let sink = self.events.lock().unwrap_or_else(|e| e.into_inner()).clone();
+        if let Some(sink) = sink {
+            (sink.0)(event);
+        }
     }
 
     /// The settings.
@@ -519,9 +584,16 @@ impl Scheduler {
         if let Some(prev) = reg.previous_id.as_deref()
             && inner.workers.contains_key(prev)
         {
+            let name = inner.workers.get(prev).map(|s| s.name.clone()).unwrap_or_default();
             let n = inner.remove_worker(prev);
             inner.workers_lost += 1;
             tracing::info!("worker session {prev} replaced by a new registration; {n} lease(s) re-queued");
+            self.emit(WorkerEvent::Left {
+                name,
+                id: prev.to_string(),
+                why: "replaced by a new registration".into(),
+                requeued: n,
+            });
         }
         let no = inner.next_worker;
         inner.next_worker += 1;
@@ -536,6 +608,12 @@ impl Scheduler {
                 reg.slots,
                 envs.len()
             );
+            self.emit(WorkerEvent::Joined {
+                name: reg.name.clone(),
+                id: worker_id.clone(),
+                kind: format!("{:?}", reg.kind),
+                slots: reg.slots,
+            });
         }
         inner.workers.insert(
             worker_id.clone(),
@@ -695,6 +773,11 @@ impl Scheduler {
                 "worker {name} ({id}) quarantined: a replicated episode proves its results wrong ({evidence}); \
                  {redone} of its accepted result(s) and {revoked} lease(s) are redone on other workers"
             );
+            self.emit(WorkerEvent::Quarantined {
+                name,
+                id,
+                why: format!("a replicated episode proves its results wrong ({evidence})"),
+            });
         }
         let session = inner.workers.get_mut(worker_id).expect("looked up above");
         if returned > 0 {
@@ -730,6 +813,11 @@ impl Scheduler {
                 "worker {name} ({worker_id}) quarantined: {QUARANTINE_AFTER} failed jobs in a row; it gets no more \
                  jobs ({n} lease(s) re-queued, counted in gprl_workers_quarantined_total)"
             );
+            self.emit(WorkerEvent::Quarantined {
+                name,
+                id: worker_id.to_string(),
+                why: format!("{QUARANTINE_AFTER} failed jobs in a row"),
+            });
         }
         let session = inner.workers.get_mut(worker_id).expect("looked up above");
         let mut answer = PollAnswer::default();
@@ -822,6 +910,12 @@ impl Scheduler {
         drop(inner);
         if !finished {
             tracing::warn!("worker {name} ({worker_id}) left: {why}; {n} lease(s) re-queued");
+            self.emit(WorkerEvent::Left {
+                name,
+                id: worker_id.to_string(),
+                why: why.to_string(),
+                requeued: n,
+            });
         }
         self.wake_all();
         self.batch_cv.notify_all();
@@ -916,6 +1010,12 @@ impl Scheduler {
             requeued += n;
             if inner.phase != Phase::Finished {
                 tracing::warn!("worker {name} ({id}) missed its heartbeats for {timeout:?}; {n} lease(s) re-queued");
+                self.emit(WorkerEvent::Left {
+                    name: name.clone(),
+                    id: id.clone(),
+                    why: format!("it missed its heartbeats for {timeout:?}"),
+                    requeued: n,
+                });
             } else if !told {
                 // A worker told the run is over stops polling as it should; one that went silent before
                 // hearing it is worth naming (it may have died after its last leases were done).
@@ -949,6 +1049,11 @@ impl Scheduler {
                 stall.as_secs_f64(),
                 inner.longest_gap.as_secs_f64()
             );
+            self.emit(WorkerEvent::Quarantined {
+                name,
+                id,
+                why: format!("it held {held} lease(s) but returned no result for {:.1} s", stall.as_secs_f64()),
+            });
         }
         let accepted = inner.book.stats().accepted;
         inner.rate.push_back((now, accepted));

@@ -1,0 +1,382 @@
+//! What the page shows, as plain data: [`PageState`] is serialised to JSON and drawn by the page's script
+//! (`assets/app.js`). A live run builds it from the engine's progress ([`PageState::generation`] and friends, on
+//! the web thread); `gprl show DIR --http` builds it from the run directory's files ([`PageState::from_dir`]).
+
+use std::path::Path;
+
+use serde::Serialize;
+use serde_json::Value;
+
+use crate::checkpoint::{CHECKPOINT_FILE, Checkpoint};
+use crate::genome::{Genome, GenomeKind, Shape};
+use crate::linear::LinearProgram;
+use crate::output::front::{FrontEntry, FrontFile};
+use crate::output::history::HistoryRow;
+use crate::output::run_info::RunInfo;
+use crate::output::{RunDir, read_json};
+use crate::population::Individual;
+use crate::progress::{GenerationDetail, GenerationReport, RunStart};
+use crate::service::Snapshot;
+use crate::tree::Team;
+
+/// The archive file a MAP-Elites run keeps in its run directory; shown as a heatmap when present.
+pub const ARCHIVE_FILE: &str = "archive.json";
+
+/// Events the page keeps (the newest).
+const PAGE_EVENTS: usize = 200;
+
+/// Everything the page draws.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct PageState {
+    /// The environment id.
+    pub env: String,
+    /// Generations after the initial one.
+    pub generations: u32,
+    /// Episodes the whole training plans to simulate.
+    pub planned_episodes: u64,
+    /// The evaluator, e.g. `2 threads`.
+    pub evaluator: String,
+    /// `starting`, `running`, `testing`, `finished`, `stopped` or `failed`.
+    pub status: String,
+    /// The run is over: nothing more will change (the page stops listening).
+    pub ended: bool,
+    /// One point per completed generation.
+    pub history: Vec<GenerationPoint>,
+    /// The current Pareto front.
+    pub front: Vec<FrontPoint>,
+    /// The previous generation's front (drawn faint behind the current one).
+    pub previous_front: Vec<FrontPoint>,
+    /// The policy the run would return now (or returned).
+    pub pick: Option<u64>,
+    /// The bandit's last generation.
+    pub bandit: Option<Bandit>,
+    /// The workers, for a distributed run.
+    pub workers: Option<Workers>,
+    /// `archive.json` of a MAP-Elites run, as the file holds it.
+    pub archive: Option<Value>,
+    /// The newest events of `events.jsonl`.
+    pub events: Vec<Value>,
+    /// The newest free-form messages of the run (e.g. "testing policy …").
+    pub messages: Vec<String>,
+}
+
+/// One completed generation on the curves.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct GenerationPoint {
+    /// The generation.
+    pub generation: u32,
+    /// Best mean return among the members.
+    pub best_mean: f64,
+    /// Mean of the members' mean returns.
+    pub population_mean: Option<f64>,
+    /// Size of the members' Pareto front.
+    pub front_size: usize,
+    /// Training episodes so far.
+    pub episodes: u64,
+    /// Episodes the whole training plans.
+    pub planned_episodes: u64,
+    /// Episodes per second in this generation.
+    pub episodes_per_second: f64,
+    /// Seconds left at this session's rate, when known.
+    pub eta_seconds: Option<f64>,
+    /// The bandit's budget of the generation.
+    pub budget: Option<u32>,
+}
+
+/// One policy of a front.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FrontPoint {
+    /// Policy id.
+    pub id: u64,
+    /// Mean training return.
+    pub mean: f64,
+    /// The complexity objective.
+    pub complexity: u32,
+    /// The simplified formula.
+    pub formula: String,
+    /// Training episodes.
+    pub evaluations: u64,
+    /// The current pick.
+    pub chosen: bool,
+}
+
+impl FrontPoint {
+    /// The point of a front entry.
+    fn of(e: &FrontEntry) -> FrontPoint {
+        FrontPoint {
+            id: e.id,
+            mean: e.mean,
+            complexity: e.complexity,
+            formula: e.formula.clone(),
+            evaluations: e.evaluations,
+            chosen: e.chosen,
+        }
+    }
+}
+
+/// How the bandit spent one generation.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Bandit {
+    /// The generation.
+    pub generation: u32,
+    /// Its budget (UCB rounds T).
+    pub budget: u32,
+    /// Episodes per policy, as `[id, episodes]`, most first.
+    pub spread: Vec<[u64; 2]>,
+}
+
+/// The workers of a distributed run.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Workers {
+    /// Remote workers connected.
+    pub connected: usize,
+    /// In-process worker threads.
+    pub local: usize,
+    /// Slots of all workers.
+    pub slots: u64,
+    /// Share of the slots holding a lease (0 to 1).
+    pub busy: f64,
+    /// Jobs waiting for a worker.
+    pub queued: usize,
+    /// Episodes accepted per second (last 5 s).
+    pub episodes_per_second: f64,
+    /// Remote sessions lost.
+    pub lost: u64,
+    /// Sessions quarantined.
+    pub quarantined: u64,
+    /// Leases re-queued.
+    pub requeued: u64,
+}
+
+impl Workers {
+    /// The page's view of a scheduler snapshot.
+    pub fn of(s: &Snapshot) -> Workers {
+        Workers {
+            connected: s.remote_workers,
+            local: s.local_workers,
+            slots: s.slots,
+            busy: if s.slots > 0 {
+                (s.leases_outstanding as f64 / s.slots as f64).min(1.0)
+            } else {
+                0.0
+            },
+            queued: s.jobs_queued,
+            episodes_per_second: s.episodes_per_second,
+            lost: s.workers_lost,
+            quarantined: s.workers_quarantined,
+            requeued: s.book.requeued,
+        }
+    }
+}
+
+/// Why a run directory cannot be shown.
+#[derive(Debug, thiserror::Error)]
+pub enum PageError {
+    /// Not a run directory.
+    #[error("{0} is not a gprl run directory (no checkpoint.json)")]
+    NotARun(String),
+    /// A file could not be read.
+    #[error(transparent)]
+    Read(#[from] crate::output::OutputError),
+    /// The checkpoint could not be read.
+    #[error(transparent)]
+    Checkpoint(#[from] crate::checkpoint::CheckpointError),
+}
+
+impl PageState {
+    /// A run (or a resumed session) starts.
+    pub fn start(&mut self, s: &RunStart) {
+        self.env = s.env.clone();
+        self.generations = s.generations;
+        self.planned_episodes = s.planned_episodes;
+        self.evaluator = s.evaluator.clone();
+        self.status = "running".into();
+    }
+
+    /// The detail of a generation arrives (before its report): the front moves on.
+    pub fn detail(&mut self, d: &GenerationDetail) {
+        self.previous_front = std::mem::take(&mut self.front);
+        self.front = d.front.iter().map(FrontPoint::of).collect();
+        self.pick = d.pick;
+        let mut spread: Vec<[u64; 2]> = d.spread.iter().map(|&(id, n)| [id, n]).collect();
+        spread.sort_by(|a, b| b[1].cmp(&a[1]).then(a[0].cmp(&b[0])));
+        self.bandit = Some(Bandit {
+            generation: d.generation,
+            budget: d.budget,
+            spread,
+        });
+    }
+
+    /// A generation completed; `detail` is the one given for it, if any.
+    pub fn generation(&mut self, r: &GenerationReport, detail: Option<&GenerationDetail>) {
+        let eta = (r.episodes_per_second > 0.0)
+            .then(|| r.planned_episodes.saturating_sub(r.episodes) as f64 / r.episodes_per_second);
+        self.planned_episodes = r.planned_episodes;
+        self.history.retain(|p| p.generation < r.generation);
+        self.history.push(GenerationPoint {
+            generation: r.generation,
+            best_mean: r.best_mean,
+            population_mean: detail.map(|d| d.population_mean),
+            front_size: r.front_size,
+            episodes: r.episodes,
+            planned_episodes: r.planned_episodes,
+            episodes_per_second: r.generation_episodes_per_second,
+            eta_seconds: eta,
+            budget: detail.map(|d| d.budget),
+        });
+    }
+
+    /// Appends an event, keeping the newest [`PAGE_EVENTS`].
+    pub fn event(&mut self, event: Value) {
+        if self.events.len() == PAGE_EVENTS {
+            self.events.remove(0);
+        }
+        self.events.push(event);
+    }
+
+    /// Appends a message, keeping the newest 20.
+    pub fn message(&mut self, text: &str) {
+        if self.messages.len() == 20 {
+            self.messages.remove(0);
+        }
+        self.messages.push(text.to_string());
+        if text.starts_with("testing policy") {
+            self.status = "testing".into();
+        }
+    }
+
+    /// Replaces the front with the one `front.json` lists (the run's final word).
+    pub fn final_front(&mut self, front: &FrontFile) {
+        if !self.front.is_empty() {
+            self.previous_front = std::mem::take(&mut self.front);
+        }
+        self.front = front.front.iter().map(FrontPoint::of).collect();
+        self.pick = front.front.iter().find(|e| e.chosen).map(|e| e.id);
+    }
+
+    /// Reads `archive.json` from `dir`, if there is one that parses.
+    pub fn read_archive(&mut self, dir: &Path) {
+        if let Ok(text) = std::fs::read_to_string(dir.join(ARCHIVE_FILE))
+            && let Ok(value) = serde_json::from_str::<Value>(&text)
+        {
+            self.archive = Some(value);
+        }
+    }
+
+    /// The history of earlier sessions, from the checkpoint of a resumed run.
+    pub fn earlier_history(&mut self, rows: &[HistoryRow], planned_episodes: u64) {
+        self.history = rows.iter().map(|r| point_of(r, planned_episodes)).collect();
+    }
+
+    /// The page of the run in `dir` from its files: `checkpoint.json` (configuration, history, and the front of
+    /// an unfinished run), `front.json` and `run.json` of a finished one, `events.jsonl` and `archive.json`.
+    pub fn from_dir(dir: &Path) -> Result<PageState, PageError> {
+        let run_dir = RunDir::new(dir);
+        if !run_dir.file(CHECKPOINT_FILE).exists() {
+            return Err(PageError::NotARun(dir.display().to_string()));
+        }
+        let ck = Checkpoint::load(&run_dir)?;
+        let e = &ck.config.evolution;
+        let planned = ck.config.schedule.total_episodes(e.generations, e.mu, e.lambda, ck.config.ucb.k);
+        let mut page = PageState {
+            env: ck.env.id.clone(),
+            generations: e.generations,
+            planned_episodes: planned,
+            ended: true,
+            ..PageState::default()
+        };
+        page.earlier_history(&ck.history, planned);
+        let events = super::events::read(dir);
+        let last = events.iter().rev().find_map(|v| v["event"].as_str().map(str::to_string));
+        page.status = match last.as_deref() {
+            Some("run_finished") => "finished",
+            Some("run_failed") => "failed",
+            _ if run_dir.file("front.json").exists() && run_dir.file("run.json").exists() => "finished",
+            _ => "stopped",
+        }
+        .into();
+        if page.status == "finished" {
+            let front: FrontFile = read_json(&run_dir.file("front.json"))?;
+            page.final_front(&front);
+            if let Ok(run) = read_json::<RunInfo>(&run_dir.file("run.json")) {
+                page.evaluator = run.evaluator;
+            }
+        } else {
+            let front = match ck.genome {
+                GenomeKind::Tree => checkpoint_front::<Team>(&ck),
+                GenomeKind::Linear => checkpoint_front::<LinearProgram>(&ck),
+            };
+            page.front = front.iter().map(FrontPoint::of).collect();
+        }
+        if let Some(last) = ck.history.last() {
+            page.bandit = Some(Bandit {
+                generation: last.generation,
+                budget: last.budget,
+                spread: Vec::new(),
+            });
+        }
+        page.workers = workers_from_events(&events);
+        let skip = events.len().saturating_sub(PAGE_EVENTS);
+        page.events = events.into_iter().skip(skip).collect();
+        page.read_archive(dir);
+        Ok(page)
+    }
+}
+
+/// The curve point of a history row (a generation of an earlier session or a finished run).
+fn point_of(r: &HistoryRow, planned_episodes: u64) -> GenerationPoint {
+    GenerationPoint {
+        generation: r.generation,
+        best_mean: r.best_mean,
+        population_mean: Some(r.population_mean),
+        front_size: r.front_size,
+        episodes: r.total_episodes,
+        planned_episodes,
+        episodes_per_second: if r.wall_seconds > 0.0 {
+            r.episodes as f64 / r.wall_seconds
+        } else {
+            0.0
+        },
+        eta_seconds: None,
+        budget: Some(r.budget),
+    }
+}
+
+/// The front of a checkpoint's members (an unfinished run has no `front.json`); members that cannot be restored
+/// are left out.
+fn checkpoint_front<G: Genome>(ck: &Checkpoint) -> Vec<FrontEntry> {
+    let shape = Shape::of(&ck.env);
+    let members: Vec<Individual<G>> = ck
+        .population
+        .iter()
+        .filter_map(|saved| Individual::<G>::restore(saved.clone(), &shape).ok())
+        .collect();
+    crate::output::report::live_front(&ck.env, &members, None)
+}
+
+/// What `events.jsonl` says of the workers of a finished run: sessions seen, lost and quarantined.
+fn workers_from_events(events: &[Value]) -> Option<Workers> {
+    let count = |name: &str| events.iter().filter(|v| v["event"] == name).count() as u64;
+    let joined = count("worker_joined");
+    if joined == 0 {
+        return None;
+    }
+    let slots = events
+        .iter()
+        .filter(|v| v["event"] == "worker_joined")
+        .filter_map(|v| v["slots"].as_u64())
+        .sum();
+    let requeued = events
+        .iter()
+        .filter(|v| v["event"] == "worker_left")
+        .filter_map(|v| v["requeued"].as_u64())
+        .sum();
+    Some(Workers {
+        connected: joined as usize,
+        slots,
+        lost: count("worker_left"),
+        quarantined: count("worker_quarantined"),
+        requeued,
+        ..Workers::default()
+    })
+}
