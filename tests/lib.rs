@@ -3,6 +3,8 @@
 //! `127.0.0.1:0` whose port is read from its `listening on` line, workers pointed at it, and small run
 //! configurations. Every wait is bounded, so a broken build fails a test instead of hanging it.
 
+pub mod webdriver;
+
 use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};

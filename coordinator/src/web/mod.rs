@@ -71,6 +71,9 @@ enum Update {
     Evaluator(Arc<dyn Evaluator>),
     /// The run ended.
     Ended(RunEnd),
+    /// The view closes: the thread ends after this (senders held elsewhere, e.g. by the scheduler's sink, do not
+    /// keep it alive).
+    Close,
 }
 
 /// The live view of one run: the web thread, and the page server when one was asked for. Dropping it (or
@@ -188,9 +191,7 @@ impl Live {
 
     /// The body of [`Live::close`] and `Drop`.
     fn shut(&mut self) {
-        // The web thread ends when every sender is gone; this one is replaced by a dead one.
-        let (dead, _) = std::sync::mpsc::channel();
-        drop(std::mem::replace(&mut self.tx, dead));
+        let _ = self.tx.send(Update::Close);
         if let Some(thread) = self.thread.take() {
             let _ = thread.join();
         }
@@ -221,8 +222,9 @@ impl Progress for LiveProgress {
     }
 
     fn generation(&mut self, r: &GenerationReport) {
-        self.inner.generation(r);
+        // Sent first: whatever a reader of the progress line does next (e.g. kill a worker) is logged after it.
         let _ = self.tx.send(Update::Generation(Box::new(r.clone())));
+        self.inner.generation(r);
     }
 
     fn message(&mut self, text: &str) {
@@ -300,15 +302,23 @@ impl WebThread {
         loop {
             let wait = next_tick.saturating_duration_since(std::time::Instant::now());
             match rx.recv_timeout(wait) {
+                Ok(Update::Close) => break,
                 Ok(update) => {
-                    let changed = self.handle(update);
+                    let mut changed = self.handle(update);
+                    let mut closed = false;
                     // Coalesce a burst (e.g. many workers joining) into one publication.
-                    let mut changed = changed;
                     while let Ok(update) = rx.try_recv() {
+                        if let Update::Close = update {
+                            closed = true;
+                            break;
+                        }
                         changed |= self.handle(update);
                     }
                     if changed {
                         self.publish();
+                    }
+                    if closed {
+                        break;
                     }
                 }
                 Err(RecvTimeoutError::Timeout) => {
@@ -416,6 +426,8 @@ impl WebThread {
                 self.refresh_workers();
             }
             Update::Ended(how) => self.ended(how),
+            // Handled by `run`.
+            Update::Close => {}
         }
         true
     }
@@ -446,6 +458,8 @@ impl WebThread {
             }
         }
         self.tick();
+        // The evaluator holds the cluster: let it end with the caller's last handle, not with this thread.
+        self.evaluator = None;
         self.page.ended = true;
     }
 

@@ -205,7 +205,7 @@ function drawArchive(s) {
   if (!a || !Array.isArray(a.features) || a.features.length < 1 || !Array.isArray(a.cells)) { panel.hidden = true; return; }
   panel.hidden = false;
   const fx = a.features[0], fy = a.features[1] || { name: "", bins: 1, low: 0, high: 1 };
-  const best = (c) => c.members.reduce((m, x) => (m === null || x.mean > m.mean ? x : m), null);
+  const best = (members) => members.reduce((m, x) => (m === null || x.mean > m.mean ? x : m), null);
   const cells = a.cells.map((c) => ({ i: c.cell[0], j: c.cell.length > 1 ? c.cell[1] : 0, best: best(c.members || []), n: (c.members || []).length }))
     .filter((c) => c.best !== null);
   const means = cells.map((c) => c.best.mean);

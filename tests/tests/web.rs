@@ -1,0 +1,286 @@
+//! The live page and the event log end to end: a real headless Chromium (the distribution's, driven through its
+//! chromedriver) opens the page of a running `gprl train --http` and of `gprl show --http`, and `events.jsonl`
+//! records a run with a killed worker. Where the browser is not installed the browser tests say so and skip.
+
+use std::io::{Read, Write};
+use std::path::Path;
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use gprl_tests::webdriver::Browser;
+use gprl_tests::{Proc, arg, bins, port_of, scratch, serial, start_worker, write};
+use serde_json::Value;
+
+const TMP: &str = env!("CARGO_TARGET_TMPDIR");
+
+/// A run of 10 ms episodes, about 0.2 s a generation on one slot: slow enough for the page to be seen changing.
+const SLOW_RUN: &str = "seed = 1\n\
+[env]\nid = \"gprl-test/Sleep10ms-v0\"\nimplementation = \"gprl-test\"\n\
+[evolution]\nmu = 8\nlambda = 8\ngenerations = 12\n\
+[ucb]\nk = 4\n\
+[schedule]\nsteps = []\nlast = 2\n\
+[test]\nepisodes = 8\n";
+
+/// A CartPole run long enough for a worker to be killed in the middle of it.
+const WATCHED_CARTPOLE: &str = "seed = 11\n\
+[env]\nid = \"CartPole-v1\"\n\
+[evolution]\nmu = 24\nlambda = 24\ngenerations = 30\n\
+[ucb]\nk = 8\n\
+[schedule]\nlast = 6\n\
+[test]\nepisodes = 40\n";
+
+/// What the page shows, read in the browser: status, generations drawn, front points, points of the best-mean
+/// curve.
+const READ_PAGE: &str = "const b = document.body.dataset; \
+    const best = document.querySelector('#curves path.best'); \
+    return [b.status, Number(b.generations), document.querySelectorAll('#front circle.pt').length, \
+            best ? Number(best.dataset.n) : 0];";
+
+/// The page's figures.
+#[derive(Clone, Debug, PartialEq)]
+struct Seen {
+    /// `data-status` of the body.
+    status: String,
+    /// Generations on the curves.
+    generations: u64,
+    /// Points of the current front.
+    front: u64,
+    /// Points of the best-mean curve.
+    curve: u64,
+}
+
+fn read_page(b: &Browser) -> Seen {
+    let v = b.execute(READ_PAGE);
+    Seen {
+        status: v[0].as_str().unwrap_or("").to_string(),
+        generations: v[1].as_u64().unwrap_or(0),
+        front: v[2].as_u64().unwrap_or(0),
+        curve: v[3].as_u64().unwrap_or(0),
+    }
+}
+
+/// The browser, or `None` after printing why this machine cannot run the test.
+fn browser(dir: &Path) -> Option<Browser> {
+    match Browser::start(&dir.join("profile")) {
+        Ok(b) => Some(b),
+        Err(why) => {
+            println!("SKIPPED: no browser for the page tests: {why}");
+            None
+        }
+    }
+}
+
+/// The address in a `page on http://ADDR/` line.
+fn page_url(line: &str) -> String {
+    let url = line.split("page on ").nth(1).expect("page line").split_whitespace().next().unwrap();
+    url.to_string()
+}
+
+/// Asserts the browser's console logged no error (a script error, a failed request).
+fn assert_no_js_errors(b: &Browser) {
+    let errors: Vec<Value> = b.logs().into_iter().filter(|e| e["level"] == "SEVERE").collect();
+    assert!(errors.is_empty(), "the page logged errors: {errors:#?}");
+}
+
+/// Policies `front.json` of `dir` lists.
+fn front_len(dir: &Path) -> u64 {
+    let text = std::fs::read_to_string(dir.join("front.json")).expect("front.json");
+    let v: Value = serde_json::from_str(&text).unwrap();
+    v["front"].as_array().unwrap().len() as u64
+}
+
+/// Polls the page until `done` holds for what it shows (at most `limit`), returning every distinct view seen.
+fn watch(b: &Browser, limit: Duration, done: impl Fn(&Seen) -> bool) -> Vec<Seen> {
+    let deadline = Instant::now() + limit;
+    let mut seen: Vec<Seen> = Vec::new();
+    loop {
+        let now = read_page(b);
+        if seen.last() != Some(&now) {
+            seen.push(now.clone());
+        }
+        if done(&now) {
+            return seen;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the page did not get there in {limit:?}: {seen:?}\nconsole: {:#?}",
+            b.logs()
+        );
+        std::thread::sleep(Duration::from_millis(30));
+    }
+}
+
+#[test]
+fn the_live_page_follows_a_run_and_the_show_page_shows_it_after() {
+    let _guard = serial();
+    let dir = scratch(TMP, "web-live");
+    let Some(b) = browser(&dir) else { return };
+    let cfg = write(&dir, "run.toml", SLOW_RUN);
+    let out = dir.join("run");
+    // Remote workers only: the run waits for the worker started once the page is open.
+    let mut cmd = Command::new(bins!().gprl);
+    cmd.args(["train", "--config", arg(&cfg), "--out", arg(&out), "--local-workers", "0"])
+        .args(["--listen", "127.0.0.1:0", "--http", "127.0.0.1:0"]);
+    let mut coordinator = Proc::spawn("coordinator", cmd);
+    let url = page_url(&coordinator.wait_for_line("page on http://", Duration::from_secs(30)));
+    let port = port_of(&coordinator.wait_for_line("listening on", Duration::from_secs(30)));
+    b.goto(&url);
+    let first = watch(&b, Duration::from_secs(30), |s| s.status == "starting");
+    assert_eq!(first.last().unwrap().generations, 0, "no generation before a worker came: {first:?}");
+
+    let mut worker = start_worker(bins!(), "w", port, &["--slots", "1", "--test-envs"]);
+    let seen = watch(&b, Duration::from_secs(120), |s| s.status == "finished");
+    coordinator.assert_success(Duration::from_secs(60));
+    worker.assert_success(Duration::from_secs(30));
+    let last = seen.last().unwrap().clone();
+    // Every generation, 0 to 12, on the curves; the page changed while the run went on, not only at its end.
+    assert_eq!(last.generations, 13, "{seen:?}");
+    assert_eq!(last.curve, 13, "{seen:?}");
+    let middle = seen.iter().filter(|s| s.generations > 0 && s.generations < 13 && s.front > 0).count();
+    assert!(middle >= 2, "the front and curves were seen changing during the run: {seen:?}");
+    assert_eq!(last.front, front_len(&out), "the final front is front.json's: {seen:?}");
+    assert_no_js_errors(&b);
+
+    // The same run's page from its files.
+    let archive = write(&out, "archive.json", ARCHIVE);
+    let mut show = Command::new(bins!().gprl);
+    show.args(["show", arg(&out), "--http", "127.0.0.1:0"]);
+    let mut shown = Proc::spawn("gprl show", show);
+    let url = page_url(&shown.wait_for_line("page on http://", Duration::from_secs(30)));
+    b.goto(&url);
+    let seen = watch(&b, Duration::from_secs(30), |s| s.status == "finished");
+    let last = seen.last().unwrap();
+    assert_eq!((last.generations, last.curve), (13, 13), "{seen:?}");
+    assert_eq!(last.front, front_len(&out), "{seen:?}");
+    // The hand-written archive: three occupied cells of a 10 × 10 grid, the chosen one outlined.
+    let cells = b.execute(
+        "return [document.querySelectorAll('#archive rect.cell').length, document.getElementById('archive-panel').hidden, \
+         document.querySelector('#archive rect.cell title').textContent];",
+    );
+    assert_eq!(cells[0], 3, "{cells}");
+    assert_eq!(cells[1], false, "{cells}");
+    assert!(cells[2].as_str().unwrap().contains("cell [0, 0]: 2 member(s); best #7 mean 12.5"), "{cells}");
+    assert_no_js_errors(&b);
+    shown.kill();
+    std::fs::remove_file(archive).unwrap();
+}
+
+/// A MAP-Elites archive in the shape `archive.json` has: two features of 10 bins, three occupied cells.
+const ARCHIVE: &str = r#"{"format":1,"generation":30,
+ "features":[{"name":"x","index":0,"low":-2.4,"high":2.4,"bins":10},{"name":"theta","index":2,"low":-0.21,"high":0.21,"bins":10}],
+ "cells":[
+  {"cell":[0,0],"members":[{"id":3,"mean":10.0,"episodes":4,"complexity":3,"formula":"action = x > 0"},
+                           {"id":7,"mean":12.5,"episodes":6,"complexity":5,"formula":"action = theta > x"}]},
+  {"cell":[4,5],"members":[{"id":11,"mean":200.0,"episodes":20,"complexity":1,"formula":"action = theta_dot > 0"}]},
+  {"cell":[9,2],"members":[{"id":12,"mean":50.0,"episodes":8,"complexity":9,"formula":"action = x_dot > theta"}]},
+  {"cell":[3,3],"members":[]}],
+ "chosen":11}"#;
+
+/// One HTTP/1.0 GET of `path` on loopback port `port` with `headers`; the whole answer.
+fn get(port: u16, path: &str, headers: &str) -> String {
+    let mut s = std::net::TcpStream::connect(("127.0.0.1", port)).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    write!(s, "GET {path} HTTP/1.0\r\nHost: x\r\n{headers}\r\n").unwrap();
+    let mut answer = String::new();
+    let _ = s.read_to_string(&mut answer);
+    answer
+}
+
+#[test]
+fn a_page_on_an_open_address_needs_the_runs_token() {
+    let _guard = serial();
+    let dir = scratch(TMP, "web-token");
+    let cfg = write(&dir, "small.toml", gprl_tests::SMALL_CARTPOLE);
+    let out = dir.join("run");
+    gprl_tests::train_embedded(bins!(), &["--config", arg(&cfg), "--out", arg(&out), "--threads", "2"]);
+    let mut show = Command::new(bins!().gprl);
+    show.args(["show", arg(&out), "--http", "0.0.0.0:0"]);
+    let mut shown = Proc::spawn("gprl show", show);
+    let line = shown.wait_for_line("page on http://", Duration::from_secs(30));
+    let url = page_url(&line);
+    let port: u16 = url.trim_end_matches('/').rsplit(':').next().unwrap().parse().expect("a port");
+    let token = std::fs::read_to_string(out.join("worker-token")).expect("a generated token");
+    let token = token.trim();
+    let refused = get(port, "/", "");
+    assert!(refused.starts_with("HTTP/1.0 401"), "{refused}");
+    assert!(refused.contains("needs the run's token"), "{refused}");
+    let wrong = get(port, "/state?token=nope", "");
+    assert!(wrong.starts_with("HTTP/1.0 401"), "{wrong}");
+    let opened = get(port, &format!("/?token={token}"), "");
+    assert!(opened.starts_with("HTTP/1.0 200"), "{opened}");
+    assert!(
+        opened.contains(&format!("set-cookie: gprl_token={token}; Path=/; HttpOnly; SameSite=Strict")),
+        "{opened}"
+    );
+    let state = get(port, "/state", &format!("Cookie: gprl_token={token}\r\n"));
+    assert!(state.starts_with("HTTP/1.0 200"), "{state}");
+    assert!(state.contains("\"status\":\"finished\""), "{state}");
+    let bearer = get(port, "/app.js", &format!("Authorization: Bearer {token}\r\n"));
+    assert!(bearer.starts_with("HTTP/1.0 200"), "{bearer}");
+    shown.kill();
+}
+
+/// The events of `dir/events.jsonl`, each line checked to be an object with a time, an event and a generation.
+fn events(dir: &Path) -> Vec<Value> {
+    let text = std::fs::read_to_string(dir.join("events.jsonl")).expect("events.jsonl");
+    text.lines()
+        .map(|l| {
+            let v: Value = serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}"));
+            assert!(v["time"].as_str().is_some_and(|t| t.ends_with('Z') && t.len() == 24), "{l}");
+            assert!(v["event"].is_string() && v.get("generation").is_some(), "{l}");
+            v
+        })
+        .collect()
+}
+
+#[test]
+fn the_event_log_holds_every_event_of_a_run_with_a_killed_worker() {
+    let _guard = serial();
+    let dir = scratch(TMP, "web-events");
+    let cfg = write(&dir, "run.toml", WATCHED_CARTPOLE);
+    let out = dir.join("run");
+    let (mut coordinator, port) =
+        gprl_tests::start_remote_run(bins!(), &cfg, &out, &["--heartbeat-ms", "200"]);
+    let mut victim = start_worker(bins!(), "victim", port, &["--slots", "2"]);
+    let mut survivor = start_worker(bins!(), "survivor", port, &["--slots", "1"]);
+    coordinator.wait_for_line("gen 2", Duration::from_secs(60));
+    victim.kill();
+    coordinator.assert_success(Duration::from_secs(120));
+    survivor.assert_success(Duration::from_secs(30));
+    let log = events(&out);
+    let names: Vec<&str> = log.iter().map(|v| v["event"].as_str().unwrap()).collect();
+    // Workers may join before the engine starts (the run waits for them), nothing else may come first.
+    let first = names.iter().find(|n| !n.starts_with("worker_"));
+    assert_eq!(first, Some(&"run_started"), "{names:?}");
+    assert_eq!(names.last(), Some(&"run_finished"), "{names:?}");
+    let generations: Vec<u64> = log
+        .iter()
+        .filter(|v| v["event"] == "generation_done")
+        .map(|v| v["generation"].as_u64().unwrap())
+        .collect();
+    assert_eq!(generations, (0..=30).collect::<Vec<u64>>(), "one event per generation, in order");
+    // Checkpoints coalesce when the disk is slower than a generation, but the last one is always written.
+    let checkpoints: Vec<u64> = log
+        .iter()
+        .filter(|v| v["event"] == "checkpoint_written")
+        .map(|v| v["generation"].as_u64().unwrap())
+        .collect();
+    assert_eq!(checkpoints.last(), Some(&30), "{checkpoints:?}");
+    assert!(checkpoints.windows(2).all(|w| w[0] < w[1]), "{checkpoints:?}");
+    let joined: Vec<&str> = log
+        .iter()
+        .filter(|v| v["event"] == "worker_joined")
+        .map(|v| v["worker"].as_str().unwrap())
+        .collect();
+    assert_eq!(joined.len(), 2, "{joined:?}");
+    assert!(joined.contains(&"victim") && joined.contains(&"survivor"), "{joined:?}");
+    let left: Vec<&Value> = log.iter().filter(|v| v["event"] == "worker_left").collect();
+    assert_eq!(left.len(), 1, "only the victim left before the end: {left:?}");
+    assert_eq!(left[0]["worker"], "victim");
+    // It left while generation 3 or later was being evaluated (it was killed after generation 2's line).
+    assert!(left[0]["generation"].as_u64().unwrap() >= 3, "{left:?}");
+    let policy = std::fs::read_to_string(out.join("policy.json")).unwrap();
+    let policy: Value = serde_json::from_str(&policy).unwrap();
+    assert_eq!(log.last().unwrap()["policy"], policy["id"]);
+    assert_eq!(log.last().unwrap()["test_mean"], policy["test_mean"]);
+}
