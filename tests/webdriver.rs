@@ -60,7 +60,10 @@ impl Browser {
         };
         let deadline = Instant::now() + Duration::from_secs(20);
         while b.call("GET", "/status", None).map(|v| v["value"]["ready"] == true) != Ok(true) {
-            assert!(Instant::now() < deadline, "chromedriver did not become ready on port {port}");
+            assert!(
+                Instant::now() < deadline,
+                "chromedriver did not become ready on port {port}"
+            );
             std::thread::sleep(Duration::from_millis(50));
         }
         let _ = std::fs::remove_dir_all(profile);
@@ -93,7 +96,8 @@ impl Browser {
     fn call(&self, method: &str, path: &str, body: Option<&Value>) -> Result<Value, String> {
         let body = body.map(Value::to_string).unwrap_or_default();
         let mut s = TcpStream::connect(("127.0.0.1", self.port)).map_err(|e| e.to_string())?;
-        s.set_read_timeout(Some(Duration::from_secs(60))).map_err(|e| e.to_string())?;
+        s.set_read_timeout(Some(Duration::from_secs(60)))
+            .map_err(|e| e.to_string())?;
         // chromedriver answers HTTP/1.1 only (an HTTP/1.0 request gets nothing), with a Content-Length.
         let request = format!(
             "{method} {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
@@ -111,7 +115,8 @@ impl Browser {
                     .lines()
                     .find_map(|l| {
                         let (k, v) = l.split_once(':')?;
-                        k.eq_ignore_ascii_case("content-length").then(|| v.trim().parse::<usize>().ok())?
+                        k.eq_ignore_ascii_case("content-length")
+                            .then(|| v.trim().parse::<usize>().ok())?
                     })
                     .ok_or_else(|| format!("no Content-Length in {head}"))?;
                 if body.len() >= length {

@@ -640,7 +640,10 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
         for (m, a) in pool.iter_mut().zip(&arms) {
             m.stats = a.stats;
         }
-        let spread = arms.iter().map(|a| (a.id, a.stats.n.saturating_sub(a.n_start))).collect();
+        let spread = arms
+            .iter()
+            .map(|a| (a.id, a.stats.n.saturating_sub(a.n_start)))
+            .collect();
         // Invalid policies leave here, in id order as the rest stays: with none, the search sees what it always did.
         let (valid, invalid): (Vec<_>, Vec<_>) = pool.into_iter().partition(Individual::is_valid);
         let rejected = invalid.iter().map(|m| m.stats.rejected).fold(0u64, u64::saturating_add);
@@ -820,8 +823,10 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
             history: s.history.clone(),
         };
         let dir = self.dir.clone();
-        let written = self.progress.checkpoint_written(ck.generation);
-        Ok(self.writer.submit_then(Box::new(move || {
+        if let Some(written) = self.progress.checkpoint_written(ck.generation) {
+            self.writer.then(written);
+        }
+        Ok(self.writer.submit(Box::new(move || {
             Ok(vec![
                 PendingFile {
                     path: dir.file(CHECKPOINT_FILE),
@@ -835,7 +840,7 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
                     sync: false,
                 },
             ])
-        }), written)?)
+        }))?)
     }
 
     /// The live page's view of committed generation `g` (only built when a progress wants it): the pick, and

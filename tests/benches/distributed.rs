@@ -12,6 +12,9 @@
 //! - `latency`: the round trip of one small batch (16 instant episodes, as a CartPole UCB round) through 2
 //!   remote workers × 1 slot, and of one instant episode through 1 worker: the floor under `cartpole`.
 //!
+//! - `page`: a run on 256 remote workers (10 ms episodes) with the live view (`events.jsonl`, the page server,
+//!   10 open pages reading its event stream) against the same run without it: slowdown (target ≤ 2 %).
+//!
 //! The remote workers are the real client loop (`gprl_worker::remote::run_async`) talking gRPC over
 //! loopback, run on their own async runtime inside this process, so one command measures everything.
 
@@ -471,6 +474,145 @@ fn pipeline() {
     }
 }
 
+/// Keeps `n` pages open on the page server at `addr`: each loads the page and its script, then reads the event
+/// stream as a browser's `EventSource` does, until the server closes it or `stop` is set.
+fn open_pages(
+    addr: std::net::SocketAddr,
+    n: usize,
+    stop: Arc<std::sync::atomic::AtomicBool>,
+) -> std::thread::JoinHandle<u64> {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    std::thread::spawn(move || {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .expect("runtime");
+        rt.block_on(async move {
+            let mut tasks = Vec::new();
+            for _ in 0..n {
+                let stop = stop.clone();
+                tasks.push(tokio::spawn(async move {
+                    let mut read = 0u64;
+                    for path in ["/", "/app.js", "/app.css", "/events"] {
+                        let Ok(mut s) = tokio::net::TcpStream::connect(addr).await else {
+                            return read;
+                        };
+                        let request = format!("GET {path} HTTP/1.1\r\nHost: bench\r\nConnection: close\r\n\r\n");
+                        if s.write_all(request.as_bytes()).await.is_err() {
+                            return read;
+                        }
+                        let mut buf = vec![0u8; 64 * 1024];
+                        while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                            match tokio::time::timeout(Duration::from_millis(200), s.read(&mut buf)).await {
+                                Ok(Ok(0)) | Ok(Err(_)) => break,
+                                Ok(Ok(k)) => read += k as u64,
+                                Err(_) => {}
+                            }
+                        }
+                    }
+                    read
+                }));
+            }
+            let mut total = 0;
+            for t in tasks {
+                total += t.await.unwrap_or(0);
+            }
+            total
+        })
+    })
+}
+
+/// One training run of `cfg` on `evaluator`, with the live view (`events.jsonl`, the page served on loopback,
+/// `pages` open pages, the cluster's worker events) or without; its training wall seconds and the bytes the pages
+/// read.
+fn page_run(cfg: &RunConfig, env: &EnvSpec, cluster: &Cluster, pages: Option<usize>) -> (f64, u64) {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos());
+    let tmp = std::env::temp_dir().join(format!("gprl-page-bench-{}-{nanos}", std::process::id()));
+    std::fs::create_dir_all(&tmp).expect("run dir");
+    let evaluator: Arc<dyn Evaluator> = Arc::new(cluster.evaluator());
+    let (outcome, read) = match pages {
+        None => (
+            evolve::train(
+                cfg,
+                env,
+                evaluator.as_ref(),
+                &RunDir::new(&tmp),
+                &StopFlag::new(),
+                &mut Silent,
+            ),
+            0,
+        ),
+        Some(n) => {
+            let live = gprl_coordinator::web::Live::start(gprl_coordinator::web::LiveOptions {
+                dir: Some(tmp.clone()),
+                http: Some("127.0.0.1:0".parse().unwrap()),
+                ..Default::default()
+            })
+            .expect("live view");
+            cluster.scheduler().set_event_sink(live.worker_sink());
+            live.set_evaluator(evaluator.clone());
+            let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+            let readers = open_pages(live.addr().expect("served"), n, stop.clone());
+            let mut progress = live.progress(Box::new(Silent));
+            let outcome = evolve::train(
+                cfg,
+                env,
+                evaluator.as_ref(),
+                &RunDir::new(&tmp),
+                &StopFlag::new(),
+                &mut progress,
+            );
+            live.ended(gprl_coordinator::web::RunEnd::Stopped(None));
+            live.close();
+            stop.store(true, std::sync::atomic::Ordering::Relaxed);
+            (outcome, readers.join().unwrap_or(0))
+        }
+    };
+    let _ = std::fs::remove_dir_all(&tmp);
+    let Ok(TrainOutcome::Finished(summary)) = outcome else {
+        panic!("the benchmark run did not finish")
+    };
+    (summary.run.train_wall_seconds, read)
+}
+
+/// `page`: a run on 256 remote workers × 1 slot (10 ms episodes) with the live view and 10 open pages, against
+/// the same run without: the slowdown (target ≤ 2 %). Runs alternate (off, on, off, on) so drift hits both.
+fn page() {
+    let n_workers = 256;
+    let mut cfg = RunConfig::build(Some(test_envs::SLEEP_ID), None, Some(0)).expect("preset");
+    cfg.env.implementation = test_envs::TEST_IMPLEMENTATION.to_string();
+    cfg.evolution.mu = 128;
+    cfg.evolution.lambda = 128;
+    cfg.evolution.generations = 10;
+    cfg.ucb.k = 16;
+    cfg.ucb.lag = recommended_lag(n_workers, 16, 1.0);
+    cfg.schedule = gprl_coordinator::schedule::Schedule::new(&[], 250);
+    cfg.test.episodes = 1;
+    let env = test_spec(test_envs::SLEEP_ID);
+    let mut opts = ClusterOptions::listening("127.0.0.1:0".parse().unwrap());
+    opts.test_envs = true;
+    let cluster = Cluster::start(opts).expect("cluster");
+    let workers = spawn_workers(cluster.local_addr().unwrap(), n_workers, 1);
+    wait_workers(&cluster, n_workers);
+    let (mut off, mut on, mut read) = (0.0, 0.0, 0);
+    for _ in 0..2 {
+        off += page_run(&cfg, &env, &cluster, None).0;
+        let (t, r) = page_run(&cfg, &env, &cluster, Some(10));
+        on += t;
+        read += r;
+    }
+    drop(cluster);
+    let _ = workers.join();
+    println!(
+        "page: {n_workers} loopback workers x 1 slot, 10 ms episodes, 2 x {} generations: {off:.2} s without the live view, {on:.2} s with it and 10 open pages ({} kB read by the pages); slowdown {:.2} % (target <= 2 %)",
+        cfg.evolution.generations,
+        read / 1000,
+        (on / off - 1.0) * 100.0
+    );
+}
+
 fn main() {
     let which: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
     let wants = |name: &str| which.is_empty() || which.iter().any(|w| w == name);
@@ -488,5 +630,8 @@ fn main() {
     }
     if wants("pipeline") {
         pipeline();
+    }
+    if wants("page") {
+        page();
     }
 }

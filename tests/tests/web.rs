@@ -72,7 +72,13 @@ fn browser(dir: &Path) -> Option<Browser> {
 
 /// The address in a `page on http://ADDR/` line.
 fn page_url(line: &str) -> String {
-    let url = line.split("page on ").nth(1).expect("page line").split_whitespace().next().unwrap();
+    let url = line
+        .split("page on ")
+        .nth(1)
+        .expect("page line")
+        .split_whitespace()
+        .next()
+        .unwrap();
     url.to_string()
 }
 
@@ -119,14 +125,26 @@ fn the_live_page_follows_a_run_and_the_show_page_shows_it_after() {
     let out = dir.join("run");
     // Remote workers only: the run waits for the worker started once the page is open.
     let mut cmd = Command::new(bins!().gprl);
-    cmd.args(["train", "--config", arg(&cfg), "--out", arg(&out), "--local-workers", "0"])
-        .args(["--listen", "127.0.0.1:0", "--http", "127.0.0.1:0"]);
+    cmd.args([
+        "train",
+        "--config",
+        arg(&cfg),
+        "--out",
+        arg(&out),
+        "--local-workers",
+        "0",
+    ])
+    .args(["--listen", "127.0.0.1:0", "--http", "127.0.0.1:0"]);
     let mut coordinator = Proc::spawn("coordinator", cmd);
     let url = page_url(&coordinator.wait_for_line("page on http://", Duration::from_secs(30)));
     let port = port_of(&coordinator.wait_for_line("listening on", Duration::from_secs(30)));
     b.goto(&url);
     let first = watch(&b, Duration::from_secs(30), |s| s.status == "starting");
-    assert_eq!(first.last().unwrap().generations, 0, "no generation before a worker came: {first:?}");
+    assert_eq!(
+        first.last().unwrap().generations,
+        0,
+        "no generation before a worker came: {first:?}"
+    );
 
     let mut worker = start_worker(bins!(), "w", port, &["--slots", "1", "--test-envs"]);
     let seen = watch(&b, Duration::from_secs(120), |s| s.status == "finished");
@@ -136,8 +154,14 @@ fn the_live_page_follows_a_run_and_the_show_page_shows_it_after() {
     // Every generation, 0 to 12, on the curves; the page changed while the run went on, not only at its end.
     assert_eq!(last.generations, 13, "{seen:?}");
     assert_eq!(last.curve, 13, "{seen:?}");
-    let middle = seen.iter().filter(|s| s.generations > 0 && s.generations < 13 && s.front > 0).count();
-    assert!(middle >= 2, "the front and curves were seen changing during the run: {seen:?}");
+    let middle = seen
+        .iter()
+        .filter(|s| s.generations > 0 && s.generations < 13 && s.front > 0)
+        .count();
+    assert!(
+        middle >= 2,
+        "the front and curves were seen changing during the run: {seen:?}"
+    );
     assert_eq!(last.front, front_len(&out), "the final front is front.json's: {seen:?}");
     assert_no_js_errors(&b);
 
@@ -159,7 +183,13 @@ fn the_live_page_follows_a_run_and_the_show_page_shows_it_after() {
     );
     assert_eq!(cells[0], 3, "{cells}");
     assert_eq!(cells[1], false, "{cells}");
-    assert!(cells[2].as_str().unwrap().contains("cell [0, 0]: 2 member(s); best #7 mean 12.5"), "{cells}");
+    assert!(
+        cells[2]
+            .as_str()
+            .unwrap()
+            .contains("cell [0, 0]: 2 member(s); best #7 mean 12.5"),
+        "{cells}"
+    );
     assert_no_js_errors(&b);
     shown.kill();
     std::fs::remove_file(archive).unwrap();
@@ -198,7 +228,13 @@ fn a_page_on_an_open_address_needs_the_runs_token() {
     let mut shown = Proc::spawn("gprl show", show);
     let line = shown.wait_for_line("page on http://", Duration::from_secs(30));
     let url = page_url(&line);
-    let port: u16 = url.trim_end_matches('/').rsplit(':').next().unwrap().parse().expect("a port");
+    let port: u16 = url
+        .trim_end_matches('/')
+        .rsplit(':')
+        .next()
+        .unwrap()
+        .parse()
+        .expect("a port");
     let token = std::fs::read_to_string(out.join("worker-token")).expect("a generated token");
     let token = token.trim();
     let refused = get(port, "/", "");
@@ -209,7 +245,9 @@ fn a_page_on_an_open_address_needs_the_runs_token() {
     let opened = get(port, &format!("/?token={token}"), "");
     assert!(opened.starts_with("HTTP/1.0 200"), "{opened}");
     assert!(
-        opened.contains(&format!("set-cookie: gprl_token={token}; Path=/; HttpOnly; SameSite=Strict")),
+        opened.contains(&format!(
+            "set-cookie: gprl_token={token}; Path=/; HttpOnly; SameSite=Strict"
+        )),
         "{opened}"
     );
     let state = get(port, "/state", &format!("Cookie: gprl_token={token}\r\n"));
@@ -226,7 +264,10 @@ fn events(dir: &Path) -> Vec<Value> {
     text.lines()
         .map(|l| {
             let v: Value = serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}"));
-            assert!(v["time"].as_str().is_some_and(|t| t.ends_with('Z') && t.len() == 24), "{l}");
+            assert!(
+                v["time"].as_str().is_some_and(|t| t.ends_with('Z') && t.len() == 24),
+                "{l}"
+            );
             assert!(v["event"].is_string() && v.get("generation").is_some(), "{l}");
             v
         })
@@ -239,8 +280,7 @@ fn the_event_log_holds_every_event_of_a_run_with_a_killed_worker() {
     let dir = scratch(TMP, "web-events");
     let cfg = write(&dir, "run.toml", WATCHED_CARTPOLE);
     let out = dir.join("run");
-    let (mut coordinator, port) =
-        gprl_tests::start_remote_run(bins!(), &cfg, &out, &["--heartbeat-ms", "200"]);
+    let (mut coordinator, port) = gprl_tests::start_remote_run(bins!(), &cfg, &out, &["--heartbeat-ms", "200"]);
     let mut victim = start_worker(bins!(), "victim", port, &["--slots", "2"]);
     let mut survivor = start_worker(bins!(), "survivor", port, &["--slots", "1"]);
     coordinator.wait_for_line("gen 2", Duration::from_secs(60));
@@ -258,7 +298,11 @@ fn the_event_log_holds_every_event_of_a_run_with_a_killed_worker() {
         .filter(|v| v["event"] == "generation_done")
         .map(|v| v["generation"].as_u64().unwrap())
         .collect();
-    assert_eq!(generations, (0..=30).collect::<Vec<u64>>(), "one event per generation, in order");
+    assert_eq!(
+        generations,
+        (0..=30).collect::<Vec<u64>>(),
+        "one event per generation, in order"
+    );
     // Checkpoints coalesce when the disk is slower than a generation, but the last one is always written.
     let checkpoints: Vec<u64> = log
         .iter()

@@ -245,6 +245,8 @@ pub struct BackgroundWriter {
     shared: std::sync::Arc<(std::sync::Mutex<WriterSlot>, std::sync::Condvar)>,
     /// The helper thread.
     handle: Option<std::thread::JoinHandle<()>>,
+    /// Run once the next submission is on disk ([`BackgroundWriter::then`]).
+    then: Option<Box<dyn FnOnce() + Send>>,
 }
 
 impl BackgroundWriter {
@@ -294,12 +296,19 @@ impl BackgroundWriter {
         BackgroundWriter {
             shared,
             handle: Some(handle),
+            then: None,
         }
     }
 
     /// Queues `job`, replacing a queued set that has not started; returns an earlier write's error.
     pub fn submit(&mut self, job: FileJob) -> Result<(), OutputError> {
-        self.submit_then(job, None)
+        let done = self.then.take();
+        self.submit_then(job, done)
+    }
+
+    /// Runs `done` on the writer thread once the next submission is on disk (see [`BackgroundWriter::submit_then`]).
+    pub fn then(&mut self, done: Box<dyn FnOnce() + Send>) {
+        self.then = Some(done);
     }
 
     /// As [`BackgroundWriter::submit`], and runs `done` on the writer thread once the set is on disk (never, if a
@@ -387,6 +396,50 @@ mod tests {
         write_atomic(&ok, b"{}").unwrap();
         assert_eq!(std::fs::read(&ok).unwrap(), b"{}");
         assert!(!temp_path(&ok).exists());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_written_callback_runs_once_its_files_are_on_disk_and_never_for_a_replaced_set() {
+        let dir = std::env::temp_dir().join(format!("gprl-written-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("f");
+        let (heard_tx, heard) = std::sync::mpsc::channel::<(u32, bool)>();
+        let (started_tx, started) = std::sync::mpsc::channel::<()>();
+        let (release, released) = std::sync::mpsc::channel::<()>();
+        let mut released = Some(released);
+        let mut writer = BackgroundWriter::new();
+        for n in 0..3u32 {
+            // Set 0 holds the writer until released, so set 1 is still queued when set 2 replaces it.
+            let gate = if n == 0 { released.take() } else { None };
+            let started_tx = started_tx.clone();
+            let (job_path, done_path, heard_tx) = (path.clone(), path.clone(), heard_tx.clone());
+            let job: FileJob = Box::new(move || {
+                if let Some(gate) = gate {
+                    started_tx.send(()).unwrap();
+                    gate.recv().unwrap();
+                }
+                Ok(vec![PendingFile {
+                    path: job_path,
+                    bytes: n.to_string().into_bytes(),
+                    sync: false,
+                }])
+            });
+            let done: Box<dyn FnOnce() + Send> = Box::new(move || {
+                let on_disk = std::fs::read_to_string(&done_path).unwrap() == n.to_string();
+                heard_tx.send((n, on_disk)).unwrap();
+            });
+            writer.submit_then(job, Some(done)).unwrap();
+            if n == 0 {
+                started.recv().unwrap();
+            }
+        }
+        release.send(()).unwrap();
+        writer.wait().unwrap();
+        drop(heard_tx);
+        let heard: Vec<(u32, bool)> = heard.iter().collect();
+        assert_eq!(heard, [(0, true), (2, true)]);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

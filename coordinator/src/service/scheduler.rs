@@ -1052,7 +1052,10 @@ impl Scheduler {
             self.emit(WorkerEvent::Quarantined {
                 name,
                 id,
-                why: format!("it held {held} lease(s) but returned no result for {:.1} s", stall.as_secs_f64()),
+                why: format!(
+                    "it held {held} lease(s) but returned no result for {:.1} s",
+                    stall.as_secs_f64()
+                ),
             });
         }
         let accepted = inner.book.stats().accepted;

@@ -37,6 +37,10 @@ pub use server::{PageServer, Published, ServerError};
 /// How often the web thread refreshes the workers' gauges and `archive.json`.
 const TICK: Duration = Duration::from_secs(1);
 
+/// The shortest time between two publications of the page: pages follow a run of fast generations at this rate,
+/// and serialisation and network cost stay bounded whatever the run does.
+const PUBLISH_EVERY: Duration = Duration::from_millis(250);
+
 /// How a training call ended, for the log's last line and the page's status.
 #[derive(Clone, Debug, PartialEq)]
 pub enum RunEnd {
@@ -279,7 +283,11 @@ struct WebThread {
 
 impl WebThread {
     /// A thread state writing `log` and publishing on `published`.
-    fn new(log: Option<EventLog>, published: Option<tokio::sync::watch::Sender<Published>>, dir: Option<PathBuf>) -> Self {
+    fn new(
+        log: Option<EventLog>,
+        published: Option<tokio::sync::watch::Sender<Published>>,
+        dir: Option<PathBuf>,
+    ) -> Self {
         WebThread {
             log,
             published,
@@ -295,39 +303,51 @@ impl WebThread {
         }
     }
 
-    /// Handles updates until every sender is gone, refreshing the gauges every [`TICK`].
+    /// Handles updates until [`Update::Close`] (or until every sender is gone), refreshing the gauges every
+    /// [`TICK`] and publishing at most every [`PUBLISH_EVERY`].
     fn run(mut self, rx: Receiver<Update>) {
+        use std::time::Instant;
         self.publish();
-        let mut next_tick = std::time::Instant::now() + TICK;
+        let mut next_tick = Instant::now() + TICK;
+        let mut last_publish = Instant::now();
+        // The page changed since it was last published.
+        let mut dirty = false;
         loop {
-            let wait = next_tick.saturating_duration_since(std::time::Instant::now());
-            match rx.recv_timeout(wait) {
-                Ok(Update::Close) => break,
+            let due = if dirty {
+                next_tick.min(last_publish + PUBLISH_EVERY)
+            } else {
+                next_tick
+            };
+            let mut closed = false;
+            match rx.recv_timeout(due.saturating_duration_since(Instant::now())) {
+                Ok(Update::Close) => closed = true,
                 Ok(update) => {
-                    let mut changed = self.handle(update);
-                    let mut closed = false;
-                    // Coalesce a burst (e.g. many workers joining) into one publication.
+                    dirty |= self.handle(update);
+                    // Take a burst (e.g. many workers joining) at once.
                     while let Ok(update) = rx.try_recv() {
                         if let Update::Close = update {
                             closed = true;
                             break;
                         }
-                        changed |= self.handle(update);
-                    }
-                    if changed {
-                        self.publish();
-                    }
-                    if closed {
-                        break;
+                        dirty |= self.handle(update);
                     }
                 }
-                Err(RecvTimeoutError::Timeout) => {
-                    next_tick = std::time::Instant::now() + TICK;
-                    if self.tick() {
-                        self.publish();
-                    }
-                }
-                Err(RecvTimeoutError::Disconnected) => break,
+                Err(RecvTimeoutError::Timeout) => {}
+                Err(RecvTimeoutError::Disconnected) => closed = true,
+            }
+            let now = Instant::now();
+            if now >= next_tick {
+                next_tick = now + TICK;
+                dirty |= self.tick();
+            }
+            // At most one publication per PUBLISH_EVERY, however fast generations go; the end goes out at once.
+            if dirty && (now >= last_publish + PUBLISH_EVERY || self.page.ended || closed) {
+                self.publish();
+                dirty = false;
+                last_publish = now;
+            }
+            if closed {
+                break;
             }
         }
         if !self.page.ended {

@@ -277,7 +277,10 @@ impl PageState {
         }
         let ck = Checkpoint::load(&run_dir)?;
         let e = &ck.config.evolution;
-        let planned = ck.config.schedule.total_episodes(e.generations, e.mu, e.lambda, ck.config.ucb.k);
+        let planned = ck
+            .config
+            .schedule
+            .total_episodes(e.generations, e.mu, e.lambda, ck.config.ucb.k);
         let mut page = PageState {
             env: ck.env.id.clone(),
             generations: e.generations,
@@ -287,7 +290,10 @@ impl PageState {
         };
         page.earlier_history(&ck.history, planned);
         let events = super::events::read(dir);
-        let last = events.iter().rev().find_map(|v| v["event"].as_str().map(str::to_string));
+        let last = events
+            .iter()
+            .rev()
+            .find_map(|v| v["event"].as_str().map(str::to_string));
         page.status = match last.as_deref() {
             Some("run_finished") => "finished",
             Some("run_failed") => "failed",

@@ -73,6 +73,9 @@ pub enum ServerError {
     },
 }
 
+/// Where `/metrics` reads the workers' gauges, once the evaluator exists (`None` inside until then).
+type MetricsSource = Arc<Mutex<Option<Arc<dyn Evaluator>>>>;
+
 /// What the handlers share.
 #[derive(Clone)]
 struct App {
@@ -83,7 +86,7 @@ struct App {
     /// Open event streams.
     streams: Arc<AtomicUsize>,
     /// Where `/metrics` comes from (`None`: not served here).
-    metrics: Option<Arc<Mutex<Option<Arc<dyn Evaluator>>>>>,
+    metrics: Option<MetricsSource>,
 }
 
 /// The running page server.
@@ -97,7 +100,7 @@ pub struct PageServer {
     /// Open event streams.
     streams: Arc<AtomicUsize>,
     /// The evaluator `/metrics` reads, when served here.
-    metrics: Option<Arc<Mutex<Option<Arc<dyn Evaluator>>>>>,
+    metrics: Option<MetricsSource>,
 }
 
 impl PageServer {
@@ -118,7 +121,9 @@ impl PageServer {
         let listener = runtime
             .block_on(tokio::net::TcpListener::bind(addr))
             .map_err(|error| ServerError::Bind { addr, error })?;
-        let bound = listener.local_addr().map_err(|error| ServerError::Bind { addr, error })?;
+        let bound = listener
+            .local_addr()
+            .map_err(|error| ServerError::Bind { addr, error })?;
         let (tx, rx) = watch::channel(Published::default());
         let streams = Arc::new(AtomicUsize::new(0));
         let metrics = metrics.then(|| Arc::new(Mutex::new(None)));
@@ -380,7 +385,11 @@ mod tests {
     }
 
     fn check(uri: &str, headers: &[(&str, &str)], token: &str, from_query: bool) {
-        assert_eq!(presented(&request(uri, headers)), (token.to_string(), from_query), "{uri} {headers:?}");
+        assert_eq!(
+            presented(&request(uri, headers)),
+            (token.to_string(), from_query),
+            "{uri} {headers:?}"
+        );
     }
 
     #[test]
