@@ -193,6 +193,19 @@ fn the_live_page_follows_a_run_and_the_show_page_shows_it_after() {
     assert_no_js_errors(&b);
     shown.kill();
     std::fs::remove_file(archive).unwrap();
+
+    // The page changes no result: the same run without it gives the same front.
+    let plain = dir.join("plain");
+    let mut cmd = Command::new(bins!().gprl);
+    cmd.args(["train", "--config", arg(&cfg), "--out", arg(&plain)]).args([
+        "--listen",
+        "127.0.0.1:0",
+        "--test-envs",
+        "--local-workers",
+        "1",
+    ]);
+    Proc::spawn("run without the page", cmd).assert_success(Duration::from_secs(120));
+    gprl_tests::assert_same_front(&out, &plain);
 }
 
 /// A MAP-Elites archive in the shape `archive.json` has: two features of 10 bins, three occupied cells.
@@ -256,6 +269,63 @@ fn a_page_on_an_open_address_needs_the_runs_token() {
     let bearer = get(port, "/app.js", &format!("Authorization: Bearer {token}\r\n"));
     assert!(bearer.starts_with("HTTP/1.0 200"), "{bearer}");
     shown.kill();
+}
+
+#[test]
+fn the_page_of_an_interrupted_run_shows_its_front_from_the_checkpoint() {
+    let _guard = serial();
+    let dir = scratch(TMP, "web-stopped");
+    let cfg = write(&dir, "small.toml", gprl_tests::SMALL_CARTPOLE);
+    let out = dir.join("run");
+    gprl_tests::train_embedded(
+        bins!(),
+        &[
+            "--config",
+            arg(&cfg),
+            "--out",
+            arg(&out),
+            "--threads",
+            "2",
+            "--stop-after-generations",
+            "2",
+        ],
+    );
+    let mut show = Command::new(bins!().gprl);
+    show.args(["show", arg(&out), "--http", "127.0.0.1:0"]);
+    let mut shown = Proc::spawn("gprl show", show);
+    let url = page_url(&shown.wait_for_line("page on http://", Duration::from_secs(30)));
+    let port: u16 = url
+        .trim_end_matches('/')
+        .rsplit(':')
+        .next()
+        .unwrap()
+        .parse()
+        .expect("a port");
+    let answer = get(port, "/state", "");
+    let (_, body) = answer.split_once("\r\n\r\n").expect("a body");
+    let state: Value = serde_json::from_str(body).unwrap_or_else(|e| panic!("{e}: {body}"));
+    shown.kill();
+    assert_eq!(state["status"], "stopped", "{state}");
+    assert_eq!(state["ended"], true);
+    let generations: Vec<u64> = state["history"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["generation"].as_u64().unwrap())
+        .collect();
+    assert_eq!(generations, [0, 1, 2]);
+    let front = state["front"].as_array().unwrap();
+    assert!(!front.is_empty(), "{state}");
+    assert!(
+        front
+            .iter()
+            .all(|p| p["formula"].as_str().is_some_and(|f| f.starts_with("action = "))),
+        "{state}"
+    );
+    // The log of the stopped session ends with its stop after generation 2.
+    let log = events(&out);
+    assert_eq!(log.last().unwrap()["event"], "run_stopped");
+    assert_eq!(log.last().unwrap()["generation"], 2);
 }
 
 /// The events of `dir/events.jsonl`, each line checked to be an object with a time, an event and a generation.

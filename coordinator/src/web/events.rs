@@ -30,37 +30,61 @@ use serde_json::{Map, Value};
 /// The log's file name in the run directory.
 pub const EVENTS_FILE: &str = "events.jsonl";
 
-/// An open `events.jsonl`, appended to line by line.
+/// `events.jsonl`, appended to line by line. The file is opened (created, or appended to: a resumed run goes on
+/// in the same log) at the first event, so a run that stops before any leaves its directory as it was.
 pub struct EventLog {
-    /// The file's path, for the one warning a failed write gives.
+    /// The file's path.
     path: PathBuf,
-    /// The open file; `None` once a write failed.
+    /// The open file, once the first event came.
     file: Option<std::fs::File>,
+    /// A write failed (said once): the log has ended.
+    failed: bool,
 }
 
 impl EventLog {
-    /// Opens (creating or appending to) `dir/events.jsonl`: a resumed run goes on in the same log.
-    pub fn open(dir: &Path) -> std::io::Result<EventLog> {
-        let path = dir.join(EVENTS_FILE);
-        let file = std::fs::OpenOptions::new().create(true).append(true).open(&path)?;
-        Ok(EventLog { path, file: Some(file) })
+    /// The log `dir/events.jsonl`.
+    pub fn new(dir: &Path) -> EventLog {
+        EventLog {
+            path: dir.join(EVENTS_FILE),
+            file: None,
+            failed: false,
+        }
+    }
+
+    /// Whether an event was written.
+    pub fn is_open(&self) -> bool {
+        self.file.is_some()
     }
 
     /// Appends one event line: `time`, `event`, `generation`, then `fields` (an object; other values are
     /// ignored). Returns the line's object.
     pub fn append(&mut self, event: &str, generation: Option<u32>, fields: Value) -> Value {
         let line = event_line(SystemTime::now(), event, generation, fields);
-        if let Some(file) = &mut self.file {
-            let mut text = line.to_string();
-            text.push('\n');
-            // One write per line, so a reader never sees half an event (appends of one buffer are atomic).
-            if let Err(e) = file.write_all(text.as_bytes()) {
-                eprintln!(
-                    "gprl: cannot write {}: {e}; the run goes on without its event log",
-                    self.path.display()
-                );
-                self.file = None;
-            }
+        if self.failed {
+            return line;
+        }
+        let mut text = line.to_string();
+        text.push('\n');
+        let written = match &mut self.file {
+            Some(file) => file.write_all(text.as_bytes()),
+            None => std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(&self.path)
+                .and_then(|mut file| {
+                    // One write per line, so a reader never sees half an event (appends of one buffer are atomic).
+                    file.write_all(text.as_bytes())?;
+                    self.file = Some(file);
+                    Ok(())
+                }),
+        };
+        if let Err(e) = written {
+            eprintln!(
+                "gprl: cannot write {}: {e}; the run goes on without its event log",
+                self.path.display()
+            );
+            self.failed = true;
+            self.file = None;
         }
         line
     }

@@ -107,14 +107,6 @@ pub struct LiveOptions {
 /// Why the live view did not start.
 #[derive(Debug, thiserror::Error)]
 pub enum LiveError {
-    /// `events.jsonl` cannot be opened.
-    #[error("cannot open {path}: {error}")]
-    Events {
-        /// The file.
-        path: String,
-        /// Why.
-        error: std::io::Error,
-    },
     /// The page server did not start.
     #[error(transparent)]
     Server(#[from] ServerError),
@@ -126,13 +118,7 @@ pub enum LiveError {
 impl Live {
     /// Starts the web thread (and the server, with `opts.http`).
     pub fn start(opts: LiveOptions) -> Result<Live, LiveError> {
-        let log = match &opts.dir {
-            Some(dir) => Some(EventLog::open(dir).map_err(|error| LiveError::Events {
-                path: dir.join(events::EVENTS_FILE).display().to_string(),
-                error,
-            })?),
-            None => None,
-        };
+        let log = opts.dir.as_deref().map(EventLog::new);
         let (published, server) = match opts.http {
             Some(addr) => {
                 let (publisher, server) = PageServer::start(addr, opts.token.clone(), opts.metrics)?;
@@ -163,6 +149,7 @@ impl Live {
         LiveProgress {
             inner,
             tx: self.tx.clone(),
+            detail: self.server.is_some(),
         }
     }
 
@@ -217,6 +204,8 @@ pub struct LiveProgress {
     inner: Box<dyn Progress>,
     /// To the web thread.
     tx: Sender<Update>,
+    /// The page is served, so the engine's generation detail (the front's formulas) is worth its cost.
+    detail: bool,
 }
 
 impl Progress for LiveProgress {
@@ -241,7 +230,7 @@ impl Progress for LiveProgress {
     }
 
     fn wants_detail(&self) -> bool {
-        true
+        self.detail || self.inner.wants_detail()
     }
 
     fn detail(&mut self, d: &GenerationDetail) {
@@ -474,7 +463,18 @@ impl WebThread {
             }
             RunEnd::Failed(error) => {
                 self.page.status = "failed".into();
-                self.event("run_failed", self.done, json!({ "error": error }));
+                if self.log.as_ref().is_some_and(EventLog::is_open) {
+                    self.event("run_failed", self.done, json!({ "error": error }));
+                } else {
+                    // A run that failed before it started (a check, no worker) leaves its directory untouched.
+                    let line = events::event_line(
+                        std::time::SystemTime::now(),
+                        "run_failed",
+                        None,
+                        json!({ "error": error }),
+                    );
+                    self.page.event(line);
+                }
             }
         }
         self.tick();
