@@ -857,13 +857,20 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
             })
             .collect();
         let pick = pick::pick(&candidates, &self.cfg.pick).ok().map(|i| members[i].id);
+        // Only the front's members are cloned here; their formulas are made on the receiver's thread.
+        let first = nsga2::non_dominated_sort(&objectives(members))
+            .into_iter()
+            .next()
+            .unwrap_or_default();
+        let front: Vec<Individual<G>> = first.iter().map(|&i| members[i].clone()).collect();
+        let env = self.env.clone();
         crate::progress::GenerationDetail {
             generation: g,
             budget: self.cfg.schedule.budget(g),
             spread,
             population_mean,
             pick,
-            front: report::live_front(&self.env, members, pick),
+            front: crate::progress::FrontBuilder(Arc::new(move || report::live_front(&env, &front, pick))),
         }
     }
 

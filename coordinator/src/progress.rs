@@ -50,9 +50,20 @@ pub struct GenerationReport {
     pub evaluator_status: Option<String>,
 }
 
+/// Builds the entries of a generation's front (simplification and formulas), on the thread that calls it: the
+/// engine only clones the front's members into it, so the formulas never delay a generation.
+#[derive(Clone)]
+pub struct FrontBuilder(pub std::sync::Arc<dyn Fn() -> Vec<crate::output::front::FrontEntry> + Send + Sync>);
+
+impl std::fmt::Debug for FrontBuilder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("FrontBuilder")
+    }
+}
+
 /// What a finished generation shows beyond its [`GenerationReport`], for the live page ([`crate::web`]): only
-/// built when a [`Progress`] asks for it ([`Progress::wants_detail`]), since the formulas cost time.
-#[derive(Clone, Debug, PartialEq)]
+/// built when a [`Progress`] asks for it ([`Progress::wants_detail`]).
+#[derive(Clone, Debug)]
 pub struct GenerationDetail {
     /// The generation just completed.
     pub generation: u32,
@@ -64,8 +75,8 @@ pub struct GenerationDetail {
     pub population_mean: f64,
     /// The policy the run would return now ([`crate::pick`] over the members), if one can be picked.
     pub pick: Option<u64>,
-    /// The members' Pareto front, each distinct policy once, as `front.json` lists it.
-    pub front: Vec<crate::output::front::FrontEntry>,
+    /// The members' Pareto front, each distinct policy once, as `front.json` lists it (built when called).
+    pub front: FrontBuilder,
 }
 
 /// A callback run on the file writer's thread once a checkpoint is on disk.

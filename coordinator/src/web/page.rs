@@ -193,10 +193,10 @@ impl PageState {
         self.status = "running".into();
     }
 
-    /// The detail of a generation arrives (before its report): the front moves on.
+    /// The detail of a generation arrives (before its report): the front moves on (its formulas are made here).
     pub fn detail(&mut self, d: &GenerationDetail) {
         self.previous_front = std::mem::take(&mut self.front);
-        self.front = d.front.iter().map(FrontPoint::of).collect();
+        self.front = (d.front.0)().iter().map(FrontPoint::of).collect();
         self.pick = d.pick;
         let mut spread: Vec<[u64; 2]> = d.spread.iter().map(|&(id, n)| [id, n]).collect();
         spread.sort_by(|a, b| b[1].cmp(&a[1]).then(a[0].cmp(&b[0])));
