@@ -118,6 +118,12 @@ pub trait Evaluator: Send + Sync {
     fn occupancy(&self) -> Option<Occupancy> {
         None
     }
+
+    /// The workers' gauges and counters (connected, slots, leases, losses), for the live page; `None` (the
+    /// default) for an evaluator without a scheduler.
+    fn workers(&self) -> Option<crate::service::Snapshot> {
+        None
+    }
 }
 
 /// Slot-seconds an evaluator offered and spent simulating, each summed since it started: the busy share of an

@@ -33,3 +33,4 @@ pub mod tree;
 pub mod tune;
 pub mod ucb;
 pub mod validate;
+pub mod web;

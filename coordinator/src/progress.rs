@@ -58,6 +58,38 @@ pub struct GenerationReport {
     pub utilisation: Option<f64>,
 }
 
+/// Builds the entries of a generation's front (simplification and formulas), on the thread that calls it: the
+/// engine only clones the front's members into it, so the formulas never delay a generation.
+#[derive(Clone)]
+pub struct FrontBuilder(pub std::sync::Arc<dyn Fn() -> Vec<crate::output::front::FrontEntry> + Send + Sync>);
+
+impl std::fmt::Debug for FrontBuilder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("FrontBuilder")
+    }
+}
+
+/// What a finished generation shows beyond its [`GenerationReport`], for the live page ([`crate::web`]): only
+/// built when a [`Progress`] asks for it ([`Progress::wants_detail`]).
+#[derive(Clone, Debug)]
+pub struct GenerationDetail {
+    /// The generation just completed.
+    pub generation: u32,
+    /// The bandit's budget of this generation (UCB rounds T).
+    pub budget: u32,
+    /// Episodes each evaluated policy got in this generation, as (policy id, episodes), in pool order.
+    pub spread: Vec<(u64, u64)>,
+    /// Mean of the members' mean returns.
+    pub population_mean: f64,
+    /// The policy the run would return now ([`crate::pick`] over the members), if one can be picked.
+    pub pick: Option<u64>,
+    /// The members' Pareto front, each distinct policy once, as `front.json` lists it (built when called).
+    pub front: FrontBuilder,
+}
+
+/// A callback run on the file writer's thread once a checkpoint is on disk.
+pub type Written = Box<dyn FnOnce() + Send>;
+
 /// Receives the engine's progress events.
 pub trait Progress {
     /// The run (or session) starts.
@@ -68,6 +100,17 @@ pub trait Progress {
     fn message(&mut self, text: &str);
     /// The run ended (finished or stopped).
     fn finish(&mut self);
+    /// Whether [`Progress::detail`] should be called (default: no, and the engine builds none).
+    fn wants_detail(&self) -> bool {
+        false
+    }
+    /// A completed generation's detail, just before its [`Progress::generation`] (only if wanted).
+    fn detail(&mut self, _detail: &GenerationDetail) {}
+    /// A callback to run once the checkpoint of `generation` is on disk (a checkpoint replaced by a newer one
+    /// before it was written never runs its callback). Default: none.
+    fn checkpoint_written(&mut self, _generation: u32) -> Option<Written> {
+        None
+    }
 }
 
 /// Reports nothing.
