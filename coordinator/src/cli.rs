@@ -568,7 +568,7 @@ fn train(a: TrainArgs) -> Result<ExitCode> {
         }
         let mut opts = evaluator_options(&a.evaluator, Some(&dir.path))?;
         let (live, progress) = live_view(&a, &dir, &mut opts, progress)?;
-        let mut progress = with_stop(progress);
+        let progress = with_stop(progress);
         let (_, evaluator) = evaluator_for(&opts, EnvRequest::Known(&ck.env), &stop)?;
         live.set_evaluator(evaluator.clone());
         let signalled = install_sigint(&stop);
@@ -600,7 +600,7 @@ fn train(a: TrainArgs) -> Result<ExitCode> {
         };
         let mut opts = evaluator_options(&a.evaluator, Some(&dir.path))?;
         let (live, progress) = live_view(&a, &dir, &mut opts, progress)?;
-        let mut progress = with_stop(progress);
+        let progress = with_stop(progress);
         let (env, evaluator) = evaluator_for(&opts, request, &stop)?;
         live.set_evaluator(evaluator.clone());
         let signalled = install_sigint(&stop);

@@ -1027,7 +1027,12 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
         // A tuned policy is not in the search's archive: its original (same structure, other constants) is.
         let in_archive = finalists
             .as_ref()
-            .and_then(|f| f.tuned_from.iter().find(|(id, _)| *id == chosen.id).map(|&(_, from)| from))
+            .and_then(|f| {
+                f.tuned_from
+                    .iter()
+                    .find(|(id, _)| *id == chosen.id)
+                    .map(|&(_, from)| from)
+            })
             .unwrap_or(chosen.id);
         let files = self.search_files(Some(in_archive));
         if !files.is_empty() {

@@ -383,7 +383,11 @@ fn a_run_is_the_same_on_any_thread_count_and_after_a_resume_in_either_phase() {
         assert_eq!(a["generation"], 12);
         // The chosen policy's archive entry: a tuned policy (the MountainCarContinuous preset tunes) is marked at
         // the cell of the policy it was tuned from.
-        let in_archive = if policy["tuned_from"].is_null() { &policy["id"] } else { &policy["tuned_from"] };
+        let in_archive = if policy["tuned_from"].is_null() {
+            &policy["id"]
+        } else {
+            &policy["tuned_from"]
+        };
         assert_eq!(&a["chosen"], in_archive);
         assert_eq!(a["features"][0]["name"], "position");
         assert_eq!(a["features"][1]["name"], "velocity");
