@@ -379,7 +379,8 @@ fn tuning_real_episodes_moves_the_constants_and_keeps_the_complexity() {
 
 #[test]
 fn the_sections_are_checked_and_off_leaves_the_configuration_as_it_was() {
-    let build = |text: &str| RunConfig::build(Some("Pendulum-v1"), Some(("x.toml", text)), None);
+    // Acrobot's preset has both phases off.
+    let build = |text: &str| RunConfig::build(Some("Acrobot-v1"), Some(("x.toml", text)), None);
     let err = build("[tuning]\nmembers = 2\n").unwrap_err().to_string();
     assert!(err.contains("tuning.members") && err.contains("[validation]"), "{err}");
     let err = build("[validation]\nepisodes = 1000000000\n").unwrap_err().to_string();
@@ -399,11 +400,11 @@ fn the_sections_are_checked_and_off_leaves_the_configuration_as_it_was() {
     let off = build("[validation]\nepisodes = 0\n").unwrap();
     assert_eq!(
         off.to_toml().unwrap(),
-        gprl_coordinator::presets::preset("Pendulum-v1").to_toml().unwrap()
+        gprl_coordinator::presets::preset("Acrobot-v1").to_toml().unwrap()
     );
     // What a configuration writes, it reads back.
     assert_eq!(
-        RunConfig::build(Some("Pendulum-v1"), Some(("y.toml", &text)), None).unwrap(),
+        RunConfig::build(Some("Acrobot-v1"), Some(("y.toml", &text)), None).unwrap(),
         on
     );
 }
