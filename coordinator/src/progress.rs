@@ -90,7 +90,8 @@ pub struct GenerationDetail {
 /// A callback run on the file writer's thread once a checkpoint is on disk.
 pub type Written = Box<dyn FnOnce() + Send>;
 
-/// Receives the engine's progress events.
+/// Receives the engine's progress events. A progress that wraps another (the stop-after and TensorBoard wrappers)
+/// must forward every method, the defaulted ones included, or the wrapped one never sees them.
 pub trait Progress {
     /// The run (or session) starts.
     fn start(&mut self, start: &RunStart);

@@ -35,7 +35,7 @@ use std::time::{SystemTime, UNIX_EPOCH};
 
 use prost::Message;
 
-use crate::progress::{GenerationReport, Progress, RunStart};
+use crate::progress::{GenerationDetail, GenerationReport, Progress, RunStart, Written};
 
 /// The run directory's subdirectory that holds the event files (`tensorboard --logdir runs/` finds it).
 pub const TB_DIR: &str = "tb";
@@ -363,6 +363,19 @@ impl Progress for TensorBoardLog {
             writer.close();
         }
         self.inner.finish();
+    }
+
+    // A wrapper forwards what its inner progress asks for too (the live page's detail and checkpoint events).
+    fn wants_detail(&self) -> bool {
+        self.inner.wants_detail()
+    }
+
+    fn detail(&mut self, detail: &GenerationDetail) {
+        self.inner.detail(detail);
+    }
+
+    fn checkpoint_written(&mut self, generation: u32) -> Option<Written> {
+        self.inner.checkpoint_written(generation)
     }
 }
 
