@@ -14,7 +14,7 @@ import os
 import sys
 
 CELL = 22  # px per observation cell
-LABEL = 230  # px for the row label
+LABEL = 320  # px for the row label
 ROW = 34  # px per row
 
 

@@ -7,7 +7,7 @@
 #
 #   ENV     a gymnasium id, e.g. Pendulum-v1 or Hopper-v5
 #   METHOD  tree | linear | map-elites (the preset of that genome or search; map-elites needs a preset with
-#           behaviour features, see docs/runs.md)
+#           behaviour features, see docs/map-elites.md)
 #   SEEDS   space-separated run seeds (default "0 1 2": the paper's three runs)
 #   CONFIG  optional TOML merged over the preset (e.g. a smaller budget); say so beside the figures
 #
@@ -23,7 +23,9 @@ seeds="${3:-0 1 2}"
 config="${4:-}"
 case "$method" in
   tree | linear) genome_args=(--genome "$method") ;;
-  map-elites) genome_args=(--search map-elites) ;;
+  # MAP-Elites is a config file's choice ([evolution] selection = "map_elites" layers its preset); a CONFIG of
+  # your own for it must say so too.
+  map-elites) genome_args=(--genome tree); config="${config:-scripts/table2/map-elites.toml}" ;;
   *) echo "scripts/table2.sh: METHOD must be tree, linear or map-elites, not '$method'" >&2; exit 2 ;;
 esac
 [ -n "$config" ] && [ ! -f "$config" ] && { echo "scripts/table2.sh: no config file '$config'" >&2; exit 2; }
