@@ -812,7 +812,12 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
                     .then(a.id.cmp(&b.id))
             })
             .expect("generation() refuses a search left without members");
-        let front_size = nsga2::non_dominated_sort(&objectives(pop)).first().map_or(0, Vec::len);
+        // One sort and one pick per generation, shared by the report, the TensorBoard curve and the page's detail.
+        let first_front = nsga2::first_front(&objectives(pop));
+        let front_size = first_front.len();
+        let candidates: Vec<Candidate> = pop.iter().map(Individual::candidate).collect();
+        let picked = pick::pick(&candidates, &self.cfg.pick).ok();
+        let pick = picked.map(|i| (pop[i].id, pop[i].complexity));
         let row = HistoryRow {
             generation: g,
             budget: self.cfg.schedule.budget(g),
@@ -832,7 +837,13 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
         let elapsed = self.started.elapsed().as_secs_f64();
         self.checkpoint(elapsed)?;
         if self.progress.wants_detail() {
-            let detail = self.detail(g, generation.spread, row.population_mean);
+            let detail = self.detail(
+                g,
+                generation.spread,
+                row.population_mean,
+                pick.map(|(id, _)| id),
+                &first_front,
+            );
             self.progress.detail(&detail);
         }
         let rate = |x: u64| if elapsed > 0.0 { x as f64 / elapsed } else { 0.0 };
@@ -841,8 +852,8 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
             .zip(self.occupancy)
             .and_then(|(now, then)| now.busy_share_since(&then));
         self.occupancy = occupancy;
-        let pick_complexity =
-            pick_complexity(self.state.search.members(), &self.cfg.pick).unwrap_or(row.best_complexity);
+        // A validated configuration and a non-empty search always give a pick; the best policy stands in otherwise.
+        let pick_complexity = pick.map_or(row.best_complexity, |(_, complexity)| complexity);
         self.progress.generation(&GenerationReport {
             generation: g,
             generations: self.cfg.evolution.generations,
@@ -922,25 +933,19 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
     }
 
     /// The live page's view of committed generation `g` (only built when a progress wants it): the pick, and
-    /// the front as `front.json` would list it now.
-    fn detail(&self, g: u32, spread: Vec<(u64, u64)>, population_mean: f64) -> crate::progress::GenerationDetail {
+    /// the front as `front.json` would list it now, from the members of `first_front` (indices into the search's
+    /// members).
+    fn detail(
+        &self,
+        g: u32,
+        spread: Vec<(u64, u64)>,
+        population_mean: f64,
+        pick: Option<u64>,
+        first_front: &[usize],
+    ) -> crate::progress::GenerationDetail {
         let members = self.state.search.members();
-        let candidates: Vec<Candidate> = members
-            .iter()
-            .map(|m| Candidate {
-                id: m.id,
-                mean: m.stats.mean,
-                evaluations: m.stats.n,
-                complexity: m.complexity,
-            })
-            .collect();
-        let pick = pick::pick(&candidates, &self.cfg.pick).ok().map(|i| members[i].id);
         // Only the front's members are cloned here; their formulas are made on the receiver's thread.
-        let first = nsga2::non_dominated_sort(&objectives(members))
-            .into_iter()
-            .next()
-            .unwrap_or_default();
-        let front: Vec<Individual<G>> = first.iter().map(|&i| members[i].clone()).collect();
+        let front: Vec<Individual<G>> = first_front.iter().map(|&i| members[i].clone()).collect();
         let env = self.env.clone();
         crate::progress::GenerationDetail {
             generation: g,
@@ -961,15 +966,7 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
         let chosen = match &finalists {
             Some(f) => f.members[f.chosen].clone(),
             None => {
-                let candidates: Vec<Candidate> = members
-                    .iter()
-                    .map(|m| Candidate {
-                        id: m.id,
-                        mean: m.stats.mean,
-                        evaluations: m.stats.n,
-                        complexity: m.complexity,
-                    })
-                    .collect();
+                let candidates: Vec<Candidate> = members.iter().map(Individual::candidate).collect();
                 members[pick::pick(&candidates, &self.cfg.pick)?].clone()
             }
         };
@@ -1113,21 +1110,4 @@ fn render_search_file(dir: &RunDir, f: SearchFile) -> Result<PendingFile, Output
         bytes,
         sync: false,
     })
-}
-
-/// The complexity of the policy `pick` would choose from `members` now (`None` only if it can choose none, which a
-/// validated configuration and a non-empty search rule out). It reads training means only and costs at most a
-/// non-dominated sort of the survivors (the knee rule), as the front size already does, so every generation's
-/// report has it.
-fn pick_complexity<G: Genome>(members: &[Individual<G>], pick: &pick::PickConfig) -> Option<u32> {
-    let candidates: Vec<Candidate> = members
-        .iter()
-        .map(|m| Candidate {
-            id: m.id,
-            mean: m.stats.mean,
-            evaluations: m.stats.n,
-            complexity: m.complexity,
-        })
-        .collect();
-    pick::pick(&candidates, pick).ok().map(|i| members[i].complexity)
 }

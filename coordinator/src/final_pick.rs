@@ -67,10 +67,7 @@ pub fn choose<G: Genome, E: From<PickError>>(
     next_id: u64,
     simulate: &mut dyn FnMut(Vec<EpisodeJob>) -> Result<Vec<EpisodeResult>, E>,
 ) -> Result<Finalists<G>, E> {
-    let mut front: Vec<usize> = nsga2::non_dominated_sort(&objectives(members))
-        .into_iter()
-        .next()
-        .unwrap_or_default();
+    let mut front: Vec<usize> = nsga2::first_front(&objectives(members));
     front.sort_by_key(|&i| members[i].id);
     let mut finalists: Vec<Individual<G>> = front.iter().map(|&i| members[i].clone()).collect();
     let codes: Vec<_> = finalists.iter().map(|m| m.code.clone()).collect();

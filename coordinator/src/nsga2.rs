@@ -23,6 +23,12 @@ pub fn dominates<const M: usize>(a: &[f64; M], b: &[f64; M]) -> bool {
     strictly
 }
 
+/// The Pareto front of the points (front 0 of [`non_dominated_sort`]; empty for no points), indices in
+/// increasing order.
+pub fn first_front<const M: usize>(points: &[[f64; M]]) -> Vec<usize> {
+    non_dominated_sort(points).into_iter().next().unwrap_or_default()
+}
+
 /// Splits the points into non-dominated fronts (front 0 is the Pareto front). Each front lists indices
 /// in increasing order; every index appears in exactly one front.
 pub fn non_dominated_sort<const M: usize>(points: &[[f64; M]]) -> Vec<Vec<usize>> {

@@ -83,6 +83,16 @@ pub struct SavedIndividual {
 }
 
 impl<G: Genome> Individual<G> {
+    /// This policy as the pick sees it on its training returns.
+    pub fn candidate(&self) -> crate::pick::Candidate {
+        crate::pick::Candidate {
+            id: self.id,
+            mean: self.stats.mean,
+            evaluations: self.stats.n,
+            complexity: self.complexity,
+        }
+    }
+
     /// A new policy (no returns yet) compiled for `shape`.
     pub fn new(id: u64, genome: G, shape: &Shape) -> Result<Individual<G>, String> {
         let program = genome.compile(shape)?;

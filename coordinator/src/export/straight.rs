@@ -417,17 +417,8 @@ mod tests {
                 dst,
                 a
             }),
-            (0..8usize, r.clone(), r.clone(), r.clone()).prop_map(|(k, dst, a, b)| Instr::Binary {
-                op: [
-                    BinOp::Add,
-                    BinOp::Sub,
-                    BinOp::Mul,
-                    BinOp::Div,
-                    BinOp::Min,
-                    BinOp::Max,
-                    BinOp::Gt,
-                    BinOp::Lt
-                ][k],
+            (0..BinOp::ALL.len(), r.clone(), r.clone(), r.clone()).prop_map(|(k, dst, a, b)| Instr::Binary {
+                op: BinOp::ALL[k],
                 dst,
                 a,
                 b

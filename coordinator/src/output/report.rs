@@ -135,10 +135,7 @@ fn entry<G: Genome>(
 /// genome has no readable form are left out (the final report names them as an error).
 pub fn live_front<G: Genome>(env: &EnvSpec, members: &[Individual<G>], chosen: Option<u64>) -> Vec<FrontEntry> {
     let shape = Shape::of(env);
-    let first_front = nsga2::non_dominated_sort(&objectives(members))
-        .into_iter()
-        .next()
-        .unwrap_or_default();
+    let first_front = nsga2::first_front(&objectives(members));
     let entries = first_front
         .iter()
         .filter_map(|&i| entry(&members[i], env, &shape, chosen.unwrap_or(u64::MAX)).ok())
@@ -162,10 +159,7 @@ pub fn assemble<G: Genome>(
         None => {
             let points = objectives(members);
             // The members stay as the search left them; only the report lists each distinct policy once.
-            let first_front = nsga2::non_dominated_sort(&points)
-                .into_iter()
-                .next()
-                .unwrap_or_default();
+            let first_front = nsga2::first_front(&points);
             first_front
                 .iter()
                 .map(|&i| entry(&members[i], env, &shape, chosen.id))
@@ -178,10 +172,7 @@ pub fn assemble<G: Genome>(
                 .zip(v.stats)
                 .map(|(m, s)| [s.mean, -f64::from(m.complexity)])
                 .collect();
-            let first_front = nsga2::non_dominated_sort(&points)
-                .into_iter()
-                .next()
-                .unwrap_or_default();
+            let first_front = nsga2::first_front(&points);
             first_front
                 .iter()
                 .map(|&i| {
