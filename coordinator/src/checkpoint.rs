@@ -195,6 +195,49 @@ impl Checkpoint {
         Ok(())
     }
 
+    /// Sets the run's total generations to `generations` (what `gprl train --resume DIR --generations N` does):
+    /// a stopped or finished run goes on to `generations`, or a stopped one ends at a generation it has already
+    /// reached. Nothing in generation `g` depends on the total beyond whether `g` is the last (the budget
+    /// schedule counts from generation 0; the final phases draw their own seed streams), so the result is the
+    /// run started with this total, byte for byte. A MAP-Elites run keeps where its grid phase ends once the
+    /// NSGA-II pass has begun (the pass gets longer or shorter); before that, the pass still needs its
+    /// `nsga2_generations` after this generation. Returns the previous total; an error says what total is
+    /// possible.
+    pub fn set_generations(&mut self, generations: u32) -> Result<u32, String> {
+        // On a copy: a total that is refused leaves the checkpoint as it was.
+        let mut config = self.config.clone();
+        let previous = config.evolution.generations;
+        let g = self.generation;
+        if generations < g {
+            return Err(format!(
+                "the run has completed generation {g}; its total cannot be less ({generations} asked)"
+            ));
+        }
+        if let Some(m) = &mut config.map_elites {
+            let grid_end = m.grid_end(&config.evolution);
+            if g > grid_end {
+                // In the pass: the grid's end is history, the pass's length follows the new total.
+                if generations <= grid_end {
+                    return Err(format!(
+                        "generation {g} is in the NSGA-II pass after MAP-Elites' grid phase (which ended at                          generation {grid_end}): the total must be at least {g}"
+                    ));
+                }
+                m.nsga2_generations = generations - grid_end;
+            } else if generations < g + m.nsga2_generations {
+                return Err(format!(
+                    "generation {g} is in MAP-Elites' grid phase and the NSGA-II pass after it takes \
+                     map_elites.nsga2_generations = {} generations: the total must be at least {}",
+                    m.nsga2_generations,
+                    g + m.nsga2_generations
+                ));
+            }
+        }
+        config.evolution.generations = generations;
+        config.validate().map_err(|e| e.to_string())?;
+        self.config = config;
+        Ok(previous)
+    }
+
     /// Reads the checkpoint of `dir`.
     pub fn load(dir: &RunDir) -> Result<Checkpoint, CheckpointError> {
         // The format first: a checkpoint of another format need not parse as this one.

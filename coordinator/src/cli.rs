@@ -273,6 +273,11 @@ pub struct TrainArgs {
     /// Continue the checkpointed run in this directory.
     #[arg(long, conflicts_with_all = ["env", "config", "seed", "genome", "out", "print_config"])]
     pub resume: Option<PathBuf>,
+    /// The run's total generations (overrides evolution.generations). With --resume: take a stopped or
+    /// finished run on to this many generations, or end a stopped one at a generation it has reached; the
+    /// result is the run started with this total (see docs/runs.md).
+    #[arg(long, value_name = "N")]
+    pub generations: Option<u32>,
     /// Stop (with a valid checkpoint) after this generation completes (for testing resume).
     #[arg(long, hide = true)]
     pub stop_after_generations: Option<u32>,
@@ -554,7 +559,24 @@ fn train(a: TrainArgs) -> Result<ExitCode> {
         // Locked first: a second resume of the directory stops here, naming the first, before it starts a
         // service or waits for workers.
         let dir = RunDir::new(resume).locked(false)?;
-        let ck = Checkpoint::load(&dir)?;
+        let mut ck = Checkpoint::load(&dir)?;
+        if let Some(n) = a.generations {
+            let finished = evolve::is_finished(&dir, &ck);
+            let previous = ck
+                .set_generations(n)
+                .map_err(|problem| anyhow!("--generations {n} for {}: {problem}", dir.path.display()))?;
+            if n != previous {
+                println!(
+                    "{}: {previous} → {n} generations{}",
+                    dir.path.display(),
+                    if finished && n > ck.generation {
+                        " (the finished run goes on; its final files are replaced when it finishes)"
+                    } else {
+                        ""
+                    }
+                );
+            }
+        }
         if evolve::is_finished(&dir, &ck) {
             // Nothing left to do: the outputs stay as the run wrote them.
             println!(
@@ -580,6 +602,10 @@ fn train(a: TrainArgs) -> Result<ExitCode> {
         // The parser admits only the names `from_name` knows.
         let genome = a.genome.as_deref().and_then(GenomeKind::from_name);
         let mut cfg = RunConfig::load_for(a.env.as_deref(), genome, a.config.as_deref(), a.seed)?;
+        if let Some(n) = a.generations {
+            cfg.evolution.generations = n;
+            cfg.validate()?;
+        }
         // The flag overrides the file's env.implementation; the result is what runs, prints and is saved.
         if let Some(implementation) = env_impl_flag(&a.evaluator)? {
             cfg.env.implementation = implementation.to_string();

@@ -299,6 +299,44 @@ fn resume_after_a_stop_matches_the_uninterrupted_run() {
 }
 
 #[test]
+fn generations_sets_the_total_and_takes_a_finished_run_further() {
+    let base = scratch("generations");
+    let cfg = write_config(&base);
+    let whole = base.join("whole").display().to_string();
+    let short = base.join("short").display().to_string();
+    ok(&train_small(&cfg, &whole, &[]));
+    ok(&train_small(&cfg, &short, &["--generations", "6"]));
+    assert_eq!(json(&Path::new(&short).join("front.json"))["generations"], 6);
+    let more = ok(&["train", "--resume", &short, "--generations", "10"]);
+    assert!(
+        more.contains("6 → 10 generations (the finished run goes on; its final files are replaced when it finishes)"),
+        "{more}"
+    );
+    for f in ["front.json", "policy.json", "config.toml"] {
+        assert!(
+            std::fs::read(Path::new(&whole).join(f)).unwrap() == std::fs::read(Path::new(&short).join(f)).unwrap(),
+            "{f}: a 6-generation run taken to 10 differs from the 10-generation run"
+        );
+    }
+    let err = failed(&["train", "--resume", &short, "--generations", "9"]);
+    assert!(
+        err.contains(&format!(
+            "--generations 9 for {short}: the run has completed generation 10; its total cannot be less (9 asked)"
+        )),
+        "{err}"
+    );
+    let same = ok(&["train", "--resume", &short, "--generations", "10"]);
+    assert!(same.contains("is a finished run"), "{same}");
+    let err = failed(&train_small(
+        &cfg,
+        &base.join("zero").display().to_string(),
+        &["--generations", "0"],
+    ));
+    assert!(err.contains("evolution.generations"), "{err}");
+    let _ = std::fs::remove_dir_all(&base);
+}
+
+#[test]
 fn print_config_and_config_errors() {
     let base = scratch("config");
     let printed = ok(&["train", "--env", "Acrobot-v1", "--seed", "5", "--print-config"]);
