@@ -13,7 +13,7 @@ use crate::pick::{PickConfig, PickError};
 use crate::schedule::{Schedule, ScheduleError};
 use crate::search::map_elites::MapElitesConfig;
 use crate::tree::{TreeConfig, TreeConfigError};
-use crate::tune::TuningConfig;
+use crate::tune::{OffspringTuningConfig, TuningConfig};
 use crate::ucb::UcbConfig;
 use crate::validate::ValidationConfig;
 
@@ -55,6 +55,10 @@ pub struct RunConfig {
     /// `members > 0`.
     #[serde(default, skip_serializing_if = "TuningConfig::is_off")]
     pub tuning: TuningConfig,
+    /// The constant tuning of each generation's best policies during evolution ([`crate::tune`]); off (and left
+    /// out of the file) unless `members > 0`.
+    #[serde(default, skip_serializing_if = "OffspringTuningConfig::is_off")]
+    pub offspring_tuning: OffspringTuningConfig,
 }
 
 /// The `[env]` section.
@@ -349,6 +353,15 @@ impl RunConfig {
             |(key, value, message): (&'static str, String, String)| ConfigError::Invalid { key, value, message };
         self.validation.validate().map_err(section)?;
         self.tuning.validate().map_err(section)?;
+        self.offspring_tuning.validate().map_err(section)?;
+        if !self.offspring_tuning.is_off() && self.evolution.selection == Selection::MapElites {
+            return Err(invalid(
+                "offspring_tuning.members",
+                &self.offspring_tuning.members,
+                "offspring tuning is for NSGA-II and tournament selection: MAP-Elites places a policy by the \
+                 behaviour its training episodes measured, which tuning episodes do not; set members = 0",
+            ));
+        }
         if !self.tuning.is_off() && self.validation.is_off() {
             return Err(invalid(
                 "tuning.members",

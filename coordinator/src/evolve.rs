@@ -46,7 +46,9 @@ use crate::search::tournament::MuPlusLambdaTournament;
 use crate::search::{Breeding, FileContext, Search, SearchFile};
 use crate::seeds;
 use crate::tree::Team;
+use crate::tune;
 use crate::ucb::{self, Arm, ReturnStats};
+use crate::validate::Spend;
 
 /// Test episodes per evaluator batch (the stop flag is checked between batches).
 const TEST_BATCH: usize = 250;
@@ -574,11 +576,18 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
     /// Runs the remaining generations, then picks, tests and writes the outputs.
     fn run(mut self) -> Result<TrainOutcome, TrainError> {
         let e = &self.cfg.evolution;
-        let planned = self.state.search.planned_episodes(&self.cfg).unwrap_or_else(|| {
-            self.cfg
-                .schedule
-                .total_episodes(e.generations, e.mu, e.lambda, self.cfg.ucb.k)
-        });
+        let ot = &self.cfg.offspring_tuning;
+        let tuning_generations = (1..=e.generations).filter(|&g| ot.tunes_in(g)).count() as u64;
+        let planned = self
+            .state
+            .search
+            .planned_episodes(&self.cfg)
+            .unwrap_or_else(|| {
+                self.cfg
+                    .schedule
+                    .total_episodes(e.generations, e.mu, e.lambda, self.cfg.ucb.k)
+            })
+            .saturating_add(tuning_generations.saturating_mul(ot.max_episodes()));
         let first = self.state.generation.map_or(0, |g| g + 1);
         self.progress.start(&RunStart {
             env: self.env.id.clone(),
@@ -696,6 +705,14 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
             .iter()
             .map(|a| (a.id, a.stats.n.saturating_sub(a.n_start)))
             .collect();
+        let mut spend = (spend.episodes, spend.steps, spend.batches);
+        if self.cfg.offspring_tuning.tunes_in(g) {
+            let tuned = self.tune_offspring(g, &pool, &mut next_id)?;
+            spend.0 += tuned.1.episodes;
+            spend.1 = spend.1.saturating_add(tuned.1.steps);
+            spend.2 += tuned.1.batches;
+            pool.extend(tuned.0);
+        }
         // Invalid policies leave here, in id order as the rest stays: with none, the search sees what it always did.
         let (valid, invalid): (Vec<_>, Vec<_>) = pool.into_iter().partition(Individual::is_valid);
         let rejected = invalid.iter().map(|m| m.stats.rejected).fold(0u64, u64::saturating_add);
@@ -715,10 +732,43 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
             search,
             rng,
             next_id,
-            spend: (spend.episodes, spend.steps, spend.batches),
+            spend,
             invalid: (invalid.len() as u64, rejected),
             spread,
         })
+    }
+
+    /// Generation `g`'s offspring tuning (`[offspring_tuning]`, [`crate::tune`]): the constants of the pool's
+    /// best valid policies with constants (by training mean, then id) are tuned through the evaluator, and each
+    /// tuned one is returned as a new policy (ids from `next_id`, so the pool stays in id order) with its mean
+    /// from its last comparison, for selection to keep or drop.
+    fn tune_offspring(
+        &self,
+        g: u32,
+        pool: &[Individual<G>],
+        next_id: &mut u64,
+    ) -> Result<(Vec<Individual<G>>, Spend), Halt> {
+        let cfg = self.cfg.offspring_tuning.as_tuning();
+        let targets: Vec<&G> = tune::offspring_targets(pool, cfg.members, |g: &G| !g.constants().is_empty())
+            .into_iter()
+            .map(|i| &pool[i].genome)
+            .collect();
+        let (tuned, spend) = tune::tune(
+            &targets,
+            &self.shape,
+            &cfg,
+            self.cfg.seed,
+            tune::offspring_stream(g),
+            &mut |jobs| self.simulate(jobs),
+        )?;
+        let mut new = Vec::with_capacity(tuned.len());
+        for t in tuned {
+            let mut m = self.individual(*next_id, t.genome)?;
+            *next_id += 1;
+            m.stats = t.stats;
+            new.push(m);
+        }
+        Ok((new, spend))
     }
 
     /// Runs one batch through the evaluator, unless a stop was asked for.

@@ -91,7 +91,7 @@ pub fn choose<G: Genome, E: From<PickError>>(
             }
         }
         let genomes: Vec<&G> = targets.iter().map(|&i| &finalists[i].genome).collect();
-        let (tuned, spend) = tune::tune(&genomes, shape, &cfg.tuning, cfg.seed, simulate)?;
+        let (tuned, spend) = tune::tune(&genomes, shape, &cfg.tuning, cfg.seed, 0, simulate)?;
         tuning_spend = spend;
         let mut id = next_id;
         let mut new = Vec::new();

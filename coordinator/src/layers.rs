@@ -19,7 +19,7 @@ use crate::presets;
 use crate::schedule::Schedule;
 use crate::search::map_elites::MapElitesConfig;
 use crate::tree::TreeConfig;
-use crate::tune::TuningConfig;
+use crate::tune::{OffspringTuningConfig, TuningConfig};
 use crate::ucb::UcbConfig;
 use crate::validate::ValidationConfig;
 
@@ -56,6 +56,8 @@ struct FileConfig {
     validation: Option<ValidationConfig>,
     /// `[tuning]`.
     tuning: Option<TuningConfig>,
+    /// `[offspring_tuning]`.
+    offspring_tuning: Option<OffspringTuningConfig>,
 }
 
 /// The `[env]` section of a user's file.

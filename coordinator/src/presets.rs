@@ -44,7 +44,7 @@ use crate::pick::{PickConfig, PickRule};
 use crate::schedule::Schedule;
 use crate::search::map_elites::{Feature, MapElitesConfig};
 use crate::tree::{FunctionSet, TreeConfig};
-use crate::tune::{DEFAULT_TUNING_MEMBERS, TuningConfig};
+use crate::tune::{DEFAULT_TUNING_MEMBERS, OffspringTuningConfig, TuningConfig};
 use crate::ucb::UcbConfig;
 use crate::validate::{DEFAULT_VALIDATION_EPISODES, ValidationConfig};
 
@@ -237,6 +237,7 @@ pub fn preset_for(env_id: &str, kind: GenomeKind) -> RunConfig {
         map_elites: None,
         validation: ValidationConfig::default(),
         tuning: TuningConfig::default(),
+        offspring_tuning: OffspringTuningConfig::default(),
     };
     match kind {
         GenomeKind::Tree => {

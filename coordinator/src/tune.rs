@@ -30,6 +30,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::evaluator::{EpisodeJob, EpisodeResult, PolicyCode};
 use crate::genome::{Genome, Shape};
+use crate::population::Individual;
 use crate::seeds;
 use crate::ucb::ReturnStats;
 use crate::validate::Spend;
@@ -81,6 +82,120 @@ impl Default for TuningConfig {
             sigma: 0.1,
         }
     }
+}
+
+/// The `[offspring_tuning]` section: during evolution, every `every` generations, the constants of the
+/// generation's `members` best policies (by training mean after the bandit, among those with constants) are tuned
+/// as the module doc says, for `iterations` comparisons of `episodes` episodes, and each tuned policy joins the
+/// generation's pool as a new policy (its structure, so its complexity, unchanged; its mean from its last
+/// comparison) for selection to keep or drop: Lamarckian constant tuning. The episodes count in the generation's.
+/// Absent (or `members = 0`), off; present, it tunes [`DEFAULT_TUNING_MEMBERS`] policies unless `members` says
+/// otherwise, and each key it leaves out has its [`Default`] value.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OffspringTuningConfig {
+    /// Policies tuned per tuning generation (0: off; a section that does not name it, [`DEFAULT_TUNING_MEMBERS`]).
+    #[serde(default = "default_members")]
+    pub members: usize,
+    /// Tune in generations 1, 1 + every, 1 + 2·every, … (generation 0 is the random initial population).
+    pub every: u32,
+    /// Comparisons (parent against child) per tuned policy.
+    pub iterations: u32,
+    /// Episodes each candidate plays per comparison (the same seeds for both).
+    pub episodes: u32,
+    /// The starting step size σ, relative to each constant's scale.
+    pub sigma: f64,
+}
+
+impl Default for OffspringTuningConfig {
+    /// Off; the other keys hold the values a section that only sets `members` gets.
+    fn default() -> OffspringTuningConfig {
+        OffspringTuningConfig {
+            members: 0,
+            every: 1,
+            iterations: 4,
+            episodes: 8,
+            sigma: 0.1,
+        }
+    }
+}
+
+impl OffspringTuningConfig {
+    /// Whether offspring tuning is off (then the configuration file leaves the section out).
+    pub fn is_off(&self) -> bool {
+        self.members == 0
+    }
+
+    /// Whether generation `g` tunes.
+    pub fn tunes_in(&self, g: u32) -> bool {
+        !self.is_off() && g >= 1 && (g - 1).is_multiple_of(self.every)
+    }
+
+    /// The strategy's settings for one tuning generation, as the final tuning's section.
+    pub fn as_tuning(&self) -> TuningConfig {
+        TuningConfig {
+            members: self.members,
+            iterations: self.iterations,
+            episodes: self.episodes,
+            sigma: self.sigma,
+        }
+    }
+
+    /// The most episodes one tuning generation can spend.
+    pub fn max_episodes(&self) -> u64 {
+        self.as_tuning().max_episodes()
+    }
+
+    /// Checks the section; the error names the key, its value and what is allowed.
+    pub fn validate(&self) -> Result<(), (&'static str, String, String)> {
+        let bound = |key: &'static str, v: u64, low: u64| {
+            if v < low || v > MAX_TUNING {
+                Err((
+                    key,
+                    v.to_string(),
+                    format!("must be at least {low} and at most {MAX_TUNING}"),
+                ))
+            } else {
+                Ok(())
+            }
+        };
+        bound("offspring_tuning.members", self.members as u64, 0)?;
+        if self.is_off() {
+            return Ok(());
+        }
+        bound("offspring_tuning.every", u64::from(self.every), 1)?;
+        bound("offspring_tuning.iterations", u64::from(self.iterations), 1)?;
+        bound("offspring_tuning.episodes", u64::from(self.episodes), 1)?;
+        if !(self.sigma.is_finite() && self.sigma > 0.0 && self.sigma <= 100.0) {
+            return Err((
+                "offspring_tuning.sigma",
+                self.sigma.to_string(),
+                "must be a number in (0, 100]".to_string(),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Which of `pool` an offspring tuning tunes (indices, in tuning order): the `members` valid policies with
+/// constants (`has_constants`) of highest training mean, ties to the lower id.
+pub fn offspring_targets<G>(pool: &[Individual<G>], members: usize, has_constants: impl Fn(&G) -> bool) -> Vec<usize> {
+    let mut best: Vec<usize> = (0..pool.len())
+        .filter(|&i| pool[i].stats.is_valid() && has_constants(&pool[i].genome))
+        .collect();
+    best.sort_by(|&a, &b| {
+        let (a, b) = (&pool[a], &pool[b]);
+        b.stats.mean.total_cmp(&a.stats.mean).then(a.id.cmp(&b.id))
+    });
+    best.truncate(members);
+    best
+}
+
+/// The first tuning slot of generation `g`'s offspring tuning: above every slot of the final tuning (which
+/// starts at 0 and tunes far fewer than 2³² members), and apart for every generation, so its episode seeds and
+/// strategy streams are its own.
+pub fn offspring_stream(g: u32) -> u64 {
+    (u64::from(g) + 1) << 32
 }
 
 impl TuningConfig {
@@ -237,7 +352,8 @@ struct Slot<G> {
     moved: bool,
 }
 
-/// Tunes the constants of each of `targets` (genomes compiled for `shape`) as the module doc says, through
+/// Tunes the constants of each of `targets` (genomes compiled for `shape`) as the module doc says (target `i`
+/// is tuning slot `stream + i`: the final tuning's stream is 0, a generation's [`offspring_stream`]), through
 /// `simulate` (one batch per comparison, every member's parent and child in it, parent first); a target without
 /// constants is skipped. Returns the members whose constants changed, in target order, and what was spent.
 /// `simulate` returns one result per job, in job order.
@@ -246,6 +362,7 @@ pub fn tune<G: Genome, E>(
     shape: &Shape,
     cfg: &TuningConfig,
     run_seed: u64,
+    stream: u64,
     simulate: &mut dyn FnMut(Vec<EpisodeJob>) -> Result<Vec<EpisodeResult>, E>,
 ) -> Result<(Vec<Tuned<G>>, Spend), E> {
     let mut slots: Vec<Slot<G>> = Vec::new();
@@ -257,7 +374,7 @@ pub fn tune<G: Genome, E>(
         }
         slots.push(Slot {
             origin,
-            es: OnePlusOne::new(&x0, cfg.sigma, seeds::tuning_rng(run_seed, origin as u64)),
+            es: OnePlusOne::new(&x0, cfg.sigma, seeds::tuning_rng(run_seed, stream + origin as u64)),
             parent: ((*g).clone(), Arc::new(PolicyCode::new(program.encode()))),
             parent_stats: ReturnStats::default(),
             moved: false,
@@ -284,7 +401,7 @@ pub fn tune<G: Genome, E>(
             for code in codes {
                 jobs.extend((0..e).map(|i| EpisodeJob {
                     policy: code.clone(),
-                    seed: seeds::tuning_seed(run_seed, s.origin as u64, u64::from(t), i),
+                    seed: seeds::tuning_seed(run_seed, stream + s.origin as u64, u64::from(t), i),
                     descriptor_indices: Vec::new(),
                 }));
             }

@@ -342,7 +342,7 @@ fn tuning_real_episodes_moves_the_constants_and_keeps_the_complexity() {
         trees: vec![Tree::new(vec![Node::Var(2)]).unwrap()],
     };
     let mut sim = simulate(&env);
-    let (tuned, spend) = tune::tune(&[&plain, &team], &shape, &cfg, 9, &mut sim).unwrap();
+    let (tuned, spend) = tune::tune(&[&plain, &team], &shape, &cfg, 9, 0, &mut sim).unwrap();
     // The team without constants is skipped: one slot, two candidates per comparison.
     assert_eq!(spend.episodes, 12 * 2 * 8);
     assert_eq!(spend.batches, 12);
@@ -352,7 +352,7 @@ fn tuning_real_episodes_moves_the_constants_and_keeps_the_complexity() {
     assert_eq!(tuned[0].genome.complexity(), team.complexity());
     assert_eq!(tuned[0].stats.n, 8);
     // The same call again: the same result (a pure function of its inputs).
-    let (again, _) = tune::tune(&[&plain, &team], &shape, &cfg, 9, &mut sim).unwrap();
+    let (again, _) = tune::tune(&[&plain, &team], &shape, &cfg, 9, 0, &mut sim).unwrap();
     assert_eq!(again[0].genome.constants(), tuned[0].genome.constants());
 
     // Linear GP: out = in2 * c0, c1 unread.
@@ -368,7 +368,7 @@ fn tuning_real_episodes_moves_the_constants_and_keeps_the_complexity() {
             b: 4,
         }],
     };
-    let (tuned, _) = tune::tune(&[&linear], &shape, &cfg, 9, &mut sim).unwrap();
+    let (tuned, _) = tune::tune(&[&linear], &shape, &cfg, 9, 0, &mut sim).unwrap();
     assert_eq!(tuned.len(), 1);
     let t = &tuned[0].genome;
     assert_eq!(t.constants[1], 7.0, "an unread constant is not tuned");
@@ -406,5 +406,254 @@ fn the_sections_are_checked_and_off_leaves_the_configuration_as_it_was() {
     assert_eq!(
         RunConfig::build(Some("Acrobot-v1"), Some(("y.toml", &text)), None).unwrap(),
         on
+    );
+}
+
+/// A policy for [`tune::offspring_targets`]: the genome says whether it has constants.
+fn member(id: u64, mean: f64, n: u64, constants: bool) -> gprl_coordinator::population::Individual<bool> {
+    gprl_coordinator::population::Individual {
+        id,
+        genome: constants,
+        code: std::sync::Arc::new(gprl_coordinator::evaluator::PolicyCode::new(vec![id as u8])),
+        complexity: 1,
+        stats: gprl_coordinator::ucb::ReturnStats {
+            n,
+            mean,
+            m2: 0.0,
+            rejected: u64::from(n == 0),
+        },
+        descriptor: Default::default(),
+    }
+}
+
+#[test]
+fn offspring_tuning_takes_the_best_valid_means_with_constants() {
+    let pool = vec![
+        member(1, 5.0, 3, true),
+        member(2, 9.0, 3, false), // the best mean, but nothing to tune
+        member(3, 7.0, 3, true),
+        member(4, 7.0, 2, true),  // ties with 3: the lower id first
+        member(5, 99.0, 0, true), // invalid (a rejected episode, no return)
+        member(6, -1.0, 4, true),
+    ];
+    let check = |members, want: &[u64]| {
+        let got: Vec<u64> = tune::offspring_targets(&pool, members, |c: &bool| *c)
+            .into_iter()
+            .map(|i| pool[i].id)
+            .collect();
+        assert_eq!(got, want, "{members} members");
+    };
+    check(2, &[3, 4]);
+    check(3, &[3, 4, 1]);
+    check(10, &[3, 4, 1, 6]);
+    check(0, &[]);
+}
+
+/// A small Pendulum run that tunes 2 policies every other generation (1, 3, 5) for 3 comparisons of 2 episodes.
+const OFFSPRING: &str = "
+seed = 8
+[evolution]
+mu = 16
+lambda = 16
+generations = 6
+[ucb]
+k = 4
+[schedule]
+last = 3
+steps = [{ until = 3, budget = 2 }]
+[test]
+episodes = 50
+[offspring_tuning]
+members = 2
+every = 2
+iterations = 3
+episodes = 2
+";
+
+#[test]
+fn offspring_tuning_spends_in_its_generations_joins_the_pool_and_is_deterministic() {
+    let (cfg, env) = config("Pendulum-v1", OFFSPRING);
+    let run = cfg.seed;
+    // The generation whose offspring tuning a seed belongs to, if any.
+    let tuning_generation = |seed: u64| {
+        (1..=6u32).find(|&g| {
+            (0..2).any(|slot| {
+                (0..3).any(|t| (0..2).any(|e| seeds::tuning_seed(run, tune::offspring_stream(g) + slot, t, e) == seed))
+            })
+        })
+    };
+    let dir = fresh_dir("offspring");
+    let eval = Recording::new(2, None);
+    let summary = finished(evolve::train(&cfg, &env, &eval, &dir, &StopFlag::new(), &mut Silent).unwrap());
+    let batches = eval.batches.into_inner().unwrap();
+    let mut per_generation: BTreeMap<u32, u64> = BTreeMap::new();
+    let mut children: HashSet<String> = HashSet::new();
+    let mut trained_after: Vec<(usize, String)> = Vec::new();
+    for (i, b) in batches.iter().enumerate() {
+        let generations: HashSet<Option<u32>> = b.iter().map(|(_, s)| tuning_generation(*s)).collect();
+        match generations.into_iter().collect::<Vec<_>>().as_slice() {
+            [Some(g)] => {
+                *per_generation.entry(*g).or_default() += b.len() as u64;
+                // Parent first, then child, per member: a member's 2 episodes, then its child's 2.
+                for pair in b.chunks(4) {
+                    children.insert(pair[2].0.clone());
+                }
+            }
+            [None] => trained_after.extend(b.iter().map(|(h, _)| (i, h.clone()))),
+            mixed => panic!("batch {i} mixes tuning and other episodes: {mixed:?}"),
+        }
+    }
+    // Generations 1, 3 and 5 each tune 2 members × 3 comparisons × (2 + 2) episodes; the others none.
+    assert_eq!(per_generation, BTreeMap::from([(1, 24), (3, 24), (5, 24)]));
+    // Its episodes are training episodes: in run.json and in the history's rows of those generations.
+    let r = &summary.run;
+    assert_eq!(
+        r.tuning_episodes, 0,
+        "the final tuning is off (Pendulum's preset validates only)"
+    );
+    assert_eq!(r.episodes, r.train_episodes + r.test_episodes + r.validation_episodes);
+    let history = String::from_utf8(read(&dir, "history.csv")).unwrap();
+    let episodes: Vec<u64> = history
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(2).unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(episodes.iter().sum::<u64>(), summary.run.train_episodes);
+    // An accepted child joins the pool: some child of a tuning plays training episodes in a later generation.
+    let first_tuning = batches
+        .iter()
+        .position(|b| tuning_generation(b[0].1).is_some())
+        .unwrap();
+    assert!(
+        trained_after
+            .iter()
+            .any(|(i, h)| *i > first_tuning && children.contains(h)),
+        "no tuned policy was trained after its tuning"
+    );
+
+    // The same on 1 thread, and after a stop in a tuning generation's batch, resumed.
+    let one = fresh_dir("offspring-one");
+    finished(
+        evolve::train(
+            &cfg,
+            &env,
+            &EmbeddedEvaluator::new(1),
+            &one,
+            &StopFlag::new(),
+            &mut Silent,
+        )
+        .unwrap(),
+    );
+    let cut = fresh_dir("offspring-cut");
+    let stop = StopFlag::new();
+    let stopping = StopInTuning {
+        inner: EmbeddedEvaluator::new(2),
+        seeds: (0..2)
+            .flat_map(|slot| {
+                (0..3).flat_map(move |t| {
+                    (0..2).map(move |e| seeds::tuning_seed(run, tune::offspring_stream(3) + slot, t, e))
+                })
+            })
+            .collect(),
+        stop: stop.clone(),
+    };
+    assert_eq!(
+        evolve::train(&cfg, &env, &stopping, &cut, &stop, &mut Silent).unwrap(),
+        TrainOutcome::Stopped { generation: Some(2) }
+    );
+    evolve::resume(&cut, &EmbeddedEvaluator::new(1), &StopFlag::new(), &mut Silent).unwrap();
+    for f in ["front.json", "policy.json"] {
+        assert_eq!(read(&dir, f), read(&one, f), "{f}: 1 thread against 2");
+        assert_eq!(
+            read(&dir, f),
+            read(&cut, f),
+            "{f}: resumed after a stop in generation 3's tuning"
+        );
+    }
+    for d in [dir, one, cut] {
+        let _ = std::fs::remove_dir_all(&d.path);
+    }
+}
+
+/// An embedded evaluator that sets the stop flag when it is handed a batch with one of `seeds` (and then runs it,
+/// as an evaluator that was not yet told would).
+struct StopInTuning {
+    /// The real evaluator.
+    inner: EmbeddedEvaluator,
+    /// The seeds that stop the run.
+    seeds: HashSet<u64>,
+    /// The run's stop flag.
+    stop: StopFlag,
+}
+
+impl Evaluator for StopInTuning {
+    fn evaluate(&self, env: &EnvSpec, jobs: &[EpisodeJob]) -> Result<Vec<EpisodeResult>, EvalError> {
+        if jobs.iter().any(|j| self.seeds.contains(&j.seed)) {
+            self.stop.stop();
+        }
+        self.inner.evaluate(env, jobs)
+    }
+    fn describe(&self) -> String {
+        self.inner.describe()
+    }
+}
+
+#[test]
+fn the_offspring_tuning_section_is_checked_and_off_writes_nothing() {
+    let build = |text: &str| RunConfig::build(Some("Acrobot-v1"), Some(("x.toml", text)), None);
+    for (text, key) in [
+        ("[offspring_tuning]\nmembers = 2\nevery = 0\n", "offspring_tuning.every"),
+        (
+            "[offspring_tuning]\nmembers = 2\nepisodes = 0\n",
+            "offspring_tuning.episodes",
+        ),
+        (
+            "[offspring_tuning]\nmembers = 2\nsigma = 0.0\n",
+            "offspring_tuning.sigma",
+        ),
+        ("[offspring_tuning]\nmembers = 200000\n", "offspring_tuning.members"),
+        ("[offspring_tuning]\nmembers = 2\nrounds = 1\n", "rounds"),
+    ] {
+        let err = build(text).unwrap_err().to_string();
+        assert!(err.contains(key), "{text}: {err}");
+    }
+    let err = build("[evolution]\nselection = \"map_elites\"\n[offspring_tuning]\nmembers = 2\n");
+    // Acrobot has no MAP-Elites features of its own: the section is refused either way; with a preset that has
+    // them, for being MAP-Elites.
+    assert!(err.is_err());
+    let err = RunConfig::build(
+        Some("MountainCarContinuous-v0"),
+        Some((
+            "me.toml",
+            "[evolution]\nselection = \"map_elites\"\n[offspring_tuning]\nmembers = 2\n",
+        )),
+        None,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("offspring_tuning.members") && err.contains("MAP-Elites"),
+        "{err}"
+    );
+    assert_eq!(build("[offspring_tuning]\n").unwrap().offspring_tuning.members, 3);
+    let on = build("[offspring_tuning]\nmembers = 2\n").unwrap();
+    assert_eq!(
+        (
+            on.offspring_tuning.every,
+            on.offspring_tuning.iterations,
+            on.offspring_tuning.episodes
+        ),
+        (1, 4, 8)
+    );
+    let text = on.to_toml().unwrap();
+    assert!(text.contains("[offspring_tuning]"), "{text}");
+    assert_eq!(
+        RunConfig::build(Some("Acrobot-v1"), Some(("y.toml", &text)), None).unwrap(),
+        on
+    );
+    let off = build("[offspring_tuning]\nmembers = 0\n").unwrap();
+    assert_eq!(
+        off.to_toml().unwrap(),
+        gprl_coordinator::presets::preset("Acrobot-v1").to_toml().unwrap()
     );
 }
