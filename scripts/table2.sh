@@ -54,8 +54,13 @@ run_one() { # seed dir
     .venv/bin/gprl-py-worker --coordinator "http://127.0.0.1:$(cat "$port_file")" --procs "$procs" \
       >"$dir.worker.log" 2>&1 &
     local worker=$!
-    wait $coordinator
-    wait $worker || true
+    local rc=0
+    wait $coordinator || rc=$?
+    # A finished run sends its workers away; a stopped or failed one leaves them retrying (they would wait for
+    # a resumed coordinator), so they are stopped here.
+    kill $worker 2>/dev/null || true
+    wait $worker 2>/dev/null || true
+    [ $rc -eq 0 ] || { echo "the coordinator of $dir exited with $rc: see $dir.log" >&2; return $rc; }
   fi
 }
 

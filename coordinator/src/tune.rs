@@ -148,33 +148,43 @@ impl OffspringTuningConfig {
 
     /// Checks the section; the error names the key, its value and what is allowed.
     pub fn validate(&self) -> Result<(), (&'static str, String, String)> {
-        let bound = |key: &'static str, v: u64, low: u64| {
-            if v < low || v > MAX_TUNING {
-                Err((
-                    key,
-                    v.to_string(),
-                    format!("must be at least {low} and at most {MAX_TUNING}"),
-                ))
-            } else {
-                Ok(())
-            }
-        };
         bound("offspring_tuning.members", self.members as u64, 0)?;
         if self.is_off() {
             return Ok(());
         }
         bound("offspring_tuning.every", u64::from(self.every), 1)?;
-        bound("offspring_tuning.iterations", u64::from(self.iterations), 1)?;
-        bound("offspring_tuning.episodes", u64::from(self.episodes), 1)?;
-        if !(self.sigma.is_finite() && self.sigma > 0.0 && self.sigma <= 100.0) {
-            return Err((
+        check_strategy(
+            [
+                "offspring_tuning.iterations",
+                "offspring_tuning.episodes",
                 "offspring_tuning.sigma",
-                self.sigma.to_string(),
-                "must be a number in (0, 100]".to_string(),
-            ));
-        }
+            ],
+            &self.as_tuning(),
+        )
+    }
+}
+
+/// `v` is at least `low` and at most [`MAX_TUNING`], or the error naming `key`.
+fn bound(key: &'static str, v: u64, low: u64) -> Result<(), (&'static str, String, String)> {
+    if v < low || v > MAX_TUNING {
+        Err((
+            key,
+            v.to_string(),
+            format!("must be at least {low} and at most {MAX_TUNING}"),
+        ))
+    } else {
         Ok(())
     }
+}
+
+/// Checks the strategy's iterations, episodes and σ of `t`, named in errors by `keys` (the section's own).
+fn check_strategy(keys: [&'static str; 3], t: &TuningConfig) -> Result<(), (&'static str, String, String)> {
+    bound(keys[0], u64::from(t.iterations), 1)?;
+    bound(keys[1], u64::from(t.episodes), 1)?;
+    if !(t.sigma.is_finite() && t.sigma > 0.0 && t.sigma <= 100.0) {
+        return Err((keys[2], t.sigma.to_string(), "must be a number in (0, 100]".to_string()));
+    }
+    Ok(())
 }
 
 /// Which of `pool` an offspring tuning tunes (indices, in tuning order): the `members` valid policies with
@@ -213,31 +223,11 @@ impl TuningConfig {
 
     /// Checks the section; the error names the key, its value and what is allowed.
     pub fn validate(&self) -> Result<(), (&'static str, String, String)> {
-        let bound = |key: &'static str, v: u64, low: u64| {
-            if v < low || v > MAX_TUNING {
-                Err((
-                    key,
-                    v.to_string(),
-                    format!("must be at least {low} and at most {MAX_TUNING}"),
-                ))
-            } else {
-                Ok(())
-            }
-        };
         bound("tuning.members", self.members as u64, 0)?;
         if self.is_off() {
             return Ok(());
         }
-        bound("tuning.iterations", u64::from(self.iterations), 1)?;
-        bound("tuning.episodes", u64::from(self.episodes), 1)?;
-        if !(self.sigma.is_finite() && self.sigma > 0.0 && self.sigma <= 100.0) {
-            return Err((
-                "tuning.sigma",
-                self.sigma.to_string(),
-                "must be a number in (0, 100]".to_string(),
-            ));
-        }
-        Ok(())
+        check_strategy(["tuning.iterations", "tuning.episodes", "tuning.sigma"], self)
     }
 }
 

@@ -1,6 +1,8 @@
 //! The engine end to end in-process: budget accounting, determinism across thread counts, and resume
 //! giving the same result as an uninterrupted run.
 
+mod common;
+
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -10,8 +12,10 @@ use gprl_coordinator::embedded::EmbeddedEvaluator;
 use gprl_coordinator::evaluator::{EpisodeJob, EpisodeResult, EvalError, Evaluator};
 use gprl_coordinator::evolve::{self, StopFlag, TrainError, TrainOutcome};
 use gprl_coordinator::output::RunDir;
-use gprl_coordinator::progress::{GenerationReport, Progress, RunStart, Silent};
+use gprl_coordinator::progress::Silent;
 use gprl_core::envs::{self, EnvSpec};
+
+use common::StopAt;
 
 const SMALL: &str = "
 seed = 11
@@ -123,25 +127,6 @@ fn one_or_two_threads_give_identical_fronts() {
         finished(train(&other, &env, 2, &c));
         assert_ne!(read(&a, "front.json"), read(&c, "front.json"), "{env_id}");
     }
-}
-
-/// Sets the stop flag once a given generation is reported.
-struct StopAt {
-    /// The generation.
-    at: u32,
-    /// The flag.
-    stop: StopFlag,
-}
-
-impl Progress for StopAt {
-    fn start(&mut self, _: &RunStart) {}
-    fn generation(&mut self, r: &GenerationReport) {
-        if r.generation == self.at {
-            self.stop.stop();
-        }
-    }
-    fn message(&mut self, _: &str) {}
-    fn finish(&mut self) {}
 }
 
 /// An evaluator that sets the stop flag after a number of batches (a SIGINT in the middle of a

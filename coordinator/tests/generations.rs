@@ -3,6 +3,8 @@
 //! run started with that total, byte for byte, for NSGA-II and for MAP-Elites in either phase; a total the run
 //! cannot have is refused with the total it could have, and leaves the checkpoint as it was.
 
+mod common;
+
 use std::path::PathBuf;
 
 use gprl_coordinator::checkpoint::Checkpoint;
@@ -10,8 +12,10 @@ use gprl_coordinator::config::RunConfig;
 use gprl_coordinator::embedded::EmbeddedEvaluator;
 use gprl_coordinator::evolve::{self, StopFlag, TrainOutcome};
 use gprl_coordinator::output::RunDir;
-use gprl_coordinator::progress::{GenerationReport, Progress, RunStart, Silent};
+use gprl_coordinator::progress::Silent;
 use gprl_core::envs::{self, EnvSpec};
+
+use common::StopAt;
 
 /// NSGA-II on CartPole-v1, 10 generations.
 const NSGA2: &str = "
@@ -68,25 +72,6 @@ fn fresh_dir(name: &str) -> RunDir {
     let path: PathBuf = std::env::temp_dir().join(format!("gprl-generations-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&path);
     RunDir::new(path)
-}
-
-/// Sets the stop flag once a given generation is reported.
-struct StopAt {
-    /// The generation.
-    at: u32,
-    /// The flag.
-    stop: StopFlag,
-}
-
-impl Progress for StopAt {
-    fn start(&mut self, _: &RunStart) {}
-    fn generation(&mut self, r: &GenerationReport) {
-        if r.generation == self.at {
-            self.stop.stop();
-        }
-    }
-    fn message(&mut self, _: &str) {}
-    fn finish(&mut self) {}
 }
 
 /// Trains `cfg` in a fresh directory called `name`, stopping after generation `at` if given.

@@ -3,6 +3,8 @@
 //! returns and step counts, checkpoints that are empty or damaged, configurations too large to allocate, and a
 //! run directory another writer holds. None of them may panic, leave a non-number in a file, or wrap a count.
 
+mod common;
+
 use std::path::PathBuf;
 
 use gprl_coordinator::checkpoint::{CHECKPOINT_FILE, Checkpoint};
@@ -11,9 +13,11 @@ use gprl_coordinator::embedded::EmbeddedEvaluator;
 use gprl_coordinator::evaluator::{EpisodeJob, EpisodeResult, EvalError, Evaluator};
 use gprl_coordinator::evolve::{self, RunSummary, StopFlag, TrainError, TrainOutcome};
 use gprl_coordinator::output::{OutputError, RunDir};
-use gprl_coordinator::progress::{GenerationReport, Progress, RunStart, Silent};
+use gprl_coordinator::progress::Silent;
 use gprl_core::envs::{self, ActionSpace, EnvSpec};
 use gprl_core::test_envs::{self, NAN_ID};
+
+use common::StopAt;
 
 /// A small run of the NaN environment: about 60 policies a generation, many of them invalid.
 const NAN_RUN: &str = "
@@ -60,23 +64,6 @@ fn finished(outcome: Result<TrainOutcome, TrainError>) -> Box<RunSummary> {
         TrainOutcome::Finished(s) => s,
         other => panic!("expected a finished run, got {other:?}"),
     }
-}
-
-/// Sets the stop flag once a given generation is reported.
-struct StopAt {
-    at: u32,
-    stop: StopFlag,
-}
-
-impl Progress for StopAt {
-    fn start(&mut self, _: &RunStart) {}
-    fn generation(&mut self, r: &GenerationReport) {
-        if r.generation == self.at {
-            self.stop.stop();
-        }
-    }
-    fn message(&mut self, _: &str) {}
-    fn finish(&mut self) {}
 }
 
 /// Every number in a JSON file is a number: serde_json writes NaN and ±inf as `null`.

@@ -2,6 +2,8 @@
 //! interpreter (property test), the variation operators keeping programs valid, the complexity table, the
 //! readable form, and the engine end to end (determinism, resume, a CartPole run that balances).
 
+mod common;
+
 use std::path::PathBuf;
 
 use gprl_coordinator::checkpoint::Checkpoint;
@@ -15,12 +17,14 @@ use gprl_coordinator::output::RunDir;
 use gprl_coordinator::output::policy::PolicyFile;
 use gprl_coordinator::pick::PickRule;
 use gprl_coordinator::presets;
-use gprl_coordinator::progress::{GenerationReport, Progress, RunStart, Silent};
+use gprl_coordinator::progress::Silent;
 use gprl_coordinator::tree::FunctionSet;
 use gprl_core::bytecode::{ActionKind, Limits, Program, Vm};
 use gprl_core::envs::{self, EnvSpec};
 use gprl_core::rng::{rng_from_seed, unit_f64};
 use proptest::prelude::*;
+
+use common::StopAt;
 
 /// `r[dst] = op(a, b)`.
 fn ins(op: Op, dst: u8, a: u16, b: u16) -> Instruction {
@@ -469,25 +473,6 @@ fn finished(outcome: TrainOutcome) -> Box<evolve::RunSummary> {
         TrainOutcome::Finished(s) => s,
         other => panic!("expected a finished run, got {other:?}"),
     }
-}
-
-/// Sets the stop flag once a given generation is reported.
-struct StopAt {
-    /// The generation.
-    at: u32,
-    /// The flag.
-    stop: StopFlag,
-}
-
-impl Progress for StopAt {
-    fn start(&mut self, _: &RunStart) {}
-    fn generation(&mut self, r: &GenerationReport) {
-        if r.generation == self.at {
-            self.stop.stop();
-        }
-    }
-    fn message(&mut self, _: &str) {}
-    fn finish(&mut self) {}
 }
 
 #[test]

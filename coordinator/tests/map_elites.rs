@@ -3,6 +3,8 @@
 //! valid for both genomes, the configuration and presets, and the engine end to end (the same result for any
 //! thread count, a run resumed after a stop in either phase equal to the uninterrupted one, archive files).
 
+mod common;
+
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -17,7 +19,7 @@ use gprl_coordinator::linear::LinearProgram;
 use gprl_coordinator::output::RunDir;
 use gprl_coordinator::population::{DescriptorMean, Individual};
 use gprl_coordinator::presets;
-use gprl_coordinator::progress::{GenerationReport, Progress, RunStart, Silent};
+use gprl_coordinator::progress::Silent;
 use gprl_coordinator::search::map_elites::{Feature, MapElites, bin, cell_of, parents, place, seeds};
 use gprl_coordinator::search::{Breeding, Search};
 use gprl_coordinator::tree::Team;
@@ -26,6 +28,8 @@ use gprl_core::bytecode::Limits;
 use gprl_core::envs::{self, EnvSpec};
 use gprl_core::episode::EpisodeResult;
 use gprl_core::rng::rng_from_seed;
+
+use common::StopAt;
 
 /// Two features over [0, 1] in 10 intervals (cell = floor(10·v), clamped).
 const UNIT: [Feature; 2] = [
@@ -301,25 +305,6 @@ fn fresh_dir(name: &str) -> RunDir {
 
 fn read(dir: &RunDir, name: &str) -> Vec<u8> {
     std::fs::read(dir.file(name)).unwrap_or_else(|e| panic!("{}: {e}", dir.file(name).display()))
-}
-
-/// Sets the stop flag once a given generation is reported.
-struct StopAt {
-    /// The generation.
-    at: u32,
-    /// The flag.
-    stop: StopFlag,
-}
-
-impl Progress for StopAt {
-    fn start(&mut self, _: &RunStart) {}
-    fn generation(&mut self, r: &GenerationReport) {
-        if r.generation == self.at {
-            self.stop.stop();
-        }
-    }
-    fn message(&mut self, _: &str) {}
-    fn finish(&mut self) {}
 }
 
 /// Trains in `dir` on `threads` threads, stopping after generation `at` if given.
