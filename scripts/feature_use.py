@@ -28,10 +28,14 @@ def load(run_dir):
     except (OSError, ValueError) as e:
         sys.exit(f"feature_use.py: {run_dir} is not a finished run ({e})")
     names = policy["obs_names"]
+    # A MAP-Elites run leaves its archive beside the front.
+    method = policy.get("genome", "tree")
+    if os.path.exists(os.path.join(run_dir, "archive.json")):
+        method += ", MAP-Elites"
     members = front["front"]
     share = [sum(name in m["features"] for m in members) / max(len(members), 1) for name in names]
     return {
-        "label": f"{policy['env']['id']} ({policy.get('genome', 'tree')}, seed {front['seed']})",
+        "label": f"{policy['env']['id']} ({method}, seed {front['seed']})",
         "names": names,
         "share": share,
         "chosen": set(policy["features"]),

@@ -566,6 +566,9 @@ fn train(a: TrainArgs) -> Result<ExitCode> {
                 .set_generations(n)
                 .map_err(|problem| anyhow!("--generations {n} for {}: {problem}", dir.path.display()))?;
             if n != previous {
+                // Saved at once: the run's total is the new one from here on, whether or not a generation follows
+                // (a run ended where it stopped commits none).
+                ck.save(&dir)?;
                 println!(
                     "{}: {previous} → {n} generations{}",
                     dir.path.display(),
@@ -909,6 +912,19 @@ fn show(a: ShowArgs) -> Result<ExitCode> {
     }
     let front: FrontFile = dir.read_json("front.json")?;
     let (policy, _) = verified_policy(&dir.file("policy.json"))?;
+    // A finished run taken further (`--resume --generations`) keeps its earlier end's files until it ends again.
+    if let Ok(ck) = Checkpoint::load(&dir)
+        && ck.config.evolution.generations != front.generations
+    {
+        println!(
+            "note: the run now goes to {} generations (at generation {}; resume with `gprl train --resume {}`); \
+             below is its earlier end after {}",
+            ck.config.evolution.generations,
+            ck.generation,
+            dir.path.display(),
+            front.generations
+        );
+    }
     println!(
         "{} seed {} after {} generations",
         front.env, front.seed, front.generations

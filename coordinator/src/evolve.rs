@@ -402,7 +402,14 @@ pub const FINAL_OUTPUTS: [&str; 5] = ["front.json", "front.csv", "policy.json", 
 /// Whether the run checkpointed in `dir` as `ck` has finished: every generation ran and every final output
 /// was written (a run stopped between its last generation and its test has not).
 pub fn is_finished(dir: &RunDir, ck: &Checkpoint) -> bool {
-    ck.generation >= ck.config.evolution.generations && FINAL_OUTPUTS.iter().all(|f| dir.file(f).exists())
+    let total = ck.config.evolution.generations;
+    ck.generation >= total
+        && FINAL_OUTPUTS.iter().all(|f| dir.file(f).exists())
+        // And they are this total's: a run taken further or ended earlier (`--resume --generations`) keeps the
+        // files of its earlier end until it finishes again.
+        && dir
+            .read_json::<FrontFile>("front.json")
+            .is_ok_and(|front| front.generations == total)
 }
 
 /// Continues the run checkpointed in `dir` to the same final result an uninterrupted run gives.

@@ -327,6 +327,36 @@ fn generations_sets_the_total_and_takes_a_finished_run_further() {
     );
     let same = ok(&["train", "--resume", &short, "--generations", "10"]);
     assert!(same.contains("is a finished run"), "{same}");
+    // Taken further, stopped, and ended where it stopped: the files of that end, not the earlier end's.
+    ok(&[
+        "train",
+        "--resume",
+        &short,
+        "--generations",
+        "14",
+        "--stop-after-generations",
+        "12",
+    ]);
+    let shown = ok(&["show", &short]);
+    assert!(
+        shown.contains("note: the run now goes to 14 generations (at generation 12;") && shown.contains("after 10"),
+        "{shown}"
+    );
+    let ended = ok(&["train", "--resume", &short, "--generations", "12"]);
+    assert!(
+        ended.contains("14 → 12 generations") && ended.contains("test:"),
+        "{ended}"
+    );
+    let twelve = base.join("twelve").display().to_string();
+    ok(&train_small(&cfg, &twelve, &["--generations", "12"]));
+    for f in ["front.json", "policy.json"] {
+        assert!(
+            std::fs::read(Path::new(&twelve).join(f)).unwrap() == std::fs::read(Path::new(&short).join(f)).unwrap(),
+            "{f}: a 10-generation run taken to 14, stopped at 12 and ended there differs from the 12-generation run"
+        );
+    }
+    assert!(!ok(&["show", &short]).contains("note:"));
+    assert!(ok(&["train", "--resume", &short]).contains("is a finished run (12 generations"));
     let err = failed(&train_small(
         &cfg,
         &base.join("zero").display().to_string(),
