@@ -712,13 +712,15 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
             .iter()
             .map(|a| (a.id, a.stats.n.saturating_sub(a.n_start)))
             .collect();
-        let mut spend = (spend.episodes, spend.steps, spend.batches);
+        let mut spend = Spend {
+            episodes: spend.episodes,
+            steps: spend.steps,
+            batches: spend.batches,
+        };
         if self.cfg.offspring_tuning.tunes_in(g) {
-            let tuned = self.tune_offspring(g, &pool, &mut next_id)?;
-            spend.0 += tuned.1.episodes;
-            spend.1 = spend.1.saturating_add(tuned.1.steps);
-            spend.2 += tuned.1.batches;
-            pool.extend(tuned.0);
+            let (tuned, tuning) = self.tune_offspring(g, &pool, &mut next_id)?;
+            spend.add(tuning);
+            pool.extend(tuned);
         }
         // Invalid policies leave here, in id order as the rest stays: with none, the search sees what it always did.
         let (valid, invalid): (Vec<_>, Vec<_>) = pool.into_iter().partition(Individual::is_valid);
@@ -739,7 +741,7 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
             search,
             rng,
             next_id,
-            spend,
+            spend: (spend.episodes, spend.steps, spend.batches),
             invalid: (invalid.len() as u64, rejected),
             spread,
         })
