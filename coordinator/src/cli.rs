@@ -1,6 +1,6 @@
 //! The `gprl` command: `train`, `eval`, `show`, `bench` and `export`. Thin: it parses flags into typed options
 //! ([`evaluator_options`]), builds the configuration, asks [`crate::placement::evaluator_for`] where episodes
-//! run, and calls the engine ([`crate::evolve`]). Nothing below this module sees a clap type.
+//! run, and calls the engine ([`crate::session`]). Nothing below this module sees a clap type.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -12,22 +12,23 @@ use anyhow::{Context, Result, anyhow, bail};
 use clap::{Args, Parser, Subcommand};
 use gprl_core::bytecode::{Limits, Program};
 
-use crate::checkpoint::{CHECKPOINT_FILE, Checkpoint};
-use crate::config::{AUTO_IMPLEMENTATION, RunConfig, check_implementation};
 use crate::distributed::{ClusterOptions, DEFAULT_HEARTBEAT_MS, DEFAULT_WORKER_WAIT_S, DistributedOptions, EnvRequest};
-use crate::evaluator::{EpisodeJob, PolicyCode};
-use crate::evolve::{self, RunSummary, StopFlag, TrainOutcome};
-use crate::genome::GenomeKind;
 use crate::output::front::FrontFile;
 use crate::output::policy::PolicyFile;
 use crate::output::run_info::RunInfo;
 use crate::output::tensorboard::TensorBoardLog;
 use crate::output::{RunDir, read_json};
 use crate::placement::{EvaluatorOptions, PlacementError, evaluator_for, spec_differences, worker_command};
-use crate::progress::{self, GenerationReport, Progress, RunStart, Silent};
-use crate::seeds;
+use crate::progress;
 use crate::service::{SchedulerConfig, TlsIdentity};
-use crate::ucb::ReturnStats;
+use crate::session::{self, RunSummary, StopFlag, TrainOutcome};
+use gprl_engine::checkpoint::CHECKPOINT_FILE;
+use gprl_engine::config::{AUTO_IMPLEMENTATION, RunConfig, check_implementation};
+use gprl_engine::eval::ucb::ReturnStats;
+use gprl_engine::eval::{EpisodeJob, PolicyCode};
+use gprl_engine::genome::GenomeKind;
+use gprl_engine::progress::{GenerationReport, Progress, RunStart, Silent};
+use gprl_engine::seeds;
 
 /// Python reference cost of one simulated step on this project's 2-core machine (DEAP + gymnasium in one
 /// process, `scripts/baseline/deap_cartpole.py`; see docs/results.md).
@@ -446,6 +447,10 @@ impl Progress for StopAfter {
         self.inner.message(text);
     }
 
+    fn warning(&mut self, text: &str) {
+        self.inner.warning(text);
+    }
+
     fn finish(&mut self) {
         self.inner.finish();
     }
@@ -454,11 +459,11 @@ impl Progress for StopAfter {
         self.inner.wants_detail()
     }
 
-    fn detail(&mut self, detail: &crate::progress::GenerationDetail) {
+    fn detail(&mut self, detail: &gprl_engine::progress::GenerationDetail) {
         self.inner.detail(detail);
     }
 
-    fn checkpoint_written(&mut self, generation: u32) -> Option<crate::progress::Written> {
+    fn checkpoint_written(&mut self, generation: u32) -> Option<gprl_engine::progress::Written> {
         self.inner.checkpoint_written(generation)
     }
 }
@@ -519,7 +524,7 @@ fn live_view(
 }
 
 /// Records how a training call ended in the live view.
-fn record_end(live: &crate::web::Live, outcome: &Result<TrainOutcome, evolve::TrainError>) {
+fn record_end(live: &crate::web::Live, outcome: &Result<TrainOutcome, session::TrainError>) {
     use crate::web::RunEnd;
     live.ended(match outcome {
         Ok(TrainOutcome::Finished(s)) => RunEnd::Finished {
@@ -559,16 +564,16 @@ fn train(a: TrainArgs) -> Result<ExitCode> {
         // Locked first: a second resume of the directory stops here, naming the first, before it starts a
         // service or waits for workers.
         let dir = RunDir::new(resume).locked(false)?;
-        let mut ck = Checkpoint::load(&dir)?;
+        let mut ck = crate::output::checkpoint::load(&dir)?;
         if let Some(n) = a.generations {
-            let finished = evolve::is_finished(&dir, &ck);
+            let finished = session::is_finished(&dir, &ck);
             let previous = ck
                 .set_generations(n)
                 .map_err(|problem| anyhow!("--generations {n} for {}: {problem}", dir.path.display()))?;
             if n != previous {
                 // Saved at once: the run's total is the new one from here on, whether or not a generation follows
                 // (a run ended where it stopped commits none).
-                ck.save(&dir)?;
+                crate::output::checkpoint::save(&ck, &dir)?;
                 println!(
                     "{}: {previous} → {n} generations{}",
                     dir.path.display(),
@@ -580,7 +585,7 @@ fn train(a: TrainArgs) -> Result<ExitCode> {
                 );
             }
         }
-        if evolve::is_finished(&dir, &ck) {
+        if session::is_finished(&dir, &ck) {
             // Nothing left to do: the outputs stay as the run wrote them.
             println!(
                 "{} is a finished run ({} generations of {}); nothing to resume (see it with: gprl show {})",
@@ -598,13 +603,13 @@ fn train(a: TrainArgs) -> Result<ExitCode> {
         live.set_evaluator(evaluator.clone());
         let signalled = install_sigint(&stop);
         let mut progress = with_tensorboard(progress, &dir, a.no_tensorboard);
-        let outcome = evolve::resume_from(ck, &dir, evaluator.as_ref(), &stop, progress.as_mut());
+        let outcome = session::resume_from(ck, &dir, evaluator.as_ref(), &stop, progress.as_mut());
         record_end(&live, &outcome);
         ((outcome?, signalled), dir, live)
     } else {
         // The parser admits only the names `from_name` knows.
         let genome = a.genome.as_deref().and_then(GenomeKind::from_name);
-        let mut cfg = RunConfig::load_for(a.env.as_deref(), genome, a.config.as_deref(), a.seed)?;
+        let mut cfg = session::load_config(a.env.as_deref(), genome, a.config.as_deref(), a.seed)?;
         if let Some(n) = a.generations {
             cfg.evolution.generations = n;
             cfg.validate()?;
@@ -634,7 +639,7 @@ fn train(a: TrainArgs) -> Result<ExitCode> {
         live.set_evaluator(evaluator.clone());
         let signalled = install_sigint(&stop);
         let mut progress = with_tensorboard(progress, &dir, a.no_tensorboard);
-        let outcome = evolve::train(&cfg, &env, evaluator.as_ref(), &dir, &stop, progress.as_mut());
+        let outcome = session::train(&cfg, &env, evaluator.as_ref(), &dir, &stop, progress.as_mut());
         record_end(&live, &outcome);
         ((outcome?, signalled), dir, live)
     };
@@ -870,7 +875,7 @@ fn not_shown(dir: &RunDir) -> anyhow::Error {
         return anyhow!("{shown}: no such directory");
     }
     if dir.file(CHECKPOINT_FILE).exists() {
-        return match Checkpoint::load(dir) {
+        return match crate::output::checkpoint::load(dir) {
             Ok(ck) => anyhow!(
                 "run not finished (generation {} of {}); resume with `gprl train --resume {shown}`",
                 ck.generation,
@@ -913,7 +918,7 @@ fn show(a: ShowArgs) -> Result<ExitCode> {
     let front: FrontFile = dir.read_json("front.json")?;
     let (policy, _) = verified_policy(&dir.file("policy.json"))?;
     // A finished run taken further (`--resume --generations`) keeps its earlier end's files until it ends again.
-    if let Ok(ck) = Checkpoint::load(&dir)
+    if let Ok(ck) = crate::output::checkpoint::load(&dir)
         && ck.config.evolution.generations != front.generations
     {
         println!(
@@ -991,7 +996,7 @@ fn bench(a: BenchArgs) -> Result<ExitCode> {
     let tmp = std::env::temp_dir().join(format!("gprl-bench-{}-{nanos}", std::process::id()));
     let dir = RunDir::new(&tmp);
     let stop = StopFlag::new();
-    let outcome = evolve::train(&cfg, &env, evaluator.as_ref(), &dir, &stop, &mut Silent);
+    let outcome = session::train(&cfg, &env, evaluator.as_ref(), &dir, &stop, &mut Silent);
     let _ = std::fs::remove_dir_all(&tmp);
     let TrainOutcome::Finished(summary) = outcome? else {
         bail!("the benchmark run was stopped");

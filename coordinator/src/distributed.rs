@@ -15,10 +15,10 @@ use std::time::Duration;
 
 use gprl_core::envs::{EnvSpec, NATIVE_IMPLEMENTATION};
 
-use crate::config::AUTO_IMPLEMENTATION;
-use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError, Evaluator, Occupancy, Ticket};
-use crate::evolve::StopFlag;
 use crate::service::{Auth, EnvKey, EnvQuery, Scheduler, SchedulerConfig, Snapshot, TlsIdentity, WorkerEventSink};
+use crate::session::StopFlag;
+use gprl_engine::config::AUTO_IMPLEMENTATION;
+use gprl_engine::eval::{EpisodeJob, EpisodeResult, EvalError, Evaluator, Occupancy, Ticket};
 
 /// `--heartbeat-ms` when not given.
 pub const DEFAULT_HEARTBEAT_MS: u64 = 1000;
@@ -359,7 +359,7 @@ pub enum EnvRequest<'a> {
     Configured {
         /// The gymnasium id.
         id: &'a str,
-        /// One of [`crate::config::ENV_IMPLEMENTATIONS`].
+        /// One of [`gprl_engine::config::ENV_IMPLEMENTATIONS`].
         implementation: &'a str,
     },
     /// An exact spec (a resumed run's, a saved policy's): only workers registering it get its episodes.

@@ -21,7 +21,7 @@ use std::time::{Duration, Instant};
 use gprl_core::envs::EnvSpec;
 use gprl_core::{Catalog, EnvKey, FailureKind, JobRunner};
 
-use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError, Evaluator, Occupancy, Ticket};
+use gprl_engine::eval::{EpisodeJob, EpisodeResult, EvalError, Evaluator, Occupancy, Ticket};
 
 /// One batch shared by all threads.
 struct Batch {

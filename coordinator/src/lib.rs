@@ -1,36 +1,20 @@
-//! gprl's coordinator: evolution of symbolic policies and the evaluators that simulate their episodes.
+//! gprl's coordinator: the `gprl` command and everything around the engine that touches the outside world.
 //!
-//! The engine ([`evolve`]) drives a search ([`search`], (μ+λ) NSGA-II first) over a genome ([`genome`], tree
-//! teams first) and spends each generation's episodes with the UCB bandit ([`ucb`]) through an
-//! [`evaluator::Evaluator`]: threads in this process ([`embedded`]) or remote workers ([`distributed`] and
-//! [`service`]). It depends on the simulation core (`gprl-core`) and the wire (`gprl-proto`), never on the
-//! remote worker's client.
+//! The engine (`gprl-engine`: genomes, searches, the bandit, the pick, the configuration) computes a run and does
+//! no I/O. This crate gives it a place to run and a place to write: the run directory and its files
+//! ([`session`], [`output`]), evaluators that simulate episodes in threads of this process ([`embedded`]) or on
+//! remote workers over gRPC ([`distributed`], [`service`]) and the choice between them ([`placement`]), the
+//! terminal's progress ([`progress`]), the live page and `events.jsonl` ([`web`]), exported code ([`export`])
+//! and the command line ([`cli`]). It depends on the engine, the simulation core (`gprl-core`) and the wire
+//! (`gprl-proto`), never on the remote worker's client.
 
-pub mod checkpoint;
 pub mod cli;
-pub mod config;
 pub mod distributed;
 pub mod embedded;
-pub mod evaluator;
-pub mod evolve;
 pub mod export;
-pub mod final_pick;
-pub mod genome;
-pub mod layers;
-pub mod linear;
-pub mod nsga2;
 pub mod output;
-pub mod pick;
 pub mod placement;
-pub mod population;
-pub mod presets;
 pub mod progress;
-pub mod schedule;
-pub mod search;
-pub mod seeds;
 pub mod service;
-pub mod tree;
-pub mod tune;
-pub mod ucb;
-pub mod validate;
+pub mod session;
 pub mod web;

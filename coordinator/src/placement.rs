@@ -8,11 +8,11 @@ use std::sync::Arc;
 
 use gprl_core::envs::{self, EnvSpec, NATIVE_IDS, NATIVE_IMPLEMENTATION};
 
-use crate::config::AUTO_IMPLEMENTATION;
 use crate::distributed::{self, DistributedError, DistributedOptions, EnvRequest};
 use crate::embedded::EmbeddedEvaluator;
-use crate::evaluator::Evaluator;
-use crate::evolve::StopFlag;
+use crate::session::StopFlag;
+use gprl_engine::config::AUTO_IMPLEMENTATION;
+use gprl_engine::eval::Evaluator;
 
 /// Where episodes may run.
 #[derive(Clone, Debug)]

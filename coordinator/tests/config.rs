@@ -1,10 +1,10 @@
 //! The run configuration: presets, TOML merging, and errors that name the key and line.
 
-use gprl_coordinator::config::{ConfigError, RunConfig};
-use gprl_coordinator::pick::{PICK_FORMS, PickConfig, PickRule};
-use gprl_coordinator::presets;
-use gprl_coordinator::schedule::Schedule;
-use gprl_coordinator::tree::FunctionSet;
+use gprl_engine::config::presets;
+use gprl_engine::config::{ConfigError, RunConfig};
+use gprl_engine::eval::schedule::Schedule;
+use gprl_engine::finish::pick::{PICK_FORMS, PickConfig, PickRule};
+use gprl_engine::genome::tree::FunctionSet;
 
 fn build(env: Option<&str>, text: &str) -> Result<RunConfig, ConfigError> {
     RunConfig::build(env, Some(("run.toml", text)), None)

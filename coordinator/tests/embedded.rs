@@ -3,10 +3,10 @@
 use std::sync::Arc;
 
 use gprl_coordinator::embedded::EmbeddedEvaluator;
-use gprl_coordinator::evaluator::{EpisodeJob, EvalError, Evaluator, PolicyCode};
-use gprl_coordinator::tree::{Node, Team, Tree};
 use gprl_core::bytecode::ActionKind;
 use gprl_core::envs;
+use gprl_engine::eval::{EpisodeJob, EvalError, Evaluator, PolicyCode};
+use gprl_engine::genome::tree::{Node, Team, Tree};
 
 fn policy(nodes: Vec<Node>) -> Arc<PolicyCode> {
     let team = Team {

@@ -6,14 +6,13 @@ mod common;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use gprl_coordinator::checkpoint::Checkpoint;
-use gprl_coordinator::config::RunConfig;
 use gprl_coordinator::embedded::EmbeddedEvaluator;
-use gprl_coordinator::evaluator::{EpisodeJob, EpisodeResult, EvalError, Evaluator};
-use gprl_coordinator::evolve::{self, StopFlag, TrainError, TrainOutcome};
 use gprl_coordinator::output::RunDir;
-use gprl_coordinator::progress::Silent;
+use gprl_coordinator::session::{self, StopFlag, TrainError, TrainOutcome};
 use gprl_core::envs::{self, EnvSpec};
+use gprl_engine::config::RunConfig;
+use gprl_engine::eval::{EpisodeJob, EpisodeResult, EvalError, Evaluator};
+use gprl_engine::progress::Silent;
 
 use common::StopAt;
 
@@ -50,15 +49,15 @@ fn read(dir: &RunDir, name: &str) -> Vec<u8> {
 /// Trains `cfg` on `env` into `dir` on `threads` embedded threads, silently and without a stop.
 fn train(cfg: &RunConfig, env: &EnvSpec, threads: usize, dir: &RunDir) -> Result<TrainOutcome, TrainError> {
     let evaluator = EmbeddedEvaluator::new(threads);
-    evolve::train(cfg, env, &evaluator, dir, &StopFlag::new(), &mut Silent)
+    session::train(cfg, env, &evaluator, dir, &StopFlag::new(), &mut Silent)
 }
 
 /// Resumes the run in `dir` on `threads` embedded threads, silently and without a stop.
 fn resume(dir: &RunDir, threads: usize) -> Result<TrainOutcome, TrainError> {
-    evolve::resume(dir, &EmbeddedEvaluator::new(threads), &StopFlag::new(), &mut Silent)
+    session::resume(dir, &EmbeddedEvaluator::new(threads), &StopFlag::new(), &mut Silent)
 }
 
-fn finished(outcome: Result<TrainOutcome, TrainError>) -> Box<evolve::RunSummary> {
+fn finished(outcome: Result<TrainOutcome, TrainError>) -> Box<session::RunSummary> {
     match outcome.unwrap() {
         TrainOutcome::Finished(s) => s,
         other => panic!("expected a finished run, got {other:?}"),
@@ -70,7 +69,7 @@ fn budget_is_mu_or_lambda_plus_t_times_k_per_generation() {
     let (cfg, env) = small("CartPole-v1");
     let dir = fresh_dir("budget");
     let s = finished(train(&cfg, &env, 2, &dir));
-    let ck = Checkpoint::load(&dir).unwrap();
+    let ck = gprl_coordinator::output::checkpoint::load(&dir).unwrap();
     assert_eq!(ck.history.len(), 9);
     for row in &ck.history {
         let t = if row.generation < 4 { 2 } else { 3 };
@@ -157,7 +156,7 @@ impl Evaluator for StopAfterBatches {
 fn train_until(cfg: &RunConfig, env: &EnvSpec, dir: &RunDir, at: u32) -> Result<TrainOutcome, TrainError> {
     let stop = StopFlag::new();
     let evaluator = EmbeddedEvaluator::new(2);
-    evolve::train(cfg, env, &evaluator, dir, &stop, &mut StopAt { at, stop: stop.clone() })
+    session::train(cfg, env, &evaluator, dir, &stop, &mut StopAt { at, stop: stop.clone() })
 }
 
 #[test]
@@ -173,7 +172,7 @@ fn resuming_gives_the_uninterrupted_result() {
         TrainOutcome::Stopped { generation: Some(3) }
     );
     assert!(!cut.file("front.json").exists());
-    assert_eq!(Checkpoint::load(&cut).unwrap().generation, 3);
+    assert_eq!(gprl_coordinator::output::checkpoint::load(&cut).unwrap().generation, 3);
     let resumed = finished(resume(&cut, 1));
     assert_eq!(read(&whole, "front.json"), read(&cut, "front.json"));
     assert_eq!(read(&whole, "policy.json"), read(&cut, "policy.json"));
@@ -189,7 +188,7 @@ fn resuming_gives_the_uninterrupted_result() {
         left: AtomicU64::new(batches_to_gen5),
         stop: stop.clone(),
     };
-    match evolve::train(&cfg, &env, &eval, &mid, &stop, &mut Silent).unwrap() {
+    match session::train(&cfg, &env, &eval, &mid, &stop, &mut Silent).unwrap() {
         TrainOutcome::Stopped { generation: Some(g) } => assert_eq!(g, 4),
         other => panic!("expected a stop, got {other:?}"),
     }
@@ -203,13 +202,22 @@ fn resuming_gives_the_uninterrupted_result() {
         TrainOutcome::Stopped { generation: Some(8) }
     );
     // Every generation ran but nothing was tested or written: not finished.
-    assert!(!evolve::is_finished(&last, &Checkpoint::load(&last).unwrap()));
+    assert!(!session::is_finished(
+        &last,
+        &gprl_coordinator::output::checkpoint::load(&last).unwrap()
+    ));
     finished(resume(&last, 2));
     assert_eq!(read(&whole, "front.json"), read(&last, "front.json"));
-    assert!(evolve::is_finished(&last, &Checkpoint::load(&last).unwrap()));
+    assert!(session::is_finished(
+        &last,
+        &gprl_coordinator::output::checkpoint::load(&last).unwrap()
+    ));
     // A finished run missing one of its outputs is not finished (resuming rewrites them).
     std::fs::remove_file(last.file("pareto.svg")).unwrap();
-    assert!(!evolve::is_finished(&last, &Checkpoint::load(&last).unwrap()));
+    assert!(!session::is_finished(
+        &last,
+        &gprl_coordinator::output::checkpoint::load(&last).unwrap()
+    ));
 }
 
 #[test]
@@ -218,7 +226,10 @@ fn a_mismatched_environment_is_refused() {
     let acrobot = envs::make("Acrobot-v1").unwrap().spec().clone();
     let dir = fresh_dir("mismatch");
     let err = train(&cfg, &acrobot, 1, &dir).unwrap_err();
-    assert!(matches!(err, TrainError::EnvMismatch(_)), "{err}");
+    assert!(
+        matches!(err, TrainError::Run(gprl_engine::run::RunError::EnvMismatch(_))),
+        "{err}"
+    );
     let missing = fresh_dir("missing");
     let err = resume(&missing, 1).unwrap_err();
     assert!(err.to_string().contains("checkpoint.json"), "{err}");

@@ -7,11 +7,11 @@
 
 use gprl_coordinator::export::check::{self, Observations, Outcome};
 use gprl_coordinator::export::{self, CODE_LANGS, Exportable, Lang};
-use gprl_coordinator::genome::{Genome, Shape};
-use gprl_coordinator::linear::{Instruction, LinearProgram, Op};
-use gprl_coordinator::tree::{Team, Tree};
 use gprl_core::bytecode::{ActionKind, BinOp, Cmp, Instr, Program, UnOp, Vm};
 use gprl_core::envs::{self, ActionSpace, EnvSpec};
+use gprl_engine::genome::linear::{Instruction, LinearProgram, Op};
+use gprl_engine::genome::tree::{Team, Tree};
+use gprl_engine::genome::{Genome, Shape};
 
 /// True when the language's toolchain runs here.
 fn installed(lang: Lang) -> bool {

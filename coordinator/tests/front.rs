@@ -4,16 +4,15 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::PathBuf;
 
-use gprl_coordinator::checkpoint::Checkpoint;
-use gprl_coordinator::config::RunConfig;
 use gprl_coordinator::embedded::EmbeddedEvaluator;
-use gprl_coordinator::evolve::{self, FINAL_OUTPUTS, StopFlag, TrainOutcome};
-use gprl_coordinator::genome::{SavedGenome, Shape};
-use gprl_coordinator::nsga2;
 use gprl_coordinator::output::RunDir;
 use gprl_coordinator::output::front::{FrontEntry, distinct};
-use gprl_coordinator::progress::Silent;
+use gprl_coordinator::session::{self, FINAL_OUTPUTS, StopFlag, TrainOutcome};
 use gprl_core::envs;
+use gprl_engine::config::RunConfig;
+use gprl_engine::genome::{SavedGenome, Shape};
+use gprl_engine::progress::Silent;
+use gprl_engine::search::select;
 
 fn entry(id: u64, mean: f64, evaluations: u64, complexity: u32, chosen: bool) -> FrontEntry {
     FrontEntry {
@@ -89,7 +88,7 @@ fn the_reported_front_lists_each_distinct_policy_of_the_population_front_once() 
     let cfg = RunConfig::build(Some("CartPole-v1"), Some(("converged.toml", CONVERGED)), None).unwrap();
     let env = envs::make("CartPole-v1").unwrap().spec().clone();
     let dir = fresh_dir("distinct");
-    let outcome = evolve::train(
+    let outcome = session::train(
         &cfg,
         &env,
         &EmbeddedEvaluator::new(2),
@@ -101,8 +100,8 @@ fn the_reported_front_lists_each_distinct_policy_of_the_population_front_once() 
     let TrainOutcome::Finished(summary) = outcome else {
         panic!("the run did not finish: {outcome:?}");
     };
-    let ck = Checkpoint::load(&dir).unwrap();
-    assert!(evolve::is_finished(&dir, &ck));
+    let ck = gprl_coordinator::output::checkpoint::load(&dir).unwrap();
+    assert!(session::is_finished(&dir, &ck));
     for name in FINAL_OUTPUTS {
         assert!(dir.file(name).exists(), "{name} missing");
     }
@@ -110,7 +109,7 @@ fn the_reported_front_lists_each_distinct_policy_of_the_population_front_once() 
 
     // The population's own front, and each member's simplified bytecode.
     let kind = Shape::of(&env).kind;
-    let team = |p: &gprl_coordinator::population::SavedIndividual| match &p.genome {
+    let team = |p: &gprl_engine::population::SavedIndividual| match &p.genome {
         SavedGenome::Tree { team } => team.clone(),
         SavedGenome::Linear { .. } => panic!("a tree run holds tree genomes"),
     };
@@ -119,7 +118,7 @@ fn the_reported_front_lists_each_distinct_policy_of_the_population_front_once() 
         .iter()
         .map(|p| [p.stats.mean, -f64::from(team(p).complexity())])
         .collect();
-    let front_ids: BTreeSet<u64> = nsga2::non_dominated_sort(&points)[0]
+    let front_ids: BTreeSet<u64> = select::non_dominated_sort(&points)[0]
         .iter()
         .map(|&i| ck.population[i].id)
         .collect();

@@ -7,13 +7,12 @@ mod common;
 
 use std::path::PathBuf;
 
-use gprl_coordinator::checkpoint::Checkpoint;
-use gprl_coordinator::config::RunConfig;
 use gprl_coordinator::embedded::EmbeddedEvaluator;
-use gprl_coordinator::evolve::{self, StopFlag, TrainOutcome};
 use gprl_coordinator::output::RunDir;
-use gprl_coordinator::progress::Silent;
+use gprl_coordinator::session::{self, StopFlag, TrainOutcome};
 use gprl_core::envs::{self, EnvSpec};
+use gprl_engine::config::RunConfig;
+use gprl_engine::progress::Silent;
 
 use common::StopAt;
 
@@ -80,7 +79,7 @@ fn train(name: &str, (cfg, env): &(RunConfig, EnvSpec), at: Option<u32>) -> RunD
     let stop = StopFlag::new();
     let evaluator = EmbeddedEvaluator::new(2);
     let outcome = match at {
-        Some(at) => evolve::train(
+        Some(at) => session::train(
             cfg,
             env,
             &evaluator,
@@ -88,7 +87,7 @@ fn train(name: &str, (cfg, env): &(RunConfig, EnvSpec), at: Option<u32>) -> RunD
             &stop,
             &mut StopAt { at, stop: stop.clone() },
         ),
-        None => evolve::train(cfg, env, &evaluator, &dir, &stop, &mut Silent),
+        None => session::train(cfg, env, &evaluator, &dir, &stop, &mut Silent),
     }
     .unwrap();
     match at {
@@ -100,12 +99,12 @@ fn train(name: &str, (cfg, env): &(RunConfig, EnvSpec), at: Option<u32>) -> RunD
 
 /// Sets `dir`'s total to `generations` (the refusal, if any, is returned) and, when accepted, resumes it to the end.
 fn change(dir: &RunDir, generations: u32) -> Result<u32, String> {
-    let mut ck = Checkpoint::load(dir).unwrap();
+    let mut ck = gprl_coordinator::output::checkpoint::load(dir).unwrap();
     let before = ck.clone();
     match ck.set_generations(generations) {
         Ok(previous) => {
-            ck.save(dir).unwrap();
-            evolve::resume(dir, &EmbeddedEvaluator::new(1), &StopFlag::new(), &mut Silent).unwrap();
+            gprl_coordinator::output::checkpoint::save(&ck, dir).unwrap();
+            session::resume(dir, &EmbeddedEvaluator::new(1), &StopFlag::new(), &mut Silent).unwrap();
             Ok(previous)
         }
         Err(problem) => {
@@ -192,7 +191,7 @@ fn a_map_elites_run_keeps_its_pass_after_the_grid_or_where_the_grid_ended() {
     let fourteen = train("me-fourteen", &config(env, MAP_ELITES, 14, Some(6)), None);
     check_same("pass extended from 4 to 6", &fourteen, &twelve, &ME_FILES);
     assert_eq!(
-        Checkpoint::load(&twelve)
+        gprl_coordinator::output::checkpoint::load(&twelve)
             .unwrap()
             .config
             .map_elites

@@ -7,15 +7,16 @@ mod common;
 
 use std::path::PathBuf;
 
-use gprl_coordinator::checkpoint::{CHECKPOINT_FILE, Checkpoint};
-use gprl_coordinator::config::{ConfigError, RunConfig};
 use gprl_coordinator::embedded::EmbeddedEvaluator;
-use gprl_coordinator::evaluator::{EpisodeJob, EpisodeResult, EvalError, Evaluator};
-use gprl_coordinator::evolve::{self, RunSummary, StopFlag, TrainError, TrainOutcome};
 use gprl_coordinator::output::{OutputError, RunDir};
-use gprl_coordinator::progress::Silent;
+use gprl_coordinator::session::{self, RunSummary, StopFlag, TrainError, TrainOutcome};
 use gprl_core::envs::{self, ActionSpace, EnvSpec};
 use gprl_core::test_envs::{self, NAN_ID};
+use gprl_engine::checkpoint::CHECKPOINT_FILE;
+use gprl_engine::config::{ConfigError, RunConfig};
+use gprl_engine::eval::{EpisodeJob, EpisodeResult, EvalError, Evaluator};
+use gprl_engine::progress::Silent;
+use gprl_engine::run::RunError;
 
 use common::StopAt;
 
@@ -77,7 +78,7 @@ fn a_nan_environment_makes_policies_invalid_and_the_run_finishes_resumes_and_rep
     for lag in [0, 2] {
         let (cfg, env) = nan_run(lag);
         let whole = fresh_dir(&format!("nan-whole-{lag}"));
-        let s = finished(evolve::train(
+        let s = finished(session::train(
             &cfg,
             &env,
             &with_test_envs(2),
@@ -99,12 +100,12 @@ fn a_nan_environment_makes_policies_invalid_and_the_run_finishes_resumes_and_rep
         assert!(s.policy.train_mean.is_finite() && s.policy.test_mean.is_finite());
         // Evolution found the valid side: action 1 only from x ≥ 0.5 (the best valid policy has mean 0.875).
         assert!(s.policy.train_mean > 0.5, "{:?}", s.policy.formula);
-        let ck = Checkpoint::load(&whole).unwrap();
+        let ck = gprl_coordinator::output::checkpoint::load(&whole).unwrap();
         assert!(ck.population.iter().all(|m| m.stats.is_valid() && m.stats.n > 0));
         assert_eq!(ck.invalid_policies, s.run.invalid_policies);
         // The checkpoint round-trips every value it holds: read back and written again, the same bytes.
         let bytes = std::fs::read(whole.file(CHECKPOINT_FILE)).unwrap();
-        assert_eq!(ck.to_bytes(&whole).unwrap(), bytes);
+        assert_eq!(ck.encode().unwrap(), bytes);
 
         // Stopped at generation 5 and resumed (on one thread): the same front, byte for byte.
         let cut = fresh_dir(&format!("nan-cut-{lag}"));
@@ -114,10 +115,10 @@ fn a_nan_environment_makes_policies_invalid_and_the_run_finishes_resumes_and_rep
             stop: stop.clone(),
         };
         assert_eq!(
-            evolve::train(&cfg, &env, &with_test_envs(2), &cut, &stop, &mut at).unwrap(),
+            session::train(&cfg, &env, &with_test_envs(2), &cut, &stop, &mut at).unwrap(),
             TrainOutcome::Stopped { generation: Some(5) }
         );
-        let resumed = finished(evolve::resume(&cut, &with_test_envs(1), &StopFlag::new(), &mut Silent));
+        let resumed = finished(session::resume(&cut, &with_test_envs(1), &StopFlag::new(), &mut Silent));
         assert_eq!(read(&whole, "front.json"), read(&cut, "front.json"), "lag {lag}");
         assert_eq!(read(&whole, "policy.json"), read(&cut, "policy.json"), "lag {lag}");
         assert_eq!(resumed.run.invalid_policies, s.run.invalid_policies);
@@ -171,7 +172,7 @@ fn huge_returns_are_rejected_and_step_counts_saturate_instead_of_wrapping() {
         bad_return: 1e308,
         steps: u64::MAX,
     };
-    let s = finished(evolve::train(
+    let s = finished(session::train(
         &cfg,
         &env,
         &evaluator,
@@ -202,14 +203,14 @@ fn a_generation_without_a_valid_policy_is_an_error_not_a_panic() {
         bad_return: f64::NAN,
         steps: 1,
     };
-    let err = evolve::train(&cfg, &env, &evaluator, &dir, &StopFlag::new(), &mut Silent).unwrap_err();
+    let err = session::train(&cfg, &env, &evaluator, &dir, &StopFlag::new(), &mut Silent).unwrap_err();
     assert!(
         matches!(
             err,
-            TrainError::NoValidPolicy {
+            TrainError::Run(RunError::NoValidPolicy {
                 generation: 0,
                 invalid: 16
-            }
+            })
         ),
         "{err}"
     );
@@ -230,7 +231,7 @@ fn checkpointed(name: &str) -> (RunDir, serde_json::Value) {
         at: 2,
         stop: stop.clone(),
     };
-    evolve::train(&cfg, &env, &EmbeddedEvaluator::new(1), &dir, &stop, &mut at).unwrap();
+    session::train(&cfg, &env, &EmbeddedEvaluator::new(1), &dir, &stop, &mut at).unwrap();
     let ck = serde_json::from_str(&read(&dir, CHECKPOINT_FILE)).unwrap();
     (dir, ck)
 }
@@ -285,7 +286,7 @@ fn every_checkpoint_inconsistency_is_a_clear_error() {
         let mut ck = good.clone();
         edit(&mut ck);
         std::fs::write(dir.file(CHECKPOINT_FILE), serde_json::to_vec(&ck).unwrap()).unwrap();
-        let err = evolve::resume(&dir, &EmbeddedEvaluator::new(1), &StopFlag::new(), &mut Silent).unwrap_err();
+        let err = session::resume(&dir, &EmbeddedEvaluator::new(1), &StopFlag::new(), &mut Silent).unwrap_err();
         let text = err.to_string();
         assert!(
             text.contains("the checkpoint is inconsistent") && text.contains(needle),
@@ -294,7 +295,7 @@ fn every_checkpoint_inconsistency_is_a_clear_error() {
     }
     // The good one still resumes.
     std::fs::write(dir.file(CHECKPOINT_FILE), serde_json::to_vec(&good).unwrap()).unwrap();
-    finished(evolve::resume(
+    finished(session::resume(
         &dir,
         &EmbeddedEvaluator::new(1),
         &StopFlag::new(),
@@ -310,7 +311,7 @@ fn an_initial_population_too_large_for_memory_is_refused_before_anything_is_writ
     (cfg.evolution.mu, cfg.evolution.lambda) = (9_999, 1);
     (cfg.tree.init_depth_min, cfg.tree.init_depth_max) = (10, 10);
     let dir = fresh_dir("too-large");
-    let err = evolve::train(
+    let err = session::train(
         &cfg,
         &env,
         &EmbeddedEvaluator::new(1),
@@ -323,10 +324,10 @@ fn an_initial_population_too_large_for_memory_is_refused_before_anything_is_writ
     assert!(
         matches!(
             err,
-            TrainError::Config(ConfigError::Invalid {
+            TrainError::Run(RunError::Config(ConfigError::Invalid {
                 key: "evolution.mu",
                 ..
-            })
+            }))
         ) && text.contains("tree.init_depth_max")
             && text.contains("GB"),
         "{text}"
@@ -343,7 +344,7 @@ fn a_box_with_infinite_bounds_is_refused_before_anything_is_written() {
         high[0] = f32::INFINITY;
     }
     let dir = fresh_dir("inf-bounds");
-    let err = evolve::train(
+    let err = session::train(
         &cfg,
         &env,
         &EmbeddedEvaluator::new(1),
@@ -353,7 +354,8 @@ fn a_box_with_infinite_bounds_is_refused_before_anything_is_written() {
     )
     .unwrap_err();
     assert!(
-        matches!(err, TrainError::UnsupportedEnv(_)) && err.to_string().contains("action bounds must be finite"),
+        matches!(err, TrainError::Run(RunError::UnsupportedEnv(_)))
+            && err.to_string().contains("action bounds must be finite"),
         "{err}"
     );
     assert!(!dir.path.exists());
@@ -364,7 +366,7 @@ fn a_run_directory_in_use_is_refused_naming_the_holder() {
     let (cfg, env) = cartpole();
     let dir = fresh_dir("in-use");
     let held = dir.locked(true).unwrap();
-    let err = evolve::train(
+    let err = session::train(
         &cfg,
         &env,
         &EmbeddedEvaluator::new(1),
@@ -381,7 +383,7 @@ fn a_run_directory_in_use_is_refused_naming_the_holder() {
     );
     assert!(!dir.file("config.toml").exists(), "the second writer wrote nothing");
     // The holder itself may train into it (it passes its locked directory), and the lock goes with it.
-    finished(evolve::train(
+    finished(session::train(
         &cfg,
         &env,
         &EmbeddedEvaluator::new(1),

@@ -6,22 +6,21 @@ mod common;
 
 use std::path::PathBuf;
 
-use gprl_coordinator::checkpoint::Checkpoint;
-use gprl_coordinator::config::{RunConfig, Selection};
 use gprl_coordinator::embedded::EmbeddedEvaluator;
-use gprl_coordinator::evolve::{self, StopFlag, TrainOutcome};
-use gprl_coordinator::genome::{Genome, GenomeKind, Shape};
-use gprl_coordinator::linear::variation::{micro, mutate, random_program, segment_crossover};
-use gprl_coordinator::linear::{Instruction, LinearConfig, LinearProgram, Op, effective};
 use gprl_coordinator::output::RunDir;
 use gprl_coordinator::output::policy::PolicyFile;
-use gprl_coordinator::pick::PickRule;
-use gprl_coordinator::presets;
-use gprl_coordinator::progress::Silent;
-use gprl_coordinator::tree::FunctionSet;
+use gprl_coordinator::session::{self, StopFlag, TrainOutcome};
 use gprl_core::bytecode::{ActionKind, Limits, Program, Vm};
 use gprl_core::envs::{self, EnvSpec};
 use gprl_core::rng::{rng_from_seed, unit_f64};
+use gprl_engine::config::presets;
+use gprl_engine::config::{RunConfig, Selection};
+use gprl_engine::finish::pick::PickRule;
+use gprl_engine::genome::linear::variation::{micro, mutate, random_program, segment_crossover};
+use gprl_engine::genome::linear::{Instruction, LinearConfig, LinearProgram, Op, effective};
+use gprl_engine::genome::tree::FunctionSet;
+use gprl_engine::genome::{Genome, GenomeKind, Shape};
+use gprl_engine::progress::Silent;
 use proptest::prelude::*;
 
 use common::StopAt;
@@ -362,7 +361,7 @@ fn one_expression_forms_compute_the_program() {
             &mut rng,
         );
         p.code.retain(|i| !i.op.is_branch());
-        let Some(team) = gprl_coordinator::linear::readable::one_expression(&p) else {
+        let Some(team) = gprl_engine::genome::linear::readable::one_expression(&p) else {
             continue;
         };
         checked += 1;
@@ -468,7 +467,7 @@ fn reduced(env: &str, generations: u32, seed: u64) -> (RunConfig, EnvSpec) {
     (cfg, envs::make(env).unwrap().spec().clone())
 }
 
-fn finished(outcome: TrainOutcome) -> Box<evolve::RunSummary> {
+fn finished(outcome: TrainOutcome) -> Box<session::RunSummary> {
     match outcome {
         TrainOutcome::Finished(s) => s,
         other => panic!("expected a finished run, got {other:?}"),
@@ -479,7 +478,7 @@ fn finished(outcome: TrainOutcome) -> Box<evolve::RunSummary> {
 fn linear_runs_are_deterministic_resumable_and_their_policy_files_verify() {
     let (cfg, env) = reduced("Pendulum-v1", 6, 3);
     let train = |dir: &RunDir, threads| {
-        evolve::train(
+        session::train(
             &cfg,
             &env,
             &EmbeddedEvaluator::new(threads),
@@ -499,7 +498,7 @@ fn linear_runs_are_deterministic_resumable_and_their_policy_files_verify() {
     // Stopped after generation 2 and resumed: the tournaments draw from the checkpointed stream.
     let cut = fresh_dir("cut");
     let stop = StopFlag::new();
-    let outcome = evolve::train(
+    let outcome = session::train(
         &cfg,
         &env,
         &EmbeddedEvaluator::new(2),
@@ -512,9 +511,9 @@ fn linear_runs_are_deterministic_resumable_and_their_policy_files_verify() {
     )
     .unwrap();
     assert_eq!(outcome, TrainOutcome::Stopped { generation: Some(2) });
-    let ck = Checkpoint::load(&cut).unwrap();
+    let ck = gprl_coordinator::output::checkpoint::load(&cut).unwrap();
     assert_eq!(ck.genome, GenomeKind::Linear);
-    finished(evolve::resume(&cut, &EmbeddedEvaluator::new(2), &StopFlag::new(), &mut Silent).unwrap());
+    finished(session::resume(&cut, &EmbeddedEvaluator::new(2), &StopFlag::new(), &mut Silent).unwrap());
     assert_eq!(read(&a, "front.json"), read(&cut, "front.json"));
     assert_eq!(read(&a, "policy.json"), read(&cut, "policy.json"));
 
@@ -548,7 +547,7 @@ fn cartpole_balances_with_a_short_linear_run() {
     let (cfg, env) = reduced("CartPole-v1", 60, 0);
     let dir = fresh_dir("cartpole");
     let s = finished(
-        evolve::train(
+        session::train(
             &cfg,
             &env,
             &EmbeddedEvaluator::new(2),

@@ -9,25 +9,24 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::Arc;
 
-use gprl_coordinator::checkpoint::Checkpoint;
-use gprl_coordinator::config::{ConfigError, RunConfig, Selection};
 use gprl_coordinator::embedded::EmbeddedEvaluator;
-use gprl_coordinator::evaluator::PolicyCode;
-use gprl_coordinator::evolve::{self, StopFlag, TrainOutcome};
-use gprl_coordinator::genome::{Genome, GenomeKind, Shape};
-use gprl_coordinator::linear::LinearProgram;
 use gprl_coordinator::output::RunDir;
-use gprl_coordinator::population::{DescriptorMean, Individual};
-use gprl_coordinator::presets;
-use gprl_coordinator::progress::Silent;
-use gprl_coordinator::search::map_elites::{Feature, MapElites, bin, cell_of, parents, place, seeds};
-use gprl_coordinator::search::{Breeding, Search};
-use gprl_coordinator::tree::Team;
-use gprl_coordinator::ucb::{Arm, ReturnStats, UcbConfig, evaluate_generation_with};
+use gprl_coordinator::session::{self, StopFlag, TrainOutcome};
 use gprl_core::bytecode::Limits;
 use gprl_core::envs::{self, EnvSpec};
 use gprl_core::episode::EpisodeResult;
 use gprl_core::rng::rng_from_seed;
+use gprl_engine::config::presets;
+use gprl_engine::config::{ConfigError, RunConfig, Selection};
+use gprl_engine::eval::PolicyCode;
+use gprl_engine::eval::ucb::{Arm, ReturnStats, UcbConfig, evaluate_generation_with};
+use gprl_engine::genome::linear::LinearProgram;
+use gprl_engine::genome::tree::Team;
+use gprl_engine::genome::{Genome, GenomeKind, Shape};
+use gprl_engine::population::{DescriptorMean, Individual};
+use gprl_engine::progress::Silent;
+use gprl_engine::search::map_elites::{Feature, MapElites, bin, cell_of, parents, place, seeds};
+use gprl_engine::search::{Breeding, Search};
 
 use common::StopAt;
 
@@ -312,8 +311,8 @@ fn train(cfg: &RunConfig, env: &EnvSpec, threads: usize, dir: &RunDir, at: Optio
     let stop = StopFlag::new();
     let evaluator = EmbeddedEvaluator::new(threads);
     match at {
-        Some(at) => evolve::train(cfg, env, &evaluator, dir, &stop, &mut StopAt { at, stop: stop.clone() }),
-        None => evolve::train(cfg, env, &evaluator, dir, &stop, &mut Silent),
+        Some(at) => session::train(cfg, env, &evaluator, dir, &stop, &mut StopAt { at, stop: stop.clone() }),
+        None => session::train(cfg, env, &evaluator, dir, &stop, &mut Silent),
     }
     .unwrap()
 }
@@ -345,13 +344,13 @@ fn a_run_is_the_same_on_any_thread_count_and_after_a_resume_in_either_phase() {
                 train(&cfg, &env, 2, &cut, Some(at)),
                 TrainOutcome::Stopped { generation: Some(at) }
             );
-            let ck = Checkpoint::load(&cut).unwrap();
+            let ck = gprl_coordinator::output::checkpoint::load(&cut).unwrap();
             // The archive travels beside the population only during the pass (generations 9..=12).
             assert_eq!(ck.archive.is_some(), at > 8, "generation {at}");
             let live: serde_json::Value = serde_json::from_slice(&read(&cut, "archive.json")).unwrap();
             assert_eq!(live["generation"], at);
             assert!(live["chosen"].is_null());
-            evolve::resume(&cut, &EmbeddedEvaluator::new(1), &StopFlag::new(), &mut Silent).unwrap();
+            session::resume(&cut, &EmbeddedEvaluator::new(1), &StopFlag::new(), &mut Silent).unwrap();
             for f in SAME {
                 assert_eq!(
                     read(&whole, f),
@@ -412,9 +411,9 @@ fn mutations_keep_programs_valid_for_both_genomes() {
         cfg.map_elites.as_mut().unwrap().features = vec![UNIT[0], UNIT[1]];
         let env = envs::make(env_id).unwrap().spec().clone();
         let shape = Shape::of(&env);
-        let b = Breeding {
+        let b = Breeding::<G> {
             shape: &shape,
-            cfg: &cfg,
+            genome: cfg.genome_section::<G>(),
         };
         let m = cfg.map_elites.as_ref().unwrap();
         let mut search = MapElites::<G>::new(&cfg.evolution, m);
@@ -557,7 +556,7 @@ fn presets_and_configuration() {
     let (mut cfg, env) = small(GenomeKind::Tree);
     cfg.map_elites.as_mut().unwrap().features[1].index = 2;
     let dir = fresh_dir("bad-index");
-    let err = evolve::train(
+    let err = session::train(
         &cfg,
         &env,
         &EmbeddedEvaluator::new(1),

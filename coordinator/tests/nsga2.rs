@@ -1,7 +1,7 @@
 //! NSGA-II against hand-computed fronts, crowding distances and selections.
 
-use gprl_coordinator::nsga2::{crowding_distance, non_dominated_sort, rank, select, tournament_dcd};
 use gprl_core::rng::rng_from_seed;
+use gprl_engine::search::select::{crowding_distance, non_dominated_sort, rank, select, tournament_dcd};
 
 /// Checks the fronts of `points` and the crowding distance of every point within its front.
 fn check(points: &[[f64; 2]], fronts: &[&[usize]], crowding: &[f64]) {

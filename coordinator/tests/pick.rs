@@ -1,6 +1,6 @@
 //! Choosing the returned policy from the final population.
 
-use gprl_coordinator::pick::{Candidate, PickConfig, PickError, PickRule, pick};
+use gprl_engine::finish::pick::{Candidate, PickConfig, PickError, PickRule, pick};
 
 fn c(id: u64, mean: f64, evaluations: u64, complexity: u32) -> Candidate {
     Candidate {

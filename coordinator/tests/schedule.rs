@@ -1,6 +1,6 @@
 //! The piecewise-constant budget schedule.
 
-use gprl_coordinator::schedule::{Schedule, ScheduleError};
+use gprl_engine::eval::schedule::{Schedule, ScheduleError};
 
 #[test]
 fn classic_control_pieces() {

@@ -2,10 +2,10 @@
 //! equal to the tree interpreter bit for bit (through the real VM and the wire format), and exact
 //! simplification.
 
-use gprl_coordinator::tree::init::{Method, generate};
-use gprl_coordinator::tree::{FunctionSet, Node, Team, Tree, TreeConfig, variation};
 use gprl_core::bytecode::{ActionKind, Limits, Program, Vm};
 use gprl_core::rng::{PortableRng, below, rng_from_seed, uniform};
+use gprl_engine::genome::tree::init::{Method, generate};
+use gprl_engine::genome::tree::{FunctionSet, Node, Team, Tree, TreeConfig, variation};
 use proptest::prelude::*;
 
 /// Same f64 bit for bit; any NaN equals any NaN (payloads are not part of the semantics).

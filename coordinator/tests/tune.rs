@@ -7,18 +7,18 @@ use std::collections::{BTreeMap, HashSet};
 use std::path::PathBuf;
 use std::sync::Mutex;
 
-use gprl_coordinator::config::RunConfig;
 use gprl_coordinator::embedded::EmbeddedEvaluator;
-use gprl_coordinator::evaluator::{EpisodeJob, EpisodeResult, EvalError, Evaluator};
-use gprl_coordinator::evolve::{self, StopFlag, TrainOutcome};
-use gprl_coordinator::genome::Shape;
-use gprl_coordinator::linear::{Instruction, LinearProgram, Op};
 use gprl_coordinator::output::RunDir;
-use gprl_coordinator::progress::Silent;
-use gprl_coordinator::seeds;
-use gprl_coordinator::tree::{Node, Team, Tree};
-use gprl_coordinator::tune::{self, TuningConfig};
+use gprl_coordinator::session::{self, StopFlag, TrainOutcome};
 use gprl_core::envs::{self, EnvSpec};
+use gprl_engine::config::RunConfig;
+use gprl_engine::eval::{EpisodeJob, EpisodeResult, EvalError, Evaluator};
+use gprl_engine::genome::Shape;
+use gprl_engine::genome::linear::{Instruction, LinearProgram, Op};
+use gprl_engine::genome::tree::{Node, Team, Tree};
+use gprl_engine::progress::Silent;
+use gprl_engine::seeds;
+use gprl_engine::tune::{self, TuningConfig};
 
 /// A small run with validation and tuning on.
 const TUNED: &str = "
@@ -67,7 +67,7 @@ fn json(dir: &RunDir, name: &str) -> serde_json::Value {
     serde_json::from_slice(&read(dir, name)).unwrap()
 }
 
-fn finished(outcome: TrainOutcome) -> Box<evolve::RunSummary> {
+fn finished(outcome: TrainOutcome) -> Box<session::RunSummary> {
     match outcome {
         TrainOutcome::Finished(s) => s,
         other => panic!("expected a finished run, got {other:?}"),
@@ -132,7 +132,7 @@ fn every_final_phase_episode_is_counted_and_comparisons_use_common_seeds() {
     let (cfg, env) = config("Pendulum-v1", TUNED);
     let dir = fresh_dir("count");
     let eval = Recording::new(2, None);
-    let summary = finished(evolve::train(&cfg, &env, &eval, &dir, &StopFlag::new(), &mut Silent).unwrap());
+    let summary = finished(session::train(&cfg, &env, &eval, &dir, &StopFlag::new(), &mut Silent).unwrap());
     let batches = eval.batches.into_inner().unwrap();
     let run = &summary.run;
     let all: u64 = batches.iter().map(|b| b.len() as u64).sum();
@@ -199,7 +199,7 @@ fn one_or_two_threads_give_the_same_tuned_result() {
     let (cfg, env) = config("Pendulum-v1", TUNED);
     let (a, b) = (fresh_dir("t1"), fresh_dir("t2"));
     finished(
-        evolve::train(
+        session::train(
             &cfg,
             &env,
             &EmbeddedEvaluator::new(1),
@@ -210,7 +210,7 @@ fn one_or_two_threads_give_the_same_tuned_result() {
         .unwrap(),
     );
     finished(
-        evolve::train(
+        session::train(
             &cfg,
             &env,
             &EmbeddedEvaluator::new(2),
@@ -234,7 +234,7 @@ fn a_stop_in_the_validation_the_tuning_or_the_test_resumes_to_the_uninterrupted_
     let (cfg, env) = config("Pendulum-v1", TUNED);
     let whole = fresh_dir("whole");
     finished(
-        evolve::train(
+        session::train(
             &cfg,
             &env,
             &EmbeddedEvaluator::new(2),
@@ -261,9 +261,9 @@ fn a_stop_in_the_validation_the_tuning_or_the_test_resumes_to_the_uninterrupted_
                 seen_tuning: Mutex::new(false),
                 stop: stop.clone(),
             };
-            evolve::train(&cfg, &env, &eval, &dir, &stop, &mut Silent).unwrap()
+            session::train(&cfg, &env, &eval, &dir, &stop, &mut Silent).unwrap()
         } else {
-            evolve::train(&cfg, &env, &eval, &dir, &stop, &mut Silent).unwrap()
+            session::train(&cfg, &env, &eval, &dir, &stop, &mut Silent).unwrap()
         };
         assert_eq!(
             outcome,
@@ -274,7 +274,7 @@ fn a_stop_in_the_validation_the_tuning_or_the_test_resumes_to_the_uninterrupted_
         );
         assert!(!dir.file("policy.json").exists(), "{name}");
         let resumed =
-            finished(evolve::resume(&dir, &EmbeddedEvaluator::new(1), &StopFlag::new(), &mut Silent).unwrap());
+            finished(session::resume(&dir, &EmbeddedEvaluator::new(1), &StopFlag::new(), &mut Silent).unwrap());
         for f in ["front.json", "policy.json"] {
             assert_eq!(read(&whole, f), read(&dir, f), "{name}: {f}");
         }
@@ -400,7 +400,7 @@ fn the_sections_are_checked_and_off_leaves_the_configuration_as_it_was() {
     let off = build("[validation]\nepisodes = 0\n").unwrap();
     assert_eq!(
         off.to_toml().unwrap(),
-        gprl_coordinator::presets::preset("Acrobot-v1").to_toml().unwrap()
+        gprl_engine::config::presets::preset("Acrobot-v1").to_toml().unwrap()
     );
     // What a configuration writes, it reads back.
     assert_eq!(
@@ -410,13 +410,13 @@ fn the_sections_are_checked_and_off_leaves_the_configuration_as_it_was() {
 }
 
 /// A policy for [`tune::offspring_targets`]: the genome says whether it has constants.
-fn member(id: u64, mean: f64, n: u64, constants: bool) -> gprl_coordinator::population::Individual<bool> {
-    gprl_coordinator::population::Individual {
+fn member(id: u64, mean: f64, n: u64, constants: bool) -> gprl_engine::population::Individual<bool> {
+    gprl_engine::population::Individual {
         id,
         genome: constants,
-        code: std::sync::Arc::new(gprl_coordinator::evaluator::PolicyCode::new(vec![id as u8])),
+        code: std::sync::Arc::new(gprl_engine::eval::PolicyCode::new(vec![id as u8])),
         complexity: 1,
-        stats: gprl_coordinator::ucb::ReturnStats {
+        stats: gprl_engine::eval::ucb::ReturnStats {
             n,
             mean,
             m2: 0.0,
@@ -484,7 +484,7 @@ fn offspring_tuning_spends_in_its_generations_joins_the_pool_and_is_deterministi
     };
     let dir = fresh_dir("offspring");
     let eval = Recording::new(2, None);
-    let summary = finished(evolve::train(&cfg, &env, &eval, &dir, &StopFlag::new(), &mut Silent).unwrap());
+    let summary = finished(session::train(&cfg, &env, &eval, &dir, &StopFlag::new(), &mut Silent).unwrap());
     let batches = eval.batches.into_inner().unwrap();
     let mut per_generation: BTreeMap<u32, u64> = BTreeMap::new();
     let mut children: HashSet<String> = HashSet::new();
@@ -534,7 +534,7 @@ fn offspring_tuning_spends_in_its_generations_joins_the_pool_and_is_deterministi
     // The same on 1 thread, and after a stop in a tuning generation's batch, resumed.
     let one = fresh_dir("offspring-one");
     finished(
-        evolve::train(
+        session::train(
             &cfg,
             &env,
             &EmbeddedEvaluator::new(1),
@@ -558,10 +558,10 @@ fn offspring_tuning_spends_in_its_generations_joins_the_pool_and_is_deterministi
         stop: stop.clone(),
     };
     assert_eq!(
-        evolve::train(&cfg, &env, &stopping, &cut, &stop, &mut Silent).unwrap(),
+        session::train(&cfg, &env, &stopping, &cut, &stop, &mut Silent).unwrap(),
         TrainOutcome::Stopped { generation: Some(2) }
     );
-    evolve::resume(&cut, &EmbeddedEvaluator::new(1), &StopFlag::new(), &mut Silent).unwrap();
+    session::resume(&cut, &EmbeddedEvaluator::new(1), &StopFlag::new(), &mut Silent).unwrap();
     for f in ["front.json", "policy.json"] {
         assert_eq!(read(&dir, f), read(&one, f), "{f}: 1 thread against 2");
         assert_eq!(
@@ -654,6 +654,6 @@ fn the_offspring_tuning_section_is_checked_and_off_writes_nothing() {
     let off = build("[offspring_tuning]\nmembers = 0\n").unwrap();
     assert_eq!(
         off.to_toml().unwrap(),
-        gprl_coordinator::presets::preset("Acrobot-v1").to_toml().unwrap()
+        gprl_engine::config::presets::preset("Acrobot-v1").to_toml().unwrap()
     );
 }

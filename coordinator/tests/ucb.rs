@@ -2,8 +2,8 @@
 
 use std::f64::consts::SQRT_2;
 
-use gprl_coordinator::evaluator::EpisodeResult;
-use gprl_coordinator::ucb::{Arm, ReturnStats, UcbConfig, choose, evaluate_generation, ucb_value, ucb_value_pending};
+use gprl_engine::eval::EpisodeResult;
+use gprl_engine::eval::ucb::{Arm, ReturnStats, UcbConfig, choose, evaluate_generation, ucb_value, ucb_value_pending};
 
 /// An episode that returned `r` in `steps` steps, with descriptor `[r]`.
 fn result(r: f64, steps: u64) -> EpisodeResult {

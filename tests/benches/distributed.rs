@@ -21,16 +21,16 @@
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use gprl_coordinator::config::RunConfig;
 use gprl_coordinator::distributed::{Cluster, ClusterOptions};
 use gprl_coordinator::embedded::EmbeddedEvaluator;
-use gprl_coordinator::evaluator::{EpisodeJob, Evaluator, PolicyCode};
-use gprl_coordinator::evolve::{self, StopFlag, TrainOutcome};
 use gprl_coordinator::output::RunDir;
-use gprl_coordinator::progress::Silent;
+use gprl_coordinator::session::{self, StopFlag, TrainOutcome};
 use gprl_core::bytecode::{ActionKind, Instr, Program};
 use gprl_core::envs::EnvSpec;
 use gprl_core::{Catalog, test_envs};
+use gprl_engine::config::RunConfig;
+use gprl_engine::eval::{EpisodeJob, Evaluator, PolicyCode};
+use gprl_engine::progress::Silent;
 use gprl_worker::remote::WorkerOptions;
 
 /// Starts `n` remote workers with `slots` each for the cluster at `addr`, on a runtime of their own.
@@ -72,7 +72,7 @@ fn train_steps_per_second(cfg: &RunConfig, env: &EnvSpec, evaluator: &dyn Evalua
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_nanos());
     let tmp = std::env::temp_dir().join(format!("gprl-dist-bench-{}-{nanos}", std::process::id()));
-    let outcome = evolve::train(cfg, env, evaluator, &RunDir::new(&tmp), &StopFlag::new(), &mut Silent);
+    let outcome = session::train(cfg, env, evaluator, &RunDir::new(&tmp), &StopFlag::new(), &mut Silent);
     let _ = std::fs::remove_dir_all(&tmp);
     let Ok(TrainOutcome::Finished(summary)) = outcome else {
         panic!("the benchmark run did not finish")
@@ -317,7 +317,7 @@ impl Evaluator for Metered<'_> {
         &self,
         env: &EnvSpec,
         jobs: &[EpisodeJob],
-    ) -> Result<Vec<gprl_coordinator::evaluator::EpisodeResult>, gprl_coordinator::evaluator::EvalError> {
+    ) -> Result<Vec<gprl_engine::eval::EpisodeResult>, gprl_engine::eval::EvalError> {
         self.add(env, jobs);
         self.inner.evaluate(env, jobs)
     }
@@ -325,15 +325,15 @@ impl Evaluator for Metered<'_> {
         &self,
         env: &EnvSpec,
         jobs: Vec<EpisodeJob>,
-    ) -> Result<gprl_coordinator::evaluator::Ticket, gprl_coordinator::evaluator::EvalError> {
+    ) -> Result<gprl_engine::eval::Ticket, gprl_engine::eval::EvalError> {
         self.add(env, &jobs);
         *self.last_submit.lock().unwrap() = Some(Instant::now());
         self.inner.submit(env, jobs)
     }
     fn wait(
         &self,
-        ticket: gprl_coordinator::evaluator::Ticket,
-    ) -> Result<Vec<gprl_coordinator::evaluator::EpisodeResult>, gprl_coordinator::evaluator::EvalError> {
+        ticket: gprl_engine::eval::Ticket,
+    ) -> Result<Vec<gprl_engine::eval::EpisodeResult>, gprl_engine::eval::EvalError> {
         self.inner.wait(ticket)
     }
     fn describe(&self) -> String {
@@ -353,11 +353,11 @@ struct GenerationMeter<'a> {
     rows: Vec<(f64, f64, f64)>,
 }
 
-impl gprl_coordinator::progress::Progress for GenerationMeter<'_> {
-    fn start(&mut self, _: &gprl_coordinator::progress::RunStart) {
+impl gprl_engine::progress::Progress for GenerationMeter<'_> {
+    fn start(&mut self, _: &gprl_engine::progress::RunStart) {
         self.last = (0, Instant::now());
     }
-    fn generation(&mut self, r: &gprl_coordinator::progress::GenerationReport) {
+    fn generation(&mut self, r: &gprl_engine::progress::GenerationReport) {
         let busy = self.meter.busy_ns.load(std::sync::atomic::Ordering::Relaxed);
         let now = Instant::now();
         if r.generation > 0 {
@@ -381,7 +381,7 @@ fn utilisation(env_id: &str, t: u32, slots: usize, lag: u32, generations: u32) -
     let mut cfg = RunConfig::build(Some(env_id), None, Some(0)).expect("preset");
     cfg.env.implementation = test_envs::TEST_IMPLEMENTATION.to_string();
     cfg.evolution.generations = generations;
-    cfg.schedule = gprl_coordinator::schedule::Schedule::new(&[], t);
+    cfg.schedule = gprl_engine::eval::schedule::Schedule::new(&[], t);
     cfg.ucb.lag = lag;
     cfg.test.episodes = 1;
     let env = test_spec(env_id);
@@ -405,7 +405,7 @@ fn utilisation(env_id: &str, t: u32, slots: usize, lag: u32, generations: u32) -
         last: (0, Instant::now()),
         rows: Vec::new(),
     };
-    let outcome = evolve::train(
+    let outcome = session::train(
         &cfg,
         &env,
         &metered,
@@ -534,7 +534,7 @@ fn page_run(cfg: &RunConfig, env: &EnvSpec, cluster: &Cluster, pages: Option<usi
     let evaluator: Arc<dyn Evaluator> = Arc::new(cluster.evaluator());
     let (outcome, read) = match pages {
         None => (
-            evolve::train(
+            session::train(
                 cfg,
                 env,
                 evaluator.as_ref(),
@@ -556,7 +556,7 @@ fn page_run(cfg: &RunConfig, env: &EnvSpec, cluster: &Cluster, pages: Option<usi
             let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
             let readers = open_pages(live.addr().expect("served"), n, stop.clone());
             let mut progress = live.progress(Box::new(Silent));
-            let outcome = evolve::train(
+            let outcome = session::train(
                 cfg,
                 env,
                 evaluator.as_ref(),
@@ -588,7 +588,7 @@ fn page() {
     cfg.evolution.generations = 10;
     cfg.ucb.k = 16;
     cfg.ucb.lag = recommended_lag(n_workers, 16, 1.0);
-    cfg.schedule = gprl_coordinator::schedule::Schedule::new(&[], 250);
+    cfg.schedule = gprl_engine::eval::schedule::Schedule::new(&[], 250);
     cfg.test.episodes = 1;
     let env = test_spec(test_envs::SLEEP_ID);
     let mut opts = ClusterOptions::listening("127.0.0.1:0".parse().unwrap());

@@ -8,8 +8,8 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use gprl_coordinator::distributed::{Cluster, ClusterOptions};
-use gprl_coordinator::evaluator::{EpisodeJob, EvalError, Evaluator, PolicyCode};
 use gprl_coordinator::service::SchedulerConfig;
+use gprl_engine::eval::{EpisodeJob, EvalError, Evaluator, PolicyCode};
 use gprl_tests::{
     assert_same_front, assert_workers_done, bins, embedded_run, scratch, serial, start_remote_run, start_resumed_run,
     start_worker, write,

@@ -12,7 +12,7 @@ use std::process::Command;
 use std::time::Duration;
 
 use gprl_coordinator::output::tensorboard;
-use gprl_coordinator::progress::GenerationReport;
+use gprl_engine::progress::GenerationReport;
 use gprl_tests::{PY_SETUP, Proc, SMALL_CARTPOLE, arg, assert_same_front, bins, repo, scratch, serial, write};
 
 /// The generations of [`SMALL_CARTPOLE`].

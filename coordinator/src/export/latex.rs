@@ -11,9 +11,9 @@
 use gprl_core::bytecode::ActionKind;
 use gprl_core::envs::{ActionSpace, EnvSpec};
 
-use crate::linear::{Instruction, LinearProgram, Op, Register};
-use crate::tree::formula::format_constant;
-use crate::tree::{Node, Tree};
+use gprl_engine::genome::linear::{Instruction, LinearProgram, Op, Register};
+use gprl_engine::genome::tree::formula::format_constant;
+use gprl_engine::genome::tree::{Node, Tree};
 
 /// Binding strength: atoms bind tightest.
 #[derive(Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Debug)]
@@ -181,7 +181,7 @@ pub fn team(trees: &[Tree], env: &EnvSpec, kind: ActionKind) -> String {
 /// A linear program as LaTeX: its one-expression form when it has one (as `gprl show` prints it after `≡`),
 /// else its effective code as assignments `r_{k} \leftarrow …` in an `aligned` block.
 pub fn linear(p: &LinearProgram, env: &EnvSpec, kind: ActionKind) -> String {
-    if let Some(t) = crate::linear::readable::one_expression(p) {
+    if let Some(t) = gprl_engine::genome::linear::readable::one_expression(p) {
         return team(&t.simplified().trees, env, kind);
     }
     let names = &env.obs_names;
@@ -374,7 +374,7 @@ mod tests {
 
     #[test]
     fn a_linear_program_with_a_comparison_is_its_code() {
-        use crate::linear::{Instruction, LinearProgram, Op};
+        use gprl_engine::genome::linear::{Instruction, LinearProgram, Op};
         // calc registers r0, r1; inputs at 2..6 (x, x_dot, theta, theta_dot); constant 0.5 at 6.
         let p = LinearProgram {
             calc: 2,

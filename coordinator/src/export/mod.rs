@@ -27,8 +27,8 @@ use std::str::FromStr;
 use gprl_core::bytecode::{ActionKind, Limits, Program};
 use gprl_core::envs::{ActionSpace, EnvSpec};
 
-use crate::genome::{GenomeKind, SavedGenome};
 use crate::output::policy::PolicyFile;
+use gprl_engine::genome::{GenomeKind, SavedGenome};
 use straight::Straight;
 
 /// The languages `gprl export` writes.

@@ -1,4 +1,4 @@
-//! `archive.json` and `archive.svg`: MAP-Elites' grid ([`crate::search::map_elites`]) as data and as a
+//! `archive.json` and `archive.svg`: MAP-Elites' grid ([`gprl_engine::search::map_elites`]) as data and as a
 //! heatmap of the best mean return per cell with the chosen policy marked.
 //!
 //! `archive.json` is written with every checkpoint and once more at the end (then with `chosen` set); others
@@ -20,10 +20,8 @@
 use plotters::prelude::*;
 use serde::Serialize;
 
-use crate::genome::{Genome, Shape};
-use crate::population::Individual;
-use crate::search::map_elites::{Archive, Cell, Feature, MapElites, cell_of};
-use crate::search::{FileContext, Search, SearchFile};
+use gprl_engine::genome::{Genome, Shape};
+use gprl_engine::search::grid::{Archive, Cell, Feature, Grid};
 
 /// The format version of `archive.json`.
 pub const ARCHIVE_FORMAT: u32 = 1;
@@ -273,19 +271,20 @@ pub fn render(plot: &ArchivePlot) -> Result<String, String> {
     Ok(svg)
 }
 
-/// The files of a MAP-Elites search: `archive.json` always, `archive.svg` with the final pick.
-pub fn files<G: Genome>(search: &MapElites<G>, ctx: &FileContext<'_>) -> Vec<SearchFile> {
-    let features = search.config().features.clone();
-    let archive = search.grid().clone();
-    let chosen_cell = ctx.chosen.and_then(|id| {
-        let find = |ms: &[Individual<G>]| ms.iter().find(|m| m.id == id).map(|m| m.descriptor.mean.clone());
-        find(search.members())
-            .or_else(|| find(&archive.members))
-            .and_then(|d| cell_of(&features, &d))
-    });
-    let (env, shape, generation, chosen) = (ctx.env.clone(), *ctx.shape, ctx.generation, ctx.chosen);
+/// The files of a search's grid, in the order they are written, each as its name and its bytes (or why they
+/// cannot be made): `archive.svg` once the run has chosen (`chosen`, the id of the chosen policy in the grid),
+/// then `archive.json` always.
+pub fn files<G: Genome>(
+    grid: &Grid<G>,
+    env: &gprl_core::envs::EnvSpec,
+    shape: &Shape,
+    generation: u32,
+    chosen: Option<u64>,
+) -> Vec<(&'static str, Result<Vec<u8>, String>)> {
+    let features = &grid.features;
+    let archive = &grid.archive;
     let mut out = Vec::new();
-    if chosen.is_some() {
+    if let Some(id) = chosen {
         let names = |f: &Feature| obs_name(&env.obs_names, f.index);
         let plot = ArchivePlot {
             title: format!("{}: best mean return per cell (generation {generation})", env.id),
@@ -295,19 +294,11 @@ pub fn files<G: Genome>(search: &MapElites<G>, ctx: &FileContext<'_>) -> Vec<Sea
                 .iter()
                 .map(|(&c, list)| (c, archive.members[list[0]].stats.mean))
                 .collect(),
-            chosen: chosen_cell,
+            chosen: grid.cell_of_policy(id),
         };
-        out.push(SearchFile {
-            name: "archive.svg",
-            render: Box::new(move || render(&plot).map(String::into_bytes)),
-        });
+        out.push(("archive.svg", render(&plot).map(String::into_bytes)));
     }
-    out.push(SearchFile {
-        name: "archive.json",
-        render: Box::new(move || {
-            let file = archive_file(&archive, &features, &env, &shape, generation, chosen);
-            serde_json::to_vec(&file).map_err(|e| e.to_string())
-        }),
-    });
+    let file = archive_file(archive, features, env, shape, generation, chosen);
+    out.push(("archive.json", serde_json::to_vec(&file).map_err(|e| e.to_string())));
     out
 }

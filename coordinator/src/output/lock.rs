@@ -1,5 +1,5 @@
 //! The lock on a run directory: a process that writes a run (`gprl train`, `gprl train --resume`, the library's
-//! [`crate::evolve::train`] and [`crate::evolve::resume_from`]) holds it for as long as it may write, so a second
+//! [`crate::session::train`] and [`crate::session::resume_from`]) holds it for as long as it may write, so a second
 //! process (two resumes of one directory, a train into a directory in use) fails at once with the holder's pid
 //! and host instead of interleaving its checkpoints with the first one's.
 //!

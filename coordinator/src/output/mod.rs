@@ -7,6 +7,7 @@
 //! ([`tensorboard`]) is appended to instead, while the run goes on, as TensorBoard's reader expects.
 
 pub mod archive;
+pub mod checkpoint;
 pub mod front;
 pub mod history;
 pub mod lock;

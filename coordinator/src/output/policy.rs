@@ -12,10 +12,10 @@ use gprl_core::bytecode::validate::program_hash;
 use gprl_core::envs::EnvSpec;
 use serde::{Deserialize, Serialize};
 
-use crate::genome::{Genome, GenomeKind, SavedGenome, Shape};
-use crate::linear::LinearProgram;
-use crate::pick::PickRule;
-use crate::tree::Team;
+use gprl_engine::finish::pick::PickRule;
+use gprl_engine::genome::linear::LinearProgram;
+use gprl_engine::genome::tree::Team;
+use gprl_engine::genome::{Genome, GenomeKind, SavedGenome, Shape};
 
 /// The contents of `policy.json`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -9,12 +9,13 @@ use super::pareto::{self, ParetoPlot, PlotPoint};
 use super::policy::PolicyFile;
 use super::run_info::RunInfo;
 use super::{OutputError, RunDir};
-use crate::config::RunConfig;
-use crate::genome::{Genome, Shape};
-use crate::nsga2;
-use crate::population::{Individual, objectives};
-use crate::ucb::ReturnStats;
-use crate::validate::Spend;
+use gprl_engine::config::RunConfig;
+use gprl_engine::eval::Spend;
+use gprl_engine::eval::ucb::ReturnStats;
+use gprl_engine::genome::{Genome, GenomeVisitor, Shape};
+use gprl_engine::population::{Individual, objectives};
+use gprl_engine::progress::FrontMembers;
+use gprl_engine::search::select;
 
 /// What the run did, besides its members: the counters of `run.json`.
 #[derive(Clone, Debug, PartialEq)]
@@ -27,7 +28,7 @@ pub struct RunTotals {
     pub batches: u64,
     /// Sessions (1 + resumes).
     pub sessions: u32,
-    /// Training policies dropped as invalid (see [`crate::ucb`]).
+    /// Training policies dropped as invalid (see [`gprl_engine::eval::ucb`]).
     pub invalid_policies: u64,
     /// Training episodes whose return was rejected.
     pub invalid_episodes: u64,
@@ -43,7 +44,7 @@ pub struct RunTotals {
     pub tuning: Spend,
 }
 
-/// The validated finalists of a run with `[validation]` ([`crate::final_pick`]): the front the report lists is
+/// The validated finalists of a run with `[validation]` ([`gprl_engine::finish`]): the front the report lists is
 /// theirs, over validation means.
 #[derive(Debug)]
 pub struct Validation<'a, G> {
@@ -135,12 +136,40 @@ fn entry<G: Genome>(
 /// genome has no readable form are left out (the final report names them as an error).
 pub fn live_front<G: Genome>(env: &EnvSpec, members: &[Individual<G>], chosen: Option<u64>) -> Vec<FrontEntry> {
     let shape = Shape::of(env);
-    let first_front = nsga2::first_front(&objectives(members));
+    let first_front = select::first_front(&objectives(members));
     let entries = first_front
         .iter()
         .filter_map(|&i| entry(&members[i], env, &shape, chosen.unwrap_or(u64::MAX)).ok())
         .collect();
     front::distinct(entries)
+}
+
+/// The front of a generation's detail (the live page's), from its members as files hold them: each is rebuilt
+/// as its genome ([`GenomeKind::visit`](gprl_engine::genome::GenomeKind::visit)) and listed as [`live_front`]
+/// lists it; a member that cannot be rebuilt is left out.
+pub fn live_front_of(front: &FrontMembers, chosen: Option<u64>) -> Vec<FrontEntry> {
+    /// [`live_front_of`] once the genome is known.
+    struct Live<'a> {
+        /// The members.
+        front: &'a FrontMembers,
+        /// The chosen policy.
+        chosen: Option<u64>,
+    }
+    impl GenomeVisitor for Live<'_> {
+        type Output = Vec<FrontEntry>;
+        fn visit<G: Genome>(self) -> Vec<FrontEntry> {
+            let shape = Shape::of(&self.front.env);
+            let members: Vec<Individual<G>> = self
+                .front
+                .members
+                .iter()
+                .cloned()
+                .filter_map(|m| Individual::restore(m, &shape).ok())
+                .collect();
+            live_front(&self.front.env, &members, self.chosen)
+        }
+    }
+    front.genome.visit(Live { front, chosen })
 }
 
 /// Assembles the report of a run whose search holds `members`, of which `chosen` was picked and tested; with
@@ -159,7 +188,7 @@ pub fn assemble<G: Genome>(
         None => {
             let points = objectives(members);
             // The members stay as the search left them; only the report lists each distinct policy once.
-            let first_front = nsga2::first_front(&points);
+            let first_front = select::first_front(&points);
             first_front
                 .iter()
                 .map(|&i| entry(&members[i], env, &shape, chosen.id))
@@ -172,7 +201,7 @@ pub fn assemble<G: Genome>(
                 .zip(v.stats)
                 .map(|(m, s)| [s.mean, -f64::from(m.complexity)])
                 .collect();
-            let first_front = nsga2::first_front(&points);
+            let first_front = select::first_front(&points);
             first_front
                 .iter()
                 .map(|&i| {
@@ -308,7 +337,7 @@ pub fn means_line(p: &PolicyFile) -> Option<String> {
     ))
 }
 
-/// Writes every file of `report` into `dir`, in the order of [`crate::evolve::FINAL_OUTPUTS`].
+/// Writes every file of `report` into `dir`, in the order of [`crate::session::FINAL_OUTPUTS`].
 pub fn write(dir: &RunDir, report: &Report) -> Result<(), OutputError> {
     front::write(dir, &report.front)?;
     dir.write_json("policy.json", &report.policy)?;

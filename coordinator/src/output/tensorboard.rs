@@ -35,7 +35,7 @@ use std::time::{SystemTime, UNIX_EPOCH};
 
 use prost::Message;
 
-use crate::progress::{GenerationDetail, GenerationReport, Progress, RunStart, Written};
+use gprl_engine::progress::{GenerationDetail, GenerationReport, Progress, RunStart, Written};
 
 /// The run directory's subdirectory that holds the event files (`tensorboard --logdir runs/` finds it).
 pub const TB_DIR: &str = "tb";
@@ -358,6 +358,10 @@ impl Progress for TensorBoardLog {
         self.inner.message(text);
     }
 
+    fn warning(&mut self, text: &str) {
+        self.inner.warning(text);
+    }
+
     fn finish(&mut self) {
         if let Some(mut writer) = self.writer.take() {
             writer.close();
@@ -560,7 +564,7 @@ mod tests {
             done_episodes: 0,
             evaluator: "1 thread".into(),
         };
-        let mut log = TensorBoardLog::new(&run, Box::new(crate::progress::Silent));
+        let mut log = TensorBoardLog::new(&run, Box::new(gprl_engine::progress::Silent));
         log.start(&start);
         log.generation(&report());
         log.finish();

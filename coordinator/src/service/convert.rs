@@ -8,7 +8,7 @@ use gprl_proto::v1;
 use super::envs::EnvKey;
 use super::scheduler::{MAX_SLOTS, PollAnswer, Registration, WorkerKind};
 use super::status::ServiceError;
-use crate::evaluator::EpisodeResult;
+use gprl_engine::eval::EpisodeResult;
 
 /// Most environments one registration may list (gymnasium's whole registry is about 60).
 const MAX_ENVS: usize = 256;

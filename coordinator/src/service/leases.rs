@@ -12,7 +12,7 @@ use std::time::Instant;
 use gprl_core::{FailureKind, JobFailure};
 
 use super::envs::EnvKey;
-use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError};
+use gprl_engine::eval::{EpisodeJob, EpisodeResult, EvalError};
 
 /// A worker session's number (local and remote workers alike).
 pub type WorkerNo = u64;
@@ -154,26 +154,8 @@ pub enum Completion {
     },
 }
 
-/// Counters of the table's history.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct BookStats {
-    /// Results accepted (each episode counted once).
-    pub accepted: u64,
-    /// Leases put back in the queue (worker lost, lease expired, retryable failure).
-    pub requeued: u64,
-    /// Results ignored because their lease was no longer live.
-    pub dropped: u64,
-    /// Job attempts that failed.
-    pub failed_jobs: u64,
-    /// Failed job attempts put back in the queue to be run again (retryable failures).
-    pub retried: u64,
-    /// Batches submitted.
-    pub batches: u64,
-    /// Results held for verification (a second worker's run of the same episode was asked for).
-    pub verifications: u64,
-    /// Replicated episodes on which two workers disagreed.
-    pub mismatches: u64,
-}
+/// The table's history counters (the engine's plain data, reported in the workers' gauges).
+pub use gprl_engine::eval::LeaseCounts as BookStats;
 
 /// The lease table.
 pub struct LeaseBook {
@@ -646,7 +628,7 @@ mod tests {
     use std::time::Duration;
 
     use super::*;
-    use crate::evaluator::PolicyCode;
+    use gprl_engine::eval::PolicyCode;
 
     fn key() -> EnvKey {
         EnvKey {

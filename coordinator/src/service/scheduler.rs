@@ -14,9 +14,9 @@ use gprl_core::envs::EnvSpec;
 use tokio::sync::Notify;
 
 use super::envs::{EnvKey, EnvQuery, EnvRegistry};
-use super::leases::{BatchId, BookStats, Completion, LeaseBook, WorkerNo};
+use super::leases::{BatchId, Completion, LeaseBook, WorkerNo};
 use super::status::ServiceError;
-use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError, Occupancy, PolicyCode};
+use gprl_engine::eval::{EpisodeJob, EpisodeResult, EvalError, Occupancy, PolicyCode};
 
 /// Timing and size settings of the scheduler.
 #[derive(Clone, Debug)]
@@ -126,32 +126,8 @@ pub struct PollAnswer {
     pub shutdown: bool,
 }
 
-/// A snapshot for metrics and progress lines.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct Snapshot {
-    /// Remote workers connected.
-    pub remote_workers: usize,
-    /// Local worker threads.
-    pub local_workers: usize,
-    /// Slots of all workers.
-    pub slots: u64,
-    /// Leases outstanding.
-    pub leases_outstanding: usize,
-    /// Jobs waiting for a worker.
-    pub jobs_queued: usize,
-    /// Episodes per second over the last few seconds.
-    pub episodes_per_second: f64,
-    /// Table history counters.
-    pub book: BookStats,
-    /// Remote workers lost (heartbeat missed or replaced).
-    pub workers_lost: u64,
-    /// Registrations refused.
-    pub registrations_refused: u64,
-    /// Sessions quarantined for failing jobs in a row.
-    pub workers_quarantined: u64,
-    /// Times a session's leases were re-queued because it made no progress.
-    pub workers_stalled: u64,
-}
+/// A snapshot for metrics and progress lines: the engine's plain gauges, filled by [`Scheduler::snapshot`].
+pub use gprl_engine::eval::WorkerGauges as Snapshot;
 
 /// Where the run stands; it starts `Running` and never returns to it.
 #[derive(Clone, Debug, PartialEq)]

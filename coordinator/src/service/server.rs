@@ -219,7 +219,7 @@ impl StreamState {
     fn heard(
         &mut self,
         scheduler: &Scheduler,
-        results: Vec<(u64, Result<crate::evaluator::EpisodeResult, gprl_core::JobFailure>)>,
+        results: Vec<(u64, Result<gprl_engine::eval::EpisodeResult, gprl_core::JobFailure>)>,
         cached: &[String],
     ) -> Result<PollAnswer, ServiceError> {
         let want = usize::try_from(self.credit).unwrap_or(usize::MAX);

@@ -23,12 +23,11 @@ use std::time::Duration;
 
 use serde_json::{Value, json};
 
-use crate::checkpoint::Checkpoint;
-use crate::evaluator::Evaluator;
 use crate::output::RunDir;
 use crate::output::front::FrontFile;
-use crate::progress::{GenerationDetail, GenerationReport, Progress, RunStart, Written};
 use crate::service::{WorkerEvent, WorkerEventSink};
+use gprl_engine::eval::Evaluator;
+use gprl_engine::progress::{GenerationDetail, GenerationReport, Progress, RunStart, Written};
 
 use events::EventLog;
 use page::{PageState, Workers};
@@ -225,6 +224,11 @@ impl Progress for LiveProgress {
         let _ = self.tx.send(Update::Message(text.to_string()));
     }
 
+    fn warning(&mut self, text: &str) {
+        self.inner.warning(text);
+        let _ = self.tx.send(Update::Message(text.to_string()));
+    }
+
     fn finish(&mut self) {
         self.inner.finish();
     }
@@ -362,7 +366,7 @@ impl WebThread {
                 self.current = Some(s.first_generation);
                 if s.first_generation > 0
                     && let Some(dir) = &self.dir
-                    && let Ok(ck) = Checkpoint::load(&RunDir::new(dir))
+                    && let Ok(ck) = crate::output::checkpoint::load(&RunDir::new(dir))
                 {
                     self.page.earlier_history(&ck.history, s.planned_episodes);
                 }

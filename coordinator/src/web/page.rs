@@ -7,17 +7,17 @@ use std::path::Path;
 use serde::Serialize;
 use serde_json::Value;
 
-use crate::checkpoint::{CHECKPOINT_FILE, Checkpoint};
-use crate::genome::{Genome, GenomeKind, Shape};
-use crate::linear::LinearProgram;
 use crate::output::front::{FrontEntry, FrontFile};
-use crate::output::history::HistoryRow;
 use crate::output::run_info::RunInfo;
 use crate::output::{RunDir, read_json};
-use crate::population::Individual;
-use crate::progress::{GenerationDetail, GenerationReport, RunStart};
 use crate::service::Snapshot;
-use crate::tree::Team;
+use gprl_engine::checkpoint::{CHECKPOINT_FILE, Checkpoint};
+use gprl_engine::genome::linear::LinearProgram;
+use gprl_engine::genome::tree::Team;
+use gprl_engine::genome::{Genome, GenomeKind, Shape};
+use gprl_engine::history::HistoryRow;
+use gprl_engine::population::Individual;
+use gprl_engine::progress::{GenerationDetail, GenerationReport, RunStart};
 
 /// The archive file a MAP-Elites run keeps in its run directory; shown as a heatmap when present.
 pub const ARCHIVE_FILE: &str = "archive.json";
@@ -180,7 +180,7 @@ pub enum PageError {
     Read(#[from] crate::output::OutputError),
     /// The checkpoint could not be read.
     #[error(transparent)]
-    Checkpoint(#[from] crate::checkpoint::CheckpointError),
+    Checkpoint(#[from] crate::output::checkpoint::CheckpointFileError),
 }
 
 impl PageState {
@@ -196,7 +196,10 @@ impl PageState {
     /// The detail of a generation arrives (before its report): the front moves on (its formulas are made here).
     pub fn detail(&mut self, d: &GenerationDetail) {
         self.previous_front = std::mem::take(&mut self.front);
-        self.front = (d.front.0)().iter().map(FrontPoint::of).collect();
+        self.front = crate::output::report::live_front_of(&d.front, d.pick)
+            .iter()
+            .map(FrontPoint::of)
+            .collect();
         self.pick = d.pick;
         let mut spread: Vec<[u64; 2]> = d.spread.iter().map(|&(id, n)| [id, n]).collect();
         spread.sort_by(|a, b| b[1].cmp(&a[1]).then(a[0].cmp(&b[0])));
@@ -275,7 +278,7 @@ impl PageState {
         if !run_dir.file(CHECKPOINT_FILE).exists() {
             return Err(PageError::NotARun(dir.display().to_string()));
         }
-        let ck = Checkpoint::load(&run_dir)?;
+        let ck = crate::output::checkpoint::load(&run_dir)?;
         let e = &ck.config.evolution;
         let planned = ck
             .config

@@ -26,8 +26,8 @@ use hyper_util::rt::{TokioIo, TokioTimer};
 use hyper_util::service::TowerToHyperService;
 use tokio::sync::watch;
 
-use crate::evaluator::Evaluator;
 use crate::service::Auth;
+use gprl_engine::eval::Evaluator;
 
 /// The page, its script and its style, embedded in the binary (no network needed).
 const INDEX_HTML: &str = include_str!("assets/index.html");

@@ -1,7 +1,7 @@
 //! Helpers shared by the coordinator's integration tests (each test file that needs one says `mod common;`).
 
-use gprl_coordinator::evolve::StopFlag;
-use gprl_coordinator::progress::{GenerationReport, Progress, RunStart};
+use gprl_coordinator::session::StopFlag;
+use gprl_engine::progress::{GenerationReport, Progress, RunStart};
 
 /// A progress that sets the stop flag once a given generation is reported: the run stops after that generation,
 /// with its checkpoint, as on a SIGINT between generations.

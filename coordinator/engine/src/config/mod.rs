@@ -1,0 +1,331 @@
+//! The run configuration: one [`RunConfig`] with nested sections, its TOML form and its validation.
+//!
+//! A `RunConfig` is always complete: it comes from a preset ([`crate::config::presets`], data) with the user's file
+//! and flags layered over it ([`crate::config::layers`]), or from a checkpoint. The sections' `Default`s are the
+//! classic-control preset's values; they fill the keys a user's file leaves out only while that file is
+//! checked on its own ([`crate::config::layers`]), never a run.
+
+pub mod layers;
+pub mod presets;
+
+use serde::{Deserialize, Serialize};
+
+use crate::eval::schedule::{Schedule, ScheduleError};
+use crate::eval::ucb::UcbConfig;
+use crate::finish::pick::{PickConfig, PickError};
+use crate::finish::validate::ValidationConfig;
+use crate::genome::linear::{LinearConfig, LinearConfigError};
+use crate::genome::tree::{TreeConfig, TreeConfigError};
+use crate::genome::{Genome, GenomeConfig};
+use crate::search::map_elites::MapElitesConfig;
+pub use crate::search::{DEFAULT_TOURNAMENT_SIZE, EvolutionConfig, MAX_POOL, Selection};
+use crate::tune::{OffspringTuningConfig, TuningConfig};
+
+/// Everything that determines a run's result (thread counts and output paths do not). Every key is present:
+/// there is no default environment, so there is no `Default`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunConfig {
+    /// The run seed: episode seeds and the evolution RNG derive from it.
+    pub seed: u64,
+    /// Which environment.
+    pub env: EnvConfig,
+    /// Which genome (tree GP unless it says otherwise; configurations written before it existed are tree GP).
+    #[serde(default)]
+    pub genome: GenomeConfig,
+    /// Population sizes, generations, variation rates and selection.
+    pub evolution: EvolutionConfig,
+    /// Tree GP settings (function set, depths, constants).
+    pub tree: TreeConfig,
+    /// Linear GP settings (registers, lengths, variation); used when `genome.kind = "linear"`.
+    #[serde(default)]
+    pub linear: LinearConfig,
+    /// The UCB bandit evaluation.
+    pub ucb: UcbConfig,
+    /// Budget T per generation.
+    pub schedule: Schedule,
+    /// How the returned policy is chosen (`pick = "knee"`, `"best"`, `{ tolerance = 0.02 }`, …).
+    pub pick: PickConfig,
+    /// The final test of the chosen policy.
+    pub test: TestConfig,
+    /// MAP-Elites' grid and phases; present exactly when `evolution.selection = "map_elites"`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub map_elites: Option<MapElitesConfig>,
+    /// The validation of the final front before the pick ([`crate::finish::validate`]); off (and left out of the
+    /// file) unless `episodes > 0`.
+    #[serde(default, skip_serializing_if = "ValidationConfig::is_off")]
+    pub validation: ValidationConfig,
+    /// The constant tuning of the best front members ([`crate::tune`]); off (and left out of the file) unless
+    /// `members > 0`.
+    #[serde(default, skip_serializing_if = "TuningConfig::is_off")]
+    pub tuning: TuningConfig,
+    /// The constant tuning of each generation's best policies during evolution ([`crate::tune`]); off (and left
+    /// out of the file) unless `members > 0`.
+    #[serde(default, skip_serializing_if = "OffspringTuningConfig::is_off")]
+    pub offspring_tuning: OffspringTuningConfig,
+}
+
+/// The `[env]` section.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnvConfig {
+    /// The gymnasium id, e.g. `CartPole-v1` (`--env` overrides it).
+    pub id: String,
+    /// Which implementation runs it, one of [`ENV_IMPLEMENTATIONS`] (`--env-impl` overrides it).
+    #[serde(default = "auto_implementation")]
+    pub implementation: String,
+}
+
+/// [`AUTO_IMPLEMENTATION`], owned (the default of `env.implementation`).
+fn auto_implementation() -> String {
+    AUTO_IMPLEMENTATION.to_string()
+}
+
+/// `env.implementation` meaning "gprl's native copy if it has one, else whatever a worker registers".
+pub const AUTO_IMPLEMENTATION: &str = "auto";
+
+/// The allowed values of `env.implementation` and `--env-impl`: `auto`, gprl's native copy, gymnasium (run by
+/// Python workers), and the `gprl-test` environments of workers started with `--test-envs`.
+pub const ENV_IMPLEMENTATIONS: [&str; 4] = [
+    AUTO_IMPLEMENTATION,
+    gprl_core::envs::NATIVE_IMPLEMENTATION,
+    "gymnasium",
+    gprl_core::test_envs::TEST_IMPLEMENTATION,
+];
+
+/// Checks an implementation name against [`ENV_IMPLEMENTATIONS`]; the error lists the allowed values.
+pub fn check_implementation(value: &str) -> Result<(), String> {
+    if ENV_IMPLEMENTATIONS.contains(&value) {
+        Ok(())
+    } else {
+        Err(format!("must be one of {}", ENV_IMPLEMENTATIONS.join(", ")))
+    }
+}
+
+/// The `[test]` section.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TestConfig {
+    /// Fresh episodes simulated for the chosen policy (the paper: 1000).
+    pub episodes: u64,
+}
+
+impl Default for TestConfig {
+    fn default() -> TestConfig {
+        TestConfig { episodes: 1000 }
+    }
+}
+
+/// Most generations a run may have: every checkpoint holds one history row per generation (about 250 bytes)
+/// and is rewritten after each, so the last checkpoints of a run at this bound are 25 MB. The paper's longest
+/// runs have 2000.
+pub const MAX_GENERATIONS: u32 = 100_000;
+
+/// Most rounds `[ucb] lag` may put in flight ahead of the committed results: far more than keeps any cluster
+/// busy (each round in flight is k episodes), small enough that a typo cannot queue millions of jobs.
+pub const MAX_LAG: u32 = 10_000;
+
+/// Why a configuration cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read config {path}: {error}")]
+    Read {
+        /// The file.
+        path: String,
+        /// The I/O error.
+        error: std::io::Error,
+    },
+    /// TOML syntax error, unknown key or wrong type (the message names the key, line and column).
+    #[error("config {path}: {error}")]
+    Toml {
+        /// The file.
+        path: String,
+        /// The parser's error.
+        error: Box<toml::de::Error>,
+    },
+    /// No environment given on the command line or in the file.
+    #[error("no environment: pass --env ENV or set env.id in the config file")]
+    NoEnv,
+    /// A value outside its allowed range.
+    #[error("{key} = {value}: {message}")]
+    Invalid {
+        /// The offending key, e.g. `evolution.mu`.
+        key: &'static str,
+        /// Its value.
+        value: String,
+        /// What is allowed.
+        message: String,
+    },
+    /// A bad `[tree]` section.
+    #[error("tree.{0}")]
+    Tree(TreeConfigError),
+    /// A bad `[linear]` section.
+    #[error("linear.{0}")]
+    Linear(LinearConfigError),
+    /// A bad `[schedule]` section.
+    #[error(transparent)]
+    Schedule(#[from] ScheduleError),
+    /// A bad `pick` value.
+    #[error(transparent)]
+    Pick(#[from] PickError),
+    /// The configuration could not be turned into TOML (should not happen).
+    #[error("cannot write the configuration as TOML: {0}")]
+    Serialize(toml::ser::Error),
+}
+
+impl RunConfig {
+    /// The section of genome `G` (`[tree]` for tree teams, `[linear]` for linear programs): the one place that
+    /// maps a genome type to its field, so the engine hands each genome its own settings and nothing else.
+    pub fn genome_section<G: Genome>(&self) -> &G::Config {
+        let sections: [&dyn std::any::Any; 2] = [&self.tree, &self.linear];
+        sections
+            .into_iter()
+            .find_map(|s| s.downcast_ref::<G::Config>())
+            .expect("every genome's settings are a section of RunConfig (a test visits each GenomeKind)")
+    }
+
+    /// The configuration as TOML (what `--print-config` prints and `config.toml` holds).
+    pub fn to_toml(&self) -> Result<String, ConfigError> {
+        toml::to_string(self).map_err(ConfigError::Serialize)
+    }
+
+    /// Checks every value's range.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let invalid = |key: &'static str, value: &dyn std::fmt::Display, message: &str| ConfigError::Invalid {
+            key,
+            value: value.to_string(),
+            message: message.to_string(),
+        };
+        if self.env.id.is_empty() {
+            return Err(ConfigError::NoEnv);
+        }
+        check_implementation(&self.env.implementation)
+            .map_err(|m| invalid("env.implementation", &self.env.implementation, &m))?;
+        // TOML integers are signed 64-bit: a larger seed could not be written to config.toml.
+        if self.seed > i64::MAX as u64 {
+            return Err(invalid("seed", &self.seed, "must be at most 9223372036854775807"));
+        }
+        let e = &self.evolution;
+        // Sizes are checked before anything is allocated or written: μ = 10¹² used to abort the process on a
+        // failed allocation after config.toml was written.
+        let pool_bound = format!("must be at least 1 and at most {MAX_POOL}, the largest pool mu + lambda");
+        if e.mu == 0 || e.mu > MAX_POOL {
+            return Err(invalid("evolution.mu", &e.mu, &pool_bound));
+        }
+        if e.lambda == 0 || e.lambda > MAX_POOL {
+            return Err(invalid("evolution.lambda", &e.lambda, &pool_bound));
+        }
+        if e.mu + e.lambda > MAX_POOL {
+            return Err(invalid(
+                "evolution.lambda",
+                &e.lambda,
+                &format!(
+                    "mu + lambda = {} is the pool each generation sorts, and must be at most {MAX_POOL} (mu = {})",
+                    e.mu + e.lambda,
+                    e.mu
+                ),
+            ));
+        }
+        // Zero would be a run of the initial population only: no evolution, a typo rather than a wish.
+        if e.generations == 0 || e.generations > MAX_GENERATIONS {
+            return Err(invalid(
+                "evolution.generations",
+                &e.generations,
+                &format!("must be at least 1 and at most {MAX_GENERATIONS}"),
+            ));
+        }
+        for (key, p) in [
+            ("evolution.p_crossover", e.p_crossover),
+            ("evolution.p_mutation", e.p_mutation),
+        ] {
+            if !(0.0..=1.0).contains(&p) {
+                return Err(invalid(key, &p, "must be a probability in [0, 1]"));
+            }
+        }
+        if e.p_crossover + e.p_mutation > 1.0 + 1e-12 {
+            return Err(invalid(
+                "evolution.p_mutation",
+                &e.p_mutation,
+                &format!(
+                    "p_crossover + p_mutation must be at most 1 (p_crossover = {})",
+                    e.p_crossover
+                ),
+            ));
+        }
+        if e.tournament_size == 0 || e.tournament_size > MAX_POOL {
+            return Err(invalid(
+                "evolution.tournament_size",
+                &e.tournament_size,
+                &format!("must be at least 1 and at most {MAX_POOL}"),
+            ));
+        }
+        if !(self.ucb.c.is_finite() && self.ucb.c >= 0.0) {
+            return Err(invalid("ucb.c", &self.ucb.c, "must be a finite number ≥ 0"));
+        }
+        if self.ucb.k == 0 {
+            return Err(invalid("ucb.k", &self.ucb.k, "must be at least 1"));
+        }
+        if self.ucb.lag > MAX_LAG {
+            return Err(invalid(
+                "ucb.lag",
+                &self.ucb.lag,
+                &format!("must be at most {MAX_LAG} rounds"),
+            ));
+        }
+        if self.test.episodes == 0 {
+            return Err(invalid("test.episodes", &self.test.episodes, "must be at least 1"));
+        }
+        self.tree.validate().map_err(ConfigError::Tree)?;
+        self.linear.validate().map_err(ConfigError::Linear)?;
+        self.schedule.validate()?;
+        self.pick.validate()?;
+        match (&self.map_elites, self.evolution.selection) {
+            (Some(m), Selection::MapElites) => m
+                .validate(&self.evolution)
+                .map_err(|(key, value, message)| ConfigError::Invalid { key, value, message })?,
+            (None, Selection::MapElites) => {
+                return Err(invalid(
+                    "evolution.selection",
+                    &"map_elites",
+                    &format!(
+                        "MAP-Elites needs a [map_elites] section with two behaviour features; {} has no MAP-Elites \
+                         preset (BipedalWalker-v3, Hopper-v5 and MountainCarContinuous-v0 have), so give \
+                         [[map_elites.features]] with index, low and high",
+                        self.env.id
+                    ),
+                ));
+            }
+            (Some(_), _) => {
+                return Err(invalid(
+                    "map_elites",
+                    &"(a section)",
+                    "is used only with evolution.selection = \"map_elites\": set that, or leave the section out",
+                ));
+            }
+            (None, _) => {}
+        }
+        let section =
+            |(key, value, message): (&'static str, String, String)| ConfigError::Invalid { key, value, message };
+        self.validation.validate().map_err(section)?;
+        self.tuning.validate().map_err(section)?;
+        self.offspring_tuning.validate().map_err(section)?;
+        if !self.offspring_tuning.is_off() && self.evolution.selection == Selection::MapElites {
+            return Err(invalid(
+                "offspring_tuning.members",
+                &self.offspring_tuning.members,
+                "offspring tuning is for NSGA-II and tournament selection: MAP-Elites places a policy by the \
+                 behaviour its training episodes measured, which tuning episodes do not; set members = 0",
+            ));
+        }
+        if !self.tuning.is_off() && self.validation.is_off() {
+            return Err(invalid(
+                "tuning.members",
+                &self.tuning.members,
+                "tuning needs validation: set [validation] episodes > 0 (a tuned policy's mean on the episodes it \
+                 was tuned on is biased upward, so the pick compares validation means), or tuning.members = 0",
+            ));
+        }
+        Ok(())
+    }
+}

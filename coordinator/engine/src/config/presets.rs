@@ -1,0 +1,269 @@
+//! Built-in run configurations per environment, from the paper's Table 3 and the authors' published code:
+//!
+//! - classic control (`CartPole-v1`, `Acrobot-v1`, `MountainCar-v0`, `Pendulum-v1`): μ = λ = 100, the
+//!   classic function set {+, −, ×, ÷, if}, T = 5/10/20/50 switching at generations 50/100/190, and the
+//!   paper's Table 3 value of [`CLASSIC_CONTROL_GENERATIONS`] = 500 generations (the schedule's last step,
+//!   T = 50, then runs from generation 190 to 500).
+//!
+//!   Option, the authors' code: it ran 200 generations (its schedule was designed to end at 190). Where the
+//!   code and the paper disagree the paper's text is the spec, so 200 is not the default; get it with a config
+//!   file holding `[evolution]` and `generations = 200` (`gprl train --env CartPole-v1 --config code.toml`),
+//!   which spends a fifth of the episodes (69 700 instead of 339 700 with μ = λ = 100, k = 16). Measured on
+//!   2 cores, seeds 0/1/2, 1000 test episodes: CartPole 488/500/500 at 500 generations (complexity 3/5/5,
+//!   5–9 s) and 485/500/484 at 200 (3/5/3, 2 s); Acrobot −80/−76/−76 at 500 (13–15 s) and −82/−79/−78 at
+//!   200 (3–4 s); Pendulum −168/−158/−154 at 500 (8–10 s) and −179/−195/−158 at 200.
+//! - `MountainCarContinuous-v0`: μ = 250, λ = 500, 300 generations, T = 25/50/100/250 switching at 25/50/90.
+//! - everything else (MuJoCo, Box2D): μ = λ = 500, the extended set {+, −, ×, ÷, if, exp, log, sin},
+//!   2000 generations, T = 25/50/100/250 switching at 1000/1500/1950.
+//!
+//! Every preset uses c = √2, k = 16, crossover 0.1 / mutation 0.9, the tolerance pick (0.02) among
+//! policies with ≥ 0.8 × the largest evaluation count, and 1000 test episodes. Beyond the paper, tree GP's
+//! MountainCarContinuous and Pendulum presets pick on validation episodes (`[validation] episodes = 500`,
+//! [`crate::finish::validate`]) and MountainCarContinuous's also tunes the constants of its first three choices
+//! (`[tuning] members = 3`, [`crate::tune`]), where both measured better; `[validation] episodes = 0` and
+//! `[tuning] members = 0` give the paper's protocol.
+//!
+//! Linear GP ([`preset_for`] with [`GenomeKind::Linear`], `--genome linear`) takes the same family's sizes,
+//! generations, schedule and function-set family, with the paper's linear-GP search: mutation only
+//! (crossover 0, mutation 1), tournaments of 5 in (μ+λ), and the best mean returned ("for linear GP, the best
+//! individual according to the score", §4.1); its `[linear]` section is the authors' code's but for 3
+//! constants instead of 10 ([`crate::genome::linear::LinearConfig`]'s defaults, [`crate::genome::linear::DEFAULT_CONSTANTS`]).
+//!
+//! MAP-Elites ([`preset_with`] with [`Selection::MapElites`]; a file's `[evolution] selection = "map_elites"`
+//! chooses it, see [`crate::config::layers`]) is a layer over the genome's preset: the paper's §5.2.2 (a 10 × 10 grid
+//! over the two features of the environment's [`MAP_ELITES`] row, 10 policies per cell, 1000 initial random
+//! policies, 3 episodes per new policy, mutation only) for the family's generations, then the 100-generation
+//! NSGA-II pass, so `evolution.generations` is the family's + 100 (2000 + 100 for BipedalWalker-v3 and
+//! Hopper-v5); everything else (λ, μ of the pass, bandit, schedule, pick) stays the genome's preset's, and linear
+//! GP gets 16 calculation registers, the authors' code's for MAP-Elites.
+
+use crate::config::{AUTO_IMPLEMENTATION, EnvConfig, EvolutionConfig, RunConfig, Selection, TestConfig};
+use crate::eval::schedule::Schedule;
+use crate::eval::ucb::UcbConfig;
+use crate::finish::pick::{PickConfig, PickRule};
+use crate::finish::validate::{DEFAULT_VALIDATION_EPISODES, ValidationConfig};
+use crate::genome::linear::LinearConfig;
+use crate::genome::tree::{FunctionSet, TreeConfig};
+use crate::genome::{GenomeConfig, GenomeKind};
+use crate::search::map_elites::{Feature, MapElitesConfig};
+use crate::tune::{DEFAULT_TUNING_MEMBERS, OffspringTuningConfig, TuningConfig};
+
+/// Generations of the classic-control presets (the paper's Table 3; the authors' code ran 200, see the
+/// module doc).
+pub const CLASSIC_CONTROL_GENERATIONS: u32 = 500;
+
+/// Generations of the authors' code for classic control: a documented option, not a preset.
+pub const CODE_CLASSIC_CONTROL_GENERATIONS: u32 = 200;
+
+/// Which family of presets an environment belongs to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Family {
+    /// CartPole, Acrobot, MountainCar (discrete) and Pendulum.
+    ClassicControl,
+    /// MountainCarContinuous, which the authors ran with a larger population.
+    MountainCarContinuous,
+    /// MuJoCo and Box2D tasks (any other id).
+    MujocoBox2d,
+}
+
+/// What sets one family's preset apart; everything else is the same for all.
+#[derive(Clone, Copy, Debug)]
+pub struct Preset {
+    /// The family.
+    pub family: Family,
+    /// Parents μ.
+    pub mu: usize,
+    /// Offspring λ.
+    pub lambda: usize,
+    /// Generations after the initial one.
+    pub generations: u32,
+    /// The tree function set.
+    pub function_set: FunctionSet,
+    /// The budget schedule.
+    pub schedule: fn() -> Schedule,
+}
+
+/// The presets, one row per family.
+pub const PRESETS: [Preset; 3] = [
+    Preset {
+        family: Family::ClassicControl,
+        mu: 100,
+        lambda: 100,
+        generations: CLASSIC_CONTROL_GENERATIONS,
+        function_set: FunctionSet::Classic,
+        schedule: Schedule::classic_control,
+    },
+    Preset {
+        family: Family::MountainCarContinuous,
+        mu: 250,
+        lambda: 500,
+        generations: 300,
+        function_set: FunctionSet::Classic,
+        schedule: Schedule::mountain_car_continuous,
+    },
+    Preset {
+        family: Family::MujocoBox2d,
+        mu: 500,
+        lambda: 500,
+        generations: 2000,
+        function_set: FunctionSet::Extended,
+        schedule: Schedule::mujoco_box2d,
+    },
+];
+
+/// The environments with a family of their own; every other id is [`Family::MujocoBox2d`].
+pub const FAMILIES: [(&str, Family); 5] = [
+    ("CartPole-v1", Family::ClassicControl),
+    ("Acrobot-v1", Family::ClassicControl),
+    ("MountainCar-v0", Family::ClassicControl),
+    ("Pendulum-v1", Family::ClassicControl),
+    ("MountainCarContinuous-v0", Family::MountainCarContinuous),
+];
+
+/// The family of `env_id`.
+pub fn family(env_id: &str) -> Family {
+    FAMILIES
+        .iter()
+        .find(|(id, _)| *id == env_id)
+        .map_or(Family::MujocoBox2d, |(_, f)| *f)
+}
+
+/// One environment's MAP-Elites behaviour features: (observation index, low, high) for each axis.
+#[derive(Clone, Copy, Debug)]
+pub struct MapElitesPreset {
+    /// The gymnasium id.
+    pub env: &'static str,
+    /// The two axes: the mean |obs[index]| over the episode binned over [low, high].
+    pub features: [(u32, f64, f64); 2],
+}
+
+/// The environments with MAP-Elites features: the paper's (BipedalWalker's hip angles; Hopper's leg and foot
+/// joint angles, which are gymnasium Hopper-v5's observations 3 and 4, where the paper's pybullet Hopper had 11
+/// and 13), and MountainCarContinuous-v0's |position| and |velocity| as a native test bed.
+pub const MAP_ELITES: [MapElitesPreset; 3] = [
+    MapElitesPreset {
+        env: "BipedalWalker-v3",
+        features: [(4, 0.0, 2.5), (9, 0.0, 2.5)],
+    },
+    MapElitesPreset {
+        env: "Hopper-v5",
+        features: [(3, 0.0, 1.2), (4, 0.0, 1.2)],
+    },
+    MapElitesPreset {
+        env: "MountainCarContinuous-v0",
+        features: [(0, 0.0, 1.2), (1, 0.0, 0.07)],
+    },
+];
+
+/// Generations of the NSGA-II pass that follows MAP-Elites (the paper: "a hundred").
+pub const MAP_ELITES_NSGA2_GENERATIONS: u32 = 100;
+
+/// Linear GP's calculation registers under MAP-Elites (the authors' code: 16, against 4 otherwise).
+pub const MAP_ELITES_LINEAR_CALC_REGISTERS: usize = 16;
+
+/// The preset of `env_id` for genome `kind` and search `selection`: [`preset_for`], with the MAP-Elites layer
+/// of the module doc for [`Selection::MapElites`] (its features empty for an environment without a
+/// [`MAP_ELITES`] row: the user's file must give them).
+pub fn preset_with(env_id: &str, kind: GenomeKind, selection: Selection) -> RunConfig {
+    let mut cfg = preset_for(env_id, kind);
+    if selection != Selection::MapElites {
+        return cfg;
+    }
+    let features = MAP_ELITES
+        .iter()
+        .find(|p| p.env == env_id)
+        .map(|p| {
+            p.features
+                .iter()
+                .map(|&(index, low, high)| Feature {
+                    index,
+                    low,
+                    high,
+                    bins: 10,
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    cfg.evolution.selection = Selection::MapElites;
+    cfg.evolution.generations += MAP_ELITES_NSGA2_GENERATIONS;
+    cfg.map_elites = Some(MapElitesConfig {
+        features,
+        nsga2_generations: MAP_ELITES_NSGA2_GENERATIONS,
+        ..MapElitesConfig::default()
+    });
+    if kind == GenomeKind::Linear {
+        cfg.linear.calc_registers = MAP_ELITES_LINEAR_CALC_REGISTERS;
+    }
+    cfg
+}
+
+/// The preset run configuration of `env_id` (seed 0), tree GP.
+pub fn preset(env_id: &str) -> RunConfig {
+    preset_for(env_id, GenomeKind::Tree)
+}
+
+/// The preset run configuration of `env_id` (seed 0) for genome `kind` (see the module doc).
+pub fn preset_for(env_id: &str, kind: GenomeKind) -> RunConfig {
+    let family = family(env_id);
+    let row = PRESETS
+        .iter()
+        .find(|p| p.family == family)
+        .expect("every family has a preset row");
+    let mut cfg = RunConfig {
+        seed: 0,
+        env: EnvConfig {
+            id: env_id.to_string(),
+            implementation: AUTO_IMPLEMENTATION.to_string(),
+        },
+        genome: GenomeConfig { kind },
+        evolution: EvolutionConfig {
+            mu: row.mu,
+            lambda: row.lambda,
+            generations: row.generations,
+            ..EvolutionConfig::default()
+        },
+        tree: TreeConfig {
+            function_set: row.function_set,
+            ..TreeConfig::default()
+        },
+        linear: LinearConfig {
+            function_set: row.function_set,
+            ..LinearConfig::default()
+        },
+        ucb: UcbConfig::default(),
+        schedule: (row.schedule)(),
+        pick: PickConfig::default(),
+        test: TestConfig::default(),
+        map_elites: None,
+        validation: ValidationConfig::default(),
+        tuning: TuningConfig::default(),
+        offspring_tuning: OffspringTuningConfig::default(),
+    };
+    match kind {
+        GenomeKind::Tree => {
+            // Measured on seeds 0–4 (docs/results.md, "Validation pick and constant tuning"): picking on 500
+            // validation episodes per front policy lifted the mean test score of MountainCarContinuous
+            // (93.42 → 96.13) and Pendulum (−162.60 → −159.86), where the pick on training means kept lucky
+            // policies; tuning the constants lifted MountainCarContinuous again (→ 97.91), and nothing else.
+            // Acrobot (−1.02) and CartPole (no change) keep the paper's pick on training means.
+            if family == Family::MountainCarContinuous || env_id == "Pendulum-v1" {
+                cfg.validation = ValidationConfig {
+                    episodes: DEFAULT_VALIDATION_EPISODES,
+                };
+            }
+            if family == Family::MountainCarContinuous {
+                cfg.tuning = TuningConfig {
+                    members: DEFAULT_TUNING_MEMBERS,
+                    ..TuningConfig::default()
+                };
+            }
+        }
+        GenomeKind::Linear => {
+            cfg.evolution.p_crossover = 0.0;
+            cfg.evolution.p_mutation = 1.0;
+            cfg.evolution.selection = Selection::Tournament;
+            cfg.pick.rule = PickRule::Best;
+        }
+    }
+    cfg
+}

@@ -1,0 +1,3 @@
+//! The engine's integration tests: one binary, each file a module.
+
+mod layers;

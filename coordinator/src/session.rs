@@ -1,0 +1,391 @@
+//! The training session: the engine's run ([`gprl_engine::run::Engine`]) in a run directory. It checks what a
+//! run needs before it writes anything, takes the directory's lock ([`crate::output::lock`]), which it holds
+//! until its last file is written, writes `config.toml`, stores each generation's checkpoint (with `history.csv`
+//! and the search's grid files) on a writer thread while the next generation runs, and writes the report after
+//! the pick and the test. [`train`] and [`resume`] are library calls that simulate only through an
+//! [`Evaluator`], so embedded threads and remote workers are interchangeable; a run is a pure function of its
+//! configuration (seed included).
+
+use std::path::Path;
+
+use gprl_core::envs::EnvSpec;
+use gprl_engine::checkpoint::{CHECKPOINT_FILE, Checkpoint};
+use gprl_engine::config::{ConfigError, RunConfig};
+use gprl_engine::dispatch::{self, RunVisitor};
+use gprl_engine::eval::Evaluator;
+use gprl_engine::genome::{Genome, GenomeKind, Shape};
+use gprl_engine::progress::Progress;
+use gprl_engine::run::{Context, Engine, Finished, Halt, RunError, Step};
+pub use gprl_engine::run::{MAX_INITIAL_BYTES, StopFlag};
+use gprl_engine::search::{Grid, Search};
+
+use crate::output::checkpoint::{self as ck_file, CheckpointFileError};
+use crate::output::front::FrontFile;
+use crate::output::policy::PolicyFile;
+use crate::output::report::{self, RunTotals, TestResult};
+use crate::output::run_info::RunInfo;
+use crate::output::{self, BackgroundWriter, OutputError, PendingFile, RunDir};
+
+/// How a training call ended.
+#[derive(Clone, Debug, PartialEq)]
+pub enum TrainOutcome {
+    /// All generations ran, the policy was chosen and tested, and every output was written.
+    Finished(Box<RunSummary>),
+    /// The stop flag was set; the checkpoint holds the last completed generation (`None`: not even the
+    /// initial population was completed).
+    Stopped {
+        /// The last completed generation.
+        generation: Option<u32>,
+    },
+}
+
+/// What a finished run produced (the same data as its output files).
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunSummary {
+    /// `policy.json`.
+    pub policy: PolicyFile,
+    /// `front.json`.
+    pub front: FrontFile,
+    /// `run.json`.
+    pub run: RunInfo,
+}
+
+/// Why training failed.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    /// The engine cannot go on (configuration, evaluator, environment, no valid policy, …).
+    #[error(transparent)]
+    Run(RunError),
+    /// A file could not be written or read.
+    #[error(transparent)]
+    Output(#[from] OutputError),
+    /// The checkpoint cannot be resumed.
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointFileError),
+    /// The output directory already holds a run.
+    #[error("{0} already holds a run (checkpoint.json): resume it with --resume or choose another --out")]
+    Exists(String),
+}
+
+impl TrainError {
+    /// The engine's error about the run in `dir` (a checkpoint's problem names its file).
+    fn of(e: RunError, dir: &RunDir) -> TrainError {
+        match e {
+            RunError::Checkpoint(c) => TrainError::Checkpoint(CheckpointFileError::of(dir, c)),
+            e => TrainError::Run(e),
+        }
+    }
+}
+
+impl From<ConfigError> for TrainError {
+    fn from(e: ConfigError) -> TrainError {
+        TrainError::Run(e.into())
+    }
+}
+
+/// The configuration of a run: the preset of `env` (or of the file's `env.id`) for `genome`, with the file at
+/// `path` and the seed layered over it (`RunConfig::build_for`, which this reads the file for).
+pub fn load_config(
+    env: Option<&str>,
+    genome: Option<GenomeKind>,
+    path: Option<&Path>,
+    seed: Option<u64>,
+) -> Result<RunConfig, ConfigError> {
+    match path {
+        None => RunConfig::build_for(env, genome, None, seed),
+        Some(p) => {
+            let name = p.display().to_string();
+            let text = std::fs::read_to_string(p).map_err(|error| ConfigError::Read {
+                path: name.clone(),
+                error,
+            })?;
+            RunConfig::build_for(env, genome, Some((&name, &text)), seed)
+        }
+    }
+}
+
+/// Trains from scratch in `dir` (which must not hold a checkpoint yet).
+pub fn train(
+    cfg: &RunConfig,
+    env: &EnvSpec,
+    evaluator: &dyn Evaluator,
+    dir: &RunDir,
+    stop: &StopFlag,
+    progress: &mut dyn Progress,
+) -> Result<TrainOutcome, TrainError> {
+    let session = Session {
+        dir,
+        ctx: Context {
+            evaluator,
+            stop,
+            progress,
+        },
+        fresh: true,
+    };
+    dispatch::fresh(cfg, env, session).map_err(|e| TrainError::of(e, dir))?
+}
+
+/// The files a finished run writes after its last generation, in the order they are written.
+pub const FINAL_OUTPUTS: [&str; 5] = ["front.json", "front.csv", "policy.json", "run.json", "pareto.svg"];
+
+/// Whether the run checkpointed in `dir` as `ck` has finished: every generation ran and every final output
+/// was written (a run stopped between its last generation and its test has not).
+pub fn is_finished(dir: &RunDir, ck: &Checkpoint) -> bool {
+    let total = ck.config.evolution.generations;
+    ck.generation >= total
+        && FINAL_OUTPUTS.iter().all(|f| dir.file(f).exists())
+        // And they are this total's: a run taken further or ended earlier (`--resume --generations`) keeps the
+        // files of its earlier end until it finishes again.
+        && dir
+            .read_json::<FrontFile>("front.json")
+            .is_ok_and(|front| front.generations == total)
+}
+
+/// Continues the run checkpointed in `dir` to the same final result an uninterrupted run gives.
+pub fn resume(
+    dir: &RunDir,
+    evaluator: &dyn Evaluator,
+    stop: &StopFlag,
+    progress: &mut dyn Progress,
+) -> Result<TrainOutcome, TrainError> {
+    resume_from(ck_file::load(dir)?, dir, evaluator, stop, progress)
+}
+
+/// As [`resume`], from an already loaded checkpoint (the caller may have looked at its environment to
+/// choose an evaluator).
+pub fn resume_from(
+    ck: Checkpoint,
+    dir: &RunDir,
+    evaluator: &dyn Evaluator,
+    stop: &StopFlag,
+    progress: &mut dyn Progress,
+) -> Result<TrainOutcome, TrainError> {
+    ck.config.validate()?;
+    // A checkpoint the caller did not load with `load` is checked too: it must not panic a run.
+    ck.check().map_err(|problem| {
+        TrainError::of(
+            gprl_engine::checkpoint::CheckpointError::Inconsistent { problem }.into(),
+            dir,
+        )
+    })?;
+    if ck.genome != ck.config.genome.kind {
+        // Said before the lock is taken, as the engine would say it.
+        return Err(TrainError::of(
+            dispatch::restored(ck, NoRun).expect_err("a genome mismatch is refused"),
+            dir,
+        ));
+    }
+    let dir = &dir.locked(false)?;
+    let session = Session {
+        dir,
+        ctx: Context {
+            evaluator,
+            stop,
+            progress,
+        },
+        fresh: false,
+    };
+    dispatch::restored(ck, session).map_err(|e| TrainError::of(e, dir))?
+}
+
+/// A visitor that drives nothing (only for errors found before an engine exists).
+struct NoRun;
+
+impl RunVisitor for NoRun {
+    type Output = ();
+
+    fn visit<G: Genome, S: Search<G>>(self, _: Engine<G, S>) {}
+}
+
+/// A run in its directory: what [`train`] and [`resume_from`] hand the engine's dispatch.
+struct Session<'a> {
+    /// The run directory.
+    dir: &'a RunDir,
+    /// The evaluator, stop flag and progress.
+    ctx: Context<'a>,
+    /// A fresh run (the directory is locked and checked here) rather than a resumed one (locked by the caller).
+    fresh: bool,
+}
+
+impl RunVisitor for Session<'_> {
+    type Output = Result<TrainOutcome, TrainError>;
+
+    fn visit<G: Genome, S: Search<G>>(mut self, mut engine: Engine<G, S>) -> Self::Output {
+        let locked;
+        let dir = if self.fresh {
+            // Locked before the checkpoint is looked for: a run in progress that has not checkpointed yet is in use.
+            locked = self.dir.locked(true)?;
+            if locked.file(CHECKPOINT_FILE).exists() {
+                return Err(TrainError::Exists(locked.path.display().to_string()));
+            }
+            &locked
+        } else {
+            self.dir
+        };
+        dir.write("config.toml", engine.config().to_toml()?.as_bytes())?;
+        let mut writer = BackgroundWriter::new();
+        engine.begin(&mut self.ctx);
+        let outcome = drive(&mut engine, &mut self.ctx, dir, &mut writer);
+        // The last checkpoint must be on disk before the caller may resume from it.
+        let written = writer.wait();
+        self.ctx.progress.finish();
+        let outcome = outcome?;
+        written?;
+        Ok(outcome)
+    }
+}
+
+/// Runs the remaining generations, storing each checkpoint, then picks, tests and writes the outputs.
+fn drive<G: Genome, S: Search<G>>(
+    engine: &mut Engine<G, S>,
+    ctx: &mut Context<'_>,
+    dir: &RunDir,
+    writer: &mut BackgroundWriter,
+) -> Result<TrainOutcome, TrainError> {
+    let stopped = |engine: &Engine<G, S>| TrainOutcome::Stopped {
+        generation: engine.generation(),
+    };
+    loop {
+        match engine.step(ctx) {
+            Ok(Step::Committed(ck)) => {
+                store(&ck, engine.grid(), dir, writer, ctx)?;
+                if ctx.stop.is_stopped() {
+                    return Ok(stopped(engine));
+                }
+            }
+            Ok(Step::Done) => break,
+            Err(Halt::Stop) => return Ok(stopped(engine)),
+            Err(Halt::Error(e)) => return Err(TrainError::of(e, dir)),
+        }
+    }
+    match engine.finish(ctx) {
+        Ok(finished) => Ok(TrainOutcome::Finished(Box::new(write_report(
+            engine, finished, dir, writer, ctx,
+        )?))),
+        Err(Halt::Stop) => Ok(stopped(engine)),
+        Err(Halt::Error(e)) => Err(TrainError::of(e, dir)),
+    }
+}
+
+/// Queues a generation's checkpoint, `history.csv` and the search's grid files for writing; serialisation
+/// happens on the writer thread.
+fn store<G: Genome>(
+    ck: &Checkpoint,
+    grid: Option<Grid<G>>,
+    dir: &RunDir,
+    writer: &mut BackgroundWriter,
+    ctx: &mut Context<'_>,
+) -> Result<(), OutputError> {
+    let ck = ck.clone();
+    let dir = dir.clone();
+    if let Some(written) = ctx.progress.checkpoint_written(ck.generation) {
+        writer.then(written);
+    }
+    writer.submit(Box::new(move || {
+        let mut files = vec![
+            PendingFile {
+                path: dir.file(CHECKPOINT_FILE),
+                bytes: ck_file::bytes(&ck, &dir)?,
+                sync: true,
+            },
+            // Derived from the checkpoint's history: no need to pay for a device flush.
+            PendingFile {
+                path: dir.file("history.csv"),
+                bytes: output::history::render(&ck.history).into_bytes(),
+                sync: false,
+            },
+        ];
+        if let Some(grid) = grid {
+            files.extend(grid_files(&grid, &ck.env, ck.generation, None, &dir)?);
+        }
+        Ok(files)
+    }))
+}
+
+/// The grid's files (`archive.json`, and `archive.svg` once the run has chosen).
+fn grid_files<G: Genome>(
+    grid: &Grid<G>,
+    env: &EnvSpec,
+    generation: u32,
+    chosen: Option<u64>,
+    dir: &RunDir,
+) -> Result<Vec<PendingFile>, OutputError> {
+    output::archive::files(grid, env, &Shape::of(env), generation, chosen)
+        .into_iter()
+        .map(|(name, bytes)| {
+            let path = dir.file(name);
+            let bytes = bytes.map_err(|problem| OutputError::Unwritable {
+                path: path.display().to_string(),
+                problem,
+            })?;
+            Ok(PendingFile {
+                path,
+                bytes,
+                sync: false,
+            })
+        })
+        .collect()
+}
+
+/// Writes the report of a finished run (and the search's final grid files).
+fn write_report<G: Genome, S: Search<G>>(
+    engine: &Engine<G, S>,
+    f: Finished<G>,
+    dir: &RunDir,
+    writer: &mut BackgroundWriter,
+    ctx: &mut Context<'_>,
+) -> Result<RunSummary, TrainError> {
+    let env = engine.env();
+    let t = &f.totals;
+    let totals = RunTotals {
+        episodes: t.training.episodes,
+        steps: t.training.steps,
+        batches: t.training.batches,
+        sessions: t.sessions,
+        invalid_policies: t.invalid_policies,
+        invalid_episodes: t.invalid_episodes,
+        train_wall: t.train_wall,
+        test_wall: t.test_wall,
+        evaluator: ctx.evaluator.describe(),
+        validation: t.validation,
+        tuning: t.tuning,
+    };
+    let report = report::assemble(
+        engine.config(),
+        env,
+        &f.members,
+        &f.chosen,
+        TestResult {
+            stats: f.test,
+            steps: f.test_steps,
+        },
+        &totals,
+        f.finalists.as_ref().map(|fin| report::Validation {
+            finalists: &fin.members,
+            stats: &fin.validation,
+            tuned_from: &fin.tuned_from,
+        }),
+    )
+    .map_err(|u| {
+        TrainError::Run(RunError::Compile {
+            id: u.id,
+            env: env.id.clone(),
+            error: u.error,
+        })
+    })?;
+    // Before the report: a run whose report files exist has its search's files too. After the writer's last
+    // checkpoint, which must not replace them with its own.
+    if let Some(grid) = engine.grid() {
+        writer.wait()?;
+        let generation = engine.generation().unwrap_or(0);
+        for file in grid_files(&grid, env, generation, Some(f.in_grid), dir)? {
+            output::write_atomic_with(&file.path, &file.bytes, false)?;
+        }
+    }
+    report::write(dir, &report)?;
+    Ok(RunSummary {
+        policy: report.policy,
+        front: report.front,
+        run: report.run,
+    })
+}
