@@ -113,15 +113,7 @@ pub fn train(
     stop: &StopFlag,
     progress: &mut dyn Progress,
 ) -> Result<TrainOutcome, TrainError> {
-    let session = Session {
-        dir,
-        ctx: Context {
-            evaluator,
-            stop,
-            progress,
-        },
-        fresh: true,
-    };
+    let session = Session::new(dir, evaluator, stop, progress, true);
     dispatch::fresh(cfg, env, session).map_err(|e| TrainError::of(e, dir))?
 }
 
@@ -176,15 +168,7 @@ pub fn resume_from(
         ));
     }
     let dir = &dir.locked(false)?;
-    let session = Session {
-        dir,
-        ctx: Context {
-            evaluator,
-            stop,
-            progress,
-        },
-        fresh: false,
-    };
+    let session = Session::new(dir, evaluator, stop, progress, false);
     dispatch::restored(ck, session).map_err(|e| TrainError::of(e, dir))?
 }
 
@@ -205,6 +189,24 @@ struct Session<'a> {
     ctx: Context<'a>,
     /// A fresh run (the directory is locked and checked here) rather than a resumed one (locked by the caller).
     fresh: bool,
+}
+
+impl<'a> Session<'a> {
+    /// A session in `dir` simulating through `evaluator`, of a fresh run or a resumed one.
+    fn new(
+        dir: &'a RunDir,
+        evaluator: &'a dyn Evaluator,
+        stop: &'a StopFlag,
+        progress: &'a mut dyn Progress,
+        fresh: bool,
+    ) -> Session<'a> {
+        let ctx = Context {
+            evaluator,
+            stop,
+            progress,
+        };
+        Session { dir, ctx, fresh }
+    }
 }
 
 impl RunVisitor for Session<'_> {

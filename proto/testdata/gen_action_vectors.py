@@ -4,7 +4,7 @@ the behaviour descriptor of an episode (``docs/bytecode.md``, "Action mapping" a
 
 The rules below are written from the specification alone, with Python floats and integer arithmetic,
 independently of both workers: the rounding to float32 is done by hand (and cross-checked against ``struct``),
-the descriptor is summed in step order in f64. The Rust tests (``worker/core/tests/action_vectors.rs``) and the
+the descriptor is summed in step order in f64. The Rust tests (``worker/core/tests/it/action_vectors.rs``) and the
 Python worker (``py-worker/tests/test_action_vectors.py``) check their implementations against this file bit
 for bit.
 

@@ -1,6 +1,6 @@
 """``python -m gprl_py_worker.health`` (the Python image's health check) against a gRPC health service whose
 answers are scripted, and its hand-written encoding of the two health messages. The Rust test
-``tests/tests/deploy.rs`` also runs it against a real coordinator."""
+``tests/tests/it/deploy.rs`` also runs it against a real coordinator."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-//! The `gprl-health` binary, built inside the tests crate so that `tests/tests/deploy.rs` finds it with
+//! The `gprl-health` binary, built inside the tests crate so that `tests/tests/it/deploy.rs` finds it with
 //! `env!("CARGO_BIN_EXE_e2e-gprl-health")`.
 
 fn main() -> std::process::ExitCode {

@@ -37,8 +37,7 @@ fn map_elites_section<'c>(cfg: &'c RunConfig, env: &EnvSpec) -> Result<&'c MapEl
         value: "(none)".to_string(),
         message: "evolution.selection = \"map_elites\" needs a [map_elites] section".to_string(),
     })?;
-    m.check_env(env)
-        .map_err(|(key, value, message)| ConfigError::Invalid { key, value, message })?;
+    m.check_env(env)?;
     Ok(m)
 }
 

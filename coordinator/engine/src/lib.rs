@@ -18,7 +18,7 @@
 //! | searches | [`search`] |
 //! | individuals | [`population`] |
 //! | genomes | [`genome`] |
-//! | evaluation | [`eval`] (the evaluator contract, bandit, schedule, spend), [`seeds`], [`progress`], [`history`] |
+//! | evaluation | [`eval`] (the evaluator contract, bandit, schedule, spend), [`seeds`], [`history`], [`invalid`] |
 
 pub mod checkpoint;
 pub mod config;
@@ -27,6 +27,7 @@ pub mod eval;
 pub mod finish;
 pub mod genome;
 pub mod history;
+pub mod invalid;
 pub mod population;
 pub mod progress;
 pub mod run;

@@ -32,6 +32,7 @@ use crate::eval::Spend;
 use crate::eval::ucb::ReturnStats;
 use crate::eval::{EpisodeJob, EpisodeResult, PolicyCode};
 use crate::genome::{Genome, Shape};
+use crate::invalid::Invalid;
 use crate::population::Individual;
 use crate::seeds;
 
@@ -147,7 +148,7 @@ impl OffspringTuningConfig {
     }
 
     /// Checks the section; the error names the key, its value and what is allowed.
-    pub fn validate(&self) -> Result<(), (&'static str, String, String)> {
+    pub fn validate(&self) -> Result<(), Invalid> {
         bound("offspring_tuning.members", self.members as u64, 0)?;
         if self.is_off() {
             return Ok(());
@@ -165,11 +166,11 @@ impl OffspringTuningConfig {
 }
 
 /// `v` is at least `low` and at most [`MAX_TUNING`], or the error naming `key`.
-fn bound(key: &'static str, v: u64, low: u64) -> Result<(), (&'static str, String, String)> {
+fn bound(key: &'static str, v: u64, low: u64) -> Result<(), Invalid> {
     if v < low || v > MAX_TUNING {
-        Err((
+        Err(Invalid::new(
             key,
-            v.to_string(),
+            &v,
             format!("must be at least {low} and at most {MAX_TUNING}"),
         ))
     } else {
@@ -178,11 +179,11 @@ fn bound(key: &'static str, v: u64, low: u64) -> Result<(), (&'static str, Strin
 }
 
 /// Checks the strategy's iterations, episodes and σ of `t`, named in errors by `keys` (the section's own).
-fn check_strategy(keys: [&'static str; 3], t: &TuningConfig) -> Result<(), (&'static str, String, String)> {
+fn check_strategy(keys: [&'static str; 3], t: &TuningConfig) -> Result<(), Invalid> {
     bound(keys[0], u64::from(t.iterations), 1)?;
     bound(keys[1], u64::from(t.episodes), 1)?;
     if !(t.sigma.is_finite() && t.sigma > 0.0 && t.sigma <= 100.0) {
-        return Err((keys[2], t.sigma.to_string(), "must be a number in (0, 100]".to_string()));
+        return Err(Invalid::new(keys[2], &t.sigma, "must be a number in (0, 100]"));
     }
     Ok(())
 }
@@ -222,7 +223,7 @@ impl TuningConfig {
     }
 
     /// Checks the section; the error names the key, its value and what is allowed.
-    pub fn validate(&self) -> Result<(), (&'static str, String, String)> {
+    pub fn validate(&self) -> Result<(), Invalid> {
         bound("tuning.members", self.members as u64, 0)?;
         if self.is_off() {
             return Ok(());
@@ -532,7 +533,7 @@ mod tests {
                 "tuning.members",
             ),
         ] {
-            assert_eq!(cfg.validate().unwrap_err().0, key);
+            assert_eq!(cfg.validate().unwrap_err().key, key);
         }
         // Off, the other keys are not looked at.
         assert!(

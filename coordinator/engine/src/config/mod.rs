@@ -17,8 +17,9 @@ use crate::finish::validate::ValidationConfig;
 use crate::genome::linear::{LinearConfig, LinearConfigError};
 use crate::genome::tree::{TreeConfig, TreeConfigError};
 use crate::genome::{Genome, GenomeConfig};
+use crate::invalid::Invalid;
 use crate::search::map_elites::MapElitesConfig;
-pub use crate::search::{DEFAULT_TOURNAMENT_SIZE, EvolutionConfig, MAX_POOL, Selection};
+pub use crate::search::{DEFAULT_TOURNAMENT_SIZE, EvolutionConfig, MAX_GENERATIONS, MAX_POOL, Selection};
 use crate::tune::{OffspringTuningConfig, TuningConfig};
 
 /// Everything that determines a run's result (thread counts and output paths do not). Every key is present:
@@ -116,11 +117,6 @@ impl Default for TestConfig {
     }
 }
 
-/// Most generations a run may have: every checkpoint holds one history row per generation (about 250 bytes)
-/// and is rewritten after each, so the last checkpoints of a run at this bound are 25 MB. The paper's longest
-/// runs have 2000.
-pub const MAX_GENERATIONS: u32 = 100_000;
-
 /// Most rounds `[ucb] lag` may put in flight ahead of the committed results: far more than keeps any cluster
 /// busy (each round in flight is k episodes), small enough that a typo cannot queue millions of jobs.
 pub const MAX_LAG: u32 = 10_000;
@@ -174,6 +170,34 @@ pub enum ConfigError {
     Serialize(toml::ser::Error),
 }
 
+impl From<Invalid> for ConfigError {
+    fn from(e: Invalid) -> ConfigError {
+        ConfigError::Invalid {
+            key: e.key,
+            value: e.value,
+            message: e.message,
+        }
+    }
+}
+
+impl EnvConfig {
+    /// Checks the section's own keys.
+    pub fn validate(&self) -> Result<(), Invalid> {
+        check_implementation(&self.implementation)
+            .map_err(|m| Invalid::new("env.implementation", &self.implementation, m))
+    }
+}
+
+impl TestConfig {
+    /// Checks the section's own keys.
+    pub fn validate(&self) -> Result<(), Invalid> {
+        if self.episodes == 0 {
+            return Err(Invalid::new("test.episodes", &self.episodes, "must be at least 1"));
+        }
+        Ok(())
+    }
+}
+
 impl RunConfig {
     /// The section of genome `G` (`[tree]` for tree teams, `[linear]` for linear programs): the one place that
     /// maps a genome type to its field, so the engine hands each genome its own settings and nothing else.
@@ -190,102 +214,27 @@ impl RunConfig {
         toml::to_string(self).map_err(ConfigError::Serialize)
     }
 
-    /// Checks every value's range.
+    /// Checks every value's range: each section checks its own keys, then what lies between sections.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        let invalid = |key: &'static str, value: &dyn std::fmt::Display, message: &str| ConfigError::Invalid {
-            key,
-            value: value.to_string(),
-            message: message.to_string(),
-        };
         if self.env.id.is_empty() {
             return Err(ConfigError::NoEnv);
         }
-        check_implementation(&self.env.implementation)
-            .map_err(|m| invalid("env.implementation", &self.env.implementation, &m))?;
+        self.env.validate()?;
         // TOML integers are signed 64-bit: a larger seed could not be written to config.toml.
         if self.seed > i64::MAX as u64 {
-            return Err(invalid("seed", &self.seed, "must be at most 9223372036854775807"));
+            return Err(Invalid::new("seed", &self.seed, "must be at most 9223372036854775807").into());
         }
-        let e = &self.evolution;
-        // Sizes are checked before anything is allocated or written: μ = 10¹² used to abort the process on a
-        // failed allocation after config.toml was written.
-        let pool_bound = format!("must be at least 1 and at most {MAX_POOL}, the largest pool mu + lambda");
-        if e.mu == 0 || e.mu > MAX_POOL {
-            return Err(invalid("evolution.mu", &e.mu, &pool_bound));
-        }
-        if e.lambda == 0 || e.lambda > MAX_POOL {
-            return Err(invalid("evolution.lambda", &e.lambda, &pool_bound));
-        }
-        if e.mu + e.lambda > MAX_POOL {
-            return Err(invalid(
-                "evolution.lambda",
-                &e.lambda,
-                &format!(
-                    "mu + lambda = {} is the pool each generation sorts, and must be at most {MAX_POOL} (mu = {})",
-                    e.mu + e.lambda,
-                    e.mu
-                ),
-            ));
-        }
-        // Zero would be a run of the initial population only: no evolution, a typo rather than a wish.
-        if e.generations == 0 || e.generations > MAX_GENERATIONS {
-            return Err(invalid(
-                "evolution.generations",
-                &e.generations,
-                &format!("must be at least 1 and at most {MAX_GENERATIONS}"),
-            ));
-        }
-        for (key, p) in [
-            ("evolution.p_crossover", e.p_crossover),
-            ("evolution.p_mutation", e.p_mutation),
-        ] {
-            if !(0.0..=1.0).contains(&p) {
-                return Err(invalid(key, &p, "must be a probability in [0, 1]"));
-            }
-        }
-        if e.p_crossover + e.p_mutation > 1.0 + 1e-12 {
-            return Err(invalid(
-                "evolution.p_mutation",
-                &e.p_mutation,
-                &format!(
-                    "p_crossover + p_mutation must be at most 1 (p_crossover = {})",
-                    e.p_crossover
-                ),
-            ));
-        }
-        if e.tournament_size == 0 || e.tournament_size > MAX_POOL {
-            return Err(invalid(
-                "evolution.tournament_size",
-                &e.tournament_size,
-                &format!("must be at least 1 and at most {MAX_POOL}"),
-            ));
-        }
-        if !(self.ucb.c.is_finite() && self.ucb.c >= 0.0) {
-            return Err(invalid("ucb.c", &self.ucb.c, "must be a finite number ≥ 0"));
-        }
-        if self.ucb.k == 0 {
-            return Err(invalid("ucb.k", &self.ucb.k, "must be at least 1"));
-        }
-        if self.ucb.lag > MAX_LAG {
-            return Err(invalid(
-                "ucb.lag",
-                &self.ucb.lag,
-                &format!("must be at most {MAX_LAG} rounds"),
-            ));
-        }
-        if self.test.episodes == 0 {
-            return Err(invalid("test.episodes", &self.test.episodes, "must be at least 1"));
-        }
+        self.evolution.validate()?;
+        self.ucb.validate(MAX_LAG)?;
+        self.test.validate()?;
         self.tree.validate().map_err(ConfigError::Tree)?;
         self.linear.validate().map_err(ConfigError::Linear)?;
         self.schedule.validate()?;
         self.pick.validate()?;
         match (&self.map_elites, self.evolution.selection) {
-            (Some(m), Selection::MapElites) => m
-                .validate(&self.evolution)
-                .map_err(|(key, value, message)| ConfigError::Invalid { key, value, message })?,
+            (Some(m), Selection::MapElites) => m.validate(&self.evolution).map_err(ConfigError::from)?,
             (None, Selection::MapElites) => {
-                return Err(invalid(
+                return Err(ConfigError::from(Invalid::new(
                     "evolution.selection",
                     &"map_elites",
                     &format!(
@@ -294,37 +243,35 @@ impl RunConfig {
                          [[map_elites.features]] with index, low and high",
                         self.env.id
                     ),
-                ));
+                )));
             }
             (Some(_), _) => {
-                return Err(invalid(
+                return Err(ConfigError::from(Invalid::new(
                     "map_elites",
                     &"(a section)",
                     "is used only with evolution.selection = \"map_elites\": set that, or leave the section out",
-                ));
+                )));
             }
             (None, _) => {}
         }
-        let section =
-            |(key, value, message): (&'static str, String, String)| ConfigError::Invalid { key, value, message };
-        self.validation.validate().map_err(section)?;
-        self.tuning.validate().map_err(section)?;
-        self.offspring_tuning.validate().map_err(section)?;
+        self.validation.validate()?;
+        self.tuning.validate()?;
+        self.offspring_tuning.validate()?;
         if !self.offspring_tuning.is_off() && self.evolution.selection == Selection::MapElites {
-            return Err(invalid(
+            return Err(ConfigError::from(Invalid::new(
                 "offspring_tuning.members",
                 &self.offspring_tuning.members,
                 "offspring tuning is for NSGA-II and tournament selection: MAP-Elites places a policy by the \
                  behaviour its training episodes measured, which tuning episodes do not; set members = 0",
-            ));
+            )));
         }
         if !self.tuning.is_off() && self.validation.is_off() {
-            return Err(invalid(
+            return Err(ConfigError::from(Invalid::new(
                 "tuning.members",
                 &self.tuning.members,
                 "tuning needs validation: set [validation] episodes > 0 (a tuned policy's mean on the episodes it \
                  was tuned on is biased upward, so the pick compares validation means), or tuning.members = 0",
-            ));
+            )));
         }
         Ok(())
     }

@@ -32,6 +32,7 @@ use std::collections::VecDeque;
 use gprl_core::episode::EpisodeResult;
 
 use super::Spend;
+use crate::invalid::Invalid;
 use serde::{Deserialize, Serialize};
 
 /// Bandit parameters.
@@ -45,6 +46,26 @@ pub struct UcbConfig {
     /// Rounds chosen ahead of the committed results (0: the paper's sequential rounds; see the module doc and
     /// `docs/scaling.md` for sizing it to the number of workers).
     pub lag: u32,
+}
+
+impl UcbConfig {
+    /// Checks the section's own keys; `lag` may put at most `max_lag` rounds in flight.
+    pub fn validate(&self, max_lag: u32) -> Result<(), Invalid> {
+        if !(self.c.is_finite() && self.c >= 0.0) {
+            return Err(Invalid::new("ucb.c", &self.c, "must be a finite number ≥ 0"));
+        }
+        if self.k == 0 {
+            return Err(Invalid::new("ucb.k", &self.k, "must be at least 1"));
+        }
+        if self.lag > max_lag {
+            return Err(Invalid::new(
+                "ucb.lag",
+                &self.lag,
+                &format!("must be at most {max_lag} rounds"),
+            ));
+        }
+        Ok(())
+    }
 }
 
 impl Default for UcbConfig {

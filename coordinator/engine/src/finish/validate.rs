@@ -30,6 +30,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::eval::ucb::ReturnStats;
 use crate::eval::{EpisodeJob, EpisodeResult, PolicyCode, Spend};
+use crate::invalid::Invalid;
 use crate::seeds;
 
 /// Most validation episodes per policy: far past what any tolerance needs, small enough that a typo cannot
@@ -64,13 +65,13 @@ impl ValidationConfig {
     }
 
     /// Checks the section; the error names the key.
-    pub fn validate(&self) -> Result<(), (&'static str, String, String)> {
+    pub fn validate(&self) -> Result<(), Invalid> {
         if self.episodes > MAX_VALIDATION_EPISODES {
-            return Err((
+            return Err(Invalid::from((
                 "validation.episodes",
                 self.episodes.to_string(),
                 format!("must be at most {MAX_VALIDATION_EPISODES} (0 turns validation off)"),
-            ));
+            )));
         }
         Ok(())
     }

@@ -52,6 +52,7 @@ use super::nsga2::MuPlusLambda;
 use super::{Breeding, EvolutionConfig, MAX_POOL, Search};
 use crate::eval::schedule::Schedule;
 use crate::genome::Genome;
+use crate::invalid::Invalid;
 use crate::population::Individual;
 
 /// Most intervals a feature may be cut into (a grid of at most 1000 × 1000 cells).
@@ -91,12 +92,12 @@ impl Default for MapElitesConfig {
 }
 
 /// What is wrong with a `[map_elites]` section: the key and the message.
-pub type MapElitesConfigError = (&'static str, String, String);
+pub type MapElitesConfigError = Invalid;
 
 impl MapElitesConfig {
     /// Checks the section against the run's `[evolution]`: `(key, value, what is allowed)` when it is bad.
     pub fn validate(&self, e: &EvolutionConfig) -> Result<(), MapElitesConfigError> {
-        let bad = |key, value: &dyn std::fmt::Display, message: String| Err((key, value.to_string(), message));
+        let bad = |key, value: &dyn std::fmt::Display, message: String| Err(Invalid::new(key, value, message));
         if self.features.len() != 2 {
             return bad(
                 "map_elites.features",
@@ -177,9 +178,9 @@ impl MapElitesConfig {
         match self.features.iter().find(|f| f.index as usize >= env.obs_dim()) {
             Some(f) => {
                 let n = env.obs_dim();
-                Err((
+                Err(Invalid::new(
                     "map_elites.features",
-                    format!("index {}", f.index),
+                    &format!("index {}", f.index),
                     format!("{} has {n} observations (indices 0..{n})", env.id),
                 ))
             }

@@ -29,12 +29,18 @@ pub use grid::Grid;
 
 use crate::eval::schedule::Schedule;
 use crate::genome::{Genome, Shape};
+use crate::invalid::Invalid;
 use crate::population::Individual;
 
 /// Most policies one generation may evaluate, μ + λ (and so the most either may be). NSGA-II's non-dominated
 /// sort compares every pair of the pool and keeps, per policy, the list of those it dominates: up to n²/2
 /// indices, 400 MB at this bound and 4 GB at ten times it, every generation. The paper's runs use 200–1000.
 pub const MAX_POOL: usize = 10_000;
+
+/// Most generations a run may have: every checkpoint holds one history row per generation (about 250 bytes)
+/// and is rewritten after each, so the last checkpoints of a run at this bound are 25 MB. The paper's longest
+/// runs have 2000.
+pub const MAX_GENERATIONS: u32 = 100_000;
 
 /// How the survivors of a generation are chosen from parents and offspring.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -72,6 +78,70 @@ pub struct EvolutionConfig {
     pub selection: Selection,
     /// Contestants per tournament when `selection = "tournament"` (5).
     pub tournament_size: usize,
+}
+
+impl EvolutionConfig {
+    /// Checks the section's own keys (sizes are checked before anything is allocated or written).
+    pub fn validate(&self) -> Result<(), Invalid> {
+        let e = self;
+        // Sizes are checked before anything is allocated or written: μ = 10¹² used to abort the process on a
+        // failed allocation after config.toml was written.
+        let pool_bound = format!("must be at least 1 and at most {MAX_POOL}, the largest pool mu + lambda");
+        if e.mu == 0 || e.mu > MAX_POOL {
+            return Err(Invalid::new("evolution.mu", &e.mu, pool_bound.as_str()));
+        }
+        if e.lambda == 0 || e.lambda > MAX_POOL {
+            return Err(Invalid::new("evolution.lambda", &e.lambda, pool_bound.as_str()));
+        }
+        if e.mu + e.lambda > MAX_POOL {
+            return Err(Invalid::new(
+                "evolution.lambda",
+                &e.lambda,
+                &format!(
+                    "mu + lambda = {} is the pool each generation sorts, and must be at most {MAX_POOL} (mu = {})",
+                    e.mu + e.lambda,
+                    e.mu
+                ),
+            ));
+        }
+        // Zero would be a run of the initial population only: no evolution, a typo rather than a wish.
+        at_least_one(
+            "evolution.generations",
+            u64::from(e.generations),
+            u64::from(MAX_GENERATIONS),
+        )?;
+        for (key, p) in [
+            ("evolution.p_crossover", e.p_crossover),
+            ("evolution.p_mutation", e.p_mutation),
+        ] {
+            if !(0.0..=1.0).contains(&p) {
+                return Err(Invalid::new(key, &p, "must be a probability in [0, 1]"));
+            }
+        }
+        if e.p_crossover + e.p_mutation > 1.0 + 1e-12 {
+            return Err(Invalid::new(
+                "evolution.p_mutation",
+                &e.p_mutation,
+                &format!(
+                    "p_crossover + p_mutation must be at most 1 (p_crossover = {})",
+                    e.p_crossover
+                ),
+            ));
+        }
+        at_least_one("evolution.tournament_size", e.tournament_size as u64, MAX_POOL as u64)
+    }
+}
+
+/// `value` of `key` is at least 1 and at most `max`, or the error saying so.
+fn at_least_one(key: &'static str, value: u64, max: u64) -> Result<(), Invalid> {
+    if value == 0 || value > max {
+        return Err(Invalid::new(
+            key,
+            &value,
+            format!("must be at least 1 and at most {max}"),
+        ));
+    }
+    Ok(())
 }
 
 impl Default for EvolutionConfig {

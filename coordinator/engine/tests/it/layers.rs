@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 /// The layers, lowest first: a module (a file, named by its path under `src/` without `.rs`, `mod.rs` as its
 /// folder) may use modules of its own layer or lower ones. A prefix names a folder and everything in it.
 const LAYERS: &[&[&str]] = &[
-    &["eval", "seeds", "history"],
+    &["eval", "seeds", "history", "invalid"],
     &["genome"],
     &["population"],
     &["search"],
@@ -84,13 +84,8 @@ fn uses(name: &str, text: &str, all: &BTreeMap<String, String>) -> BTreeSet<Stri
     let code = code(text);
     let mut out = BTreeSet::new();
     let parent = |m: &str| m.rsplit_once('/').map_or(String::new(), |(p, _)| p.to_string());
-    // The module `super` means in this file: a folder's mod.rs is the folder itself.
-    let here_is_folder = all.keys().any(|k| k.starts_with(&format!("{name}/")));
-    let sup = if here_is_folder {
-        parent(name)
-    } else {
-        parent(&parent(name))
-    };
+    // The module `super` means in this file: the parent of its module (a folder's mod.rs is the folder).
+    let sup = parent(name);
     let mut paths: Vec<String> = Vec::new();
     for (prefix, base) in [("crate::", String::new()), ("super::", sup)] {
         let mut rest = code.as_str();

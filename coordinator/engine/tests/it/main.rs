@@ -1,3 +1,9 @@
-//! The engine's integration tests: one binary, each file a module.
+//! The engine's integration tests: one binary (one link on CI), each file a module.
 
+mod config;
 mod layers;
+mod nsga2;
+mod pick;
+mod schedule;
+mod tree;
+mod ucb;

@@ -3,7 +3,7 @@
 //! valid for both genomes, the configuration and presets, and the engine end to end (the same result for any
 //! thread count, a run resumed after a stop in either phase equal to the uninterrupted one, archive files).
 
-mod common;
+use crate::common;
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;

@@ -3,7 +3,7 @@
 //! returns and step counts, checkpoints that are empty or damaged, configurations too large to allocate, and a
 //! run directory another writer holds. None of them may panic, leave a non-number in a file, or wrap a count.
 
-mod common;
+use crate::common;
 
 use std::path::PathBuf;
 

@@ -3,7 +3,7 @@
 //! run started with that total, byte for byte, for NSGA-II and for MAP-Elites in either phase; a total the run
 //! cannot have is refused with the total it could have, and leaves the checkpoint as it was.
 
-mod common;
+use crate::common;
 
 use std::path::PathBuf;
 

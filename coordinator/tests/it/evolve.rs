@@ -1,7 +1,7 @@
 //! The engine end to end in-process: budget accounting, determinism across thread counts, and resume
 //! giving the same result as an uninterrupted run.
 
-mod common;
+use crate::common;
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};

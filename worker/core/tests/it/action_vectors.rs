@@ -4,7 +4,7 @@
 //! descriptor and return (an expected NaN matches any NaN), both through [`DescriptorAccumulator`] directly and
 //! through [`run_episode`] on an environment that replays the recorded observations.
 
-mod common;
+use crate::common;
 
 use common::{F32, F64, assert_no_mismatches};
 use gprl_core::action::map_action;
@@ -14,7 +14,7 @@ use gprl_core::episode::{DescriptorAccumulator, run_episode};
 use serde::Deserialize;
 
 /// The vector file, compiled in so the test rebuilds when it changes.
-const VECTORS: &str = include_str!("../../../proto/testdata/action_vectors.json");
+const VECTORS: &str = include_str!("../../../../proto/testdata/action_vectors.json");
 
 /// The file's top level.
 #[derive(Deserialize)]

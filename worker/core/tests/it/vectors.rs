@@ -3,14 +3,14 @@
 //! outputs bit for bit (any NaN for NaN; within 1 ulp where the case says so), invalid ones the expected
 //! error kind.
 
-mod common;
+use crate::common;
 
 use common::{F64, assert_no_mismatches};
 use gprl_core::bytecode::{Limits, Program, Vm};
 use serde::Deserialize;
 
 /// The vector file, compiled in so the test rebuilds when it changes.
-const VECTORS: &str = include_str!("../../../proto/testdata/vm_vectors.json");
+const VECTORS: &str = include_str!("../../../../proto/testdata/vm_vectors.json");
 
 /// The file's top level.
 #[derive(Deserialize)]

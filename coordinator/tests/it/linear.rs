@@ -2,7 +2,7 @@
 //! interpreter (property test), the variation operators keeping programs valid, the complexity table, the
 //! readable form, and the engine end to end (determinism, resume, a CartPole run that balances).
 
-mod common;
+use crate::common;
 
 use std::path::PathBuf;
 

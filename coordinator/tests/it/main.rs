@@ -1,0 +1,12 @@
+//! The coordinator's integration tests: one binary (one link on CI), each file a module.
+
+mod common;
+mod embedded;
+mod evolve;
+mod export;
+mod front;
+mod generations;
+mod hardening;
+mod linear;
+mod map_elites;
+mod tune;
