@@ -16,9 +16,9 @@ use std::time::Duration;
 use gprl_core::envs::{EnvSpec, NATIVE_IMPLEMENTATION};
 
 use crate::service::{Auth, EnvKey, EnvQuery, Scheduler, SchedulerConfig, Snapshot, TlsIdentity, WorkerEventSink};
-use crate::session::StopFlag;
 use gprl_engine::config::AUTO_IMPLEMENTATION;
 use gprl_engine::eval::{EpisodeJob, EpisodeResult, EvalError, Evaluator, Occupancy, Ticket};
+use gprl_engine::run::StopFlag;
 
 /// `--heartbeat-ms` when not given.
 pub const DEFAULT_HEARTBEAT_MS: u64 = 1000;

@@ -10,9 +10,9 @@ use gprl_core::envs::{self, EnvSpec, NATIVE_IDS, NATIVE_IMPLEMENTATION};
 
 use crate::distributed::{self, DistributedError, DistributedOptions, EnvRequest};
 use crate::embedded::EmbeddedEvaluator;
-use crate::session::StopFlag;
 use gprl_engine::config::AUTO_IMPLEMENTATION;
 use gprl_engine::eval::Evaluator;
+use gprl_engine::run::StopFlag;
 
 /// Where episodes may run.
 #[derive(Clone, Debug)]

@@ -8,17 +8,21 @@
 //! [`progress::Progress`]. Everything is a pure function of the configuration ([`config::RunConfig`]) and its
 //! seed.
 //!
-//! The modules, by layer (each uses only the ones below it; `tests/it/layers.rs` checks it):
+//! The modules, by layer (each uses only its own layer and the ones below it; the workspace's
+//! `tests/tests/it/layers.rs` checks it):
 //!
 //! | layer | modules |
 //! |---|---|
-//! | the run | [`run`], [`checkpoint`], [`dispatch`] |
-//! | the configuration | [`config`] (the aggregate, its presets and layering) |
-//! | the final phase | [`finish`] (validation, pick), [`tune`] |
+//! | dispatch | [`dispatch`]: a configuration or checkpoint turned into the engine of its genome and search |
+//! | the run | [`run`]: the generation loop, the final phase's driver, the test |
+//! | run state | [`checkpoint`], [`progress`] |
+//! | the final phase | [`finish`] (its driver; [`finish::pick`] and [`finish::validate`] sit with [`tune`] below) |
+//! | the configuration | [`config`] (the aggregate of the sections below, its presets and layering) |
+//! | tuning, pick, validation | [`tune`], [`finish::pick`], [`finish::validate`] |
 //! | searches | [`search`] |
 //! | individuals | [`population`] |
 //! | genomes | [`genome`] |
-//! | evaluation | [`eval`] (the evaluator contract, bandit, schedule, spend), [`seeds`], [`history`], [`invalid`] |
+//! | evaluation | [`eval`] (the evaluator contract, bandit, schedule, spend, gauges), [`seeds`], [`history`], [`invalid`] |
 
 pub mod checkpoint;
 pub mod config;

@@ -129,3 +129,16 @@ pub fn write(dir: &RunDir, file: &FrontFile) -> Result<(), OutputError> {
     }
     dir.write("front.csv", csv.as_bytes())
 }
+
+/// The names of the observation indices `features` in `env` (`x7` for an index it does not name).
+pub fn feature_names(env: &gprl_core::envs::EnvSpec, features: &std::collections::BTreeSet<u16>) -> Vec<String> {
+    features
+        .iter()
+        .map(|&i| {
+            env.obs_names
+                .get(usize::from(i))
+                .cloned()
+                .unwrap_or_else(|| format!("x{i}"))
+        })
+        .collect()
+}

@@ -196,7 +196,7 @@ impl PolicyFile {
         derived(
             "features",
             format!("{:?}", self.features),
-            format!("{:?}", super::report::feature_names(&self.env, &readable.features)),
+            format!("{:?}", super::front::feature_names(&self.env, &readable.features)),
         )?;
         derived(
             "complexity",

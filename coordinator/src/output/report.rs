@@ -87,19 +87,6 @@ pub struct Unreadable {
     pub error: String,
 }
 
-/// The names of the observation indices `features` in `env` (`x7` for an index it does not name).
-pub fn feature_names(env: &EnvSpec, features: &std::collections::BTreeSet<u16>) -> Vec<String> {
-    features
-        .iter()
-        .map(|&i| {
-            env.obs_names
-                .get(usize::from(i))
-                .cloned()
-                .unwrap_or_else(|| format!("x{i}"))
-        })
-        .collect()
-}
-
 /// The front entry of `m` and its dedup key.
 fn entry<G: Genome>(
     m: &Individual<G>,
@@ -111,7 +98,7 @@ fn entry<G: Genome>(
         .genome
         .readable(env, shape)
         .map_err(|error| Unreadable { id: m.id, error })?;
-    let features = feature_names(env, &readable.features);
+    let features = front::feature_names(env, &readable.features);
     let entry = FrontEntry {
         validation_mean: None,
         validation_std: None,

@@ -9,6 +9,7 @@ mod faults;
 mod golden;
 mod hardening;
 mod hostile;
+mod layers;
 mod map_elites;
 mod netns;
 mod pipelined;

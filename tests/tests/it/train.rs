@@ -233,7 +233,7 @@ fn tracing_output_has_no_colour_escapes_when_stderr_is_not_a_terminal() {
     let cfg = write_config(&base);
     let out = Command::new(GPRL)
         .args(train_small(&cfg, &base.join("run").display().to_string(), &[]))
-        .env("RUST_LOG", "gprl_coordinator=debug")
+        .env("RUST_LOG", "gprl_coordinator=debug,gprl_engine=debug")
         .output()
         .expect("running gprl");
     assert!(out.status.success());

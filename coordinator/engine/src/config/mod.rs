@@ -237,7 +237,7 @@ impl RunConfig {
                 return Err(ConfigError::from(Invalid::new(
                     "evolution.selection",
                     &"map_elites",
-                    &format!(
+                    format!(
                         "MAP-Elites needs a [map_elites] section with two behaviour features; {} has no MAP-Elites \
                          preset (BipedalWalker-v3, Hopper-v5 and MountainCarContinuous-v0 have), so give \
                          [[map_elites.features]] with index, low and high",

@@ -61,7 +61,7 @@ impl UcbConfig {
             return Err(Invalid::new(
                 "ucb.lag",
                 &self.lag,
-                &format!("must be at most {max_lag} rounds"),
+                format!("must be at most {max_lag} rounds"),
             ));
         }
         Ok(())

@@ -97,7 +97,7 @@ impl EvolutionConfig {
             return Err(Invalid::new(
                 "evolution.lambda",
                 &e.lambda,
-                &format!(
+                format!(
                     "mu + lambda = {} is the pool each generation sorts, and must be at most {MAX_POOL} (mu = {})",
                     e.mu + e.lambda,
                     e.mu
@@ -122,7 +122,7 @@ impl EvolutionConfig {
             return Err(Invalid::new(
                 "evolution.p_mutation",
                 &e.p_mutation,
-                &format!(
+                format!(
                     "p_crossover + p_mutation must be at most 1 (p_crossover = {})",
                     e.p_crossover
                 ),

@@ -1,7 +1,6 @@
 //! The engine's integration tests: one binary (one link on CI), each file a module.
 
 mod config;
-mod layers;
 mod nsga2;
 mod pick;
 mod schedule;

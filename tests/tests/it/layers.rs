@@ -1,14 +1,15 @@
-//! The engine's shape, checked from its own sources: no module imports one of a higher layer, no two modules
-//! import each other (directly or around a circle), the genome, search and evaluation modules never take the
-//! whole `RunConfig`, and the crate depends on nothing that does I/O for it (no async runtime, gRPC, HTTP,
-//! command line, terminal or plotting) and writes no file or terminal itself.
+//! The shape of the engine and the coordinator, checked from their sources (ARCHITECTURE.md's layer tables): no
+//! module imports one of a higher layer, no two modules import each other (directly or around a circle); the
+//! engine's genome, search and evaluation modules never take the whole `RunConfig`, and the engine depends on
+//! nothing that does I/O for it (no async runtime, gRPC, HTTP, command line, terminal or plotting) and writes no
+//! file or terminal itself. The crate boundary keeps the engine from reaching into the coordinator.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
-/// The layers, lowest first: a module (a file, named by its path under `src/` without `.rs`, `mod.rs` as its
-/// folder) may use modules of its own layer or lower ones. A prefix names a folder and everything in it.
-const LAYERS: &[&[&str]] = &[
+/// The engine's layers, lowest first: a module (a file, named by its path under `src/` without `.rs`, `mod.rs` as
+/// its folder) may use modules of its own layer or lower ones. A prefix names a folder and everything in it.
+const ENGINE_LAYERS: &[&[&str]] = &[
     &["eval", "seeds", "history", "invalid"],
     &["genome"],
     &["population"],
@@ -21,6 +22,16 @@ const LAYERS: &[&[&str]] = &[
     &["run"],
     &["dispatch"],
     &["lib"],
+];
+
+/// The coordinator's layers, lowest first, as [`ENGINE_LAYERS`].
+const COORDINATOR_LAYERS: &[&[&str]] = &[
+    &["output", "export", "service"],
+    &["embedded", "distributed"],
+    &["placement", "progress", "web"],
+    &["session"],
+    &["cli"],
+    &["lib", "main"],
 ];
 
 /// Modules that must get their settings as sections, never as the whole configuration.
@@ -40,12 +51,18 @@ const FORBIDDEN_CALLS: &[&str] = &[
     "std::process",
 ];
 
-fn src() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("src")
+/// The engine's crate.
+fn engine() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../coordinator/engine")
 }
 
-/// Every source file, by module name.
-fn modules() -> BTreeMap<String, String> {
+/// The coordinator's crate.
+fn coordinator() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../coordinator")
+}
+
+/// Every source file of the crate at `root`, by module name.
+fn modules(root: &Path) -> BTreeMap<String, String> {
     fn walk(dir: &Path, root: &Path, out: &mut BTreeMap<String, String>) {
         for entry in std::fs::read_dir(dir).unwrap() {
             let path = entry.unwrap().path();
@@ -62,7 +79,9 @@ fn modules() -> BTreeMap<String, String> {
         }
     }
     let mut out = BTreeMap::new();
-    walk(&src(), &src(), &mut out);
+    let src = root.join("src");
+    walk(&src, &src, &mut out);
+    assert!(out.len() > 5, "{} has only {} source files", src.display(), out.len());
     out
 }
 
@@ -145,10 +164,10 @@ fn uses(name: &str, text: &str, all: &BTreeMap<String, String>) -> BTreeSet<Stri
     out
 }
 
-/// The layer of module `name`: the layer of its longest listed prefix.
-fn layer(name: &str) -> usize {
+/// The layer of module `name` in `layers`: the layer of its longest listed prefix.
+fn layer(layers: &[&[&str]], name: &str) -> usize {
     let mut best: Option<(usize, usize)> = None;
-    for (i, layer) in LAYERS.iter().enumerate() {
+    for (i, layer) in layers.iter().enumerate() {
         for p in *layer {
             let matches = name == *p || name.starts_with(&format!("{p}/"));
             if matches && best.is_none_or(|(len, _)| p.len() > len) {
@@ -160,9 +179,10 @@ fn layer(name: &str) -> usize {
         .1
 }
 
-#[test]
-fn no_module_uses_a_higher_layer_and_there_is_no_circle() {
-    let all = modules();
+/// The import graph of the crate at `root`, checked against `layers` (see the module doc).
+fn check_layers(root: &Path, layers: &[&[&str]]) -> BTreeMap<String, BTreeSet<String>> {
+    let layer = |name: &str| layer(layers, name);
+    let all = modules(root);
     let graph: BTreeMap<String, BTreeSet<String>> = all
         .iter()
         .map(|(name, text)| (name.clone(), uses(name, text, &all)))
@@ -214,6 +234,12 @@ fn no_module_uses_a_higher_layer_and_there_is_no_circle() {
             panic!("a circle of imports: {}", circle.join(" → "));
         }
     }
+    graph
+}
+
+#[test]
+fn no_engine_module_uses_a_higher_layer_and_there_is_no_circle() {
+    let graph = check_layers(&engine(), ENGINE_LAYERS);
     // The graph is not empty: the check sees the imports it is about.
     assert!(graph["run"].contains("search"), "{:?}", graph["run"]);
     assert!(
@@ -224,8 +250,14 @@ fn no_module_uses_a_higher_layer_and_there_is_no_circle() {
 }
 
 #[test]
+fn no_coordinator_module_uses_a_higher_layer_and_there_is_no_circle() {
+    let graph = check_layers(&coordinator(), COORDINATOR_LAYERS);
+    assert!(graph["session"].contains("output/report"), "{:?}", graph["session"]);
+}
+
+#[test]
 fn genomes_searches_and_evaluation_take_their_sections_not_the_run_config() {
-    let offending: Vec<String> = modules()
+    let offending: Vec<String> = modules(&engine())
         .iter()
         .filter(|(name, _)| {
             SECTION_ONLY
@@ -241,7 +273,7 @@ fn genomes_searches_and_evaluation_take_their_sections_not_the_run_config() {
 #[test]
 fn the_engine_does_no_io_of_its_own() {
     let mut found = Vec::new();
-    for (name, text) in modules() {
+    for (name, text) in modules(&engine()) {
         for call in FORBIDDEN_CALLS {
             if code(&text).contains(call) {
                 found.push(format!("{name}: {call}"));
@@ -249,7 +281,7 @@ fn the_engine_does_no_io_of_its_own() {
         }
     }
     assert!(found.is_empty(), "{found:?}");
-    let manifest = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("Cargo.toml")).unwrap();
+    let manifest = std::fs::read_to_string(engine().join("Cargo.toml")).unwrap();
     let deps: toml::Table = toml::from_str::<toml::Table>(&manifest).unwrap()["dependencies"]
         .as_table()
         .unwrap()
