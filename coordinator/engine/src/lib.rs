@@ -38,3 +38,14 @@ pub mod run;
 pub mod search;
 pub mod seeds;
 pub mod tune;
+
+// The façade: what a driver of the engine needs, named once. The modules stay public for the representations'
+// and searches' own operators, which the tests and the coordinator's report and export read.
+pub use checkpoint::{Checkpoint, CheckpointError};
+pub use config::{ConfigError, RunConfig};
+pub use dispatch::{RunVisitor, fresh, restored};
+pub use eval::{EpisodeJob, EpisodeResult, EvalError, Evaluator, Spend};
+pub use genome::{Genome, GenomeKind, GenomeVisitor};
+pub use progress::Progress;
+pub use run::{Context, Engine, Finished, Halt, RunError, Step, StopFlag};
+pub use search::Search;
