@@ -12,6 +12,7 @@ use std::time::Instant;
 use gprl_core::{FailureKind, JobFailure};
 
 use super::envs::EnvKey;
+use super::quorum::{self, Check, Vote};
 use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError};
 
 /// A worker session's number (local and remote workers alike).
@@ -51,44 +52,6 @@ struct BatchState {
     /// Why the batch failed, once it has (a job failed for good, or the batch was abandoned): its queued jobs and
     /// leases are gone, later results are dropped, and [`LeaseBook::take`] returns this error.
     failure: Option<EvalError>,
-}
-
-/// Where a job sampled for verification stands: a result is accepted only once two workers agree bit for bit.
-#[derive(Clone, Debug, Default)]
-enum Check {
-    /// Not sampled, or no result yet.
-    #[default]
-    None,
-    /// One worker's result, waiting for another worker's.
-    First(WorkerNo, EpisodeResult),
-    /// Two workers disagreed; a third settles which one is faulty.
-    Disputed([(WorkerNo, EpisodeResult); 2]),
-}
-
-/// Two results of one episode agree: the same bits (an episode is a pure function of bytecode, environment and
-/// seed, so any difference proves a faulty or dishonest worker).
-fn same(a: &EpisodeResult, b: &EpisodeResult) -> bool {
-    a.episode_return.to_bits() == b.episode_return.to_bits()
-        && a.steps == b.steps
-        && a.descriptor.len() == b.descriptor.len()
-        && a.descriptor
-            .iter()
-            .zip(&b.descriptor)
-            .all(|(x, y)| x.to_bits() == y.to_bits())
-}
-
-/// Whether a job is replicated for verification: a hash of its policy and seed below `fraction` of the range,
-/// so the sample is the same in every run and worker count.
-fn sampled(job: &EpisodeJob, fraction: f64) -> bool {
-    if fraction <= 0.0 {
-        return false;
-    }
-    // FNV-1a over the policy hash and the seed.
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in job.policy.hash().bytes().chain(job.seed.to_le_bytes()) {
-        h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
-    }
-    (h as f64) < fraction * (u64::MAX as f64)
 }
 
 /// A job handed to one worker, live in [`LeaseBook::leases`] until its result is returned, the worker is
@@ -202,6 +165,16 @@ pub struct LeaseBook {
     open: HashMap<EnvKey, usize>,
     /// The history counters.
     stats: BookStats,
+}
+
+/// The error that fails a batch for good because of `job`, after `attempts` attempts.
+fn job_failed(job: &EpisodeJob, attempts: u32, message: String) -> EvalError {
+    EvalError::JobFailed {
+        policy_hash: job.policy.hash().to_string(),
+        seed: job.seed,
+        attempts,
+        message,
+    }
 }
 
 /// How many queued jobs a worker skips over looking for one it did not fail on.
@@ -386,146 +359,120 @@ impl LeaseBook {
         lease_id: u64,
         outcome: Result<EpisodeResult, JobFailure>,
     ) -> Completion {
-        match self.leases.get(&lease_id) {
-            Some(lease) if lease.worker == worker => {}
-            _ => {
-                self.stats.dropped += 1;
-                return Completion::Dropped;
-            }
-        }
-        let Some(lease) = self.leases.remove(&lease_id) else {
-            return Completion::Dropped;
-        };
-        self.release(lease.worker);
-        let JobRef { batch: batch_id, index } = lease.job;
-        let Some(batch) = self.batches.get_mut(&batch_id) else {
+        let Some(job) = self.end_lease(worker, lease_id) else {
             self.stats.dropped += 1;
             return Completion::Dropped;
-        };
-        if batch.failure.is_some() || batch.results[index].is_some() {
-            self.stats.dropped += 1;
-            return Completion::Dropped;
-        }
-        let mut faulty = None;
-        let outcome = match outcome {
-            Ok(result) if sampled(&batch.jobs[index], self.verify_fraction) => {
-                match std::mem::take(&mut batch.check[index]) {
-                    Check::None => {
-                        batch.check[index] = Check::First(worker, result);
-                        batch.avoid[index] = Some(worker);
-                        self.stats.verifications += 1;
-                        let env = batch.env.clone();
-                        self.requeue(env, lease.job);
-                        return Completion::Verifying;
-                    }
-                    Check::First(w0, r0) if w0 == worker => {
-                        // The same worker ran it again (no other could take it): no independent evidence yet.
-                        batch.check[index] = Check::First(w0, r0);
-                        let env = batch.env.clone();
-                        self.requeue(env, lease.job);
-                        return Completion::Verifying;
-                    }
-                    Check::First(w0, r0) if !same(&r0, &result) => {
-                        self.stats.mismatches += 1;
-                        batch.check[index] = Check::Disputed([(w0, r0), (worker, result)]);
-                        batch.avoid[index] = Some(worker);
-                        let env = batch.env.clone();
-                        self.requeue(env, lease.job);
-                        return Completion::Disputed;
-                    }
-                    Check::First(..) => Ok(result),
-                    Check::Disputed([a, b]) if worker == a.0 || worker == b.0 => {
-                        batch.check[index] = Check::Disputed([a, b]);
-                        let env = batch.env.clone();
-                        self.requeue(env, lease.job);
-                        return Completion::Disputed;
-                    }
-                    Check::Disputed([a, b]) => {
-                        let (wrong, right) = if same(&result, &a.1) {
-                            (b, a)
-                        } else if same(&result, &b.1) {
-                            (a, b)
-                        } else {
-                            let job = &batch.jobs[index];
-                            let error = EvalError::JobFailed {
-                                policy_hash: job.policy.hash().to_string(),
-                                seed: job.seed,
-                                attempts: 3,
-                                message: format!(
-                                    "three workers returned three different results for one episode ({}, {}, {}): \
-                                     the environment is not reproducible, or several workers are faulty",
-                                    a.1.episode_return, b.1.episode_return, result.episode_return
-                                ),
-                            };
-                            self.fail_batch(batch_id, error);
-                            return Completion::BatchFailed;
-                        };
-                        faulty = Some((
-                            wrong.0,
-                            format!(
-                                "policy {} seed {}: it returned {} in {} steps, two other workers {} in {}",
-                                &batch.jobs[index].policy.hash()[..12.min(batch.jobs[index].policy.hash().len())],
-                                batch.jobs[index].seed,
-                                wrong.1.episode_return,
-                                wrong.1.steps,
-                                right.1.episode_return,
-                                right.1.steps
-                            ),
-                        ));
-                        Ok(result)
-                    }
-                }
-            }
-            other => other,
         };
         match outcome {
-            Ok(result) => {
-                batch.results[index] = Some(result);
-                batch.by[index] = Some(worker);
-                batch.remaining -= 1;
-                self.stats.accepted += 1;
-                if let Some(open) = self.open.get_mut(&batch.env) {
-                    *open = open.saturating_sub(1);
-                }
-                let batch_done = batch.remaining == 0;
-                match faulty {
-                    Some((faulty, evidence)) => Completion::Faulty {
-                        faulty,
-                        batch_done,
-                        evidence,
-                    },
-                    None => Completion::Accepted { batch_done },
-                }
-            }
+            Ok(result) => self.returned(worker, job, result),
             Err(failure) if failure.kind == FailureKind::MissingProgram => {
-                let hash = batch.jobs[index].policy.hash().to_string();
-                let env = batch.env.clone();
-                self.requeue(env, lease.job);
+                let hash = self.batches[&job.batch].jobs[job.index].policy.hash().to_string();
+                self.requeue_job(job);
                 Completion::MissingProgram { hash }
             }
-            Err(failure) => {
-                self.stats.failed_jobs += 1;
-                batch.attempts[index] += 1;
-                let attempts = batch.attempts[index];
-                let message = format!("{} error: {}", failure.kind.as_str(), failure.message);
-                if failure.retryable && attempts < self.max_attempts {
-                    batch.avoid[index] = Some(worker);
-                    let env = batch.env.clone();
-                    self.requeue(env, lease.job);
-                    self.stats.retried += 1;
-                    return Completion::Retried { attempts, message };
+            Err(failure) => self.failed(worker, job, failure),
+        }
+    }
+
+    /// Removes lease `lease_id` if `worker` holds it and returns its job, if that job still wants a result (its
+    /// batch is there, unfailed, and the job has none yet).
+    fn end_lease(&mut self, worker: WorkerNo, lease_id: u64) -> Option<JobRef> {
+        if self.leases.get(&lease_id)?.worker != worker {
+            return None;
+        }
+        let lease = self.leases.remove(&lease_id)?;
+        self.release(lease.worker);
+        let batch = self.batches.get(&lease.job.batch)?;
+        (batch.failure.is_none() && batch.results[lease.job.index].is_none()).then_some(lease.job)
+    }
+
+    /// A result for `job` from `worker`: accepted at once, or, for a job sampled for verification, put to the
+    /// job's quorum ([`quorum::Check`]) and accepted only once it decides.
+    fn returned(&mut self, worker: WorkerNo, job: JobRef, result: EpisodeResult) -> Completion {
+        let batch = self.batches.get_mut(&job.batch).expect("end_lease found the batch");
+        if !quorum::sampled(&batch.jobs[job.index], self.verify_fraction) {
+            return self.accept(worker, job, result, None);
+        }
+        match batch.check[job.index].vote(worker, &result) {
+            Vote::Held { first } => {
+                if first {
+                    batch.avoid[job.index] = Some(worker);
+                    self.stats.verifications += 1;
                 }
-                let job = &batch.jobs[index];
-                let error = EvalError::JobFailed {
-                    policy_hash: job.policy.hash().to_string(),
-                    seed: job.seed,
-                    attempts,
-                    message,
-                };
-                self.fail_batch(batch_id, error);
+                self.requeue_job(job);
+                Completion::Verifying
+            }
+            Vote::Disputed { new } => {
+                if new {
+                    batch.avoid[job.index] = Some(worker);
+                    self.stats.mismatches += 1;
+                }
+                self.requeue_job(job);
+                Completion::Disputed
+            }
+            Vote::Agreed => self.accept(worker, job, result, None),
+            Vote::Settled { faulty, wrong } => {
+                let evidence = quorum::evidence(&batch.jobs[job.index], &wrong, &result);
+                self.accept(worker, job, result, Some((faulty, evidence)))
+            }
+            Vote::Irreproducible(returns) => {
+                let error = job_failed(&batch.jobs[job.index], 3, quorum::irreproducible(returns));
+                self.fail_batch(job.batch, error);
                 Completion::BatchFailed
             }
         }
+    }
+
+    /// Stores `result` as `job`'s, returned by `worker`; `faulty` is the worker a settled dispute proved wrong,
+    /// with the evidence.
+    fn accept(
+        &mut self,
+        worker: WorkerNo,
+        job: JobRef,
+        result: EpisodeResult,
+        faulty: Option<(WorkerNo, String)>,
+    ) -> Completion {
+        let batch = self.batches.get_mut(&job.batch).expect("end_lease found the batch");
+        batch.results[job.index] = Some(result);
+        batch.by[job.index] = Some(worker);
+        batch.remaining -= 1;
+        self.stats.accepted += 1;
+        if let Some(open) = self.open.get_mut(&batch.env) {
+            *open = open.saturating_sub(1);
+        }
+        let batch_done = batch.remaining == 0;
+        match faulty {
+            Some((faulty, evidence)) => Completion::Faulty {
+                faulty,
+                batch_done,
+                evidence,
+            },
+            None => Completion::Accepted { batch_done },
+        }
+    }
+
+    /// A failed attempt of `job` on `worker`: re-queued while retryable and attempts remain, else its batch fails.
+    fn failed(&mut self, worker: WorkerNo, job: JobRef, failure: JobFailure) -> Completion {
+        self.stats.failed_jobs += 1;
+        let batch = self.batches.get_mut(&job.batch).expect("end_lease found the batch");
+        batch.attempts[job.index] += 1;
+        let attempts = batch.attempts[job.index];
+        let message = format!("{} error: {}", failure.kind.as_str(), failure.message);
+        if failure.retryable && attempts < self.max_attempts {
+            batch.avoid[job.index] = Some(worker);
+            self.requeue_job(job);
+            self.stats.retried += 1;
+            return Completion::Retried { attempts, message };
+        }
+        let error = job_failed(&batch.jobs[job.index], attempts, message);
+        self.fail_batch(job.batch, error);
+        Completion::BatchFailed
+    }
+
+    /// Puts `job` back at the front of its environment's queue.
+    fn requeue_job(&mut self, job: JobRef) {
+        let env = self.batches[&job.batch].env.clone();
+        self.requeue(env, job);
     }
 
     fn requeue(&mut self, env: EnvKey, job: JobRef) {

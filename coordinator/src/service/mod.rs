@@ -4,6 +4,7 @@
 //!
 //! - [`scheduler`]: the shared state (lease table, sessions, environment registry) and its wake-ups;
 //! - [`leases`]: the lease table itself, plain data;
+//! - [`quorum`]: the replica quorum of verification, plain data;
 //! - [`server`]: the tonic service and [`server::run`], its entry point;
 //! - [`local`]: in-process worker threads on the same table;
 //! - [`auth`], [`status`], [`convert`], [`envs`], [`metrics`]: token check, error → gRPC status mapping,
@@ -15,6 +16,7 @@ pub mod envs;
 pub mod leases;
 pub mod local;
 pub mod metrics;
+pub mod quorum;
 pub mod scheduler;
 pub mod server;
 pub mod status;

@@ -210,6 +210,94 @@ struct Session {
     slow_told: bool,
 }
 
+impl Session {
+    /// On a message of this session (`heard`: it is its heartbeat) or a grant on the coordinator's initiative:
+    /// the heartbeat, once a warning that it came late, and the programs it lists as cached.
+    fn hear(&mut self, worker_id: &str, now: Instant, heard: bool, cached: &[String], config: &SchedulerConfig) {
+        let gap = now.saturating_duration_since(self.last_seen);
+        if heard && gap > config.heartbeat && self.kind != WorkerKind::Local && !self.slow_told {
+            self.slow_told = true;
+            tracing::warn!(
+                "worker {} ({worker_id}): {:.1} s between two of its messages, more than the heartbeat period ({:.1} \
+                 s); after {:.1} s of silence a session loses its leases (raise --heartbeat-ms for slow links)",
+                self.name,
+                gap.as_secs_f64(),
+                config.heartbeat.as_secs_f64(),
+                config.heartbeat_timeout.as_secs_f64()
+            );
+        }
+        if heard {
+            self.last_seen = now;
+        }
+        self.sent.extend(cached.iter().cloned());
+    }
+}
+
+/// What became of the results of one message, as [`Inner::record_results`] counts them.
+#[derive(Default)]
+struct Tally {
+    /// Some batch finished or failed: the evaluator's wait must look.
+    batch_done: bool,
+    /// Some job went back to the queue: waiting workers must look.
+    requeued: bool,
+    /// Programs the worker reported missing, to be sent again.
+    missing: Vec<String>,
+    /// Retried attempts (attempts so far, message), for the log.
+    retried: Vec<(u32, String)>,
+    /// Results that were not dropped (a live lease's answer, whatever it was).
+    returned: usize,
+    /// Failed attempts (retried, missing program, or failing their batch).
+    failed: u32,
+    /// Some result was accepted or held for verification.
+    succeeded: bool,
+    /// Workers a settled dispute proved wrong, with the evidence.
+    proven: Vec<(WorkerNo, String)>,
+}
+
+impl Tally {
+    /// Counts one completion.
+    fn add(&mut self, completion: Completion) {
+        if completion != Completion::Dropped {
+            self.returned += 1;
+        }
+        match completion {
+            Completion::Accepted { batch_done } => {
+                self.batch_done |= batch_done;
+                self.succeeded = true;
+            }
+            Completion::BatchFailed => {
+                self.batch_done = true;
+                self.failed += 1;
+            }
+            Completion::Retried { attempts, message } => {
+                self.retried.push((attempts, message));
+                self.requeued = true;
+                self.failed += 1;
+            }
+            Completion::MissingProgram { hash } => {
+                self.missing.push(hash);
+                self.requeued = true;
+                self.failed += 1;
+            }
+            Completion::Verifying | Completion::Disputed => {
+                self.requeued = true;
+                self.succeeded = true;
+            }
+            Completion::Faulty {
+                faulty,
+                batch_done,
+                evidence,
+            } => {
+                self.batch_done |= batch_done;
+                self.succeeded = true;
+                self.requeued = true;
+                self.proven.push((faulty, evidence));
+            }
+            Completion::Dropped => {}
+        }
+    }
+}
+
 /// The scheduler's state, all behind the one [`Scheduler::inner`] mutex so that the lease table, the sessions
 /// and their slot counts change together in each call.
 struct Inner {
@@ -326,12 +414,6 @@ impl Inner {
         (self.longest_gap * 10).clamp(STALL_FLOOR.min(ceiling), ceiling)
     }
 
-    /// The fair-share denominator for `env`: the slots of the sessions that registered it, ask for work and
-    /// are not quarantined, counting `own` (the asking session's) at least once.
-    fn asking_slots(&self, env: &EnvKey, own: u64) -> u64 {
-        self.asking_by_env.get(env).copied().unwrap_or(0).max(own)
-    }
-
     /// Sets whether session `worker_id` asks for work, keeping [`Inner::asking_by_env`] in step (a lookup per
     /// message: the table is not rebuilt from every session on every result).
     fn set_asking(&mut self, worker_id: &str, asking: bool) {
@@ -354,6 +436,121 @@ impl Inner {
             let e = self.asking_by_env.entry(k.clone()).or_default();
             *e = (*e as i64 + delta).max(0) as u64;
         }
+    }
+
+    /// The live session `worker_id`.
+    fn session_mut(&mut self, worker_id: &str) -> Result<&mut Session, ServiceError> {
+        self.workers
+            .get_mut(worker_id)
+            .ok_or_else(|| ServiceError::UnknownWorker(worker_id.to_string()))
+    }
+
+    /// Records the results of the session numbered `no` in the lease table, each checked against its job first,
+    /// and tallies what became of them.
+    fn record_results(&mut self, no: WorkerNo, results: Vec<(u64, Result<EpisodeResult, JobFailure>)>) -> Tally {
+        let mut tally = Tally::default();
+        for (lease_id, mut outcome) in results {
+            // An impossible result is this worker's error (retried elsewhere), so it never reaches the statistics.
+            if let Ok(result) = &outcome
+                && let Some((env, job)) = self.book.leased_job(no, lease_id)
+            {
+                let max_steps = self.registry.get(env).map_or(u32::MAX, |s| s.max_episode_steps);
+                if let Some(why) = impossible(result, max_steps, job.descriptor_indices.len()) {
+                    outcome = Err(JobFailure {
+                        kind: gprl_core::FailureKind::Malformed,
+                        message: why,
+                        retryable: true,
+                    });
+                }
+            }
+            tally.add(self.book.complete(no, lease_id, outcome));
+        }
+        tally
+    }
+
+    /// Leases up to `want` queued jobs of its environments to session `worker_id`, within its fair share of each,
+    /// with the programs it has not been sent; `shutdown` instead once the run is over.
+    fn lease(
+        &mut self,
+        worker_id: &str,
+        want: usize,
+        now: Instant,
+        config: &SchedulerConfig,
+    ) -> Result<PollAnswer, ServiceError> {
+        let Inner {
+            book,
+            workers,
+            slots_by_env,
+            asking_by_env,
+            phase,
+            ..
+        } = self;
+        let session = workers
+            .get_mut(worker_id)
+            .ok_or_else(|| ServiceError::UnknownWorker(worker_id.to_string()))?;
+        let mut answer = PollAnswer::default();
+        if *phase == Phase::Finished {
+            session.told_shutdown = true;
+            answer.shutdown = true;
+            return Ok(answer);
+        }
+        if want == 0 || session.quarantined {
+            return Ok(answer);
+        }
+        let want = want.min(config.max_batch);
+        let deadline = now + config.lease_timeout;
+        let (no, slots) = (session.no, u64::from(session.slots));
+        for env in &session.envs {
+            let got = answer.jobs.len();
+            if got >= want {
+                break;
+            }
+            if book.queued(env) == 0 {
+                continue;
+            }
+            let total = slots_by_env.get(env).copied().unwrap_or(slots).max(slots);
+            // A fair share of the open jobs by slot count among the sessions asking for work, so one fast poller
+            // does not take a whole small batch while other workers sit idle, and slots that never ask do not hold
+            // back those that do.
+            // The denominator: the slots of the sessions that registered `env`, ask for work and are not
+            // quarantined, this session's counted at least once.
+            let asking = asking_by_env.get(env).copied().unwrap_or(0).max(slots);
+            let open = book.open_jobs(env) as u64;
+            let share = (open * slots).div_ceil(asking).max(1) as usize;
+            // The share bounds what the session holds, not what one grant adds: a worker that asks again after
+            // every result (a Work stream returns a credit per result) would otherwise take a new share each time
+            // and leave the batch's tail queued behind it while other workers idle.
+            let room = share.saturating_sub(book.held_by(no));
+            if room == 0 {
+                continue;
+            }
+            let grants = book.grant(no, env, (want - got).min(room), deadline, total > slots);
+            if grants.is_empty() {
+                continue;
+            }
+            let env_index = answer.envs.len() as u32;
+            answer.envs.push(env.clone());
+            // Progress is measured from the first lease of a session that held none, not from its last result
+            // long ago.
+            if book.held_by(no) == grants.len() {
+                session.progress = now;
+            }
+            for g in grants {
+                let job = book.job(g.batch, g.index).expect("granted jobs exist");
+                if !session.sent.contains(job.policy.hash()) {
+                    session.sent.insert(job.policy.hash().to_string());
+                    answer.programs.push(Arc::clone(&job.policy));
+                }
+                answer.jobs.push(LeasedJob {
+                    lease_id: g.lease_id,
+                    policy: Arc::clone(&job.policy),
+                    env_index,
+                    seed: job.seed,
+                    descriptor_indices: job.descriptor_indices.clone(),
+                });
+            }
+        }
+        Ok(answer)
     }
 
     /// Quarantines session `worker_id`: its slots leave both slot tables.
@@ -684,6 +881,8 @@ impl Scheduler {
         self.round(worker_id, Vec::new(), want, &[], false)
     }
 
+    /// One exchange with session `worker_id`: hears it (a heartbeat when `heard`), records its results, quarantines
+    /// whoever they prove wrong, accounts for its failures, then leases up to `want` jobs.
     fn round(
         &self,
         worker_id: &str,
@@ -695,222 +894,101 @@ impl Scheduler {
         let now = Instant::now();
         let mut guard = self.lock();
         let inner = &mut *guard;
-        let Some(session) = inner.workers.get_mut(worker_id) else {
-            return Err(ServiceError::UnknownWorker(worker_id.to_string()));
-        };
-        let gap = now.saturating_duration_since(session.last_seen);
-        if heard && gap > self.config.heartbeat && session.kind != WorkerKind::Local && !session.slow_told {
-            session.slow_told = true;
-            tracing::warn!(
-                "worker {} ({worker_id}): {:.1} s between two of its messages, more than the heartbeat period ({:.1} \
-                 s); after {:.1} s of silence a session loses its leases (raise --heartbeat-ms for slow links)",
-                session.name,
-                gap.as_secs_f64(),
-                self.config.heartbeat.as_secs_f64(),
-                self.config.heartbeat_timeout.as_secs_f64()
-            );
-        }
-        if heard {
-            session.last_seen = now;
-        }
-        session.sent.extend(cached.iter().cloned());
+        let session = inner.session_mut(worker_id)?;
+        session.hear(worker_id, now, heard, cached, &self.config);
         let no = session.no;
         inner.set_asking(worker_id, want > 0);
-        let mut batch_done = false;
-        let mut requeued = false;
-        let mut missing = Vec::new();
-        let mut retried = Vec::new();
-        let (mut returned, mut failed, mut succeeded) = (0usize, 0u32, false);
-        let mut proven: Vec<(WorkerNo, String)> = Vec::new();
-        for (lease_id, mut outcome) in results {
-            // An impossible result is this worker's error (retried elsewhere), so it never reaches the statistics.
-            if let Ok(result) = &outcome
-                && let Some((env, job)) = inner.book.leased_job(no, lease_id)
-            {
-                let max_steps = inner.registry.get(env).map_or(u32::MAX, |s| s.max_episode_steps);
-                if let Some(why) = impossible(result, max_steps, job.descriptor_indices.len()) {
-                    outcome = Err(JobFailure {
-                        kind: gprl_core::FailureKind::Malformed,
-                        message: why,
-                        retryable: true,
-                    });
-                }
-            }
-            let completion = inner.book.complete(no, lease_id, outcome);
-            if completion != Completion::Dropped {
-                returned += 1;
-            }
-            match completion {
-                Completion::Accepted { batch_done: d } => {
-                    batch_done |= d;
-                    succeeded = true;
-                }
-                Completion::BatchFailed => {
-                    batch_done = true;
-                    failed += 1;
-                }
-                Completion::Retried { attempts, message } => {
-                    retried.push((attempts, message));
-                    requeued = true;
-                    failed += 1;
-                }
-                Completion::MissingProgram { hash } => {
-                    missing.push(hash);
-                    requeued = true;
-                    failed += 1;
-                }
-                Completion::Verifying | Completion::Disputed => {
-                    requeued = true;
-                    succeeded = true;
-                }
-                Completion::Faulty {
-                    faulty,
-                    batch_done: d,
-                    evidence,
-                } => {
-                    batch_done |= d;
-                    succeeded = true;
-                    requeued = true;
-                    proven.push((faulty, evidence));
-                }
-                Completion::Dropped => {}
-            }
+        let mut tally = inner.record_results(no, results);
+        for (faulty, evidence) in std::mem::take(&mut tally.proven) {
+            self.quarantine_proven(inner, faulty, &evidence);
+            tally.batch_done = true;
         }
-        // Workers proven wrong by replication: quarantined, named, their leases and still-open results redone.
-        for (faulty, evidence) in proven {
-            let Some((id, name)) = inner
-                .workers
-                .iter()
-                .find(|(_, s)| s.no == faulty)
-                .map(|(id, s)| (id.clone(), s.name.clone()))
-            else {
-                continue;
-            };
-            inner.quarantine(&id);
-            let revoked = inner.book.revoke(faulty);
-            let redone = inner.book.redo(faulty);
-            batch_done = true;
-            tracing::warn!(
-                "worker {name} ({id}) quarantined: a replicated episode proves its results wrong ({evidence}); \
-                 {redone} of its accepted result(s) and {revoked} lease(s) are redone on other workers"
-            );
-            self.emit(WorkerEvent::Quarantined {
-                name,
-                id,
-                why: format!("a replicated episode proves its results wrong ({evidence})"),
-            });
+        tally.requeued |= self.account(inner, worker_id, &tally, now)?;
+        let answer = inner.lease(worker_id, want, now, &self.config)?;
+        drop(guard);
+        if tally.batch_done {
+            self.batch_cv.notify_all();
         }
-        let session = inner.workers.get_mut(worker_id).expect("looked up above");
-        if returned > 0 {
+        if tally.requeued {
+            self.wake_all();
+        }
+        Ok(answer)
+    }
+
+    /// Quarantines the session numbered `faulty`, proven wrong by replication (`evidence`), names it, and redoes
+    /// its leases and its accepted results of open batches.
+    fn quarantine_proven(&self, inner: &mut Inner, faulty: WorkerNo, evidence: &str) {
+        let Some((id, name)) = inner
+            .workers
+            .iter()
+            .find(|(_, s)| s.no == faulty)
+            .map(|(id, s)| (id.clone(), s.name.clone()))
+        else {
+            return;
+        };
+        inner.quarantine(&id);
+        let revoked = inner.book.revoke(faulty);
+        let redone = inner.book.redo(faulty);
+        tracing::warn!(
+            "worker {name} ({id}) quarantined: a replicated episode proves its results wrong ({evidence}); \
+             {redone} of its accepted result(s) and {revoked} lease(s) are redone on other workers"
+        );
+        self.emit(WorkerEvent::Quarantined {
+            name,
+            id,
+            why: format!("a replicated episode proves its results wrong ({evidence})"),
+        });
+    }
+
+    /// Books what session `worker_id`'s results of this round did to it: progress, programs it lacks, retries
+    /// logged, failures in a row, and its quarantine once they reach [`QUARANTINE_AFTER`]. True when that
+    /// quarantine re-queued its leases.
+    fn account(&self, inner: &mut Inner, worker_id: &str, tally: &Tally, now: Instant) -> Result<bool, ServiceError> {
+        let session = inner.session_mut(worker_id)?;
+        let gap = (tally.returned > 0).then(|| {
             let since = now.saturating_duration_since(session.progress);
             session.progress = now;
-            inner.longest_gap = inner.longest_gap.max(since);
-        }
-        let session = inner.workers.get_mut(worker_id).expect("looked up above");
-        for h in &missing {
+            since
+        });
+        for h in &tally.missing {
             session.sent.remove(h);
         }
-        for (attempts, message) in retried {
+        for (attempts, message) in &tally.retried {
             log_retry(
                 &session.name,
                 session.retried,
-                attempts,
+                *attempts,
                 self.config.max_attempts,
-                &message,
+                message,
             );
             session.retried += 1;
         }
         // A success ends a run of failures; failures after the last success in this message continue it.
-        if succeeded {
+        if tally.succeeded {
             session.failures_in_a_row = 0;
         }
-        session.failures_in_a_row = session.failures_in_a_row.saturating_add(failed);
-        if session.failures_in_a_row >= QUARANTINE_AFTER && !session.quarantined && session.kind != WorkerKind::Local {
-            let name = session.name.clone();
-            inner.quarantine(worker_id);
-            let n = inner.book.revoke(no);
-            requeued = true;
-            tracing::warn!(
-                "worker {name} ({worker_id}) quarantined: {QUARANTINE_AFTER} failed jobs in a row; it gets no more \
-                 jobs ({n} lease(s) re-queued, counted in gprl_workers_quarantined_total)"
-            );
-            self.emit(WorkerEvent::Quarantined {
-                name,
-                id: worker_id.to_string(),
-                why: format!("{QUARANTINE_AFTER} failed jobs in a row"),
-            });
+        session.failures_in_a_row = session.failures_in_a_row.saturating_add(tally.failed);
+        let broken =
+            session.failures_in_a_row >= QUARANTINE_AFTER && !session.quarantined && session.kind != WorkerKind::Local;
+        let (name, no) = (session.name.clone(), session.no);
+        if let Some(gap) = gap {
+            inner.longest_gap = inner.longest_gap.max(gap);
         }
-        let session = inner.workers.get_mut(worker_id).expect("looked up above");
-        let mut answer = PollAnswer::default();
-        if inner.phase == Phase::Finished {
-            session.told_shutdown = true;
-            answer.shutdown = true;
-        } else if want > 0 && !session.quarantined {
-            let want = want.min(self.config.max_batch);
-            let deadline = now + self.config.lease_timeout;
-            let slots = u64::from(session.slots);
-            let envs = session.envs.clone();
-            for env in envs {
-                let got = answer.jobs.len();
-                if got >= want {
-                    break;
-                }
-                if inner.book.queued(&env) == 0 {
-                    continue;
-                }
-                let total = inner.slots_by_env.get(&env).copied().unwrap_or(slots).max(slots);
-                // A fair share of the open jobs by slot count among the sessions asking for work, so one fast
-                // poller does not take a whole small batch while other workers sit idle, and slots that never
-                // ask do not hold back those that do.
-                let asking = inner.asking_slots(&env, slots);
-                let open = inner.book.open_jobs(&env) as u64;
-                let share = (open * slots).div_ceil(asking).max(1) as usize;
-                // The share bounds what the session holds, not what one grant adds: a worker that asks again
-                // after every result (a Work stream returns a credit per result) would otherwise take a new
-                // share each time and leave the batch's tail queued behind it while other workers idle.
-                let room = share.saturating_sub(inner.book.held_by(no));
-                if room == 0 {
-                    continue;
-                }
-                let grants = inner
-                    .book
-                    .grant(no, &env, (want - got).min(room), deadline, total > slots);
-                if grants.is_empty() {
-                    continue;
-                }
-                let env_index = answer.envs.len() as u32;
-                answer.envs.push(env.clone());
-                // Progress is measured from the first lease of a session that held none, not from its last
-                // result long ago.
-                let held_none = inner.book.held_by(no) == grants.len();
-                let session = inner.workers.get_mut(worker_id).expect("looked up above");
-                if held_none {
-                    session.progress = now;
-                }
-                for g in grants {
-                    let job = inner.book.job(g.batch, g.index).expect("granted jobs exist");
-                    if !session.sent.contains(job.policy.hash()) {
-                        session.sent.insert(job.policy.hash().to_string());
-                        answer.programs.push(Arc::clone(&job.policy));
-                    }
-                    answer.jobs.push(LeasedJob {
-                        lease_id: g.lease_id,
-                        policy: Arc::clone(&job.policy),
-                        env_index,
-                        seed: job.seed,
-                        descriptor_indices: job.descriptor_indices.clone(),
-                    });
-                }
-            }
+        if !broken {
+            return Ok(false);
         }
-        drop(guard);
-        if batch_done {
-            self.batch_cv.notify_all();
-        }
-        if requeued {
-            self.wake_all();
-        }
-        Ok(answer)
+        inner.quarantine(worker_id);
+        let n = inner.book.revoke(no);
+        tracing::warn!(
+            "worker {name} ({worker_id}) quarantined: {QUARANTINE_AFTER} failed jobs in a row; it gets no more \
+             jobs ({n} lease(s) re-queued, counted in gprl_workers_quarantined_total)"
+        );
+        self.emit(WorkerEvent::Quarantined {
+            name,
+            id: worker_id.to_string(),
+            why: format!("{QUARANTINE_AFTER} failed jobs in a row"),
+        });
+        Ok(true)
     }
 
     /// Ends session `worker_id` at once because its connection is gone (`why`, e.g. "it closed its Work
