@@ -26,6 +26,7 @@ use crate::output::{RunDir, read_json};
 use crate::placement::{EvaluatorOptions, PlacementError, evaluator_for, spec_differences, worker_command};
 use crate::progress::{self, GenerationReport, Progress, RunStart, Silent};
 use crate::seeds;
+use crate::service::identity::CredentialKey;
 use crate::service::{SchedulerConfig, TlsIdentity};
 use crate::ucb::ReturnStats;
 
@@ -56,6 +57,8 @@ pub enum Command {
     /// Write a policy as a standalone Python, C or Rust function (or its formula as LaTeX); `--check` runs
     /// the code and proves it computes the VM's actions.
     Export(ExportArgs),
+    /// Issue a worker's credential: its identity when the coordinator verifies results (`--verify-fraction`).
+    Credential(CredentialArgs),
 }
 
 /// Where episodes run. Other evaluators (remote workers) add their flags here.
@@ -87,10 +90,15 @@ pub struct DistributedArgs {
     /// Accept workers without a token although --listen is reachable from other machines.
     #[arg(long, conflicts_with = "token_file")]
     pub insecure: bool,
-    /// Run this fraction of the episodes (0 to 1) on a second worker too: a result counts once two workers
-    /// agree bit for bit; a disagreement is settled by a third, and the worker proven wrong is quarantined.
+    /// Replicate this fraction of the episodes (0 to 1): a result counts once the coordinator's own slots or a
+    /// trusted credential return it, or workers of two distinct credentials agree bit for bit; a session it
+    /// contradicts is quarantined. Sessions without a credential are one party and never confirm each other.
     #[arg(long, value_name = "F", default_value_t = 0.0)]
     pub verify_fraction: f64,
+    /// Check worker credentials (`gprl credential --key FILE`) with the key in this file: each credential is
+    /// one party for --verify-fraction.
+    #[arg(long, value_name = "FILE")]
+    pub credential_key: Option<PathBuf>,
     /// Serve TLS with this certificate chain (PEM); needs --tls-key.
     #[arg(long, value_name = "FILE", requires = "tls_key")]
     pub tls_cert: Option<PathBuf>,
@@ -171,6 +179,15 @@ pub fn evaluator_options(args: &EvaluatorArgs, token_dir: Option<&Path>) -> Resu
                 bail!("--verify-fraction must be between 0 and 1, got {}", d.verify_fraction);
             }
             cluster.scheduler.verify_fraction = d.verify_fraction;
+            cluster.scheduler.credential_key = d
+                .credential_key
+                .as_deref()
+                .map(|path| {
+                    gprl_proto::token::read_token_file(path)
+                        .map(|key| CredentialKey::new(key.into_bytes()))
+                        .context("--credential-key")
+                })
+                .transpose()?;
             cluster.no_worker_timeout = std::time::Duration::from_secs_f64(d.worker_wait);
             cluster.test_envs = d.test_envs;
             Some(DistributedOptions {
@@ -200,14 +217,22 @@ fn generated_token(dir: Option<&Path>) -> Result<(String, PathBuf)> {
     if path.is_file() {
         return Ok((gprl_proto::token::read_token_file(&path)?, path));
     }
+    let token = create_secret_file(&path, "the generated worker token")
+        .context("give a token with --token-file, or accept any worker with --insecure")?;
+    Ok((token, path))
+}
+
+/// Writes 32 random bytes from the OS, in hex, to the new file `path`, readable by its owner only, and returns
+/// them; `what` names the secret in errors.
+fn create_secret_file(path: &Path, what: &str) -> Result<String> {
     let mut bytes = [0u8; 32];
     {
         use std::io::Read;
         std::fs::File::open("/dev/urandom")
             .and_then(|mut f| f.read_exact(&mut bytes))
-            .context("reading /dev/urandom for a worker token (give one with --token-file, or --insecure)")?;
+            .with_context(|| format!("reading /dev/urandom for {what}"))?;
     }
-    let token = hex::encode(bytes);
+    let secret = hex::encode(bytes);
     let mut options = std::fs::OpenOptions::new();
     options.write(true).create_new(true);
     #[cfg(unix)]
@@ -216,11 +241,30 @@ fn generated_token(dir: Option<&Path>) -> Result<(String, PathBuf)> {
         options.mode(0o600);
     }
     let mut file = options
-        .open(&path)
-        .with_context(|| format!("writing the generated worker token to {}", path.display()))?;
-    std::io::Write::write_all(&mut file, format!("{token}\n").as_bytes())
-        .with_context(|| format!("writing the generated worker token to {}", path.display()))?;
-    Ok((token, path))
+        .open(path)
+        .with_context(|| format!("writing {what} to {}", path.display()))?;
+    std::io::Write::write_all(&mut file, format!("{secret}\n").as_bytes())
+        .with_context(|| format!("writing {what} to {}", path.display()))?;
+    Ok(secret)
+}
+
+/// `gprl credential`: prints worker `name`'s credential under the key in `--key`, creating the key first when
+/// the file does not exist.
+fn credential(a: &CredentialArgs) -> Result<ExitCode> {
+    let key = if a.key.exists() {
+        gprl_proto::token::read_token_file(&a.key).context("--key")?
+    } else {
+        let key = create_secret_file(&a.key, "the credential key")?;
+        eprintln!(
+            "created the credential key {} (give it to the coordinator as --credential-key; keep it secret)",
+            a.key.display()
+        );
+        key
+    };
+    let credential = CredentialKey::new(key.into_bytes()).issue(&a.name, a.trusted)?;
+    println!("{credential}");
+    eprintln!("save this line in a file on the worker's machine and start it with gprl-worker --credential-file FILE");
+    Ok(ExitCode::SUCCESS)
 }
 
 /// Reads a PEM file.
@@ -320,6 +364,21 @@ pub struct ShowArgs {
     pub http: Option<String>,
 }
 
+/// `gprl credential`.
+#[derive(Debug, Args)]
+pub struct CredentialArgs {
+    /// The worker's identity (1 to 64 letters, digits, '.', '_' or '-'), named in the coordinator's log.
+    pub name: String,
+    /// The coordinator's credential key (`gprl train --credential-key FILE`); created, readable by its owner
+    /// only, when it does not exist.
+    #[arg(long, value_name = "FILE")]
+    pub key: PathBuf,
+    /// Make the worker a trusted referee: its result alone settles a replicated episode. Only for a machine as
+    /// trustworthy as the coordinator's own.
+    #[arg(long)]
+    pub trusted: bool,
+}
+
 /// `gprl bench`.
 #[derive(Debug, Args)]
 pub struct BenchArgs {
@@ -372,6 +431,7 @@ pub fn main() -> ExitCode {
         Command::Show(a) => show(a),
         Command::Bench(a) => bench(a),
         Command::Export(a) => export(a),
+        Command::Credential(a) => credential(&a),
     };
     match result {
         Ok(code) => code,
@@ -678,6 +738,7 @@ fn resume_command(dir: &Path, e: &EvaluatorArgs) -> String {
     }
     let files = [
         ("token-file", &d.token_file),
+        ("credential-key", &d.credential_key),
         ("tls-cert", &d.tls_cert),
         ("tls-key", &d.tls_key),
         ("port-file", &d.port_file),

@@ -1,8 +1,9 @@
 """The ``gprl-py-worker`` command: join a gprl run as a Python worker.
 
-``gprl-py-worker --coordinator http://HOST:PORT [--procs N] [--token-file F] [--tls-ca F] [--import MODULE ...]
-[--env ID ...]``. Exit status 0 when the coordinator ends the run, 1 with a message on stderr when the worker
-cannot serve it (unknown environment, refused registration, coordinator unreachable), 2 for bad arguments.
+``gprl-py-worker --coordinator http://HOST:PORT [--procs N] [--token-file F] [--credential-file F] [--tls-ca F]
+[--import MODULE ...] [--env ID ...]``. Exit status 0 when the coordinator ends the run, 1 with a message on
+stderr when the worker cannot serve it (unknown environment, refused registration, coordinator unreachable), 2
+for bad arguments.
 
 ``gprl-py-worker --check [--env ID ...] [--import MODULE ...] [--coordinator URL]`` makes every environment the
 worker would offer and prints which work (:mod:`gprl_py_worker.check`); exit status 1 if any fails.
@@ -38,6 +39,13 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         help="simulation processes (default: one per core)",
     )
     parser.add_argument("--token-file", type=Path, metavar="FILE", help="a file holding the run's shared token")
+    parser.add_argument(
+        "--credential-file",
+        type=Path,
+        metavar="FILE",
+        help="a file holding this worker's credential (the line `gprl credential` printed): its identity when the "
+        "coordinator verifies results",
+    )
     parser.add_argument(
         "--tls-ca", type=Path, metavar="FILE", help="PEM of the authority that signed the coordinator's certificate"
     )
@@ -85,14 +93,15 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     return args
 
 
-def read_token(path: Path) -> str:
-    """The token in ``path`` without surrounding whitespace; an empty file is an error."""
+def read_token(path: Path, what: str = "token") -> str:
+    """The token (or other secret, ``what``) in ``path`` without surrounding whitespace; an empty file is an
+    error."""
     try:
         token = path.read_text().strip()
     except OSError as err:
-        raise WorkerError(f"cannot read token file {path}: {err}") from err
+        raise WorkerError(f"cannot read {what} file {path}: {err}") from err
     if not token:
-        raise WorkerError(f"token file {path} is empty")
+        raise WorkerError(f"{what} file {path} is empty")
     return token
 
 
@@ -102,6 +111,8 @@ def options(args: argparse.Namespace) -> Options:
     opts.reconnect_timeout = args.reconnect_timeout
     if args.token_file is not None:
         opts.token = read_token(args.token_file)
+    if args.credential_file is not None:
+        opts.credential = read_token(args.credential_file, "credential")
     if args.tls_ca is not None:
         try:
             opts.tls_ca_pem = args.tls_ca.read_bytes()

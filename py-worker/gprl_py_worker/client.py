@@ -73,6 +73,8 @@ class Options:
     procs: int = 1
     #: The run's shared secret, if it has one.
     token: str = ""
+    #: This worker's credential for verification (the line ``gprl credential`` printed), if it has one.
+    credential: str = ""
     #: PEM bytes of the authority that signed the coordinator's certificate (for https).
     tls_ca_pem: bytes | None = None
     #: Name to check the certificate against instead of the URL's host.
@@ -456,6 +458,7 @@ class Worker:
             envs=[env_info_to_wire(i) for i in infos],
             previous_worker_id=previous_id,
             unavailable_envs=[pb.EnvFailure(id=i, error=e) for i, e in unavailable],
+            credential=self.opts.credential,
         )
         while True:
             stub = self._connect()

@@ -1,16 +1,20 @@
-//! Misbehaving peers lose their work, not the run's time: a real coordinator, one honest `gprl-worker`, and
+//! Misbehaving peers lose their work, not the run's time: a real coordinator, honest `gprl-worker`s, and
 //! hostile clients built on the generated stubs — one that takes leases on its Work stream and never answers
-//! while heartbeating, one that answers every job with "missing program", and sessions that register many
-//! slots and never ask for work. The run must finish with the front of the embedded run.
+//! while heartbeating, one that answers every job with "missing program", sessions that register many slots and
+//! never ask for work, and liars, alone or colluding over several sessions. The run must finish with the front
+//! of the embedded run, or, where nothing can verify the liars, wait saying so.
 
+use std::path::Path;
+use std::process::Command;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use gprl_proto::v1::coordinator_client::CoordinatorClient;
 use gprl_proto::{PROTOCOL_VERSION, v1};
 use gprl_tests::{
-    SMALL_CARTPOLE, assert_same_front, bins, embedded_run, scratch, serial, start_remote_run, start_worker, write,
+    Bins, SMALL_CARTPOLE, arg, assert_same_front, bins, embedded_run, scratch, serial, start_coordinator,
+    start_remote_run, start_worker, write,
 };
 
 const TMP: &str = env!("CARGO_TARGET_TMPDIR");
@@ -28,7 +32,7 @@ enum Behaviour {
     Lie,
 }
 
-fn registration(name: &str, slots: u32) -> v1::RegisterRequest {
+fn registration(name: &str, slots: u32, credential: &str) -> v1::RegisterRequest {
     v1::RegisterRequest {
         protocol_version: PROTOCOL_VERSION,
         kind: v1::WorkerKind::Rust as i32,
@@ -41,16 +45,32 @@ fn registration(name: &str, slots: u32) -> v1::RegisterRequest {
             .collect(),
         previous_worker_id: String::new(),
         unavailable_envs: Vec::new(),
+        credential: credential.into(),
     }
 }
 
-/// Runs one hostile session until `stop`; returns how many jobs it was sent.
+/// Runs one hostile session without a credential until `stop`; returns how many jobs it was sent.
 async fn hostile(port: u16, name: &str, slots: u32, behaviour: Behaviour, stop: Arc<AtomicBool>) -> usize {
+    let sent = Arc::new(AtomicUsize::new(0));
+    hostile_as(port, name, slots, behaviour, String::new(), stop, sent).await
+}
+
+/// Runs one hostile session presenting `credential` until `stop`, adding the jobs it is sent to `sent` as they
+/// come; returns how many it was sent.
+async fn hostile_as(
+    port: u16,
+    name: &str,
+    slots: u32,
+    behaviour: Behaviour,
+    credential: String,
+    stop: Arc<AtomicBool>,
+    counter: Arc<AtomicUsize>,
+) -> usize {
     let mut client = CoordinatorClient::connect(format!("http://127.0.0.1:{port}"))
         .await
         .expect("connect");
     let id = client
-        .register(registration(name, slots))
+        .register(registration(name, slots, &credential))
         .await
         .expect("register")
         .into_inner()
@@ -80,6 +100,7 @@ async fn hostile(port: u16, name: &str, slots: u32, behaviour: Behaviour, stop: 
             message = inbound.message() => {
                 let Ok(Some(message)) = message else { break };
                 sent += message.jobs.len();
+                counter.fetch_add(message.jobs.len(), Ordering::Relaxed);
                 if let Behaviour::Lie = behaviour {
                     let results = message.jobs.iter().map(|j| v1::JobResult {
                         lease_id: j.lease_id,
@@ -178,35 +199,187 @@ fn hoarding_failing_and_idle_sessions_cost_the_run_nothing_but_their_own_work() 
     assert!(took < Duration::from_secs(60), "the run took {took:?}");
 }
 
+/// Issues worker `name`'s credential under the key file `key` with `gprl credential` (which creates the key
+/// the first time) and writes it to `dir/NAME.credential`; returns the credential and its file.
+fn credential(bins: Bins, dir: &Path, key: &Path, name: &str) -> (String, std::path::PathBuf) {
+    let out = Command::new(bins.gprl)
+        .args(["credential", name, "--key", arg(key)])
+        .output()
+        .expect("run gprl credential");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let line = String::from_utf8(out.stdout).unwrap().trim().to_string();
+    (line.clone(), write(dir, &format!("{name}.credential"), &line))
+}
+
+/// Two sessions lying alike count once, whether they share a credential or have none: here two sessions of
+/// credential "mallory" beside two honest workers of credentials "alice" and "bob", no referee. On main 61d0e47
+/// (agreement counted between sessions) the two lying sessions agreed with each other and their lies counted.
 #[test]
-fn a_lying_worker_is_caught_by_replication_and_changes_nothing() {
+fn a_lying_party_is_caught_by_replication_however_many_sessions_it_opens() {
     let _guard = serial();
     let dir = scratch(TMP, "liar");
     let cfg = write(&dir, "run.toml", SMALL_CARTPOLE);
     let embedded = embedded_run(bins!(), &dir, &cfg, 2);
     let out = dir.join("run");
-    let (mut coordinator, port) = start_remote_run(bins!(), &cfg, &out, &["--verify-fraction", "1"]);
-    let stop = Arc::new(AtomicBool::new(false));
-    let runtime = tokio::runtime::Runtime::new().unwrap();
-    let liar = runtime.spawn(hostile(port, "liar", 2, Behaviour::Lie, stop.clone()));
-    std::thread::sleep(Duration::from_millis(300));
-    let mut honest: Vec<_> = ["honest-1", "honest-2"]
+    let key = dir.join("credential.key");
+    let (mallory, _) = credential(bins!(), &dir, &key, "mallory");
+    let honest_files: Vec<_> = ["alice", "bob"]
         .into_iter()
-        .map(|name| start_worker(bins!(), name, port, &["--slots", "1"]))
+        .map(|name| credential(bins!(), &dir, &key, name).1)
+        .collect();
+    let (mut coordinator, port) = start_remote_run(
+        bins!(),
+        &cfg,
+        &out,
+        &["--verify-fraction", "1", "--credential-key", arg(&key)],
+    );
+    let stop = Arc::new(AtomicBool::new(false));
+    let sent = Arc::new(AtomicUsize::new(0));
+    let runtime = tokio::runtime::Runtime::new().unwrap();
+    let liars: Vec<_> = ["mallory-1", "mallory-2"]
+        .into_iter()
+        .map(|name| {
+            let task = hostile_as(
+                port,
+                name,
+                2,
+                Behaviour::Lie,
+                mallory.clone(),
+                stop.clone(),
+                sent.clone(),
+            );
+            runtime.spawn(task)
+        })
+        .collect();
+    std::thread::sleep(Duration::from_millis(300));
+    let mut honest: Vec<_> = ["alice", "bob"]
+        .into_iter()
+        .zip(&honest_files)
+        .map(|(name, file)| start_worker(bins!(), name, port, &["--slots", "1", "--credential-file", arg(file)]))
         .collect();
     coordinator.assert_success(Duration::from_secs(120));
     stop.store(true, Ordering::Relaxed);
     for w in &mut honest {
         w.assert_success(Duration::from_secs(30));
     }
-    let lies = runtime.block_on(liar).unwrap();
-    // Every episode ran on two workers that agreed: the liar's answers never counted.
+    for liar in liars {
+        runtime.block_on(liar).unwrap();
+    }
+    // Every episode was confirmed by two distinct credentials: no lie counted.
     assert_same_front(&embedded, &out);
     let text = coordinator.output();
-    assert!(lies > 0, "the liar got work");
+    assert!(sent.load(Ordering::Relaxed) > 0, "the liars got work");
+    for name in ["mallory-1", "mallory-2"] {
+        assert!(
+            text.lines().any(|l| l.contains(&format!("worker {name} "))
+                && l.contains("quarantined")
+                && l.contains("proves its results wrong")),
+            "{name}: {text}"
+        );
+    }
     assert!(
-        text.lines()
-            .any(|l| l.contains("worker liar") && l.contains("quarantined") && l.contains("proves its results wrong")),
+        !text
+            .lines()
+            .any(|l| l.contains("quarantined") && (l.contains("worker alice") || l.contains("worker bob"))),
         "{text}"
     );
+    assert!(
+        text.contains("credential mallory"),
+        "registrations name their party: {text}"
+    );
+}
+
+/// Where the coordinator's own slots can referee, they decide every dispute, never a head count: two colluding
+/// sessions without credentials beside one honest worker without one and one local slot. On main 61d0e47 the
+/// colluders outvoted the others (2 to 1) and the run finished on their lies.
+#[test]
+fn colluding_sessions_cannot_outvote_the_coordinators_own_slots() {
+    let _guard = serial();
+    let dir = scratch(TMP, "colluders");
+    let cfg = write(&dir, "run.toml", SMALL_CARTPOLE);
+    let embedded = embedded_run(bins!(), &dir, &cfg, 2);
+    let out = dir.join("run");
+    let (mut coordinator, port) = start_coordinator(
+        bins!(),
+        "coordinator",
+        &[
+            "--config",
+            arg(&cfg),
+            "--out",
+            arg(&out),
+            "--local-workers",
+            "1",
+            "--verify-fraction",
+            "1",
+        ],
+    );
+    let stop = Arc::new(AtomicBool::new(false));
+    let runtime = tokio::runtime::Runtime::new().unwrap();
+    let colluders: Vec<_> = ["colluder-1", "colluder-2"]
+        .into_iter()
+        .map(|name| runtime.spawn(hostile(port, name, 4, Behaviour::Lie, stop.clone())))
+        .collect();
+    let mut honest = start_worker(bins!(), "honest", port, &["--slots", "1"]);
+    coordinator.assert_success(Duration::from_secs(120));
+    stop.store(true, Ordering::Relaxed);
+    honest.assert_success(Duration::from_secs(30));
+    let lies: usize = colluders.into_iter().map(|c| runtime.block_on(c).unwrap()).sum();
+    assert_same_front(&embedded, &out);
+    let text = coordinator.output();
+    assert!(lies > 0, "the colluders got work");
+    for name in ["colluder-1", "colluder-2"] {
+        assert!(
+            text.lines().any(|l| l.contains(&format!("worker {name} "))
+                && l.contains("quarantined")
+                && l.contains("a trusted referee")),
+            "{name}: {text}"
+        );
+    }
+    assert!(
+        !text
+            .lines()
+            .any(|l| l.contains("worker honest") && l.contains("quarantined")),
+        "{text}"
+    );
+}
+
+/// Sessions of one party cannot verify each other: with only two colluding sessions and nothing else, the run
+/// neither finishes on their results nor spins handing them replicas, and says plainly what it waits for. On
+/// main 61d0e47 the two sessions' agreement counted and the run finished on their lies.
+#[test]
+fn with_one_party_only_the_run_waits_saying_so_without_spinning() {
+    let _guard = serial();
+    let dir = scratch(TMP, "one-party");
+    let cfg = write(&dir, "run.toml", SMALL_CARTPOLE);
+    let out = dir.join("run");
+    let (mut coordinator, port) = start_remote_run(bins!(), &cfg, &out, &["--verify-fraction", "1"]);
+    let stop = Arc::new(AtomicBool::new(false));
+    let sent = Arc::new(AtomicUsize::new(0));
+    let runtime = tokio::runtime::Runtime::new().unwrap();
+    let colluders: Vec<_> = ["colluder-1", "colluder-2"]
+        .into_iter()
+        .map(|name| {
+            let task = hostile_as(port, name, 4, Behaviour::Lie, String::new(), stop.clone(), sent.clone());
+            runtime.spawn(task)
+        })
+        .collect();
+    let line = coordinator.wait_for_line("verification cannot go on", Duration::from_secs(30));
+    assert!(
+        line.contains("the workers without a credential") && line.contains("--local-workers"),
+        "{line}"
+    );
+    // Once it waits, the two sessions are handed nothing: no replica that cannot count.
+    let before = sent.load(Ordering::Relaxed);
+    std::thread::sleep(Duration::from_secs(2));
+    let during = sent.load(Ordering::Relaxed) - before;
+    assert!(during == 0, "{during} jobs handed to one party in 2 s of waiting");
+    assert!(
+        !out.join("front.json").exists(),
+        "the run finished on unverified results"
+    );
+    stop.store(true, Ordering::Relaxed);
+    coordinator.kill();
+    for c in colluders {
+        let _ = runtime.block_on(c);
+    }
 }

@@ -73,6 +73,7 @@ fn registration(version: i32, slots: u32) -> v1::RegisterRequest {
             .collect(),
         previous_worker_id: String::new(),
         unavailable_envs: Vec::new(),
+        credential: String::new(),
     }
 }
 

@@ -216,6 +216,7 @@ pub fn registration_from_wire(req: &v1::RegisterRequest) -> Result<Registration,
     }
     let envs = req.envs.iter().map(spec_from_wire).collect::<Result<Vec<_>, _>>()?;
     check_len("previous_worker_id", &req.previous_worker_id)?;
+    check_len("credential", &req.credential)?;
     Ok(Registration {
         kind,
         name: if name.is_empty() { "unnamed".into() } else { name },
@@ -223,6 +224,7 @@ pub fn registration_from_wire(req: &v1::RegisterRequest) -> Result<Registration,
         envs,
         previous_id: (!req.previous_worker_id.is_empty()).then(|| req.previous_worker_id.clone()),
         unavailable,
+        credential: req.credential.clone(),
     })
 }
 
@@ -396,6 +398,7 @@ mod tests {
             envs: vec![wire_spec()],
             previous_worker_id: String::new(),
             unavailable_envs: Vec::new(),
+            credential: String::new(),
         };
         assert!(
             registration_from_wire(&req)

@@ -12,7 +12,7 @@ use std::time::Instant;
 use gprl_core::{FailureKind, JobFailure};
 
 use super::envs::EnvKey;
-use super::quorum::{self, Check, Vote};
+use super::quorum::{self, Check, Party, Vote};
 use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError};
 
 /// A worker session's number (local and remote workers alike).
@@ -61,6 +61,8 @@ struct Lease {
     job: JobRef,
     /// The worker session holding the lease, the only one whose result for it is accepted.
     worker: WorkerNo,
+    /// The party behind that session, whose result the job's quorum counts.
+    party: Party,
     /// When [`LeaseBook::expire`] re-queues the job if no result came (granted as now plus the lease timeout).
     deadline: Instant,
 }
@@ -101,19 +103,18 @@ pub enum Completion {
     },
     /// The job failed for good, and with it its batch.
     BatchFailed,
-    /// The result is held until another worker's agrees (verification): the job went back to the queue.
+    /// The result is held until another party's confirms it (verification): the job went back to the queue.
     Verifying,
-    /// Two workers disagreed on the job; it went back to the queue for a third.
+    /// The job's results disagree; it went back to the queue for a referee or a further credential.
     Disputed,
-    /// A third worker settled a dispute: `faulty` returned a result two others contradict. The agreed result
-    /// was accepted; the scheduler quarantines `faulty` and redoes its results ([`LeaseBook::redo`]).
+    /// The job's quorum decided and proved sessions wrong: each of `proven` returned a result that a referee or
+    /// two distinct credentials contradict. The decided result was accepted; the scheduler quarantines those
+    /// sessions and redoes their results ([`LeaseBook::redo`]).
     Faulty {
-        /// The worker proven wrong.
-        faulty: WorkerNo,
+        /// The sessions proven wrong, each with what differed, for the log.
+        proven: Vec<(WorkerNo, String)>,
         /// The batch now has all its results.
         batch_done: bool,
-        /// What differed, for the log.
-        evidence: String,
     },
 }
 
@@ -214,7 +215,7 @@ impl LeaseBook {
                 if batch.by[index] == Some(worker) && batch.results[index].is_some() {
                     batch.results[index] = None;
                     batch.by[index] = None;
-                    batch.check[index] = Check::None;
+                    batch.check[index] = Check::default();
                     batch.remaining += 1;
                     again.push((batch.env.clone(), JobRef { batch: id, index }));
                 }
@@ -259,7 +260,7 @@ impl LeaseBook {
                 avoid: vec![None; n],
                 remaining: n,
                 by: vec![None; n],
-                check: vec![Check::None; n],
+                check: vec![Check::default(); n],
                 failure: None,
             },
         );
@@ -304,15 +305,36 @@ impl LeaseBook {
         self.pending.iter().filter(|(_, q)| !q.is_empty()).map(|(k, _)| k)
     }
 
-    /// Leases up to `max` queued jobs of `env` to `worker` until `deadline`. Jobs that last failed on this
-    /// worker are passed over when `others_can_run` (another worker can run `env`).
+    /// Queued jobs of `env` under verification that no party among `parties` can help decide ([`Check::wants`];
+    /// `referee`: a referee can run `env`): they wait for another party to connect.
+    pub fn unverifiable(&self, env: &EnvKey, parties: &[Party], referee: bool) -> usize {
+        let Some(queue) = self.pending.get(env) else { return 0 };
+        queue
+            .iter()
+            .filter(|j| {
+                self.batches.get(&j.batch).is_some_and(|b| {
+                    b.failure.is_none()
+                        && b.results[j.index].is_none()
+                        && !parties.iter().any(|p| b.check[j.index].wants(p, referee))
+                })
+            })
+            .count()
+    }
+
+    /// Leases up to `max` queued jobs of `env` to `worker`, of `party`, until `deadline`. Jobs that last failed on
+    /// this worker are passed over when `others_can_run` (another worker can run `env`); jobs under verification
+    /// whose quorum `party` cannot help ([`Check::wants`]; `referee`: a referee can run `env`) are never leased
+    /// to it, so a party alone cannot spin on replicas that do not count.
+    #[allow(clippy::too_many_arguments)]
     pub fn grant(
         &mut self,
         worker: WorkerNo,
+        party: &Party,
         env: &EnvKey,
         max: usize,
         deadline: Instant,
         others_can_run: bool,
+        referee: bool,
     ) -> Vec<Grant> {
         let mut out = Vec::new();
         let Some(queue) = self.pending.get_mut(env) else {
@@ -327,13 +349,32 @@ impl LeaseBook {
             if batch.failure.is_some() || batch.results[job.index].is_some() {
                 continue;
             }
+            if !batch.check[job.index].wants(party, referee) {
+                // Never this party's, however far the queue is searched: once MAX_SKIP such jobs are passed over,
+                // this grant ends (bounded work per grant), and the job keeps its place.
+                if skipped.len() < MAX_SKIP {
+                    skipped.push(job);
+                    continue;
+                }
+                queue.push_front(job);
+                break;
+            }
             if others_can_run && batch.avoid[job.index] == Some(worker) && skipped.len() < MAX_SKIP {
                 skipped.push(job);
                 continue;
             }
             let lease_id = self.next_lease;
             self.next_lease += 1;
-            self.leases.insert(lease_id, Lease { job, worker, deadline });
+            let party = party.clone();
+            self.leases.insert(
+                lease_id,
+                Lease {
+                    job,
+                    worker,
+                    party,
+                    deadline,
+                },
+            );
             *self.held.entry(worker).or_default() += 1;
             out.push(Grant {
                 lease_id,
@@ -359,12 +400,12 @@ impl LeaseBook {
         lease_id: u64,
         outcome: Result<EpisodeResult, JobFailure>,
     ) -> Completion {
-        let Some(job) = self.end_lease(worker, lease_id) else {
+        let Some((job, party)) = self.end_lease(worker, lease_id) else {
             self.stats.dropped += 1;
             return Completion::Dropped;
         };
         match outcome {
-            Ok(result) => self.returned(worker, job, result),
+            Ok(result) => self.returned(worker, &party, job, result),
             Err(failure) if failure.kind == FailureKind::MissingProgram => {
                 let hash = self.batches[&job.batch].jobs[job.index].policy.hash().to_string();
                 self.requeue_job(job);
@@ -376,24 +417,24 @@ impl LeaseBook {
 
     /// Removes lease `lease_id` if `worker` holds it and returns its job, if that job still wants a result (its
     /// batch is there, unfailed, and the job has none yet).
-    fn end_lease(&mut self, worker: WorkerNo, lease_id: u64) -> Option<JobRef> {
+    fn end_lease(&mut self, worker: WorkerNo, lease_id: u64) -> Option<(JobRef, Party)> {
         if self.leases.get(&lease_id)?.worker != worker {
             return None;
         }
         let lease = self.leases.remove(&lease_id)?;
         self.release(lease.worker);
         let batch = self.batches.get(&lease.job.batch)?;
-        (batch.failure.is_none() && batch.results[lease.job.index].is_none()).then_some(lease.job)
+        (batch.failure.is_none() && batch.results[lease.job.index].is_none()).then_some((lease.job, lease.party))
     }
 
-    /// A result for `job` from `worker`: accepted at once, or, for a job sampled for verification, put to the
-    /// job's quorum ([`quorum::Check`]) and accepted only once it decides.
-    fn returned(&mut self, worker: WorkerNo, job: JobRef, result: EpisodeResult) -> Completion {
+    /// A result for `job` from `worker`, of `party`: accepted at once, or, for a job sampled for verification,
+    /// put to the job's quorum ([`quorum::Check`]) and accepted only once it decides.
+    fn returned(&mut self, worker: WorkerNo, party: &Party, job: JobRef, result: EpisodeResult) -> Completion {
         let batch = self.batches.get_mut(&job.batch).expect("end_lease found the batch");
         if !quorum::sampled(&batch.jobs[job.index], self.verify_fraction) {
-            return self.accept(worker, job, result, None);
+            return self.accept(worker, job, result, Vec::new());
         }
-        match batch.check[job.index].vote(worker, &result) {
+        match batch.check[job.index].vote(worker, party, &result) {
             Vote::Held { first } => {
                 if first {
                     batch.avoid[job.index] = Some(worker);
@@ -410,27 +451,31 @@ impl LeaseBook {
                 self.requeue_job(job);
                 Completion::Disputed
             }
-            Vote::Agreed => self.accept(worker, job, result, None),
-            Vote::Settled { faulty, wrong } => {
-                let evidence = quorum::evidence(&batch.jobs[job.index], &wrong, &result);
-                self.accept(worker, job, result, Some((faulty, evidence)))
+            Vote::Decided { faulty } => {
+                let episode = &batch.jobs[job.index];
+                let proven = faulty
+                    .iter()
+                    .map(|(w, wrong)| (*w, quorum::evidence(episode, wrong, &result, party)))
+                    .collect();
+                self.accept(worker, job, result, proven)
             }
             Vote::Irreproducible(returns) => {
-                let error = job_failed(&batch.jobs[job.index], 3, quorum::irreproducible(returns));
+                let attempts = returns.len() as u32;
+                let error = job_failed(&batch.jobs[job.index], attempts, quorum::irreproducible(&returns));
                 self.fail_batch(job.batch, error);
                 Completion::BatchFailed
             }
         }
     }
 
-    /// Stores `result` as `job`'s, returned by `worker`; `faulty` is the worker a settled dispute proved wrong,
+    /// Stores `result` as `job`'s, returned by `worker`; `proven` are the sessions the decision proved wrong,
     /// with the evidence.
     fn accept(
         &mut self,
         worker: WorkerNo,
         job: JobRef,
         result: EpisodeResult,
-        faulty: Option<(WorkerNo, String)>,
+        proven: Vec<(WorkerNo, String)>,
     ) -> Completion {
         let batch = self.batches.get_mut(&job.batch).expect("end_lease found the batch");
         batch.results[job.index] = Some(result);
@@ -441,13 +486,10 @@ impl LeaseBook {
             *open = open.saturating_sub(1);
         }
         let batch_done = batch.remaining == 0;
-        match faulty {
-            Some((faulty, evidence)) => Completion::Faulty {
-                faulty,
-                batch_done,
-                evidence,
-            },
-            None => Completion::Accepted { batch_done },
+        if proven.is_empty() {
+            Completion::Accepted { batch_done }
+        } else {
+            Completion::Faulty { proven, batch_done }
         }
     }
 
@@ -630,6 +672,11 @@ mod tests {
         })
     }
 
+    /// Worker `n`'s party: a credential of its own.
+    fn party(n: WorkerNo) -> Party {
+        Party::Named(format!("worker-{n}"))
+    }
+
     fn later() -> Instant {
         Instant::now() + Duration::from_secs(60)
     }
@@ -638,8 +685,8 @@ mod tests {
     fn results_come_back_in_job_order_whoever_runs_them() {
         let mut book = LeaseBook::new(3);
         let b = book.submit(key(), jobs(4));
-        let g1 = book.grant(1, &key(), 2, later(), true);
-        let g2 = book.grant(2, &key(), 10, later(), true);
+        let g1 = book.grant(1, &party(1), &key(), 2, later(), true, false);
+        let g2 = book.grant(2, &party(2), &key(), 10, later(), true, false);
         assert_eq!((g1.len(), g2.len()), (2, 2));
         // Worker 2 finishes first, in reverse order.
         for g in g2.iter().rev().chain(g1.iter()) {
@@ -656,10 +703,10 @@ mod tests {
     fn a_lost_workers_leases_are_requeued_and_its_late_results_dropped() {
         let mut book = LeaseBook::new(3);
         let b = book.submit(key(), jobs(2));
-        let lost = book.grant(1, &key(), 2, later(), true);
+        let lost = book.grant(1, &party(1), &key(), 2, later(), true, false);
         assert_eq!(book.revoke(1), 2);
         assert_eq!(book.queued(&key()), 2);
-        let again = book.grant(2, &key(), 2, later(), true);
+        let again = book.grant(2, &party(2), &key(), 2, later(), true, false);
         // The lost worker's late results, and a duplicate, are all dropped.
         for g in &lost {
             assert_eq!(book.complete(1, g.lease_id, result(99.0)), Completion::Dropped);
@@ -691,10 +738,10 @@ mod tests {
         book.set_verify_fraction(1.0);
         let b = book.submit(key(), jobs(2));
         // Job 0: workers 1 and 2 agree.
-        let g = book.grant(1, &key(), 1, later(), true)[0];
+        let g = book.grant(1, &party(1), &key(), 1, later(), true, false)[0];
         assert_eq!(book.complete(1, g.lease_id, returned(5.0)), Completion::Verifying);
         // Worker 1 is passed over for the replica while another worker exists.
-        let r = book.grant(2, &key(), 2, later(), true);
+        let r = book.grant(2, &party(2), &key(), 2, later(), true, false);
         let replica = r.iter().find(|x| x.index == g.index).expect("the replica is queued");
         assert_eq!(
             book.complete(2, replica.lease_id, returned(5.0)),
@@ -703,18 +750,18 @@ mod tests {
         // Job 1: worker 2 lies (7.0), worker 1 says 6.0, worker 3 settles it for worker 1.
         let other = r.iter().find(|x| x.index != g.index).expect("job 1");
         assert_eq!(book.complete(2, other.lease_id, returned(7.0)), Completion::Verifying);
-        let again = book.grant(1, &key(), 1, later(), true)[0];
+        let again = book.grant(1, &party(1), &key(), 1, later(), true, false)[0];
         assert_eq!(book.complete(1, again.lease_id, returned(6.0)), Completion::Disputed);
-        let third = book.grant(3, &key(), 1, later(), true)[0];
+        let third = book.grant(3, &party(3), &key(), 1, later(), true, false)[0];
         match book.complete(3, third.lease_id, returned(6.0)) {
-            Completion::Faulty {
-                faulty,
-                batch_done,
-                evidence,
-            } => {
-                assert_eq!((faulty, batch_done), (2, true));
+            Completion::Faulty { proven, batch_done } => {
+                assert!(batch_done);
+                let [(faulty, evidence)] = &proven[..] else {
+                    panic!("{proven:?}")
+                };
+                assert_eq!(*faulty, 2);
                 assert!(
-                    evidence.contains("returned 7 in 3 steps, two other workers 6"),
+                    evidence.contains("returned 7 in 3 steps, two workers of distinct credentials 6"),
                     "{evidence}"
                 );
             }
@@ -723,14 +770,50 @@ mod tests {
         // The liar's accepted result (job 0's replica) is redone.
         assert_eq!(book.redo(2), 1);
         assert_eq!(book.queued(&key()), 1);
-        let redo = book.grant(3, &key(), 1, later(), true)[0];
+        let redo = book.grant(3, &party(3), &key(), 1, later(), true, false)[0];
         assert_eq!(book.complete(3, redo.lease_id, returned(5.0)), Completion::Verifying);
-        let last = book.grant(1, &key(), 1, later(), true)[0];
+        let last = book.grant(1, &party(1), &key(), 1, later(), true, false)[0];
         book.complete(1, last.lease_id, returned(5.0));
         let results = book.take(b).expect("done").expect("ok");
         let means: Vec<f64> = results.iter().map(|r| r.episode_return).collect();
         assert_eq!(means, vec![5.0, 6.0]);
         assert_eq!((book.stats().verifications, book.stats().mismatches), (3, 1));
+    }
+
+    #[test]
+    fn a_party_is_never_leased_a_replica_it_cannot_confirm_and_the_referee_decides() {
+        let mut book = LeaseBook::new(3);
+        book.set_verify_fraction(1.0);
+        let b = book.submit(key(), jobs(1));
+        // Two sessions without a credential are one party: the second is not given the first one's replica, on
+        // any number of asks, while a referee exists or not.
+        let g = book.grant(1, &Party::Anonymous, &key(), 1, later(), true, true)[0];
+        assert_eq!(book.complete(1, g.lease_id, returned(9.0)), Completion::Verifying);
+        for referee in [false, true] {
+            for _ in 0..3 {
+                assert!(
+                    book.grant(2, &Party::Anonymous, &key(), 8, later(), true, referee)
+                        .is_empty()
+                );
+            }
+        }
+        assert_eq!(book.unverifiable(&key(), &[Party::Anonymous], false), 1);
+        assert_eq!(book.unverifiable(&key(), &[Party::Anonymous, Party::Referee], true), 0);
+        assert_eq!(book.stats().verifications, 1);
+        // The referee runs it and contradicts the first session, which is proven wrong.
+        let r = book.grant(3, &Party::Referee, &key(), 8, later(), true, true);
+        assert_eq!(r.len(), 1);
+        match book.complete(3, r[0].lease_id, returned(5.0)) {
+            Completion::Faulty { proven, batch_done } => {
+                assert!(batch_done);
+                assert_eq!(proven.len(), 1);
+                assert_eq!(proven[0].0, 1);
+                assert!(proven[0].1.contains("a trusted referee 5"), "{}", proven[0].1);
+            }
+            other => panic!("{other:?}"),
+        }
+        let results = book.take(b).expect("done").expect("ok");
+        assert_eq!(results[0].episode_return, 5.0);
     }
 
     #[test]
@@ -743,7 +826,7 @@ mod tests {
             (2, 2.0, Completion::Disputed),
             (3, 3.0, Completion::BatchFailed),
         ] {
-            let g = book.grant(worker, &key(), 1, later(), true)[0];
+            let g = book.grant(worker, &party(worker), &key(), 1, later(), true, false)[0];
             assert_eq!(book.complete(worker, g.lease_id, returned(v)), want);
         }
         let err = book.take(b).expect("done").expect_err("failed").to_string();
@@ -755,7 +838,7 @@ mod tests {
         let mut book = LeaseBook::new(3);
         book.submit(key(), jobs(1));
         let now = Instant::now();
-        book.grant(1, &key(), 1, now, true);
+        book.grant(1, &party(1), &key(), 1, now, true, false);
         assert_eq!(book.expire(now - Duration::from_secs(1)), 0);
         assert_eq!(book.expire(now), 1);
         assert_eq!(book.queued(&key()), 1);
@@ -765,7 +848,7 @@ mod tests {
     fn retryable_failures_go_elsewhere_then_fail_the_batch_after_max_attempts() {
         let mut book = LeaseBook::new(2);
         let b = book.submit(key(), jobs(2));
-        let g = book.grant(1, &key(), 1, later(), true)[0];
+        let g = book.grant(1, &party(1), &key(), 1, later(), true, false)[0];
         assert_eq!(
             book.complete(1, g.lease_id, failure(true)),
             Completion::Retried {
@@ -775,9 +858,9 @@ mod tests {
         );
         assert_eq!((book.stats().retried, book.stats().failed_jobs), (1, 1));
         // Worker 1 is passed over for the job it failed, while another worker exists.
-        let other = book.grant(1, &key(), 1, later(), true)[0];
+        let other = book.grant(1, &party(1), &key(), 1, later(), true, false)[0];
         assert_ne!(other.index, g.index);
-        let retry = book.grant(2, &key(), 1, later(), true)[0];
+        let retry = book.grant(2, &party(2), &key(), 1, later(), true, false)[0];
         assert_eq!(retry.index, g.index);
         assert_eq!(book.complete(2, retry.lease_id, failure(true)), Completion::BatchFailed);
         // The other lease is revoked with the batch: its result is dropped.
@@ -803,7 +886,7 @@ mod tests {
     fn non_retryable_failures_fail_at_once_and_missing_programs_do_not_count() {
         let mut book = LeaseBook::new(5);
         let b = book.submit(key(), jobs(1));
-        let g = book.grant(1, &key(), 1, later(), false)[0];
+        let g = book.grant(1, &party(1), &key(), 1, later(), false, false)[0];
         let missing = Err(JobFailure {
             kind: FailureKind::MissingProgram,
             message: "gone".into(),
@@ -813,7 +896,7 @@ mod tests {
             book.complete(1, g.lease_id, missing),
             Completion::MissingProgram { .. }
         ));
-        let g = book.grant(1, &key(), 1, later(), false)[0];
+        let g = book.grant(1, &party(1), &key(), 1, later(), false, false)[0];
         assert_eq!(book.complete(1, g.lease_id, failure(false)), Completion::BatchFailed);
         assert!(matches!(
             book.take(b),
@@ -825,7 +908,7 @@ mod tests {
     fn a_worker_cannot_complete_another_workers_lease() {
         let mut book = LeaseBook::new(1);
         book.submit(key(), jobs(1));
-        let g = book.grant(1, &key(), 1, later(), true)[0];
+        let g = book.grant(1, &party(1), &key(), 1, later(), true, false)[0];
         assert_eq!(book.complete(2, g.lease_id, result(1.0)), Completion::Dropped);
         assert!(matches!(
             book.complete(1, g.lease_id, result(1.0)),

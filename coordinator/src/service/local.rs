@@ -29,6 +29,7 @@ pub fn spawn(
             envs: catalog.specs(),
             previous_id: None,
             unavailable: Vec::new(),
+            credential: String::new(),
         })?;
         let scheduler = Arc::clone(scheduler);
         let catalog = Arc::clone(catalog);

@@ -4,7 +4,8 @@
 //!
 //! - [`scheduler`]: the shared state (lease table, sessions, environment registry) and its wake-ups;
 //! - [`leases`]: the lease table itself, plain data;
-//! - [`quorum`]: the replica quorum of verification, plain data;
+//! - [`quorum`]: the replica quorum of verification, plain data, and [`identity`]: the worker credentials it
+//!   counts parties by;
 //! - [`server`]: the tonic service and [`server::run`], its entry point;
 //! - [`local`]: in-process worker threads on the same table;
 //! - [`auth`], [`status`], [`convert`], [`envs`], [`metrics`]: token check, error → gRPC status mapping,
@@ -13,6 +14,7 @@
 pub mod auth;
 pub mod convert;
 pub mod envs;
+pub mod identity;
 pub mod leases;
 pub mod local;
 pub mod metrics;

@@ -14,7 +14,9 @@ use gprl_core::envs::EnvSpec;
 use tokio::sync::Notify;
 
 use super::envs::{EnvKey, EnvQuery, EnvRegistry};
+use super::identity::{self, CredentialKey};
 use super::leases::{BatchId, BookStats, Completion, LeaseBook, WorkerNo};
+use super::quorum::Party;
 use super::status::ServiceError;
 use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError, Occupancy, PolicyCode};
 
@@ -33,9 +35,13 @@ pub struct SchedulerConfig {
     pub max_batch: usize,
     /// Longest a poll is held open waiting for jobs.
     pub max_wait: Duration,
-    /// Fraction of episodes replicated on a second worker before their result counts (`--verify-fraction`;
-    /// 0: none). A mismatch is settled by a third worker, and the worker proven wrong is quarantined.
+    /// Fraction of episodes replicated before their result counts (`--verify-fraction`; 0: none). A result
+    /// counts once a referee (a local slot, a trusted credential) returned it or two distinct credentials agree
+    /// on it; a session it contradicts is quarantined.
     pub verify_fraction: f64,
+    /// The key worker credentials are checked with (`--credential-key`); without one every remote session is
+    /// [`Party::Anonymous`] and a registration presenting a credential is refused.
+    pub credential_key: Option<CredentialKey>,
 }
 
 impl Default for SchedulerConfig {
@@ -55,6 +61,7 @@ impl SchedulerConfig {
             max_batch: 8192,
             max_wait: Duration::from_millis(100),
             verify_fraction: 0.0,
+            credential_key: None,
         }
     }
 }
@@ -85,6 +92,9 @@ pub struct Registration {
     pub previous_id: Option<String>,
     /// Environments it was asked for but cannot make: (id, error), escaped and cut.
     pub unavailable: Vec<(String, String)>,
+    /// The credential it presented (empty: none), checked by [`Scheduler::register`] against
+    /// [`SchedulerConfig::credential_key`].
+    pub credential: String,
 }
 
 /// The answer to a registration.
@@ -208,6 +218,9 @@ struct Session {
     progress: Instant,
     /// Whether a message that came later than the heartbeat period was logged already (once per session).
     slow_told: bool,
+    /// Who stands behind it for verification: [`Party::Referee`] for a local slot or a trusted credential, the
+    /// credential's name, or [`Party::Anonymous`] without one.
+    party: Party,
 }
 
 impl Session {
@@ -283,15 +296,11 @@ impl Tally {
                 self.requeued = true;
                 self.succeeded = true;
             }
-            Completion::Faulty {
-                faulty,
-                batch_done,
-                evidence,
-            } => {
+            Completion::Faulty { proven, batch_done } => {
                 self.batch_done |= batch_done;
                 self.succeeded = true;
                 self.requeued = true;
-                self.proven.push((faulty, evidence));
+                self.proven.extend(proven);
             }
             Completion::Dropped => {}
         }
@@ -315,6 +324,9 @@ struct Inner {
     /// when those sessions go); used for each worker's fair share of a poll and to tell whether any connected
     /// worker can run a batch.
     slots_by_env: HashMap<EnvKey, u64>,
+    /// For each environment key, the slots among [`Inner::slots_by_env`] of referee sessions (local slots and
+    /// trusted credentials): whether a dispute waits for a referee. Kept with it by [`Inner::add_slots`].
+    referee_slots_by_env: HashMap<EnvKey, u64>,
     /// Every environment spec known: the native ones, those added by registrations (each checked first against
     /// the spec already known for its key) and by [`Scheduler::know`]; it never shrinks.
     registry: EnvRegistry,
@@ -375,17 +387,40 @@ impl Inner {
         *last = Some((now, busy, slots));
     }
 
-    fn add_slots(&mut self, envs: &[EnvKey], slots: u32, sign: i64) {
+    /// Adds (`sign` 1) or removes (-1) a session's `slots` for each of `envs`, among the referees' too when it
+    /// is one (`referee`).
+    fn add_slots(&mut self, envs: &[EnvKey], slots: u32, sign: i64, referee: bool) {
         for k in envs {
             let e = self.slots_by_env.entry(k.clone()).or_default();
             *e = (*e as i64 + sign * i64::from(slots)).max(0) as u64;
+            if referee {
+                let r = self.referee_slots_by_env.entry(k.clone()).or_default();
+                *r = (*r as i64 + sign * i64::from(slots)).max(0) as u64;
+            }
         }
+    }
+
+    /// The queued jobs of `env` under verification that no connected party can help decide, and those parties
+    /// (the live, unquarantined sessions that registered `env`, each party once).
+    fn unverifiable(&self, env: &EnvKey) -> (usize, Vec<Party>) {
+        let mut parties: Vec<Party> = Vec::new();
+        for s in self.workers.values() {
+            if !s.quarantined && s.envs.contains(env) && !parties.contains(&s.party) {
+                parties.push(s.party.clone());
+            }
+        }
+        (self.book.unverifiable(env, &parties, self.referee_for(env)), parties)
+    }
+
+    /// Whether a live, unquarantined referee session can run `env`.
+    fn referee_for(&self, env: &EnvKey) -> bool {
+        self.referee_slots_by_env.get(env).is_some_and(|&n| n > 0)
     }
 
     fn remove_worker(&mut self, id: &str) -> usize {
         let Some(s) = self.workers.remove(id) else { return 0 };
         if !s.quarantined {
-            self.add_slots(&s.envs, s.slots, -1);
+            self.add_slots(&s.envs, s.slots, -1, s.party == Party::Referee);
             if s.asking {
                 self.add_asking(&s.envs, -i64::from(s.slots));
             }
@@ -403,6 +438,7 @@ impl Inner {
             }
             self.registry.remove(key);
             self.slots_by_env.remove(key);
+            self.referee_slots_by_env.remove(key);
             self.asking_by_env.remove(key);
         }
     }
@@ -481,6 +517,7 @@ impl Inner {
             book,
             workers,
             slots_by_env,
+            referee_slots_by_env,
             asking_by_env,
             phase,
             ..
@@ -524,7 +561,9 @@ impl Inner {
             if room == 0 {
                 continue;
             }
-            let grants = book.grant(no, env, (want - got).min(room), deadline, total > slots);
+            let referee = referee_slots_by_env.get(env).is_some_and(|&n| n > 0);
+            let (n, others) = ((want - got).min(room), total > slots);
+            let grants = book.grant(no, &session.party, env, n, deadline, others, referee);
             if grants.is_empty() {
                 continue;
             }
@@ -554,20 +593,22 @@ impl Inner {
     }
 
     /// Quarantines session `worker_id`: its slots leave both slot tables.
-    fn quarantine(&mut self, worker_id: &str) {
+    /// Quarantines session `worker_id`; true when it was not quarantined before.
+    fn quarantine(&mut self, worker_id: &str) -> bool {
         let Some(s) = self.workers.get_mut(worker_id) else {
-            return;
+            return false;
         };
         if s.quarantined {
-            return;
+            return false;
         }
         s.quarantined = true;
-        let (envs, slots, asking) = (s.envs.clone(), s.slots, s.asking);
-        self.add_slots(&envs, slots, -1);
+        let (envs, slots, asking, referee) = (s.envs.clone(), s.slots, s.asking, s.party == Party::Referee);
+        self.add_slots(&envs, slots, -1, referee);
         if asking {
             self.add_asking(&envs, -i64::from(slots));
         }
         self.quarantined += 1;
+        true
     }
 }
 
@@ -688,6 +729,10 @@ fn log_retry(worker: &str, earlier: u64, attempts: u32, max_attempts: u32, messa
     }
 }
 
+/// How long jobs wait for a party that is not connected before [`Scheduler::wait_batch`] says so: longer than
+/// a replica's round trip to a connected party.
+const UNVERIFIABLE_AFTER: Duration = Duration::from_secs(2);
+
 /// Most slots one worker may declare.
 pub const MAX_SLOTS: u32 = 4096;
 
@@ -703,6 +748,7 @@ impl Scheduler {
                 },
                 workers: HashMap::new(),
                 slots_by_env: HashMap::new(),
+                referee_slots_by_env: HashMap::new(),
                 asking_by_env: HashMap::new(),
                 registry: EnvRegistry::with(native.clone()),
                 run_envs: Vec::new(),
@@ -798,6 +844,19 @@ impl Scheduler {
             inner.refused += 1;
             return Err(e);
         }
+        // The coordinator's own slots are trusted by construction; a remote session is who its credential says.
+        let party = match reg.kind {
+            WorkerKind::Local => Party::Referee,
+            WorkerKind::Rust | WorkerKind::Python => {
+                match identity::identify(self.config.credential_key.as_ref(), &reg.credential) {
+                    Ok(party) => party,
+                    Err(e) => {
+                        inner.refused += 1;
+                        return Err(ServiceError::Unauthenticated(e.to_string()));
+                    }
+                }
+            }
+        };
         inner.registry.add(&reg.envs);
         if let Some(prev) = reg.previous_id.as_deref()
             && inner.workers.contains_key(prev)
@@ -817,10 +876,10 @@ impl Scheduler {
         inner.next_worker += 1;
         let worker_id = session_id(&self.secret, no);
         let envs: Vec<EnvKey> = reg.envs.iter().map(EnvKey::of).collect();
-        inner.add_slots(&envs, reg.slots, 1);
+        inner.add_slots(&envs, reg.slots, 1, party == Party::Referee);
         if reg.kind != WorkerKind::Local {
             tracing::info!(
-                "worker {} registered as {worker_id}: {:?}, {} slot(s), {} environment(s)",
+                "worker {} registered as {worker_id}: {:?}, {} slot(s), {} environment(s), {party}",
                 reg.name,
                 reg.kind,
                 reg.slots,
@@ -850,6 +909,7 @@ impl Scheduler {
                 quarantined: false,
                 progress: Instant::now(),
                 slow_told: false,
+                party,
             },
         );
         drop(inner);
@@ -918,20 +978,25 @@ impl Scheduler {
     /// Quarantines the session numbered `faulty`, proven wrong by replication (`evidence`), names it, and redoes
     /// its leases and its accepted results of open batches.
     fn quarantine_proven(&self, inner: &mut Inner, faulty: WorkerNo, evidence: &str) {
-        let Some((id, name)) = inner
+        let Some((id, name, party)) = inner
             .workers
             .iter()
             .find(|(_, s)| s.no == faulty)
-            .map(|(id, s)| (id.clone(), s.name.clone()))
+            .map(|(id, s)| (id.clone(), s.name.clone(), s.party.clone()))
         else {
             return;
         };
-        inner.quarantine(&id);
+        let first = inner.quarantine(&id);
         let revoked = inner.book.revoke(faulty);
         let redone = inner.book.redo(faulty);
+        // Its later held results are proven wrong one by one: named once, the rest at debug level.
+        if !first {
+            tracing::debug!("worker {name} ({id}), quarantined already, proven wrong again ({evidence})");
+            return;
+        }
         tracing::warn!(
-            "worker {name} ({id}) quarantined: a replicated episode proves its results wrong ({evidence}); \
-             {redone} of its accepted result(s) and {revoked} lease(s) are redone on other workers"
+            "worker {name} ({id}, {party}) quarantined: a replicated episode proves its results wrong \
+             ({evidence}); {redone} of its accepted result(s) and {revoked} lease(s) are redone on other workers"
         );
         self.emit(WorkerEvent::Quarantined {
             name,
@@ -1048,6 +1113,9 @@ impl Scheduler {
         let mut inner = self.lock();
         let mut capable_seen = Instant::now();
         let mut told = false;
+        // Since when jobs of the batch's environment have waited for a party that is not connected, and whether
+        // that was said (once per wait).
+        let (mut unverifiable_since, mut unverifiable_told) = (None::<Instant>, false);
         loop {
             if let Some(result) = inner.book.take(id) {
                 return result;
@@ -1081,6 +1149,31 @@ impl Scheduler {
                 if !told && waited >= Duration::from_secs(2) {
                     told = true;
                     on_no_worker(&env);
+                }
+            }
+            if self.config.verify_fraction > 0.0 {
+                let (waiting, parties) = inner.unverifiable(&env);
+                if waiting == 0 {
+                    unverifiable_since = None;
+                } else if unverifiable_since.get_or_insert_with(Instant::now).elapsed() >= UNVERIFIABLE_AFTER
+                    && !unverifiable_told
+                {
+                    unverifiable_told = true;
+                    let connected: Vec<String> = parties.iter().map(Party::to_string).collect();
+                    tracing::warn!(
+                        "verification cannot go on: {waiting} episode(s) of {env} wait for a result from another \
+                         party, and no connected worker can give one (connected: {}). With --verify-fraction {} a \
+                         replicated result counts only when the coordinator's own slots (--local-workers) or a \
+                         worker with a trusted credential return it, or workers of two distinct credentials agree \
+                         on it (gprl credential); sessions without a credential are one party however many there \
+                         are. The run waits for such a worker.",
+                        if connected.is_empty() {
+                            "none".to_string()
+                        } else {
+                            connected.join(", ")
+                        },
+                        self.config.verify_fraction
+                    );
                 }
             }
             inner = self
@@ -1450,6 +1543,7 @@ mod tests {
             envs,
             previous_id: None,
             unavailable: Vec::new(),
+            credential: String::new(),
         })
         .expect("registration")
         .worker_id
@@ -1624,6 +1718,45 @@ mod tests {
         assert_eq!((o.busy_slot_seconds, o.slot_seconds), (13.0, 18.0));
         assert_eq!(o.busy_share_since(&first), Some(13.0 / 18.0));
         assert_eq!(o.busy_share_since(&o), None, "no time passed");
+    }
+
+    #[test]
+    fn a_credential_is_checked_at_registration_and_names_the_sessions_party() {
+        let key = CredentialKey::new(b"coordinator secret".to_vec());
+        let reg = |credential: String| Registration {
+            kind: WorkerKind::Rust,
+            name: "w".into(),
+            slots: 1,
+            envs: vec![cartpole()],
+            previous_id: None,
+            unavailable: Vec::new(),
+            credential,
+        };
+        let config = SchedulerConfig {
+            credential_key: Some(key.clone()),
+            ..SchedulerConfig::default()
+        };
+        let s = Scheduler::new(config, native());
+        let alice = s.register(reg(key.issue("alice", false).unwrap())).unwrap().worker_id;
+        let referee = s.register(reg(key.issue("ref", true).unwrap())).unwrap().worker_id;
+        let anonymous = s.register(reg(String::new())).unwrap().worker_id;
+        {
+            let inner = s.lock();
+            assert_eq!(inner.workers[&alice].party, Party::Named("alice".into()));
+            assert_eq!(inner.workers[&referee].party, Party::Referee);
+            assert_eq!(inner.workers[&anonymous].party, Party::Anonymous);
+            assert!(inner.referee_for(&EnvKey::of(&cartpole())));
+        }
+        let forged = CredentialKey::new(b"another".to_vec()).issue("alice", false).unwrap();
+        assert!(matches!(s.register(reg(forged)), Err(ServiceError::Unauthenticated(_))));
+        // A coordinator without a key refuses a credential rather than silently not counting it.
+        let plain = Scheduler::new(SchedulerConfig::default(), native());
+        let refused = plain.register(reg(key.issue("alice", false).unwrap()));
+        assert!(matches!(refused, Err(ServiceError::Unauthenticated(_))));
+        assert_eq!(plain.snapshot().registrations_refused, 1);
+        // The trusted session leaving takes its referee slots with it.
+        s.end_session(&referee, "test");
+        assert!(!s.lock().referee_for(&EnvKey::of(&cartpole())));
     }
 
     #[test]

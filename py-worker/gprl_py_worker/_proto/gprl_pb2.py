@@ -24,7 +24,7 @@ _sym_db = _symbol_database.Default()
 
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x12gprl/v1/gprl.proto\x12\x07gprl.v1\"E\n\x05Space\x12\x12\n\ndiscrete_n\x18\x01 \x01(\r\x12\x0b\n\x03low\x18\x02 \x03(\x01\x12\x0c\n\x04high\x18\x03 \x03(\x01\x12\r\n\x05names\x18\x04 \x03(\t\"\x9e\x01\n\x07\x45nvSpec\x12\n\n\x02id\x18\x01 \x01(\t\x12\x16\n\x0eimplementation\x18\x02 \x01(\t\x12\x0f\n\x07version\x18\x03 \x01(\t\x12#\n\x0bobservation\x18\x04 \x01(\x0b\x32\x0e.gprl.v1.Space\x12\x1e\n\x06\x61\x63tion\x18\x05 \x01(\x0b\x32\x0e.gprl.v1.Space\x12\x19\n\x11max_episode_steps\x18\x06 \x01(\r\"\xff\x01\n\x0fRegisterRequest\x12\x32\n\x10protocol_version\x18\x01 \x01(\x0e\x32\x18.gprl.v1.ProtocolVersion\x12!\n\x04kind\x18\x02 \x01(\x0e\x32\x13.gprl.v1.WorkerKind\x12\r\n\x05token\x18\x03 \x01(\t\x12\x0c\n\x04name\x18\x04 \x01(\t\x12\r\n\x05slots\x18\x05 \x01(\r\x12\x1e\n\x04\x65nvs\x18\x06 \x03(\x0b\x32\x10.gprl.v1.EnvSpec\x12\x1a\n\x12previous_worker_id\x18\x07 \x01(\t\x12-\n\x10unavailable_envs\x18\x08 \x03(\x0b\x32\x13.gprl.v1.EnvFailure\"\'\n\nEnvFailure\x12\n\n\x02id\x18\x01 \x01(\t\x12\r\n\x05\x65rror\x18\x02 \x01(\t\"N\n\x10RegisterResponse\x12\x11\n\tworker_id\x18\x01 \x01(\t\x12\x14\n\x0cheartbeat_ms\x18\x02 \x01(\r\x12\x11\n\tmax_batch\x18\x03 \x01(\r\"j\n\x03Job\x12\x10\n\x08lease_id\x18\x01 \x01(\x04\x12\x14\n\x0cprogram_hash\x18\x02 \x01(\t\x12\x11\n\tenv_index\x18\x03 \x01(\r\x12\x0c\n\x04seed\x18\x04 \x01(\x04\x12\x1a\n\x12\x64\x65scriptor_indices\x18\x05 \x03(\r\")\n\x07Program\x12\x0c\n\x04hash\x18\x01 \x01(\t\x12\x10\n\x08\x62ytecode\x18\x02 \x01(\x0c\"=\n\x06\x45nvRef\x12\n\n\x02id\x18\x01 \x01(\t\x12\x16\n\x0eimplementation\x18\x02 \x01(\t\x12\x0f\n\x07version\x18\x03 \x01(\t\"k\n\x08JobError\x12\x0f\n\x07message\x18\x01 \x01(\t\x12\x11\n\tretryable\x18\x02 \x01(\x08\x12\x10\n\x04kind\x18\x03 \x01(\tB\x02\x18\x01\x12)\n\nerror_kind\x18\x04 \x01(\x0e\x32\x15.gprl.v1.JobErrorKind\"z\n\tJobResult\x12\x10\n\x08lease_id\x18\x01 \x01(\x04\x12\x16\n\x0e\x65pisode_return\x18\x02 \x01(\x01\x12\r\n\x05steps\x18\x03 \x01(\x04\x12\x12\n\ndescriptor\x18\x04 \x03(\x01\x12 \n\x05\x65rror\x18\x05 \x01(\x0b\x32\x11.gprl.v1.JobError\"}\n\x0bPollRequest\x12\x11\n\tworker_id\x18\x01 \x01(\t\x12#\n\x07results\x18\x02 \x03(\x0b\x32\x12.gprl.v1.JobResult\x12\x0c\n\x04want\x18\x03 \x01(\r\x12\x17\n\x0f\x63\x61\x63hed_programs\x18\x04 \x03(\t\x12\x0f\n\x07wait_ms\x18\x05 \x01(\r\"\x97\x01\n\x0cPollResponse\x12\x1a\n\x04jobs\x18\x01 \x03(\x0b\x32\x0c.gprl.v1.Job\x12\"\n\x08programs\x18\x02 \x03(\x0b\x32\x10.gprl.v1.Program\x12\x1d\n\x04\x65nvs\x18\x03 \x03(\x0b\x32\x0f.gprl.v1.EnvRef\x12\x10\n\x08shutdown\x18\x04 \x01(\x08\x12\x16\n\x0eretry_after_ms\x18\x05 \x01(\r\"S\n\x0eRunInfoRequest\x12\x32\n\x10protocol_version\x18\x01 \x01(\x0e\x32\x18.gprl.v1.ProtocolVersion\x12\r\n\x05token\x18\x02 \x01(\t\"d\n\x0fRunInfoResponse\x12\x1d\n\x04\x65nvs\x18\x01 \x03(\x0b\x32\x0f.gprl.v1.EnvRef\x12\x32\n\x10protocol_version\x18\x02 \x01(\x0e\x32\x18.gprl.v1.ProtocolVersion\"n\n\x0bWorkRequest\x12\x11\n\tworker_id\x18\x01 \x01(\t\x12#\n\x07results\x18\x02 \x03(\x0b\x32\x12.gprl.v1.JobResult\x12\x0e\n\x06\x63redit\x18\x03 \x01(\r\x12\x17\n\x0f\x63\x61\x63hed_programs\x18\x04 \x03(\t\"\x7f\n\x0cWorkResponse\x12\x1a\n\x04jobs\x18\x01 \x03(\x0b\x32\x0c.gprl.v1.Job\x12\"\n\x08programs\x18\x02 \x03(\x0b\x32\x10.gprl.v1.Program\x12\x1d\n\x04\x65nvs\x18\x03 \x03(\x0b\x32\x0f.gprl.v1.EnvRef\x12\x10\n\x08shutdown\x18\x04 \x01(\x08*q\n\x0fProtocolVersion\x12 \n\x1cPROTOCOL_VERSION_UNSPECIFIED\x10\x00\x12\x1e\n\x1aPROTOCOL_VERSION_POLL_ONLY\x10\x01\x12\x1c\n\x18PROTOCOL_VERSION_CURRENT\x10\x02*W\n\nWorkerKind\x12\x1b\n\x17WORKER_KIND_UNSPECIFIED\x10\x00\x12\x14\n\x10WORKER_KIND_RUST\x10\x01\x12\x16\n\x12WORKER_KIND_PYTHON\x10\x02*\xc2\x01\n\x0cJobErrorKind\x12\x1e\n\x1aJOB_ERROR_KIND_UNSPECIFIED\x10\x00\x12\x1b\n\x17JOB_ERROR_KIND_BYTECODE\x10\x01\x12\x16\n\x12JOB_ERROR_KIND_ENV\x10\x02\x12\"\n\x1eJOB_ERROR_KIND_MISSING_PROGRAM\x10\x03\x12\x1c\n\x18JOB_ERROR_KIND_MALFORMED\x10\x04\x12\x1b\n\x17JOB_ERROR_KIND_INTERNAL\x10\x05\x32\xfa\x01\n\x0b\x43oordinator\x12<\n\x07RunInfo\x12\x17.gprl.v1.RunInfoRequest\x1a\x18.gprl.v1.RunInfoResponse\x12?\n\x08Register\x12\x18.gprl.v1.RegisterRequest\x1a\x19.gprl.v1.RegisterResponse\x12\x33\n\x04Poll\x12\x14.gprl.v1.PollRequest\x1a\x15.gprl.v1.PollResponse\x12\x37\n\x04Work\x12\x14.gprl.v1.WorkRequest\x1a\x15.gprl.v1.WorkResponse(\x01\x30\x01\x62\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x12gprl/v1/gprl.proto\x12\x07gprl.v1\"E\n\x05Space\x12\x12\n\ndiscrete_n\x18\x01 \x01(\r\x12\x0b\n\x03low\x18\x02 \x03(\x01\x12\x0c\n\x04high\x18\x03 \x03(\x01\x12\r\n\x05names\x18\x04 \x03(\t\"\x9e\x01\n\x07\x45nvSpec\x12\n\n\x02id\x18\x01 \x01(\t\x12\x16\n\x0eimplementation\x18\x02 \x01(\t\x12\x0f\n\x07version\x18\x03 \x01(\t\x12#\n\x0bobservation\x18\x04 \x01(\x0b\x32\x0e.gprl.v1.Space\x12\x1e\n\x06\x61\x63tion\x18\x05 \x01(\x0b\x32\x0e.gprl.v1.Space\x12\x19\n\x11max_episode_steps\x18\x06 \x01(\r\"\x93\x02\n\x0fRegisterRequest\x12\x32\n\x10protocol_version\x18\x01 \x01(\x0e\x32\x18.gprl.v1.ProtocolVersion\x12!\n\x04kind\x18\x02 \x01(\x0e\x32\x13.gprl.v1.WorkerKind\x12\r\n\x05token\x18\x03 \x01(\t\x12\x0c\n\x04name\x18\x04 \x01(\t\x12\r\n\x05slots\x18\x05 \x01(\r\x12\x1e\n\x04\x65nvs\x18\x06 \x03(\x0b\x32\x10.gprl.v1.EnvSpec\x12\x1a\n\x12previous_worker_id\x18\x07 \x01(\t\x12-\n\x10unavailable_envs\x18\x08 \x03(\x0b\x32\x13.gprl.v1.EnvFailure\x12\x12\n\ncredential\x18\t \x01(\t\"\'\n\nEnvFailure\x12\n\n\x02id\x18\x01 \x01(\t\x12\r\n\x05\x65rror\x18\x02 \x01(\t\"N\n\x10RegisterResponse\x12\x11\n\tworker_id\x18\x01 \x01(\t\x12\x14\n\x0cheartbeat_ms\x18\x02 \x01(\r\x12\x11\n\tmax_batch\x18\x03 \x01(\r\"j\n\x03Job\x12\x10\n\x08lease_id\x18\x01 \x01(\x04\x12\x14\n\x0cprogram_hash\x18\x02 \x01(\t\x12\x11\n\tenv_index\x18\x03 \x01(\r\x12\x0c\n\x04seed\x18\x04 \x01(\x04\x12\x1a\n\x12\x64\x65scriptor_indices\x18\x05 \x03(\r\")\n\x07Program\x12\x0c\n\x04hash\x18\x01 \x01(\t\x12\x10\n\x08\x62ytecode\x18\x02 \x01(\x0c\"=\n\x06\x45nvRef\x12\n\n\x02id\x18\x01 \x01(\t\x12\x16\n\x0eimplementation\x18\x02 \x01(\t\x12\x0f\n\x07version\x18\x03 \x01(\t\"k\n\x08JobError\x12\x0f\n\x07message\x18\x01 \x01(\t\x12\x11\n\tretryable\x18\x02 \x01(\x08\x12\x10\n\x04kind\x18\x03 \x01(\tB\x02\x18\x01\x12)\n\nerror_kind\x18\x04 \x01(\x0e\x32\x15.gprl.v1.JobErrorKind\"z\n\tJobResult\x12\x10\n\x08lease_id\x18\x01 \x01(\x04\x12\x16\n\x0e\x65pisode_return\x18\x02 \x01(\x01\x12\r\n\x05steps\x18\x03 \x01(\x04\x12\x12\n\ndescriptor\x18\x04 \x03(\x01\x12 \n\x05\x65rror\x18\x05 \x01(\x0b\x32\x11.gprl.v1.JobError\"}\n\x0bPollRequest\x12\x11\n\tworker_id\x18\x01 \x01(\t\x12#\n\x07results\x18\x02 \x03(\x0b\x32\x12.gprl.v1.JobResult\x12\x0c\n\x04want\x18\x03 \x01(\r\x12\x17\n\x0f\x63\x61\x63hed_programs\x18\x04 \x03(\t\x12\x0f\n\x07wait_ms\x18\x05 \x01(\r\"\x97\x01\n\x0cPollResponse\x12\x1a\n\x04jobs\x18\x01 \x03(\x0b\x32\x0c.gprl.v1.Job\x12\"\n\x08programs\x18\x02 \x03(\x0b\x32\x10.gprl.v1.Program\x12\x1d\n\x04\x65nvs\x18\x03 \x03(\x0b\x32\x0f.gprl.v1.EnvRef\x12\x10\n\x08shutdown\x18\x04 \x01(\x08\x12\x16\n\x0eretry_after_ms\x18\x05 \x01(\r\"S\n\x0eRunInfoRequest\x12\x32\n\x10protocol_version\x18\x01 \x01(\x0e\x32\x18.gprl.v1.ProtocolVersion\x12\r\n\x05token\x18\x02 \x01(\t\"d\n\x0fRunInfoResponse\x12\x1d\n\x04\x65nvs\x18\x01 \x03(\x0b\x32\x0f.gprl.v1.EnvRef\x12\x32\n\x10protocol_version\x18\x02 \x01(\x0e\x32\x18.gprl.v1.ProtocolVersion\"n\n\x0bWorkRequest\x12\x11\n\tworker_id\x18\x01 \x01(\t\x12#\n\x07results\x18\x02 \x03(\x0b\x32\x12.gprl.v1.JobResult\x12\x0e\n\x06\x63redit\x18\x03 \x01(\r\x12\x17\n\x0f\x63\x61\x63hed_programs\x18\x04 \x03(\t\"\x7f\n\x0cWorkResponse\x12\x1a\n\x04jobs\x18\x01 \x03(\x0b\x32\x0c.gprl.v1.Job\x12\"\n\x08programs\x18\x02 \x03(\x0b\x32\x10.gprl.v1.Program\x12\x1d\n\x04\x65nvs\x18\x03 \x03(\x0b\x32\x0f.gprl.v1.EnvRef\x12\x10\n\x08shutdown\x18\x04 \x01(\x08*q\n\x0fProtocolVersion\x12 \n\x1cPROTOCOL_VERSION_UNSPECIFIED\x10\x00\x12\x1e\n\x1aPROTOCOL_VERSION_POLL_ONLY\x10\x01\x12\x1c\n\x18PROTOCOL_VERSION_CURRENT\x10\x02*W\n\nWorkerKind\x12\x1b\n\x17WORKER_KIND_UNSPECIFIED\x10\x00\x12\x14\n\x10WORKER_KIND_RUST\x10\x01\x12\x16\n\x12WORKER_KIND_PYTHON\x10\x02*\xc2\x01\n\x0cJobErrorKind\x12\x1e\n\x1aJOB_ERROR_KIND_UNSPECIFIED\x10\x00\x12\x1b\n\x17JOB_ERROR_KIND_BYTECODE\x10\x01\x12\x16\n\x12JOB_ERROR_KIND_ENV\x10\x02\x12\"\n\x1eJOB_ERROR_KIND_MISSING_PROGRAM\x10\x03\x12\x1c\n\x18JOB_ERROR_KIND_MALFORMED\x10\x04\x12\x1b\n\x17JOB_ERROR_KIND_INTERNAL\x10\x05\x32\xfa\x01\n\x0b\x43oordinator\x12<\n\x07RunInfo\x12\x17.gprl.v1.RunInfoRequest\x1a\x18.gprl.v1.RunInfoResponse\x12?\n\x08Register\x12\x18.gprl.v1.RegisterRequest\x1a\x19.gprl.v1.RegisterResponse\x12\x33\n\x04Poll\x12\x14.gprl.v1.PollRequest\x1a\x15.gprl.v1.PollResponse\x12\x37\n\x04Work\x12\x14.gprl.v1.WorkRequest\x1a\x15.gprl.v1.WorkResponse(\x01\x30\x01\x62\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
@@ -33,44 +33,44 @@ if not _descriptor._USE_C_DESCRIPTORS:
   DESCRIPTOR._loaded_options = None
   _globals['_JOBERROR'].fields_by_name['kind']._loaded_options = None
   _globals['_JOBERROR'].fields_by_name['kind']._serialized_options = b'\030\001'
-  _globals['_PROTOCOLVERSION']._serialized_start=1798
-  _globals['_PROTOCOLVERSION']._serialized_end=1911
-  _globals['_WORKERKIND']._serialized_start=1913
-  _globals['_WORKERKIND']._serialized_end=2000
-  _globals['_JOBERRORKIND']._serialized_start=2003
-  _globals['_JOBERRORKIND']._serialized_end=2197
+  _globals['_PROTOCOLVERSION']._serialized_start=1818
+  _globals['_PROTOCOLVERSION']._serialized_end=1931
+  _globals['_WORKERKIND']._serialized_start=1933
+  _globals['_WORKERKIND']._serialized_end=2020
+  _globals['_JOBERRORKIND']._serialized_start=2023
+  _globals['_JOBERRORKIND']._serialized_end=2217
   _globals['_SPACE']._serialized_start=31
   _globals['_SPACE']._serialized_end=100
   _globals['_ENVSPEC']._serialized_start=103
   _globals['_ENVSPEC']._serialized_end=261
   _globals['_REGISTERREQUEST']._serialized_start=264
-  _globals['_REGISTERREQUEST']._serialized_end=519
-  _globals['_ENVFAILURE']._serialized_start=521
-  _globals['_ENVFAILURE']._serialized_end=560
-  _globals['_REGISTERRESPONSE']._serialized_start=562
-  _globals['_REGISTERRESPONSE']._serialized_end=640
-  _globals['_JOB']._serialized_start=642
-  _globals['_JOB']._serialized_end=748
-  _globals['_PROGRAM']._serialized_start=750
-  _globals['_PROGRAM']._serialized_end=791
-  _globals['_ENVREF']._serialized_start=793
-  _globals['_ENVREF']._serialized_end=854
-  _globals['_JOBERROR']._serialized_start=856
-  _globals['_JOBERROR']._serialized_end=963
-  _globals['_JOBRESULT']._serialized_start=965
-  _globals['_JOBRESULT']._serialized_end=1087
-  _globals['_POLLREQUEST']._serialized_start=1089
-  _globals['_POLLREQUEST']._serialized_end=1214
-  _globals['_POLLRESPONSE']._serialized_start=1217
-  _globals['_POLLRESPONSE']._serialized_end=1368
-  _globals['_RUNINFOREQUEST']._serialized_start=1370
-  _globals['_RUNINFOREQUEST']._serialized_end=1453
-  _globals['_RUNINFORESPONSE']._serialized_start=1455
-  _globals['_RUNINFORESPONSE']._serialized_end=1555
-  _globals['_WORKREQUEST']._serialized_start=1557
-  _globals['_WORKREQUEST']._serialized_end=1667
-  _globals['_WORKRESPONSE']._serialized_start=1669
-  _globals['_WORKRESPONSE']._serialized_end=1796
-  _globals['_COORDINATOR']._serialized_start=2200
-  _globals['_COORDINATOR']._serialized_end=2450
+  _globals['_REGISTERREQUEST']._serialized_end=539
+  _globals['_ENVFAILURE']._serialized_start=541
+  _globals['_ENVFAILURE']._serialized_end=580
+  _globals['_REGISTERRESPONSE']._serialized_start=582
+  _globals['_REGISTERRESPONSE']._serialized_end=660
+  _globals['_JOB']._serialized_start=662
+  _globals['_JOB']._serialized_end=768
+  _globals['_PROGRAM']._serialized_start=770
+  _globals['_PROGRAM']._serialized_end=811
+  _globals['_ENVREF']._serialized_start=813
+  _globals['_ENVREF']._serialized_end=874
+  _globals['_JOBERROR']._serialized_start=876
+  _globals['_JOBERROR']._serialized_end=983
+  _globals['_JOBRESULT']._serialized_start=985
+  _globals['_JOBRESULT']._serialized_end=1107
+  _globals['_POLLREQUEST']._serialized_start=1109
+  _globals['_POLLREQUEST']._serialized_end=1234
+  _globals['_POLLRESPONSE']._serialized_start=1237
+  _globals['_POLLRESPONSE']._serialized_end=1388
+  _globals['_RUNINFOREQUEST']._serialized_start=1390
+  _globals['_RUNINFOREQUEST']._serialized_end=1473
+  _globals['_RUNINFORESPONSE']._serialized_start=1475
+  _globals['_RUNINFORESPONSE']._serialized_end=1575
+  _globals['_WORKREQUEST']._serialized_start=1577
+  _globals['_WORKREQUEST']._serialized_end=1687
+  _globals['_WORKRESPONSE']._serialized_start=1689
+  _globals['_WORKRESPONSE']._serialized_end=1816
+  _globals['_COORDINATOR']._serialized_start=2220
+  _globals['_COORDINATOR']._serialized_end=2470
 # @@protoc_insertion_point(module_scope)

@@ -23,6 +23,10 @@ pub struct ConnectArgs {
     /// A file holding the run's shared token (surrounding whitespace is ignored).
     #[arg(long, value_name = "FILE")]
     pub token_file: Option<PathBuf>,
+    /// A file holding this worker's credential, the line `gprl credential` printed: its identity when the
+    /// coordinator verifies results (surrounding whitespace is ignored).
+    #[arg(long, value_name = "FILE")]
+    pub credential_file: Option<PathBuf>,
     /// PEM file of the authority that signed the coordinator's certificate (use an https:// URL).
     #[arg(long, value_name = "FILE")]
     pub tls_ca: Option<PathBuf>,
@@ -64,6 +68,9 @@ pub fn options(args: &ConnectArgs) -> Result<WorkerOptions> {
     }
     if let Some(path) = &args.token_file {
         opts.token = Some(read_token(path)?);
+    }
+    if let Some(path) = &args.credential_file {
+        opts.credential = Some(read_token(path).context("--credential-file")?);
     }
     if let Some(path) = &args.tls_ca {
         opts.tls_ca_pem =

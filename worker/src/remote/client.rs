@@ -236,6 +236,7 @@ async fn register(
         envs: catalog.specs().iter().map(spec_to_wire).collect(),
         previous_worker_id: previous_id.to_string(),
         unavailable_envs: Vec::new(),
+        credential: opts.credential.clone().unwrap_or_default(),
     };
     let mut request = Request::new(request);
     request.set_timeout(CALL_TIMEOUT);

@@ -29,6 +29,8 @@ pub struct WorkerOptions {
     pub slots: usize,
     /// The shared secret, when the coordinator requires one.
     pub token: Option<String>,
+    /// This worker's credential for verification (`gprl credential`), when it has one.
+    pub credential: Option<String>,
     /// PEM certificate(s) of the authority that signed the coordinator's TLS certificate.
     pub tls_ca_pem: Option<Vec<u8>>,
     /// The name to verify the coordinator's certificate against (default: the URL's host).
@@ -53,6 +55,7 @@ impl WorkerOptions {
             coordinator: coordinator.into(),
             slots: std::thread::available_parallelism().map_or(1, |n| n.get()),
             token: None,
+            credential: None,
             tls_ca_pem: None,
             tls_domain: None,
             name: default_name(),
