@@ -30,6 +30,10 @@ enum Behaviour {
     Idle,
     /// Answers each at once with a made-up, plausible result (1 step, return 123).
     Lie,
+    /// Answers each at once with a non-retryable error.
+    Fatal,
+    /// Answers each at once with a NaN return (1 step).
+    NotANumber,
 }
 
 fn registration(name: &str, slots: u32, credential: &str) -> v1::RegisterRequest {
@@ -52,11 +56,13 @@ fn registration(name: &str, slots: u32, credential: &str) -> v1::RegisterRequest
 /// Runs one hostile session without a credential until `stop`; returns how many jobs it was sent.
 async fn hostile(port: u16, name: &str, slots: u32, behaviour: Behaviour, stop: Arc<AtomicBool>) -> usize {
     let sent = Arc::new(AtomicUsize::new(0));
-    hostile_as(port, name, slots, behaviour, String::new(), stop, sent).await
+    hostile_as(port, name, slots, behaviour, String::new(), stop, sent, None).await
 }
 
-/// Runs one hostile session presenting `credential` until `stop`, adding the jobs it is sent to `sent` as they
-/// come; returns how many it was sent.
+/// Runs one hostile session presenting `credential` until `stop`, adding the jobs it is sent to `counter` as
+/// they come, and opening its Work stream only once every party to `together` has registered; returns how many
+/// jobs it was sent.
+#[allow(clippy::too_many_arguments)]
 async fn hostile_as(
     port: u16,
     name: &str,
@@ -65,6 +71,7 @@ async fn hostile_as(
     credential: String,
     stop: Arc<AtomicBool>,
     counter: Arc<AtomicUsize>,
+    together: Option<Arc<tokio::sync::Barrier>>,
 ) -> usize {
     let mut client = CoordinatorClient::connect(format!("http://127.0.0.1:{port}"))
         .await
@@ -75,6 +82,9 @@ async fn hostile_as(
         .expect("register")
         .into_inner()
         .worker_id;
+    if let Some(barrier) = together {
+        barrier.wait().await;
+    }
     if let Behaviour::Idle = behaviour {
         while !stop.load(Ordering::Relaxed) {
             tokio::time::sleep(Duration::from_millis(100)).await;
@@ -101,13 +111,28 @@ async fn hostile_as(
                 let Ok(Some(message)) = message else { break };
                 sent += message.jobs.len();
                 counter.fetch_add(message.jobs.len(), Ordering::Relaxed);
-                if let Behaviour::Lie = behaviour {
+                if let Behaviour::Lie | Behaviour::NotANumber = behaviour {
+                    let value = if let Behaviour::Lie = behaviour { 123.0 } else { f64::NAN };
                     let results = message.jobs.iter().map(|j| v1::JobResult {
                         lease_id: j.lease_id,
-                        episode_return: 123.0,
+                        episode_return: value,
                         steps: 1,
                         descriptor: vec![0.0; j.descriptor_indices.len()],
                         error: None,
+                    });
+                    let n = message.jobs.len() as u32;
+                    let _ = tx.send(v1::WorkRequest { results: results.collect(), credit: n, ..Default::default() }).await;
+                }
+                if let Behaviour::Fatal = behaviour {
+                    let results = message.jobs.iter().map(|j| v1::JobResult {
+                        lease_id: j.lease_id,
+                        error: Some(v1::JobError {
+                            message: "the bytecode is invalid (made up)".into(),
+                            retryable: false,
+                            error_kind: v1::JobErrorKind::Bytecode as i32,
+                            ..Default::default()
+                        }),
+                        ..Default::default()
                     });
                     let n = message.jobs.len() as u32;
                     let _ = tx.send(v1::WorkRequest { results: results.collect(), credit: n, ..Default::default() }).await;
@@ -199,6 +224,55 @@ fn hoarding_failing_and_idle_sessions_cost_the_run_nothing_but_their_own_work() 
     assert!(took < Duration::from_secs(60), "the run took {took:?}");
 }
 
+/// A rare outcome from one session is confirmed on another before it counts: one session answering every job
+/// with a non-retryable error and one answering NaN, beside an honest worker, no verification. On main 61d0e47
+/// the first such error ended the run (exit 1, "failed … after 1 attempt(s)"), and the NaN answers made every
+/// policy of generation 0 invalid.
+#[test]
+fn one_session_answering_errors_or_nan_cannot_end_the_run() {
+    let _guard = serial();
+    let dir = scratch(TMP, "rare");
+    let cfg = write(&dir, "run.toml", SMALL_CARTPOLE);
+    let embedded = embedded_run(bins!(), &dir, &cfg, 2);
+    let out = dir.join("run");
+    let (mut coordinator, port) = start_remote_run(bins!(), &cfg, &out, &[]);
+    let stop = Arc::new(AtomicBool::new(false));
+    let runtime = tokio::runtime::Runtime::new().unwrap();
+    // Both register before either takes a job: a session alone is believed, having no one to be confirmed by.
+    let together = Arc::new(tokio::sync::Barrier::new(2));
+    let [fatal, nan] = [("fatal", Behaviour::Fatal), ("nan", Behaviour::NotANumber)].map(|(name, behaviour)| {
+        let sent = Arc::new(AtomicUsize::new(0));
+        let task = hostile_as(
+            port,
+            name,
+            4,
+            behaviour,
+            String::new(),
+            stop.clone(),
+            sent,
+            Some(together.clone()),
+        );
+        runtime.spawn(task)
+    });
+    // Let them answer the first batch's jobs before the honest worker comes.
+    std::thread::sleep(Duration::from_millis(500));
+    let mut honest = start_worker(bins!(), "honest", port, &["--slots", "1"]);
+    coordinator.assert_success(Duration::from_secs(120));
+    stop.store(true, Ordering::Relaxed);
+    honest.assert_success(Duration::from_secs(30));
+    let (fatal, nan) = (runtime.block_on(fatal).unwrap(), runtime.block_on(nan).unwrap());
+    assert!(fatal > 0 && nan > 0, "the hostile sessions got work: {fatal} {nan}");
+    assert_same_front(&embedded, &out);
+    let text = coordinator.output();
+    for name in ["fatal", "nan"] {
+        assert!(
+            text.lines()
+                .any(|l| l.contains(&format!("worker {name} ")) && l.contains("quarantined") && l.contains("in a row")),
+            "{name}: {text}"
+        );
+    }
+}
+
 /// Issues worker `name`'s credential under the key file `key` with `gprl credential` (which creates the key
 /// the first time) and writes it to `dir/NAME.credential`; returns the credential and its file.
 fn credential(bins: Bins, dir: &Path, key: &Path, name: &str) -> (String, std::path::PathBuf) {
@@ -247,6 +321,7 @@ fn a_lying_party_is_caught_by_replication_however_many_sessions_it_opens() {
                 mallory.clone(),
                 stop.clone(),
                 sent.clone(),
+                None,
             );
             runtime.spawn(task)
         })
@@ -359,7 +434,16 @@ fn with_one_party_only_the_run_waits_saying_so_without_spinning() {
     let colluders: Vec<_> = ["colluder-1", "colluder-2"]
         .into_iter()
         .map(|name| {
-            let task = hostile_as(port, name, 4, Behaviour::Lie, String::new(), stop.clone(), sent.clone());
+            let task = hostile_as(
+                port,
+                name,
+                4,
+                Behaviour::Lie,
+                String::new(),
+                stop.clone(),
+                sent.clone(),
+                None,
+            );
             runtime.spawn(task)
         })
         .collect();

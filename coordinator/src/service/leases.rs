@@ -14,6 +14,7 @@ use gprl_core::{FailureKind, JobFailure};
 use super::envs::EnvKey;
 use super::quorum::{self, Check, Party, Vote};
 use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError};
+use crate::ucb::admissible;
 
 /// A worker session's number (local and remote workers alike).
 pub type WorkerNo = u64;
@@ -52,6 +53,31 @@ struct BatchState {
     /// Why the batch failed, once it has (a job failed for good, or the batch was abandoned): its queued jobs and
     /// leases are gone, later results are dropped, and [`LeaseBook::take`] returns this error.
     failure: Option<EvalError>,
+    /// Each job's rare outcome held for confirmation (see [`Rare`]), `None` when there is none.
+    rare: Vec<Option<Rare>>,
+}
+
+/// A rare outcome of a job — a non-retryable failure, or a return no statistic admits (NaN, ±inf, beyond
+/// ±1e100) — held until a second session confirms it (another party's when verification is on; a referee's
+/// counts at once): one session's word alone never fails a run or invalidates a policy. Honest runs have few, so
+/// confirming them costs little. Cleared by an accepted result.
+#[derive(Clone, Debug)]
+struct Rare {
+    /// The session that reported it.
+    worker: WorkerNo,
+    /// The party behind that session.
+    party: Party,
+    /// What it was: only the same kind confirms it.
+    kind: RareKind,
+}
+
+/// The kinds of [`Rare`] outcome.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum RareKind {
+    /// A non-retryable failure.
+    Failure,
+    /// A return no statistic admits.
+    Inadmissible,
 }
 
 /// A job handed to one worker, live in [`LeaseBook::leases`] until its result is returned, the worker is
@@ -65,6 +91,9 @@ struct Lease {
     party: Party,
     /// When [`LeaseBook::expire`] re-queues the job if no result came (granted as now plus the lease timeout).
     deadline: Instant,
+    /// Granted while no other session could run the job's environment: a rare outcome of this lease is
+    /// confirmed by nobody else (unless verification asks for another party).
+    alone: bool,
 }
 
 /// A job leased to a worker.
@@ -103,6 +132,12 @@ pub enum Completion {
     },
     /// The job failed for good, and with it its batch.
     BatchFailed,
+    /// A rare outcome (a non-retryable failure, a return no statistic admits) is held until another session
+    /// confirms it: the job went back to the queue.
+    Confirming {
+        /// What was reported, for the log.
+        message: String,
+    },
     /// The result is held until another party's confirms it (verification): the job went back to the queue.
     Verifying,
     /// The job's results disagree; it went back to the queue for a referee or a further credential.
@@ -166,6 +201,18 @@ pub struct LeaseBook {
     open: HashMap<EnvKey, usize>,
     /// The history counters.
     stats: BookStats,
+}
+
+/// Whether a session `worker` of `party` can confirm the rare outcome `held` (none held: anything goes): a
+/// referee always; with verification on (`verify`) only another party; else another session, or the same one
+/// when no other can run the job (`!others_can_run`).
+fn confirms(held: Option<&Rare>, worker: WorkerNo, party: &Party, verify: bool, others_can_run: bool) -> bool {
+    match held {
+        None => true,
+        Some(_) if *party == Party::Referee => true,
+        Some(r) if verify => r.party != *party,
+        Some(r) => r.worker != worker || !others_can_run,
+    }
 }
 
 /// The error that fails a batch for good because of `job`, after `attempts` attempts.
@@ -262,6 +309,7 @@ impl LeaseBook {
                 by: vec![None; n],
                 check: vec![Check::default(); n],
                 failure: None,
+                rare: vec![None; n],
             },
         );
         self.stats.batches += 1;
@@ -315,7 +363,9 @@ impl LeaseBook {
                 self.batches.get(&j.batch).is_some_and(|b| {
                     b.failure.is_none()
                         && b.results[j.index].is_none()
-                        && !parties.iter().any(|p| b.check[j.index].wants(p, referee))
+                        && !parties.iter().any(|p| {
+                            b.check[j.index].wants(p, referee) && confirms(b.rare[j.index].as_ref(), 0, p, true, true)
+                        })
                 })
             })
             .count()
@@ -349,7 +399,10 @@ impl LeaseBook {
             if batch.failure.is_some() || batch.results[job.index].is_some() {
                 continue;
             }
-            if !batch.check[job.index].wants(party, referee) {
+            let rare = batch.rare[job.index].as_ref();
+            if !batch.check[job.index].wants(party, referee)
+                || !confirms(rare, worker, party, self.verify_fraction > 0.0, others_can_run)
+            {
                 // Never this party's, however far the queue is searched: once MAX_SKIP such jobs are passed over,
                 // this grant ends (bounded work per grant), and the job keeps its place.
                 if skipped.len() < MAX_SKIP {
@@ -365,7 +418,7 @@ impl LeaseBook {
             }
             let lease_id = self.next_lease;
             self.next_lease += 1;
-            let party = party.clone();
+            let (party, alone) = (party.clone(), !others_can_run);
             self.leases.insert(
                 lease_id,
                 Lease {
@@ -373,6 +426,7 @@ impl LeaseBook {
                     worker,
                     party,
                     deadline,
+                    alone,
                 },
             );
             *self.held.entry(worker).or_default() += 1;
@@ -400,31 +454,80 @@ impl LeaseBook {
         lease_id: u64,
         outcome: Result<EpisodeResult, JobFailure>,
     ) -> Completion {
-        let Some((job, party)) = self.end_lease(worker, lease_id) else {
+        let Some((job, party, alone)) = self.end_lease(worker, lease_id) else {
             self.stats.dropped += 1;
             return Completion::Dropped;
         };
         match outcome {
+            // A replicated job's quorum confirms whatever it returned; others confirm a rare return here.
+            Ok(result)
+                if !admissible(result.episode_return)
+                    && !self.sampled(job)
+                    && self.hold_rare(worker, &party, job, alone, RareKind::Inadmissible) =>
+            {
+                Completion::Confirming {
+                    message: format!(
+                        "it returned {} in {} steps, a return no statistic admits",
+                        result.episode_return, result.steps
+                    ),
+                }
+            }
             Ok(result) => self.returned(worker, &party, job, result),
             Err(failure) if failure.kind == FailureKind::MissingProgram => {
                 let hash = self.batches[&job.batch].jobs[job.index].policy.hash().to_string();
                 self.requeue_job(job);
                 Completion::MissingProgram { hash }
             }
-            Err(failure) => self.failed(worker, job, failure),
+            Err(failure) => self.failed(worker, &party, job, failure, alone),
         }
+    }
+
+    /// Whether `job` is replicated for verification.
+    fn sampled(&self, job: JobRef) -> bool {
+        quorum::sampled(&self.batches[&job.batch].jobs[job.index], self.verify_fraction)
+    }
+
+    /// Whether the rare outcome of `kind` that `worker` (of `party`) reported for `job` must wait for
+    /// confirmation: true when it is held (recorded unless one of its kind is, and the job re-queued for another
+    /// session), false when it is confirmed and counts — a referee reported it, it confirms the same kind of
+    /// outcome another session or party reported, or the lease was granted `alone` (no other session could run
+    /// it: a lone worker's word is all there is) without verification.
+    fn hold_rare(&mut self, worker: WorkerNo, party: &Party, job: JobRef, alone: bool, kind: RareKind) -> bool {
+        let verify = self.verify_fraction > 0.0;
+        let batch = self.batches.get_mut(&job.batch).expect("end_lease found the batch");
+        let confirmed = match &batch.rare[job.index] {
+            _ if *party == Party::Referee => true,
+            Some(held) if held.kind == kind => confirms(Some(held), worker, party, verify, !alone),
+            Some(_) => false,
+            None => alone && !verify,
+        };
+        if confirmed {
+            batch.rare[job.index] = None;
+            return false;
+        }
+        if batch.rare[job.index].as_ref().is_none_or(|held| held.kind != kind) {
+            batch.rare[job.index] = Some(Rare {
+                worker,
+                party: party.clone(),
+                kind,
+            });
+        }
+        batch.avoid[job.index] = Some(worker);
+        self.requeue_job(job);
+        true
     }
 
     /// Removes lease `lease_id` if `worker` holds it and returns its job, if that job still wants a result (its
     /// batch is there, unfailed, and the job has none yet).
-    fn end_lease(&mut self, worker: WorkerNo, lease_id: u64) -> Option<(JobRef, Party)> {
+    fn end_lease(&mut self, worker: WorkerNo, lease_id: u64) -> Option<(JobRef, Party, bool)> {
         if self.leases.get(&lease_id)?.worker != worker {
             return None;
         }
         let lease = self.leases.remove(&lease_id)?;
         self.release(lease.worker);
         let batch = self.batches.get(&lease.job.batch)?;
-        (batch.failure.is_none() && batch.results[lease.job.index].is_none()).then_some((lease.job, lease.party))
+        let open = batch.failure.is_none() && batch.results[lease.job.index].is_none();
+        open.then_some((lease.job, lease.party, lease.alone))
     }
 
     /// A result for `job` from `worker`, of `party`: accepted at once, or, for a job sampled for verification,
@@ -480,6 +583,7 @@ impl LeaseBook {
         let batch = self.batches.get_mut(&job.batch).expect("end_lease found the batch");
         batch.results[job.index] = Some(result);
         batch.by[job.index] = Some(worker);
+        batch.rare[job.index] = None;
         batch.remaining -= 1;
         self.stats.accepted += 1;
         if let Some(open) = self.open.get_mut(&batch.env) {
@@ -494,7 +598,7 @@ impl LeaseBook {
     }
 
     /// A failed attempt of `job` on `worker`: re-queued while retryable and attempts remain, else its batch fails.
-    fn failed(&mut self, worker: WorkerNo, job: JobRef, failure: JobFailure) -> Completion {
+    fn failed(&mut self, worker: WorkerNo, party: &Party, job: JobRef, failure: JobFailure, alone: bool) -> Completion {
         self.stats.failed_jobs += 1;
         let batch = self.batches.get_mut(&job.batch).expect("end_lease found the batch");
         batch.attempts[job.index] += 1;
@@ -506,6 +610,10 @@ impl LeaseBook {
             self.stats.retried += 1;
             return Completion::Retried { attempts, message };
         }
+        if !failure.retryable && self.hold_rare(worker, party, job, alone, RareKind::Failure) {
+            return Completion::Confirming { message };
+        }
+        let batch = self.batches.get_mut(&job.batch).expect("end_lease found the batch");
         let error = job_failed(&batch.jobs[job.index], attempts, message);
         self.fail_batch(job.batch, error);
         Completion::BatchFailed
@@ -902,6 +1010,95 @@ mod tests {
             book.take(b),
             Some(Err(EvalError::JobFailed { attempts: 1, .. }))
         ));
+    }
+
+    #[test]
+    fn a_rare_outcome_of_one_session_runs_again_elsewhere_and_a_result_there_counts() {
+        let mut book = LeaseBook::new(3);
+        let b = book.submit(key(), jobs(2));
+        let anon = Party::Anonymous;
+        let g = book.grant(1, &anon, &key(), 2, later(), true, false);
+        // A non-retryable error and a NaN return from one session: neither counts yet.
+        assert!(matches!(
+            book.complete(1, g[0].lease_id, failure(false)),
+            Completion::Confirming { .. }
+        ));
+        assert!(matches!(
+            book.complete(1, g[1].lease_id, returned(f64::NAN)),
+            Completion::Confirming { .. }
+        ));
+        assert!(!book.is_finished(b));
+        // They are not given back to the session that reported them while another can run them.
+        assert!(book.grant(1, &anon, &key(), 2, later(), true, false).is_empty());
+        let again = book.grant(2, &anon, &key(), 2, later(), true, false);
+        assert_eq!(again.len(), 2);
+        for g in &again {
+            assert!(matches!(
+                book.complete(2, g.lease_id, returned(4.0)),
+                Completion::Accepted { .. }
+            ));
+        }
+        let out = book.take(b).expect("done").expect("ok");
+        assert!(out.iter().all(|r| r.episode_return == 4.0));
+    }
+
+    #[test]
+    fn a_confirmed_rare_outcome_counts_and_a_lone_session_or_a_referee_is_believed_at_once() {
+        let mut book = LeaseBook::new(3);
+        let anon = Party::Anonymous;
+        // A second session confirms: the error fails the batch, the NaN return is the policy's result.
+        let failing = book.submit(key(), jobs(1));
+        let g = book.grant(1, &anon, &key(), 1, later(), true, false)[0];
+        assert!(matches!(
+            book.complete(1, g.lease_id, failure(false)),
+            Completion::Confirming { .. }
+        ));
+        let g = book.grant(2, &anon, &key(), 1, later(), true, false)[0];
+        assert_eq!(book.complete(2, g.lease_id, failure(false)), Completion::BatchFailed);
+        assert!(matches!(
+            book.take(failing),
+            Some(Err(EvalError::JobFailed { attempts: 2, .. }))
+        ));
+        let nan = book.submit(key(), jobs(1));
+        let g = book.grant(1, &anon, &key(), 1, later(), true, false)[0];
+        assert!(matches!(
+            book.complete(1, g.lease_id, returned(f64::NAN)),
+            Completion::Confirming { .. }
+        ));
+        let g = book.grant(2, &anon, &key(), 1, later(), true, false)[0];
+        assert!(matches!(
+            book.complete(2, g.lease_id, returned(f64::NAN)),
+            Completion::Accepted { .. }
+        ));
+        assert!(book.take(nan).expect("done").expect("ok")[0].episode_return.is_nan());
+        // No other session can run it, or a referee reports it: believed at once.
+        for (party, others) in [(anon.clone(), false), (Party::Referee, true)] {
+            let b = book.submit(key(), jobs(1));
+            let g = book.grant(1, &party, &key(), 1, later(), others, false)[0];
+            assert_eq!(book.complete(1, g.lease_id, failure(false)), Completion::BatchFailed);
+            assert!(book.take(b).expect("done").is_err());
+        }
+    }
+
+    #[test]
+    fn with_verification_a_rare_outcome_needs_another_party() {
+        let mut book = LeaseBook::new(3);
+        book.set_verify_fraction(1.0);
+        let b = book.submit(key(), jobs(1));
+        let g = book.grant(1, &Party::Anonymous, &key(), 1, later(), true, false)[0];
+        assert!(matches!(
+            book.complete(1, g.lease_id, failure(false)),
+            Completion::Confirming { .. }
+        ));
+        // Another session without a credential is the same party: it is not given the job.
+        assert!(
+            book.grant(2, &Party::Anonymous, &key(), 1, later(), true, false)
+                .is_empty()
+        );
+        assert_eq!(book.unverifiable(&key(), &[Party::Anonymous], false), 1);
+        let g = book.grant(3, &party(3), &key(), 1, later(), true, false)[0];
+        assert_eq!(book.complete(3, g.lease_id, failure(false)), Completion::BatchFailed);
+        assert!(book.take(b).expect("done").is_err());
     }
 
     #[test]

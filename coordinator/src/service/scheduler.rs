@@ -204,11 +204,14 @@ struct Session {
     told_shutdown: bool,
     /// Failed attempts of this session that were retried (only the first is logged as a warning).
     retried: u64,
+    /// Rare outcomes of this session held until another session confirms them (only the first is logged as a
+    /// warning).
+    confirming: u64,
     /// Whether its last poll or stream grant asked for jobs (`want` or credit above 0). Only sessions that ask
     /// count in the fair share of the others, so slots that never ask for work do not slow those that do.
     asking: bool,
-    /// Jobs it failed in a row (any failure: retryable, missing program, or an impossible result); a success
-    /// resets it. At [`QUARANTINE_AFTER`] the session is quarantined.
+    /// Jobs it failed in a row (any failure: retryable, missing program, an impossible result, or a rare outcome
+    /// held for confirmation); a success resets it. At [`QUARANTINE_AFTER`] the session is quarantined.
     failures_in_a_row: u32,
     /// Set once it failed [`QUARANTINE_AFTER`] jobs in a row: it is given no more jobs and its slots no longer
     /// count (its leases were re-queued); it stays registered, so it cannot come back by polling on.
@@ -257,9 +260,11 @@ struct Tally {
     missing: Vec<String>,
     /// Retried attempts (attempts so far, message), for the log.
     retried: Vec<(u32, String)>,
+    /// Rare outcomes held until another session confirms them, for the log.
+    confirming: Vec<String>,
     /// Results that were not dropped (a live lease's answer, whatever it was).
     returned: usize,
-    /// Failed attempts (retried, missing program, or failing their batch).
+    /// Failed attempts (retried, missing program, failing their batch) and rare outcomes held for confirmation.
     failed: u32,
     /// Some result was accepted or held for verification.
     succeeded: bool,
@@ -289,6 +294,11 @@ impl Tally {
             }
             Completion::MissingProgram { hash } => {
                 self.missing.push(hash);
+                self.requeued = true;
+                self.failed += 1;
+            }
+            Completion::Confirming { message } => {
+                self.confirming.push(message);
                 self.requeued = true;
                 self.failed += 1;
             }
@@ -729,6 +739,19 @@ fn log_retry(worker: &str, earlier: u64, attempts: u32, max_attempts: u32, messa
     }
 }
 
+/// Logs a rare outcome held until another session confirms it: the first of a worker session as a warning, the
+/// rest at debug level.
+fn log_confirming(worker: &str, earlier: u64, message: &str) {
+    if earlier == 0 {
+        tracing::warn!(
+            "a job on worker {worker} ended rarely ({message}); it counts only once another worker confirms it, so \
+             it runs again elsewhere (this worker's further ones are logged at debug level)"
+        );
+    } else {
+        tracing::debug!("a job on worker {worker} ended rarely ({message}); confirming it on another worker");
+    }
+}
+
 /// How long jobs wait for a party that is not connected before [`Scheduler::wait_batch`] says so: longer than
 /// a replica's round trip to a connected party.
 const UNVERIFIABLE_AFTER: Duration = Duration::from_secs(2);
@@ -904,6 +927,7 @@ impl Scheduler {
                 last_seen: Instant::now(),
                 told_shutdown: false,
                 retried: 0,
+                confirming: 0,
                 asking: false,
                 failures_in_a_row: 0,
                 quarantined: false,
@@ -1027,6 +1051,10 @@ impl Scheduler {
                 message,
             );
             session.retried += 1;
+        }
+        for message in &tally.confirming {
+            log_confirming(&session.name, session.confirming, message);
+            session.confirming += 1;
         }
         // A success ends a run of failures; failures after the last success in this message continue it.
         if tally.succeeded {
