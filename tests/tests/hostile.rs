@@ -1,6 +1,7 @@
 //! Misbehaving peers lose their work, not the run's time: a real coordinator, honest `gprl-worker`s, and
 //! hostile clients built on the generated stubs — one that takes leases on its Work stream and never answers
-//! while heartbeating, one that answers every job with "missing program", sessions that register many slots and
+//! while heartbeating, one that answers one of them every 9 s with a failure, one that answers every job with
+//! "missing program", sessions that register many slots and
 //! never ask for work, and liars, alone or colluding over several sessions. The run must finish with the front
 //! of the embedded run, or, where nothing can verify the liars, wait saying so.
 
@@ -34,6 +35,8 @@ enum Behaviour {
     Fatal,
     /// Answers each at once with a NaN return (1 step).
     NotANumber,
+    /// Keeps them and answers one every 9 s with a "missing program" error (but heartbeats).
+    Trickle,
 }
 
 fn registration(name: &str, slots: u32, credential: &str) -> v1::RegisterRequest {
@@ -105,12 +108,18 @@ async fn hostile_as(
     let mut inbound = response.into_inner();
     let mut sent = 0;
     let mut beat = tokio::time::interval(Duration::from_millis(50));
+    let mut trickle = tokio::time::interval(Duration::from_secs(9));
+    trickle.tick().await;
+    let mut held: Vec<u64> = Vec::new();
     while !stop.load(Ordering::Relaxed) {
         tokio::select! {
             message = inbound.message() => {
                 let Ok(Some(message)) = message else { break };
                 sent += message.jobs.len();
                 counter.fetch_add(message.jobs.len(), Ordering::Relaxed);
+                if let Behaviour::Trickle = behaviour {
+                    held.extend(message.jobs.iter().map(|j| j.lease_id));
+                }
                 if let Behaviour::Lie | Behaviour::NotANumber = behaviour {
                     let value = if let Behaviour::Lie = behaviour { 123.0 } else { f64::NAN };
                     let results = message.jobs.iter().map(|j| v1::JobResult {
@@ -152,6 +161,22 @@ async fn hostile_as(
                     let _ = tx.send(v1::WorkRequest { results: results.collect(), credit: n, ..Default::default() }).await;
                 }
             }
+            _ = trickle.tick(), if matches!(behaviour, Behaviour::Trickle) => {
+                // One failure now and then: an answer, but no progress on the leases it keeps.
+                if let Some(lease_id) = held.pop() {
+                    let result = v1::JobResult {
+                        lease_id,
+                        error: Some(v1::JobError {
+                            message: "gone".into(),
+                            retryable: true,
+                            error_kind: v1::JobErrorKind::MissingProgram as i32,
+                            ..Default::default()
+                        }),
+                        ..Default::default()
+                    };
+                    let _ = tx.send(v1::WorkRequest { results: vec![result], credit: 1, ..Default::default() }).await;
+                }
+            }
             _ = beat.tick() => {
                 // The heartbeat keeps the session alive: only its missing progress can cost it the leases.
                 let _ = tx.send(v1::WorkRequest::default()).await;
@@ -183,6 +208,7 @@ fn hoarding_failing_and_idle_sessions_cost_the_run_nothing_but_their_own_work() 
         )));
     }
     let hoarder = runtime.spawn(hostile(port, "hoarder", 4, Behaviour::Hoard, stop.clone()));
+    let trickler = runtime.spawn(hostile(port, "trickler", 4, Behaviour::Trickle, stop.clone()));
     let failing = runtime.spawn(hostile(port, "failing", 4, Behaviour::Missing, stop.clone()));
     // Let the hostile sessions take their share of the first batches before the honest worker arrives.
     std::thread::sleep(Duration::from_millis(500));
@@ -193,6 +219,7 @@ fn hoarding_failing_and_idle_sessions_cost_the_run_nothing_but_their_own_work() 
     stop.store(true, Ordering::Relaxed);
     honest.assert_success(Duration::from_secs(30));
     let hoarded = runtime.block_on(hoarder).unwrap();
+    let trickled = runtime.block_on(trickler).unwrap();
     let failed = runtime.block_on(failing).unwrap();
     for t in tasks {
         let _ = runtime.block_on(t);
@@ -200,14 +227,18 @@ fn hoarding_failing_and_idle_sessions_cost_the_run_nothing_but_their_own_work() 
     assert_same_front(&embedded, &out);
     let text = coordinator.output();
     assert!(
-        hoarded > 0 && failed > 0,
-        "the hostile sessions got work: {hoarded} {failed}"
+        hoarded > 0 && failed > 0 && trickled > 0,
+        "the hostile sessions got work: {hoarded} {failed} {trickled}"
     );
-    assert!(
-        text.lines()
-            .any(|l| l.contains("worker hoarder") && l.contains("quarantined") && l.contains("no result")),
-        "{text}"
-    );
+    // The trickler's failures every 9 s are not progress: its leases stall by their own age.
+    for name in ["hoarder", "trickler"] {
+        assert!(
+            text.lines().any(|l| l.contains(&format!("worker {name} "))
+                && l.contains("quarantined")
+                && l.contains("no result")),
+            "{name}: {text}"
+        );
+    }
     assert!(
         text.lines()
             .any(|l| l.contains("worker failing") && l.contains("quarantined") && l.contains("in a row")),
@@ -220,7 +251,9 @@ fn hoarding_failing_and_idle_sessions_cost_the_run_nothing_but_their_own_work() 
         !text.contains('\u{1b}') && !text.lines().any(|l| l.starts_with("FORGED")),
         "{text}"
     );
-    // The hoarder cost one stall timeout (10 s), not the 600 s lease limit.
+    // The hoarder and the trickler cost one stall timeout (10 s, together), not the 600 s lease limit. On main
+    // 61d0e47 each of the trickler's failures reset its stall check (failures counted as progress), and such a
+    // session made a run take 211 s instead of 10.6 s.
     assert!(took < Duration::from_secs(60), "the run took {took:?}");
 }
 
@@ -232,31 +265,23 @@ fn hoarding_failing_and_idle_sessions_cost_the_run_nothing_but_their_own_work() 
 fn one_session_answering_errors_or_nan_cannot_end_the_run() {
     let _guard = serial();
     let dir = scratch(TMP, "rare");
-    let cfg = write(&dir, "run.toml", SMALL_CARTPOLE);
+    // Long enough for the hostile sessions to take part after the honest worker registered.
+    let cfg = write(
+        &dir,
+        "run.toml",
+        &SMALL_CARTPOLE.replace("generations = 6", "generations = 30"),
+    );
     let embedded = embedded_run(bins!(), &dir, &cfg, 2);
     let out = dir.join("run");
     let (mut coordinator, port) = start_remote_run(bins!(), &cfg, &out, &[]);
+    // The honest worker first: a session no other could stand in for is believed, having no one to be confirmed
+    // by, so the hostile sessions come when one can.
+    let mut honest = start_worker(bins!(), "honest", port, &["--slots", "1"]);
+    honest.wait_for_line("registered with", Duration::from_secs(20));
     let stop = Arc::new(AtomicBool::new(false));
     let runtime = tokio::runtime::Runtime::new().unwrap();
-    // Both register before either takes a job: a session alone is believed, having no one to be confirmed by.
-    let together = Arc::new(tokio::sync::Barrier::new(2));
-    let [fatal, nan] = [("fatal", Behaviour::Fatal), ("nan", Behaviour::NotANumber)].map(|(name, behaviour)| {
-        let sent = Arc::new(AtomicUsize::new(0));
-        let task = hostile_as(
-            port,
-            name,
-            4,
-            behaviour,
-            String::new(),
-            stop.clone(),
-            sent,
-            Some(together.clone()),
-        );
-        runtime.spawn(task)
-    });
-    // Let them answer the first batch's jobs before the honest worker comes.
-    std::thread::sleep(Duration::from_millis(500));
-    let mut honest = start_worker(bins!(), "honest", port, &["--slots", "1"]);
+    let fatal = runtime.spawn(hostile(port, "fatal", 4, Behaviour::Fatal, stop.clone()));
+    let nan = runtime.spawn(hostile(port, "nan", 4, Behaviour::NotANumber, stop.clone()));
     coordinator.assert_success(Duration::from_secs(120));
     stop.store(true, Ordering::Relaxed);
     honest.assert_success(Duration::from_secs(30));

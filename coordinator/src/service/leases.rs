@@ -7,7 +7,7 @@
 //! current time in, which keeps every rule here unit-testable.
 
 use std::collections::{HashMap, VecDeque};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use gprl_core::{FailureKind, JobFailure};
 
@@ -89,6 +89,9 @@ struct Lease {
     worker: WorkerNo,
     /// The party behind that session, whose result the job's quorum counts.
     party: Party,
+    /// When it was granted: its age is what stall detection measures, and a result's age is how long an episode
+    /// took on that worker, queueing there included.
+    granted: Instant,
     /// When [`LeaseBook::expire`] re-queues the job if no result came (granted as now plus the lease timeout).
     deadline: Instant,
     /// Granted while no other session could run the job's environment: a rare outcome of this lease is
@@ -316,11 +319,27 @@ impl LeaseBook {
         id
     }
 
-    /// The environment and the job of the live lease `lease_id`, if `worker` holds it.
-    pub fn leased_job(&self, worker: WorkerNo, lease_id: u64) -> Option<(&EnvKey, &EpisodeJob)> {
+    /// The environment and the job of the live lease `lease_id`, if `worker` holds it, and when it was granted.
+    pub fn leased_job(&self, worker: WorkerNo, lease_id: u64) -> Option<(&EnvKey, &EpisodeJob, Instant)> {
         let lease = self.leases.get(&lease_id).filter(|l| l.worker == worker)?;
         let batch = self.batches.get(&lease.job.batch)?;
-        Some((&batch.env, batch.jobs.get(lease.job.index)?))
+        Some((&batch.env, batch.jobs.get(lease.job.index)?, lease.granted))
+    }
+
+    /// The workers holding a lease granted more than `limit` before `now`, each once, with how old its oldest
+    /// lease is.
+    pub fn stalled(&self, now: Instant, limit: Duration) -> Vec<(WorkerNo, Duration)> {
+        let mut oldest: HashMap<WorkerNo, Duration> = HashMap::new();
+        for lease in self.leases.values() {
+            let age = now.saturating_duration_since(lease.granted);
+            if age > limit {
+                let entry = oldest.entry(lease.worker).or_default();
+                *entry = (*entry).max(age);
+            }
+        }
+        let mut out: Vec<_> = oldest.into_iter().collect();
+        out.sort_unstable_by_key(|&(worker, _)| worker);
+        out
     }
 
     /// Jobs of `env` not finished yet (queued or leased).
@@ -371,7 +390,7 @@ impl LeaseBook {
             .count()
     }
 
-    /// Leases up to `max` queued jobs of `env` to `worker`, of `party`, until `deadline`. Jobs that last failed on
+    /// Leases up to `max` queued jobs of `env` to `worker`, of `party`, from `granted` until `deadline`. Jobs that last failed on
     /// this worker are passed over when `others_can_run` (another worker can run `env`); jobs under verification
     /// whose quorum `party` cannot help ([`Check::wants`]; `referee`: a referee can run `env`) are never leased
     /// to it, so a party alone cannot spin on replicas that do not count.
@@ -382,7 +401,7 @@ impl LeaseBook {
         party: &Party,
         env: &EnvKey,
         max: usize,
-        deadline: Instant,
+        (granted, deadline): (Instant, Instant),
         others_can_run: bool,
         referee: bool,
     ) -> Vec<Grant> {
@@ -425,6 +444,7 @@ impl LeaseBook {
                     job,
                     worker,
                     party,
+                    granted,
                     deadline,
                     alone,
                 },
@@ -740,7 +760,6 @@ impl LeaseBook {
 #[cfg(test)]
 mod tests {
     use std::sync::Arc;
-    use std::time::Duration;
 
     use super::*;
     use crate::evaluator::PolicyCode;
@@ -793,8 +812,8 @@ mod tests {
     fn results_come_back_in_job_order_whoever_runs_them() {
         let mut book = LeaseBook::new(3);
         let b = book.submit(key(), jobs(4));
-        let g1 = book.grant(1, &party(1), &key(), 2, later(), true, false);
-        let g2 = book.grant(2, &party(2), &key(), 10, later(), true, false);
+        let g1 = book.grant(1, &party(1), &key(), 2, (Instant::now(), later()), true, false);
+        let g2 = book.grant(2, &party(2), &key(), 10, (Instant::now(), later()), true, false);
         assert_eq!((g1.len(), g2.len()), (2, 2));
         // Worker 2 finishes first, in reverse order.
         for g in g2.iter().rev().chain(g1.iter()) {
@@ -811,10 +830,10 @@ mod tests {
     fn a_lost_workers_leases_are_requeued_and_its_late_results_dropped() {
         let mut book = LeaseBook::new(3);
         let b = book.submit(key(), jobs(2));
-        let lost = book.grant(1, &party(1), &key(), 2, later(), true, false);
+        let lost = book.grant(1, &party(1), &key(), 2, (Instant::now(), later()), true, false);
         assert_eq!(book.revoke(1), 2);
         assert_eq!(book.queued(&key()), 2);
-        let again = book.grant(2, &party(2), &key(), 2, later(), true, false);
+        let again = book.grant(2, &party(2), &key(), 2, (Instant::now(), later()), true, false);
         // The lost worker's late results, and a duplicate, are all dropped.
         for g in &lost {
             assert_eq!(book.complete(1, g.lease_id, result(99.0)), Completion::Dropped);
@@ -846,10 +865,10 @@ mod tests {
         book.set_verify_fraction(1.0);
         let b = book.submit(key(), jobs(2));
         // Job 0: workers 1 and 2 agree.
-        let g = book.grant(1, &party(1), &key(), 1, later(), true, false)[0];
+        let g = book.grant(1, &party(1), &key(), 1, (Instant::now(), later()), true, false)[0];
         assert_eq!(book.complete(1, g.lease_id, returned(5.0)), Completion::Verifying);
         // Worker 1 is passed over for the replica while another worker exists.
-        let r = book.grant(2, &party(2), &key(), 2, later(), true, false);
+        let r = book.grant(2, &party(2), &key(), 2, (Instant::now(), later()), true, false);
         let replica = r.iter().find(|x| x.index == g.index).expect("the replica is queued");
         assert_eq!(
             book.complete(2, replica.lease_id, returned(5.0)),
@@ -858,9 +877,9 @@ mod tests {
         // Job 1: worker 2 lies (7.0), worker 1 says 6.0, worker 3 settles it for worker 1.
         let other = r.iter().find(|x| x.index != g.index).expect("job 1");
         assert_eq!(book.complete(2, other.lease_id, returned(7.0)), Completion::Verifying);
-        let again = book.grant(1, &party(1), &key(), 1, later(), true, false)[0];
+        let again = book.grant(1, &party(1), &key(), 1, (Instant::now(), later()), true, false)[0];
         assert_eq!(book.complete(1, again.lease_id, returned(6.0)), Completion::Disputed);
-        let third = book.grant(3, &party(3), &key(), 1, later(), true, false)[0];
+        let third = book.grant(3, &party(3), &key(), 1, (Instant::now(), later()), true, false)[0];
         match book.complete(3, third.lease_id, returned(6.0)) {
             Completion::Faulty { proven, batch_done } => {
                 assert!(batch_done);
@@ -878,9 +897,9 @@ mod tests {
         // The liar's accepted result (job 0's replica) is redone.
         assert_eq!(book.redo(2), 1);
         assert_eq!(book.queued(&key()), 1);
-        let redo = book.grant(3, &party(3), &key(), 1, later(), true, false)[0];
+        let redo = book.grant(3, &party(3), &key(), 1, (Instant::now(), later()), true, false)[0];
         assert_eq!(book.complete(3, redo.lease_id, returned(5.0)), Completion::Verifying);
-        let last = book.grant(1, &party(1), &key(), 1, later(), true, false)[0];
+        let last = book.grant(1, &party(1), &key(), 1, (Instant::now(), later()), true, false)[0];
         book.complete(1, last.lease_id, returned(5.0));
         let results = book.take(b).expect("done").expect("ok");
         let means: Vec<f64> = results.iter().map(|r| r.episode_return).collect();
@@ -895,13 +914,21 @@ mod tests {
         let b = book.submit(key(), jobs(1));
         // Two sessions without a credential are one party: the second is not given the first one's replica, on
         // any number of asks, while a referee exists or not.
-        let g = book.grant(1, &Party::Anonymous, &key(), 1, later(), true, true)[0];
+        let g = book.grant(1, &Party::Anonymous, &key(), 1, (Instant::now(), later()), true, true)[0];
         assert_eq!(book.complete(1, g.lease_id, returned(9.0)), Completion::Verifying);
         for referee in [false, true] {
             for _ in 0..3 {
                 assert!(
-                    book.grant(2, &Party::Anonymous, &key(), 8, later(), true, referee)
-                        .is_empty()
+                    book.grant(
+                        2,
+                        &Party::Anonymous,
+                        &key(),
+                        8,
+                        (Instant::now(), later()),
+                        true,
+                        referee
+                    )
+                    .is_empty()
                 );
             }
         }
@@ -909,7 +936,7 @@ mod tests {
         assert_eq!(book.unverifiable(&key(), &[Party::Anonymous, Party::Referee], true), 0);
         assert_eq!(book.stats().verifications, 1);
         // The referee runs it and contradicts the first session, which is proven wrong.
-        let r = book.grant(3, &Party::Referee, &key(), 8, later(), true, true);
+        let r = book.grant(3, &Party::Referee, &key(), 8, (Instant::now(), later()), true, true);
         assert_eq!(r.len(), 1);
         match book.complete(3, r[0].lease_id, returned(5.0)) {
             Completion::Faulty { proven, batch_done } => {
@@ -934,7 +961,15 @@ mod tests {
             (2, 2.0, Completion::Disputed),
             (3, 3.0, Completion::BatchFailed),
         ] {
-            let g = book.grant(worker, &party(worker), &key(), 1, later(), true, false)[0];
+            let g = book.grant(
+                worker,
+                &party(worker),
+                &key(),
+                1,
+                (Instant::now(), later()),
+                true,
+                false,
+            )[0];
             assert_eq!(book.complete(worker, g.lease_id, returned(v)), want);
         }
         let err = book.take(b).expect("done").expect_err("failed").to_string();
@@ -942,11 +977,36 @@ mod tests {
     }
 
     #[test]
+    fn a_worker_stalls_by_the_age_of_its_oldest_lease() {
+        let mut book = LeaseBook::new(3);
+        book.submit(key(), jobs(3));
+        let t0 = Instant::now();
+        let limit = Duration::from_secs(10);
+        book.grant(1, &party(1), &key(), 2, (t0, later()), true, false);
+        book.grant(
+            2,
+            &party(2),
+            &key(),
+            1,
+            (t0 + Duration::from_secs(5), later()),
+            true,
+            false,
+        );
+        assert!(book.stalled(t0 + limit, limit).is_empty());
+        assert_eq!(
+            book.stalled(t0 + Duration::from_secs(12), limit),
+            vec![(1, Duration::from_secs(12))]
+        );
+        let both = book.stalled(t0 + Duration::from_secs(16), limit);
+        assert_eq!(both.iter().map(|&(w, _)| w).collect::<Vec<_>>(), vec![1, 2]);
+    }
+
+    #[test]
     fn expired_leases_are_requeued() {
         let mut book = LeaseBook::new(3);
         book.submit(key(), jobs(1));
         let now = Instant::now();
-        book.grant(1, &party(1), &key(), 1, now, true, false);
+        book.grant(1, &party(1), &key(), 1, (now, now), true, false);
         assert_eq!(book.expire(now - Duration::from_secs(1)), 0);
         assert_eq!(book.expire(now), 1);
         assert_eq!(book.queued(&key()), 1);
@@ -956,7 +1016,7 @@ mod tests {
     fn retryable_failures_go_elsewhere_then_fail_the_batch_after_max_attempts() {
         let mut book = LeaseBook::new(2);
         let b = book.submit(key(), jobs(2));
-        let g = book.grant(1, &party(1), &key(), 1, later(), true, false)[0];
+        let g = book.grant(1, &party(1), &key(), 1, (Instant::now(), later()), true, false)[0];
         assert_eq!(
             book.complete(1, g.lease_id, failure(true)),
             Completion::Retried {
@@ -966,9 +1026,9 @@ mod tests {
         );
         assert_eq!((book.stats().retried, book.stats().failed_jobs), (1, 1));
         // Worker 1 is passed over for the job it failed, while another worker exists.
-        let other = book.grant(1, &party(1), &key(), 1, later(), true, false)[0];
+        let other = book.grant(1, &party(1), &key(), 1, (Instant::now(), later()), true, false)[0];
         assert_ne!(other.index, g.index);
-        let retry = book.grant(2, &party(2), &key(), 1, later(), true, false)[0];
+        let retry = book.grant(2, &party(2), &key(), 1, (Instant::now(), later()), true, false)[0];
         assert_eq!(retry.index, g.index);
         assert_eq!(book.complete(2, retry.lease_id, failure(true)), Completion::BatchFailed);
         // The other lease is revoked with the batch: its result is dropped.
@@ -994,7 +1054,7 @@ mod tests {
     fn non_retryable_failures_fail_at_once_and_missing_programs_do_not_count() {
         let mut book = LeaseBook::new(5);
         let b = book.submit(key(), jobs(1));
-        let g = book.grant(1, &party(1), &key(), 1, later(), false, false)[0];
+        let g = book.grant(1, &party(1), &key(), 1, (Instant::now(), later()), false, false)[0];
         let missing = Err(JobFailure {
             kind: FailureKind::MissingProgram,
             message: "gone".into(),
@@ -1004,7 +1064,7 @@ mod tests {
             book.complete(1, g.lease_id, missing),
             Completion::MissingProgram { .. }
         ));
-        let g = book.grant(1, &party(1), &key(), 1, later(), false, false)[0];
+        let g = book.grant(1, &party(1), &key(), 1, (Instant::now(), later()), false, false)[0];
         assert_eq!(book.complete(1, g.lease_id, failure(false)), Completion::BatchFailed);
         assert!(matches!(
             book.take(b),
@@ -1017,7 +1077,7 @@ mod tests {
         let mut book = LeaseBook::new(3);
         let b = book.submit(key(), jobs(2));
         let anon = Party::Anonymous;
-        let g = book.grant(1, &anon, &key(), 2, later(), true, false);
+        let g = book.grant(1, &anon, &key(), 2, (Instant::now(), later()), true, false);
         // A non-retryable error and a NaN return from one session: neither counts yet.
         assert!(matches!(
             book.complete(1, g[0].lease_id, failure(false)),
@@ -1029,8 +1089,11 @@ mod tests {
         ));
         assert!(!book.is_finished(b));
         // They are not given back to the session that reported them while another can run them.
-        assert!(book.grant(1, &anon, &key(), 2, later(), true, false).is_empty());
-        let again = book.grant(2, &anon, &key(), 2, later(), true, false);
+        assert!(
+            book.grant(1, &anon, &key(), 2, (Instant::now(), later()), true, false)
+                .is_empty()
+        );
+        let again = book.grant(2, &anon, &key(), 2, (Instant::now(), later()), true, false);
         assert_eq!(again.len(), 2);
         for g in &again {
             assert!(matches!(
@@ -1048,24 +1111,24 @@ mod tests {
         let anon = Party::Anonymous;
         // A second session confirms: the error fails the batch, the NaN return is the policy's result.
         let failing = book.submit(key(), jobs(1));
-        let g = book.grant(1, &anon, &key(), 1, later(), true, false)[0];
+        let g = book.grant(1, &anon, &key(), 1, (Instant::now(), later()), true, false)[0];
         assert!(matches!(
             book.complete(1, g.lease_id, failure(false)),
             Completion::Confirming { .. }
         ));
-        let g = book.grant(2, &anon, &key(), 1, later(), true, false)[0];
+        let g = book.grant(2, &anon, &key(), 1, (Instant::now(), later()), true, false)[0];
         assert_eq!(book.complete(2, g.lease_id, failure(false)), Completion::BatchFailed);
         assert!(matches!(
             book.take(failing),
             Some(Err(EvalError::JobFailed { attempts: 2, .. }))
         ));
         let nan = book.submit(key(), jobs(1));
-        let g = book.grant(1, &anon, &key(), 1, later(), true, false)[0];
+        let g = book.grant(1, &anon, &key(), 1, (Instant::now(), later()), true, false)[0];
         assert!(matches!(
             book.complete(1, g.lease_id, returned(f64::NAN)),
             Completion::Confirming { .. }
         ));
-        let g = book.grant(2, &anon, &key(), 1, later(), true, false)[0];
+        let g = book.grant(2, &anon, &key(), 1, (Instant::now(), later()), true, false)[0];
         assert!(matches!(
             book.complete(2, g.lease_id, returned(f64::NAN)),
             Completion::Accepted { .. }
@@ -1074,7 +1137,7 @@ mod tests {
         // No other session can run it, or a referee reports it: believed at once.
         for (party, others) in [(anon.clone(), false), (Party::Referee, true)] {
             let b = book.submit(key(), jobs(1));
-            let g = book.grant(1, &party, &key(), 1, later(), others, false)[0];
+            let g = book.grant(1, &party, &key(), 1, (Instant::now(), later()), others, false)[0];
             assert_eq!(book.complete(1, g.lease_id, failure(false)), Completion::BatchFailed);
             assert!(book.take(b).expect("done").is_err());
         }
@@ -1085,18 +1148,18 @@ mod tests {
         let mut book = LeaseBook::new(3);
         book.set_verify_fraction(1.0);
         let b = book.submit(key(), jobs(1));
-        let g = book.grant(1, &Party::Anonymous, &key(), 1, later(), true, false)[0];
+        let g = book.grant(1, &Party::Anonymous, &key(), 1, (Instant::now(), later()), true, false)[0];
         assert!(matches!(
             book.complete(1, g.lease_id, failure(false)),
             Completion::Confirming { .. }
         ));
         // Another session without a credential is the same party: it is not given the job.
         assert!(
-            book.grant(2, &Party::Anonymous, &key(), 1, later(), true, false)
+            book.grant(2, &Party::Anonymous, &key(), 1, (Instant::now(), later()), true, false)
                 .is_empty()
         );
         assert_eq!(book.unverifiable(&key(), &[Party::Anonymous], false), 1);
-        let g = book.grant(3, &party(3), &key(), 1, later(), true, false)[0];
+        let g = book.grant(3, &party(3), &key(), 1, (Instant::now(), later()), true, false)[0];
         assert_eq!(book.complete(3, g.lease_id, failure(false)), Completion::BatchFailed);
         assert!(book.take(b).expect("done").is_err());
     }
@@ -1105,7 +1168,7 @@ mod tests {
     fn a_worker_cannot_complete_another_workers_lease() {
         let mut book = LeaseBook::new(1);
         book.submit(key(), jobs(1));
-        let g = book.grant(1, &party(1), &key(), 1, later(), true, false)[0];
+        let g = book.grant(1, &party(1), &key(), 1, (Instant::now(), later()), true, false)[0];
         assert_eq!(book.complete(2, g.lease_id, result(1.0)), Completion::Dropped);
         assert!(matches!(
             book.complete(1, g.lease_id, result(1.0)),

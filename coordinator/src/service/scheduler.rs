@@ -216,9 +216,6 @@ struct Session {
     /// Set once it failed [`QUARANTINE_AFTER`] jobs in a row: it is given no more jobs and its slots no longer
     /// count (its leases were re-queued); it stays registered, so it cannot come back by polling on.
     quarantined: bool,
-    /// When it last returned a result, or got a lease while holding none: [`Scheduler::reap`] re-queues the
-    /// leases of a session that holds some and made no progress for [`Inner::stall_timeout`].
-    progress: Instant,
     /// Whether a message that came later than the heartbeat period was logged already (once per session).
     slow_told: bool,
     /// Who stands behind it for verification: [`Party::Referee`] for a local slot or a trusted credential, the
@@ -262,8 +259,6 @@ struct Tally {
     retried: Vec<(u32, String)>,
     /// Rare outcomes held until another session confirms them, for the log.
     confirming: Vec<String>,
-    /// Results that were not dropped (a live lease's answer, whatever it was).
-    returned: usize,
     /// Failed attempts (retried, missing program, failing their batch) and rare outcomes held for confirmation.
     failed: u32,
     /// Some result was accepted or held for verification.
@@ -275,9 +270,6 @@ struct Tally {
 impl Tally {
     /// Counts one completion.
     fn add(&mut self, completion: Completion) {
-        if completion != Completion::Dropped {
-            self.returned += 1;
-        }
         match completion {
             Completion::Accepted { batch_done } => {
                 self.batch_done |= batch_done;
@@ -357,10 +349,9 @@ struct Inner {
     /// Samples (time, results accepted so far) taken by each [`Scheduler::reap`], trimmed to the last 5 s but
     /// never below two; [`Scheduler::snapshot`] computes the episode rate from its first and last.
     rate: VecDeque<(Instant, u64)>,
-    /// The longest time any session took between two results while holding leases (or between its first lease
-    /// and its first result): the run's own measure of how long progress may take, from which
-    /// [`Inner::stall_timeout`] derives. Only grows.
-    longest_gap: Duration,
+    /// The ages of the last [`EPISODE_TIMES`] leases answered with a result (not a failure) when it came: how long
+    /// an episode takes here, a worker's queue included; [`Inner::stall_timeout`] derives from a high percentile.
+    episode_times: VecDeque<Duration>,
     /// The environment keys that must never leave the registry: the native specs, those added by
     /// [`Scheduler::know`] and the run's keys. Other keys are forgotten once no session registers them.
     pinned: HashSet<EnvKey>,
@@ -453,11 +444,14 @@ impl Inner {
         }
     }
 
-    /// How long a session holding leases may go without returning a result before they are re-queued: ten
-    /// times the longest such gap seen in this run, at least [`STALL_FLOOR`], at most the configured lease
-    /// timeout.
+    /// How old a lease may get before its session counts as stalled: ten times the 90th percentile of
+    /// [`Inner::episode_times`], at least [`STALL_FLOOR`], at most the configured lease timeout (`ceiling`). A
+    /// percentile of successes, so neither failures nor a few slow answers raise it for everyone.
     fn stall_timeout(&self, ceiling: Duration) -> Duration {
-        (self.longest_gap * 10).clamp(STALL_FLOOR.min(ceiling), ceiling)
+        let mut times: Vec<Duration> = self.episode_times.iter().copied().collect();
+        times.sort_unstable();
+        let p90 = times.get(times.len() * 9 / 10).copied().unwrap_or_default();
+        (p90 * 10).clamp(STALL_FLOOR.min(ceiling), ceiling)
     }
 
     /// Sets whether session `worker_id` asks for work, keeping [`Inner::asking_by_env`] in step (a lookup per
@@ -493,12 +487,18 @@ impl Inner {
 
     /// Records the results of the session numbered `no` in the lease table, each checked against its job first,
     /// and tallies what became of them.
-    fn record_results(&mut self, no: WorkerNo, results: Vec<(u64, Result<EpisodeResult, JobFailure>)>) -> Tally {
+    fn record_results(
+        &mut self,
+        no: WorkerNo,
+        results: Vec<(u64, Result<EpisodeResult, JobFailure>)>,
+        now: Instant,
+    ) -> Tally {
         let mut tally = Tally::default();
         for (lease_id, mut outcome) in results {
+            let granted = self.book.leased_job(no, lease_id).map(|(_, _, granted)| granted);
             // An impossible result is this worker's error (retried elsewhere), so it never reaches the statistics.
             if let Ok(result) = &outcome
-                && let Some((env, job)) = self.book.leased_job(no, lease_id)
+                && let Some((env, job, _)) = self.book.leased_job(no, lease_id)
             {
                 let max_steps = self.registry.get(env).map_or(u32::MAX, |s| s.max_episode_steps);
                 if let Some(why) = impossible(result, max_steps, job.descriptor_indices.len()) {
@@ -509,7 +509,22 @@ impl Inner {
                     });
                 }
             }
-            tally.add(self.book.complete(no, lease_id, outcome));
+            let answered = outcome.is_ok();
+            let completion = self.book.complete(no, lease_id, outcome);
+            let success = matches!(
+                completion,
+                Completion::Accepted { .. } | Completion::Verifying | Completion::Disputed | Completion::Faulty { .. }
+            );
+            if let Some(granted) = granted
+                && answered
+                && success
+            {
+                if self.episode_times.len() == EPISODE_TIMES {
+                    self.episode_times.pop_front();
+                }
+                self.episode_times.push_back(now.saturating_duration_since(granted));
+            }
+            tally.add(completion);
         }
         tally
     }
@@ -573,17 +588,12 @@ impl Inner {
             }
             let referee = referee_slots_by_env.get(env).is_some_and(|&n| n > 0);
             let (n, others) = ((want - got).min(room), total > slots);
-            let grants = book.grant(no, &session.party, env, n, deadline, others, referee);
+            let grants = book.grant(no, &session.party, env, n, (now, deadline), others, referee);
             if grants.is_empty() {
                 continue;
             }
             let env_index = answer.envs.len() as u32;
             answer.envs.push(env.clone());
-            // Progress is measured from the first lease of a session that held none, not from its last result
-            // long ago.
-            if book.held_by(no) == grants.len() {
-                session.progress = now;
-            }
             for g in grants {
                 let job = book.job(g.batch, g.index).expect("granted jobs exist");
                 if !session.sent.contains(job.policy.hash()) {
@@ -627,6 +637,9 @@ impl Inner {
 pub const QUARANTINE_AFTER: u32 = 32;
 /// The shortest stall timeout: long against any gprl episode and a loaded machine's hiccups.
 pub const STALL_FLOOR: Duration = Duration::from_secs(10);
+/// Answered leases whose ages [`Inner::stall_timeout`] takes its percentile of: enough for a stable 90th
+/// percentile, recent enough to follow a run whose episodes grow longer.
+const EPISODE_TIMES: usize = 512;
 /// Most sessions at once: beyond any real deployment's workers, and a bound on what hostile registrations
 /// can make the coordinator hold.
 pub const MAX_SESSIONS: usize = 65_536;
@@ -781,7 +794,7 @@ impl Scheduler {
                 workers_lost: 0,
                 refused: 0,
                 rate: VecDeque::new(),
-                longest_gap: Duration::ZERO,
+                episode_times: VecDeque::new(),
                 pinned: native.iter().map(EnvKey::of).collect(),
                 quarantined: 0,
                 stalled: 0,
@@ -931,7 +944,6 @@ impl Scheduler {
                 asking: false,
                 failures_in_a_row: 0,
                 quarantined: false,
-                progress: Instant::now(),
                 slow_told: false,
                 party,
             },
@@ -982,12 +994,12 @@ impl Scheduler {
         session.hear(worker_id, now, heard, cached, &self.config);
         let no = session.no;
         inner.set_asking(worker_id, want > 0);
-        let mut tally = inner.record_results(no, results);
+        let mut tally = inner.record_results(no, results, now);
         for (faulty, evidence) in std::mem::take(&mut tally.proven) {
             self.quarantine_proven(inner, faulty, &evidence);
             tally.batch_done = true;
         }
-        tally.requeued |= self.account(inner, worker_id, &tally, now)?;
+        tally.requeued |= self.account(inner, worker_id, &tally)?;
         let answer = inner.lease(worker_id, want, now, &self.config)?;
         drop(guard);
         if tally.batch_done {
@@ -1029,16 +1041,11 @@ impl Scheduler {
         });
     }
 
-    /// Books what session `worker_id`'s results of this round did to it: progress, programs it lacks, retries
+    /// Books what session `worker_id`'s results of this round did to it: programs it lacks, retries
     /// logged, failures in a row, and its quarantine once they reach [`QUARANTINE_AFTER`]. True when that
     /// quarantine re-queued its leases.
-    fn account(&self, inner: &mut Inner, worker_id: &str, tally: &Tally, now: Instant) -> Result<bool, ServiceError> {
+    fn account(&self, inner: &mut Inner, worker_id: &str, tally: &Tally) -> Result<bool, ServiceError> {
         let session = inner.session_mut(worker_id)?;
-        let gap = (tally.returned > 0).then(|| {
-            let since = now.saturating_duration_since(session.progress);
-            session.progress = now;
-            since
-        });
         for h in &tally.missing {
             session.sent.remove(h);
         }
@@ -1064,9 +1071,6 @@ impl Scheduler {
         let broken =
             session.failures_in_a_row >= QUARANTINE_AFTER && !session.quarantined && session.kind != WorkerKind::Local;
         let (name, no) = (session.name.clone(), session.no);
-        if let Some(gap) = gap {
-            inner.longest_gap = inner.longest_gap.max(gap);
-        }
         if !broken {
             return Ok(false);
         }
@@ -1243,38 +1247,38 @@ impl Scheduler {
             }
         }
         requeued += inner.book.expire(now);
-        // A session that holds leases but returns nothing for far longer than this run's results ever took
-        // (heartbeats alone do not count) loses them: it stalls the generation otherwise.
+        // A session holding a lease far older than this run's episodes take (a high percentile of answered
+        // leases' ages) loses its leases and is quarantined: it stalls the generation otherwise. Per lease, so
+        // answering some leases, or failing them, does not keep the others.
         let stall = inner.stall_timeout(self.config.lease_timeout);
-        let stalled: Vec<(String, WorkerNo, String, usize)> = inner
-            .workers
-            .iter()
-            .filter(|(_, s)| {
-                inner.book.held_by(s.no) > 0 && !s.quarantined && now.saturating_duration_since(s.progress) > stall
-            })
-            .map(|(id, s)| (id.clone(), s.no, s.name.clone(), inner.book.held_by(s.no)))
-            .collect();
-        for (id, no, name, held) in stalled {
+        for (no, age) in inner.book.stalled(now, stall) {
+            let Some((id, name)) = inner
+                .workers
+                .iter()
+                .find(|(_, s)| s.no == no && !s.quarantined)
+                .map(|(id, s)| (id.clone(), s.name.clone()))
+            else {
+                continue;
+            };
             let n = inner.book.revoke(no);
             // Quarantined too: given new leases it would stall the next generation as long again.
-            if !inner.workers.contains_key(&id) {
-                continue;
-            }
             inner.quarantine(&id);
             inner.stalled += 1;
             requeued += n;
             tracing::warn!(
-                "worker {name} ({id}) quarantined: it held {held} lease(s) but returned no result for {:.1} s \
-                 (this run's results have come at most {:.1} s apart); {n} lease(s) re-queued for other workers",
+                "worker {name} ({id}) quarantined: it returned no result for a lease it has held {:.1} s, more than \
+                 {:.1} s (ten times the time 90 % of this run's answered leases took, at least {:.0} s); {n} \
+                 lease(s) re-queued for other workers",
+                age.as_secs_f64(),
                 stall.as_secs_f64(),
-                inner.longest_gap.as_secs_f64()
+                STALL_FLOOR.as_secs_f64()
             );
             self.emit(WorkerEvent::Quarantined {
                 name,
                 id,
                 why: format!(
-                    "it held {held} lease(s) but returned no result for {:.1} s",
-                    stall.as_secs_f64()
+                    "it returned no result for a lease it has held {:.1} s",
+                    age.as_secs_f64()
                 ),
             });
         }
@@ -1710,6 +1714,56 @@ mod tests {
         assert_eq!((snap.book.requeued, snap.workers_stalled, snap.jobs_queued), (4, 1, 4));
         assert_eq!(snap.workers_quarantined, 1);
         assert!(s.poll_once(&staller, vec![], 4, &[]).unwrap().jobs.is_empty());
+    }
+
+    #[test]
+    fn a_lease_stalls_by_its_own_age_whatever_else_its_session_returns() {
+        let s = Scheduler::new(SchedulerConfig::default(), native());
+        let trickler = register(&s, "trickler", 1, vec![cartpole()]);
+        s.submit(EnvKey::of(&cartpole()), jobs(10)).unwrap();
+        let leases = s.poll_once(&trickler, vec![], 10, &[]).unwrap().jobs;
+        assert_eq!(leases.len(), 10);
+        // One "missing program" answer: a failure, re-queued, and no progress for the nine leases it keeps.
+        let missing = JobFailure {
+            kind: FailureKind::MissingProgram,
+            message: "gone".into(),
+            retryable: true,
+        };
+        s.poll_once(&trickler, vec![(leases[0].lease_id, Err(missing))], 0, &[])
+            .unwrap();
+        let t0 = Instant::now();
+        let at = STALL_FLOOR + Duration::from_secs(1);
+        s.lock().workers.get_mut(&trickler).unwrap().last_seen = t0 + at;
+        s.reap(t0 + at);
+        let snap = s.snapshot();
+        assert_eq!((snap.workers_stalled, snap.workers_quarantined), (1, 1));
+        assert_eq!(
+            snap.jobs_queued, 10,
+            "its nine leases and the failed job are queued again"
+        );
+    }
+
+    #[test]
+    fn the_stall_timeout_follows_most_answered_leases_not_the_slowest() {
+        let s = Scheduler::new(SchedulerConfig::default(), native());
+        let ceiling = Duration::from_secs(600);
+        let mut inner = s.lock();
+        assert_eq!(inner.stall_timeout(ceiling), STALL_FLOOR, "nothing answered yet");
+        // 95 quick answers and 5 that took 300 s: the slow 5 % do not raise it.
+        inner.episode_times = (0..100)
+            .map(|i| {
+                if i % 20 == 0 {
+                    Duration::from_secs(300)
+                } else {
+                    Duration::from_millis(50)
+                }
+            })
+            .collect();
+        assert_eq!(inner.stall_timeout(ceiling), STALL_FLOOR);
+        // Episodes that really take 3 s each give 30 s; the lease timeout caps it.
+        inner.episode_times = vec![Duration::from_secs(3); 100].into();
+        assert_eq!(inner.stall_timeout(ceiling), Duration::from_secs(30));
+        assert_eq!(inner.stall_timeout(Duration::from_secs(20)), Duration::from_secs(20));
     }
 
     #[test]
