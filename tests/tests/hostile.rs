@@ -492,3 +492,135 @@ fn with_one_party_only_the_run_waits_saying_so_without_spinning() {
         let _ = runtime.block_on(c);
     }
 }
+
+/// The coordinator's resident memory in bytes (Linux), from `/proc/PID/status`.
+fn rss(pid: u32) -> u64 {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).expect("read /proc status");
+    let line = status.lines().find(|l| l.starts_with("VmRSS:")).expect("VmRSS");
+    let kb: u64 = line
+        .split_whitespace()
+        .nth(1)
+        .and_then(|v| v.parse().ok())
+        .expect("VmRSS in kB");
+    kb * 1024
+}
+
+/// A registration of `envs` made-up environments of 4096 three-letter observation names each (no bounds, so the
+/// names are all its size): 12 KiB of names on the wire per environment, several times that stored.
+fn made_up_registration(name: &str, first: usize, envs: usize) -> v1::RegisterRequest {
+    let space = |n: u32, names: Vec<String>| v1::Space {
+        discrete_n: n,
+        low: Vec::new(),
+        high: Vec::new(),
+        names,
+    };
+    let mut req = registration(name, 1, "");
+    req.envs = (first..first + envs)
+        .map(|i| v1::EnvSpec {
+            id: format!("MadeUp-{i}"),
+            implementation: "gymnasium".into(),
+            version: "1".into(),
+            observation: Some(space(0, vec!["abc".into(); 4096])),
+            action: Some(space(2, Vec::new())),
+            max_episode_steps: 10,
+        })
+        .collect();
+    req
+}
+
+/// What one peer can make the coordinator hold is bounded: made-up `cached_programs` hashes are not stored, a
+/// registration whose specs take too much stored is refused, as is one passing the budget of all specs together,
+/// and a Work stream that never sends its first message is closed. On main 61d0e47 two million made-up hashes
+/// were all kept (the issue measured 701 MB), every registration was accepted, and such a stream stayed open.
+#[test]
+fn what_a_peer_can_make_the_coordinator_hold_is_bounded() {
+    let _guard = serial();
+    let dir = scratch(TMP, "memory");
+    let cfg = write(&dir, "run.toml", SMALL_CARTPOLE);
+    let out = dir.join("run");
+    // A long heartbeat: the sessions below do not poll, and must outlive the test.
+    let (mut coordinator, port) = start_remote_run(bins!(), &cfg, &out, &["--heartbeat-ms", "5000"]);
+    let runtime = tokio::runtime::Runtime::new().unwrap();
+    runtime.block_on(async {
+        let mut client = CoordinatorClient::connect(format!("http://127.0.0.1:{port}"))
+            .await
+            .expect("connect")
+            .max_encoding_message_size(64 << 20);
+        let before = rss(coordinator.pid());
+        // Two million made-up cached programs on one Work stream, in messages of 100 000.
+        let id = client
+            .register(registration("cacher", 1, ""))
+            .await
+            .unwrap()
+            .into_inner()
+            .worker_id;
+        let (tx, rx) = tokio::sync::mpsc::channel(4);
+        let mut first = true;
+        let sender = tokio::spawn(async move {
+            for m in 0..20u32 {
+                let hashes = (0..100_000u32).map(|i| format!("{m:08x}{i:056x}")).collect();
+                let worker_id = if std::mem::take(&mut first) {
+                    id.clone()
+                } else {
+                    String::new()
+                };
+                let message = v1::WorkRequest {
+                    worker_id,
+                    cached_programs: hashes,
+                    ..Default::default()
+                };
+                if tx.send(message).await.is_err() {
+                    break;
+                }
+            }
+            // Keep the stream open while the memory is measured.
+            tokio::time::sleep(Duration::from_secs(3)).await;
+        });
+        let _stream = client
+            .work(tokio_stream::wrappers::ReceiverStream::new(rx))
+            .await
+            .expect("work");
+        sender.await.unwrap();
+        let cached = rss(coordinator.pid());
+        eprintln!(
+            "RSS {} MB before, {} MB after 2 000 000 made-up cached programs",
+            before >> 20,
+            cached >> 20
+        );
+        assert!(cached < before + (100 << 20), "{} MB more", (cached - before) >> 20);
+        // A registration at the wire limits (256 environments, ~1 M names) takes more than one registration may
+        // stored; registrations of 60 environments fit one at a time, until all of them pass the total budget.
+        let status = client
+            .register(made_up_registration("big", 0, 256))
+            .await
+            .expect_err("too big");
+        assert_eq!(status.code(), tonic::Code::ResourceExhausted, "{status}");
+        let mut accepted = 0;
+        let mut refused = None;
+        for i in 0..8 {
+            match client
+                .register(made_up_registration(&format!("spec-{i}"), 1000 + 100 * i, 60))
+                .await
+            {
+                Ok(_) => accepted += 1,
+                Err(status) => {
+                    refused = Some(status);
+                    break;
+                }
+            }
+        }
+        let refused = refused.expect("the specs' budget refuses a registration");
+        assert_eq!(refused.code(), tonic::Code::ResourceExhausted, "{refused}");
+        assert!((1..8).contains(&accepted), "{accepted} accepted");
+        let specs = rss(coordinator.pid());
+        eprintln!("RSS {} MB after {accepted} registrations of made-up specs", specs >> 20);
+        // A Work stream that never says whose it is gets as long as a silent session (15 s here), not forever.
+        let t0 = Instant::now();
+        let never = tokio_stream::pending::<v1::WorkRequest>();
+        let ended = tokio::time::timeout(Duration::from_secs(30), client.work(never)).await;
+        let status = ended.expect("the stream is closed").expect_err("no first message");
+        assert_eq!(status.code(), tonic::Code::DeadlineExceeded, "{status}");
+        assert!(t0.elapsed() < Duration::from_secs(20), "{:?}", t0.elapsed());
+    });
+    coordinator.kill();
+}

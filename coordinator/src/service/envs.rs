@@ -37,12 +37,54 @@ pub struct EnvRegistry {
     /// The known specs, at most one per [`EnvKey`] ([`EnvRegistry::add`] skips known keys), in the order first
     /// seen; [`EnvRegistry::remove`] drops those no session registers any more.
     specs: Vec<EnvSpec>,
+    /// What `specs` hold in memory, by [`stored_bytes`]: kept with every addition and removal, so registrations
+    /// can be held to a budget of what is stored, not of what was sent.
+    stored: usize,
+}
+
+/// An estimate of the memory `spec` holds: the struct, its strings, and per name a `String` and its allocation
+/// (which is what makes an expanded spec several times its wire size).
+pub fn stored_bytes(spec: &EnvSpec) -> usize {
+    /// A heap allocation's bookkeeping and rounding (glibc's smallest chunk is 32 bytes).
+    const ALLOCATION: usize = 32;
+    let text = |s: &String| s.len() + ALLOCATION;
+    let names = |n: &[String]| n.iter().map(|s| std::mem::size_of::<String>() + text(s)).sum::<usize>();
+    let action = match &spec.action {
+        ActionSpace::Discrete { names: n, .. } => names(n),
+        ActionSpace::Box { low, high, names: n } => 4 * (low.len() + high.len()) + 2 * ALLOCATION + names(n),
+    };
+    std::mem::size_of::<EnvSpec>()
+        + text(&spec.id)
+        + text(&spec.implementation)
+        + text(&spec.version)
+        + names(&spec.obs_names)
+        + action
 }
 
 impl EnvRegistry {
     /// A registry that already knows `specs` (the coordinator's native environments).
     pub fn with(specs: Vec<EnvSpec>) -> EnvRegistry {
-        EnvRegistry { specs }
+        let stored = specs.iter().map(stored_bytes).sum();
+        EnvRegistry { specs, stored }
+    }
+
+    /// What the known specs hold in memory ([`stored_bytes`]).
+    pub fn stored(&self) -> usize {
+        self.stored
+    }
+
+    /// What [`EnvRegistry::add`] of `incoming` would add to [`EnvRegistry::stored`]: its specs not known yet,
+    /// each key once.
+    pub fn cost(&self, incoming: &[EnvSpec]) -> usize {
+        incoming
+            .iter()
+            .enumerate()
+            .filter(|&(i, spec)| {
+                let key = EnvKey::of(spec);
+                self.get(&key).is_none() && !incoming[..i].iter().any(|s| EnvKey::of(s) == key)
+            })
+            .map(|(_, spec)| stored_bytes(spec))
+            .sum()
     }
 
     /// The spec registered under `key`.
@@ -73,6 +115,7 @@ impl EnvRegistry {
     pub fn add(&mut self, incoming: &[EnvSpec]) {
         for spec in incoming {
             if self.get(&EnvKey::of(spec)).is_none() {
+                self.stored += stored_bytes(spec);
                 self.specs.push(spec.clone());
             }
         }
@@ -80,8 +123,14 @@ impl EnvRegistry {
 
     /// Forgets the spec of `key` (the scheduler keeps the native and the run's keys).
     pub fn remove(&mut self, key: &EnvKey) {
-        self.specs
-            .retain(|s| !(s.id == key.id && s.implementation == key.implementation && s.version == key.version));
+        let stored = &mut self.stored;
+        self.specs.retain(|s| {
+            let gone = s.id == key.id && s.implementation == key.implementation && s.version == key.version;
+            if gone {
+                *stored -= stored_bytes(s);
+            }
+            !gone
+        });
     }
 
     /// The first spec (in registration order) that answers `query`.

@@ -204,6 +204,9 @@ pub struct LeaseBook {
     open: HashMap<EnvKey, usize>,
     /// The history counters.
     stats: BookStats,
+    /// For each program hash, how many jobs of the batches held here run it: the programs the coordinator has
+    /// and may send, which a worker's list of cached programs is checked against.
+    programs: HashMap<String, usize>,
 }
 
 /// Whether a session `worker` of `party` can confirm the rare outcome `held` (none held: anything goes): a
@@ -245,6 +248,7 @@ impl LeaseBook {
             held: HashMap::new(),
             open: HashMap::new(),
             stats: BookStats::default(),
+            programs: HashMap::new(),
         }
     }
 
@@ -297,6 +301,9 @@ impl LeaseBook {
         let id = self.next_batch;
         self.next_batch += 1;
         let n = jobs.len();
+        for job in &jobs {
+            *self.programs.entry(job.policy.hash().to_string()).or_default() += 1;
+        }
         let queue = self.pending.entry(env.clone()).or_default();
         queue.extend((0..n).map(|index| JobRef { batch: id, index }));
         *self.open.entry(env.clone()).or_default() += n;
@@ -710,7 +717,7 @@ impl LeaseBook {
         if !self.is_finished(batch) {
             return None;
         }
-        let state = self.batches.remove(&batch)?;
+        let state = self.remove_batch(batch)?;
         if let Some(e) = state.failure {
             return Some(Err(e));
         }
@@ -719,6 +726,25 @@ impl LeaseBook {
             .into_iter()
             .map(|r| r.expect("remaining == 0 means every result is set"))
             .collect()))
+    }
+
+    /// Removes batch `id` and forgets its programs.
+    fn remove_batch(&mut self, id: BatchId) -> Option<BatchState> {
+        let state = self.batches.remove(&id)?;
+        for job in &state.jobs {
+            if let Some(n) = self.programs.get_mut(job.policy.hash()) {
+                *n -= 1;
+                if *n == 0 {
+                    self.programs.remove(job.policy.hash());
+                }
+            }
+        }
+        Some(state)
+    }
+
+    /// Whether a job held here runs the program with this hash (one the coordinator has and may send).
+    pub fn knows_program(&self, hash: &str) -> bool {
+        self.programs.contains_key(hash)
     }
 
     /// Fails a batch: its queued jobs are dropped and its leases revoked (their results will be ignored).
@@ -753,7 +779,7 @@ impl LeaseBook {
     /// Removes a batch whatever its state (the evaluator gave up on it).
     pub fn abandon(&mut self, batch_id: BatchId) {
         self.fail_batch(batch_id, EvalError::Interrupted("batch abandoned".into()));
-        self.batches.remove(&batch_id);
+        self.remove_batch(batch_id);
     }
 }
 
@@ -999,6 +1025,22 @@ mod tests {
         );
         let both = book.stalled(t0 + Duration::from_secs(16), limit);
         assert_eq!(both.iter().map(|&(w, _)| w).collect::<Vec<_>>(), vec![1, 2]);
+    }
+
+    #[test]
+    fn the_book_knows_the_programs_of_the_batches_it_holds_and_forgets_them_with_the_batch() {
+        let mut book = LeaseBook::new(3);
+        let hash = jobs(1)[0].policy.hash().to_string();
+        assert!(!book.knows_program(&hash));
+        let a = book.submit(key(), jobs(2));
+        let b = book.submit(key(), jobs(1));
+        assert!(book.knows_program(&hash) && !book.knows_program("made-up"));
+        book.abandon(a);
+        assert!(book.knows_program(&hash), "batch b still runs it");
+        let g = book.grant(1, &party(1), &key(), 1, (Instant::now(), later()), true, false)[0];
+        book.complete(1, g.lease_id, result(1.0));
+        book.take(b).expect("done").expect("ok");
+        assert!(!book.knows_program(&hash));
     }
 
     #[test]

@@ -195,7 +195,8 @@ struct Session {
     /// of these environments in this order.
     envs: Vec<EnvKey>,
     /// Hashes of the programs the worker is taken to hold: added when a poll sends a program or the worker
-    /// lists it as cached, removed when it reports one missing, so the next lease of that program sends it again.
+    /// lists as cached one the coordinator has, removed when it reports one missing, so the next lease of that
+    /// program sends it again; at most [`MAX_SENT_PROGRAMS`].
     sent: HashSet<String>,
     /// When the session registered or last polled; [`Scheduler::reap`] drops a remote session silent for longer
     /// than [`SchedulerConfig::heartbeat_timeout`].
@@ -225,8 +226,8 @@ struct Session {
 
 impl Session {
     /// On a message of this session (`heard`: it is its heartbeat) or a grant on the coordinator's initiative:
-    /// the heartbeat, once a warning that it came late, and the programs it lists as cached.
-    fn hear(&mut self, worker_id: &str, now: Instant, heard: bool, cached: &[String], config: &SchedulerConfig) {
+    /// the heartbeat, and once a warning that it came late.
+    fn hear(&mut self, worker_id: &str, now: Instant, heard: bool, config: &SchedulerConfig) {
         let gap = now.saturating_duration_since(self.last_seen);
         if heard && gap > config.heartbeat && self.kind != WorkerKind::Local && !self.slow_told {
             self.slow_told = true;
@@ -242,8 +243,17 @@ impl Session {
         if heard {
             self.last_seen = now;
         }
-        self.sent.extend(cached.iter().cloned());
     }
+}
+
+/// Takes a session's worker, whose programs are `sent` ([`Session::sent`]), to hold the program `hash`. At
+/// [`MAX_SENT_PROGRAMS`] the set starts again empty: a program believed sent that the worker lacks is reported
+/// missing and sent again, so forgetting is safe, and what a session makes the coordinator hold stays bounded.
+fn note_sent(sent: &mut HashSet<String>, hash: &str) {
+    if sent.len() >= MAX_SENT_PROGRAMS {
+        sent.clear();
+    }
+    sent.insert(hash.to_string());
 }
 
 /// What became of the results of one message, as [`Inner::record_results`] counts them.
@@ -597,7 +607,7 @@ impl Inner {
             for g in grants {
                 let job = book.job(g.batch, g.index).expect("granted jobs exist");
                 if !session.sent.contains(job.policy.hash()) {
-                    session.sent.insert(job.policy.hash().to_string());
+                    note_sent(&mut session.sent, job.policy.hash());
                     answer.programs.push(Arc::clone(&job.policy));
                 }
                 answer.jobs.push(LeasedJob {
@@ -637,9 +647,18 @@ impl Inner {
 pub const QUARANTINE_AFTER: u32 = 32;
 /// The shortest stall timeout: long against any gprl episode and a loaded machine's hiccups.
 pub const STALL_FLOOR: Duration = Duration::from_secs(10);
+/// Most program hashes kept per session as held by its worker ([`note_sent`]): more than the programs
+/// of several generations' batches, a bound on what one session's `cached_programs` can make the coordinator
+/// hold.
+const MAX_SENT_PROGRAMS: usize = 4096;
 /// Answered leases whose ages [`Inner::stall_timeout`] takes its percentile of: enough for a stable 90th
 /// percentile, recent enough to follow a run whose episodes grow longer.
 const EPISODE_TIMES: usize = 512;
+/// Most memory the new specs of one registration may take stored ([`super::envs::stored_bytes`]): far beyond
+/// any real environment's names and bounds.
+pub const MAX_SPEC_STORED_PER_SESSION: usize = 16 << 20;
+/// Most memory all known specs may take stored, native ones included.
+pub const MAX_SPEC_STORED: usize = 64 << 20;
 /// Most sessions at once: beyond any real deployment's workers, and a bound on what hostile registrations
 /// can make the coordinator hold.
 pub const MAX_SESSIONS: usize = 65_536;
@@ -880,6 +899,18 @@ impl Scheduler {
             inner.refused += 1;
             return Err(e);
         }
+        // Specs are held to a budget of what they take stored (several times their wire size), per registration
+        // and for all sessions together; a spec is freed when the last session that registered it goes.
+        let cost = inner.registry.cost(&reg.envs);
+        let stored = inner.registry.stored();
+        if cost > MAX_SPEC_STORED_PER_SESSION || stored + cost > MAX_SPEC_STORED {
+            inner.refused += 1;
+            return Err(ServiceError::Exhausted(format!(
+                "the registration's new environment specs take {cost} bytes stored, beside the {stored} the \
+                 connected workers' specs take; this coordinator keeps at most {MAX_SPEC_STORED_PER_SESSION} per \
+                 registration and {MAX_SPEC_STORED} in all"
+            )));
+        }
         // The coordinator's own slots are trusted by construction; a remote session is who its credential says.
         let party = match reg.kind {
             WorkerKind::Local => Party::Referee,
@@ -991,8 +1022,15 @@ impl Scheduler {
         let mut guard = self.lock();
         let inner = &mut *guard;
         let session = inner.session_mut(worker_id)?;
-        session.hear(worker_id, now, heard, cached, &self.config);
+        session.hear(worker_id, now, heard, &self.config);
         let no = session.no;
+        // Only programs the coordinator has can be cached: a made-up hash is ignored, not stored.
+        let Inner { book, workers, .. } = inner;
+        if let Some(session) = workers.get_mut(worker_id) {
+            for hash in cached.iter().filter(|h| book.knows_program(h)) {
+                note_sent(&mut session.sent, hash);
+            }
+        }
         inner.set_asking(worker_id, want > 0);
         let mut tally = inner.record_results(no, results, now);
         for (faulty, evidence) in std::mem::take(&mut tally.proven) {
@@ -1839,6 +1877,53 @@ mod tests {
         // The trusted session leaving takes its referee slots with it.
         s.end_session(&referee, "test");
         assert!(!s.lock().referee_for(&EnvKey::of(&cartpole())));
+    }
+
+    #[test]
+    fn specs_are_held_to_a_budget_of_what_they_take_stored_and_freed_with_their_last_session() {
+        let s = Scheduler::new(SchedulerConfig::default(), native());
+        // A made-up spec of 131 072 short names: about 8 MiB stored.
+        let spec = |i: usize| {
+            let mut made_up = cartpole();
+            made_up.id = format!("MadeUp-{i}");
+            made_up.implementation = "gymnasium".into();
+            made_up.obs_names = (0..1 << 17).map(|n| format!("o{n}")).collect();
+            made_up
+        };
+        let cost = crate::service::envs::stored_bytes(&spec(0));
+        assert!((4 << 20..MAX_SPEC_STORED_PER_SESSION).contains(&cost), "{cost}");
+        let fit = (MAX_SPEC_STORED - s.lock().registry.stored()) / cost;
+        let ids: Vec<String> = (0..fit)
+            .map(|i| register(&s, &format!("w{i}"), 1, vec![spec(i)]))
+            .collect();
+        let over = s.register(Registration {
+            kind: WorkerKind::Rust,
+            name: "one too many".into(),
+            slots: 1,
+            envs: vec![spec(fit)],
+            previous_id: None,
+            unavailable: Vec::new(),
+            credential: String::new(),
+        });
+        assert!(matches!(over, Err(ServiceError::Exhausted(_))), "{over:?}");
+        // One registration of twice that is refused on its own.
+        let mut big = spec(fit + 1);
+        big.obs_names.extend((0..1 << 18).map(|n| format!("p{n}")));
+        let alone = Scheduler::new(SchedulerConfig::default(), native());
+        let refused = alone.register(Registration {
+            kind: WorkerKind::Rust,
+            name: "big".into(),
+            slots: 1,
+            envs: vec![big],
+            previous_id: None,
+            unavailable: Vec::new(),
+            credential: String::new(),
+        });
+        assert!(matches!(refused, Err(ServiceError::Exhausted(_))), "{refused:?}");
+        // The last session of a spec leaving frees its share of the budget.
+        s.end_session(&ids[0], "test");
+        register(&s, "again", 1, vec![spec(fit)]);
+        assert!(s.lock().registry.stored() <= MAX_SPEC_STORED);
     }
 
     #[test]

@@ -131,12 +131,21 @@ impl Coordinator for CoordinatorService {
 
     async fn work(&self, request: Request<Streaming<v1::WorkRequest>>) -> Result<Response<WorkStream>, Status> {
         let mut inbound = request.into_inner();
-        let first = match inbound.next().await {
-            Some(message) => message?,
-            None => {
+        // A stream that never says whose it is holds a connection and a task: it gets as long as a session may
+        // stay silent.
+        let deadline = self.scheduler.config().heartbeat_timeout;
+        let first = match tokio::time::timeout(deadline, inbound.next()).await {
+            Ok(Some(message)) => message?,
+            Ok(None) => {
                 return Err(
                     ServiceError::InvalidArgument("the Work stream ended before its first message".into()).into(),
                 );
+            }
+            Err(_) => {
+                return Err(Status::deadline_exceeded(format!(
+                    "no first message on the Work stream within {:.1} s (the heartbeat timeout)",
+                    deadline.as_secs_f64()
+                )));
             }
         };
         check_results(first.results.len())?;
