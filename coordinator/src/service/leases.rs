@@ -7,11 +7,13 @@
 //! current time in, which keeps every rule here unit-testable.
 
 use std::collections::{HashMap, VecDeque};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use gprl_core::{FailureKind, JobFailure};
 
 use super::envs::EnvKey;
+use super::quorum::{self, Check, Party, Vote};
+use gprl_engine::eval::ucb::admissible;
 use gprl_engine::eval::{EpisodeJob, EpisodeResult, EvalError};
 
 /// A worker session's number (local and remote workers alike).
@@ -51,44 +53,31 @@ struct BatchState {
     /// Why the batch failed, once it has (a job failed for good, or the batch was abandoned): its queued jobs and
     /// leases are gone, later results are dropped, and [`LeaseBook::take`] returns this error.
     failure: Option<EvalError>,
+    /// Each job's rare outcome held for confirmation (see [`Rare`]), `None` when there is none.
+    rare: Vec<Option<Rare>>,
 }
 
-/// Where a job sampled for verification stands: a result is accepted only once two workers agree bit for bit.
-#[derive(Clone, Debug, Default)]
-enum Check {
-    /// Not sampled, or no result yet.
-    #[default]
-    None,
-    /// One worker's result, waiting for another worker's.
-    First(WorkerNo, EpisodeResult),
-    /// Two workers disagreed; a third settles which one is faulty.
-    Disputed([(WorkerNo, EpisodeResult); 2]),
+/// A rare outcome of a job — a non-retryable failure, or a return no statistic admits (NaN, ±inf, beyond
+/// ±1e100) — held until a second session confirms it (another party's when verification is on; a referee's
+/// counts at once): one session's word alone never fails a run or invalidates a policy. Honest runs have few, so
+/// confirming them costs little. Cleared by an accepted result.
+#[derive(Clone, Debug)]
+struct Rare {
+    /// The session that reported it.
+    worker: WorkerNo,
+    /// The party behind that session.
+    party: Party,
+    /// What it was: only the same kind confirms it.
+    kind: RareKind,
 }
 
-/// Two results of one episode agree: the same bits (an episode is a pure function of bytecode, environment and
-/// seed, so any difference proves a faulty or dishonest worker).
-fn same(a: &EpisodeResult, b: &EpisodeResult) -> bool {
-    a.episode_return.to_bits() == b.episode_return.to_bits()
-        && a.steps == b.steps
-        && a.descriptor.len() == b.descriptor.len()
-        && a.descriptor
-            .iter()
-            .zip(&b.descriptor)
-            .all(|(x, y)| x.to_bits() == y.to_bits())
-}
-
-/// Whether a job is replicated for verification: a hash of its policy and seed below `fraction` of the range,
-/// so the sample is the same in every run and worker count.
-fn sampled(job: &EpisodeJob, fraction: f64) -> bool {
-    if fraction <= 0.0 {
-        return false;
-    }
-    // FNV-1a over the policy hash and the seed.
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in job.policy.hash().bytes().chain(job.seed.to_le_bytes()) {
-        h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
-    }
-    (h as f64) < fraction * (u64::MAX as f64)
+/// The kinds of [`Rare`] outcome.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum RareKind {
+    /// A non-retryable failure.
+    Failure,
+    /// A return no statistic admits.
+    Inadmissible,
 }
 
 /// A job handed to one worker, live in [`LeaseBook::leases`] until its result is returned, the worker is
@@ -98,8 +87,16 @@ struct Lease {
     job: JobRef,
     /// The worker session holding the lease, the only one whose result for it is accepted.
     worker: WorkerNo,
+    /// The party behind that session, whose result the job's quorum counts.
+    party: Party,
+    /// When it was granted: its age is what stall detection measures, and a result's age is how long an episode
+    /// took on that worker, queueing there included.
+    granted: Instant,
     /// When [`LeaseBook::expire`] re-queues the job if no result came (granted as now plus the lease timeout).
     deadline: Instant,
+    /// Granted while no other session could run the job's environment: a rare outcome of this lease is
+    /// confirmed by nobody else (unless verification asks for another party).
+    alone: bool,
 }
 
 /// A job leased to a worker.
@@ -138,19 +135,24 @@ pub enum Completion {
     },
     /// The job failed for good, and with it its batch.
     BatchFailed,
-    /// The result is held until another worker's agrees (verification): the job went back to the queue.
+    /// A rare outcome (a non-retryable failure, a return no statistic admits) is held until another session
+    /// confirms it: the job went back to the queue.
+    Confirming {
+        /// What was reported, for the log.
+        message: String,
+    },
+    /// The result is held until another party's confirms it (verification): the job went back to the queue.
     Verifying,
-    /// Two workers disagreed on the job; it went back to the queue for a third.
+    /// The job's results disagree; it went back to the queue for a referee or a further credential.
     Disputed,
-    /// A third worker settled a dispute: `faulty` returned a result two others contradict. The agreed result
-    /// was accepted; the scheduler quarantines `faulty` and redoes its results ([`LeaseBook::redo`]).
+    /// The job's quorum decided and proved sessions wrong: each of `proven` returned a result that a referee or
+    /// two distinct credentials contradict. The decided result was accepted; the scheduler quarantines those
+    /// sessions and redoes their results ([`LeaseBook::redo`]).
     Faulty {
-        /// The worker proven wrong.
-        faulty: WorkerNo,
+        /// The sessions proven wrong, each with what differed, for the log.
+        proven: Vec<(WorkerNo, String)>,
         /// The batch now has all its results.
         batch_done: bool,
-        /// What differed, for the log.
-        evidence: String,
     },
 }
 
@@ -184,6 +186,31 @@ pub struct LeaseBook {
     open: HashMap<EnvKey, usize>,
     /// The history counters.
     stats: BookStats,
+    /// For each program hash, how many jobs of the batches held here run it: the programs the coordinator has
+    /// and may send, which a worker's list of cached programs is checked against.
+    programs: HashMap<String, usize>,
+}
+
+/// Whether a session `worker` of `party` can confirm the rare outcome `held` (none held: anything goes): a
+/// referee always; with verification on (`verify`) only another party; else another session, or the same one
+/// when no other can run the job (`!others_can_run`).
+fn confirms(held: Option<&Rare>, worker: WorkerNo, party: &Party, verify: bool, others_can_run: bool) -> bool {
+    match held {
+        None => true,
+        Some(_) if *party == Party::Referee => true,
+        Some(r) if verify => r.party != *party,
+        Some(r) => r.worker != worker || !others_can_run,
+    }
+}
+
+/// The error that fails a batch for good because of `job`, after `attempts` attempts.
+fn job_failed(job: &EpisodeJob, attempts: u32, message: String) -> EvalError {
+    EvalError::JobFailed {
+        policy_hash: job.policy.hash().to_string(),
+        seed: job.seed,
+        attempts,
+        message,
+    }
 }
 
 /// How many queued jobs a worker skips over looking for one it did not fail on.
@@ -203,6 +230,7 @@ impl LeaseBook {
             held: HashMap::new(),
             open: HashMap::new(),
             stats: BookStats::default(),
+            programs: HashMap::new(),
         }
     }
 
@@ -223,7 +251,7 @@ impl LeaseBook {
                 if batch.by[index] == Some(worker) && batch.results[index].is_some() {
                     batch.results[index] = None;
                     batch.by[index] = None;
-                    batch.check[index] = Check::None;
+                    batch.check[index] = Check::default();
                     batch.remaining += 1;
                     again.push((batch.env.clone(), JobRef { batch: id, index }));
                 }
@@ -255,6 +283,9 @@ impl LeaseBook {
         let id = self.next_batch;
         self.next_batch += 1;
         let n = jobs.len();
+        for job in &jobs {
+            *self.programs.entry(job.policy.hash().to_string()).or_default() += 1;
+        }
         let queue = self.pending.entry(env.clone()).or_default();
         queue.extend((0..n).map(|index| JobRef { batch: id, index }));
         *self.open.entry(env.clone()).or_default() += n;
@@ -268,19 +299,36 @@ impl LeaseBook {
                 avoid: vec![None; n],
                 remaining: n,
                 by: vec![None; n],
-                check: vec![Check::None; n],
+                check: vec![Check::default(); n],
                 failure: None,
+                rare: vec![None; n],
             },
         );
         self.stats.batches += 1;
         id
     }
 
-    /// The environment and the job of the live lease `lease_id`, if `worker` holds it.
-    pub fn leased_job(&self, worker: WorkerNo, lease_id: u64) -> Option<(&EnvKey, &EpisodeJob)> {
+    /// The environment and the job of the live lease `lease_id`, if `worker` holds it, and when it was granted.
+    pub fn leased_job(&self, worker: WorkerNo, lease_id: u64) -> Option<(&EnvKey, &EpisodeJob, Instant)> {
         let lease = self.leases.get(&lease_id).filter(|l| l.worker == worker)?;
         let batch = self.batches.get(&lease.job.batch)?;
-        Some((&batch.env, batch.jobs.get(lease.job.index)?))
+        Some((&batch.env, batch.jobs.get(lease.job.index)?, lease.granted))
+    }
+
+    /// The workers holding a lease granted more than `limit` before `now`, each once, with how old its oldest
+    /// lease is.
+    pub fn stalled(&self, now: Instant, limit: Duration) -> Vec<(WorkerNo, Duration)> {
+        let mut oldest: HashMap<WorkerNo, Duration> = HashMap::new();
+        for lease in self.leases.values() {
+            let age = now.saturating_duration_since(lease.granted);
+            if age > limit {
+                let entry = oldest.entry(lease.worker).or_default();
+                *entry = (*entry).max(age);
+            }
+        }
+        let mut out: Vec<_> = oldest.into_iter().collect();
+        out.sort_unstable_by_key(|&(worker, _)| worker);
+        out
     }
 
     /// Jobs of `env` not finished yet (queued or leased).
@@ -313,15 +361,38 @@ impl LeaseBook {
         self.pending.iter().filter(|(_, q)| !q.is_empty()).map(|(k, _)| k)
     }
 
-    /// Leases up to `max` queued jobs of `env` to `worker` until `deadline`. Jobs that last failed on this
-    /// worker are passed over when `others_can_run` (another worker can run `env`).
+    /// Queued jobs of `env` under verification that no party among `parties` can help decide ([`Check::wants`];
+    /// `referee`: a referee can run `env`): they wait for another party to connect.
+    pub fn unverifiable(&self, env: &EnvKey, parties: &[Party], referee: bool) -> usize {
+        let Some(queue) = self.pending.get(env) else { return 0 };
+        queue
+            .iter()
+            .filter(|j| {
+                self.batches.get(&j.batch).is_some_and(|b| {
+                    b.failure.is_none()
+                        && b.results[j.index].is_none()
+                        && !parties.iter().any(|p| {
+                            b.check[j.index].wants(p, referee) && confirms(b.rare[j.index].as_ref(), 0, p, true, true)
+                        })
+                })
+            })
+            .count()
+    }
+
+    /// Leases up to `max` queued jobs of `env` to `worker`, of `party`, from `granted` until `deadline`. Jobs that last failed on
+    /// this worker are passed over when `others_can_run` (another worker can run `env`); jobs under verification
+    /// whose quorum `party` cannot help ([`Check::wants`]; `referee`: a referee can run `env`) are never leased
+    /// to it, so a party alone cannot spin on replicas that do not count.
+    #[allow(clippy::too_many_arguments)]
     pub fn grant(
         &mut self,
         worker: WorkerNo,
+        party: &Party,
         env: &EnvKey,
         max: usize,
-        deadline: Instant,
+        (granted, deadline): (Instant, Instant),
         others_can_run: bool,
+        referee: bool,
     ) -> Vec<Grant> {
         let mut out = Vec::new();
         let Some(queue) = self.pending.get_mut(env) else {
@@ -336,13 +407,37 @@ impl LeaseBook {
             if batch.failure.is_some() || batch.results[job.index].is_some() {
                 continue;
             }
+            let rare = batch.rare[job.index].as_ref();
+            if !batch.check[job.index].wants(party, referee)
+                || !confirms(rare, worker, party, self.verify_fraction > 0.0, others_can_run)
+            {
+                // Never this party's, however far the queue is searched: once MAX_SKIP such jobs are passed over,
+                // this grant ends (bounded work per grant), and the job keeps its place.
+                if skipped.len() < MAX_SKIP {
+                    skipped.push(job);
+                    continue;
+                }
+                queue.push_front(job);
+                break;
+            }
             if others_can_run && batch.avoid[job.index] == Some(worker) && skipped.len() < MAX_SKIP {
                 skipped.push(job);
                 continue;
             }
             let lease_id = self.next_lease;
             self.next_lease += 1;
-            self.leases.insert(lease_id, Lease { job, worker, deadline });
+            let (party, alone) = (party.clone(), !others_can_run);
+            self.leases.insert(
+                lease_id,
+                Lease {
+                    job,
+                    worker,
+                    party,
+                    granted,
+                    deadline,
+                    alone,
+                },
+            );
             *self.held.entry(worker).or_default() += 1;
             out.push(Grant {
                 lease_id,
@@ -368,146 +463,175 @@ impl LeaseBook {
         lease_id: u64,
         outcome: Result<EpisodeResult, JobFailure>,
     ) -> Completion {
-        match self.leases.get(&lease_id) {
-            Some(lease) if lease.worker == worker => {}
-            _ => {
-                self.stats.dropped += 1;
-                return Completion::Dropped;
-            }
-        }
-        let Some(lease) = self.leases.remove(&lease_id) else {
-            return Completion::Dropped;
-        };
-        self.release(lease.worker);
-        let JobRef { batch: batch_id, index } = lease.job;
-        let Some(batch) = self.batches.get_mut(&batch_id) else {
+        let Some((job, party, alone)) = self.end_lease(worker, lease_id) else {
             self.stats.dropped += 1;
             return Completion::Dropped;
-        };
-        if batch.failure.is_some() || batch.results[index].is_some() {
-            self.stats.dropped += 1;
-            return Completion::Dropped;
-        }
-        let mut faulty = None;
-        let outcome = match outcome {
-            Ok(result) if sampled(&batch.jobs[index], self.verify_fraction) => {
-                match std::mem::take(&mut batch.check[index]) {
-                    Check::None => {
-                        batch.check[index] = Check::First(worker, result);
-                        batch.avoid[index] = Some(worker);
-                        self.stats.verifications += 1;
-                        let env = batch.env.clone();
-                        self.requeue(env, lease.job);
-                        return Completion::Verifying;
-                    }
-                    Check::First(w0, r0) if w0 == worker => {
-                        // The same worker ran it again (no other could take it): no independent evidence yet.
-                        batch.check[index] = Check::First(w0, r0);
-                        let env = batch.env.clone();
-                        self.requeue(env, lease.job);
-                        return Completion::Verifying;
-                    }
-                    Check::First(w0, r0) if !same(&r0, &result) => {
-                        self.stats.mismatches += 1;
-                        batch.check[index] = Check::Disputed([(w0, r0), (worker, result)]);
-                        batch.avoid[index] = Some(worker);
-                        let env = batch.env.clone();
-                        self.requeue(env, lease.job);
-                        return Completion::Disputed;
-                    }
-                    Check::First(..) => Ok(result),
-                    Check::Disputed([a, b]) if worker == a.0 || worker == b.0 => {
-                        batch.check[index] = Check::Disputed([a, b]);
-                        let env = batch.env.clone();
-                        self.requeue(env, lease.job);
-                        return Completion::Disputed;
-                    }
-                    Check::Disputed([a, b]) => {
-                        let (wrong, right) = if same(&result, &a.1) {
-                            (b, a)
-                        } else if same(&result, &b.1) {
-                            (a, b)
-                        } else {
-                            let job = &batch.jobs[index];
-                            let error = EvalError::JobFailed {
-                                policy_hash: job.policy.hash().to_string(),
-                                seed: job.seed,
-                                attempts: 3,
-                                message: format!(
-                                    "three workers returned three different results for one episode ({}, {}, {}): \
-                                     the environment is not reproducible, or several workers are faulty",
-                                    a.1.episode_return, b.1.episode_return, result.episode_return
-                                ),
-                            };
-                            self.fail_batch(batch_id, error);
-                            return Completion::BatchFailed;
-                        };
-                        faulty = Some((
-                            wrong.0,
-                            format!(
-                                "policy {} seed {}: it returned {} in {} steps, two other workers {} in {}",
-                                &batch.jobs[index].policy.hash()[..12.min(batch.jobs[index].policy.hash().len())],
-                                batch.jobs[index].seed,
-                                wrong.1.episode_return,
-                                wrong.1.steps,
-                                right.1.episode_return,
-                                right.1.steps
-                            ),
-                        ));
-                        Ok(result)
-                    }
-                }
-            }
-            other => other,
         };
         match outcome {
-            Ok(result) => {
-                batch.results[index] = Some(result);
-                batch.by[index] = Some(worker);
-                batch.remaining -= 1;
-                self.stats.accepted += 1;
-                if let Some(open) = self.open.get_mut(&batch.env) {
-                    *open = open.saturating_sub(1);
-                }
-                let batch_done = batch.remaining == 0;
-                match faulty {
-                    Some((faulty, evidence)) => Completion::Faulty {
-                        faulty,
-                        batch_done,
-                        evidence,
-                    },
-                    None => Completion::Accepted { batch_done },
+            // A replicated job's quorum confirms whatever it returned; others confirm a rare return here.
+            Ok(result)
+                if !admissible(result.episode_return)
+                    && !self.sampled(job)
+                    && self.hold_rare(worker, &party, job, alone, RareKind::Inadmissible) =>
+            {
+                Completion::Confirming {
+                    message: format!(
+                        "it returned {} in {} steps, a return no statistic admits",
+                        result.episode_return, result.steps
+                    ),
                 }
             }
+            Ok(result) => self.returned(worker, &party, job, result),
             Err(failure) if failure.kind == FailureKind::MissingProgram => {
-                let hash = batch.jobs[index].policy.hash().to_string();
-                let env = batch.env.clone();
-                self.requeue(env, lease.job);
+                let hash = self.batches[&job.batch].jobs[job.index].policy.hash().to_string();
+                self.requeue_job(job);
                 Completion::MissingProgram { hash }
             }
-            Err(failure) => {
-                self.stats.failed_jobs += 1;
-                batch.attempts[index] += 1;
-                let attempts = batch.attempts[index];
-                let message = format!("{} error: {}", failure.kind.as_str(), failure.message);
-                if failure.retryable && attempts < self.max_attempts {
-                    batch.avoid[index] = Some(worker);
-                    let env = batch.env.clone();
-                    self.requeue(env, lease.job);
-                    self.stats.retried += 1;
-                    return Completion::Retried { attempts, message };
+            Err(failure) => self.failed(worker, &party, job, failure, alone),
+        }
+    }
+
+    /// Whether `job` is replicated for verification.
+    fn sampled(&self, job: JobRef) -> bool {
+        quorum::sampled(&self.batches[&job.batch].jobs[job.index], self.verify_fraction)
+    }
+
+    /// Whether the rare outcome of `kind` that `worker` (of `party`) reported for `job` must wait for
+    /// confirmation: true when it is held (recorded unless one of its kind is, and the job re-queued for another
+    /// session), false when it is confirmed and counts — a referee reported it, it confirms the same kind of
+    /// outcome another session or party reported, or the lease was granted `alone` (no other session could run
+    /// it: a lone worker's word is all there is) without verification.
+    fn hold_rare(&mut self, worker: WorkerNo, party: &Party, job: JobRef, alone: bool, kind: RareKind) -> bool {
+        let verify = self.verify_fraction > 0.0;
+        let batch = self.batches.get_mut(&job.batch).expect("end_lease found the batch");
+        let confirmed = match &batch.rare[job.index] {
+            _ if *party == Party::Referee => true,
+            Some(held) if held.kind == kind => confirms(Some(held), worker, party, verify, !alone),
+            Some(_) => false,
+            None => alone && !verify,
+        };
+        if confirmed {
+            batch.rare[job.index] = None;
+            return false;
+        }
+        if batch.rare[job.index].as_ref().is_none_or(|held| held.kind != kind) {
+            batch.rare[job.index] = Some(Rare {
+                worker,
+                party: party.clone(),
+                kind,
+            });
+        }
+        batch.avoid[job.index] = Some(worker);
+        self.requeue_job(job);
+        true
+    }
+
+    /// Removes lease `lease_id` if `worker` holds it and returns its job, if that job still wants a result (its
+    /// batch is there, unfailed, and the job has none yet).
+    fn end_lease(&mut self, worker: WorkerNo, lease_id: u64) -> Option<(JobRef, Party, bool)> {
+        if self.leases.get(&lease_id)?.worker != worker {
+            return None;
+        }
+        let lease = self.leases.remove(&lease_id)?;
+        self.release(lease.worker);
+        let batch = self.batches.get(&lease.job.batch)?;
+        let open = batch.failure.is_none() && batch.results[lease.job.index].is_none();
+        open.then_some((lease.job, lease.party, lease.alone))
+    }
+
+    /// A result for `job` from `worker`, of `party`: accepted at once, or, for a job sampled for verification,
+    /// put to the job's quorum ([`quorum::Check`]) and accepted only once it decides.
+    fn returned(&mut self, worker: WorkerNo, party: &Party, job: JobRef, result: EpisodeResult) -> Completion {
+        let batch = self.batches.get_mut(&job.batch).expect("end_lease found the batch");
+        if !quorum::sampled(&batch.jobs[job.index], self.verify_fraction) {
+            return self.accept(worker, job, result, Vec::new());
+        }
+        match batch.check[job.index].vote(worker, party, &result) {
+            Vote::Held { first } => {
+                if first {
+                    batch.avoid[job.index] = Some(worker);
+                    self.stats.verifications += 1;
                 }
-                let job = &batch.jobs[index];
-                let error = EvalError::JobFailed {
-                    policy_hash: job.policy.hash().to_string(),
-                    seed: job.seed,
-                    attempts,
-                    message,
-                };
-                self.fail_batch(batch_id, error);
+                self.requeue_job(job);
+                Completion::Verifying
+            }
+            Vote::Disputed { new } => {
+                if new {
+                    batch.avoid[job.index] = Some(worker);
+                    self.stats.mismatches += 1;
+                }
+                self.requeue_job(job);
+                Completion::Disputed
+            }
+            Vote::Decided { faulty } => {
+                let episode = &batch.jobs[job.index];
+                let proven = faulty
+                    .iter()
+                    .map(|(w, wrong)| (*w, quorum::evidence(episode, wrong, &result, party)))
+                    .collect();
+                self.accept(worker, job, result, proven)
+            }
+            Vote::Irreproducible(returns) => {
+                let attempts = returns.len() as u32;
+                let error = job_failed(&batch.jobs[job.index], attempts, quorum::irreproducible(&returns));
+                self.fail_batch(job.batch, error);
                 Completion::BatchFailed
             }
         }
+    }
+
+    /// Stores `result` as `job`'s, returned by `worker`; `proven` are the sessions the decision proved wrong,
+    /// with the evidence.
+    fn accept(
+        &mut self,
+        worker: WorkerNo,
+        job: JobRef,
+        result: EpisodeResult,
+        proven: Vec<(WorkerNo, String)>,
+    ) -> Completion {
+        let batch = self.batches.get_mut(&job.batch).expect("end_lease found the batch");
+        batch.results[job.index] = Some(result);
+        batch.by[job.index] = Some(worker);
+        batch.rare[job.index] = None;
+        batch.remaining -= 1;
+        self.stats.accepted += 1;
+        if let Some(open) = self.open.get_mut(&batch.env) {
+            *open = open.saturating_sub(1);
+        }
+        let batch_done = batch.remaining == 0;
+        if proven.is_empty() {
+            Completion::Accepted { batch_done }
+        } else {
+            Completion::Faulty { proven, batch_done }
+        }
+    }
+
+    /// A failed attempt of `job` on `worker`: re-queued while retryable and attempts remain, else its batch fails.
+    fn failed(&mut self, worker: WorkerNo, party: &Party, job: JobRef, failure: JobFailure, alone: bool) -> Completion {
+        self.stats.failed_jobs += 1;
+        let batch = self.batches.get_mut(&job.batch).expect("end_lease found the batch");
+        batch.attempts[job.index] += 1;
+        let attempts = batch.attempts[job.index];
+        let message = format!("{} error: {}", failure.kind.as_str(), failure.message);
+        if failure.retryable && attempts < self.max_attempts {
+            batch.avoid[job.index] = Some(worker);
+            self.requeue_job(job);
+            self.stats.retried += 1;
+            return Completion::Retried { attempts, message };
+        }
+        if !failure.retryable && self.hold_rare(worker, party, job, alone, RareKind::Failure) {
+            return Completion::Confirming { message };
+        }
+        let batch = self.batches.get_mut(&job.batch).expect("end_lease found the batch");
+        let error = job_failed(&batch.jobs[job.index], attempts, message);
+        self.fail_batch(job.batch, error);
+        Completion::BatchFailed
+    }
+
+    /// Puts `job` back at the front of its environment's queue.
+    fn requeue_job(&mut self, job: JobRef) {
+        let env = self.batches[&job.batch].env.clone();
+        self.requeue(env, job);
     }
 
     fn requeue(&mut self, env: EnvKey, job: JobRef) {
@@ -575,7 +699,7 @@ impl LeaseBook {
         if !self.is_finished(batch) {
             return None;
         }
-        let state = self.batches.remove(&batch)?;
+        let state = self.remove_batch(batch)?;
         if let Some(e) = state.failure {
             return Some(Err(e));
         }
@@ -584,6 +708,25 @@ impl LeaseBook {
             .into_iter()
             .map(|r| r.expect("remaining == 0 means every result is set"))
             .collect()))
+    }
+
+    /// Removes batch `id` and forgets its programs.
+    fn remove_batch(&mut self, id: BatchId) -> Option<BatchState> {
+        let state = self.batches.remove(&id)?;
+        for job in &state.jobs {
+            if let Some(n) = self.programs.get_mut(job.policy.hash()) {
+                *n -= 1;
+                if *n == 0 {
+                    self.programs.remove(job.policy.hash());
+                }
+            }
+        }
+        Some(state)
+    }
+
+    /// Whether a job held here runs the program with this hash (one the coordinator has and may send).
+    pub fn knows_program(&self, hash: &str) -> bool {
+        self.programs.contains_key(hash)
     }
 
     /// Fails a batch: its queued jobs are dropped and its leases revoked (their results will be ignored).
@@ -618,14 +761,13 @@ impl LeaseBook {
     /// Removes a batch whatever its state (the evaluator gave up on it).
     pub fn abandon(&mut self, batch_id: BatchId) {
         self.fail_batch(batch_id, EvalError::Interrupted("batch abandoned".into()));
-        self.batches.remove(&batch_id);
+        self.remove_batch(batch_id);
     }
 }
 
 #[cfg(test)]
 mod tests {
     use std::sync::Arc;
-    use std::time::Duration;
 
     use super::*;
     use gprl_engine::eval::PolicyCode;
@@ -665,6 +807,11 @@ mod tests {
         })
     }
 
+    /// Worker `n`'s party: a credential of its own.
+    fn party(n: WorkerNo) -> Party {
+        Party::Named(format!("worker-{n}"))
+    }
+
     fn later() -> Instant {
         Instant::now() + Duration::from_secs(60)
     }
@@ -673,8 +820,8 @@ mod tests {
     fn results_come_back_in_job_order_whoever_runs_them() {
         let mut book = LeaseBook::new(3);
         let b = book.submit(key(), jobs(4));
-        let g1 = book.grant(1, &key(), 2, later(), true);
-        let g2 = book.grant(2, &key(), 10, later(), true);
+        let g1 = book.grant(1, &party(1), &key(), 2, (Instant::now(), later()), true, false);
+        let g2 = book.grant(2, &party(2), &key(), 10, (Instant::now(), later()), true, false);
         assert_eq!((g1.len(), g2.len()), (2, 2));
         // Worker 2 finishes first, in reverse order.
         for g in g2.iter().rev().chain(g1.iter()) {
@@ -691,10 +838,10 @@ mod tests {
     fn a_lost_workers_leases_are_requeued_and_its_late_results_dropped() {
         let mut book = LeaseBook::new(3);
         let b = book.submit(key(), jobs(2));
-        let lost = book.grant(1, &key(), 2, later(), true);
+        let lost = book.grant(1, &party(1), &key(), 2, (Instant::now(), later()), true, false);
         assert_eq!(book.revoke(1), 2);
         assert_eq!(book.queued(&key()), 2);
-        let again = book.grant(2, &key(), 2, later(), true);
+        let again = book.grant(2, &party(2), &key(), 2, (Instant::now(), later()), true, false);
         // The lost worker's late results, and a duplicate, are all dropped.
         for g in &lost {
             assert_eq!(book.complete(1, g.lease_id, result(99.0)), Completion::Dropped);
@@ -726,10 +873,10 @@ mod tests {
         book.set_verify_fraction(1.0);
         let b = book.submit(key(), jobs(2));
         // Job 0: workers 1 and 2 agree.
-        let g = book.grant(1, &key(), 1, later(), true)[0];
+        let g = book.grant(1, &party(1), &key(), 1, (Instant::now(), later()), true, false)[0];
         assert_eq!(book.complete(1, g.lease_id, returned(5.0)), Completion::Verifying);
         // Worker 1 is passed over for the replica while another worker exists.
-        let r = book.grant(2, &key(), 2, later(), true);
+        let r = book.grant(2, &party(2), &key(), 2, (Instant::now(), later()), true, false);
         let replica = r.iter().find(|x| x.index == g.index).expect("the replica is queued");
         assert_eq!(
             book.complete(2, replica.lease_id, returned(5.0)),
@@ -738,18 +885,18 @@ mod tests {
         // Job 1: worker 2 lies (7.0), worker 1 says 6.0, worker 3 settles it for worker 1.
         let other = r.iter().find(|x| x.index != g.index).expect("job 1");
         assert_eq!(book.complete(2, other.lease_id, returned(7.0)), Completion::Verifying);
-        let again = book.grant(1, &key(), 1, later(), true)[0];
+        let again = book.grant(1, &party(1), &key(), 1, (Instant::now(), later()), true, false)[0];
         assert_eq!(book.complete(1, again.lease_id, returned(6.0)), Completion::Disputed);
-        let third = book.grant(3, &key(), 1, later(), true)[0];
+        let third = book.grant(3, &party(3), &key(), 1, (Instant::now(), later()), true, false)[0];
         match book.complete(3, third.lease_id, returned(6.0)) {
-            Completion::Faulty {
-                faulty,
-                batch_done,
-                evidence,
-            } => {
-                assert_eq!((faulty, batch_done), (2, true));
+            Completion::Faulty { proven, batch_done } => {
+                assert!(batch_done);
+                let [(faulty, evidence)] = &proven[..] else {
+                    panic!("{proven:?}")
+                };
+                assert_eq!(*faulty, 2);
                 assert!(
-                    evidence.contains("returned 7 in 3 steps, two other workers 6"),
+                    evidence.contains("returned 7 in 3 steps, two workers of distinct credentials 6"),
                     "{evidence}"
                 );
             }
@@ -758,14 +905,58 @@ mod tests {
         // The liar's accepted result (job 0's replica) is redone.
         assert_eq!(book.redo(2), 1);
         assert_eq!(book.queued(&key()), 1);
-        let redo = book.grant(3, &key(), 1, later(), true)[0];
+        let redo = book.grant(3, &party(3), &key(), 1, (Instant::now(), later()), true, false)[0];
         assert_eq!(book.complete(3, redo.lease_id, returned(5.0)), Completion::Verifying);
-        let last = book.grant(1, &key(), 1, later(), true)[0];
+        let last = book.grant(1, &party(1), &key(), 1, (Instant::now(), later()), true, false)[0];
         book.complete(1, last.lease_id, returned(5.0));
         let results = book.take(b).expect("done").expect("ok");
         let means: Vec<f64> = results.iter().map(|r| r.episode_return).collect();
         assert_eq!(means, vec![5.0, 6.0]);
         assert_eq!((book.stats().verifications, book.stats().mismatches), (3, 1));
+    }
+
+    #[test]
+    fn a_party_is_never_leased_a_replica_it_cannot_confirm_and_the_referee_decides() {
+        let mut book = LeaseBook::new(3);
+        book.set_verify_fraction(1.0);
+        let b = book.submit(key(), jobs(1));
+        // Two sessions without a credential are one party: the second is not given the first one's replica, on
+        // any number of asks, while a referee exists or not.
+        let g = book.grant(1, &Party::Anonymous, &key(), 1, (Instant::now(), later()), true, true)[0];
+        assert_eq!(book.complete(1, g.lease_id, returned(9.0)), Completion::Verifying);
+        for referee in [false, true] {
+            for _ in 0..3 {
+                assert!(
+                    book.grant(
+                        2,
+                        &Party::Anonymous,
+                        &key(),
+                        8,
+                        (Instant::now(), later()),
+                        true,
+                        referee
+                    )
+                    .is_empty()
+                );
+            }
+        }
+        assert_eq!(book.unverifiable(&key(), &[Party::Anonymous], false), 1);
+        assert_eq!(book.unverifiable(&key(), &[Party::Anonymous, Party::Referee], true), 0);
+        assert_eq!(book.stats().verifications, 1);
+        // The referee runs it and contradicts the first session, which is proven wrong.
+        let r = book.grant(3, &Party::Referee, &key(), 8, (Instant::now(), later()), true, true);
+        assert_eq!(r.len(), 1);
+        match book.complete(3, r[0].lease_id, returned(5.0)) {
+            Completion::Faulty { proven, batch_done } => {
+                assert!(batch_done);
+                assert_eq!(proven.len(), 1);
+                assert_eq!(proven[0].0, 1);
+                assert!(proven[0].1.contains("a trusted referee 5"), "{}", proven[0].1);
+            }
+            other => panic!("{other:?}"),
+        }
+        let results = book.take(b).expect("done").expect("ok");
+        assert_eq!(results[0].episode_return, 5.0);
     }
 
     #[test]
@@ -778,7 +969,15 @@ mod tests {
             (2, 2.0, Completion::Disputed),
             (3, 3.0, Completion::BatchFailed),
         ] {
-            let g = book.grant(worker, &key(), 1, later(), true)[0];
+            let g = book.grant(
+                worker,
+                &party(worker),
+                &key(),
+                1,
+                (Instant::now(), later()),
+                true,
+                false,
+            )[0];
             assert_eq!(book.complete(worker, g.lease_id, returned(v)), want);
         }
         let err = book.take(b).expect("done").expect_err("failed").to_string();
@@ -786,11 +985,52 @@ mod tests {
     }
 
     #[test]
+    fn a_worker_stalls_by_the_age_of_its_oldest_lease() {
+        let mut book = LeaseBook::new(3);
+        book.submit(key(), jobs(3));
+        let t0 = Instant::now();
+        let limit = Duration::from_secs(10);
+        book.grant(1, &party(1), &key(), 2, (t0, later()), true, false);
+        book.grant(
+            2,
+            &party(2),
+            &key(),
+            1,
+            (t0 + Duration::from_secs(5), later()),
+            true,
+            false,
+        );
+        assert!(book.stalled(t0 + limit, limit).is_empty());
+        assert_eq!(
+            book.stalled(t0 + Duration::from_secs(12), limit),
+            vec![(1, Duration::from_secs(12))]
+        );
+        let both = book.stalled(t0 + Duration::from_secs(16), limit);
+        assert_eq!(both.iter().map(|&(w, _)| w).collect::<Vec<_>>(), vec![1, 2]);
+    }
+
+    #[test]
+    fn the_book_knows_the_programs_of_the_batches_it_holds_and_forgets_them_with_the_batch() {
+        let mut book = LeaseBook::new(3);
+        let hash = jobs(1)[0].policy.hash().to_string();
+        assert!(!book.knows_program(&hash));
+        let a = book.submit(key(), jobs(2));
+        let b = book.submit(key(), jobs(1));
+        assert!(book.knows_program(&hash) && !book.knows_program("made-up"));
+        book.abandon(a);
+        assert!(book.knows_program(&hash), "batch b still runs it");
+        let g = book.grant(1, &party(1), &key(), 1, (Instant::now(), later()), true, false)[0];
+        book.complete(1, g.lease_id, result(1.0));
+        book.take(b).expect("done").expect("ok");
+        assert!(!book.knows_program(&hash));
+    }
+
+    #[test]
     fn expired_leases_are_requeued() {
         let mut book = LeaseBook::new(3);
         book.submit(key(), jobs(1));
         let now = Instant::now();
-        book.grant(1, &key(), 1, now, true);
+        book.grant(1, &party(1), &key(), 1, (now, now), true, false);
         assert_eq!(book.expire(now - Duration::from_secs(1)), 0);
         assert_eq!(book.expire(now), 1);
         assert_eq!(book.queued(&key()), 1);
@@ -800,7 +1040,7 @@ mod tests {
     fn retryable_failures_go_elsewhere_then_fail_the_batch_after_max_attempts() {
         let mut book = LeaseBook::new(2);
         let b = book.submit(key(), jobs(2));
-        let g = book.grant(1, &key(), 1, later(), true)[0];
+        let g = book.grant(1, &party(1), &key(), 1, (Instant::now(), later()), true, false)[0];
         assert_eq!(
             book.complete(1, g.lease_id, failure(true)),
             Completion::Retried {
@@ -810,9 +1050,9 @@ mod tests {
         );
         assert_eq!((book.stats().retried, book.stats().failed_jobs), (1, 1));
         // Worker 1 is passed over for the job it failed, while another worker exists.
-        let other = book.grant(1, &key(), 1, later(), true)[0];
+        let other = book.grant(1, &party(1), &key(), 1, (Instant::now(), later()), true, false)[0];
         assert_ne!(other.index, g.index);
-        let retry = book.grant(2, &key(), 1, later(), true)[0];
+        let retry = book.grant(2, &party(2), &key(), 1, (Instant::now(), later()), true, false)[0];
         assert_eq!(retry.index, g.index);
         assert_eq!(book.complete(2, retry.lease_id, failure(true)), Completion::BatchFailed);
         // The other lease is revoked with the batch: its result is dropped.
@@ -838,7 +1078,7 @@ mod tests {
     fn non_retryable_failures_fail_at_once_and_missing_programs_do_not_count() {
         let mut book = LeaseBook::new(5);
         let b = book.submit(key(), jobs(1));
-        let g = book.grant(1, &key(), 1, later(), false)[0];
+        let g = book.grant(1, &party(1), &key(), 1, (Instant::now(), later()), false, false)[0];
         let missing = Err(JobFailure {
             kind: FailureKind::MissingProgram,
             message: "gone".into(),
@@ -848,7 +1088,7 @@ mod tests {
             book.complete(1, g.lease_id, missing),
             Completion::MissingProgram { .. }
         ));
-        let g = book.grant(1, &key(), 1, later(), false)[0];
+        let g = book.grant(1, &party(1), &key(), 1, (Instant::now(), later()), false, false)[0];
         assert_eq!(book.complete(1, g.lease_id, failure(false)), Completion::BatchFailed);
         assert!(matches!(
             book.take(b),
@@ -857,10 +1097,102 @@ mod tests {
     }
 
     #[test]
+    fn a_rare_outcome_of_one_session_runs_again_elsewhere_and_a_result_there_counts() {
+        let mut book = LeaseBook::new(3);
+        let b = book.submit(key(), jobs(2));
+        let anon = Party::Anonymous;
+        let g = book.grant(1, &anon, &key(), 2, (Instant::now(), later()), true, false);
+        // A non-retryable error and a NaN return from one session: neither counts yet.
+        assert!(matches!(
+            book.complete(1, g[0].lease_id, failure(false)),
+            Completion::Confirming { .. }
+        ));
+        assert!(matches!(
+            book.complete(1, g[1].lease_id, returned(f64::NAN)),
+            Completion::Confirming { .. }
+        ));
+        assert!(!book.is_finished(b));
+        // They are not given back to the session that reported them while another can run them.
+        assert!(
+            book.grant(1, &anon, &key(), 2, (Instant::now(), later()), true, false)
+                .is_empty()
+        );
+        let again = book.grant(2, &anon, &key(), 2, (Instant::now(), later()), true, false);
+        assert_eq!(again.len(), 2);
+        for g in &again {
+            assert!(matches!(
+                book.complete(2, g.lease_id, returned(4.0)),
+                Completion::Accepted { .. }
+            ));
+        }
+        let out = book.take(b).expect("done").expect("ok");
+        assert!(out.iter().all(|r| r.episode_return == 4.0));
+    }
+
+    #[test]
+    fn a_confirmed_rare_outcome_counts_and_a_lone_session_or_a_referee_is_believed_at_once() {
+        let mut book = LeaseBook::new(3);
+        let anon = Party::Anonymous;
+        // A second session confirms: the error fails the batch, the NaN return is the policy's result.
+        let failing = book.submit(key(), jobs(1));
+        let g = book.grant(1, &anon, &key(), 1, (Instant::now(), later()), true, false)[0];
+        assert!(matches!(
+            book.complete(1, g.lease_id, failure(false)),
+            Completion::Confirming { .. }
+        ));
+        let g = book.grant(2, &anon, &key(), 1, (Instant::now(), later()), true, false)[0];
+        assert_eq!(book.complete(2, g.lease_id, failure(false)), Completion::BatchFailed);
+        assert!(matches!(
+            book.take(failing),
+            Some(Err(EvalError::JobFailed { attempts: 2, .. }))
+        ));
+        let nan = book.submit(key(), jobs(1));
+        let g = book.grant(1, &anon, &key(), 1, (Instant::now(), later()), true, false)[0];
+        assert!(matches!(
+            book.complete(1, g.lease_id, returned(f64::NAN)),
+            Completion::Confirming { .. }
+        ));
+        let g = book.grant(2, &anon, &key(), 1, (Instant::now(), later()), true, false)[0];
+        assert!(matches!(
+            book.complete(2, g.lease_id, returned(f64::NAN)),
+            Completion::Accepted { .. }
+        ));
+        assert!(book.take(nan).expect("done").expect("ok")[0].episode_return.is_nan());
+        // No other session can run it, or a referee reports it: believed at once.
+        for (party, others) in [(anon.clone(), false), (Party::Referee, true)] {
+            let b = book.submit(key(), jobs(1));
+            let g = book.grant(1, &party, &key(), 1, (Instant::now(), later()), others, false)[0];
+            assert_eq!(book.complete(1, g.lease_id, failure(false)), Completion::BatchFailed);
+            assert!(book.take(b).expect("done").is_err());
+        }
+    }
+
+    #[test]
+    fn with_verification_a_rare_outcome_needs_another_party() {
+        let mut book = LeaseBook::new(3);
+        book.set_verify_fraction(1.0);
+        let b = book.submit(key(), jobs(1));
+        let g = book.grant(1, &Party::Anonymous, &key(), 1, (Instant::now(), later()), true, false)[0];
+        assert!(matches!(
+            book.complete(1, g.lease_id, failure(false)),
+            Completion::Confirming { .. }
+        ));
+        // Another session without a credential is the same party: it is not given the job.
+        assert!(
+            book.grant(2, &Party::Anonymous, &key(), 1, (Instant::now(), later()), true, false)
+                .is_empty()
+        );
+        assert_eq!(book.unverifiable(&key(), &[Party::Anonymous], false), 1);
+        let g = book.grant(3, &party(3), &key(), 1, (Instant::now(), later()), true, false)[0];
+        assert_eq!(book.complete(3, g.lease_id, failure(false)), Completion::BatchFailed);
+        assert!(book.take(b).expect("done").is_err());
+    }
+
+    #[test]
     fn a_worker_cannot_complete_another_workers_lease() {
         let mut book = LeaseBook::new(1);
         book.submit(key(), jobs(1));
-        let g = book.grant(1, &key(), 1, later(), true)[0];
+        let g = book.grant(1, &party(1), &key(), 1, (Instant::now(), later()), true, false)[0];
         assert_eq!(book.complete(2, g.lease_id, result(1.0)), Completion::Dropped);
         assert!(matches!(
             book.complete(1, g.lease_id, result(1.0)),

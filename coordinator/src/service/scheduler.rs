@@ -14,7 +14,9 @@ use gprl_core::envs::EnvSpec;
 use tokio::sync::Notify;
 
 use super::envs::{EnvKey, EnvQuery, EnvRegistry};
+use super::identity::{self, CredentialKey};
 use super::leases::{BatchId, Completion, LeaseBook, WorkerNo};
+use super::quorum::Party;
 use super::status::ServiceError;
 use gprl_engine::eval::{EpisodeJob, EpisodeResult, EvalError, Occupancy, PolicyCode};
 
@@ -33,9 +35,13 @@ pub struct SchedulerConfig {
     pub max_batch: usize,
     /// Longest a poll is held open waiting for jobs.
     pub max_wait: Duration,
-    /// Fraction of episodes replicated on a second worker before their result counts (`--verify-fraction`;
-    /// 0: none). A mismatch is settled by a third worker, and the worker proven wrong is quarantined.
+    /// Fraction of episodes replicated before their result counts (`--verify-fraction`; 0: none). A result
+    /// counts once a referee (a local slot, a trusted credential) returned it or two distinct credentials agree
+    /// on it; a session it contradicts is quarantined.
     pub verify_fraction: f64,
+    /// The key worker credentials are checked with (`--credential-key`); without one every remote session is
+    /// [`Party::Anonymous`] and a registration presenting a credential is refused.
+    pub credential_key: Option<CredentialKey>,
 }
 
 impl Default for SchedulerConfig {
@@ -55,6 +61,7 @@ impl SchedulerConfig {
             max_batch: 8192,
             max_wait: Duration::from_millis(100),
             verify_fraction: 0.0,
+            credential_key: None,
         }
     }
 }
@@ -85,6 +92,9 @@ pub struct Registration {
     pub previous_id: Option<String>,
     /// Environments it was asked for but cannot make: (id, error), escaped and cut.
     pub unavailable: Vec<(String, String)>,
+    /// The credential it presented (empty: none), checked by [`Scheduler::register`] against
+    /// [`SchedulerConfig::credential_key`].
+    pub credential: String,
 }
 
 /// The answer to a registration.
@@ -161,7 +171,8 @@ struct Session {
     /// of these environments in this order.
     envs: Vec<EnvKey>,
     /// Hashes of the programs the worker is taken to hold: added when a poll sends a program or the worker
-    /// lists it as cached, removed when it reports one missing, so the next lease of that program sends it again.
+    /// lists as cached one the coordinator has, removed when it reports one missing, so the next lease of that
+    /// program sends it again; at most [`MAX_SENT_PROGRAMS`].
     sent: HashSet<String>,
     /// When the session registered or last polled; [`Scheduler::reap`] drops a remote session silent for longer
     /// than [`SchedulerConfig::heartbeat_timeout`].
@@ -170,20 +181,118 @@ struct Session {
     told_shutdown: bool,
     /// Failed attempts of this session that were retried (only the first is logged as a warning).
     retried: u64,
+    /// Rare outcomes of this session held until another session confirms them (only the first is logged as a
+    /// warning).
+    confirming: u64,
     /// Whether its last poll or stream grant asked for jobs (`want` or credit above 0). Only sessions that ask
     /// count in the fair share of the others, so slots that never ask for work do not slow those that do.
     asking: bool,
-    /// Jobs it failed in a row (any failure: retryable, missing program, or an impossible result); a success
-    /// resets it. At [`QUARANTINE_AFTER`] the session is quarantined.
+    /// Jobs it failed in a row (any failure: retryable, missing program, an impossible result, or a rare outcome
+    /// held for confirmation); a success resets it. At [`QUARANTINE_AFTER`] the session is quarantined.
     failures_in_a_row: u32,
     /// Set once it failed [`QUARANTINE_AFTER`] jobs in a row: it is given no more jobs and its slots no longer
     /// count (its leases were re-queued); it stays registered, so it cannot come back by polling on.
     quarantined: bool,
-    /// When it last returned a result, or got a lease while holding none: [`Scheduler::reap`] re-queues the
-    /// leases of a session that holds some and made no progress for [`Inner::stall_timeout`].
-    progress: Instant,
     /// Whether a message that came later than the heartbeat period was logged already (once per session).
     slow_told: bool,
+    /// Who stands behind it for verification: [`Party::Referee`] for a local slot or a trusted credential, the
+    /// credential's name, or [`Party::Anonymous`] without one.
+    party: Party,
+}
+
+impl Session {
+    /// On a message of this session (`heard`: it is its heartbeat) or a grant on the coordinator's initiative:
+    /// the heartbeat, and once a warning that it came late.
+    fn hear(&mut self, worker_id: &str, now: Instant, heard: bool, config: &SchedulerConfig) {
+        let gap = now.saturating_duration_since(self.last_seen);
+        if heard && gap > config.heartbeat && self.kind != WorkerKind::Local && !self.slow_told {
+            self.slow_told = true;
+            tracing::warn!(
+                "worker {} ({worker_id}): {:.1} s between two of its messages, more than the heartbeat period ({:.1} \
+                 s); after {:.1} s of silence a session loses its leases (raise --heartbeat-ms for slow links)",
+                self.name,
+                gap.as_secs_f64(),
+                config.heartbeat.as_secs_f64(),
+                config.heartbeat_timeout.as_secs_f64()
+            );
+        }
+        if heard {
+            self.last_seen = now;
+        }
+    }
+}
+
+/// Takes a session's worker, whose programs are `sent` ([`Session::sent`]), to hold the program `hash`. At
+/// [`MAX_SENT_PROGRAMS`] the set starts again empty: a program believed sent that the worker lacks is reported
+/// missing and sent again, so forgetting is safe, and what a session makes the coordinator hold stays bounded.
+fn note_sent(sent: &mut HashSet<String>, hash: &str) {
+    if sent.len() >= MAX_SENT_PROGRAMS {
+        sent.clear();
+    }
+    sent.insert(hash.to_string());
+}
+
+/// What became of the results of one message, as [`Inner::record_results`] counts them.
+#[derive(Default)]
+struct Tally {
+    /// Some batch finished or failed: the evaluator's wait must look.
+    batch_done: bool,
+    /// Some job went back to the queue: waiting workers must look.
+    requeued: bool,
+    /// Programs the worker reported missing, to be sent again.
+    missing: Vec<String>,
+    /// Retried attempts (attempts so far, message), for the log.
+    retried: Vec<(u32, String)>,
+    /// Rare outcomes held until another session confirms them, for the log.
+    confirming: Vec<String>,
+    /// Failed attempts (retried, missing program, failing their batch) and rare outcomes held for confirmation.
+    failed: u32,
+    /// Some result was accepted or held for verification.
+    succeeded: bool,
+    /// Workers a settled dispute proved wrong, with the evidence.
+    proven: Vec<(WorkerNo, String)>,
+}
+
+impl Tally {
+    /// Counts one completion.
+    fn add(&mut self, completion: Completion) {
+        match completion {
+            Completion::Accepted { batch_done } => {
+                self.batch_done |= batch_done;
+                self.succeeded = true;
+            }
+            Completion::BatchFailed => {
+                self.batch_done = true;
+                self.failed += 1;
+            }
+            Completion::Retried { attempts, message } => {
+                self.retried.push((attempts, message));
+                self.requeued = true;
+                self.failed += 1;
+            }
+            Completion::MissingProgram { hash } => {
+                self.missing.push(hash);
+                self.requeued = true;
+                self.failed += 1;
+            }
+            Completion::Confirming { message } => {
+                self.confirming.push(message);
+                self.requeued = true;
+                self.failed += 1;
+            }
+            Completion::Verifying | Completion::Disputed => {
+                self.requeued = true;
+                self.succeeded = true;
+            }
+            Completion::Faulty { proven, batch_done } => {
+                self.batch_done |= batch_done;
+                self.succeeded = true;
+                self.requeued = true;
+                self.proven.extend(proven);
+            }
+            Completion::Dropped => {}
+        }
+    }
 }
 
 /// The scheduler's state, all behind the one [`Scheduler::inner`] mutex so that the lease table, the sessions
@@ -203,6 +312,9 @@ struct Inner {
     /// when those sessions go); used for each worker's fair share of a poll and to tell whether any connected
     /// worker can run a batch.
     slots_by_env: HashMap<EnvKey, u64>,
+    /// For each environment key, the slots among [`Inner::slots_by_env`] of referee sessions (local slots and
+    /// trusted credentials): whether a dispute waits for a referee. Kept with it by [`Inner::add_slots`].
+    referee_slots_by_env: HashMap<EnvKey, u64>,
     /// Every environment spec known: the native ones, those added by registrations (each checked first against
     /// the spec already known for its key) and by [`Scheduler::know`]; it never shrinks.
     registry: EnvRegistry,
@@ -223,10 +335,9 @@ struct Inner {
     /// Samples (time, results accepted so far) taken by each [`Scheduler::reap`], trimmed to the last 5 s but
     /// never below two; [`Scheduler::snapshot`] computes the episode rate from its first and last.
     rate: VecDeque<(Instant, u64)>,
-    /// The longest time any session took between two results while holding leases (or between its first lease
-    /// and its first result): the run's own measure of how long progress may take, from which
-    /// [`Inner::stall_timeout`] derives. Only grows.
-    longest_gap: Duration,
+    /// The ages of the last [`EPISODE_TIMES`] leases answered with a result (not a failure) when it came: how long
+    /// an episode takes here, a worker's queue included; [`Inner::stall_timeout`] derives from a high percentile.
+    episode_times: VecDeque<Duration>,
     /// The environment keys that must never leave the registry: the native specs, those added by
     /// [`Scheduler::know`] and the run's keys. Other keys are forgotten once no session registers them.
     pinned: HashSet<EnvKey>,
@@ -263,17 +374,40 @@ impl Inner {
         *last = Some((now, busy, slots));
     }
 
-    fn add_slots(&mut self, envs: &[EnvKey], slots: u32, sign: i64) {
+    /// Adds (`sign` 1) or removes (-1) a session's `slots` for each of `envs`, among the referees' too when it
+    /// is one (`referee`).
+    fn add_slots(&mut self, envs: &[EnvKey], slots: u32, sign: i64, referee: bool) {
         for k in envs {
             let e = self.slots_by_env.entry(k.clone()).or_default();
             *e = (*e as i64 + sign * i64::from(slots)).max(0) as u64;
+            if referee {
+                let r = self.referee_slots_by_env.entry(k.clone()).or_default();
+                *r = (*r as i64 + sign * i64::from(slots)).max(0) as u64;
+            }
         }
+    }
+
+    /// The queued jobs of `env` under verification that no connected party can help decide, and those parties
+    /// (the live, unquarantined sessions that registered `env`, each party once).
+    fn unverifiable(&self, env: &EnvKey) -> (usize, Vec<Party>) {
+        let mut parties: Vec<Party> = Vec::new();
+        for s in self.workers.values() {
+            if !s.quarantined && s.envs.contains(env) && !parties.contains(&s.party) {
+                parties.push(s.party.clone());
+            }
+        }
+        (self.book.unverifiable(env, &parties, self.referee_for(env)), parties)
+    }
+
+    /// Whether a live, unquarantined referee session can run `env`.
+    fn referee_for(&self, env: &EnvKey) -> bool {
+        self.referee_slots_by_env.get(env).is_some_and(|&n| n > 0)
     }
 
     fn remove_worker(&mut self, id: &str) -> usize {
         let Some(s) = self.workers.remove(id) else { return 0 };
         if !s.quarantined {
-            self.add_slots(&s.envs, s.slots, -1);
+            self.add_slots(&s.envs, s.slots, -1, s.party == Party::Referee);
             if s.asking {
                 self.add_asking(&s.envs, -i64::from(s.slots));
             }
@@ -291,21 +425,19 @@ impl Inner {
             }
             self.registry.remove(key);
             self.slots_by_env.remove(key);
+            self.referee_slots_by_env.remove(key);
             self.asking_by_env.remove(key);
         }
     }
 
-    /// How long a session holding leases may go without returning a result before they are re-queued: ten
-    /// times the longest such gap seen in this run, at least [`STALL_FLOOR`], at most the configured lease
-    /// timeout.
+    /// How old a lease may get before its session counts as stalled: ten times the 90th percentile of
+    /// [`Inner::episode_times`], at least [`STALL_FLOOR`], at most the configured lease timeout (`ceiling`). A
+    /// percentile of successes, so neither failures nor a few slow answers raise it for everyone.
     fn stall_timeout(&self, ceiling: Duration) -> Duration {
-        (self.longest_gap * 10).clamp(STALL_FLOOR.min(ceiling), ceiling)
-    }
-
-    /// The fair-share denominator for `env`: the slots of the sessions that registered it, ask for work and
-    /// are not quarantined, counting `own` (the asking session's) at least once.
-    fn asking_slots(&self, env: &EnvKey, own: u64) -> u64 {
-        self.asking_by_env.get(env).copied().unwrap_or(0).max(own)
+        let mut times: Vec<Duration> = self.episode_times.iter().copied().collect();
+        times.sort_unstable();
+        let p90 = times.get(times.len() * 9 / 10).copied().unwrap_or_default();
+        (p90 * 10).clamp(STALL_FLOOR.min(ceiling), ceiling)
     }
 
     /// Sets whether session `worker_id` asks for work, keeping [`Inner::asking_by_env`] in step (a lookup per
@@ -332,21 +464,157 @@ impl Inner {
         }
     }
 
+    /// The live session `worker_id`.
+    fn session_mut(&mut self, worker_id: &str) -> Result<&mut Session, ServiceError> {
+        self.workers
+            .get_mut(worker_id)
+            .ok_or_else(|| ServiceError::UnknownWorker(worker_id.to_string()))
+    }
+
+    /// Records the results of the session numbered `no` in the lease table, each checked against its job first,
+    /// and tallies what became of them.
+    fn record_results(
+        &mut self,
+        no: WorkerNo,
+        results: Vec<(u64, Result<EpisodeResult, JobFailure>)>,
+        now: Instant,
+    ) -> Tally {
+        let mut tally = Tally::default();
+        for (lease_id, mut outcome) in results {
+            let granted = self.book.leased_job(no, lease_id).map(|(_, _, granted)| granted);
+            // An impossible result is this worker's error (retried elsewhere), so it never reaches the statistics.
+            if let Ok(result) = &outcome
+                && let Some((env, job, _)) = self.book.leased_job(no, lease_id)
+            {
+                let max_steps = self.registry.get(env).map_or(u32::MAX, |s| s.max_episode_steps);
+                if let Some(why) = impossible(result, max_steps, job.descriptor_indices.len()) {
+                    outcome = Err(JobFailure {
+                        kind: gprl_core::FailureKind::Malformed,
+                        message: why,
+                        retryable: true,
+                    });
+                }
+            }
+            let answered = outcome.is_ok();
+            let completion = self.book.complete(no, lease_id, outcome);
+            let success = matches!(
+                completion,
+                Completion::Accepted { .. } | Completion::Verifying | Completion::Disputed | Completion::Faulty { .. }
+            );
+            if let Some(granted) = granted
+                && answered
+                && success
+            {
+                if self.episode_times.len() == EPISODE_TIMES {
+                    self.episode_times.pop_front();
+                }
+                self.episode_times.push_back(now.saturating_duration_since(granted));
+            }
+            tally.add(completion);
+        }
+        tally
+    }
+
+    /// Leases up to `want` queued jobs of its environments to session `worker_id`, within its fair share of each,
+    /// with the programs it has not been sent; `shutdown` instead once the run is over.
+    fn lease(
+        &mut self,
+        worker_id: &str,
+        want: usize,
+        now: Instant,
+        config: &SchedulerConfig,
+    ) -> Result<PollAnswer, ServiceError> {
+        let Inner {
+            book,
+            workers,
+            slots_by_env,
+            referee_slots_by_env,
+            asking_by_env,
+            phase,
+            ..
+        } = self;
+        let session = workers
+            .get_mut(worker_id)
+            .ok_or_else(|| ServiceError::UnknownWorker(worker_id.to_string()))?;
+        let mut answer = PollAnswer::default();
+        if *phase == Phase::Finished {
+            session.told_shutdown = true;
+            answer.shutdown = true;
+            return Ok(answer);
+        }
+        if want == 0 || session.quarantined {
+            return Ok(answer);
+        }
+        let want = want.min(config.max_batch);
+        let deadline = now + config.lease_timeout;
+        let (no, slots) = (session.no, u64::from(session.slots));
+        for env in &session.envs {
+            let got = answer.jobs.len();
+            if got >= want {
+                break;
+            }
+            if book.queued(env) == 0 {
+                continue;
+            }
+            let total = slots_by_env.get(env).copied().unwrap_or(slots).max(slots);
+            // A fair share of the open jobs by slot count among the sessions asking for work, so one fast poller
+            // does not take a whole small batch while other workers sit idle, and slots that never ask do not hold
+            // back those that do.
+            // The denominator: the slots of the sessions that registered `env`, ask for work and are not
+            // quarantined, this session's counted at least once.
+            let asking = asking_by_env.get(env).copied().unwrap_or(0).max(slots);
+            let open = book.open_jobs(env) as u64;
+            let share = (open * slots).div_ceil(asking).max(1) as usize;
+            // The share bounds what the session holds, not what one grant adds: a worker that asks again after
+            // every result (a Work stream returns a credit per result) would otherwise take a new share each time
+            // and leave the batch's tail queued behind it while other workers idle.
+            let room = share.saturating_sub(book.held_by(no));
+            if room == 0 {
+                continue;
+            }
+            let referee = referee_slots_by_env.get(env).is_some_and(|&n| n > 0);
+            let (n, others) = ((want - got).min(room), total > slots);
+            let grants = book.grant(no, &session.party, env, n, (now, deadline), others, referee);
+            if grants.is_empty() {
+                continue;
+            }
+            let env_index = answer.envs.len() as u32;
+            answer.envs.push(env.clone());
+            for g in grants {
+                let job = book.job(g.batch, g.index).expect("granted jobs exist");
+                if !session.sent.contains(job.policy.hash()) {
+                    note_sent(&mut session.sent, job.policy.hash());
+                    answer.programs.push(Arc::clone(&job.policy));
+                }
+                answer.jobs.push(LeasedJob {
+                    lease_id: g.lease_id,
+                    policy: Arc::clone(&job.policy),
+                    env_index,
+                    seed: job.seed,
+                    descriptor_indices: job.descriptor_indices.clone(),
+                });
+            }
+        }
+        Ok(answer)
+    }
+
     /// Quarantines session `worker_id`: its slots leave both slot tables.
-    fn quarantine(&mut self, worker_id: &str) {
+    /// Quarantines session `worker_id`; true when it was not quarantined before.
+    fn quarantine(&mut self, worker_id: &str) -> bool {
         let Some(s) = self.workers.get_mut(worker_id) else {
-            return;
+            return false;
         };
         if s.quarantined {
-            return;
+            return false;
         }
         s.quarantined = true;
-        let (envs, slots, asking) = (s.envs.clone(), s.slots, s.asking);
-        self.add_slots(&envs, slots, -1);
+        let (envs, slots, asking, referee) = (s.envs.clone(), s.slots, s.asking, s.party == Party::Referee);
+        self.add_slots(&envs, slots, -1, referee);
         if asking {
             self.add_asking(&envs, -i64::from(slots));
         }
         self.quarantined += 1;
+        true
     }
 }
 
@@ -355,6 +623,18 @@ impl Inner {
 pub const QUARANTINE_AFTER: u32 = 32;
 /// The shortest stall timeout: long against any gprl episode and a loaded machine's hiccups.
 pub const STALL_FLOOR: Duration = Duration::from_secs(10);
+/// Most program hashes kept per session as held by its worker ([`note_sent`]): more than the programs
+/// of several generations' batches, a bound on what one session's `cached_programs` can make the coordinator
+/// hold.
+const MAX_SENT_PROGRAMS: usize = 4096;
+/// Answered leases whose ages [`Inner::stall_timeout`] takes its percentile of: enough for a stable 90th
+/// percentile, recent enough to follow a run whose episodes grow longer.
+const EPISODE_TIMES: usize = 512;
+/// Most memory the new specs of one registration may take stored ([`super::envs::stored_bytes`]): far beyond
+/// any real environment's names and bounds.
+pub const MAX_SPEC_STORED_PER_SESSION: usize = 16 << 20;
+/// Most memory all known specs may take stored, native ones included.
+pub const MAX_SPEC_STORED: usize = 64 << 20;
 /// Most sessions at once: beyond any real deployment's workers, and a bound on what hostile registrations
 /// can make the coordinator hold.
 pub const MAX_SESSIONS: usize = 65_536;
@@ -467,6 +747,23 @@ fn log_retry(worker: &str, earlier: u64, attempts: u32, max_attempts: u32, messa
     }
 }
 
+/// Logs a rare outcome held until another session confirms it: the first of a worker session as a warning, the
+/// rest at debug level.
+fn log_confirming(worker: &str, earlier: u64, message: &str) {
+    if earlier == 0 {
+        tracing::warn!(
+            "a job on worker {worker} ended rarely ({message}); it counts only once another worker confirms it, so \
+             it runs again elsewhere (this worker's further ones are logged at debug level)"
+        );
+    } else {
+        tracing::debug!("a job on worker {worker} ended rarely ({message}); confirming it on another worker");
+    }
+}
+
+/// How long jobs wait for a party that is not connected before [`Scheduler::wait_batch`] says so: longer than
+/// a replica's round trip to a connected party.
+const UNVERIFIABLE_AFTER: Duration = Duration::from_secs(2);
+
 /// Most slots one worker may declare.
 pub const MAX_SLOTS: u32 = 4096;
 
@@ -482,6 +779,7 @@ impl Scheduler {
                 },
                 workers: HashMap::new(),
                 slots_by_env: HashMap::new(),
+                referee_slots_by_env: HashMap::new(),
                 asking_by_env: HashMap::new(),
                 registry: EnvRegistry::with(native.clone()),
                 run_envs: Vec::new(),
@@ -491,7 +789,7 @@ impl Scheduler {
                 workers_lost: 0,
                 refused: 0,
                 rate: VecDeque::new(),
-                longest_gap: Duration::ZERO,
+                episode_times: VecDeque::new(),
                 pinned: native.iter().map(EnvKey::of).collect(),
                 quarantined: 0,
                 stalled: 0,
@@ -577,6 +875,31 @@ impl Scheduler {
             inner.refused += 1;
             return Err(e);
         }
+        // Specs are held to a budget of what they take stored (several times their wire size), per registration
+        // and for all sessions together; a spec is freed when the last session that registered it goes.
+        let cost = inner.registry.cost(&reg.envs);
+        let stored = inner.registry.stored();
+        if cost > MAX_SPEC_STORED_PER_SESSION || stored + cost > MAX_SPEC_STORED {
+            inner.refused += 1;
+            return Err(ServiceError::Exhausted(format!(
+                "the registration's new environment specs take {cost} bytes stored, beside the {stored} the \
+                 connected workers' specs take; this coordinator keeps at most {MAX_SPEC_STORED_PER_SESSION} per \
+                 registration and {MAX_SPEC_STORED} in all"
+            )));
+        }
+        // The coordinator's own slots are trusted by construction; a remote session is who its credential says.
+        let party = match reg.kind {
+            WorkerKind::Local => Party::Referee,
+            WorkerKind::Rust | WorkerKind::Python => {
+                match identity::identify(self.config.credential_key.as_ref(), &reg.credential) {
+                    Ok(party) => party,
+                    Err(e) => {
+                        inner.refused += 1;
+                        return Err(ServiceError::Unauthenticated(e.to_string()));
+                    }
+                }
+            }
+        };
         inner.registry.add(&reg.envs);
         if let Some(prev) = reg.previous_id.as_deref()
             && inner.workers.contains_key(prev)
@@ -596,10 +919,10 @@ impl Scheduler {
         inner.next_worker += 1;
         let worker_id = session_id(&self.secret, no);
         let envs: Vec<EnvKey> = reg.envs.iter().map(EnvKey::of).collect();
-        inner.add_slots(&envs, reg.slots, 1);
+        inner.add_slots(&envs, reg.slots, 1, party == Party::Referee);
         if reg.kind != WorkerKind::Local {
             tracing::info!(
-                "worker {} registered as {worker_id}: {:?}, {} slot(s), {} environment(s)",
+                "worker {} registered as {worker_id}: {:?}, {} slot(s), {} environment(s), {party}",
                 reg.name,
                 reg.kind,
                 reg.slots,
@@ -624,11 +947,12 @@ impl Scheduler {
                 last_seen: Instant::now(),
                 told_shutdown: false,
                 retried: 0,
+                confirming: 0,
                 asking: false,
                 failures_in_a_row: 0,
                 quarantined: false,
-                progress: Instant::now(),
                 slow_told: false,
+                party,
             },
         );
         drop(inner);
@@ -660,6 +984,8 @@ impl Scheduler {
         self.round(worker_id, Vec::new(), want, &[], false)
     }
 
+    /// One exchange with session `worker_id`: hears it (a heartbeat when `heard`), records its results, quarantines
+    /// whoever they prove wrong, accounts for its failures, then leases up to `want` jobs.
     fn round(
         &self,
         worker_id: &str,
@@ -671,222 +997,109 @@ impl Scheduler {
         let now = Instant::now();
         let mut guard = self.lock();
         let inner = &mut *guard;
-        let Some(session) = inner.workers.get_mut(worker_id) else {
-            return Err(ServiceError::UnknownWorker(worker_id.to_string()));
-        };
-        let gap = now.saturating_duration_since(session.last_seen);
-        if heard && gap > self.config.heartbeat && session.kind != WorkerKind::Local && !session.slow_told {
-            session.slow_told = true;
-            tracing::warn!(
-                "worker {} ({worker_id}): {:.1} s between two of its messages, more than the heartbeat period ({:.1} \
-                 s); after {:.1} s of silence a session loses its leases (raise --heartbeat-ms for slow links)",
-                session.name,
-                gap.as_secs_f64(),
-                self.config.heartbeat.as_secs_f64(),
-                self.config.heartbeat_timeout.as_secs_f64()
-            );
-        }
-        if heard {
-            session.last_seen = now;
-        }
-        session.sent.extend(cached.iter().cloned());
+        let session = inner.session_mut(worker_id)?;
+        session.hear(worker_id, now, heard, &self.config);
         let no = session.no;
+        // Only programs the coordinator has can be cached: a made-up hash is ignored, not stored.
+        let Inner { book, workers, .. } = inner;
+        if let Some(session) = workers.get_mut(worker_id) {
+            for hash in cached.iter().filter(|h| book.knows_program(h)) {
+                note_sent(&mut session.sent, hash);
+            }
+        }
         inner.set_asking(worker_id, want > 0);
-        let mut batch_done = false;
-        let mut requeued = false;
-        let mut missing = Vec::new();
-        let mut retried = Vec::new();
-        let (mut returned, mut failed, mut succeeded) = (0usize, 0u32, false);
-        let mut proven: Vec<(WorkerNo, String)> = Vec::new();
-        for (lease_id, mut outcome) in results {
-            // An impossible result is this worker's error (retried elsewhere), so it never reaches the statistics.
-            if let Ok(result) = &outcome
-                && let Some((env, job)) = inner.book.leased_job(no, lease_id)
-            {
-                let max_steps = inner.registry.get(env).map_or(u32::MAX, |s| s.max_episode_steps);
-                if let Some(why) = impossible(result, max_steps, job.descriptor_indices.len()) {
-                    outcome = Err(JobFailure {
-                        kind: gprl_core::FailureKind::Malformed,
-                        message: why,
-                        retryable: true,
-                    });
-                }
-            }
-            let completion = inner.book.complete(no, lease_id, outcome);
-            if completion != Completion::Dropped {
-                returned += 1;
-            }
-            match completion {
-                Completion::Accepted { batch_done: d } => {
-                    batch_done |= d;
-                    succeeded = true;
-                }
-                Completion::BatchFailed => {
-                    batch_done = true;
-                    failed += 1;
-                }
-                Completion::Retried { attempts, message } => {
-                    retried.push((attempts, message));
-                    requeued = true;
-                    failed += 1;
-                }
-                Completion::MissingProgram { hash } => {
-                    missing.push(hash);
-                    requeued = true;
-                    failed += 1;
-                }
-                Completion::Verifying | Completion::Disputed => {
-                    requeued = true;
-                    succeeded = true;
-                }
-                Completion::Faulty {
-                    faulty,
-                    batch_done: d,
-                    evidence,
-                } => {
-                    batch_done |= d;
-                    succeeded = true;
-                    requeued = true;
-                    proven.push((faulty, evidence));
-                }
-                Completion::Dropped => {}
-            }
+        let mut tally = inner.record_results(no, results, now);
+        for (faulty, evidence) in std::mem::take(&mut tally.proven) {
+            self.quarantine_proven(inner, faulty, &evidence);
+            tally.batch_done = true;
         }
-        // Workers proven wrong by replication: quarantined, named, their leases and still-open results redone.
-        for (faulty, evidence) in proven {
-            let Some((id, name)) = inner
-                .workers
-                .iter()
-                .find(|(_, s)| s.no == faulty)
-                .map(|(id, s)| (id.clone(), s.name.clone()))
-            else {
-                continue;
-            };
-            inner.quarantine(&id);
-            let revoked = inner.book.revoke(faulty);
-            let redone = inner.book.redo(faulty);
-            batch_done = true;
-            tracing::warn!(
-                "worker {name} ({id}) quarantined: a replicated episode proves its results wrong ({evidence}); \
-                 {redone} of its accepted result(s) and {revoked} lease(s) are redone on other workers"
-            );
-            self.emit(WorkerEvent::Quarantined {
-                name,
-                id,
-                why: format!("a replicated episode proves its results wrong ({evidence})"),
-            });
-        }
-        let session = inner.workers.get_mut(worker_id).expect("looked up above");
-        if returned > 0 {
-            let since = now.saturating_duration_since(session.progress);
-            session.progress = now;
-            inner.longest_gap = inner.longest_gap.max(since);
-        }
-        let session = inner.workers.get_mut(worker_id).expect("looked up above");
-        for h in &missing {
-            session.sent.remove(h);
-        }
-        for (attempts, message) in retried {
-            log_retry(
-                &session.name,
-                session.retried,
-                attempts,
-                self.config.max_attempts,
-                &message,
-            );
-            session.retried += 1;
-        }
-        // A success ends a run of failures; failures after the last success in this message continue it.
-        if succeeded {
-            session.failures_in_a_row = 0;
-        }
-        session.failures_in_a_row = session.failures_in_a_row.saturating_add(failed);
-        if session.failures_in_a_row >= QUARANTINE_AFTER && !session.quarantined && session.kind != WorkerKind::Local {
-            let name = session.name.clone();
-            inner.quarantine(worker_id);
-            let n = inner.book.revoke(no);
-            requeued = true;
-            tracing::warn!(
-                "worker {name} ({worker_id}) quarantined: {QUARANTINE_AFTER} failed jobs in a row; it gets no more \
-                 jobs ({n} lease(s) re-queued, counted in gprl_workers_quarantined_total)"
-            );
-            self.emit(WorkerEvent::Quarantined {
-                name,
-                id: worker_id.to_string(),
-                why: format!("{QUARANTINE_AFTER} failed jobs in a row"),
-            });
-        }
-        let session = inner.workers.get_mut(worker_id).expect("looked up above");
-        let mut answer = PollAnswer::default();
-        if inner.phase == Phase::Finished {
-            session.told_shutdown = true;
-            answer.shutdown = true;
-        } else if want > 0 && !session.quarantined {
-            let want = want.min(self.config.max_batch);
-            let deadline = now + self.config.lease_timeout;
-            let slots = u64::from(session.slots);
-            let envs = session.envs.clone();
-            for env in envs {
-                let got = answer.jobs.len();
-                if got >= want {
-                    break;
-                }
-                if inner.book.queued(&env) == 0 {
-                    continue;
-                }
-                let total = inner.slots_by_env.get(&env).copied().unwrap_or(slots).max(slots);
-                // A fair share of the open jobs by slot count among the sessions asking for work, so one fast
-                // poller does not take a whole small batch while other workers sit idle, and slots that never
-                // ask do not hold back those that do.
-                let asking = inner.asking_slots(&env, slots);
-                let open = inner.book.open_jobs(&env) as u64;
-                let share = (open * slots).div_ceil(asking).max(1) as usize;
-                // The share bounds what the session holds, not what one grant adds: a worker that asks again
-                // after every result (a Work stream returns a credit per result) would otherwise take a new
-                // share each time and leave the batch's tail queued behind it while other workers idle.
-                let room = share.saturating_sub(inner.book.held_by(no));
-                if room == 0 {
-                    continue;
-                }
-                let grants = inner
-                    .book
-                    .grant(no, &env, (want - got).min(room), deadline, total > slots);
-                if grants.is_empty() {
-                    continue;
-                }
-                let env_index = answer.envs.len() as u32;
-                answer.envs.push(env.clone());
-                // Progress is measured from the first lease of a session that held none, not from its last
-                // result long ago.
-                let held_none = inner.book.held_by(no) == grants.len();
-                let session = inner.workers.get_mut(worker_id).expect("looked up above");
-                if held_none {
-                    session.progress = now;
-                }
-                for g in grants {
-                    let job = inner.book.job(g.batch, g.index).expect("granted jobs exist");
-                    if !session.sent.contains(job.policy.hash()) {
-                        session.sent.insert(job.policy.hash().to_string());
-                        answer.programs.push(Arc::clone(&job.policy));
-                    }
-                    answer.jobs.push(LeasedJob {
-                        lease_id: g.lease_id,
-                        policy: Arc::clone(&job.policy),
-                        env_index,
-                        seed: job.seed,
-                        descriptor_indices: job.descriptor_indices.clone(),
-                    });
-                }
-            }
-        }
+        tally.requeued |= self.account(inner, worker_id, &tally)?;
+        let answer = inner.lease(worker_id, want, now, &self.config)?;
         drop(guard);
-        if batch_done {
+        if tally.batch_done {
             self.batch_cv.notify_all();
         }
-        if requeued {
+        if tally.requeued {
             self.wake_all();
         }
         Ok(answer)
+    }
+
+    /// Quarantines the session numbered `faulty`, proven wrong by replication (`evidence`), names it, and redoes
+    /// its leases and its accepted results of open batches.
+    fn quarantine_proven(&self, inner: &mut Inner, faulty: WorkerNo, evidence: &str) {
+        let Some((id, name, party)) = inner
+            .workers
+            .iter()
+            .find(|(_, s)| s.no == faulty)
+            .map(|(id, s)| (id.clone(), s.name.clone(), s.party.clone()))
+        else {
+            return;
+        };
+        let first = inner.quarantine(&id);
+        let revoked = inner.book.revoke(faulty);
+        let redone = inner.book.redo(faulty);
+        // Its later held results are proven wrong one by one: named once, the rest at debug level.
+        if !first {
+            tracing::debug!("worker {name} ({id}), quarantined already, proven wrong again ({evidence})");
+            return;
+        }
+        tracing::warn!(
+            "worker {name} ({id}, {party}) quarantined: a replicated episode proves its results wrong \
+             ({evidence}); {redone} of its accepted result(s) and {revoked} lease(s) are redone on other workers"
+        );
+        self.emit(WorkerEvent::Quarantined {
+            name,
+            id,
+            why: format!("a replicated episode proves its results wrong ({evidence})"),
+        });
+    }
+
+    /// Books what session `worker_id`'s results of this round did to it: programs it lacks, retries
+    /// logged, failures in a row, and its quarantine once they reach [`QUARANTINE_AFTER`]. True when that
+    /// quarantine re-queued its leases.
+    fn account(&self, inner: &mut Inner, worker_id: &str, tally: &Tally) -> Result<bool, ServiceError> {
+        let session = inner.session_mut(worker_id)?;
+        for h in &tally.missing {
+            session.sent.remove(h);
+        }
+        for (attempts, message) in &tally.retried {
+            log_retry(
+                &session.name,
+                session.retried,
+                *attempts,
+                self.config.max_attempts,
+                message,
+            );
+            session.retried += 1;
+        }
+        for message in &tally.confirming {
+            log_confirming(&session.name, session.confirming, message);
+            session.confirming += 1;
+        }
+        // A success ends a run of failures; failures after the last success in this message continue it.
+        if tally.succeeded {
+            session.failures_in_a_row = 0;
+        }
+        session.failures_in_a_row = session.failures_in_a_row.saturating_add(tally.failed);
+        let broken =
+            session.failures_in_a_row >= QUARANTINE_AFTER && !session.quarantined && session.kind != WorkerKind::Local;
+        let (name, no) = (session.name.clone(), session.no);
+        if !broken {
+            return Ok(false);
+        }
+        inner.quarantine(worker_id);
+        let n = inner.book.revoke(no);
+        tracing::warn!(
+            "worker {name} ({worker_id}) quarantined: {QUARANTINE_AFTER} failed jobs in a row; it gets no more \
+             jobs ({n} lease(s) re-queued, counted in gprl_workers_quarantined_total)"
+        );
+        self.emit(WorkerEvent::Quarantined {
+            name,
+            id: worker_id.to_string(),
+            why: format!("{QUARANTINE_AFTER} failed jobs in a row"),
+        });
+        Ok(true)
     }
 
     /// Ends session `worker_id` at once because its connection is gone (`why`, e.g. "it closed its Work
@@ -946,6 +1159,9 @@ impl Scheduler {
         let mut inner = self.lock();
         let mut capable_seen = Instant::now();
         let mut told = false;
+        // Since when jobs of the batch's environment have waited for a party that is not connected, and whether
+        // that was said (once per wait).
+        let (mut unverifiable_since, mut unverifiable_told) = (None::<Instant>, false);
         loop {
             if let Some(result) = inner.book.take(id) {
                 return result;
@@ -979,6 +1195,31 @@ impl Scheduler {
                 if !told && waited >= Duration::from_secs(2) {
                     told = true;
                     on_no_worker(&env);
+                }
+            }
+            if self.config.verify_fraction > 0.0 {
+                let (waiting, parties) = inner.unverifiable(&env);
+                if waiting == 0 {
+                    unverifiable_since = None;
+                } else if unverifiable_since.get_or_insert_with(Instant::now).elapsed() >= UNVERIFIABLE_AFTER
+                    && !unverifiable_told
+                {
+                    unverifiable_told = true;
+                    let connected: Vec<String> = parties.iter().map(Party::to_string).collect();
+                    tracing::warn!(
+                        "verification cannot go on: {waiting} episode(s) of {env} wait for a result from another \
+                         party, and no connected worker can give one (connected: {}). With --verify-fraction {} a \
+                         replicated result counts only when the coordinator's own slots (--local-workers) or a \
+                         worker with a trusted credential return it, or workers of two distinct credentials agree \
+                         on it (gprl credential); sessions without a credential are one party however many there \
+                         are. The run waits for such a worker.",
+                        if connected.is_empty() {
+                            "none".to_string()
+                        } else {
+                            connected.join(", ")
+                        },
+                        self.config.verify_fraction
+                    );
                 }
             }
             inner = self
@@ -1020,38 +1261,38 @@ impl Scheduler {
             }
         }
         requeued += inner.book.expire(now);
-        // A session that holds leases but returns nothing for far longer than this run's results ever took
-        // (heartbeats alone do not count) loses them: it stalls the generation otherwise.
+        // A session holding a lease far older than this run's episodes take (a high percentile of answered
+        // leases' ages) loses its leases and is quarantined: it stalls the generation otherwise. Per lease, so
+        // answering some leases, or failing them, does not keep the others.
         let stall = inner.stall_timeout(self.config.lease_timeout);
-        let stalled: Vec<(String, WorkerNo, String, usize)> = inner
-            .workers
-            .iter()
-            .filter(|(_, s)| {
-                inner.book.held_by(s.no) > 0 && !s.quarantined && now.saturating_duration_since(s.progress) > stall
-            })
-            .map(|(id, s)| (id.clone(), s.no, s.name.clone(), inner.book.held_by(s.no)))
-            .collect();
-        for (id, no, name, held) in stalled {
+        for (no, age) in inner.book.stalled(now, stall) {
+            let Some((id, name)) = inner
+                .workers
+                .iter()
+                .find(|(_, s)| s.no == no && !s.quarantined)
+                .map(|(id, s)| (id.clone(), s.name.clone()))
+            else {
+                continue;
+            };
             let n = inner.book.revoke(no);
             // Quarantined too: given new leases it would stall the next generation as long again.
-            if !inner.workers.contains_key(&id) {
-                continue;
-            }
             inner.quarantine(&id);
             inner.stalled += 1;
             requeued += n;
             tracing::warn!(
-                "worker {name} ({id}) quarantined: it held {held} lease(s) but returned no result for {:.1} s \
-                 (this run's results have come at most {:.1} s apart); {n} lease(s) re-queued for other workers",
+                "worker {name} ({id}) quarantined: it returned no result for a lease it has held {:.1} s, more than \
+                 {:.1} s (ten times the time 90 % of this run's answered leases took, at least {:.0} s); {n} \
+                 lease(s) re-queued for other workers",
+                age.as_secs_f64(),
                 stall.as_secs_f64(),
-                inner.longest_gap.as_secs_f64()
+                STALL_FLOOR.as_secs_f64()
             );
             self.emit(WorkerEvent::Quarantined {
                 name,
                 id,
                 why: format!(
-                    "it held {held} lease(s) but returned no result for {:.1} s",
-                    stall.as_secs_f64()
+                    "it returned no result for a lease it has held {:.1} s",
+                    age.as_secs_f64()
                 ),
             });
         }
@@ -1348,6 +1589,7 @@ mod tests {
             envs,
             previous_id: None,
             unavailable: Vec::new(),
+            credential: String::new(),
         })
         .expect("registration")
         .worker_id
@@ -1489,6 +1731,56 @@ mod tests {
     }
 
     #[test]
+    fn a_lease_stalls_by_its_own_age_whatever_else_its_session_returns() {
+        let s = Scheduler::new(SchedulerConfig::default(), native());
+        let trickler = register(&s, "trickler", 1, vec![cartpole()]);
+        s.submit(EnvKey::of(&cartpole()), jobs(10)).unwrap();
+        let leases = s.poll_once(&trickler, vec![], 10, &[]).unwrap().jobs;
+        assert_eq!(leases.len(), 10);
+        // One "missing program" answer: a failure, re-queued, and no progress for the nine leases it keeps.
+        let missing = JobFailure {
+            kind: FailureKind::MissingProgram,
+            message: "gone".into(),
+            retryable: true,
+        };
+        s.poll_once(&trickler, vec![(leases[0].lease_id, Err(missing))], 0, &[])
+            .unwrap();
+        let t0 = Instant::now();
+        let at = STALL_FLOOR + Duration::from_secs(1);
+        s.lock().workers.get_mut(&trickler).unwrap().last_seen = t0 + at;
+        s.reap(t0 + at);
+        let snap = s.snapshot();
+        assert_eq!((snap.workers_stalled, snap.workers_quarantined), (1, 1));
+        assert_eq!(
+            snap.jobs_queued, 10,
+            "its nine leases and the failed job are queued again"
+        );
+    }
+
+    #[test]
+    fn the_stall_timeout_follows_most_answered_leases_not_the_slowest() {
+        let s = Scheduler::new(SchedulerConfig::default(), native());
+        let ceiling = Duration::from_secs(600);
+        let mut inner = s.lock();
+        assert_eq!(inner.stall_timeout(ceiling), STALL_FLOOR, "nothing answered yet");
+        // 95 quick answers and 5 that took 300 s: the slow 5 % do not raise it.
+        inner.episode_times = (0..100)
+            .map(|i| {
+                if i % 20 == 0 {
+                    Duration::from_secs(300)
+                } else {
+                    Duration::from_millis(50)
+                }
+            })
+            .collect();
+        assert_eq!(inner.stall_timeout(ceiling), STALL_FLOOR);
+        // Episodes that really take 3 s each give 30 s; the lease timeout caps it.
+        inner.episode_times = vec![Duration::from_secs(3); 100].into();
+        assert_eq!(inner.stall_timeout(ceiling), Duration::from_secs(30));
+        assert_eq!(inner.stall_timeout(Duration::from_secs(20)), Duration::from_secs(20));
+    }
+
+    #[test]
     fn occupancy_counts_a_session_busy_on_as_many_slots_as_it_holds_leases_at_most_all() {
         let s = Scheduler::new(SchedulerConfig::default(), native());
         let a = register(&s, "a", 4, vec![cartpole()]);
@@ -1522,6 +1814,92 @@ mod tests {
         assert_eq!((o.busy_slot_seconds, o.slot_seconds), (13.0, 18.0));
         assert_eq!(o.busy_share_since(&first), Some(13.0 / 18.0));
         assert_eq!(o.busy_share_since(&o), None, "no time passed");
+    }
+
+    #[test]
+    fn a_credential_is_checked_at_registration_and_names_the_sessions_party() {
+        let key = CredentialKey::new(b"coordinator secret".to_vec());
+        let reg = |credential: String| Registration {
+            kind: WorkerKind::Rust,
+            name: "w".into(),
+            slots: 1,
+            envs: vec![cartpole()],
+            previous_id: None,
+            unavailable: Vec::new(),
+            credential,
+        };
+        let config = SchedulerConfig {
+            credential_key: Some(key.clone()),
+            ..SchedulerConfig::default()
+        };
+        let s = Scheduler::new(config, native());
+        let alice = s.register(reg(key.issue("alice", false).unwrap())).unwrap().worker_id;
+        let referee = s.register(reg(key.issue("ref", true).unwrap())).unwrap().worker_id;
+        let anonymous = s.register(reg(String::new())).unwrap().worker_id;
+        {
+            let inner = s.lock();
+            assert_eq!(inner.workers[&alice].party, Party::Named("alice".into()));
+            assert_eq!(inner.workers[&referee].party, Party::Referee);
+            assert_eq!(inner.workers[&anonymous].party, Party::Anonymous);
+            assert!(inner.referee_for(&EnvKey::of(&cartpole())));
+        }
+        let forged = CredentialKey::new(b"another".to_vec()).issue("alice", false).unwrap();
+        assert!(matches!(s.register(reg(forged)), Err(ServiceError::Unauthenticated(_))));
+        // A coordinator without a key refuses a credential rather than silently not counting it.
+        let plain = Scheduler::new(SchedulerConfig::default(), native());
+        let refused = plain.register(reg(key.issue("alice", false).unwrap()));
+        assert!(matches!(refused, Err(ServiceError::Unauthenticated(_))));
+        assert_eq!(plain.snapshot().registrations_refused, 1);
+        // The trusted session leaving takes its referee slots with it.
+        s.end_session(&referee, "test");
+        assert!(!s.lock().referee_for(&EnvKey::of(&cartpole())));
+    }
+
+    #[test]
+    fn specs_are_held_to_a_budget_of_what_they_take_stored_and_freed_with_their_last_session() {
+        let s = Scheduler::new(SchedulerConfig::default(), native());
+        // A made-up spec of 131 072 short names: about 8 MiB stored.
+        let spec = |i: usize| {
+            let mut made_up = cartpole();
+            made_up.id = format!("MadeUp-{i}");
+            made_up.implementation = "gymnasium".into();
+            made_up.obs_names = (0..1 << 17).map(|n| format!("o{n}")).collect();
+            made_up
+        };
+        let cost = crate::service::envs::stored_bytes(&spec(0));
+        assert!((4 << 20..MAX_SPEC_STORED_PER_SESSION).contains(&cost), "{cost}");
+        let fit = (MAX_SPEC_STORED - s.lock().registry.stored()) / cost;
+        let ids: Vec<String> = (0..fit)
+            .map(|i| register(&s, &format!("w{i}"), 1, vec![spec(i)]))
+            .collect();
+        let over = s.register(Registration {
+            kind: WorkerKind::Rust,
+            name: "one too many".into(),
+            slots: 1,
+            envs: vec![spec(fit)],
+            previous_id: None,
+            unavailable: Vec::new(),
+            credential: String::new(),
+        });
+        assert!(matches!(over, Err(ServiceError::Exhausted(_))), "{over:?}");
+        // One registration of twice that is refused on its own.
+        let mut big = spec(fit + 1);
+        big.obs_names.extend((0..1 << 18).map(|n| format!("p{n}")));
+        let alone = Scheduler::new(SchedulerConfig::default(), native());
+        let refused = alone.register(Registration {
+            kind: WorkerKind::Rust,
+            name: "big".into(),
+            slots: 1,
+            envs: vec![big],
+            previous_id: None,
+            unavailable: Vec::new(),
+            credential: String::new(),
+        });
+        assert!(matches!(refused, Err(ServiceError::Exhausted(_))), "{refused:?}");
+        // The last session of a spec leaving frees its share of the budget.
+        s.end_session(&ids[0], "test");
+        register(&s, "again", 1, vec![spec(fit)]);
+        assert!(s.lock().registry.stored() <= MAX_SPEC_STORED);
     }
 
     #[test]
