@@ -1,0 +1,202 @@
+//! The evaluator flags every command that simulates shares (`--threads`, and `--listen` with the flags of
+//! distributed evaluation), turned into typed [`EvaluatorOptions`], and the address and token helpers they need.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, anyhow, bail};
+use clap::Args;
+
+use crate::config::check_implementation;
+use crate::distributed::{ClusterOptions, DEFAULT_HEARTBEAT_MS, DEFAULT_WORKER_WAIT_S, DistributedOptions};
+use crate::placement::EvaluatorOptions;
+use crate::service::{SchedulerConfig, TlsIdentity};
+
+/// Where episodes run. Other evaluators (remote workers) add their flags here.
+#[derive(Debug, Clone, Args)]
+pub struct EvaluatorArgs {
+    /// Evaluation threads (default: the number of cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Distributed evaluation (`--listen`, `--local-workers`, `--token-file`, `--tls-*`, `--metrics`).
+    #[command(flatten)]
+    pub distributed: DistributedArgs,
+}
+
+/// Flags of `gprl train` (and `eval`, `bench`) that turn on distributed evaluation.
+#[derive(Debug, Clone, Args)]
+pub struct DistributedArgs {
+    /// Accept remote workers on this address, e.g. `0.0.0.0:50051` (port 0 picks a free port; the address is
+    /// printed as `listening on HOST:PORT`).
+    #[arg(long, value_name = "HOST:PORT")]
+    pub listen: Option<String>,
+    /// In-process worker threads next to the remote workers (default: the number of cores; 0: remote only).
+    #[arg(long, value_name = "N")]
+    pub local_workers: Option<usize>,
+    /// Require workers to present the token in this file. Without it, a --listen address other than loopback
+    /// gets a generated token (saved in the run directory and printed with the worker command), unless
+    /// --insecure is given.
+    #[arg(long, value_name = "FILE")]
+    pub token_file: Option<PathBuf>,
+    /// Accept workers without a token although --listen is reachable from other machines.
+    #[arg(long, conflicts_with = "token_file")]
+    pub insecure: bool,
+    /// Run this fraction of the episodes (0 to 1) on a second worker too: a result counts once two workers
+    /// agree bit for bit; a disagreement is settled by a third, and the worker proven wrong is quarantined.
+    #[arg(long, value_name = "F", default_value_t = 0.0)]
+    pub verify_fraction: f64,
+    /// Serve TLS with this certificate chain (PEM); needs --tls-key.
+    #[arg(long, value_name = "FILE", requires = "tls_key")]
+    pub tls_cert: Option<PathBuf>,
+    /// The TLS private key (PEM); needs --tls-cert.
+    #[arg(long, value_name = "FILE", requires = "tls_cert")]
+    pub tls_key: Option<PathBuf>,
+    /// Serve Prometheus metrics at http://HOST:PORT/metrics.
+    #[arg(long, value_name = "HOST:PORT")]
+    pub metrics: Option<String>,
+    /// Also write the listening port to this file (for scripts and tests).
+    #[arg(long, value_name = "FILE")]
+    pub port_file: Option<PathBuf>,
+    /// Which implementation of the environment to run: auto (native if gprl has one), gprl-native,
+    /// gymnasium or gprl-test (overrides the config's env.implementation; default auto).
+    #[arg(long, value_name = "IMPL")]
+    pub env_impl: Option<String>,
+    /// Workers must poll this often (ms); one silent for three periods loses its leases.
+    #[arg(long, value_name = "MS", default_value_t = DEFAULT_HEARTBEAT_MS)]
+    pub heartbeat_ms: u64,
+    /// Seconds to wait for a worker that can run the environment before failing the run.
+    #[arg(long, value_name = "SECONDS", default_value_t = DEFAULT_WORKER_WAIT_S)]
+    pub worker_wait: f64,
+    /// Local workers also offer the gprl-test environments (benchmarks).
+    #[arg(long, hide = true)]
+    pub test_envs: bool,
+}
+
+/// The typed options of the evaluator flags: addresses parsed, files read, ranges checked, each error naming
+/// its flag. `token_dir` is where a generated worker token is kept (the run directory, so a resumed run keeps
+/// its workers' token); `None` puts it in the system's temporary directory.
+pub fn evaluator_options(args: &EvaluatorArgs, token_dir: Option<&Path>) -> Result<EvaluatorOptions> {
+    let d = &args.distributed;
+    let distributed = match &d.listen {
+        None => None,
+        Some(listen) => {
+            let mut cluster = ClusterOptions::listening(parse_addr("--listen", listen)?);
+            if d.heartbeat_ms < 20 {
+                bail!("--heartbeat-ms must be at least 20, got {}", d.heartbeat_ms);
+            }
+            if !(d.worker_wait.is_finite() && d.worker_wait > 0.0) {
+                bail!(
+                    "--worker-wait must be a positive number of seconds, got {}",
+                    d.worker_wait
+                );
+            }
+            cluster.local_workers = d
+                .local_workers
+                .or(args.threads)
+                .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+            cluster.token = d
+                .token_file
+                .as_deref()
+                .map(gprl_proto::token::read_token_file)
+                .transpose()?;
+            if cluster.token.is_none() && !d.insecure && cluster.listen.is_some_and(|a| !a.ip().is_loopback()) {
+                // Safe by default: an address other machines reach is not open to any client that finds it.
+                let (token, path) = generated_token(token_dir)?;
+                eprintln!(
+                    "--listen {listen} is reachable from other machines and no --token-file was given, so workers \
+                     must present the token in {} (generated for this run; --insecure accepts any worker). Copy \
+                     that file to each worker's machine and start it with:\n  gprl-worker --coordinator \
+                     http://THIS_HOST:PORT --token-file {}",
+                    path.display(),
+                    path.file_name()
+                        .map_or_else(|| path.display().to_string(), |n| n.to_string_lossy().into_owned())
+                );
+                cluster.token = Some(token);
+            }
+            if let (Some(cert), Some(key)) = (&d.tls_cert, &d.tls_key) {
+                cluster.tls = Some(TlsIdentity {
+                    cert_pem: read_pem(cert, "TLS certificate")?,
+                    key_pem: read_pem(key, "TLS key")?,
+                });
+            }
+            cluster.metrics = d.metrics.as_deref().map(|m| parse_addr("--metrics", m)).transpose()?;
+            cluster.scheduler = SchedulerConfig::with_heartbeat(std::time::Duration::from_millis(d.heartbeat_ms));
+            if !(0.0..=1.0).contains(&d.verify_fraction) {
+                bail!("--verify-fraction must be between 0 and 1, got {}", d.verify_fraction);
+            }
+            cluster.scheduler.verify_fraction = d.verify_fraction;
+            cluster.no_worker_timeout = std::time::Duration::from_secs_f64(d.worker_wait);
+            cluster.test_envs = d.test_envs;
+            Some(DistributedOptions {
+                cluster,
+                port_file: d.port_file.clone(),
+                events: None,
+            })
+        }
+    };
+    Ok(EvaluatorOptions {
+        threads: args.threads,
+        distributed,
+    })
+}
+
+/// The file name of a generated worker token.
+const GENERATED_TOKEN: &str = "worker-token";
+
+/// The worker token kept in `dir` (the run directory) or, without one, in the temporary directory: read back
+/// when it exists (a resumed run keeps its token, so its workers reconnect), else 32 random bytes from the OS,
+/// in hex, written readable by the owner only.
+pub(super) fn generated_token(dir: Option<&Path>) -> Result<(String, PathBuf)> {
+    let path = match dir {
+        Some(d) => d.join(GENERATED_TOKEN),
+        None => std::env::temp_dir().join(format!("gprl-{}-{GENERATED_TOKEN}", std::process::id())),
+    };
+    if path.is_file() {
+        return Ok((gprl_proto::token::read_token_file(&path)?, path));
+    }
+    let mut bytes = [0u8; 32];
+    {
+        use std::io::Read;
+        std::fs::File::open("/dev/urandom")
+            .and_then(|mut f| f.read_exact(&mut bytes))
+            .context("reading /dev/urandom for a worker token (give one with --token-file, or --insecure)")?;
+    }
+    let token = hex::encode(bytes);
+    let mut options = std::fs::OpenOptions::new();
+    options.write(true).create_new(true);
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::OpenOptionsExt;
+        options.mode(0o600);
+    }
+    let mut file = options
+        .open(&path)
+        .with_context(|| format!("writing the generated worker token to {}", path.display()))?;
+    std::io::Write::write_all(&mut file, format!("{token}\n").as_bytes())
+        .with_context(|| format!("writing the generated worker token to {}", path.display()))?;
+    Ok((token, path))
+}
+
+/// Reads a PEM file.
+fn read_pem(path: &Path, what: &str) -> Result<Vec<u8>> {
+    std::fs::read(path).with_context(|| format!("reading {what} {}", path.display()))
+}
+
+/// Parses `HOST:PORT` (resolving names like `localhost`).
+pub(super) fn parse_addr(flag: &str, s: &str) -> Result<std::net::SocketAddr> {
+    use std::net::ToSocketAddrs;
+    s.to_socket_addrs()
+        .with_context(|| format!("{flag} `{s}` is not HOST:PORT"))?
+        .next()
+        .with_context(|| format!("{flag} `{s}` resolves to no address"))
+}
+
+/// `--env-impl`, checked: it overrides the configuration's `env.implementation`.
+pub(super) fn env_impl_flag(args: &EvaluatorArgs) -> Result<Option<&str>> {
+    match args.distributed.env_impl.as_deref() {
+        None => Ok(None),
+        Some(implementation) => {
+            check_implementation(implementation).map_err(|m| anyhow!("--env-impl {implementation}: {m}"))?;
+            Ok(Some(implementation))
+        }
+    }
+}

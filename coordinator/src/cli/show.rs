@@ -1,0 +1,131 @@
+//! `gprl show`: a run's front and chosen policy on the terminal, or its page with `--http`.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Result, anyhow};
+use clap::Args;
+
+use super::evaluator::parse_addr;
+use super::{invalid_note, page_token, verified_policy};
+use crate::checkpoint::{CHECKPOINT_FILE, Checkpoint};
+use crate::output::RunDir;
+use crate::output::front::FrontFile;
+use crate::output::run_info::RunInfo;
+
+/// `gprl show`.
+#[derive(Debug, Args)]
+pub struct ShowArgs {
+    /// A run directory.
+    pub dir: PathBuf,
+    /// Serve the run's page at http://HOST:PORT/ until Ctrl-C instead of printing (finished or interrupted runs).
+    #[arg(long, value_name = "HOST:PORT")]
+    pub http: Option<String>,
+}
+
+/// Why `dir` has no results to show: not a directory, not a run, or a run that has not finished.
+fn not_shown(dir: &RunDir) -> anyhow::Error {
+    let shown = dir.path.display();
+    if !dir.path.is_dir() {
+        return anyhow!("{shown}: no such directory");
+    }
+    if dir.file(CHECKPOINT_FILE).exists() {
+        return match Checkpoint::load(dir) {
+            Ok(ck) => anyhow!(
+                "run not finished (generation {} of {}); resume with `gprl train --resume {shown}`",
+                ck.generation,
+                ck.config.evolution.generations
+            ),
+            Err(e) => anyhow!("run not finished, and {e}"),
+        };
+    }
+    if dir.file("config.toml").exists() {
+        return anyhow!(
+            "run not finished (stopped before the initial population was evaluated, so nothing to resume); start it \
+             again with `gprl train --config {} --out {shown}`",
+            dir.file("config.toml").display()
+        );
+    }
+    anyhow!("{shown} is not a gprl run directory (no config.toml / checkpoint.json)")
+}
+
+/// `gprl show`.
+pub(super) fn run(a: ShowArgs) -> Result<ExitCode> {
+    let dir = RunDir::new(&a.dir);
+    if let Some(http) = &a.http {
+        let addr = parse_addr("--http", http)?;
+        let token = page_token(&addr, None, &dir.path)?;
+        if let Some((_, path)) = &token {
+            eprintln!(
+                "--http {addr} is reachable from other machines: the page needs the run's token, in {}; open                  http://HOST:{}/?token=TOKEN once (a cookie keeps it)",
+                path.display(),
+                addr.port()
+            );
+        }
+        crate::web::show(&dir.path, addr, token.map(|(t, _)| t), |addr| {
+            eprintln!("page on http://{addr}/ (Ctrl-C to stop)");
+        })?;
+        return Ok(ExitCode::SUCCESS);
+    }
+    if !(dir.file("front.json").exists() && dir.file("policy.json").exists()) {
+        return Err(not_shown(&dir));
+    }
+    let front: FrontFile = dir.read_json("front.json")?;
+    let (policy, _) = verified_policy(&dir.file("policy.json"))?;
+    // A finished run taken further (`--resume --generations`) keeps its earlier end's files until it ends again.
+    if let Ok(ck) = Checkpoint::load(&dir)
+        && ck.config.evolution.generations != front.generations
+    {
+        println!(
+            "note: the run now goes to {} generations (at generation {}; resume with `gprl train --resume {}`); \
+             below is its earlier end after {}",
+            ck.config.evolution.generations,
+            ck.generation,
+            dir.path.display(),
+            front.generations
+        );
+    }
+    println!(
+        "{} seed {} after {} generations",
+        front.env, front.seed, front.generations
+    );
+    println!(
+        "{:>10} {:>12} {:>10} {:>6} {:>10} {:>5}  formula",
+        "id", "mean", "std", "evals", "complexity", "dups"
+    );
+    for e in &front.front {
+        let formula = e.formula.replace('\n', "; ");
+        let mark = if e.chosen { "*" } else { " " };
+        println!(
+            "{mark}{:>9} {:>12.2} {:>10.2} {:>6} {:>10} {:>5}  {formula}",
+            e.id, e.mean, e.std, e.evaluations, e.complexity, e.duplicates
+        );
+    }
+    if front.front.iter().any(|e| e.duplicates > 0) {
+        println!("(dups: other front members with the same simplified bytecode, so the same policy, listed once)");
+    }
+    println!();
+    println!(
+        "chosen (*): #{} complexity {}, features: {}",
+        policy.id,
+        policy.complexity,
+        policy.features.join(", ")
+    );
+    for line in policy.formula.lines() {
+        println!("    {line}");
+    }
+    println!(
+        "test: {:.2} ± {:.2} over {} episodes{}",
+        policy.test_mean,
+        policy.test_std,
+        policy.test_episodes,
+        invalid_note(policy.test_invalid_episodes)
+    );
+    if let Ok(run) = dir.read_json::<RunInfo>("run.json") {
+        println!(
+            "run: {} episodes, {} steps, {:.1} s ({})",
+            run.episodes, run.steps, run.wall_seconds, run.evaluator
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,422 @@
+//! `gprl train`: a new run or `--resume`, with its live view, TensorBoard log, Ctrl-C handling and the final
+//! summary on the terminal.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use anyhow::{Result, anyhow};
+use clap::Args;
+
+use super::evaluator::{EvaluatorArgs, env_impl_flag, evaluator_options, parse_addr};
+use super::{invalid_note, page_token};
+use crate::checkpoint::Checkpoint;
+use crate::config::RunConfig;
+use crate::distributed::{DEFAULT_HEARTBEAT_MS, DEFAULT_WORKER_WAIT_S, EnvRequest};
+use crate::evolve::{self, RunSummary, StopFlag, TrainOutcome};
+use crate::genome::GenomeKind;
+use crate::output::RunDir;
+use crate::output::tensorboard::TensorBoardLog;
+use crate::placement::{EvaluatorOptions, evaluator_for};
+use crate::progress::{self, GenerationReport, Progress, RunStart};
+
+/// `gprl train`.
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// Gymnasium id of the environment, e.g. CartPole-v1 (or env.id in the config file).
+    #[arg(long)]
+    pub env: Option<String>,
+    /// A TOML file with settings merged over the environment's preset.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// The run seed (overrides the config file's).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// The genome: tree (tree GP, the default) or linear (linear GP, with its own preset); overrides the config
+    /// file's genome.kind.
+    #[arg(long, value_parser = ["tree", "linear"])]
+    pub genome: Option<String>,
+    /// The run directory (default runs/<env>-<seed>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print the effective configuration as TOML and exit.
+    #[arg(long)]
+    pub print_config: bool,
+    /// Continue the checkpointed run in this directory.
+    #[arg(long, conflicts_with_all = ["env", "config", "seed", "genome", "out", "print_config"])]
+    pub resume: Option<PathBuf>,
+    /// The run's total generations (overrides evolution.generations). With --resume: take a stopped or
+    /// finished run on to this many generations, or end a stopped one at a generation it has reached; the
+    /// result is the run started with this total (see docs/runs.md).
+    #[arg(long, value_name = "N")]
+    pub generations: Option<u32>,
+    /// Stop (with a valid checkpoint) after this generation completes (for testing resume).
+    #[arg(long, hide = true)]
+    pub stop_after_generations: Option<u32>,
+    /// Write no TensorBoard event files (by default each session adds one to the run directory's tb/).
+    #[arg(long)]
+    pub no_tensorboard: bool,
+    /// Serve a live page of the run at http://HOST:PORT/ (port 0 picks a free port; the address is printed as
+    /// `page on http://HOST:PORT/`). An address other than loopback requires the run's token (see docs/runs.md).
+    #[arg(long, value_name = "HOST:PORT")]
+    pub http: Option<String>,
+    /// The evaluator.
+    #[command(flatten)]
+    pub evaluator: EvaluatorArgs,
+}
+
+/// Sets `stop` on the first Ctrl-C (the run checkpoints and stops at the next batch) and exits on the
+/// second. Returns the flag that records whether a signal arrived.
+fn install_sigint(stop: &StopFlag) -> Arc<AtomicBool> {
+    let got = Arc::new(AtomicBool::new(false));
+    let (flag, got2) = (stop.clone(), got.clone());
+    let spawned = std::thread::Builder::new().name("gprl-sigint".into()).spawn(move || {
+        let Ok(rt) = tokio::runtime::Builder::new_current_thread().enable_all().build() else {
+            return;
+        };
+        rt.block_on(async move {
+            if crate::distributed::stop_signal().await {
+                got2.store(true, Ordering::SeqCst);
+                flag.stop();
+                eprintln!("\ninterrupted: stopping after the current batch (Ctrl-C again to quit now)");
+                if tokio::signal::ctrl_c().await.is_ok() {
+                    std::process::exit(130);
+                }
+            }
+        });
+    });
+    if let Err(e) = spawned {
+        tracing::warn!("cannot watch for Ctrl-C: {e}");
+    }
+    got
+}
+
+/// Stops the run after a given generation (the hidden `--stop-after-generations`).
+struct StopAfter {
+    /// Where events go.
+    inner: Box<dyn Progress>,
+    /// The generation after which to stop.
+    after: u32,
+    /// The flag to set.
+    stop: StopFlag,
+}
+
+impl Progress for StopAfter {
+    fn start(&mut self, s: &RunStart) {
+        self.inner.start(s);
+    }
+
+    fn generation(&mut self, r: &GenerationReport) {
+        self.inner.generation(r);
+        if r.generation >= self.after {
+            self.stop.stop();
+        }
+    }
+
+    fn message(&mut self, text: &str) {
+        self.inner.message(text);
+    }
+
+    fn finish(&mut self) {
+        self.inner.finish();
+    }
+
+    fn wants_detail(&self) -> bool {
+        self.inner.wants_detail()
+    }
+
+    fn detail(&mut self, detail: &crate::progress::GenerationDetail) {
+        self.inner.detail(detail);
+    }
+
+    fn checkpoint_written(&mut self, generation: u32) -> Option<crate::progress::Written> {
+        self.inner.checkpoint_written(generation)
+    }
+}
+
+/// Starts the run's live view in `dir`: `events.jsonl` always, the page with `--http`, worker events from the
+/// cluster `opts` will start; `progress` is wrapped to feed it. `/metrics` moves to the page's server when
+/// `--metrics` names the same address.
+fn live_view(
+    a: &TrainArgs,
+    dir: &RunDir,
+    opts: &mut EvaluatorOptions,
+    progress: Box<dyn Progress>,
+) -> Result<(crate::web::Live, Box<dyn Progress>)> {
+    let http = a.http.as_deref().map(|h| parse_addr("--http", h)).transpose()?;
+    let mut live_opts = crate::web::LiveOptions {
+        dir: Some(dir.path.clone()),
+        http,
+        ..crate::web::LiveOptions::default()
+    };
+    if let Some(addr) = &http {
+        let token = page_token(addr, a.evaluator.distributed.token_file.as_deref(), &dir.path)?;
+        if let Some((token, path)) = token {
+            eprintln!(
+                "--http {addr} is reachable from other machines: the page needs the run's token, in {}; open                  http://HOST:{}/?token=TOKEN once (a cookie keeps it)",
+                path.display(),
+                addr.port()
+            );
+            live_opts.token = Some(token);
+        }
+        if let Some(d) = &mut opts.distributed
+            && d.cluster.metrics == Some(*addr)
+        {
+            d.cluster.metrics = None;
+            live_opts.metrics = true;
+        }
+    }
+    let live = crate::web::Live::start(live_opts)?;
+    if let Some(addr) = live.addr() {
+        // A machine-readable line: tests and scripts read the address from it.
+        eprintln!("page on http://{addr}/");
+    }
+    if let Some(d) = &mut opts.distributed {
+        d.events = Some(live.worker_sink());
+    }
+    let progress: Box<dyn Progress> = Box::new(live.progress(progress));
+    Ok((live, progress))
+}
+
+/// Records how a training call ended in the live view.
+fn record_end(live: &crate::web::Live, outcome: &Result<TrainOutcome, evolve::TrainError>) {
+    use crate::web::RunEnd;
+    live.ended(match outcome {
+        Ok(TrainOutcome::Finished(s)) => RunEnd::Finished {
+            policy: s.policy.id,
+            test_mean: s.policy.test_mean,
+        },
+        Ok(TrainOutcome::Stopped { generation }) => RunEnd::Stopped(*generation),
+        Err(e) => RunEnd::Failed(e.to_string()),
+    });
+}
+
+/// `progress`, with each generation also logged to `dir/tb/` unless `off` (`--no-tensorboard`).
+fn with_tensorboard(progress: Box<dyn Progress>, dir: &RunDir, off: bool) -> Box<dyn Progress> {
+    if off {
+        progress
+    } else {
+        Box::new(TensorBoardLog::new(&dir.path, progress))
+    }
+}
+
+/// `gprl train`.
+pub(super) fn run(a: TrainArgs) -> Result<ExitCode> {
+    let stop = StopFlag::new();
+    let progress: Box<dyn Progress> = progress::for_stdout();
+    // The live view wraps the reporter; the stop after a generation wraps both.
+    let with_stop = |progress: Box<dyn Progress>| -> Box<dyn Progress> {
+        match a.stop_after_generations {
+            Some(after) => Box::new(StopAfter {
+                inner: progress,
+                after,
+                stop: stop.clone(),
+            }),
+            None => progress,
+        }
+    };
+    let (outcome, dir, _live) = if let Some(resume) = &a.resume {
+        // Locked first: a second resume of the directory stops here, naming the first, before it starts a
+        // service or waits for workers.
+        let dir = RunDir::new(resume).locked(false)?;
+        let mut ck = Checkpoint::load(&dir)?;
+        if let Some(n) = a.generations {
+            let finished = evolve::is_finished(&dir, &ck);
+            let previous = ck
+                .set_generations(n)
+                .map_err(|problem| anyhow!("--generations {n} for {}: {problem}", dir.path.display()))?;
+            if n != previous {
+                // Saved at once: the run's total is the new one from here on, whether or not a generation follows
+                // (a run ended where it stopped commits none).
+                ck.save(&dir)?;
+                println!(
+                    "{}: {previous} → {n} generations{}",
+                    dir.path.display(),
+                    if finished && n > ck.generation {
+                        " (the finished run goes on; its final files are replaced when it finishes)"
+                    } else {
+                        ""
+                    }
+                );
+            }
+        }
+        if evolve::is_finished(&dir, &ck) {
+            // Nothing left to do: the outputs stay as the run wrote them.
+            println!(
+                "{} is a finished run ({} generations of {}); nothing to resume (see it with: gprl show {})",
+                dir.path.display(),
+                ck.generation,
+                ck.env.id,
+                dir.path.display()
+            );
+            return Ok(ExitCode::SUCCESS);
+        }
+        let mut opts = evaluator_options(&a.evaluator, Some(&dir.path))?;
+        let (live, progress) = live_view(&a, &dir, &mut opts, progress)?;
+        let progress = with_stop(progress);
+        let (_, evaluator) = evaluator_for(&opts, EnvRequest::Known(&ck.env), &stop)?;
+        live.set_evaluator(evaluator.clone());
+        let signalled = install_sigint(&stop);
+        let mut progress = with_tensorboard(progress, &dir, a.no_tensorboard);
+        let outcome = evolve::resume_from(ck, &dir, evaluator.as_ref(), &stop, progress.as_mut());
+        record_end(&live, &outcome);
+        ((outcome?, signalled), dir, live)
+    } else {
+        // The parser admits only the names `from_name` knows.
+        let genome = a.genome.as_deref().and_then(GenomeKind::from_name);
+        let mut cfg = RunConfig::load_for(a.env.as_deref(), genome, a.config.as_deref(), a.seed)?;
+        if let Some(n) = a.generations {
+            cfg.evolution.generations = n;
+            cfg.validate()?;
+        }
+        // The flag overrides the file's env.implementation; the result is what runs, prints and is saved.
+        if let Some(implementation) = env_impl_flag(&a.evaluator)? {
+            cfg.env.implementation = implementation.to_string();
+        }
+        if a.print_config {
+            print!("{}", cfg.to_toml()?);
+            return Ok(ExitCode::SUCCESS);
+        }
+        // The configuration is valid: now the directory may be created, and locked before anything else waits.
+        let dir = a
+            .out
+            .clone()
+            .map_or_else(|| RunDir::default_for(&cfg.env.id, cfg.seed), RunDir::new)
+            .locked(true)?;
+        let request = EnvRequest::Configured {
+            id: &cfg.env.id,
+            implementation: &cfg.env.implementation,
+        };
+        let mut opts = evaluator_options(&a.evaluator, Some(&dir.path))?;
+        let (live, progress) = live_view(&a, &dir, &mut opts, progress)?;
+        let progress = with_stop(progress);
+        let (env, evaluator) = evaluator_for(&opts, request, &stop)?;
+        live.set_evaluator(evaluator.clone());
+        let signalled = install_sigint(&stop);
+        let mut progress = with_tensorboard(progress, &dir, a.no_tensorboard);
+        let outcome = evolve::train(&cfg, &env, evaluator.as_ref(), &dir, &stop, progress.as_mut());
+        record_end(&live, &outcome);
+        ((outcome?, signalled), dir, live)
+    };
+    let (outcome, signalled) = outcome;
+    match outcome {
+        TrainOutcome::Finished(summary) => {
+            print_summary(&summary, &dir.path);
+            Ok(ExitCode::SUCCESS)
+        }
+        TrainOutcome::Stopped { generation } => {
+            match generation {
+                Some(g) => println!(
+                    "stopped after generation {g}; continue with: {}",
+                    resume_command(&dir.path, &a.evaluator)
+                ),
+                None => println!("stopped before the initial population was evaluated; nothing to resume"),
+            }
+            Ok(if signalled.load(Ordering::SeqCst) {
+                ExitCode::from(130)
+            } else {
+                ExitCode::SUCCESS
+            })
+        }
+    }
+}
+
+/// The command that continues a stopped run: `gprl train --resume DIR` with the evaluator flags this run was
+/// started with, so that a distributed run resumes distributed (without `--listen` it would quietly resume
+/// on in-process workers, and its remote workers would wait for nothing).
+fn resume_command(dir: &Path, e: &EvaluatorArgs) -> String {
+    let d = &e.distributed;
+    let mut flags: Vec<(&str, String)> = Vec::new();
+    if let Some(threads) = e.threads {
+        flags.push(("threads", threads.to_string()));
+    }
+    if let Some(listen) = &d.listen {
+        flags.push(("listen", listen.clone()));
+    }
+    if let Some(n) = d.local_workers {
+        flags.push(("local-workers", n.to_string()));
+    }
+    let files = [
+        ("token-file", &d.token_file),
+        ("tls-cert", &d.tls_cert),
+        ("tls-key", &d.tls_key),
+        ("port-file", &d.port_file),
+    ];
+    for (flag, file) in files {
+        if let Some(file) = file {
+            flags.push((flag, file.display().to_string()));
+        }
+    }
+    if let Some(metrics) = &d.metrics {
+        flags.push(("metrics", metrics.clone()));
+    }
+    if d.insecure {
+        flags.push(("insecure", String::new()));
+    }
+    if d.verify_fraction > 0.0 {
+        flags.push(("verify-fraction", d.verify_fraction.to_string()));
+    }
+    if d.heartbeat_ms != DEFAULT_HEARTBEAT_MS {
+        flags.push(("heartbeat-ms", d.heartbeat_ms.to_string()));
+    }
+    if d.worker_wait != DEFAULT_WORKER_WAIT_S {
+        flags.push(("worker-wait", d.worker_wait.to_string()));
+    }
+    let mut command = format!("gprl train --resume {}", dir.display());
+    for (flag, value) in flags {
+        if value.is_empty() {
+            command.push_str(&format!(" --{flag}"));
+        } else {
+            command.push_str(&format!(" --{flag} {value}"));
+        }
+    }
+    command
+}
+
+/// The final summary on the terminal.
+fn print_summary(s: &RunSummary, dir: &Path) {
+    let p = &s.policy;
+    let r = &s.run;
+    println!(
+        "{} seed {}: {} generations, {} episodes, {} steps in {:.1} s ({}, {:.2e} steps/s)",
+        r.env, r.seed, r.generations, r.episodes, r.steps, r.wall_seconds, r.evaluator, r.steps_per_second
+    );
+    println!(
+        "chosen policy #{} (complexity {}, features: {}; training mean {:.2} over {} episodes):",
+        p.id,
+        p.complexity,
+        if p.features.is_empty() {
+            "none".to_string()
+        } else {
+            p.features.join(", ")
+        },
+        p.train_mean,
+        p.train_evaluations
+    );
+    for line in p.formula.lines() {
+        println!("    {line}");
+    }
+    println!(
+        "test: {:.2} ± {:.2} over {} fresh episodes{}",
+        p.test_mean,
+        p.test_std,
+        p.test_episodes,
+        invalid_note(p.test_invalid_episodes)
+    );
+    if let Some(line) = crate::output::report::means_line(p) {
+        println!("{line}");
+    }
+    if r.invalid_policies > 0 {
+        println!(
+            "{} policies were dropped as invalid ({} episodes returned NaN, an infinity or beyond ±1e100)",
+            r.invalid_policies, r.invalid_episodes
+        );
+    }
+    let members: usize = s.front.front.iter().map(|e| 1 + e.duplicates).sum();
+    println!(
+        "Pareto front: {} distinct policies ({members} members); outputs in {}",
+        s.front.front.len(),
+        dir.display()
+    );
+}
