@@ -155,15 +155,41 @@ pub fn assemble<G: Genome>(
     validation: Option<Validation<'_, G>>,
 ) -> Result<Report, Unreadable> {
     let shape = Shape::of(env);
-    let entries = match &validation {
+    let front = FrontFile {
+        env: env.id.clone(),
+        seed: cfg.seed,
+        generations: cfg.evolution.generations,
+        front: front::distinct(front_entries(env, &shape, members, chosen.id, validation.as_ref())?),
+    };
+    let policy = policy_file(cfg, env, &shape, chosen, test, validation.as_ref())?;
+    let run = run_info(cfg, env, test, totals);
+    let plot = pareto_plot(cfg, env, members, chosen, &front, validation.as_ref());
+    Ok(Report {
+        front,
+        policy,
+        run,
+        plot,
+    })
+}
+
+/// The entries of the listed front, before duplicates are merged: the first front of `members` over training
+/// means or, with `validation`, of its finalists over validation means, each with its validation statistics.
+fn front_entries<G: Genome>(
+    env: &EnvSpec,
+    shape: &Shape,
+    members: &[Individual<G>],
+    chosen: u64,
+    validation: Option<&Validation<'_, G>>,
+) -> Result<Vec<(FrontEntry, Vec<u8>)>, Unreadable> {
+    match validation {
         None => {
             let points = objectives(members);
             // The members stay as the search left them; only the report lists each distinct policy once.
             let first_front = nsga2::first_front(&points);
             first_front
                 .iter()
-                .map(|&i| entry(&members[i], env, &shape, chosen.id))
-                .collect::<Result<Vec<_>, _>>()?
+                .map(|&i| entry(&members[i], env, shape, chosen))
+                .collect()
         }
         Some(v) => {
             let points: Vec<[f64; 2]> = v
@@ -177,33 +203,39 @@ pub fn assemble<G: Genome>(
                 .iter()
                 .map(|&i| {
                     let m = &v.finalists[i];
-                    let (mut e, key) = entry(m, env, &shape, chosen.id)?;
+                    let (mut e, key) = entry(m, env, shape, chosen)?;
                     e.validation_mean = Some(v.stats[i].mean);
                     e.validation_std = Some(v.stats[i].std());
                     e.tuned_from = v.tuned_from.iter().find(|t| t.0 == m.id).map(|t| t.1);
                     Ok((e, key))
                 })
-                .collect::<Result<Vec<_>, _>>()?
+                .collect()
         }
-    };
-    let chosen_validation = validation.as_ref().and_then(|v| {
+    }
+}
+
+/// `policy.json` of `chosen`: its readable form, test, training and (with `validation`) validation statistics,
+/// and the genome that verifies it.
+fn policy_file<G: Genome>(
+    cfg: &RunConfig,
+    env: &EnvSpec,
+    shape: &Shape,
+    chosen: &Individual<G>,
+    test: TestResult,
+    validation: Option<&Validation<'_, G>>,
+) -> Result<PolicyFile, Unreadable> {
+    let chosen_validation = validation.and_then(|v| {
         let i = v.finalists.iter().position(|m| m.id == chosen.id)?;
         Some((v.stats[i], v.tuned_from.iter().find(|t| t.0 == chosen.id).map(|t| t.1)))
     });
-    let front = FrontFile {
-        env: env.id.clone(),
-        seed: cfg.seed,
-        generations: cfg.evolution.generations,
-        front: front::distinct(entries),
-    };
-    let chosen_entry = entry(chosen, env, &shape, chosen.id)?.0;
-    let policy = PolicyFile {
-        formula: chosen_entry.formula.clone(),
+    let chosen_entry = entry(chosen, env, shape, chosen.id)?.0;
+    Ok(PolicyFile {
+        formula: chosen_entry.formula,
         formula_note: G::FORMULA_NOTE.to_string(),
         complexity: chosen.complexity,
         simplified_complexity: chosen_entry.simplified_complexity,
-        features: chosen_entry.features.clone(),
-        bytecode: chosen_entry.bytecode.clone(),
+        features: chosen_entry.features,
+        bytecode: chosen_entry.bytecode,
         bytecode_sha256: Some(chosen.code.hash().to_string()),
         test_mean: test.stats.mean,
         test_std: test.stats.std(),
@@ -224,7 +256,11 @@ pub fn assemble<G: Genome>(
         action_kind: shape.kind,
         genome_kind: G::KIND,
         genome: chosen.genome.save(),
-    };
+    })
+}
+
+/// `run.json`: the training totals with the test's, the validation's and the tuning's spend added.
+fn run_info(cfg: &RunConfig, env: &EnvSpec, test: TestResult, totals: &RunTotals) -> RunInfo {
     let wall = totals.train_wall + totals.test_wall;
     let per_train_second = |x: u64| {
         if totals.train_wall > 0.0 {
@@ -233,7 +269,7 @@ pub fn assemble<G: Genome>(
             0.0
         }
     };
-    let run = RunInfo {
+    RunInfo {
         env: env.id.clone(),
         seed: cfg.seed,
         generations: cfg.evolution.generations,
@@ -264,16 +300,27 @@ pub fn assemble<G: Genome>(
         validation_steps: totals.validation.steps,
         tuning_episodes: totals.tuning.episodes,
         tuning_steps: totals.tuning.steps,
-    };
+    }
+}
+
+/// `pareto.svg`'s data: the population (with the tuned policies), the listed front and the chosen policy.
+fn pareto_plot<G: Genome>(
+    cfg: &RunConfig,
+    env: &EnvSpec,
+    members: &[Individual<G>],
+    chosen: &Individual<G>,
+    front: &FrontFile,
+    validation: Option<&Validation<'_, G>>,
+) -> ParetoPlot {
     let point = |m: &Individual<G>| PlotPoint {
         complexity: m.complexity,
         mean: m.stats.mean,
     };
     // Tuned policies are in the population the plot shows too.
     let tuned = validation
-        .iter()
+        .into_iter()
         .flat_map(|v| v.finalists.iter().filter(|m| v.tuned_from.iter().any(|t| t.0 == m.id)));
-    let plot = ParetoPlot {
+    ParetoPlot {
         title: format!("{} (seed {}): mean return vs complexity", env.id, cfg.seed),
         population: members.iter().chain(tuned).map(point).collect(),
         front: front
@@ -285,13 +332,7 @@ pub fn assemble<G: Genome>(
             })
             .collect(),
         chosen: point(chosen),
-    };
-    Ok(Report {
-        front,
-        policy,
-        run,
-        plot,
-    })
+    }
 }
 
 /// The line of the printed summary that puts the chosen policy's training, validation and test means side by
