@@ -16,6 +16,7 @@ use std::time::Duration;
 use gprl_core::envs::{EnvSpec, NATIVE_IMPLEMENTATION};
 
 use crate::config::AUTO_IMPLEMENTATION;
+use crate::console::errln;
 use crate::evaluator::{EpisodeJob, EpisodeResult, EvalError, Evaluator, Occupancy, Ticket};
 use crate::evolve::StopFlag;
 use crate::service::{Auth, EnvKey, EnvQuery, Scheduler, SchedulerConfig, Snapshot, TlsIdentity, WorkerEventSink};
@@ -309,9 +310,7 @@ impl Evaluator for DistributedEvaluator {
         let result = inner
             .scheduler
             .wait_batch(id, inner.no_worker_timeout, &stopped, &mut |env| {
-                eprintln!(
-                    "gprl: waiting for a worker that can run {env} (start one with: gprl-worker --coordinator URL)"
-                );
+                errln!("gprl: waiting for a worker that can run {env} (start one with: gprl-worker --coordinator URL)");
             });
         tracing::debug!(
             elapsed_ms = started.elapsed().as_secs_f64() * 1e3,
@@ -436,7 +435,7 @@ pub fn start_run(
     scheduler.set_run_envs(vec![query.clone()]);
     if let Some(addr) = cluster.local_addr() {
         // A machine-readable line: tests and scripts read the port from it.
-        eprintln!("listening on {addr}");
+        errln!("listening on {addr}");
         if let Some(path) = &opts.port_file {
             std::fs::write(path, format!("{}\n", addr.port())).map_err(|error| DistributedError::PortFile {
                 path: path.display().to_string(),
@@ -445,7 +444,7 @@ pub fn start_run(
         }
     }
     if let Some(m) = cluster.metrics_addr() {
-        eprintln!("metrics on http://{m}/metrics");
+        errln!("metrics on http://{m}/metrics");
     }
     let spec = match (env, native) {
         (EnvRequest::Known(spec), _) => {
@@ -462,9 +461,9 @@ pub fn start_run(
         }
         _ => {
             let spec = cluster.wait_for_env(&query, worker_wait, &mut || {
-                eprintln!("gprl: waiting for a worker to register {query} (its spec comes from the worker)");
+                errln!("gprl: waiting for a worker to register {query} (its spec comes from the worker)");
             })?;
-            eprintln!(
+            errln!(
                 "gprl: running {spec}: {} observations, {} action(s)",
                 spec.obs_dim(),
                 spec.action.len()

@@ -9,6 +9,7 @@
 pub mod checkpoint;
 pub mod cli;
 pub mod config;
+pub mod console;
 pub mod distributed;
 pub mod embedded;
 pub mod evaluator;

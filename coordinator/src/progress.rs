@@ -4,6 +4,7 @@
 use std::io::{IsTerminal, Write};
 use std::time::Duration;
 
+use crate::console::outln;
 use indicatif::{ProgressBar, ProgressStyle};
 
 /// Facts known when a run (or a resumed session) starts.
@@ -131,19 +132,23 @@ pub struct LogLines;
 
 impl Progress for LogLines {
     fn start(&mut self, s: &RunStart) {
-        println!(
+        outln!(
             "training {} for {} generations from generation {} ({} planned episodes, {})",
-            s.env, s.generations, s.first_generation, s.planned_episodes, s.evaluator
+            s.env,
+            s.generations,
+            s.first_generation,
+            s.planned_episodes,
+            s.evaluator
         );
     }
 
     fn generation(&mut self, r: &GenerationReport) {
-        println!("{}", line(r));
+        outln!("{}", line(r));
         let _ = std::io::stdout().flush();
     }
 
     fn message(&mut self, text: &str) {
-        println!("{text}");
+        outln!("{text}");
     }
 
     fn finish(&mut self) {}
@@ -230,7 +235,7 @@ impl Progress for Bar {
     fn message(&mut self, text: &str) {
         match &self.bar {
             Some(bar) => bar.println(text),
-            None => println!("{text}"),
+            None => outln!("{text}"),
         }
     }
 

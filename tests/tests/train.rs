@@ -465,3 +465,61 @@ fn linear_gp_trains_shows_and_evals_through_the_binary() {
     let err = failed(&["train", "--resume", &out_s, "--genome", "tree"]);
     assert!(err.contains("--genome"), "{err}");
 }
+
+/// `gprl ARGS` with stdout a pipe whose reader is already gone: every write to stdout fails (EPIPE), as in
+/// `gprl train … | head -1` once head has its line. Returns the exit status and stderr.
+fn with_closed_stdout(args: &[&str]) -> (std::process::ExitStatus, String) {
+    let (reader, writer) = std::io::pipe().expect("a pipe");
+    drop(reader);
+    let out = Command::new(GPRL)
+        .args(args)
+        .stdout(writer)
+        .output()
+        .expect("running gprl");
+    (out.status, String::from_utf8_lossy(&out.stderr).into_owned())
+}
+
+#[test]
+fn a_closed_stdout_ends_printing_and_the_run_goes_on_to_its_end() {
+    let base = scratch("pipe");
+    let cfg = write_config(&base);
+    let out = base.join("run");
+    let out_s = out.display().to_string();
+    // Closed from the start: the run trains, tests and writes its directory, and ends as it would have.
+    let (status, err) = with_closed_stdout(&train_small(&cfg, &out_s, &[]));
+    assert!(status.success(), "{status}: {err}");
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(out.join("policy.json").is_file() && out.join("front.json").is_file());
+    // The same result as a run whose output is read.
+    let read = base.join("read");
+    ok(&train_small(&cfg, &read.display().to_string(), &[]));
+    assert_eq!(
+        std::fs::read(out.join("front.json")).unwrap(),
+        std::fs::read(read.join("front.json")).unwrap()
+    );
+    // show and eval stop printing and succeed.
+    for args in [
+        vec!["show", out_s.as_str()],
+        vec!["eval", &format!("{out_s}/policy.json"), "--episodes", "5"],
+    ] {
+        let (status, err) = with_closed_stdout(&args);
+        assert!(
+            status.success() && !err.contains("panicked"),
+            "{args:?}: {status}: {err}"
+        );
+    }
+    // A reader that goes away after the first line, as `| head -1` does.
+    let script = format!(
+        "set -o pipefail; '{GPRL}' train --env CartPole-v1 --config '{cfg}' --out '{}' | head -1",
+        base.join("head").display()
+    );
+    let piped = Command::new("bash").args(["-c", &script]).output().expect("bash");
+    let err = String::from_utf8_lossy(&piped.stderr);
+    assert!(
+        piped.status.success() && !err.contains("panicked"),
+        "{}: {err}",
+        piped.status
+    );
+    assert_eq!(String::from_utf8_lossy(&piped.stdout).lines().count(), 1);
+    assert!(base.join("head/policy.json").is_file());
+}

@@ -7,6 +7,7 @@ use clap::Args;
 
 use super::evaluator::{EvaluatorArgs, env_impl_flag, evaluator_options};
 use crate::config::{AUTO_IMPLEMENTATION, RunConfig};
+use crate::console::outln;
 use crate::distributed::EnvRequest;
 use crate::evolve::{self, StopFlag, TrainOutcome};
 use crate::output::RunDir;
@@ -62,7 +63,7 @@ pub(super) fn run(a: BenchArgs) -> Result<ExitCode> {
     };
     let r = &summary.run;
     let us_per_step = r.train_wall_seconds / r.train_steps as f64 * 1e6;
-    println!(
+    outln!(
         "{} preset, seed {}, {} generations, {}: {} episodes, {} steps in {:.2} s",
         cfg.env.id,
         cfg.seed,
@@ -72,15 +73,17 @@ pub(super) fn run(a: BenchArgs) -> Result<ExitCode> {
         r.train_steps,
         r.train_wall_seconds
     );
-    println!(
+    outln!(
         "{:.3e} steps/s = {:.4} µs per simulated step (whole loop); Python reference {PYTHON_US_PER_STEP} µs/step → {:.0}×",
         r.train_steps as f64 / r.train_wall_seconds,
         us_per_step,
         PYTHON_US_PER_STEP / us_per_step
     );
-    println!(
+    outln!(
         "chosen policy: {} (complexity {}, training mean {:.2})",
-        summary.policy.formula, summary.policy.complexity, summary.policy.train_mean
+        summary.policy.formula,
+        summary.policy.complexity,
+        summary.policy.train_mean
     );
     Ok(ExitCode::SUCCESS)
 }

@@ -11,6 +11,7 @@ use gprl_core::bytecode::{Limits, Program};
 
 use super::evaluator::{EvaluatorArgs, env_impl_flag, evaluator_options};
 use super::{invalid_note, verified_policy};
+use crate::console::outln;
 use crate::distributed::EnvRequest;
 use crate::evaluator::{EpisodeJob, PolicyCode};
 use crate::evolve::StopFlag;
@@ -98,8 +99,8 @@ pub(super) fn run(a: EvalArgs) -> Result<ExitCode> {
         start = end;
     }
     // Verified above: this is the formula of the bytecode that ran.
-    println!("{}", policy.formula);
-    println!(
+    outln!("{}", policy.formula);
+    outln!(
         "{}: {:.2} ± {:.2} over {} episodes{} (seed {seed}; {steps} steps in {:.2} s)",
         env.id,
         stats.mean,
@@ -110,7 +111,7 @@ pub(super) fn run(a: EvalArgs) -> Result<ExitCode> {
     );
     if a.seed.is_none_or(|s| s == policy.test_seed) && a.episodes == policy.test_episodes {
         let same = stats.mean == policy.test_mean && stats.rejected == policy.test_invalid_episodes;
-        println!(
+        outln!(
             "recorded test mean {:.2}: {}",
             policy.test_mean,
             if same { "reproduced exactly" } else { "DIFFERENT" }

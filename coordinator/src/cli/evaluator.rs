@@ -7,6 +7,7 @@ use anyhow::{Context, Result, anyhow, bail};
 use clap::Args;
 
 use crate::config::check_implementation;
+use crate::console::errln;
 use crate::distributed::{ClusterOptions, DEFAULT_HEARTBEAT_MS, DEFAULT_WORKER_WAIT_S, DistributedOptions};
 use crate::placement::EvaluatorOptions;
 use crate::service::{SchedulerConfig, TlsIdentity};
@@ -101,7 +102,7 @@ pub fn evaluator_options(args: &EvaluatorArgs, token_dir: Option<&Path>) -> Resu
             if cluster.token.is_none() && !d.insecure && cluster.listen.is_some_and(|a| !a.ip().is_loopback()) {
                 // Safe by default: an address other machines reach is not open to any client that finds it.
                 let (token, path) = generated_token(token_dir)?;
-                eprintln!(
+                errln!(
                     "--listen {listen} is reachable from other machines and no --token-file was given, so workers \
                      must present the token in {} (generated for this run; --insecure accepts any worker). Copy \
                      that file to each worker's machine and start it with:\n  gprl-worker --coordinator \

@@ -4,6 +4,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use crate::console::{outln, outp};
 use anyhow::{Context, Result, anyhow, bail};
 use clap::Args;
 
@@ -47,7 +48,7 @@ pub(super) fn run(a: ExportArgs) -> Result<ExitCode> {
         let text = export::export(&x, lang)?;
         match &a.output {
             Some(path) => std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))?,
-            None => print!("{text}"),
+            None => outp!("{text}"),
         }
         return Ok(ExitCode::SUCCESS);
     }
@@ -87,7 +88,7 @@ pub(super) fn run(a: ExportArgs) -> Result<ExitCode> {
         (None, None) => export::CODE_LANGS.to_vec(),
     };
     let obs = check::observations(&x, a.observations);
-    println!("{}: {} observations ({})", x.env.id, obs.rows.len(), obs.source);
+    outln!("{}: {} observations ({})", x.env.id, obs.rows.len(), obs.source);
     let nanos = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_nanos());
@@ -101,7 +102,7 @@ pub(super) fn run(a: ExportArgs) -> Result<ExitCode> {
             None => export::export(&x, l)?,
         };
         let outcome = check::check(&x, l, &code, &obs, &work.join(l.name()));
-        println!("{l} ({}): {outcome}", check::tool(l));
+        outln!("{l} ({}): {outcome}", check::tool(l));
         match outcome {
             check::Outcome::Skipped(_) => {}
             o if o.passed() => checked += 1,

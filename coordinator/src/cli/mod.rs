@@ -25,6 +25,7 @@ pub use train::TrainArgs;
 
 use evaluator::generated_token;
 
+use crate::console::errln;
 use crate::output::policy::PolicyFile;
 use crate::output::read_json;
 
@@ -67,7 +68,7 @@ pub fn main() -> ExitCode {
     match result {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            errln!("error: {e:#}");
             ExitCode::FAILURE
         }
     }

@@ -9,6 +9,7 @@ use clap::Args;
 use super::evaluator::parse_addr;
 use super::{invalid_note, page_token, verified_policy};
 use crate::checkpoint::{CHECKPOINT_FILE, Checkpoint};
+use crate::console::{errln, outln};
 use crate::output::RunDir;
 use crate::output::front::FrontFile;
 use crate::output::run_info::RunInfo;
@@ -56,14 +57,14 @@ pub(super) fn run(a: ShowArgs) -> Result<ExitCode> {
         let addr = parse_addr("--http", http)?;
         let token = page_token(&addr, None, &dir.path)?;
         if let Some((_, path)) = &token {
-            eprintln!(
+            errln!(
                 "--http {addr} is reachable from other machines: the page needs the run's token, in {}; open                  http://HOST:{}/?token=TOKEN once (a cookie keeps it)",
                 path.display(),
                 addr.port()
             );
         }
         crate::web::show(&dir.path, addr, token.map(|(t, _)| t), |addr| {
-            eprintln!("page on http://{addr}/ (Ctrl-C to stop)");
+            errln!("page on http://{addr}/ (Ctrl-C to stop)");
         })?;
         return Ok(ExitCode::SUCCESS);
     }
@@ -76,7 +77,7 @@ pub(super) fn run(a: ShowArgs) -> Result<ExitCode> {
     if let Ok(ck) = Checkpoint::load(&dir)
         && ck.config.evolution.generations != front.generations
     {
-        println!(
+        outln!(
             "note: the run now goes to {} generations (at generation {}; resume with `gprl train --resume {}`); \
              below is its earlier end after {}",
             ck.config.evolution.generations,
@@ -85,36 +86,48 @@ pub(super) fn run(a: ShowArgs) -> Result<ExitCode> {
             front.generations
         );
     }
-    println!(
+    outln!(
         "{} seed {} after {} generations",
-        front.env, front.seed, front.generations
+        front.env,
+        front.seed,
+        front.generations
     );
-    println!(
+    outln!(
         "{:>10} {:>12} {:>10} {:>6} {:>10} {:>5}  formula",
-        "id", "mean", "std", "evals", "complexity", "dups"
+        "id",
+        "mean",
+        "std",
+        "evals",
+        "complexity",
+        "dups"
     );
     for e in &front.front {
         let formula = e.formula.replace('\n', "; ");
         let mark = if e.chosen { "*" } else { " " };
-        println!(
+        outln!(
             "{mark}{:>9} {:>12.2} {:>10.2} {:>6} {:>10} {:>5}  {formula}",
-            e.id, e.mean, e.std, e.evaluations, e.complexity, e.duplicates
+            e.id,
+            e.mean,
+            e.std,
+            e.evaluations,
+            e.complexity,
+            e.duplicates
         );
     }
     if front.front.iter().any(|e| e.duplicates > 0) {
-        println!("(dups: other front members with the same simplified bytecode, so the same policy, listed once)");
+        outln!("(dups: other front members with the same simplified bytecode, so the same policy, listed once)");
     }
-    println!();
-    println!(
+    outln!();
+    outln!(
         "chosen (*): #{} complexity {}, features: {}",
         policy.id,
         policy.complexity,
         policy.features.join(", ")
     );
     for line in policy.formula.lines() {
-        println!("    {line}");
+        outln!("    {line}");
     }
-    println!(
+    outln!(
         "test: {:.2} ± {:.2} over {} episodes{}",
         policy.test_mean,
         policy.test_std,
@@ -122,9 +135,12 @@ pub(super) fn run(a: ShowArgs) -> Result<ExitCode> {
         invalid_note(policy.test_invalid_episodes)
     );
     if let Ok(run) = dir.read_json::<RunInfo>("run.json") {
-        println!(
+        outln!(
             "run: {} episodes, {} steps, {:.1} s ({})",
-            run.episodes, run.steps, run.wall_seconds, run.evaluator
+            run.episodes,
+            run.steps,
+            run.wall_seconds,
+            run.evaluator
         );
     }
     Ok(ExitCode::SUCCESS)

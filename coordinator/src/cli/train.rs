@@ -13,6 +13,7 @@ use super::evaluator::{EvaluatorArgs, env_impl_flag, evaluator_options, parse_ad
 use super::{invalid_note, page_token};
 use crate::checkpoint::Checkpoint;
 use crate::config::RunConfig;
+use crate::console::{errln, outln, outp};
 use crate::distributed::{DEFAULT_HEARTBEAT_MS, DEFAULT_WORKER_WAIT_S, EnvRequest};
 use crate::evolve::{self, RunSummary, StopFlag, TrainOutcome};
 use crate::genome::GenomeKind;
@@ -79,7 +80,7 @@ fn install_sigint(stop: &StopFlag) -> Arc<AtomicBool> {
             if crate::distributed::stop_signal().await {
                 got2.store(true, Ordering::SeqCst);
                 flag.stop();
-                eprintln!("\ninterrupted: stopping after the current batch (Ctrl-C again to quit now)");
+                errln!("\ninterrupted: stopping after the current batch (Ctrl-C again to quit now)");
                 if tokio::signal::ctrl_c().await.is_ok() {
                     std::process::exit(130);
                 }
@@ -153,7 +154,7 @@ fn live_view(
     if let Some(addr) = &http {
         let token = page_token(addr, a.evaluator.distributed.token_file.as_deref(), &dir.path)?;
         if let Some((token, path)) = token {
-            eprintln!(
+            errln!(
                 "--http {addr} is reachable from other machines: the page needs the run's token, in {}; open                  http://HOST:{}/?token=TOKEN once (a cookie keeps it)",
                 path.display(),
                 addr.port()
@@ -170,7 +171,7 @@ fn live_view(
     let live = crate::web::Live::start(live_opts)?;
     if let Some(addr) = live.addr() {
         // A machine-readable line: tests and scripts read the address from it.
-        eprintln!("page on http://{addr}/");
+        errln!("page on http://{addr}/");
     }
     if let Some(d) = &mut opts.distributed {
         d.events = Some(live.worker_sink());
@@ -230,7 +231,7 @@ pub(super) fn run(a: TrainArgs) -> Result<ExitCode> {
                 // Saved at once: the run's total is the new one from here on, whether or not a generation follows
                 // (a run ended where it stopped commits none).
                 ck.save(&dir)?;
-                println!(
+                outln!(
                     "{}: {previous} → {n} generations{}",
                     dir.path.display(),
                     if finished && n > ck.generation {
@@ -243,7 +244,7 @@ pub(super) fn run(a: TrainArgs) -> Result<ExitCode> {
         }
         if evolve::is_finished(&dir, &ck) {
             // Nothing left to do: the outputs stay as the run wrote them.
-            println!(
+            outln!(
                 "{} is a finished run ({} generations of {}); nothing to resume (see it with: gprl show {})",
                 dir.path.display(),
                 ck.generation,
@@ -275,7 +276,7 @@ pub(super) fn run(a: TrainArgs) -> Result<ExitCode> {
             cfg.env.implementation = implementation.to_string();
         }
         if a.print_config {
-            print!("{}", cfg.to_toml()?);
+            outp!("{}", cfg.to_toml()?);
             return Ok(ExitCode::SUCCESS);
         }
         // The configuration is valid: now the directory may be created, and locked before anything else waits.
@@ -307,11 +308,11 @@ pub(super) fn run(a: TrainArgs) -> Result<ExitCode> {
         }
         TrainOutcome::Stopped { generation } => {
             match generation {
-                Some(g) => println!(
+                Some(g) => outln!(
                     "stopped after generation {g}; continue with: {}",
                     resume_command(&dir.path, &a.evaluator)
                 ),
-                None => println!("stopped before the initial population was evaluated; nothing to resume"),
+                None => outln!("stopped before the initial population was evaluated; nothing to resume"),
             }
             Ok(if signalled.load(Ordering::SeqCst) {
                 ExitCode::from(130)
@@ -378,11 +379,18 @@ fn resume_command(dir: &Path, e: &EvaluatorArgs) -> String {
 fn print_summary(s: &RunSummary, dir: &Path) {
     let p = &s.policy;
     let r = &s.run;
-    println!(
+    outln!(
         "{} seed {}: {} generations, {} episodes, {} steps in {:.1} s ({}, {:.2e} steps/s)",
-        r.env, r.seed, r.generations, r.episodes, r.steps, r.wall_seconds, r.evaluator, r.steps_per_second
+        r.env,
+        r.seed,
+        r.generations,
+        r.episodes,
+        r.steps,
+        r.wall_seconds,
+        r.evaluator,
+        r.steps_per_second
     );
-    println!(
+    outln!(
         "chosen policy #{} (complexity {}, features: {}; training mean {:.2} over {} episodes):",
         p.id,
         p.complexity,
@@ -395,9 +403,9 @@ fn print_summary(s: &RunSummary, dir: &Path) {
         p.train_evaluations
     );
     for line in p.formula.lines() {
-        println!("    {line}");
+        outln!("    {line}");
     }
-    println!(
+    outln!(
         "test: {:.2} ± {:.2} over {} fresh episodes{}",
         p.test_mean,
         p.test_std,
@@ -405,16 +413,17 @@ fn print_summary(s: &RunSummary, dir: &Path) {
         invalid_note(p.test_invalid_episodes)
     );
     if let Some(line) = crate::output::report::means_line(p) {
-        println!("{line}");
+        outln!("{line}");
     }
     if r.invalid_policies > 0 {
-        println!(
+        outln!(
             "{} policies were dropped as invalid ({} episodes returned NaN, an infinity or beyond ±1e100)",
-            r.invalid_policies, r.invalid_episodes
+            r.invalid_policies,
+            r.invalid_episodes
         );
     }
     let members: usize = s.front.front.iter().map(|e| 1 + e.duplicates).sum();
-    println!(
+    outln!(
         "Pareto front: {} distinct policies ({members} members); outputs in {}",
         s.front.front.len(),
         dir.display()

@@ -35,6 +35,7 @@ use std::time::{SystemTime, UNIX_EPOCH};
 
 use prost::Message;
 
+use crate::console::errln;
 use crate::progress::{GenerationDetail, GenerationReport, Progress, RunStart, Written};
 
 /// The run directory's subdirectory that holds the event files (`tensorboard --logdir runs/` finds it).
@@ -307,7 +308,7 @@ fn write_chunks(path: &Path, mut out: BufWriter<File>, rx: Receiver<Chunk>) {
 /// The one warning of a log that cannot be written.
 fn warn(problem: &str) {
     tracing::warn!("TensorBoard log: {problem}");
-    eprintln!("gprl: cannot write the TensorBoard log ({problem}); the run goes on without it");
+    errln!("gprl: cannot write the TensorBoard log ({problem}); the run goes on without it");
 }
 
 /// A [`Progress`] that logs every generation to a new event file in `DIR/tb/` and passes every event on to

@@ -25,6 +25,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::{SystemTime, UNIX_EPOCH};
 
+use crate::console::errln;
 use serde_json::{Map, Value};
 
 /// The log's file name in the run directory.
@@ -79,7 +80,7 @@ impl EventLog {
                 }),
         };
         if let Err(e) = written {
-            eprintln!(
+            errln!(
                 "gprl: cannot write {}: {e}; the run goes on without its event log",
                 self.path.display()
             );
