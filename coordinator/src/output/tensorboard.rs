@@ -89,9 +89,19 @@ pub struct SummaryValue {
     /// The curve's name, e.g. `score/best_mean`.
     #[prost(string, tag = "1")]
     pub tag: String,
-    /// Its value at this step.
+    /// Its value at this step. `simple_value` is a member of the `value` oneof in TensorFlow's
+    /// `summary.proto`, not a plain proto3 float: a plain one is left out of the encoding when it is 0.0, and
+    /// TensorBoard's reader then finds a value without a kind and drops the point.
+    #[prost(oneof = "Value", tags = "2")]
+    pub value: Option<Value>,
+}
+
+/// `tensorflow.Summary.Value.value`, the one kind gprl writes.
+#[derive(Clone, Copy, PartialEq, prost::Oneof)]
+pub enum Value {
+    /// A scalar.
     #[prost(float, tag = "2")]
-    pub simple_value: f32,
+    SimpleValue(f32),
 }
 
 /// `tensorflow.SessionLog`: gprl writes `START` only.
@@ -174,7 +184,7 @@ pub fn generation_event(r: &GenerationReport, wall_time: f64) -> Event {
                 .into_iter()
                 .map(|(tag, v)| SummaryValue {
                     tag: tag.to_string(),
-                    simple_value: v as f32,
+                    value: Some(Value::SimpleValue(v as f32)),
                 })
                 .collect(),
         })),
@@ -450,7 +460,7 @@ mod tests {
             what: Some(What::Summary(Summary {
                 value: vec![SummaryValue {
                     tag: "a".into(),
-                    simple_value: 2.0,
+                    value: Some(Value::SimpleValue(2.0)),
                 }],
             })),
         };
@@ -500,7 +510,14 @@ mod tests {
         let Some(What::Summary(s)) = e.what else {
             panic!("not a summary: {e:?}")
         };
-        let got: Vec<(&str, f32)> = s.value.iter().map(|v| (v.tag.as_str(), v.simple_value)).collect();
+        let got: Vec<(&str, f32)> = s
+            .value
+            .iter()
+            .map(|v| match v.value {
+                Some(Value::SimpleValue(x)) => (v.tag.as_str(), x),
+                None => panic!("{} has no value", v.tag),
+            })
+            .collect();
         assert_eq!(
             got,
             [
@@ -607,6 +624,87 @@ mod tests {
         log.finish();
         assert_eq!(seen.get(), 1);
         assert!(log.writer.is_none());
+        std::fs::remove_dir_all(&run).unwrap();
+    }
+
+    /// `tensorflow.Summary.Value` as TensorBoard's reader sees it: the kind of value is whichever field of the
+    /// oneof is present, and a value with none is dropped. Declared here, apart from the writer's structs, so
+    /// that it reads what the bytes hold.
+    #[derive(Clone, PartialEq, prost::Message)]
+    struct ReadValue {
+        #[prost(string, tag = "1")]
+        tag: String,
+        #[prost(float, optional, tag = "2")]
+        simple_value: Option<f32>,
+    }
+
+    #[derive(Clone, PartialEq, prost::Message)]
+    struct ReadSummary {
+        #[prost(message, repeated, tag = "1")]
+        value: Vec<ReadValue>,
+    }
+
+    #[derive(Clone, PartialEq, prost::Message)]
+    struct ReadEvent {
+        #[prost(int64, tag = "2")]
+        step: i64,
+        #[prost(message, optional, tag = "5")]
+        summary: Option<ReadSummary>,
+    }
+
+    #[test]
+    fn zero_values_are_written_and_read_back_from_the_event_file() {
+        let run = scratch("zeros");
+        let mut r = report();
+        // Generation 0 of a run whose best policy is the empty one, on an idle evaluator.
+        r.generation = 0;
+        r.best_mean = 0.0;
+        r.population_mean = -0.0;
+        r.best_complexity = 0;
+        r.pick_complexity = 0;
+        r.utilisation = Some(0.0);
+        let mut log = TensorBoardLog::new(&run, Box::new(crate::progress::Silent));
+        log.start(&RunStart {
+            env: "CartPole-v1".into(),
+            generations: 6,
+            first_generation: 0,
+            planned_episodes: 4800,
+            done_episodes: 0,
+            evaluator: "1 thread".into(),
+        });
+        log.generation(&r);
+        log.finish();
+        let file = std::fs::read_dir(run.join(TB_DIR))
+            .unwrap()
+            .next()
+            .unwrap()
+            .unwrap()
+            .path();
+        let recs = records(&std::fs::read(file).unwrap());
+        let event = ReadEvent::decode(&recs[2][..]).unwrap();
+        let values: Vec<(String, Option<f32>)> = event
+            .summary
+            .unwrap()
+            .value
+            .into_iter()
+            .map(|v| (v.tag, v.simple_value))
+            .collect();
+        let expected: Vec<(String, Option<f32>)> = scalars(&r)
+            .into_iter()
+            .map(|(tag, v)| (tag.to_string(), Some(v as f32)))
+            .collect();
+        assert_eq!(values, expected);
+        for tag in [
+            "score/best_mean",
+            "complexity/best",
+            "complexity/pick",
+            "workers/utilisation",
+        ] {
+            assert!(values.contains(&(tag.to_string(), Some(0.0))), "{tag}: {values:?}");
+        }
+        // -0.0 keeps its sign bit.
+        let pop = values.iter().find(|v| v.0 == "score/population_mean").unwrap();
+        assert!(pop.1.unwrap().is_sign_negative());
         std::fs::remove_dir_all(&run).unwrap();
     }
 }
