@@ -1005,7 +1005,13 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
         let members = self.state.search.members();
         // Only the front's members are cloned here; their formulas are made on the receiver's thread.
         let front: Vec<Individual<G>> = first_front.iter().map(|&i| members[i].clone()).collect();
-        let env = self.env.clone();
+        let off_front: Vec<Individual<G>> = pick
+            .filter(|&id| !front.iter().any(|m| m.id == id))
+            .and_then(|id| members.iter().find(|m| m.id == id))
+            .cloned()
+            .into_iter()
+            .collect();
+        let (env, env_off) = (self.env.clone(), self.env.clone());
         crate::progress::GenerationDetail {
             generation: g,
             budget: self.cfg.schedule.budget(g),
@@ -1013,6 +1019,9 @@ impl<'a, G: Genome, S: Search<G>> Engine<'a, G, S> {
             population_mean,
             pick,
             front: crate::progress::FrontBuilder(Arc::new(move || report::live_front(&env, &front, pick))),
+            pick_off_front: crate::progress::FrontBuilder(Arc::new(move || {
+                report::live_entries(&env_off, &off_front, pick)
+            })),
         }
     }
 

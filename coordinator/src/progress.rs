@@ -86,6 +86,9 @@ pub struct GenerationDetail {
     pub pick: Option<u64>,
     /// The members' Pareto front, each distinct policy once, as `front.json` lists it (built when called).
     pub front: FrontBuilder,
+    /// The entry of the pick when the front does not list it (the pick's evaluation floor can choose a
+    /// dominated member); empty when it does, or there is no pick.
+    pub pick_off_front: FrontBuilder,
 }
 
 /// A callback run on the file writer's thread once a checkpoint is on disk.

@@ -398,3 +398,66 @@ fn the_event_log_holds_every_event_of_a_run_with_a_killed_worker() {
     assert_eq!(log.last().unwrap()["policy"], policy["id"]);
     assert_eq!(log.last().unwrap()["test_mean"], policy["test_mean"]);
 }
+
+/// Rewrites the JSON file `dir/name` with `edit`.
+fn edit_json(dir: &Path, name: &str, edit: impl FnOnce(&mut Value)) {
+    let path = dir.join(name);
+    let mut v: Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    edit(&mut v);
+    std::fs::write(&path, serde_json::to_string_pretty(&v).unwrap()).unwrap();
+}
+
+#[test]
+fn the_page_rings_the_pick_and_shows_its_test_when_the_front_does_not_list_it() {
+    let _guard = serial();
+    let dir = scratch(TMP, "web-off-front");
+    let Some(b) = browser(&dir) else { return };
+    let cfg = write(&dir, "small.toml", gprl_tests::SMALL_CARTPOLE);
+    let out = dir.join("run");
+    gprl_tests::train_embedded(bins!(), &["--config", arg(&cfg), "--out", arg(&out), "--threads", "2"]);
+    // The returned policy made a dominated member, as the pick's evaluation floor can choose (Acrobot runs):
+    // more complex and worse than every front point, and no front entry chosen.
+    let mut worst = (0u64, f64::INFINITY);
+    edit_json(&out, "front.json", |f| {
+        for e in f["front"].as_array_mut().unwrap() {
+            e["chosen"] = Value::Bool(false);
+            worst.0 = worst.0.max(e["complexity"].as_u64().unwrap());
+            worst.1 = worst.1.min(e["mean"].as_f64().unwrap());
+        }
+    });
+    edit_json(&out, "policy.json", |p| {
+        p["id"] = 987_654.into();
+        p["complexity"] = (worst.0 + 3).into();
+        p["train_mean"] = (worst.1 - 1.0).into();
+        p["test_mean"] = 42.25.into();
+        p["test_std"] = 1.5.into();
+        p["test_episodes"] = 40.into();
+    });
+    let mut show = Command::new(bins!().gprl);
+    show.args(["show", arg(&out), "--http", "127.0.0.1:0"]);
+    let mut shown = Proc::spawn("gprl show", show);
+    b.goto(&page_url(
+        &shown.wait_for_line("page on http://", Duration::from_secs(30)),
+    ));
+    watch(&b, Duration::from_secs(30), |s| s.status == "finished" && s.front > 0);
+    let seen = b.execute(
+        "const r = document.querySelector('#front circle.pick'); \
+         const p = document.querySelector('#front circle.off-front'); \
+         return [r ? r.dataset.id : null, p ? p.dataset.id : null, \
+                 r && p ? r.getAttribute('cx') === p.getAttribute('cx') && r.getAttribute('cy') === p.getAttribute('cy') : false, \
+                 document.getElementById('formula').textContent];",
+    );
+    shown.kill();
+    assert_eq!(seen[0], "987654", "the ring is on the pick: {seen}");
+    assert_eq!(seen[1], "987654", "the pick is drawn apart from the front: {seen}");
+    assert_eq!(seen[2], true, "{seen}");
+    let text = seen[3].as_str().unwrap();
+    assert!(text.starts_with("chosen #987654"), "{text}");
+    assert!(text.contains("test 42.3 ± 1.50 over 40 episodes"), "{text}");
+    assert!(
+        text.contains("not on the front") && text.contains("min_evaluations"),
+        "{text}"
+    );
+    assert!(text.contains("action = "), "the formula: {text}");
+    assert_no_js_errors(&b);
+}

@@ -143,6 +143,17 @@ pub fn live_front<G: Genome>(env: &EnvSpec, members: &[Individual<G>], chosen: O
     front::distinct(entries)
 }
 
+/// The entries of `members` as the live page lists them, with `chosen` marked, in their order and without
+/// the front's filter (for the pick when the front does not hold it); unreadable members are left out.
+pub fn live_entries<G: Genome>(env: &EnvSpec, members: &[Individual<G>], chosen: Option<u64>) -> Vec<FrontEntry> {
+    let shape = Shape::of(env);
+    members
+        .iter()
+        .filter_map(|m| entry(m, env, &shape, chosen.unwrap_or(u64::MAX)).ok())
+        .map(|(e, _)| e)
+        .collect()
+}
+
 /// Assembles the report of a run whose search holds `members`, of which `chosen` was picked and tested; with
 /// `validation`, among its finalists, whose front (over validation means) is the one listed.
 pub fn assemble<G: Genome>(

@@ -27,6 +27,7 @@ use crate::checkpoint::Checkpoint;
 use crate::evaluator::Evaluator;
 use crate::output::RunDir;
 use crate::output::front::FrontFile;
+use crate::output::policy::PolicyFile;
 use crate::progress::{GenerationDetail, GenerationReport, Progress, RunStart, Written};
 use crate::service::{WorkerEvent, WorkerEventSink};
 
@@ -448,7 +449,8 @@ impl WebThread {
                 if let Some(dir) = &self.dir
                     && let Ok(front) = crate::output::read_json::<FrontFile>(&dir.join("front.json"))
                 {
-                    self.page.final_front(&front);
+                    let policy = crate::output::read_json::<PolicyFile>(&dir.join("policy.json")).ok();
+                    self.page.final_front(&front, policy.as_ref());
                 }
                 self.page.status = "finished".into();
                 self.event(

@@ -12,6 +12,7 @@ use crate::genome::{Genome, GenomeKind, Shape};
 use crate::linear::LinearProgram;
 use crate::output::front::{FrontEntry, FrontFile};
 use crate::output::history::HistoryRow;
+use crate::output::policy::PolicyFile;
 use crate::output::run_info::RunInfo;
 use crate::output::{RunDir, read_json};
 use crate::population::Individual;
@@ -48,6 +49,9 @@ pub struct PageState {
     pub previous_front: Vec<FrontPoint>,
     /// The policy the run would return now (or returned).
     pub pick: Option<u64>,
+    /// That policy's point and formula, whether or not it is on the front (the pick's evaluation floor can
+    /// choose a policy the front dominates), and once the run is over its test.
+    pub chosen: Option<Chosen>,
     /// The bandit's last generation.
     pub bandit: Option<Bandit>,
     /// The workers, for a distributed run.
@@ -110,6 +114,51 @@ impl FrontPoint {
             formula: e.formula.clone(),
             evaluations: e.evaluations,
             chosen: e.chosen,
+        }
+    }
+}
+
+/// The policy the run would return now, or returned.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Chosen {
+    /// Its point, formula and training episodes.
+    #[serde(flatten)]
+    pub point: FrontPoint,
+    /// Whether the front lists it (else it is drawn apart from the front's points).
+    pub on_front: bool,
+    /// Its test on fresh episodes, once the run is over.
+    pub test: Option<TestScore>,
+}
+
+/// The chosen policy's test.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct TestScore {
+    /// Mean return.
+    pub mean: f64,
+    /// Standard deviation of the returns.
+    pub std: f64,
+    /// Episodes.
+    pub episodes: u64,
+}
+
+impl Chosen {
+    /// The returned policy as `policy.json` records it, against the listed `front`.
+    pub fn of_policy(p: &PolicyFile, front: &[FrontPoint]) -> Chosen {
+        Chosen {
+            point: FrontPoint {
+                id: p.id,
+                mean: p.train_mean,
+                complexity: p.complexity,
+                formula: p.formula.clone(),
+                evaluations: p.train_evaluations,
+                chosen: true,
+            },
+            on_front: front.iter().any(|f| f.id == p.id),
+            test: Some(TestScore {
+                mean: p.test_mean,
+                std: p.test_std,
+                episodes: p.test_episodes,
+            }),
         }
     }
 }
@@ -198,6 +247,18 @@ impl PageState {
         self.previous_front = std::mem::take(&mut self.front);
         self.front = (d.front.0)().iter().map(FrontPoint::of).collect();
         self.pick = d.pick;
+        self.chosen = d.pick.and_then(|id| match self.front.iter().find(|p| p.id == id) {
+            Some(p) => Some(Chosen {
+                point: p.clone(),
+                on_front: true,
+                test: None,
+            }),
+            None => (d.pick_off_front.0)().iter().find(|e| e.id == id).map(|e| Chosen {
+                point: FrontPoint::of(e),
+                on_front: false,
+                test: None,
+            }),
+        });
         let mut spread: Vec<[u64; 2]> = d.spread.iter().map(|&(id, n)| [id, n]).collect();
         spread.sort_by(|a, b| b[1].cmp(&a[1]).then(a[0].cmp(&b[0])));
         self.bandit = Some(Bandit {
@@ -245,13 +306,18 @@ impl PageState {
         }
     }
 
-    /// Replaces the front with the one `front.json` lists (the run's final word).
-    pub fn final_front(&mut self, front: &FrontFile) {
+    /// Replaces the front with the one `front.json` lists and the pick with `policy.json`'s, when it could be
+    /// read (the run's final word).
+    pub fn final_front(&mut self, front: &FrontFile, policy: Option<&PolicyFile>) {
         if !self.front.is_empty() {
             self.previous_front = std::mem::take(&mut self.front);
         }
         self.front = front.front.iter().map(FrontPoint::of).collect();
         self.pick = front.front.iter().find(|e| e.chosen).map(|e| e.id);
+        if let Some(p) = policy {
+            self.pick = Some(p.id);
+            self.chosen = Some(Chosen::of_policy(p, &self.front));
+        }
     }
 
     /// Reads `archive.json` from `dir`, if there is one that parses.
@@ -303,7 +369,8 @@ impl PageState {
         .into();
         if page.status == "finished" {
             let front: FrontFile = read_json(&run_dir.file("front.json"))?;
-            page.final_front(&front);
+            let policy = read_json::<PolicyFile>(&run_dir.file("policy.json")).ok();
+            page.final_front(&front, policy.as_ref());
             if let Ok(run) = read_json::<RunInfo>(&run_dir.file("run.json")) {
                 page.evaluator = run.evaluator;
             }
@@ -385,4 +452,77 @@ fn workers_from_events(events: &[Value]) -> Option<Workers> {
         requeued,
         ..Workers::default()
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Arc;
+
+    use super::*;
+    use crate::progress::FrontBuilder;
+
+    fn entry(id: u64, mean: f64, complexity: u32, chosen: bool) -> FrontEntry {
+        FrontEntry {
+            validation_mean: None,
+            validation_std: None,
+            tuned_from: None,
+            id,
+            mean,
+            std: 1.0,
+            evaluations: 10,
+            complexity,
+            simplified_complexity: complexity,
+            features: Vec::new(),
+            formula: format!("action = p{id} > 0"),
+            bytecode: String::new(),
+            chosen,
+            duplicates: 0,
+            duplicate_ids: Vec::new(),
+        }
+    }
+
+    fn detail(pick: Option<u64>, front: Vec<FrontEntry>, off: Vec<FrontEntry>) -> GenerationDetail {
+        GenerationDetail {
+            generation: 4,
+            budget: 2,
+            spread: Vec::new(),
+            population_mean: 0.0,
+            pick,
+            front: FrontBuilder(Arc::new(move || front.clone())),
+            pick_off_front: FrontBuilder(Arc::new(move || off.clone())),
+        }
+    }
+
+    #[test]
+    fn the_pick_is_on_the_page_whether_or_not_the_front_lists_it() {
+        let mut page = PageState::default();
+        page.detail(&detail(
+            Some(2),
+            vec![entry(1, 5.0, 3, false), entry(2, 9.0, 5, true)],
+            Vec::new(),
+        ));
+        let chosen = page.chosen.clone().expect("a pick on the front");
+        assert!(chosen.on_front);
+        assert_eq!((chosen.point.id, chosen.point.complexity), (2, 5));
+
+        // Dominated by the front (more complex, worse): the page still has its point and formula.
+        page.detail(&detail(
+            Some(7),
+            vec![entry(1, 5.0, 3, false)],
+            vec![entry(7, 4.0, 9, true)],
+        ));
+        let chosen = page.chosen.clone().expect("a pick off the front");
+        assert!(!chosen.on_front);
+        assert_eq!(
+            (chosen.point.id, chosen.point.mean, chosen.point.complexity),
+            (7, 4.0, 9)
+        );
+        assert_eq!(chosen.point.formula, "action = p7 > 0");
+        let json = serde_json::to_value(&page).unwrap();
+        assert_eq!(json["chosen"]["id"], 7);
+        assert_eq!(json["chosen"]["on_front"], false);
+
+        page.detail(&detail(None, vec![entry(1, 5.0, 3, false)], Vec::new()));
+        assert_eq!(page.chosen, None);
+    }
 }

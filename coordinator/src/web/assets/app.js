@@ -80,7 +80,9 @@ function drawFront(s) {
   if (pts.length === 0) { put("front", empty("no front yet")); return; }
   const W = 900, H = 320, M = { l: 56, r: 16, t: 14, b: 30 };
   const svg = el("svg", { viewBox: `0 0 ${W} ${H}`, role: "img" });
-  const all = pts.concat(prev);
+  const chosen = s.chosen;
+  // The pick is drawn even when the front does not list it (its evaluation floor can choose a dominated one).
+  const all = pts.concat(prev, chosen ? [chosen] : []);
   const { x, y } = axes(svg, all.map((p) => p.complexity), all.map((p) => p.mean), W, H, M, "complexity", "mean return");
   for (const p of prev) svg.appendChild(el("circle", { class: "prev", cx: x(p.complexity), cy: y(p.mean), r: 4 }));
   // The front as a staircase: lower complexity, lower score.
@@ -92,15 +94,27 @@ function drawFront(s) {
   for (const p of pts) {
     const c = el("circle", { class: "pt", cx: x(p.complexity), cy: y(p.mean), r: 5, "data-id": p.id });
     c.appendChild(el("title", {}, `#${p.id}  mean ${fmt(p.mean)}  complexity ${p.complexity}  (${p.evaluations} episodes)\n${p.formula}`));
-    c.addEventListener("mouseenter", () => { box.textContent = `#${p.id}: mean ${fmt(p.mean)}, complexity ${p.complexity}\n${p.formula}`; });
+    c.addEventListener("mouseenter", () => { box.dataset.hovered = "1"; box.textContent = `#${p.id}: mean ${fmt(p.mean)}, complexity ${p.complexity}\n${p.formula}`; });
     svg.appendChild(c);
   }
-  const pick = pts.find((p) => p.id === s.pick);
-  if (pick) {
-    svg.appendChild(el("circle", { class: "pick", cx: x(pick.complexity), cy: y(pick.mean), r: 9 }));
-    if (!box.textContent) box.textContent = `pick #${pick.id}: mean ${fmt(pick.mean)}, complexity ${pick.complexity}\n${pick.formula}`;
+  if (chosen) {
+    if (!chosen.on_front) {
+      const c = el("circle", { class: "off-front", cx: x(chosen.complexity), cy: y(chosen.mean), r: 5, "data-id": chosen.id });
+      c.appendChild(el("title", {}, chosenText(chosen)));
+      svg.appendChild(c);
+    }
+    svg.appendChild(el("circle", { class: "pick", cx: x(chosen.complexity), cy: y(chosen.mean), r: 9, "data-id": chosen.id }));
+    if (!box.dataset.hovered) box.textContent = chosenText(chosen);
   }
   put("front", svg);
+}
+
+// What the box under the front says of the pick: its point, its test once there is one, and why it may lie
+// off the front.
+function chosenText(c) {
+  const test = c.test ? `; test ${fmt(c.test.mean)} ± ${fmt(c.test.std)} over ${c.test.episodes} episodes` : "";
+  const off = c.on_front ? "" : " (not on the front: the pick considers only policies evaluated enough, see min_evaluations in docs/runs.md)";
+  return `${c.test ? "chosen" : "pick"} #${c.id}: mean ${fmt(c.mean)} over ${c.evaluations} episodes, complexity ${c.complexity}${test}${off}\n${c.formula}`;
 }
 
 // One small chart of several series over the generations.
