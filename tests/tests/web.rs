@@ -461,3 +461,44 @@ fn the_page_rings_the_pick_and_shows_its_test_when_the_front_does_not_list_it() 
     assert!(text.contains("action = "), "the formula: {text}");
     assert_no_js_errors(&b);
 }
+
+/// A short MAP-Elites run: the grid spends `episodes` per offspring, more than the schedule's plan counts.
+const MAP_ELITES_SHORT: &str = "seed = 3\n\
+[env]\nid = \"MountainCarContinuous-v0\"\n\
+[evolution]\nselection = \"map_elites\"\nmu = 8\nlambda = 12\ngenerations = 6\n\
+[map_elites]\ninitial = 20\nnsga2_generations = 2\n\
+[ucb]\nk = 4\n\
+[schedule]\nsteps = []\nlast = 2\n\
+[test]\nepisodes = 10\n";
+
+#[test]
+fn the_show_page_of_a_map_elites_run_plans_the_episodes_the_run_printed() {
+    let _guard = serial();
+    let dir = scratch(TMP, "web-map-elites-plan");
+    let cfg = write(&dir, "run.toml", MAP_ELITES_SHORT);
+    let out = dir.join("run");
+    let mut cmd = Command::new(bins!().gprl);
+    cmd.args(["train", "--config", arg(&cfg), "--out", arg(&out), "--threads", "2"]);
+    let mut run = Proc::spawn("gprl train", cmd);
+    let line = run.wait_for_line("planned episodes", Duration::from_secs(60));
+    run.assert_success(Duration::from_secs(120));
+    // `training … for 6 generations from generation 0 (N planned episodes, …)`.
+    let printed: u64 = line
+        .split(" planned episodes")
+        .next()
+        .and_then(|head| head.rsplit('(').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no plan in {line:?}"));
+    let mut show = Command::new(bins!().gprl);
+    show.args(["show", arg(&out), "--http", "127.0.0.1:0"]);
+    let mut shown = Proc::spawn("gprl show", show);
+    let url = page_url(&shown.wait_for_line("page on http://", Duration::from_secs(30)));
+    let port: u16 = url.trim_end_matches('/').rsplit(':').next().unwrap().parse().unwrap();
+    let answer = get(port, "/state", "");
+    shown.kill();
+    let (_, body) = answer.split_once("\r\n\r\n").expect("a body");
+    let state: Value = serde_json::from_str(body).unwrap();
+    assert_eq!(state["planned_episodes"], printed, "{}", state["planned_episodes"]);
+    let last = state["history"].as_array().unwrap().last().unwrap().clone();
+    assert_eq!(last["planned_episodes"], printed);
+}

@@ -343,10 +343,15 @@ impl PageState {
         }
         let ck = Checkpoint::load(&run_dir)?;
         let e = &ck.config.evolution;
-        let planned = ck
-            .config
-            .schedule
-            .total_episodes(e.generations, e.mu, e.lambda, ck.config.ucb.k);
+        let events = super::events::read(dir);
+        // The plan the run itself printed and logged, which the search and the offspring tuning make (MAP-Elites
+        // spends more per generation than the schedule's `fresh + T·k`); the schedule's sum only for a log
+        // without a start.
+        let planned = planned_from_events(&events).unwrap_or_else(|| {
+            ck.config
+                .schedule
+                .total_episodes(e.generations, e.mu, e.lambda, ck.config.ucb.k)
+        });
         let mut page = PageState {
             env: ck.env.id.clone(),
             generations: e.generations,
@@ -355,7 +360,6 @@ impl PageState {
             ..PageState::default()
         };
         page.earlier_history(&ck.history, planned);
-        let events = super::events::read(dir);
         let last = events
             .iter()
             .rev()
@@ -394,6 +398,16 @@ impl PageState {
         page.read_archive(dir);
         Ok(page)
     }
+}
+
+/// The planned episodes of the last session's `run_started` event (a session of a run taken further with
+/// `--resume --generations` logs the new plan).
+fn planned_from_events(events: &[Value]) -> Option<u64> {
+    events
+        .iter()
+        .rev()
+        .find(|v| v["event"] == "run_started")
+        .and_then(|v| v["planned_episodes"].as_u64())
 }
 
 /// The curve point of a history row (a generation of an earlier session or a finished run).
