@@ -43,10 +43,11 @@ pub enum PlacementError {
     },
     /// An id gprl has no native copy of, without distributed evaluation.
     #[error(
-        "{id} is not one of gprl's native environments ({}); it runs on Python workers: add --listen HOST:PORT \
-         (and --local-workers 0) and start `gprl-py-worker --coordinator http://HOST:PORT` on the machines that \
-         have gymnasium",
-        NATIVE_IDS.join(", ")
+        "{id} is not one of gprl's native environments ({}){}; if it is a gymnasium id, it runs on Python workers: \
+         add --listen HOST:PORT (and --local-workers 0) and start `gprl-py-worker --coordinator http://HOST:PORT` \
+         on the machines that have gymnasium",
+        NATIVE_IDS.join(", "),
+        envs::did_you_mean(id)
     )]
     NotNative {
         /// The environment id.

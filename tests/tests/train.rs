@@ -166,6 +166,11 @@ fn train_writes_the_run_directory_and_eval_reproduces_the_test() {
     ]);
     assert!(other.contains("over 5 episodes"), "{other}");
 
+    // eval takes the run directory for its policy, as show and export do.
+    let by_dir = ok(&["eval", &out_s, "--episodes", "60"]);
+    assert_eq!(by_dir.lines().next(), eval.lines().next(), "{by_dir}");
+    assert!(by_dir.contains("reproduced exactly"), "{by_dir}");
+
     // show prints the front and the chosen formula.
     let shown = ok(&["show", &out_s]);
     assert!(
@@ -208,13 +213,26 @@ fn messages_for_non_native_envs_unfinished_runs_and_other_directories() {
     assert!(
         err.contains("Hopper-v5 is not one of gprl's native environments")
             && err.contains("--listen")
-            && err.contains("gprl-py-worker"),
+            && err.contains("gprl-py-worker")
+            && !err.contains("did you mean"),
         "{err}"
     );
     assert!(
         !base.join("hopper").exists(),
         "nothing is written for a run that cannot start"
     );
+
+    // A typo of a native id: the one meant.
+    for typo in ["CartPol-v1", "cartpole-v1"] {
+        let err = failed(&[
+            "train",
+            "--env",
+            typo,
+            "--out",
+            &base.join("typo").display().to_string(),
+        ]);
+        assert!(err.contains("did you mean `CartPole-v1`?"), "{err}");
+    }
 
     // show on a directory that is not a run, and on one that does not exist.
     let err = failed(&["show", &base.display().to_string()]);

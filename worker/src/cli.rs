@@ -64,9 +64,9 @@ pub struct ConformanceArgs {
 /// Arguments of `gprl-worker run`.
 #[derive(Debug, Args)]
 pub struct RunArgs {
-    /// The native environment id, e.g. `CartPole-v1`.
+    /// The native environment id, e.g. `CartPole-v1` (default: the one a `policy.json` names).
     #[arg(long)]
-    pub env: String,
+    pub env: Option<String>,
     /// The policy: raw bytecode, its hex, or a run's `policy.json`.
     #[arg(long)]
     pub policy: PathBuf,
@@ -146,6 +146,19 @@ fn read_policy_bytes(path: &std::path::Path) -> Result<Vec<u8>> {
     Ok(hex::decode(text.trim()).unwrap_or(raw))
 }
 
+/// The environment id a run's `policy.json` names (`env.id`), for `run` without `--env`.
+fn policy_env(path: &std::path::Path) -> Result<String> {
+    let text = std::fs::read_to_string(path).ok();
+    let value: Option<serde_json::Value> = text.and_then(|t| serde_json::from_str(&t).ok());
+    match value.as_ref().and_then(|v| v["env"]["id"].as_str()) {
+        Some(id) => Ok(id.to_string()),
+        None => bail!(
+            "{} names no environment (only a run's policy.json does): give one with --env",
+            path.display()
+        ),
+    }
+}
+
 /// `conformance`: one line per trace, failure if any trace fails.
 fn conformance_command(args: &ConformanceArgs) -> Result<ExitCode> {
     for (name, value) in [("--tol", args.tol), ("--obs-tol", args.obs_tol)] {
@@ -175,12 +188,15 @@ fn run_command(args: &RunArgs) -> Result<ExitCode> {
     if args.episodes == 0 {
         bail!("--episodes must be at least 1");
     }
-    let mut env = envs::make(&args.env)?;
     let bytes = read_policy_bytes(&args.policy)?;
+    let id = match &args.env {
+        Some(id) => id.clone(),
+        None => policy_env(&args.policy)?,
+    };
+    let mut env = envs::make(&id)?;
     let program = Program::decode(&bytes, &Limits::default())
         .with_context(|| format!("decoding policy {}", args.policy.display()))?;
-    check_fits(&program, env.spec())
-        .with_context(|| format!("policy {} does not fit {}", args.policy.display(), args.env))?;
+    check_fits(&program, env.spec()).with_context(|| format!("policy {} does not fit {id}", args.policy.display()))?;
     let mut vm = Vm::new(&program);
     let mut returns = Vec::with_capacity(args.episodes as usize);
     let mut steps = Vec::with_capacity(args.episodes as usize);

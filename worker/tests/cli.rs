@@ -119,6 +119,22 @@ fn cli_runs_a_policy_and_lists_envs() {
         assert!(ok, "{stderr}");
         assert_eq!(out.replace(p, policy), stdout, "{p}");
     }
+    // Without --env, a run's policy.json names its environment.
+    let with_env = dir.join("run-policy.json");
+    let json = format!(
+        "{{\"env\": {{\"id\": \"CartPole-v1\"}}, \"bytecode\": \"{}\"}}",
+        hex::encode(cartpole_policy_bytes())
+    );
+    std::fs::write(&with_env, json).unwrap();
+    let p = with_env.to_str().unwrap();
+    let (ok, out, stderr) = worker(&["run", "--policy", p, "--episodes", "4", "--seed", "3"]);
+    assert!(ok, "{stderr}");
+    assert_eq!(out.replace(p, policy), stdout);
+    let (ok, _, stderr) = worker(&["run", "--policy", policy]);
+    assert!(
+        !ok && stderr.contains("names no environment") && stderr.contains("--env"),
+        "{stderr}"
+    );
     let no_field = dir.join("other.json");
     std::fs::write(&no_field, "{\"x\": 1}").unwrap();
     let (ok, _, stderr) = worker(&["run", "--env", "CartPole-v1", "--policy", no_field.to_str().unwrap()]);

@@ -22,7 +22,7 @@ use crate::ucb::ReturnStats;
 /// `gprl eval`.
 #[derive(Debug, Args)]
 pub struct EvalArgs {
-    /// The policy file written by `gprl train`.
+    /// The policy file written by `gprl train`, or its run directory.
     pub policy: PathBuf,
     /// Number of episodes.
     #[arg(long, default_value_t = 1000)]
@@ -42,6 +42,13 @@ const EVAL_BATCH: u64 = 10_000;
 
 /// `gprl eval`.
 pub(super) fn run(a: EvalArgs) -> Result<ExitCode> {
+    // A run directory stands for its policy, as with `show` and `export`.
+    let path = if a.policy.is_dir() {
+        a.policy.join("policy.json")
+    } else {
+        a.policy.clone()
+    };
+    let a = EvalArgs { policy: path, ..a };
     let (policy, bytes) = verified_policy(&a.policy)?;
     let program = Program::decode(&bytes, &Limits::default())
         .with_context(|| format!("{}: invalid bytecode", a.policy.display()))?;

@@ -292,6 +292,18 @@ pub(super) fn run(a: TrainArgs) -> Result<ExitCode> {
         let mut opts = evaluator_options(&a.evaluator, Some(&dir.path))?;
         let (live, progress) = live_view(&a, &dir, &mut opts, progress)?;
         let progress = with_stop(progress);
+        if opts.distributed.is_some()
+            && let Some(meant) = gprl_core::envs::close_native_id(&cfg.env.id)
+        {
+            // Embedded, placement refuses the id with the same hint; distributed, the run would wait for workers
+            // that register it, so the likely typo is said before that wait.
+            errln!(
+                "note: {} is not one of gprl's native environments; did you mean {meant}? The run waits for \
+                 workers that register {}",
+                cfg.env.id,
+                cfg.env.id
+            );
+        }
         let (env, evaluator) = evaluator_for(&opts, request, &stop)?;
         live.set_evaluator(evaluator.clone());
         let signalled = install_sigint(&stop);

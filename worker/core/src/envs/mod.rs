@@ -127,7 +127,7 @@ pub trait Env: Send {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum EnvError {
     /// No native environment has this id.
-    #[error("unknown environment `{id}`; native environments are: {known}")]
+    #[error("unknown environment `{id}`{}; native environments are: {known}", did_you_mean(id))]
     Unknown { id: String, known: String },
     /// A state of the wrong length was given.
     #[error("environment `{id}`: state has {got} values, expected {expected}")]
@@ -199,6 +199,42 @@ pub fn native(id: &str) -> Result<&'static NativeEnv, EnvError> {
     })
 }
 
+/// The native id that `id`, which is not one, was most likely meant to be: the same but for letter case, or
+/// at most two edits away (insertions, deletions, substitutions; case ignored) and closer than any other.
+/// `CartPol-v1` and `cartpole-v1` are CartPole-v1; `Hopper-v5` is none, and so is a native id itself.
+pub fn close_native_id(id: &str) -> Option<&'static str> {
+    if NATIVE_IDS.contains(&id) {
+        return None;
+    }
+    let wanted: Vec<char> = id.to_lowercase().chars().collect();
+    let (distance, best) = NATIVE_IDS
+        .iter()
+        .map(|&n| (edit_distance(&wanted, &n.to_lowercase().chars().collect::<Vec<_>>()), n))
+        .min()?;
+    // Two edits in an id of a few letters would make anything a typo of anything.
+    (distance <= 2 && distance * 4 <= wanted.len()).then_some(best)
+}
+
+/// `; did you mean `X`?` when `id` is close to the native id X ([`close_native_id`]), else empty.
+pub fn did_you_mean(id: &str) -> String {
+    close_native_id(id).map_or_else(String::new, |n| format!("; did you mean `{n}`?"))
+}
+
+/// The Levenshtein distance of two strings.
+fn edit_distance(a: &[char], b: &[char]) -> usize {
+    let mut row: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.iter().enumerate() {
+        let mut diagonal = row[0];
+        row[0] = i + 1;
+        for (j, cb) in b.iter().enumerate() {
+            let above = row[j + 1];
+            row[j + 1] = (above + 1).min(row[j] + 1).min(diagonal + usize::from(ca != cb));
+            diagonal = above;
+        }
+    }
+    row[b.len()]
+}
+
 /// Makes a native environment by gymnasium id.
 pub fn make(id: &str) -> Result<Box<dyn Env>, EnvError> {
     Ok((native(id)?.make)())
@@ -258,5 +294,35 @@ pub(crate) fn check_state_len(spec: &EnvSpec, state: &[f64], expected: usize) ->
 impl fmt::Display for EnvSpec {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(f, "{} ({} {})", self.id, self.implementation, self.version)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_typo_of_a_native_id_names_it_and_other_ids_name_none() {
+        for (typo, meant) in [
+            ("CartPol-v1", "CartPole-v1"),
+            ("cartpole-v1", "CartPole-v1"),
+            ("CARTPOLE-V1", "CartPole-v1"),
+            ("CartPole-v0", "CartPole-v1"),
+            ("Pendulum-v0", "Pendulum-v1"),
+            ("MountainCarContinous-v0", "MountainCarContinuous-v0"),
+            ("acrobot-v1", "Acrobot-v1"),
+        ] {
+            assert_eq!(close_native_id(typo), Some(meant), "{typo}");
+        }
+        for other in ["Hopper-v5", "LunarLander-v3", "CartPole-v1", "ab", ""] {
+            assert_eq!(close_native_id(other), None, "{other}");
+        }
+        let e = make("CartPol-v1").err().unwrap().to_string();
+        assert!(
+            e.starts_with("unknown environment `CartPol-v1`; did you mean `CartPole-v1`?"),
+            "{e}"
+        );
+        let e = make("Nope-v0").err().unwrap().to_string();
+        assert!(!e.contains("did you mean"), "{e}");
     }
 }
