@@ -49,7 +49,7 @@ if wants speed; then
     .peer/bin/pip install --quiet -r scripts/baseline/requirements.txt
   fi
   for threads in 1 2; do
-    $gprl bench --threads "$threads" 2>&1 | tail -n 3
+    $gprl bench --threads "$threads" 2>&1 | tail -n 4
   done
   .peer/bin/python "$peer" --gens 500 --seed 0 2>&1 | grep SUMMARY   # ~90 s
 fi

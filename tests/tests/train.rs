@@ -541,3 +541,33 @@ fn a_closed_stdout_ends_printing_and_the_run_goes_on_to_its_end() {
     assert_eq!(String::from_utf8_lossy(&piped.stdout).lines().count(), 1);
     assert!(base.join("head/policy.json").is_file());
 }
+
+#[test]
+fn bench_says_where_its_python_reference_comes_from() {
+    let out = ok(&["bench", "--generations", "1", "--threads", "1"]);
+    let reference = out
+        .lines()
+        .find(|l| l.contains("Python reference"))
+        .unwrap_or_else(|| panic!("{out}"));
+    assert!(
+        reference.starts_with("recorded Python reference 17.8 µs/step → ")
+            && reference.contains("measured 2026-12-13 on the project's 2-core machine, not on this one"),
+        "{reference}"
+    );
+    let given = ok(&[
+        "bench",
+        "--generations",
+        "1",
+        "--threads",
+        "1",
+        "--python-us-per-step",
+        "9.5",
+    ]);
+    assert!(
+        given.contains("Python reference 9.5 µs/step (given with --python-us-per-step) → "),
+        "{given}"
+    );
+    let other = ok(&["bench", "--env", "Pendulum-v1", "--generations", "1", "--threads", "1"]);
+    assert!(other.contains("no Python reference for Pendulum-v1"), "{other}");
+    assert!(!other.contains('×'), "{other}");
+}
