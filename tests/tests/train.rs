@@ -178,6 +178,14 @@ fn train_writes_the_run_directory_and_eval_reproduces_the_test() {
         "{shown}"
     );
 
+    // This run's pick is on the front: its row is starred and there is no note.
+    let starred: Vec<&str> = shown.lines().filter(|l| l.starts_with('*')).collect();
+    assert_eq!(starred.len(), 1, "{shown}");
+    assert!(
+        !shown.contains("not on the front") && !stdout.contains("not on the front"),
+        "{shown}"
+    );
+
     // show lists each distinct policy once; the run's members add up to the front.
     assert!(shown.contains("dups"), "{shown}");
     assert!(stdout.contains("distinct policies"), "{stdout}");
@@ -570,4 +578,70 @@ fn bench_says_where_its_python_reference_comes_from() {
     let other = ok(&["bench", "--env", "Pendulum-v1", "--generations", "1", "--threads", "1"]);
     assert!(other.contains("no Python reference for Pendulum-v1"), "{other}");
     assert!(!other.contains('×'), "{other}");
+}
+
+/// A short Acrobot run whose pick (the evaluation floor: 80 % of the most episodes) is a member the front
+/// dominates: chosen complexity 86 at about -80.5 over 21 episodes, a front member of complexity 7 at -79.0 over 5.
+const ACROBOT_OFF_FRONT: &str = "
+seed = 2
+[env]
+id = \"Acrobot-v1\"
+[evolution]
+mu = 24
+lambda = 24
+generations = 10
+[ucb]
+k = 6
+[schedule]
+last = 4
+steps = [{ until = 5, budget = 2 }]
+[test]
+episodes = 20
+";
+
+#[test]
+fn a_chosen_policy_off_the_front_is_starred_and_its_floor_explained() {
+    let base = scratch("off-front");
+    let cfg = base.join("acrobot.toml");
+    std::fs::write(&cfg, ACROBOT_OFF_FRONT).unwrap();
+    let out = base.join("run");
+    let out_s = out.display().to_string();
+    let summary = ok(&[
+        "train",
+        "--config",
+        &cfg.display().to_string(),
+        "--out",
+        &out_s,
+        "--threads",
+        "2",
+    ]);
+    let policy = json(&out.join("policy.json"));
+    let front = json(&out.join("front.json"));
+    let id = policy["id"].as_u64().unwrap();
+    assert!(
+        front["front"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|e| e["id"] != id && e["chosen"] == false),
+        "the run this test is about picks off the front: {front}"
+    );
+    let note = "the chosen policy is not on the front: the pick considers only policies evaluated on at least 80% as \
+                many episodes as the most-evaluated member (pick.min_evaluations = 0.8)";
+    assert!(summary.contains(&format!("note: {note}")), "{summary}");
+
+    let shown = ok(&["show", &out_s]);
+    let starred: Vec<&str> = shown.lines().filter(|l| l.starts_with('*')).collect();
+    assert_eq!(starred.len(), 1, "{shown}");
+    assert!(
+        starred[0].split_whitespace().nth(1) == Some(id.to_string().as_str())
+            && starred[0].ends_with("(not on the front)"),
+        "{shown}"
+    );
+    assert!(shown.contains(note), "{shown}");
+    let svg = std::fs::read_to_string(out.join("pareto.svg")).unwrap();
+    assert!(
+        svg.contains("chosen: off the front (pick.min_evaluations = 0.8"),
+        "pareto.svg's legend"
+    );
 }

@@ -73,8 +73,9 @@ pub(super) fn run(a: ShowArgs) -> Result<ExitCode> {
     }
     let front: FrontFile = dir.read_json("front.json")?;
     let (policy, _) = verified_policy(&dir.file("policy.json"))?;
+    let checkpoint = Checkpoint::load(&dir).ok();
     // A finished run taken further (`--resume --generations`) keeps its earlier end's files until it ends again.
-    if let Ok(ck) = Checkpoint::load(&dir)
+    if let Some(ck) = &checkpoint
         && ck.config.evolution.generations != front.generations
     {
         outln!(
@@ -114,8 +115,26 @@ pub(super) fn run(a: ShowArgs) -> Result<ExitCode> {
             e.duplicates
         );
     }
+    let off_front = crate::output::report::chosen_off_front(policy.id, &front);
+    if off_front {
+        // The star still marks a row: the chosen policy's own, below the front it is not on.
+        outln!(
+            "*{:>9} {:>12.2} {:>10.2} {:>6} {:>10} {:>5}  {}  (not on the front)",
+            policy.id,
+            policy.train_mean,
+            policy.train_std,
+            policy.train_evaluations,
+            policy.complexity,
+            "-",
+            policy.formula.replace('\n', "; ")
+        );
+    }
     if front.front.iter().any(|e| e.duplicates > 0) {
         outln!("(dups: other front members with the same simplified bytecode, so the same policy, listed once)");
+    }
+    if off_front {
+        let floor = checkpoint.as_ref().map(|ck| ck.config.pick.min_evaluations);
+        outln!("note: {}", crate::output::report::off_front_note(floor));
     }
     outln!();
     outln!(

@@ -217,6 +217,8 @@ pub(super) fn run(a: TrainArgs) -> Result<ExitCode> {
             None => progress,
         }
     };
+    // The pick's evaluation floor, for the summary's note when the chosen policy is off the front.
+    let min_evaluations;
     let (outcome, dir, _live) = if let Some(resume) = &a.resume {
         // Locked first: a second resume of the directory stops here, naming the first, before it starts a
         // service or waits for workers.
@@ -260,6 +262,7 @@ pub(super) fn run(a: TrainArgs) -> Result<ExitCode> {
         live.set_evaluator(evaluator.clone());
         let signalled = install_sigint(&stop);
         let mut progress = with_tensorboard(progress, &dir, a.no_tensorboard);
+        min_evaluations = ck.config.pick.min_evaluations;
         let outcome = evolve::resume_from(ck, &dir, evaluator.as_ref(), &stop, progress.as_mut());
         record_end(&live, &outcome);
         ((outcome?, signalled), dir, live)
@@ -308,6 +311,7 @@ pub(super) fn run(a: TrainArgs) -> Result<ExitCode> {
         live.set_evaluator(evaluator.clone());
         let signalled = install_sigint(&stop);
         let mut progress = with_tensorboard(progress, &dir, a.no_tensorboard);
+        min_evaluations = cfg.pick.min_evaluations;
         let outcome = evolve::train(&cfg, &env, evaluator.as_ref(), &dir, &stop, progress.as_mut());
         record_end(&live, &outcome);
         ((outcome?, signalled), dir, live)
@@ -315,7 +319,7 @@ pub(super) fn run(a: TrainArgs) -> Result<ExitCode> {
     let (outcome, signalled) = outcome;
     match outcome {
         TrainOutcome::Finished(summary) => {
-            print_summary(&summary, &dir.path);
+            print_summary(&summary, &dir.path, min_evaluations);
             Ok(ExitCode::SUCCESS)
         }
         TrainOutcome::Stopped { generation } => {
@@ -388,7 +392,7 @@ fn resume_command(dir: &Path, e: &EvaluatorArgs) -> String {
 }
 
 /// The final summary on the terminal.
-fn print_summary(s: &RunSummary, dir: &Path) {
+fn print_summary(s: &RunSummary, dir: &Path, min_evaluations: f64) {
     let p = &s.policy;
     let r = &s.run;
     outln!(
@@ -440,4 +444,7 @@ fn print_summary(s: &RunSummary, dir: &Path) {
         s.front.front.len(),
         dir.display()
     );
+    if crate::output::report::chosen_off_front(p.id, &s.front) {
+        outln!("note: {}", crate::output::report::off_front_note(Some(min_evaluations)));
+    }
 }

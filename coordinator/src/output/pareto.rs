@@ -25,6 +25,8 @@ pub struct ParetoPlot {
     pub front: Vec<PlotPoint>,
     /// The chosen policy.
     pub chosen: PlotPoint,
+    /// Its legend entry: `chosen`, or why it lies off the front.
+    pub chosen_label: String,
 }
 
 /// Renders the plot as SVG text.
@@ -81,7 +83,7 @@ pub fn render(plot: &ParetoPlot) -> Result<String, String> {
         chart
             .draw_series(std::iter::once(Cross::new(c, 9, RED.stroke_width(3))))
             .map_err(|e| e.to_string())?
-            .label("chosen")
+            .label(plot.chosen_label.as_str())
             .legend(|(x, y)| Cross::new((x, y), 6, RED.stroke_width(3)));
         chart
             .configure_series_labels()

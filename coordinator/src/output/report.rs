@@ -331,7 +331,20 @@ fn pareto_plot<G: Genome>(
     let tuned = validation
         .into_iter()
         .flat_map(|v| v.finalists.iter().filter(|m| v.tuned_from.iter().any(|t| t.0 == m.id)));
+    let off_front = !front
+        .front
+        .iter()
+        .any(|e| e.id == chosen.id || e.duplicate_ids.contains(&chosen.id));
     ParetoPlot {
+        chosen_label: if off_front {
+            format!(
+                "chosen: off the front (pick.min_evaluations = {}: only policies with ≥ {:.0}% of the most episodes)",
+                cfg.pick.min_evaluations,
+                cfg.pick.min_evaluations * 100.0
+            )
+        } else {
+            "chosen".to_string()
+        },
         title: format!("{} (seed {}): mean return vs complexity", env.id, cfg.seed),
         population: members.iter().chain(tuned).map(point).collect(),
         front: front
@@ -358,6 +371,28 @@ pub fn means_line(p: &PolicyFile) -> Option<String> {
         "means: training {:.2} ({} episodes), validation {mean:.2} ± {std:.2} ({n}), test {:.2} ± {:.2} ({}){tuned}",
         p.train_mean, p.train_evaluations, p.test_mean, p.test_std, p.test_episodes
     ))
+}
+
+/// Whether the chosen policy `id` is missing from the listed front: the pick's evaluation floor
+/// (`pick.min_evaluations`) can choose a policy that members with fewer episodes dominate.
+pub fn chosen_off_front(id: u64, front: &FrontFile) -> bool {
+    !front.front.iter().any(|e| e.id == id || e.duplicate_ids.contains(&id))
+}
+
+/// Why the chosen policy is not on the front, for the summary and `gprl show`, with the run's floor
+/// `min_evaluations` (`None` when it is not known).
+pub fn off_front_note(min_evaluations: Option<f64>) -> String {
+    let floor = match min_evaluations {
+        Some(m) => format!(
+            "at least {:.0}% as many episodes as the most-evaluated member (pick.min_evaluations = {m})",
+            m * 100.0
+        ),
+        None => "enough episodes (pick.min_evaluations)".to_string(),
+    };
+    format!(
+        "the chosen policy is not on the front: the pick considers only policies evaluated on {floor}, and the \
+         members that dominate it had fewer, so their means are less sure (docs/runs.md, \"Which policy is returned\")"
+    )
 }
 
 /// Writes every file of `report` into `dir`, in the order of [`crate::evolve::FINAL_OUTPUTS`].
