@@ -9,6 +9,7 @@
 //! (`gprl-proto`), never on the remote worker's client.
 
 pub mod cli;
+pub mod console;
 pub mod distributed;
 pub mod embedded;
 pub mod export;

@@ -5,6 +5,7 @@
 use std::io::{IsTerminal, Write};
 use std::time::Duration;
 
+use crate::console::{errln, outln};
 use gprl_engine::progress::{GenerationReport, Progress, RunStart};
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -14,23 +15,27 @@ pub struct LogLines;
 
 impl Progress for LogLines {
     fn start(&mut self, s: &RunStart) {
-        println!(
+        outln!(
             "training {} for {} generations from generation {} ({} planned episodes, {})",
-            s.env, s.generations, s.first_generation, s.planned_episodes, s.evaluator
+            s.env,
+            s.generations,
+            s.first_generation,
+            s.planned_episodes,
+            s.evaluator
         );
     }
 
     fn generation(&mut self, r: &GenerationReport) {
-        println!("{}", line(r));
+        outln!("{}", line(r));
         let _ = std::io::stdout().flush();
     }
 
     fn message(&mut self, text: &str) {
-        println!("{text}");
+        outln!("{text}");
     }
 
     fn warning(&mut self, text: &str) {
-        eprintln!("gprl: {text}");
+        errln!("gprl: {text}");
     }
 
     fn finish(&mut self) {}
@@ -117,14 +122,14 @@ impl Progress for Bar {
     fn message(&mut self, text: &str) {
         match &self.bar {
             Some(bar) => bar.println(text),
-            None => println!("{text}"),
+            None => outln!("{text}"),
         }
     }
 
     fn warning(&mut self, text: &str) {
         match &self.bar {
-            Some(bar) => bar.suspend(|| eprintln!("gprl: {text}")),
-            None => eprintln!("gprl: {text}"),
+            Some(bar) => bar.suspend(|| errln!("gprl: {text}")),
+            None => errln!("gprl: {text}"),
         }
     }
 

@@ -69,6 +69,9 @@ pub struct FrontMembers {
     pub env: EnvSpec,
     /// The members.
     pub members: Vec<SavedIndividual>,
+    /// The pick when the front does not hold it (the pick's evaluation floor can choose a member that members
+    /// with fewer episodes dominate); empty when it does, or there is no pick.
+    pub off_front: Vec<SavedIndividual>,
 }
 
 /// What a finished generation shows beyond its [`GenerationReport`], for the live page ([`crate::web`]): only

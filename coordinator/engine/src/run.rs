@@ -747,6 +747,12 @@ impl<G: Genome, S: Search<G>> Engine<G, S> {
                 genome: G::KIND,
                 env: self.env.clone(),
                 members: front.iter().map(|&i| members[i].save()).collect(),
+                off_front: pick
+                    .filter(|&id| !front.iter().any(|&i| members[i].id == id))
+                    .and_then(|id| members.iter().find(|m| m.id == id))
+                    .map(Individual::save)
+                    .into_iter()
+                    .collect(),
             }),
         }
     }

@@ -13,6 +13,7 @@ use gprl_engine::config::RunConfig;
 use gprl_engine::eval::Spend;
 use gprl_engine::eval::ucb::ReturnStats;
 use gprl_engine::genome::{Genome, GenomeVisitor, Shape};
+use gprl_engine::population::SavedIndividual;
 use gprl_engine::population::{Individual, objectives};
 use gprl_engine::progress::FrontMembers;
 use gprl_engine::search::select;
@@ -133,8 +134,9 @@ pub fn live_front<G: Genome>(env: &EnvSpec, members: &[Individual<G>], chosen: O
 
 /// The front of a generation's detail (the live page's), from its members as files hold them: each is rebuilt
 /// as its genome ([`GenomeKind::visit`](gprl_engine::genome::GenomeKind::visit)) and listed as [`live_front`]
-/// lists it; a member that cannot be rebuilt is left out.
-pub fn live_front_of(front: &FrontMembers, chosen: Option<u64>) -> Vec<FrontEntry> {
+/// lists it, then the entry of the pick when the front does not hold it ([`live_entries`]); a member that cannot
+/// be rebuilt is left out.
+pub fn live_front_of(front: &FrontMembers, chosen: Option<u64>) -> (Vec<FrontEntry>, Vec<FrontEntry>) {
     /// [`live_front_of`] once the genome is known.
     struct Live<'a> {
         /// The members.
@@ -143,20 +145,34 @@ pub fn live_front_of(front: &FrontMembers, chosen: Option<u64>) -> Vec<FrontEntr
         chosen: Option<u64>,
     }
     impl GenomeVisitor for Live<'_> {
-        type Output = Vec<FrontEntry>;
-        fn visit<G: Genome>(self) -> Vec<FrontEntry> {
+        type Output = (Vec<FrontEntry>, Vec<FrontEntry>);
+        fn visit<G: Genome>(self) -> Self::Output {
             let shape = Shape::of(&self.front.env);
-            let members: Vec<Individual<G>> = self
-                .front
-                .members
-                .iter()
-                .cloned()
-                .filter_map(|m| Individual::restore(m, &shape).ok())
-                .collect();
-            live_front(&self.front.env, &members, self.chosen)
+            let rebuild = |list: &[SavedIndividual]| -> Vec<Individual<G>> {
+                list.iter()
+                    .cloned()
+                    .filter_map(|m| Individual::restore(m, &shape).ok())
+                    .collect()
+            };
+            let env = &self.front.env;
+            (
+                live_front(env, &rebuild(&self.front.members), self.chosen),
+                live_entries(env, &rebuild(&self.front.off_front), self.chosen),
+            )
         }
     }
     front.genome.visit(Live { front, chosen })
+}
+
+/// The entries of `members` as the live page lists them, with `chosen` marked, in their order and without
+/// the front's filter (for the pick when the front does not hold it); unreadable members are left out.
+pub fn live_entries<G: Genome>(env: &EnvSpec, members: &[Individual<G>], chosen: Option<u64>) -> Vec<FrontEntry> {
+    let shape = Shape::of(env);
+    members
+        .iter()
+        .filter_map(|m| entry(m, env, &shape, chosen.unwrap_or(u64::MAX)).ok())
+        .map(|(e, _)| e)
+        .collect()
 }
 
 /// Assembles the report of a run whose search holds `members`, of which `chosen` was picked and tested; with
@@ -171,15 +187,41 @@ pub fn assemble<G: Genome>(
     validation: Option<Validation<'_, G>>,
 ) -> Result<Report, Unreadable> {
     let shape = Shape::of(env);
-    let entries = match &validation {
+    let front = FrontFile {
+        env: env.id.clone(),
+        seed: cfg.seed,
+        generations: cfg.evolution.generations,
+        front: front::distinct(front_entries(env, &shape, members, chosen.id, validation.as_ref())?),
+    };
+    let policy = policy_file(cfg, env, &shape, chosen, test, validation.as_ref())?;
+    let run = run_info(cfg, env, test, totals);
+    let plot = pareto_plot(cfg, env, members, chosen, &front, validation.as_ref());
+    Ok(Report {
+        front,
+        policy,
+        run,
+        plot,
+    })
+}
+
+/// The entries of the listed front, before duplicates are merged: the first front of `members` over training
+/// means or, with `validation`, of its finalists over validation means, each with its validation statistics.
+fn front_entries<G: Genome>(
+    env: &EnvSpec,
+    shape: &Shape,
+    members: &[Individual<G>],
+    chosen: u64,
+    validation: Option<&Validation<'_, G>>,
+) -> Result<Vec<(FrontEntry, Vec<u8>)>, Unreadable> {
+    match validation {
         None => {
             let points = objectives(members);
             // The members stay as the search left them; only the report lists each distinct policy once.
             let first_front = select::first_front(&points);
             first_front
                 .iter()
-                .map(|&i| entry(&members[i], env, &shape, chosen.id))
-                .collect::<Result<Vec<_>, _>>()?
+                .map(|&i| entry(&members[i], env, shape, chosen))
+                .collect()
         }
         Some(v) => {
             let points: Vec<[f64; 2]> = v
@@ -193,33 +235,39 @@ pub fn assemble<G: Genome>(
                 .iter()
                 .map(|&i| {
                     let m = &v.finalists[i];
-                    let (mut e, key) = entry(m, env, &shape, chosen.id)?;
+                    let (mut e, key) = entry(m, env, shape, chosen)?;
                     e.validation_mean = Some(v.stats[i].mean);
                     e.validation_std = Some(v.stats[i].std());
                     e.tuned_from = v.tuned_from.iter().find(|t| t.0 == m.id).map(|t| t.1);
                     Ok((e, key))
                 })
-                .collect::<Result<Vec<_>, _>>()?
+                .collect()
         }
-    };
-    let chosen_validation = validation.as_ref().and_then(|v| {
+    }
+}
+
+/// `policy.json` of `chosen`: its readable form, test, training and (with `validation`) validation statistics,
+/// and the genome that verifies it.
+fn policy_file<G: Genome>(
+    cfg: &RunConfig,
+    env: &EnvSpec,
+    shape: &Shape,
+    chosen: &Individual<G>,
+    test: TestResult,
+    validation: Option<&Validation<'_, G>>,
+) -> Result<PolicyFile, Unreadable> {
+    let chosen_validation = validation.and_then(|v| {
         let i = v.finalists.iter().position(|m| m.id == chosen.id)?;
         Some((v.stats[i], v.tuned_from.iter().find(|t| t.0 == chosen.id).map(|t| t.1)))
     });
-    let front = FrontFile {
-        env: env.id.clone(),
-        seed: cfg.seed,
-        generations: cfg.evolution.generations,
-        front: front::distinct(entries),
-    };
-    let chosen_entry = entry(chosen, env, &shape, chosen.id)?.0;
-    let policy = PolicyFile {
-        formula: chosen_entry.formula.clone(),
+    let chosen_entry = entry(chosen, env, shape, chosen.id)?.0;
+    Ok(PolicyFile {
+        formula: chosen_entry.formula,
         formula_note: G::FORMULA_NOTE.to_string(),
         complexity: chosen.complexity,
         simplified_complexity: chosen_entry.simplified_complexity,
-        features: chosen_entry.features.clone(),
-        bytecode: chosen_entry.bytecode.clone(),
+        features: chosen_entry.features,
+        bytecode: chosen_entry.bytecode,
         bytecode_sha256: Some(chosen.code.hash().to_string()),
         test_mean: test.stats.mean,
         test_std: test.stats.std(),
@@ -240,7 +288,11 @@ pub fn assemble<G: Genome>(
         action_kind: shape.kind,
         genome_kind: G::KIND,
         genome: chosen.genome.save(),
-    };
+    })
+}
+
+/// `run.json`: the training totals with the test's, the validation's and the tuning's spend added.
+fn run_info(cfg: &RunConfig, env: &EnvSpec, test: TestResult, totals: &RunTotals) -> RunInfo {
     let wall = totals.train_wall + totals.test_wall;
     let per_train_second = |x: u64| {
         if totals.train_wall > 0.0 {
@@ -249,7 +301,7 @@ pub fn assemble<G: Genome>(
             0.0
         }
     };
-    let run = RunInfo {
+    RunInfo {
         env: env.id.clone(),
         seed: cfg.seed,
         generations: cfg.evolution.generations,
@@ -280,16 +332,40 @@ pub fn assemble<G: Genome>(
         validation_steps: totals.validation.steps,
         tuning_episodes: totals.tuning.episodes,
         tuning_steps: totals.tuning.steps,
-    };
+    }
+}
+
+/// `pareto.svg`'s data: the population (with the tuned policies), the listed front and the chosen policy.
+fn pareto_plot<G: Genome>(
+    cfg: &RunConfig,
+    env: &EnvSpec,
+    members: &[Individual<G>],
+    chosen: &Individual<G>,
+    front: &FrontFile,
+    validation: Option<&Validation<'_, G>>,
+) -> ParetoPlot {
     let point = |m: &Individual<G>| PlotPoint {
         complexity: m.complexity,
         mean: m.stats.mean,
     };
     // Tuned policies are in the population the plot shows too.
     let tuned = validation
-        .iter()
+        .into_iter()
         .flat_map(|v| v.finalists.iter().filter(|m| v.tuned_from.iter().any(|t| t.0 == m.id)));
-    let plot = ParetoPlot {
+    let off_front = !front
+        .front
+        .iter()
+        .any(|e| e.id == chosen.id || e.duplicate_ids.contains(&chosen.id));
+    ParetoPlot {
+        chosen_label: if off_front {
+            format!(
+                "chosen: off the front (pick.min_evaluations = {}: only policies with ≥ {:.0}% of the most episodes)",
+                cfg.pick.min_evaluations,
+                cfg.pick.min_evaluations * 100.0
+            )
+        } else {
+            "chosen".to_string()
+        },
         title: format!("{} (seed {}): mean return vs complexity", env.id, cfg.seed),
         population: members.iter().chain(tuned).map(point).collect(),
         front: front
@@ -301,13 +377,7 @@ pub fn assemble<G: Genome>(
             })
             .collect(),
         chosen: point(chosen),
-    };
-    Ok(Report {
-        front,
-        policy,
-        run,
-        plot,
-    })
+    }
 }
 
 /// The line of the printed summary that puts the chosen policy's training, validation and test means side by
@@ -322,6 +392,28 @@ pub fn means_line(p: &PolicyFile) -> Option<String> {
         "means: training {:.2} ({} episodes), validation {mean:.2} ± {std:.2} ({n}), test {:.2} ± {:.2} ({}){tuned}",
         p.train_mean, p.train_evaluations, p.test_mean, p.test_std, p.test_episodes
     ))
+}
+
+/// Whether the chosen policy `id` is missing from the listed front: the pick's evaluation floor
+/// (`pick.min_evaluations`) can choose a policy that members with fewer episodes dominate.
+pub fn chosen_off_front(id: u64, front: &FrontFile) -> bool {
+    !front.front.iter().any(|e| e.id == id || e.duplicate_ids.contains(&id))
+}
+
+/// Why the chosen policy is not on the front, for the summary and `gprl show`, with the run's floor
+/// `min_evaluations` (`None` when it is not known).
+pub fn off_front_note(min_evaluations: Option<f64>) -> String {
+    let floor = match min_evaluations {
+        Some(m) => format!(
+            "at least {:.0}% as many episodes as the most-evaluated member (pick.min_evaluations = {m})",
+            m * 100.0
+        ),
+        None => "enough episodes (pick.min_evaluations)".to_string(),
+    };
+    format!(
+        "the chosen policy is not on the front: the pick considers only policies evaluated on {floor}, and the \
+         members that dominate it had fewer, so their means are less sure (docs/runs.md, \"Which policy is returned\")"
+    )
 }
 
 /// Writes every file of `report` into `dir`, in the order of [`crate::session::FINAL_OUTPUTS`].

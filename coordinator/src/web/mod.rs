@@ -25,6 +25,7 @@ use serde_json::{Value, json};
 
 use crate::output::RunDir;
 use crate::output::front::FrontFile;
+use crate::output::policy::PolicyFile;
 use crate::service::{WorkerEvent, WorkerEventSink};
 use gprl_engine::eval::Evaluator;
 use gprl_engine::progress::{GenerationDetail, GenerationReport, Progress, RunStart, Written};
@@ -452,7 +453,8 @@ impl WebThread {
                 if let Some(dir) = &self.dir
                     && let Ok(front) = crate::output::read_json::<FrontFile>(&dir.join("front.json"))
                 {
-                    self.page.final_front(&front);
+                    let policy = crate::output::read_json::<PolicyFile>(&dir.join("policy.json")).ok();
+                    self.page.final_front(&front, policy.as_ref());
                 }
                 self.page.status = "finished".into();
                 self.event(

@@ -166,10 +166,23 @@ fn train_writes_the_run_directory_and_eval_reproduces_the_test() {
     ]);
     assert!(other.contains("over 5 episodes"), "{other}");
 
+    // eval takes the run directory for its policy, as show and export do.
+    let by_dir = ok(&["eval", &out_s, "--episodes", "60"]);
+    assert_eq!(by_dir.lines().next(), eval.lines().next(), "{by_dir}");
+    assert!(by_dir.contains("reproduced exactly"), "{by_dir}");
+
     // show prints the front and the chosen formula.
     let shown = ok(&["show", &out_s]);
     assert!(
         shown.contains(policy["formula"].as_str().unwrap().lines().next().unwrap()),
+        "{shown}"
+    );
+
+    // This run's pick is on the front: its row is starred and there is no note.
+    let starred: Vec<&str> = shown.lines().filter(|l| l.starts_with('*')).collect();
+    assert_eq!(starred.len(), 1, "{shown}");
+    assert!(
+        !shown.contains("not on the front") && !stdout.contains("not on the front"),
         "{shown}"
     );
 
@@ -208,13 +221,26 @@ fn messages_for_non_native_envs_unfinished_runs_and_other_directories() {
     assert!(
         err.contains("Hopper-v5 is not one of gprl's native environments")
             && err.contains("--listen")
-            && err.contains("gprl-py-worker"),
+            && err.contains("gprl-py-worker")
+            && !err.contains("did you mean"),
         "{err}"
     );
     assert!(
         !base.join("hopper").exists(),
         "nothing is written for a run that cannot start"
     );
+
+    // A typo of a native id: the one meant.
+    for typo in ["CartPol-v1", "cartpole-v1"] {
+        let err = failed(&[
+            "train",
+            "--env",
+            typo,
+            "--out",
+            &base.join("typo").display().to_string(),
+        ]);
+        assert!(err.contains("did you mean `CartPole-v1`?"), "{err}");
+    }
 
     // show on a directory that is not a run, and on one that does not exist.
     let err = failed(&["show", &base.display().to_string()]);
@@ -464,4 +490,158 @@ fn linear_gp_trains_shows_and_evals_through_the_binary() {
     // A resumed linear run is refused a genome flag (the checkpoint names its genome).
     let err = failed(&["train", "--resume", &out_s, "--genome", "tree"]);
     assert!(err.contains("--genome"), "{err}");
+}
+
+/// `gprl ARGS` with stdout a pipe whose reader is already gone: every write to stdout fails (EPIPE), as in
+/// `gprl train … | head -1` once head has its line. Returns the exit status and stderr.
+fn with_closed_stdout(args: &[&str]) -> (std::process::ExitStatus, String) {
+    let (reader, writer) = std::io::pipe().expect("a pipe");
+    drop(reader);
+    let out = Command::new(GPRL)
+        .args(args)
+        .stdout(writer)
+        .output()
+        .expect("running gprl");
+    (out.status, String::from_utf8_lossy(&out.stderr).into_owned())
+}
+
+#[test]
+fn a_closed_stdout_ends_printing_and_the_run_goes_on_to_its_end() {
+    let base = scratch("pipe");
+    let cfg = write_config(&base);
+    let out = base.join("run");
+    let out_s = out.display().to_string();
+    // Closed from the start: the run trains, tests and writes its directory, and ends as it would have.
+    let (status, err) = with_closed_stdout(&train_small(&cfg, &out_s, &[]));
+    assert!(status.success(), "{status}: {err}");
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(out.join("policy.json").is_file() && out.join("front.json").is_file());
+    // The same result as a run whose output is read.
+    let read = base.join("read");
+    ok(&train_small(&cfg, &read.display().to_string(), &[]));
+    assert_eq!(
+        std::fs::read(out.join("front.json")).unwrap(),
+        std::fs::read(read.join("front.json")).unwrap()
+    );
+    // show and eval stop printing and succeed.
+    for args in [
+        vec!["show", out_s.as_str()],
+        vec!["eval", &format!("{out_s}/policy.json"), "--episodes", "5"],
+    ] {
+        let (status, err) = with_closed_stdout(&args);
+        assert!(
+            status.success() && !err.contains("panicked"),
+            "{args:?}: {status}: {err}"
+        );
+    }
+    // A reader that goes away after the first line, as `| head -1` does.
+    let script = format!(
+        "set -o pipefail; '{GPRL}' train --env CartPole-v1 --config '{cfg}' --out '{}' | head -1",
+        base.join("head").display()
+    );
+    let piped = Command::new("bash").args(["-c", &script]).output().expect("bash");
+    let err = String::from_utf8_lossy(&piped.stderr);
+    assert!(
+        piped.status.success() && !err.contains("panicked"),
+        "{}: {err}",
+        piped.status
+    );
+    assert_eq!(String::from_utf8_lossy(&piped.stdout).lines().count(), 1);
+    assert!(base.join("head/policy.json").is_file());
+}
+
+#[test]
+fn bench_says_where_its_python_reference_comes_from() {
+    let out = ok(&["bench", "--generations", "1", "--threads", "1"]);
+    let reference = out
+        .lines()
+        .find(|l| l.contains("Python reference"))
+        .unwrap_or_else(|| panic!("{out}"));
+    assert!(
+        reference.starts_with("recorded Python reference 17.8 µs/step → ")
+            && reference.contains("measured 2026-12-13 on the project's 2-core machine, not on this one"),
+        "{reference}"
+    );
+    let given = ok(&[
+        "bench",
+        "--generations",
+        "1",
+        "--threads",
+        "1",
+        "--python-us-per-step",
+        "9.5",
+    ]);
+    assert!(
+        given.contains("Python reference 9.5 µs/step (given with --python-us-per-step) → "),
+        "{given}"
+    );
+    let other = ok(&["bench", "--env", "Pendulum-v1", "--generations", "1", "--threads", "1"]);
+    assert!(other.contains("no Python reference for Pendulum-v1"), "{other}");
+    assert!(!other.contains('×'), "{other}");
+}
+
+/// A short Acrobot run whose pick (the evaluation floor: 80 % of the most episodes) is a member the front
+/// dominates: chosen complexity 86 at about -80.5 over 21 episodes, a front member of complexity 7 at -79.0 over 5.
+const ACROBOT_OFF_FRONT: &str = "
+seed = 2
+[env]
+id = \"Acrobot-v1\"
+[evolution]
+mu = 24
+lambda = 24
+generations = 10
+[ucb]
+k = 6
+[schedule]
+last = 4
+steps = [{ until = 5, budget = 2 }]
+[test]
+episodes = 20
+";
+
+#[test]
+fn a_chosen_policy_off_the_front_is_starred_and_its_floor_explained() {
+    let base = scratch("off-front");
+    let cfg = base.join("acrobot.toml");
+    std::fs::write(&cfg, ACROBOT_OFF_FRONT).unwrap();
+    let out = base.join("run");
+    let out_s = out.display().to_string();
+    let summary = ok(&[
+        "train",
+        "--config",
+        &cfg.display().to_string(),
+        "--out",
+        &out_s,
+        "--threads",
+        "2",
+    ]);
+    let policy = json(&out.join("policy.json"));
+    let front = json(&out.join("front.json"));
+    let id = policy["id"].as_u64().unwrap();
+    assert!(
+        front["front"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|e| e["id"] != id && e["chosen"] == false),
+        "the run this test is about picks off the front: {front}"
+    );
+    let note = "the chosen policy is not on the front: the pick considers only policies evaluated on at least 80% as \
+                many episodes as the most-evaluated member (pick.min_evaluations = 0.8)";
+    assert!(summary.contains(&format!("note: {note}")), "{summary}");
+
+    let shown = ok(&["show", &out_s]);
+    let starred: Vec<&str> = shown.lines().filter(|l| l.starts_with('*')).collect();
+    assert_eq!(starred.len(), 1, "{shown}");
+    assert!(
+        starred[0].split_whitespace().nth(1) == Some(id.to_string().as_str())
+            && starred[0].ends_with("(not on the front)"),
+        "{shown}"
+    );
+    assert!(shown.contains(note), "{shown}");
+    let svg = std::fs::read_to_string(out.join("pareto.svg")).unwrap();
+    assert!(
+        svg.contains("chosen: off the front (pick.min_evaluations = 0.8"),
+        "pareto.svg's legend"
+    );
 }
