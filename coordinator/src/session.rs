@@ -338,19 +338,9 @@ fn write_report<G: Genome, S: Search<G>>(
     ctx: &mut Context<'_>,
 ) -> Result<RunSummary, TrainError> {
     let env = engine.env();
-    let t = &f.totals;
     let totals = RunTotals {
-        episodes: t.training.episodes,
-        steps: t.training.steps,
-        batches: t.training.batches,
-        sessions: t.sessions,
-        invalid_policies: t.invalid_policies,
-        invalid_episodes: t.invalid_episodes,
-        train_wall: t.train_wall,
-        test_wall: t.test_wall,
+        run: f.totals,
         evaluator: ctx.evaluator.describe(),
-        validation: t.validation,
-        tuning: t.tuning,
     };
     let report = report::assemble(
         engine.config(),

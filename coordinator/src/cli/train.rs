@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use anyhow::{Result, anyhow};
+use anyhow::{Result, anyhow, bail};
 use clap::Args;
 
 use super::evaluator::{EvaluatorArgs, env_impl_flag, evaluator_options, parse_addr};
@@ -51,6 +51,10 @@ pub struct TrainArgs {
     /// result is the run started with this total (see docs/runs.md).
     #[arg(long, value_name = "N")]
     pub generations: Option<u32>,
+    /// Spend at most N episodes (training, validation and tuning; the final test is apart): the run gets the
+    /// most generations that fit (sets [budget] episodes; see docs/runs.md).
+    #[arg(long, value_name = "N", conflicts_with_all = ["generations", "resume"])]
+    pub episodes: Option<u64>,
     /// Stop (with a valid checkpoint) after this generation completes (for testing resume).
     #[arg(long, hide = true)]
     pub stop_after_generations: Option<u32>,
@@ -275,6 +279,14 @@ pub(super) fn run(a: TrainArgs) -> Result<ExitCode> {
         let mut cfg = session::load_config(a.env.as_deref(), genome, a.config.as_deref(), a.seed)?;
         if let Some(n) = a.generations {
             cfg.evolution.generations = n;
+            cfg.validate()?;
+        }
+        if let Some(n) = a.episodes {
+            if n == 0 {
+                bail!("--episodes must be at least 1 (leave it out for no budget)");
+            }
+            cfg.budget.episodes = n;
+            cfg.fit_budget()?;
             cfg.validate()?;
         }
         // The flag overrides the file's env.implementation; the result is what runs, prints and is saved.

@@ -10,39 +10,21 @@ use super::policy::PolicyFile;
 use super::run_info::RunInfo;
 use super::{OutputError, RunDir};
 use gprl_engine::config::RunConfig;
-use gprl_engine::eval::Spend;
 use gprl_engine::eval::ucb::ReturnStats;
 use gprl_engine::genome::{Genome, GenomeVisitor, Shape};
 use gprl_engine::population::SavedIndividual;
 use gprl_engine::population::{Individual, objectives};
 use gprl_engine::progress::FrontMembers;
+use gprl_engine::run::Totals;
 use gprl_engine::search::select;
 
 /// What the run did, besides its members: the counters of `run.json`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RunTotals {
-    /// Training episodes.
-    pub episodes: u64,
-    /// Training steps.
-    pub steps: u64,
-    /// Evaluator batches.
-    pub batches: u64,
-    /// Sessions (1 + resumes).
-    pub sessions: u32,
-    /// Training policies dropped as invalid (see [`gprl_engine::eval::ucb`]).
-    pub invalid_policies: u64,
-    /// Training episodes whose return was rejected.
-    pub invalid_episodes: u64,
-    /// Training wall seconds over all sessions.
-    pub train_wall: f64,
-    /// Wall seconds of the final test.
-    pub test_wall: f64,
+    /// The engine's totals (training, validation and tuning spend, sessions, invalid policies, wall times).
+    pub run: Totals,
     /// The evaluator, as described on the progress line.
     pub evaluator: String,
-    /// What the validation of the final front spent (zero without `[validation]`).
-    pub validation: Spend,
-    /// What the constant tuning spent (zero without `[tuning]`).
-    pub tuning: Spend,
 }
 
 /// The validated finalists of a run with `[validation]` ([`gprl_engine::finish`]): the front the report lists is
@@ -293,6 +275,8 @@ fn policy_file<G: Genome>(
 
 /// `run.json`: the training totals with the test's, the validation's and the tuning's spend added.
 fn run_info(cfg: &RunConfig, env: &EnvSpec, test: TestResult, totals: &RunTotals) -> RunInfo {
+    let evaluator = &totals.evaluator;
+    let totals = &totals.run;
     let wall = totals.train_wall + totals.test_wall;
     let per_train_second = |x: u64| {
         if totals.train_wall > 0.0 {
@@ -306,25 +290,27 @@ fn run_info(cfg: &RunConfig, env: &EnvSpec, test: TestResult, totals: &RunTotals
         seed: cfg.seed,
         generations: cfg.evolution.generations,
         episodes: totals
+            .training
             .episodes
             .saturating_add(test.stats.episodes())
             .saturating_add(totals.validation.episodes)
             .saturating_add(totals.tuning.episodes),
         steps: totals
+            .training
             .steps
             .saturating_add(test.steps)
             .saturating_add(totals.validation.steps)
             .saturating_add(totals.tuning.steps),
         wall_seconds: wall,
-        train_episodes: totals.episodes,
-        train_steps: totals.steps,
+        train_episodes: totals.training.episodes,
+        train_steps: totals.training.steps,
         train_wall_seconds: totals.train_wall,
         test_episodes: test.stats.episodes(),
         test_steps: test.steps,
-        batches: totals.batches,
-        steps_per_second: per_train_second(totals.steps),
-        episodes_per_second: per_train_second(totals.episodes),
-        evaluator: totals.evaluator.clone(),
+        batches: totals.training.batches,
+        steps_per_second: per_train_second(totals.training.steps),
+        episodes_per_second: per_train_second(totals.training.episodes),
+        evaluator: evaluator.clone(),
         sessions: totals.sessions,
         invalid_policies: totals.invalid_policies,
         invalid_episodes: totals.invalid_episodes.saturating_add(test.stats.rejected),
@@ -332,6 +318,16 @@ fn run_info(cfg: &RunConfig, env: &EnvSpec, test: TestResult, totals: &RunTotals
         validation_steps: totals.validation.steps,
         tuning_episodes: totals.tuning.episodes,
         tuning_steps: totals.tuning.steps,
+        budget_episodes: cfg.budget.episodes,
+        budget_spent: if cfg.budget.is_off() {
+            0
+        } else {
+            totals
+                .training
+                .episodes
+                .saturating_add(totals.validation.episodes)
+                .saturating_add(totals.tuning.episodes)
+        },
     }
 }
 

@@ -57,6 +57,13 @@ pub struct RunInfo {
     /// Their steps (in `steps`).
     #[serde(default, skip_serializing_if = "is_zero")]
     pub tuning_steps: u64,
+    /// The run's `[budget] episodes` (runs with a budget): `train_episodes + validation_episodes +
+    /// tuning_episodes`, what it spent apart from the test, is at most this.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub budget_episodes: u64,
+    /// What the budget counts: training, validation and tuning episodes (runs with a budget).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub budget_spent: u64,
 }
 
 /// For `skip_serializing_if`: a zero count is left out (files of runs without the phase read as before).

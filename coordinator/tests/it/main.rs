@@ -1,5 +1,6 @@
 //! The coordinator's integration tests: one binary (one link on CI), each file a module.
 
+mod budget;
 mod common;
 mod embedded;
 mod evolve;

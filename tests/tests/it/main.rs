@@ -1,6 +1,7 @@
 //! The end-to-end tests: one binary (one link on CI), each file a module.
 
 mod acceptance;
+mod budget;
 mod deploy;
 mod distributed;
 mod eval;

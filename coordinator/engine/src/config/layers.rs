@@ -10,7 +10,7 @@
 use serde::Deserialize;
 
 use crate::config::presets;
-use crate::config::{ConfigError, EvolutionConfig, RunConfig, Selection, TestConfig};
+use crate::config::{BudgetConfig, ConfigError, EvolutionConfig, RunConfig, Selection, TestConfig};
 use crate::eval::schedule::Schedule;
 use crate::eval::ucb::UcbConfig;
 use crate::finish::pick::PickConfig;
@@ -56,6 +56,8 @@ struct FileConfig {
     tuning: Option<TuningConfig>,
     /// `[offspring_tuning]`.
     offspring_tuning: Option<OffspringTuningConfig>,
+    /// `[budget]`.
+    budget: Option<BudgetConfig>,
 }
 
 /// The `[env]` section of a user's file.
@@ -111,6 +113,20 @@ impl RunConfig {
             file_genome = alone.genome.map(|g| g.kind);
             // The search, like the genome, chooses the preset's layer (MAP-Elites has one of its own).
             file_selection = alone.evolution.as_ref().map(|e| e.selection);
+            // A budget decides the generations: a file that gives both says two things.
+            let file_generations = text
+                .parse::<toml::Table>()
+                .ok()
+                .and_then(|t| t.get("evolution").and_then(|e| e.get("generations")).cloned());
+            if let (Some(b), Some(g)) = (alone.budget.filter(|b| !b.is_off()), file_generations) {
+                return Err(ConfigError::Invalid {
+                    key: "budget.episodes",
+                    value: b.episodes.to_string(),
+                    message: format!(
+                        "decides evolution.generations, which {path} also gives ({g}): keep one of the two"
+                    ),
+                });
+            }
             user = text.parse::<toml::Table>().map_err(toml_err)?;
         }
         let id = env.map(str::to_string).or(file_env).ok_or(ConfigError::NoEnv)?;
@@ -132,6 +148,7 @@ impl RunConfig {
         if let Some(s) = seed {
             cfg.seed = s;
         }
+        cfg.fit_budget()?;
         cfg.validate()?;
         Ok(cfg)
     }

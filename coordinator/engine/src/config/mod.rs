@@ -64,6 +64,27 @@ pub struct RunConfig {
     /// out of the file) unless `members > 0`.
     #[serde(default, skip_serializing_if = "OffspringTuningConfig::is_off")]
     pub offspring_tuning: OffspringTuningConfig,
+    /// The run's episode budget ([`BudgetConfig`]); off (and left out of the file) unless `episodes > 0`.
+    #[serde(default, skip_serializing_if = "BudgetConfig::is_off")]
+    pub budget: BudgetConfig,
+}
+
+/// The `[budget]` section: the most episodes a run may spend, training, validation and tuning together (the
+/// final test is apart). With a budget, `evolution.generations` is what the budget buys
+/// ([`RunConfig::fit_budget`]): the most generations whose planned episodes, with the final phase's most,
+/// fit in it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BudgetConfig {
+    /// Episodes (0: no budget; the run spends what its generations plan).
+    pub episodes: u64,
+}
+
+impl BudgetConfig {
+    /// Whether there is no budget (then the configuration file leaves the section out, as before it existed).
+    pub fn is_off(&self) -> bool {
+        self.episodes == 0
+    }
 }
 
 /// The `[env]` section.
@@ -199,6 +220,73 @@ impl TestConfig {
 }
 
 impl RunConfig {
+    /// The most episodes the run can spend in generations `0..=generations` and its final phase: the training's
+    /// plan (`fresh + T·k` per generation, offspring tuning at its most) and, with `[validation]`, every finalist
+    /// validated (the front, at most μ, and the tuned policies) and the tuning at its most. An upper bound: a
+    /// generation with invalid policies, or a front smaller than μ, spends less.
+    pub fn most_episodes(&self, generations: u32) -> u64 {
+        let e = &self.evolution;
+        let ot = &self.offspring_tuning;
+        let tuning_generations = (1..=generations).filter(|&g| ot.tunes_in(g)).count() as u64;
+        let training = self
+            .schedule
+            .total_episodes(generations, e.mu, e.lambda, self.ucb.k)
+            .saturating_add(tuning_generations.saturating_mul(ot.max_episodes()));
+        let final_phase = if self.validation.is_off() {
+            0
+        } else {
+            let finalists = (e.mu as u64).saturating_add(self.tuning.members as u64);
+            self.validation
+                .episodes
+                .saturating_mul(finalists)
+                .saturating_add(self.tuning.max_episodes())
+        };
+        training.saturating_add(final_phase)
+    }
+
+    /// With a `[budget]`, sets `evolution.generations` to the most generations whose episodes
+    /// ([`RunConfig::most_episodes`]) fit in it, at most [`MAX_GENERATIONS`]; an error says what the budget must
+    /// at least be when not even generation 1 fits. Without one, changes nothing.
+    pub fn fit_budget(&mut self) -> Result<(), ConfigError> {
+        let budget = self.budget.episodes;
+        if budget == 0 {
+            return Ok(());
+        }
+        if self.evolution.selection == Selection::MapElites {
+            return Err(Invalid::new(
+                "budget.episodes",
+                &budget,
+                "a budget is not planned for MAP-Elites yet (its grid re-simulates each cell's elite every \
+                 generation); give evolution.generations instead",
+            )
+            .into());
+        }
+        // Episodes grow with the generations: the last that fits, by bisection over 1..=MAX_GENERATIONS.
+        let (mut lo, mut hi) = (0u32, MAX_GENERATIONS);
+        while lo < hi {
+            let mid = lo + (hi - lo).div_ceil(2);
+            if self.most_episodes(mid) <= budget {
+                lo = mid;
+            } else {
+                hi = mid - 1;
+            }
+        }
+        if lo == 0 {
+            return Err(Invalid::new(
+                "budget.episodes",
+                &budget,
+                format!(
+                    "buys no generation after the initial one: generation 1 and the final phase take up to {} \
+                     episodes with this configuration",
+                    self.most_episodes(1)
+                ),
+            )
+            .into());
+        }
+        self.evolution.generations = lo;
+        Ok(())
+    }
+
     /// The section of genome `G` (`[tree]` for tree teams, `[linear]` for linear programs): the one place that
     /// maps a genome type to its field, so the engine hands each genome its own settings and nothing else.
     pub fn genome_section<G: Genome>(&self) -> &G::Config {
@@ -257,6 +345,19 @@ impl RunConfig {
         self.validation.validate()?;
         self.tuning.validate()?;
         self.offspring_tuning.validate()?;
+        if !self.budget.is_off() && self.most_episodes(self.evolution.generations) > self.budget.episodes {
+            return Err(Invalid::new(
+                "evolution.generations",
+                &self.evolution.generations,
+                format!(
+                    "can spend up to {} episodes, more than budget.episodes = {} (leave evolution.generations to \
+                     the budget, or raise it)",
+                    self.most_episodes(self.evolution.generations),
+                    self.budget.episodes
+                ),
+            )
+            .into());
+        }
         if !self.offspring_tuning.is_off() && self.evolution.selection == Selection::MapElites {
             return Err(ConfigError::from(Invalid::new(
                 "offspring_tuning.members",

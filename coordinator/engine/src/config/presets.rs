@@ -37,7 +37,7 @@
 //! Hopper-v5); everything else (λ, μ of the pass, bandit, schedule, pick) stays the genome's preset's, and linear
 //! GP gets 16 calculation registers, the authors' code's for MAP-Elites.
 
-use crate::config::{AUTO_IMPLEMENTATION, EnvConfig, EvolutionConfig, RunConfig, Selection, TestConfig};
+use crate::config::{AUTO_IMPLEMENTATION, BudgetConfig, EnvConfig, EvolutionConfig, RunConfig, Selection, TestConfig};
 use crate::eval::schedule::Schedule;
 use crate::eval::ucb::UcbConfig;
 use crate::finish::pick::{PickConfig, PickRule};
@@ -238,6 +238,7 @@ pub fn preset_for(env_id: &str, kind: GenomeKind) -> RunConfig {
         validation: ValidationConfig::default(),
         tuning: TuningConfig::default(),
         offspring_tuning: OffspringTuningConfig::default(),
+        budget: BudgetConfig::default(),
     };
     match kind {
         GenomeKind::Tree => {

@@ -1,0 +1,73 @@
+//! `gprl train --episodes N` through the real binary: the run gets the generations its budget buys, says so in
+//! `config.toml` and `run.json`, spends no more than N, and the flag refuses what it cannot mean.
+
+use std::process::Command;
+
+use gprl_tests::{arg, scratch, write};
+
+const GPRL: &str = env!("CARGO_BIN_EXE_e2e-gprl");
+
+/// CartPole-v1, small: 24 + 24 per generation plus its bandit rounds.
+const SMALL: &str = "seed = 3\n[evolution]\nmu = 24\nlambda = 24\n[ucb]\nk = 6\n[schedule]\nlast = 4\nsteps = []\n[test]\nepisodes = 30\n";
+
+#[test]
+fn episodes_buys_generations_and_run_json_shows_the_spend() {
+    let dir = scratch(env!("CARGO_TARGET_TMPDIR"), "budget");
+    let cfg = write(&dir, "small.toml", SMALL);
+    let out = dir.join("run");
+    let run = Command::new(GPRL)
+        .args([
+            "train",
+            "--env",
+            "CartPole-v1",
+            "--config",
+            arg(&cfg),
+            "--episodes",
+            "1000",
+        ])
+        .args(["--out", arg(&out), "--threads", "2", "--no-tensorboard"])
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    // 24 + 4·6 = 48 episodes per generation after the initial 24 + 24: 19 generations after it fit in 1000 (48 · 20 = 960).
+    let config = std::fs::read_to_string(out.join("config.toml")).unwrap();
+    assert!(config.contains("generations = 19\n"), "{config}");
+    assert!(config.contains("[budget]\nepisodes = 1000\n"), "{config}");
+    let info: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("run.json")).unwrap()).unwrap();
+    assert_eq!(info["budget_episodes"], 1000);
+    assert_eq!(info["budget_spent"], info["train_episodes"]);
+    assert!(info["budget_spent"].as_u64().unwrap() <= 1000, "{info}");
+
+    let refused = |args: &[&str]| {
+        let out = Command::new(GPRL).args(args).output().unwrap();
+        assert!(!out.status.success());
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let err = refused(&["train", "--env", "CartPole-v1", "--episodes", "0", "--print-config"]);
+    assert!(err.contains("--episodes must be at least 1"), "{err}");
+    let err = refused(&[
+        "train",
+        "--env",
+        "CartPole-v1",
+        "--episodes",
+        "900",
+        "--generations",
+        "4",
+    ]);
+    assert!(err.contains("--generations") && err.contains("--episodes"), "{err}");
+    let err = refused(&[
+        "train",
+        "--env",
+        "CartPole-v1",
+        "--config",
+        arg(&cfg),
+        "--episodes",
+        "40",
+        "--print-config",
+    ]);
+    assert!(
+        err.contains("budget.episodes = 40: buys no generation after the initial one"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
