@@ -192,6 +192,8 @@ struct State<S> {
     invalid_policies: u64,
     /// Training episodes with a rejected return so far.
     invalid_episodes: u64,
+    /// Offspring culled as duplicates so far.
+    culled: u64,
     /// History rows so far.
     history: Vec<HistoryRow>,
 }
@@ -208,6 +210,8 @@ struct Generation<S> {
     spend: Spend,
     /// Policies dropped as invalid, and their rejected episodes.
     invalid: (u64, u64),
+    /// Offspring culled as duplicates (`[evaluation] cull_duplicates`).
+    culled: u64,
     /// Episodes each policy of the pool got, as (id, episodes), for the live page.
     spread: Vec<(u64, u64)>,
 }
@@ -243,6 +247,8 @@ pub struct Totals {
     pub invalid_policies: u64,
     /// Training episodes with a rejected return.
     pub invalid_episodes: u64,
+    /// Offspring culled as duplicates before they were evaluated (`[evaluation] cull_duplicates`).
+    pub culled: u64,
     /// Training wall seconds (all sessions).
     pub train_wall: f64,
     /// Wall seconds of the test.
@@ -325,6 +331,7 @@ impl<G: Genome, S: Search<G>> Engine<G, S> {
             sessions: 1,
             invalid_policies: 0,
             invalid_episodes: 0,
+            culled: 0,
             history: Vec::new(),
         };
         Ok(Engine::over(cfg, env, state))
@@ -365,6 +372,7 @@ impl<G: Genome, S: Search<G>> Engine<G, S> {
             sessions: ck.sessions.saturating_add(1),
             invalid_policies: ck.invalid_policies,
             invalid_episodes: ck.invalid_episodes,
+            culled: ck.culled,
             history: ck.history,
         };
         Ok(Engine::over(ck.config, ck.env, state))
@@ -462,6 +470,7 @@ impl<G: Genome, S: Search<G>> Engine<G, S> {
             sessions: s.sessions,
             invalid_policies: s.invalid_policies,
             invalid_episodes: s.invalid_episodes,
+            culled: s.culled,
             history: s.history.clone(),
         }
     }
@@ -498,6 +507,12 @@ impl<G: Genome, S: Search<G>> Engine<G, S> {
         for genome in genomes {
             new.push(self.individual(next_id, genome)?);
             next_id += 1;
+        }
+        let mut culled = 0u64;
+        if self.cfg.evaluation.cull_duplicates {
+            let before = new.len();
+            new = cull_duplicates(new, search.members());
+            culled = (before - new.len()) as u64;
         }
         let mut pool = search.pool(new);
         let budget = self.cfg.schedule.budget(g);
@@ -572,6 +587,7 @@ impl<G: Genome, S: Search<G>> Engine<G, S> {
             next_id,
             spend,
             invalid: (invalid.len() as u64, rejected),
+            culled,
             spread,
         })
     }
@@ -648,6 +664,7 @@ impl<G: Genome, S: Search<G>> Engine<G, S> {
         s.spent.add(generation.spend);
         s.invalid_policies = s.invalid_policies.saturating_add(invalid_policies);
         s.invalid_episodes = s.invalid_episodes.saturating_add(invalid_episodes);
+        s.culled = s.culled.saturating_add(generation.culled);
         self.session.0 = self.session.0.saturating_add(episodes);
         self.session.1 = self.session.1.saturating_add(steps);
         let pop = s.search.members();
@@ -793,6 +810,7 @@ impl<G: Genome, S: Search<G>> Engine<G, S> {
             sessions: s.sessions,
             invalid_policies: s.invalid_policies,
             invalid_episodes: s.invalid_episodes,
+            culled: s.culled,
             train_wall,
             test_wall: test_started.elapsed().as_secs_f64(),
             validation: finalists.as_ref().map_or_else(Default::default, |f| f.validation_spend),
@@ -931,4 +949,13 @@ impl<'e> Simulator<'e> {
             e => e.into(),
         }
     }
+}
+
+/// The offspring of `new` whose bytecode is neither a member's nor an earlier offspring's, in their order: an
+/// episode is a pure function of (bytecode, environment, seed), so a duplicate is a policy the pool already has.
+fn cull_duplicates<G>(new: Vec<Individual<G>>, members: &[Individual<G>]) -> Vec<Individual<G>> {
+    let mut seen: std::collections::HashSet<String> = members.iter().map(|m| m.code.hash().to_string()).collect();
+    new.into_iter()
+        .filter(|m| seen.insert(m.code.hash().to_string()))
+        .collect()
 }

@@ -318,6 +318,7 @@ fn run_info(cfg: &RunConfig, env: &EnvSpec, test: TestResult, totals: &RunTotals
         validation_steps: totals.validation.steps,
         tuning_episodes: totals.tuning.episodes,
         tuning_steps: totals.tuning.steps,
+        culled_offspring: totals.culled,
         budget_episodes: cfg.budget.episodes,
         budget_spent: if cfg.budget.is_off() {
             0

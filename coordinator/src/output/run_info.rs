@@ -57,6 +57,10 @@ pub struct RunInfo {
     /// Their steps (in `steps`).
     #[serde(default, skip_serializing_if = "is_zero")]
     pub tuning_steps: u64,
+    /// Offspring culled as duplicates before they were evaluated (`[evaluation] cull_duplicates`): each
+    /// would have taken its first episodes.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub culled_offspring: u64,
     /// The run's `[budget] episodes` (runs with a budget): `train_episodes + validation_episodes +
     /// tuning_episodes`, what it spent apart from the test, is at most this.
     #[serde(default, skip_serializing_if = "is_zero")]

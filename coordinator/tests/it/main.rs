@@ -2,6 +2,7 @@
 
 mod budget;
 mod common;
+mod cull;
 mod embedded;
 mod evolve;
 mod export;

@@ -26,6 +26,7 @@ const ENGINE_LAYERS: &[&[&str]] = &[
 
 /// The coordinator's layers, lowest first, as [`ENGINE_LAYERS`].
 const COORDINATOR_LAYERS: &[&[&str]] = &[
+    &["console"],
     &["output", "export", "service"],
     &["embedded", "distributed"],
     &["placement", "progress", "web"],

@@ -11,6 +11,7 @@ use serde::Deserialize;
 
 use crate::config::presets;
 use crate::config::{BudgetConfig, ConfigError, EvolutionConfig, RunConfig, Selection, TestConfig};
+use crate::eval::EvaluationConfig;
 use crate::eval::schedule::Schedule;
 use crate::eval::ucb::UcbConfig;
 use crate::finish::pick::PickConfig;
@@ -56,6 +57,8 @@ struct FileConfig {
     tuning: Option<TuningConfig>,
     /// `[offspring_tuning]`.
     offspring_tuning: Option<OffspringTuningConfig>,
+    /// `[evaluation]`.
+    evaluation: Option<EvaluationConfig>,
     /// `[budget]`.
     budget: Option<BudgetConfig>,
 }

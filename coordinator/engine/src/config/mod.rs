@@ -10,6 +10,7 @@ pub mod presets;
 
 use serde::{Deserialize, Serialize};
 
+use crate::eval::EvaluationConfig;
 use crate::eval::schedule::{Schedule, ScheduleError};
 use crate::eval::ucb::UcbConfig;
 use crate::finish::pick::{PickConfig, PickError};
@@ -64,6 +65,9 @@ pub struct RunConfig {
     /// out of the file) unless `members > 0`.
     #[serde(default, skip_serializing_if = "OffspringTuningConfig::is_off")]
     pub offspring_tuning: OffspringTuningConfig,
+    /// How episodes are spent beyond the bandit ([`EvaluationConfig`]); off (and left out of the file) by default.
+    #[serde(default, skip_serializing_if = "EvaluationConfig::is_off")]
+    pub evaluation: EvaluationConfig,
     /// The run's episode budget ([`BudgetConfig`]); off (and left out of the file) unless `episodes > 0`.
     #[serde(default, skip_serializing_if = "BudgetConfig::is_off")]
     pub budget: BudgetConfig,

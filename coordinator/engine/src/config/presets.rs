@@ -38,6 +38,7 @@
 //! GP gets 16 calculation registers, the authors' code's for MAP-Elites.
 
 use crate::config::{AUTO_IMPLEMENTATION, BudgetConfig, EnvConfig, EvolutionConfig, RunConfig, Selection, TestConfig};
+use crate::eval::EvaluationConfig;
 use crate::eval::schedule::Schedule;
 use crate::eval::ucb::UcbConfig;
 use crate::finish::pick::{PickConfig, PickRule};
@@ -238,6 +239,7 @@ pub fn preset_for(env_id: &str, kind: GenomeKind) -> RunConfig {
         validation: ValidationConfig::default(),
         tuning: TuningConfig::default(),
         offspring_tuning: OffspringTuningConfig::default(),
+        evaluation: EvaluationConfig::default(),
         budget: BudgetConfig::default(),
     };
     match kind {

@@ -152,6 +152,25 @@ impl Occupancy {
     }
 }
 
+/// The `[evaluation]` section: how a generation's episodes are spent beyond the bandit's own settings (`[ucb]`).
+/// Every option is off by default, and a run with all of them off is the run it always was.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EvaluationConfig {
+    /// Offspring whose bytecode equals a policy the search holds, or an earlier offspring of the same
+    /// generation, are culled before they are evaluated: an episode is a pure function of (bytecode,
+    /// environment, seed), so such an offspring is a policy already there, and its first episodes would be
+    /// spent on a copy.
+    pub cull_duplicates: bool,
+}
+
+impl EvaluationConfig {
+    /// Whether every option is off (then the configuration file leaves the section out).
+    pub fn is_off(&self) -> bool {
+        *self == EvaluationConfig::default()
+    }
+}
+
 /// The workers' gauges and counters as an evaluator with a scheduler reports them (the coordinator's service
 /// fills them; the live page and the metrics endpoint read them). Plain data: reading them never steers a run.
 #[derive(Clone, Debug, Default, PartialEq)]
