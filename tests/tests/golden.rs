@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use gprl_tests::{
-    arg, assert_workers_done, bins, scratch, serial, start_coordinator, start_worker, train_embedded, write,
+    arg, assert_workers_done, bins, repo, scratch, serial, start_coordinator, start_worker, train_embedded, write,
 };
 
 const TMP: &str = env!("CARGO_TARGET_TMPDIR");
@@ -125,4 +125,49 @@ fn a_distributed_run_gives_its_recorded_front_and_policy() {
     coordinator.assert_success(Duration::from_secs(300));
     assert_workers_done(&mut workers);
     check("distributed-Acrobot-v1-4", &out);
+}
+
+/// Counts each policy's symbols on the recorded fronts, exact formula against the readable form
+/// (`gprl_coordinator::export::readable`), and checks the readable form is shorter overall. A readable form
+/// that is not shorter is not printed: `shown` counts what a user reads, the shorter of the two.
+#[test]
+fn the_readable_forms_of_the_recorded_fronts_are_shorter() {
+    let (mut exact, mut readable, mut shown) = (0, 0, 0);
+    let (mut policies, mut shorter, mut longer) = (0, 0, 0);
+    let mut dirs: Vec<_> = std::fs::read_dir(repo().join("tests/golden"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    dirs.sort();
+    for dir in dirs {
+        let front: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("front.json")).unwrap()).unwrap();
+        let env = gprl_core::envs::make(front["env"].as_str().unwrap())
+            .unwrap()
+            .spec()
+            .clone();
+        for e in front["front"].as_array().unwrap() {
+            let formula = e["formula"].as_str().unwrap();
+            let r = gprl_coordinator::export::readable::of_bytecode(e["bytecode"].as_str().unwrap(), &env)
+                .unwrap_or_else(|| panic!("{}: no readable form of #{}", dir.display(), e["id"]));
+            let (a, b) = (symbols(formula), symbols(&r.text));
+            policies += 1;
+            shorter += usize::from(b < a);
+            longer += usize::from(b > a);
+            exact += a;
+            readable += b;
+            shown += a.min(b);
+        }
+    }
+    println!(
+        "readable forms over the golden fronts: {policies} policies, {exact} symbols exact, {readable} readable \
+         ({:.1}%), {shown} shown ({:.1}%); {shorter} shorter, {longer} longer",
+        100.0 * readable as f64 / exact as f64,
+        100.0 * shown as f64 / exact as f64
+    );
+    assert!(readable < exact && shorter > longer);
+}
+
+fn symbols(text: &str) -> usize {
+    gprl_coordinator::export::readable::symbols(text)
 }

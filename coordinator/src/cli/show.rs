@@ -146,6 +146,7 @@ pub(super) fn run(a: ShowArgs) -> Result<ExitCode> {
     for line in policy.formula.lines() {
         outln!("    {line}");
     }
+    super::train::print_readable(&policy.formula, &policy.bytecode, &policy.env);
     outln!(
         "test: {:.2} ± {:.2} over {} episodes{}",
         policy.test_mean,

@@ -421,6 +421,7 @@ fn print_summary(s: &RunSummary, dir: &Path, min_evaluations: f64) {
     for line in p.formula.lines() {
         outln!("    {line}");
     }
+    print_readable(&p.formula, &p.bytecode, &p.env);
     outln!(
         "test: {:.2} ± {:.2} over {} fresh episodes{}",
         p.test_mean,
@@ -446,5 +447,19 @@ fn print_summary(s: &RunSummary, dir: &Path, min_evaluations: f64) {
     );
     if crate::output::report::chosen_off_front(p.id, &s.front) {
         outln!("note: {}", crate::output::report::off_front_note(Some(min_evaluations)));
+    }
+}
+
+/// The readable form of a policy under its exact formula ([`crate::export::readable`]), when it reads
+/// differently.
+pub(super) fn print_readable(formula: &str, bytecode: &str, env: &gprl_core::envs::EnvSpec) {
+    if let Some(r) = crate::export::readable::of_bytecode(bytecode, env) {
+        let lines = crate::export::readable::lines_under(formula, &r);
+        for line in &lines {
+            outln!("    {line}");
+        }
+        if !lines.is_empty() && !r.exact {
+            outln!("    (≈: like terms combined and constants folded, so it may round differently from the bytecode)");
+        }
     }
 }

@@ -17,6 +17,7 @@ pub mod c;
 pub mod check;
 pub mod latex;
 pub mod python;
+pub mod readable;
 pub mod rust;
 pub mod straight;
 
