@@ -328,10 +328,11 @@ impl Evaluator for DistributedEvaluator {
         let s = self.cluster.snapshot();
         let workers = s.remote_workers + s.local_workers;
         format!(
-            "{workers} worker{} ({} remote), {} slots",
+            "{workers} worker{} ({} remote), {} slot{}",
             if workers == 1 { "" } else { "s" },
             s.remote_workers,
-            s.slots
+            s.slots,
+            if s.slots == 1 { "" } else { "s" }
         )
     }
 

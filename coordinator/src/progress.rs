@@ -157,6 +157,24 @@ impl Progress for LogLines {
     fn finish(&mut self) {}
 }
 
+/// `gprl train --quiet`: [`LogLines`] without the line per generation.
+#[derive(Debug, Default)]
+pub struct Quiet;
+
+impl Progress for Quiet {
+    fn start(&mut self, s: &RunStart) {
+        LogLines.start(s);
+    }
+
+    fn generation(&mut self, _: &GenerationReport) {}
+
+    fn message(&mut self, text: &str) {
+        LogLines.message(text);
+    }
+
+    fn finish(&mut self) {}
+}
+
 /// The one-line summary of a generation.
 fn line(r: &GenerationReport) -> String {
     format!(

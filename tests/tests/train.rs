@@ -645,3 +645,41 @@ fn a_chosen_policy_off_the_front_is_starred_and_its_floor_explained() {
         "pareto.svg's legend"
     );
 }
+
+#[test]
+fn quiet_runs_quoted_resume_hints_and_export_by_extension() {
+    let base = scratch("polish");
+    let cfg = write_config(&base);
+    // --quiet: the start and the summary, no line per generation.
+    let quiet = base.join("quiet run");
+    let out = ok(&train_small(&cfg, &quiet.display().to_string(), &["--quiet"]));
+    assert!(
+        out.contains("training CartPole-v1") && out.contains("chosen policy #"),
+        "{out}"
+    );
+    assert!(!out.lines().any(|l| l.starts_with("gen ")), "{out}");
+    // A stopped run in a directory with a space: the hint pastes as one argument.
+    let stopped = base.join("stopped run");
+    let out = ok(&train_small(
+        &cfg,
+        &stopped.display().to_string(),
+        &["--stop-after-generations", "2", "--threads", "1"],
+    ));
+    let hint = format!("continue with: gprl train --resume '{}' --threads 1", stopped.display());
+    assert!(out.contains(&hint), "{hint}\n{out}");
+    // export -o FILE infers the language from the extension.
+    let policy = quiet.join("policy.json").display().to_string();
+    for (name, marker) in [
+        ("p.rs", "pub fn "),
+        ("p.py", "def "),
+        ("p.c", "#include <math.h>"),
+        ("p.tex", "\\"),
+    ] {
+        let file = base.join(name);
+        ok(&["export", &policy, "-o", &file.display().to_string()]);
+        let text = std::fs::read_to_string(&file).unwrap();
+        assert!(text.contains(marker), "{name}: {text}");
+    }
+    let err = failed(&["export", &policy, "-o", &base.join("p.txt").display().to_string()]);
+    assert!(err.contains("--lang is required"), "{err}");
+}

@@ -44,7 +44,16 @@ pub(super) fn run(a: ExportArgs) -> Result<ExitCode> {
     };
     let x = export::load(&a.policy).with_context(|| format!("{}", a.policy.display()))?;
     if !a.check {
-        let lang = lang.ok_or_else(|| anyhow!("--lang is required: python, c, rust or latex (or --check)"))?;
+        // `-o policy.rs` says the language by its extension.
+        let by_extension = a
+            .output
+            .as_deref()
+            .and_then(|p| p.extension())
+            .and_then(|e| e.to_str())
+            .and_then(|e| e.parse::<Lang>().ok());
+        let lang = lang.or(by_extension).ok_or_else(|| {
+            anyhow!("--lang is required: python, c, rust or latex (or -o FILE.py/.c/.rs/.tex, or --check)")
+        })?;
         let text = export::export(&x, lang)?;
         match &a.output {
             Some(path) => std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))?,

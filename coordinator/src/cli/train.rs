@@ -55,6 +55,9 @@ pub struct TrainArgs {
     /// Stop (with a valid checkpoint) after this generation completes (for testing resume).
     #[arg(long, hide = true)]
     pub stop_after_generations: Option<u32>,
+    /// Print no line per generation (the start, messages and the final summary still print).
+    #[arg(long, short)]
+    pub quiet: bool,
     /// Write no TensorBoard event files (by default each session adds one to the run directory's tb/).
     #[arg(long)]
     pub no_tensorboard: bool,
@@ -205,7 +208,11 @@ fn with_tensorboard(progress: Box<dyn Progress>, dir: &RunDir, off: bool) -> Box
 /// `gprl train`.
 pub(super) fn run(a: TrainArgs) -> Result<ExitCode> {
     let stop = StopFlag::new();
-    let progress: Box<dyn Progress> = progress::for_stdout();
+    let progress: Box<dyn Progress> = if a.quiet {
+        Box::new(progress::Quiet)
+    } else {
+        progress::for_stdout()
+    };
     // The live view wraps the reporter; the stop after a generation wraps both.
     let with_stop = |progress: Box<dyn Progress>| -> Box<dyn Progress> {
         match a.stop_after_generations {
@@ -380,12 +387,14 @@ fn resume_command(dir: &Path, e: &EvaluatorArgs) -> String {
     if d.worker_wait != DEFAULT_WORKER_WAIT_S {
         flags.push(("worker-wait", d.worker_wait.to_string()));
     }
-    let mut command = format!("gprl train --resume {}", dir.display());
+    // Quoted for a POSIX shell where needed (a path with a space pasted bare would be two arguments).
+    let quote = |s: &str| shlex::try_quote(s).map_or_else(|_| s.to_string(), |q| q.into_owned());
+    let mut command = format!("gprl train --resume {}", quote(&dir.display().to_string()));
     for (flag, value) in flags {
         if value.is_empty() {
             command.push_str(&format!(" --{flag}"));
         } else {
-            command.push_str(&format!(" --{flag} {value}"));
+            command.push_str(&format!(" --{flag} {}", quote(&value)));
         }
     }
     command
