@@ -459,7 +459,52 @@ fn the_page_rings_the_pick_and_shows_its_test_when_the_front_does_not_list_it() 
         "{text}"
     );
     assert!(text.contains("action = "), "the formula: {text}");
+
+    // Whole-number axes (generation, complexity, policies) have whole ticks; ids and counts in the events list
+    // are written in full.
+    let page = b.execute(
+        "return [Array.from(document.querySelectorAll('#curves text.xtick, #front text.xtick')).map((t) => t.textContent), \
+                 Array.from(document.querySelectorAll('#events div')).map((d) => d.textContent).join('\\n'), \
+                 getComputedStyle(document.querySelector('#events div')).whiteSpace];",
+    );
+    let ticks: Vec<&str> = page[0]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t.as_str().unwrap())
+        .collect();
+    assert!(!ticks.is_empty());
+    assert!(ticks.iter().all(|t| t.parse::<i64>().is_ok()), "{ticks:?}");
+    let events = page[1].as_str().unwrap();
+    assert!(events.contains("front_size="), "{events}");
+    for field in [" front_size=", " episodes=", " policy="] {
+        for value in events.split(field).skip(1) {
+            let value = value.split_whitespace().next().unwrap_or("");
+            assert!(value.parse::<u64>().is_ok(), "{field}{value}: {events}");
+        }
+    }
+    assert_eq!(page[2], "normal", "long events wrap instead of running off the edge");
     assert_no_js_errors(&b);
+}
+
+#[test]
+fn the_page_says_it_is_loading_before_the_first_data() {
+    let _guard = serial();
+    let dir = scratch(TMP, "web-loading");
+    let cfg = write(&dir, "small.toml", gprl_tests::SMALL_CARTPOLE);
+    let out = dir.join("run");
+    gprl_tests::train_embedded(bins!(), &["--config", arg(&cfg), "--out", arg(&out), "--threads", "2"]);
+    let mut show = Command::new(bins!().gprl);
+    show.args(["show", arg(&out), "--http", "127.0.0.1:0"]);
+    let mut shown = Proc::spawn("gprl show", show);
+    let url = page_url(&shown.wait_for_line("page on http://", Duration::from_secs(30)));
+    let port: u16 = url.trim_end_matches('/').rsplit(':').next().unwrap().parse().unwrap();
+    let html = get(port, "/", "");
+    shown.kill();
+    assert!(
+        html.contains("<div id=\"summary\"><span>loading…</span></div>"),
+        "{html}"
+    );
 }
 
 /// A short MAP-Elites run: the grid spends `episodes` per offspring, more than the schedule's plan counts.

@@ -40,20 +40,30 @@ function scale(lo, hi, a, b) {
 function axes(svg, xs, ys, W, H, M, xlabel, ylabel) {
   const x = scale(Math.min(...xs), Math.max(...xs), M.l, W - M.r);
   const y = scale(Math.min(...ys), Math.max(...ys), H - M.b, M.t);
+  // Evenly spaced ticks; on an axis of whole numbers (generations, complexity, counts) only whole ticks.
   const ticks = (vals, n) => {
     const lo = Math.min(...vals), hi = Math.max(...vals);
     if (!(hi > lo)) return [lo];
+    const whole = vals.every((v) => Number.isInteger(v));
     const out = [];
-    for (let i = 0; i <= n; i++) out.push(lo + ((hi - lo) * i) / n);
+    for (let i = 0; i <= n; i++) {
+      const t = lo + ((hi - lo) * i) / n;
+      const r = whole ? Math.round(t) : t;
+      if (!out.includes(r)) out.push(r);
+    }
     return out;
   };
+  const label = (t, vals) => (vals.every((v) => Number.isInteger(v)) && Math.abs(t) < 1e4 ? String(t) : fmt(t));
   for (const t of ticks(ys, 4)) {
     svg.appendChild(el("line", { class: "grid", x1: M.l, x2: W - M.r, y1: y(t), y2: y(t) }));
-    svg.appendChild(el("text", { x: M.l - 4, y: y(t) + 4, "text-anchor": "end" }, fmt(t)));
+    svg.appendChild(el("text", { class: "ytick", x: M.l - 4, y: y(t) + 4, "text-anchor": "end" }, label(t, ys)));
   }
-  for (const t of ticks(xs, 5)) {
-    svg.appendChild(el("text", { x: x(t), y: H - M.b + 14, "text-anchor": "middle" }, fmt(t)));
-  }
+  const xt = ticks(xs, 5);
+  xt.forEach((t, i) => {
+    // The last tick ends at the axis' end instead of being cut off by the edge.
+    const anchor = i === xt.length - 1 && xt.length > 1 ? "end" : "middle";
+    svg.appendChild(el("text", { class: "xtick", x: x(t), y: H - M.b + 14, "text-anchor": anchor }, label(t, xs)));
+  });
   svg.appendChild(el("line", { class: "axis", x1: M.l, x2: W - M.r, y1: H - M.b, y2: H - M.b }));
   svg.appendChild(el("line", { class: "axis", x1: M.l, x2: M.l, y1: M.t, y2: H - M.b }));
   if (xlabel) svg.appendChild(el("text", { x: (M.l + W - M.r) / 2, y: H - 2, "text-anchor": "middle" }, xlabel));
@@ -252,7 +262,8 @@ function drawEvents(s) {
   for (const e of s.events.slice().reverse()) {
     const d = document.createElement("div");
     const rest = Object.keys(e).filter((k) => k !== "time" && k !== "event" && k !== "generation")
-      .map((k) => `${k}=${typeof e[k] === "number" ? fmt(e[k]) : JSON.stringify(e[k])}`).join(" ");
+      // Ids and counts are whole numbers: written in full, not as 23.4k or 2.00.
+      .map((k) => `${k}=${typeof e[k] === "number" ? (Number.isInteger(e[k]) ? String(e[k]) : fmt(e[k])) : JSON.stringify(e[k])}`).join(" ");
     d.textContent = `${e.time}  gen ${e.generation === null ? "–" : e.generation}  ${e.event}  ${rest}`;
     box.appendChild(d);
   }
@@ -269,7 +280,9 @@ function drawSummary(s) {
     last ? `generation ${last.generation} of ${s.generations}` : `generation – of ${s.generations}`,
     last ? `episodes ${fmt(last.episodes)} of ${fmt(s.planned_episodes)}` : `planned episodes ${fmt(s.planned_episodes)}`,
     last && !s.ended ? `ETA ${duration(last.eta_seconds)}` : "",
-    s.evaluator ? `evaluator: ${s.evaluator}` : "",
+    // The evaluator as the run started it, and while it runs the workers it has now (the start's line says
+    // "0 workers" for a run that waited for them).
+    s.evaluator ? `evaluator: ${s.evaluator}` + (s.workers && !s.ended ? ` (now ${s.workers.connected} remote, ${s.workers.slots} slots)` : "") : "",
   ].filter((x) => x);
   const box = document.getElementById("summary");
   box.replaceChildren();
