@@ -178,9 +178,10 @@ impl Progress for Quiet {
 /// The one-line summary of a generation.
 fn line(r: &GenerationReport) -> String {
     format!(
-        "gen {}/{}  episodes {}  {:.0} ep/s  {:.2e} steps/s  best {:.2} (complexity {})  front {}{}",
+        "gen {}/{}{}  episodes {}  {:.0} ep/s  {:.2e} steps/s  best {:.2} (complexity {})  front {}{}",
         r.generation,
         r.generations,
+        eta(r).map_or_else(String::new, |t| format!(" (ETA {t})")),
         r.episodes,
         r.episodes_per_second,
         r.steps_per_second,
@@ -189,6 +190,22 @@ fn line(r: &GenerationReport) -> String {
         r.front_size,
         status_suffix(r)
     )
+}
+
+/// The time left at this session's rate, as `m:ss` or `h:mm:ss` (none before a rate is known or after the
+/// last generation).
+fn eta(r: &GenerationReport) -> Option<String> {
+    if r.generation >= r.generations || r.episodes_per_second.is_nan() || r.episodes_per_second <= 0.0 {
+        return None;
+    }
+    let left = r.planned_episodes.saturating_sub(r.episodes) as f64 / r.episodes_per_second;
+    let s = left.round() as u64;
+    let (h, m, sec) = (s / 3600, (s % 3600) / 60, s % 60);
+    Some(if h > 0 {
+        format!("{h}:{m:02}:{sec:02}")
+    } else {
+        format!("{m}:{sec:02}")
+    })
 }
 
 /// `  [3 workers (2 remote), 24 slots; 5120 ep/s this gen]` when the evaluator has live figures, else empty.
@@ -303,6 +320,11 @@ mod tests {
     fn the_line_names_live_evaluator_figures_only_when_there_are_some() {
         let plain = line(&report(None));
         assert!(plain.ends_with("front 2"), "{plain}");
+        // 3800 episodes left at 900 ep/s.
+        assert!(plain.starts_with("gen 3/6 (ETA 0:04)  episodes 1200"), "{plain}");
+        let mut last = report(None);
+        last.generation = 6;
+        assert!(line(&last).starts_with("gen 6/6  episodes"), "no ETA at the end");
         let live = line(&report(Some("3 workers (2 remote), 5 slots")));
         assert!(
             live.ends_with("front 2  [3 workers (2 remote), 5 slots; 1234 ep/s this gen]"),

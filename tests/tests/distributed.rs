@@ -46,7 +46,8 @@ fn run_with_workers(dir: &Path, out: &str, workers: &[&[&str]]) {
         .find(|l| l.starts_with("gen 6/6"))
         .unwrap_or_else(|| panic!("no line for the last generation:\n{text}"));
     let plural = if n == 1 { "" } else { "s" };
-    let live = format!("[{n} worker{plural} ({n} remote), {slots} slots; ");
+    let slots_plural = if slots == 1 { "" } else { "s" };
+    let live = format!("[{n} worker{plural} ({n} remote), {slots} slot{slots_plural}; ");
     assert!(
         last.contains(&live) && last.ends_with(" ep/s this gen]"),
         "expected `{live}… ep/s this gen]` in: {last}"

@@ -27,6 +27,21 @@ pub struct ParetoPlot {
     pub chosen: PlotPoint,
     /// Its legend entry: `chosen`, or why it lies off the front.
     pub chosen_label: String,
+    /// The y axis' label: which mean is drawn.
+    pub y_label: String,
+}
+
+/// The front's line as a staircase: from each point along the complexity axis to the next one's complexity,
+/// then up to its mean (a front holds no policy between two of its points, so no diagonal is on it).
+fn staircase(front: &[(f64, f64)]) -> Vec<(f64, f64)> {
+    let mut out = Vec::with_capacity(front.len() * 2);
+    for (i, &p) in front.iter().enumerate() {
+        if i > 0 {
+            out.push((p.0, front[i - 1].1));
+        }
+        out.push(p);
+    }
+    out
 }
 
 /// Renders the plot as SVG text.
@@ -56,8 +71,10 @@ pub fn render(plot: &ParetoPlot) -> Result<String, String> {
             .map_err(|e| e.to_string())?;
         chart
             .configure_mesh()
+            // The major grid only: the minor one made the plot busy.
+            .light_line_style(TRANSPARENT)
             .x_desc("complexity")
-            .y_desc("mean return")
+            .y_desc(plot.y_label.as_str())
             .draw()
             .map_err(|e| e.to_string())?;
         let grey = RGBColor(170, 170, 170);
@@ -72,7 +89,7 @@ pub fn render(plot: &ParetoPlot) -> Result<String, String> {
             .legend(move |(x, y)| Circle::new((x, y), 3, grey.filled()));
         let front: Vec<(f64, f64)> = plot.front.iter().map(|p| (f64::from(p.complexity), p.mean)).collect();
         chart
-            .draw_series(LineSeries::new(front.clone(), BLUE))
+            .draw_series(LineSeries::new(staircase(&front), BLUE))
             .map_err(|e| e.to_string())?;
         chart
             .draw_series(front.iter().map(|&(x, y)| Circle::new((x, y), 4, BLUE.filled())))
@@ -104,4 +121,37 @@ pub fn write(dir: &RunDir, plot: &ParetoPlot) -> Result<(), OutputError> {
         message,
     })?;
     dir.write("pareto.svg", svg.as_bytes())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_front_is_drawn_as_a_staircase() {
+        let front = [(1.0, 10.0), (3.0, 20.0), (7.0, 25.0)];
+        assert_eq!(
+            staircase(&front),
+            [(1.0, 10.0), (3.0, 10.0), (3.0, 20.0), (7.0, 20.0), (7.0, 25.0)]
+        );
+        assert!(staircase(&[]).is_empty());
+        let point = |complexity, mean| PlotPoint { complexity, mean };
+        let svg = render(&ParetoPlot {
+            title: "t".into(),
+            population: vec![point(2, 5.0)],
+            front: front.iter().map(|&(c, m)| point(c as u32, m)).collect(),
+            chosen: point(3, 20.0),
+            chosen_label: "chosen".into(),
+            y_label: "mean training return".into(),
+        })
+        .unwrap();
+        // The front's line is the blue one (the axes are black polylines too).
+        let line = svg
+            .lines()
+            .find(|l| l.contains("<polyline") && l.contains("#0000FF"))
+            .expect("the front's line");
+        let points = line.split("points=\"").nth(1).unwrap().split('"').next().unwrap();
+        assert_eq!(points.split_whitespace().count(), 5, "{line}");
+        assert!(svg.contains("mean training return"));
+    }
 }

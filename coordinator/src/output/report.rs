@@ -336,6 +336,13 @@ fn pareto_plot<G: Genome>(
         .iter()
         .any(|e| e.id == chosen.id || e.duplicate_ids.contains(&chosen.id));
     ParetoPlot {
+        // With [validation] the front is the one over validation means, but every point is drawn at its training
+        // mean (the population has no validation means): say so, or points above the front look like a bug.
+        y_label: if validation.is_some() {
+            "mean training return (front chosen on validation means)".to_string()
+        } else {
+            "mean training return".to_string()
+        },
         chosen_label: if off_front {
             format!(
                 "chosen: off the front (pick.min_evaluations = {}: only policies with ≥ {:.0}% of the most episodes)",

@@ -188,12 +188,12 @@ function drawBandit(s) {
   head.textContent = `generation ${b.generation}: budget ${b.budget} rounds` + (b.spread.length ? `, ${total} episodes over ${b.spread.length} policies` : "");
   wrap.appendChild(head);
   if (b.spread.length) {
-    const W = 420, H = 140, M = { l: 40, r: 6, t: 8, b: 16 };
+    const W = 420, H = 150, M = { l: 40, r: 6, t: 14, b: 30 };
     const svg = el("svg", { viewBox: `0 0 ${W} ${H}` });
     const max = Math.max(...b.spread.map((p) => p[1]), 1);
     const bw = (W - M.l - M.r) / b.spread.length;
     const y = scale(0, max, H - M.b, M.t);
-    axes(svg, [0, b.spread.length], [0, max], W, H, M, "", "");
+    axes(svg, [0, b.spread.length], [0, max], W, H, M, "policies, most episodes first", "episodes");
     b.spread.forEach((p, i) => {
       const r = el("rect", { class: "bar", x: M.l + i * bw, y: y(p[1]), width: Math.max(bw - 1, 0.5), height: H - M.b - y(p[1]) });
       r.appendChild(el("title", {}, `policy #${p[0]}: ${p[1]} episodes`));
