@@ -29,6 +29,12 @@ fn run_with_workers(dir: &Path, out: &str, workers: &[&[&str]]) {
         text.contains(&format!("{} worker", workers.len())),
         "the summary names the workers:\n{text}"
     );
+    // The coordinator's terminal says when each worker joins.
+    let joined = text
+        .lines()
+        .filter(|l| l.starts_with("gprl: worker ") && l.contains(" joined with "))
+        .count();
+    assert_eq!(joined, workers.len(), "{text}");
     // The plain progress line of the last generation names the connected workers, their slots and the
     // generation's episode rate.
     let n = workers.len();

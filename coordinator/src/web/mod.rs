@@ -24,6 +24,7 @@ use std::time::Duration;
 use serde_json::{Value, json};
 
 use crate::checkpoint::Checkpoint;
+use crate::console::errln;
 use crate::evaluator::Evaluator;
 use crate::output::RunDir;
 use crate::output::front::FrontFile;
@@ -409,6 +410,8 @@ impl WebThread {
             Update::Checkpoint(g) => self.event("checkpoint_written", Some(g), Value::Null),
             Update::Worker(e) => {
                 let g = self.current;
+                // The terminal hears of the workers too (before, only the page and events.jsonl did).
+                errln!("gprl: {}", worker_line(&e));
                 match e {
                     WorkerEvent::Joined { name, id, kind, slots } => self.event(
                         "worker_joined",
@@ -506,6 +509,27 @@ impl WebThread {
     fn publish(&self) {
         if let Some(tx) = &self.published {
             publish(tx, &self.page);
+        }
+    }
+}
+
+/// One line for the terminal about a worker's arrival, departure or quarantine.
+fn worker_line(e: &WorkerEvent) -> String {
+    match e {
+        WorkerEvent::Joined { name, id, kind, slots } => {
+            format!(
+                "worker {name} ({kind}, session {id}) joined with {slots} slot{}",
+                if *slots == 1 { "" } else { "s" }
+            )
+        }
+        WorkerEvent::Left {
+            name,
+            id,
+            why,
+            requeued,
+        } => format!("worker {name} (session {id}) left: {why}; {requeued} lease(s) re-queued"),
+        WorkerEvent::Quarantined { name, id, why } => {
+            format!("worker {name} (session {id}) quarantined: {why}")
         }
     }
 }
