@@ -58,6 +58,9 @@ pub struct TrainArgs {
     /// Stop (with a valid checkpoint) after this generation completes (for testing resume).
     #[arg(long, hide = true)]
     pub stop_after_generations: Option<u32>,
+    /// Print no line per generation (the start, messages and the final summary still print).
+    #[arg(long, short)]
+    pub quiet: bool,
     /// Write no TensorBoard event files (by default each session adds one to the run directory's tb/).
     #[arg(long)]
     pub no_tensorboard: bool,
@@ -212,7 +215,11 @@ fn with_tensorboard(progress: Box<dyn Progress>, dir: &RunDir, off: bool) -> Box
 /// `gprl train`.
 pub(super) fn run(a: TrainArgs) -> Result<ExitCode> {
     let stop = StopFlag::new();
-    let progress: Box<dyn Progress> = progress::for_stdout();
+    let progress: Box<dyn Progress> = if a.quiet {
+        Box::new(progress::Quiet)
+    } else {
+        progress::for_stdout()
+    };
     // The live view wraps the reporter; the stop after a generation wraps both.
     let with_stop = |progress: Box<dyn Progress>| -> Box<dyn Progress> {
         match a.stop_after_generations {
@@ -396,12 +403,14 @@ fn resume_command(dir: &Path, e: &EvaluatorArgs) -> String {
     if d.worker_wait != DEFAULT_WORKER_WAIT_S {
         flags.push(("worker-wait", d.worker_wait.to_string()));
     }
-    let mut command = format!("gprl train --resume {}", dir.display());
+    // Quoted for a POSIX shell where needed (a path with a space pasted bare would be two arguments).
+    let quote = |s: &str| shlex::try_quote(s).map_or_else(|_| s.to_string(), |q| q.into_owned());
+    let mut command = format!("gprl train --resume {}", quote(&dir.display().to_string()));
     for (flag, value) in flags {
         if value.is_empty() {
             command.push_str(&format!(" --{flag}"));
         } else {
-            command.push_str(&format!(" --{flag} {value}"));
+            command.push_str(&format!(" --{flag} {}", quote(&value)));
         }
     }
     command
@@ -437,6 +446,7 @@ fn print_summary(s: &RunSummary, dir: &Path, min_evaluations: f64) {
     for line in p.formula.lines() {
         outln!("    {line}");
     }
+    print_readable(&p.formula, &p.bytecode, &p.env);
     outln!(
         "test: {:.2} ± {:.2} over {} fresh episodes{}",
         p.test_mean,
@@ -462,5 +472,19 @@ fn print_summary(s: &RunSummary, dir: &Path, min_evaluations: f64) {
     );
     if crate::output::report::chosen_off_front(p.id, &s.front) {
         outln!("note: {}", crate::output::report::off_front_note(Some(min_evaluations)));
+    }
+}
+
+/// The readable form of a policy under its exact formula ([`crate::export::readable`]), when it reads
+/// differently.
+pub(super) fn print_readable(formula: &str, bytecode: &str, env: &gprl_core::envs::EnvSpec) {
+    if let Some(r) = crate::export::readable::of_bytecode(bytecode, env) {
+        let lines = crate::export::readable::lines_under(formula, &r);
+        for line in &lines {
+            outln!("    {line}");
+        }
+        if !lines.is_empty() && !r.exact {
+            outln!("    (≈: like terms combined and constants folded, so it may round differently from the bytecode)");
+        }
     }
 }

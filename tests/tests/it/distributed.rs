@@ -29,6 +29,12 @@ fn run_with_workers(dir: &Path, out: &str, workers: &[&[&str]]) {
         text.contains(&format!("{} worker", workers.len())),
         "the summary names the workers:\n{text}"
     );
+    // The coordinator's terminal says when each worker joins.
+    let joined = text
+        .lines()
+        .filter(|l| l.starts_with("gprl: worker ") && l.contains(" joined with "))
+        .count();
+    assert_eq!(joined, workers.len(), "{text}");
     // The plain progress line of the last generation names the connected workers, their slots and the
     // generation's episode rate.
     let n = workers.len();
@@ -46,7 +52,8 @@ fn run_with_workers(dir: &Path, out: &str, workers: &[&[&str]]) {
         .find(|l| l.starts_with("gen 6/6"))
         .unwrap_or_else(|| panic!("no line for the last generation:\n{text}"));
     let plural = if n == 1 { "" } else { "s" };
-    let live = format!("[{n} worker{plural} ({n} remote), {slots} slots; ");
+    let slots_plural = if slots == 1 { "" } else { "s" };
+    let live = format!("[{n} worker{plural} ({n} remote), {slots} slot{slots_plural}; ");
     assert!(
         last.contains(&live) && last.ends_with(" ep/s this gen]"),
         "expected `{live}… ep/s this gen]` in: {last}"
