@@ -16,8 +16,7 @@ use super::quorum::{self, Check, Party, Vote};
 use gprl_engine::eval::ucb::admissible;
 use gprl_engine::eval::{EpisodeJob, EpisodeResult, EvalError};
 
-/// A worker session's number (local and remote workers alike).
-pub type WorkerNo = u64;
+pub use super::quorum::WorkerNo;
 /// A batch's number.
 pub type BatchId = u64;
 

@@ -12,8 +12,10 @@
 //! party's result could still help ([`Check::wants`]) before leasing the job, and for a [`Vote`] on each result,
 //! which keeps every rule here unit-testable.
 
-use super::leases::WorkerNo;
 use gprl_engine::eval::{EpisodeJob, EpisodeResult};
+
+/// A worker session's number (local and remote workers alike).
+pub type WorkerNo = u64;
 
 /// Who stands behind a result, as far as verification can tell parties apart.
 #[derive(Clone, Debug, PartialEq, Eq, Hash)]
