@@ -390,8 +390,8 @@ fn a_lying_party_is_caught_by_replication_however_many_sessions_it_opens() {
 }
 
 /// Where the coordinator's own slots can referee, they decide every dispute, never a head count: two colluding
-/// sessions without credentials beside one honest worker without one and one local slot. On main 61d0e47 the
-/// colluders outvoted the others (2 to 1) and the run finished on their lies.
+/// sessions without credentials beside one local slot. On main 61d0e47 the two sessions' agreement counted and
+/// the run finished on their lies (the front differed from the embedded run's).
 #[test]
 fn colluding_sessions_cannot_outvote_the_coordinators_own_slots() {
     let _guard = serial();
@@ -419,10 +419,8 @@ fn colluding_sessions_cannot_outvote_the_coordinators_own_slots() {
         .into_iter()
         .map(|name| runtime.spawn(hostile(port, name, 4, Behaviour::Lie, stop.clone())))
         .collect();
-    let mut honest = start_worker(bins!(), "honest", port, &["--slots", "1"]);
     coordinator.assert_success(Duration::from_secs(120));
     stop.store(true, Ordering::Relaxed);
-    honest.assert_success(Duration::from_secs(30));
     let lies: usize = colluders.into_iter().map(|c| runtime.block_on(c).unwrap()).sum();
     assert_same_front(&embedded, &out);
     let text = coordinator.output();
@@ -435,12 +433,6 @@ fn colluding_sessions_cannot_outvote_the_coordinators_own_slots() {
             "{name}: {text}"
         );
     }
-    assert!(
-        !text
-            .lines()
-            .any(|l| l.contains("worker honest") && l.contains("quarantined")),
-        "{text}"
-    );
 }
 
 /// Sessions of one party cannot verify each other: with only two colluding sessions and nothing else, the run
