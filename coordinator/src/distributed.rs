@@ -173,6 +173,13 @@ impl Cluster {
         }
         let mut metrics_addr = None;
         if let Some(m) = opts.metrics {
+            // The endpoint has no token: say so where it is open to other machines.
+            if !m.ip().is_loopback() {
+                tracing::warn!(
+                    "--metrics {m} serves this run's metrics (workers, rates, refused registrations) without a \
+                     token to anyone who can reach it; bind it to 127.0.0.1 or keep the port behind a firewall"
+                );
+            }
             let listener = runtime
                 .block_on(tokio::net::TcpListener::bind(m))
                 .map_err(|source| ClusterError::Bind { addr: m, source })?;

@@ -377,3 +377,22 @@ fn a_listen_address_other_machines_reach_gets_a_generated_token() {
     coordinator.assert_success(Duration::from_secs(120));
     good.assert_success(Duration::from_secs(30));
 }
+
+/// The metrics endpoint has no token, so serving it on an address other machines reach is said at once. On main
+/// 61d0e47 it was served so without a word.
+#[test]
+fn metrics_open_to_other_machines_are_announced() {
+    let _guard = serial();
+    let dir = scratch(TMP, "open-metrics");
+    let cfg = write(&dir, "run.toml", SMALL_CARTPOLE);
+    let out = dir.join("run");
+    let (mut coordinator, _) = start_remote_run(bins!(), &cfg, &out, &["--metrics", "0.0.0.0:0"]);
+    // Said before the service listens, so among the lines read up to `listening on`.
+    let line = coordinator.log.iter().find(|l| l.contains("without a token")).cloned();
+    coordinator.kill();
+    let line = line.unwrap_or_else(|| panic!("no warning:\n{}", coordinator.dump()));
+    assert!(
+        line.contains("--metrics 0.0.0.0:") && line.contains("127.0.0.1"),
+        "{line}"
+    );
+}
