@@ -619,3 +619,33 @@ fn what_a_peer_can_make_the_coordinator_hold_is_bounded() {
     });
     coordinator.kill();
 }
+
+/// Bare TCP connections that never send a byte are closed after the heartbeat timeout instead of holding a
+/// socket and a task for the whole run. On main 61d0e47 they stayed open.
+#[test]
+fn connections_that_never_speak_are_closed() {
+    use std::io::Read;
+    let _guard = serial();
+    let dir = scratch(TMP, "silent");
+    let cfg = write(&dir, "run.toml", SMALL_CARTPOLE);
+    let out = dir.join("run");
+    let (mut coordinator, port) = start_remote_run(bins!(), &cfg, &out, &["--heartbeat-ms", "200"]);
+    let t0 = Instant::now();
+    let mut silent: Vec<std::net::TcpStream> = (0..20)
+        .map(|_| std::net::TcpStream::connect(("127.0.0.1", port)).expect("connect"))
+        .collect();
+    for stream in &mut silent {
+        stream.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+        // Whatever the server says first (its HTTP/2 settings), the connection must then end.
+        let mut buf = [0u8; 256];
+        let ended = (0..64).any(|_| match stream.read(&mut buf) {
+            Ok(0) => true,
+            Ok(_) => false,
+            Err(e) if e.kind() == std::io::ErrorKind::ConnectionReset => true,
+            Err(e) => panic!("a silent connection is still open after {:?}: {e}", t0.elapsed()),
+        });
+        assert!(ended, "the server kept talking to a silent connection");
+    }
+    assert!(t0.elapsed() < Duration::from_secs(5), "{:?}", t0.elapsed());
+    coordinator.kill();
+}

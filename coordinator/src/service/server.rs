@@ -12,7 +12,6 @@ use gprl_proto::v1::coordinator_server::{Coordinator, CoordinatorServer};
 use gprl_proto::{PROTOCOL_VERSION, v1};
 use tokio::net::TcpListener;
 use tokio_stream::StreamExt;
-use tonic::transport::server::TcpIncoming;
 use tonic::transport::{Identity, Server, ServerTlsConfig};
 use tonic::{Request, Response, Status, Streaming};
 
@@ -31,6 +30,10 @@ const RETRY_AFTER_MS: u32 = 20;
 /// the worker's messages: jobs it could not take at a wake-up (its fair share was used, or they failed on it
 /// before and wait for another worker) are looked at again this often, not only at the worker's next message.
 const STREAM_RECHECK: Duration = Duration::from_millis(100);
+
+/// The shortest wait for a connection's first byte and a Work stream's first message, however short the
+/// heartbeat: a loaded machine's scheduling hiccups stay far below it.
+const MIN_FIRST_MESSAGE: Duration = Duration::from_secs(1);
 
 /// The response stream of `Work`.
 type WorkStream = Pin<Box<dyn tokio_stream::Stream<Item = Result<v1::WorkResponse, Status>> + Send + 'static>>;
@@ -133,7 +136,7 @@ impl Coordinator for CoordinatorService {
         let mut inbound = request.into_inner();
         // A stream that never says whose it is holds a connection and a task: it gets as long as a session may
         // stay silent.
-        let deadline = self.scheduler.config().heartbeat_timeout;
+        let deadline = self.scheduler.config().heartbeat_timeout.max(MIN_FIRST_MESSAGE);
         let first = match tokio::time::timeout(deadline, inbound.next()).await {
             Ok(Some(message)) => message?,
             Ok(None) => {
@@ -143,7 +146,7 @@ impl Coordinator for CoordinatorService {
             }
             Err(_) => {
                 return Err(Status::deadline_exceeded(format!(
-                    "no first message on the Work stream within {:.1} s (the heartbeat timeout)",
+                    "no first message on the Work stream within {:.1} s (the heartbeat timeout, at least 1 s)",
                     deadline.as_secs_f64()
                 )));
             }
@@ -360,6 +363,108 @@ impl Served {
     }
 }
 
+/// The connections `listener` accepts, each closed unless its peer sends a first byte within `first_byte` (a
+/// bare TCP connection would hold a socket and a task forever otherwise).
+fn incoming(
+    listener: TcpListener,
+    first_byte: Duration,
+) -> impl tokio_stream::Stream<Item = std::io::Result<FirstByteDeadline>> {
+    futures_util::stream::unfold(listener, move |listener| async move {
+        let accepted = match listener.accept().await {
+            Ok((stream, _)) => {
+                // Without TCP_NODELAY, small responses wait for delayed ACKs (~40 ms per batch).
+                let _ = stream.set_nodelay(true);
+                Ok(FirstByteDeadline {
+                    inner: stream,
+                    deadline: Some(Box::pin(tokio::time::sleep(first_byte))),
+                })
+            }
+            Err(e) => {
+                // Out of file descriptors and the like: the server skips it; do not spin on it.
+                tokio::time::sleep(Duration::from_millis(10)).await;
+                Err(e)
+            }
+        };
+        Some((accepted, listener))
+    })
+}
+
+/// An accepted connection that fails its reads with `TimedOut` if no byte has come when its deadline passes;
+/// after the first byte it is the plain stream.
+pub struct FirstByteDeadline {
+    /// The connection.
+    inner: tokio::net::TcpStream,
+    /// When the first byte is due; `None` once it came.
+    deadline: Option<Pin<Box<tokio::time::Sleep>>>,
+}
+
+impl tokio::io::AsyncRead for FirstByteDeadline {
+    fn poll_read(
+        mut self: Pin<&mut Self>,
+        cx: &mut std::task::Context<'_>,
+        buf: &mut tokio::io::ReadBuf<'_>,
+    ) -> std::task::Poll<std::io::Result<()>> {
+        use std::task::Poll;
+        let before = buf.filled().len();
+        let this = &mut *self;
+        let read = Pin::new(&mut this.inner).poll_read(cx, buf);
+        if let Some(deadline) = &mut this.deadline {
+            match &read {
+                Poll::Ready(Ok(())) if buf.filled().len() > before => this.deadline = None,
+                Poll::Pending if deadline.as_mut().poll(cx).is_ready() => {
+                    return Poll::Ready(Err(std::io::Error::new(
+                        std::io::ErrorKind::TimedOut,
+                        "no byte within the first-byte deadline",
+                    )));
+                }
+                _ => {}
+            }
+        }
+        read
+    }
+}
+
+impl tokio::io::AsyncWrite for FirstByteDeadline {
+    fn poll_write(
+        mut self: Pin<&mut Self>,
+        cx: &mut std::task::Context<'_>,
+        buf: &[u8],
+    ) -> std::task::Poll<std::io::Result<usize>> {
+        Pin::new(&mut self.inner).poll_write(cx, buf)
+    }
+
+    fn poll_flush(mut self: Pin<&mut Self>, cx: &mut std::task::Context<'_>) -> std::task::Poll<std::io::Result<()>> {
+        Pin::new(&mut self.inner).poll_flush(cx)
+    }
+
+    fn poll_shutdown(
+        mut self: Pin<&mut Self>,
+        cx: &mut std::task::Context<'_>,
+    ) -> std::task::Poll<std::io::Result<()>> {
+        Pin::new(&mut self.inner).poll_shutdown(cx)
+    }
+
+    fn poll_write_vectored(
+        mut self: Pin<&mut Self>,
+        cx: &mut std::task::Context<'_>,
+        bufs: &[std::io::IoSlice<'_>],
+    ) -> std::task::Poll<std::io::Result<usize>> {
+        Pin::new(&mut self.inner).poll_write_vectored(cx, bufs)
+    }
+
+    fn is_write_vectored(&self) -> bool {
+        self.inner.is_write_vectored()
+    }
+}
+
+impl tonic::transport::server::Connected for FirstByteDeadline {
+    type ConnectInfo = tonic::transport::server::TcpConnectInfo;
+
+    fn connect_info(&self) -> Self::ConnectInfo {
+        self.inner.connect_info()
+    }
+}
+
 /// Serves the coordinator and health services on `listener` (TLS when `tls` is given), and runs the
 /// heartbeat reaper, until `shutdown` resolves.
 pub async fn run(
@@ -395,11 +500,11 @@ pub async fn run(
             }
         })
     };
+    let first_byte = scheduler.config().heartbeat_timeout.max(MIN_FIRST_MESSAGE);
     let served = builder
         .add_service(health_service)
         .add_service(service)
-        // Without TCP_NODELAY on accepted sockets, small responses wait for delayed ACKs (~40 ms per batch).
-        .serve_with_incoming_shutdown(TcpIncoming::from(listener).with_nodelay(Some(true)), shutdown)
+        .serve_with_incoming_shutdown(incoming(listener, first_byte), shutdown)
         .await;
     reaper.abort();
     served.map_err(|e| ServeError::Transport(e.to_string()))
