@@ -219,6 +219,10 @@ struct Session {
     quarantined: bool,
     /// Whether a message that came later than the heartbeat period was logged already (once per session).
     slow_told: bool,
+    /// The ages of its last [`SESSION_ANSWER_TIMES`] leases answered with a result: a worker slower than the rest
+    /// (or holding more ahead) is timed by its own answers too, so its honest slowness stalls nobody, and it
+    /// raises the limit for itself only.
+    answer_times: VecDeque<Duration>,
     /// Who stands behind it for verification: [`Party::Referee`] for a local slot or a trusted credential, the
     /// credential's name, or [`Party::Anonymous`] without one.
     party: Party,
@@ -256,6 +260,21 @@ fn note_sent(sent: &mut HashSet<String>, hash: &str) {
     sent.insert(hash.to_string());
 }
 
+/// The 90th percentile of `times` (zero when empty).
+fn p90(times: &VecDeque<Duration>) -> Duration {
+    let mut sorted: Vec<Duration> = times.iter().copied().collect();
+    sorted.sort_unstable();
+    sorted.get(sorted.len() * 9 / 10).copied().unwrap_or_default()
+}
+
+/// Adds `age` to the window `times` of at most `cap` ages, dropping the oldest.
+fn push_age(times: &mut VecDeque<Duration>, age: Duration, cap: usize) {
+    if times.len() == cap {
+        times.pop_front();
+    }
+    times.push_back(age);
+}
+
 /// What became of the results of one message, as [`Inner::record_results`] counts them.
 #[derive(Default)]
 struct Tally {
@@ -275,6 +294,8 @@ struct Tally {
     succeeded: bool,
     /// Workers a settled dispute proved wrong, with the evidence.
     proven: Vec<(WorkerNo, String)>,
+    /// The ages of the leases answered with a result, for the session's own [`Session::answer_times`].
+    answer_ages: Vec<Duration>,
 }
 
 impl Tally {
@@ -458,10 +479,7 @@ impl Inner {
     /// [`Inner::episode_times`], at least [`STALL_FLOOR`], at most the configured lease timeout (`ceiling`). A
     /// percentile of successes, so neither failures nor a few slow answers raise it for everyone.
     fn stall_timeout(&self, ceiling: Duration) -> Duration {
-        let mut times: Vec<Duration> = self.episode_times.iter().copied().collect();
-        times.sort_unstable();
-        let p90 = times.get(times.len() * 9 / 10).copied().unwrap_or_default();
-        (p90 * 10).clamp(STALL_FLOOR.min(ceiling), ceiling)
+        (p90(&self.episode_times) * 10).clamp(STALL_FLOOR.min(ceiling), ceiling)
     }
 
     /// Sets whether session `worker_id` asks for work, keeping [`Inner::asking_by_env`] in step (a lookup per
@@ -529,10 +547,9 @@ impl Inner {
                 && answered
                 && success
             {
-                if self.episode_times.len() == EPISODE_TIMES {
-                    self.episode_times.pop_front();
-                }
-                self.episode_times.push_back(now.saturating_duration_since(granted));
+                let age = now.saturating_duration_since(granted);
+                push_age(&mut self.episode_times, age, EPISODE_TIMES);
+                tally.answer_ages.push(age);
             }
             tally.add(completion);
         }
@@ -651,6 +668,8 @@ pub const STALL_FLOOR: Duration = Duration::from_secs(10);
 /// of several generations' batches, a bound on what one session's `cached_programs` can make the coordinator
 /// hold.
 const MAX_SENT_PROGRAMS: usize = 4096;
+/// Answered leases of one session whose ages its own stall limit takes the percentile of.
+const SESSION_ANSWER_TIMES: usize = 64;
 /// Answered leases whose ages [`Inner::stall_timeout`] takes its percentile of: enough for a stable 90th
 /// percentile, recent enough to follow a run whose episodes grow longer.
 const EPISODE_TIMES: usize = 512;
@@ -976,6 +995,7 @@ impl Scheduler {
                 failures_in_a_row: 0,
                 quarantined: false,
                 slow_told: false,
+                answer_times: VecDeque::new(),
                 party,
             },
         );
@@ -1086,6 +1106,9 @@ impl Scheduler {
         let session = inner.session_mut(worker_id)?;
         for h in &tally.missing {
             session.sent.remove(h);
+        }
+        for &age in &tally.answer_ages {
+            push_age(&mut session.answer_times, age, SESSION_ANSWER_TIMES);
         }
         for (attempts, message) in &tally.retried {
             log_retry(
@@ -1288,16 +1311,22 @@ impl Scheduler {
         // A session holding a lease far older than this run's episodes take (a high percentile of answered
         // leases' ages) loses its leases and is quarantined: it stalls the generation otherwise. Per lease, so
         // answering some leases, or failing them, does not keep the others.
-        let stall = inner.stall_timeout(self.config.lease_timeout);
-        for (no, age) in inner.book.stalled(now, stall) {
-            let Some((id, name)) = inner
+        let ceiling = self.config.lease_timeout;
+        let run_stall = inner.stall_timeout(ceiling);
+        for (no, age) in inner.book.stalled(now, run_stall) {
+            let Some((id, name, own)) = inner
                 .workers
                 .iter()
                 .find(|(_, s)| s.no == no && !s.quarantined)
-                .map(|(id, s)| (id.clone(), s.name.clone()))
+                .map(|(id, s)| (id.clone(), s.name.clone(), p90(&s.answer_times) * 10))
             else {
                 continue;
             };
+            // A session's own answers can only lengthen its own limit.
+            let stall = own.clamp(run_stall, ceiling.max(run_stall));
+            if age <= stall {
+                continue;
+            }
             let n = inner.book.revoke(no);
             // Quarantined too: given new leases it would stall the next generation as long again.
             inner.quarantine(&id);
@@ -1305,8 +1334,8 @@ impl Scheduler {
             requeued += n;
             tracing::warn!(
                 "worker {name} ({id}) quarantined: it returned no result for a lease it has held {:.1} s, more than \
-                 {:.1} s (ten times the time 90 % of this run's answered leases took, at least {:.0} s); {n} \
-                 lease(s) re-queued for other workers",
+                 {:.1} s (ten times the time 90 % of this run's answered leases, or of its own, took; at least \
+                 {:.0} s); {n} lease(s) re-queued for other workers",
                 age.as_secs_f64(),
                 stall.as_secs_f64(),
                 STALL_FLOOR.as_secs_f64()
@@ -1779,6 +1808,30 @@ mod tests {
             snap.jobs_queued, 10,
             "its nine leases and the failed job are queued again"
         );
+    }
+
+    #[test]
+    fn a_session_slower_than_the_rest_is_timed_by_its_own_answers() {
+        let s = Scheduler::new(SchedulerConfig::default(), native());
+        let slow = register(&s, "slow", 1, vec![cartpole()]);
+        s.submit(EnvKey::of(&cartpole()), jobs(4)).unwrap();
+        assert_eq!(s.poll_once(&slow, vec![], 4, &[]).unwrap().jobs.len(), 4);
+        {
+            let mut inner = s.lock();
+            // The run's answers came in 5 ms; this session's own in 4 s each (a slower machine, a longer queue).
+            inner.episode_times = vec![Duration::from_millis(5); 100].into();
+            inner.workers.get_mut(&slow).unwrap().answer_times = vec![Duration::from_secs(4); 10].into();
+        }
+        let t0 = Instant::now();
+        let reap_at = |t: Instant| {
+            s.lock().workers.get_mut(&slow).unwrap().last_seen = t;
+            s.reap(t);
+        };
+        // Past the run's limit (10 s), within its own (40 s): not stalled.
+        reap_at(t0 + Duration::from_secs(30));
+        assert_eq!(s.snapshot().workers_stalled, 0);
+        reap_at(t0 + Duration::from_secs(45));
+        assert_eq!(s.snapshot().workers_stalled, 1);
     }
 
     #[test]
