@@ -262,6 +262,33 @@ fn tls_with_generated_certificates() {
         "{text}"
     );
 
+    // A CA that did not sign the coordinator's certificate: named at once, not retried as "unreachable" (on
+    // main 61d0e47 it was retried for the whole reconnect timeout).
+    let (other_ca, _, _) = certificates();
+    let other_ca = write(&dir, "other-ca.pem", &other_ca);
+    let mut wrong = start_worker_at(
+        bins!(),
+        "wrong ca",
+        &format!("https://127.0.0.1:{port}"),
+        &[
+            "--tls-domain",
+            "localhost",
+            "--tls-ca",
+            arg(&other_ca),
+            "--reconnect-timeout",
+            "300",
+        ],
+    );
+    wrong.assert_failure(
+        Duration::from_secs(20),
+        "a worker refusing the certificate stops at once",
+    );
+    let text = wrong.output();
+    assert!(
+        text.contains("certificate of coordinator") && text.contains("--tls-ca") && !text.contains("unreachable"),
+        "{text}"
+    );
+
     let mut worker = start_worker_at(
         bins!(),
         "tls worker",

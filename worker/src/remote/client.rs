@@ -119,10 +119,17 @@ pub async fn run_async(opts: WorkerOptions, catalog: Arc<Catalog>) -> Result<Wor
     }
 }
 
-/// A TLS/plain mismatch behind a failed registration (`why`), as a configuration error naming the fix;
-/// `None` when the failure looks like the network's (then the worker retries).
+/// A TLS/plain mismatch or a refused certificate behind a failed registration (`why`), as a configuration error
+/// naming the fix; `None` when the failure looks like the network's (then the worker retries).
 async fn tls_mismatch(url: &str, why: &str) -> Option<RemoteError> {
     let parsed = check_coordinator_url(url).ok()?;
+    if parsed.https && probe::certificate_refused(why) {
+        return Some(RemoteError::Config(format!(
+            "the TLS certificate of coordinator {url} was refused ({why}): --tls-ca must be the authority that \
+             signed the coordinator's --tls-cert (a self-signed certificate marked as a CA cannot serve as its own \
+             server certificate), and --tls-domain the name in it when the URL's host differs"
+        )));
+    }
     if parsed.https {
         return probe::plain_peer(why).then(|| {
             RemoteError::Config(format!(

@@ -48,9 +48,29 @@ pub fn plain_peer(error: &str) -> bool {
     e.contains("invalidcontenttype") || e.contains("corrupt message") || e.contains("wrong version number")
 }
 
+/// Whether a failed TLS connection's error says this worker refused the coordinator's certificate (rustls's
+/// words: wrong authority, wrong name, a CA certificate used as the server's own, expired): a setting to fix,
+/// which retrying cannot.
+pub fn certificate_refused(error: &str) -> bool {
+    error.to_ascii_lowercase().contains("invalid peer certificate")
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn rustls_certificate_errors_are_recognised() {
+        assert!(certificate_refused(
+            "transport error: tls handshake eof: invalid peer certificate: UnknownIssuer"
+        ));
+        assert!(certificate_refused(
+            "invalid peer certificate: Other(CaUsedAsEndEntity)"
+        ));
+        assert!(!certificate_refused(
+            "tcp connect error: Connection refused (os error 111)"
+        ));
+    }
 
     #[test]
     fn tls_records_are_told_from_http2_frames() {
