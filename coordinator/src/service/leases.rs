@@ -171,7 +171,7 @@ pub struct BookStats {
     pub retried: u64,
     /// Batches submitted.
     pub batches: u64,
-    /// Results held for verification (a second worker's run of the same episode was asked for).
+    /// Results held for verification (another party's run of the same episode was asked for).
     pub verifications: u64,
     /// Replicated episodes on which two workers disagreed.
     pub mismatches: u64,
@@ -181,7 +181,7 @@ pub struct BookStats {
 pub struct LeaseBook {
     /// Most attempts per job before a retryable failure fails its batch (at least 1).
     max_attempts: u32,
-    /// Fraction of jobs replicated on a second worker before their result counts (0: none).
+    /// Fraction of jobs replicated before their result counts (0: none): see [`quorum`].
     verify_fraction: f64,
     /// The id the next lease gets; starts at 1 and is never reused, so a re-issued job has a new lease id and
     /// the old lease's late result is dropped.
@@ -252,7 +252,7 @@ impl LeaseBook {
         }
     }
 
-    /// Replicates `fraction` (0 to 1) of the jobs on a second worker before their results count.
+    /// Replicates `fraction` (0 to 1) of the jobs before their results count (see [`quorum`]).
     pub fn set_verify_fraction(&mut self, fraction: f64) {
         self.verify_fraction = fraction.clamp(0.0, 1.0);
     }

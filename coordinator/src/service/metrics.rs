@@ -92,7 +92,7 @@ pub fn render(s: &Snapshot) -> String {
         ("gprl_batches", "Batches submitted by the evolution", s.book.batches),
         (
             "gprl_verified_episodes",
-            "Episodes replicated on a second worker (--verify-fraction)",
+            "Episodes replicated for verification (--verify-fraction)",
             s.book.verifications,
         ),
         (
