@@ -649,3 +649,55 @@ fn connections_that_never_speak_are_closed() {
     assert!(t0.elapsed() < Duration::from_secs(5), "{:?}", t0.elapsed());
     coordinator.kill();
 }
+
+/// The page cannot be made unreachable from one address: 600 connections from 127.0.0.1 that send half a request
+/// head, then a request from 127.0.0.2 (another address on the loopback network). On main 61d0e47 the 600 held
+/// all 128 places for 5 s each, and the request timed out.
+#[test]
+fn one_address_cannot_take_every_place_of_the_page() {
+    use std::io::Write;
+    let _guard = serial();
+    let dir = scratch(TMP, "page-flood");
+    let cfg = write(&dir, "run.toml", SMALL_CARTPOLE);
+    let out = dir.join("run");
+    gprl_tests::train_embedded(bins!(), &["--config", arg(&cfg), "--out", arg(&out), "--threads", "2"]);
+    let mut show = Command::new(bins!().gprl);
+    show.args(["show", arg(&out), "--http", "127.0.0.1:0"]);
+    let mut shown = gprl_tests::Proc::spawn("gprl show", show);
+    let line = shown.wait_for_line("page on http://", Duration::from_secs(30));
+    let port: u16 = line
+        .split("page on http://")
+        .nth(1)
+        .and_then(|rest| rest.split(['/', ' ']).next())
+        .and_then(|addr| addr.rsplit(':').next())
+        .and_then(|p| p.parse().ok())
+        .unwrap_or_else(|| panic!("no port in `{line}`"));
+    let mut flood = Vec::new();
+    for _ in 0..600 {
+        let Ok(mut s) = std::net::TcpStream::connect(("127.0.0.1", port)) else {
+            break;
+        };
+        let _ = s.write_all(b"GET / HTTP/1.1\r\nHost: x\r\n");
+        flood.push(s);
+    }
+    let runtime = tokio::runtime::Runtime::new().unwrap();
+    let t0 = Instant::now();
+    let answer = runtime.block_on(async {
+        use tokio::io::{AsyncReadExt, AsyncWriteExt};
+        let socket = tokio::net::TcpSocket::new_v4().unwrap();
+        socket.bind("127.0.0.2:0".parse().unwrap()).expect("bind 127.0.0.2");
+        let mut s = socket.connect(([127, 0, 0, 1], port).into()).await.expect("connect");
+        s.write_all(b"GET /state HTTP/1.0\r\nHost: x\r\n\r\n").await.unwrap();
+        let mut answer = Vec::new();
+        let read = tokio::time::timeout(Duration::from_secs(4), s.read_to_end(&mut answer)).await;
+        (read.is_ok(), String::from_utf8_lossy(&answer).into_owned())
+    });
+    drop(flood);
+    shown.kill();
+    let (done, text) = answer;
+    assert!(
+        done && text.starts_with("HTTP/1.0 200"),
+        "after {:?}: {text}",
+        t0.elapsed()
+    );
+}

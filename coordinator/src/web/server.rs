@@ -7,8 +7,9 @@
 //! token, as `?token=…` (then a cookie keeps it for the page's other requests), a `gprl_token` cookie or an
 //! `Authorization: Bearer …` header.
 
+use std::collections::HashMap;
 use std::convert::Infallible;
-use std::net::SocketAddr;
+use std::net::{IpAddr, SocketAddr};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -42,8 +43,12 @@ const TOKEN_COOKIE: &str = "gprl_token";
 /// Most connections served at once (pages, their assets, scrapes); one more waits for a free place.
 const MAX_CONNECTIONS: usize = 128;
 
-/// How long a request head may take to arrive.
-const HEAD_TIMEOUT: Duration = Duration::from_secs(5);
+/// Most connections from one address at once: a browser opens a handful, so one host that holds more (half-sent
+/// heads, before any token check) cannot take every place.
+const MAX_PER_ADDRESS: usize = 16;
+
+/// How long a request head may take to arrive: short, since it comes before the token is checked.
+const HEAD_TIMEOUT: Duration = Duration::from_secs(2);
 
 /// A comment line sent to an idle event stream this often keeps proxies from closing it.
 const KEEP_ALIVE: Duration = Duration::from_secs(15);
@@ -206,9 +211,10 @@ fn router(app: App) -> Router {
 }
 
 /// Accepts connections until `stopped`, each served by hyper on a task of its own (at most
-/// [`MAX_CONNECTIONS`] at once).
+/// [`MAX_CONNECTIONS`] at once, [`MAX_PER_ADDRESS`] of one address: more are closed at once).
 async fn accept(listener: tokio::net::TcpListener, app: Router, mut stopped: watch::Receiver<bool>) {
     let places = Arc::new(tokio::sync::Semaphore::new(MAX_CONNECTIONS));
+    let by_address: Arc<Mutex<HashMap<IpAddr, usize>>> = Arc::default();
     loop {
         let place = tokio::select! {
             _ = stopped.changed() => return,
@@ -221,18 +227,36 @@ async fn accept(listener: tokio::net::TcpListener, app: Router, mut stopped: wat
             _ = stopped.changed() => return,
             accepted = listener.accept() => accepted,
         };
-        let Ok((stream, _)) = accepted else {
+        let Ok((stream, peer)) = accepted else {
             // E.g. out of file descriptors: wait a little instead of spinning.
             tokio::time::sleep(Duration::from_millis(50)).await;
             continue;
         };
+        let ip = peer.ip();
+        {
+            let mut held = by_address.lock().unwrap_or_else(|e| e.into_inner());
+            let n = held.entry(ip).or_default();
+            if *n >= MAX_PER_ADDRESS {
+                // Dropping the stream closes it; the place goes back at once.
+                continue;
+            }
+            *n += 1;
+        }
         let service = TowerToHyperService::new(app.clone());
+        let by_address = Arc::clone(&by_address);
         tokio::spawn(async move {
             let connection = http1::Builder::new()
                 .timer(TokioTimer::new())
                 .header_read_timeout(HEAD_TIMEOUT)
                 .serve_connection(TokioIo::new(stream), service);
             let _ = connection.await;
+            let mut held = by_address.lock().unwrap_or_else(|e| e.into_inner());
+            if let Some(n) = held.get_mut(&ip) {
+                *n -= 1;
+                if *n == 0 {
+                    held.remove(&ip);
+                }
+            }
             drop(place);
         });
     }
