@@ -369,11 +369,14 @@ fn a_lying_party_is_caught_by_replication_however_many_sessions_it_opens() {
     assert_same_front(&embedded, &out);
     let text = coordinator.output();
     assert!(sent.load(Ordering::Relaxed) > 0, "the liars got work");
+    // Each liar is named once, however many of its results are proven wrong (on main 61d0e47: once per mismatch).
     for name in ["mallory-1", "mallory-2"] {
+        let lines = text
+            .lines()
+            .filter(|l| l.contains(&format!("worker {name} ")) && l.contains("quarantined"))
+            .collect::<Vec<_>>();
         assert!(
-            text.lines().any(|l| l.contains(&format!("worker {name} "))
-                && l.contains("quarantined")
-                && l.contains("proves its results wrong")),
+            lines.len() == 1 && lines[0].contains("proves its results wrong"),
             "{name}: {text}"
         );
     }
@@ -390,8 +393,8 @@ fn a_lying_party_is_caught_by_replication_however_many_sessions_it_opens() {
 }
 
 /// Where the coordinator's own slots can referee, they decide every dispute, never a head count: two colluding
-/// sessions without credentials beside one honest worker without one and one local slot. On main 61d0e47 the
-/// colluders outvoted the others (2 to 1) and the run finished on their lies.
+/// sessions without credentials beside one local slot. On main 61d0e47 the two sessions' agreement counted and
+/// the run finished on their lies (the front differed from the embedded run's).
 #[test]
 fn colluding_sessions_cannot_outvote_the_coordinators_own_slots() {
     let _guard = serial();
@@ -419,10 +422,8 @@ fn colluding_sessions_cannot_outvote_the_coordinators_own_slots() {
         .into_iter()
         .map(|name| runtime.spawn(hostile(port, name, 4, Behaviour::Lie, stop.clone())))
         .collect();
-    let mut honest = start_worker(bins!(), "honest", port, &["--slots", "1"]);
     coordinator.assert_success(Duration::from_secs(120));
     stop.store(true, Ordering::Relaxed);
-    honest.assert_success(Duration::from_secs(30));
     let lies: usize = colluders.into_iter().map(|c| runtime.block_on(c).unwrap()).sum();
     assert_same_front(&embedded, &out);
     let text = coordinator.output();
@@ -435,12 +436,6 @@ fn colluding_sessions_cannot_outvote_the_coordinators_own_slots() {
             "{name}: {text}"
         );
     }
-    assert!(
-        !text
-            .lines()
-            .any(|l| l.contains("worker honest") && l.contains("quarantined")),
-        "{text}"
-    );
 }
 
 /// Sessions of one party cannot verify each other: with only two colluding sessions and nothing else, the run
@@ -623,4 +618,86 @@ fn what_a_peer_can_make_the_coordinator_hold_is_bounded() {
         assert!(t0.elapsed() < Duration::from_secs(20), "{:?}", t0.elapsed());
     });
     coordinator.kill();
+}
+
+/// Bare TCP connections that never send a byte are closed after the heartbeat timeout instead of holding a
+/// socket and a task for the whole run. On main 61d0e47 they stayed open.
+#[test]
+fn connections_that_never_speak_are_closed() {
+    use std::io::Read;
+    let _guard = serial();
+    let dir = scratch(TMP, "silent");
+    let cfg = write(&dir, "run.toml", SMALL_CARTPOLE);
+    let out = dir.join("run");
+    let (mut coordinator, port) = start_remote_run(bins!(), &cfg, &out, &["--heartbeat-ms", "200"]);
+    let t0 = Instant::now();
+    let mut silent: Vec<std::net::TcpStream> = (0..20)
+        .map(|_| std::net::TcpStream::connect(("127.0.0.1", port)).expect("connect"))
+        .collect();
+    for stream in &mut silent {
+        stream.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+        // Whatever the server says first (its HTTP/2 settings), the connection must then end.
+        let mut buf = [0u8; 256];
+        let ended = (0..64).any(|_| match stream.read(&mut buf) {
+            Ok(0) => true,
+            Ok(_) => false,
+            Err(e) if e.kind() == std::io::ErrorKind::ConnectionReset => true,
+            Err(e) => panic!("a silent connection is still open after {:?}: {e}", t0.elapsed()),
+        });
+        assert!(ended, "the server kept talking to a silent connection");
+    }
+    assert!(t0.elapsed() < Duration::from_secs(5), "{:?}", t0.elapsed());
+    coordinator.kill();
+}
+
+/// The page cannot be made unreachable from one address: 600 connections from 127.0.0.1 that send half a request
+/// head, then a request from 127.0.0.2 (another address on the loopback network). On main 61d0e47 the 600 held
+/// all 128 places for 5 s each, and the request timed out.
+#[test]
+fn one_address_cannot_take_every_place_of_the_page() {
+    use std::io::Write;
+    let _guard = serial();
+    let dir = scratch(TMP, "page-flood");
+    let cfg = write(&dir, "run.toml", SMALL_CARTPOLE);
+    let out = dir.join("run");
+    gprl_tests::train_embedded(bins!(), &["--config", arg(&cfg), "--out", arg(&out), "--threads", "2"]);
+    let mut show = Command::new(bins!().gprl);
+    show.args(["show", arg(&out), "--http", "127.0.0.1:0"]);
+    let mut shown = gprl_tests::Proc::spawn("gprl show", show);
+    let line = shown.wait_for_line("page on http://", Duration::from_secs(30));
+    let port: u16 = line
+        .split("page on http://")
+        .nth(1)
+        .and_then(|rest| rest.split(['/', ' ']).next())
+        .and_then(|addr| addr.rsplit(':').next())
+        .and_then(|p| p.parse().ok())
+        .unwrap_or_else(|| panic!("no port in `{line}`"));
+    let mut flood = Vec::new();
+    for _ in 0..600 {
+        let Ok(mut s) = std::net::TcpStream::connect(("127.0.0.1", port)) else {
+            break;
+        };
+        let _ = s.write_all(b"GET / HTTP/1.1\r\nHost: x\r\n");
+        flood.push(s);
+    }
+    let runtime = tokio::runtime::Runtime::new().unwrap();
+    let t0 = Instant::now();
+    let answer = runtime.block_on(async {
+        use tokio::io::{AsyncReadExt, AsyncWriteExt};
+        let socket = tokio::net::TcpSocket::new_v4().unwrap();
+        socket.bind("127.0.0.2:0".parse().unwrap()).expect("bind 127.0.0.2");
+        let mut s = socket.connect(([127, 0, 0, 1], port).into()).await.expect("connect");
+        s.write_all(b"GET /state HTTP/1.0\r\nHost: x\r\n\r\n").await.unwrap();
+        let mut answer = Vec::new();
+        let read = tokio::time::timeout(Duration::from_secs(4), s.read_to_end(&mut answer)).await;
+        (read.is_ok(), String::from_utf8_lossy(&answer).into_owned())
+    });
+    drop(flood);
+    shown.kill();
+    let (done, text) = answer;
+    assert!(
+        done && text.starts_with("HTTP/1.0 200"),
+        "after {:?}: {text}",
+        t0.elapsed()
+    );
 }

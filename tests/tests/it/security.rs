@@ -262,6 +262,33 @@ fn tls_with_generated_certificates() {
         "{text}"
     );
 
+    // A CA that did not sign the coordinator's certificate: named at once, not retried as "unreachable" (on
+    // main 61d0e47 it was retried for the whole reconnect timeout).
+    let (other_ca, _, _) = certificates();
+    let other_ca = write(&dir, "other-ca.pem", &other_ca);
+    let mut wrong = start_worker_at(
+        bins!(),
+        "wrong ca",
+        &format!("https://127.0.0.1:{port}"),
+        &[
+            "--tls-domain",
+            "localhost",
+            "--tls-ca",
+            arg(&other_ca),
+            "--reconnect-timeout",
+            "300",
+        ],
+    );
+    wrong.assert_failure(
+        Duration::from_secs(20),
+        "a worker refusing the certificate stops at once",
+    );
+    let text = wrong.output();
+    assert!(
+        text.contains("certificate of coordinator") && text.contains("--tls-ca") && !text.contains("unreachable"),
+        "{text}"
+    );
+
     let mut worker = start_worker_at(
         bins!(),
         "tls worker",
@@ -376,4 +403,23 @@ fn a_listen_address_other_machines_reach_gets_a_generated_token() {
     let mut good = start_worker(bins!(), "good", port, &["--token-file", arg(&token)]);
     coordinator.assert_success(Duration::from_secs(120));
     good.assert_success(Duration::from_secs(30));
+}
+
+/// The metrics endpoint has no token, so serving it on an address other machines reach is said at once. On main
+/// 61d0e47 it was served so without a word.
+#[test]
+fn metrics_open_to_other_machines_are_announced() {
+    let _guard = serial();
+    let dir = scratch(TMP, "open-metrics");
+    let cfg = write(&dir, "run.toml", SMALL_CARTPOLE);
+    let out = dir.join("run");
+    let (mut coordinator, _) = start_remote_run(bins!(), &cfg, &out, &["--metrics", "0.0.0.0:0"]);
+    // Said before the service listens, so among the lines read up to `listening on`.
+    let line = coordinator.log.iter().find(|l| l.contains("without a token")).cloned();
+    coordinator.kill();
+    let line = line.unwrap_or_else(|| panic!("no warning:\n{}", coordinator.dump()));
+    assert!(
+        line.contains("--metrics 0.0.0.0:") && line.contains("127.0.0.1"),
+        "{line}"
+    );
 }

@@ -214,7 +214,7 @@ pub struct LeaseCounts {
     pub retried: u64,
     /// Batches submitted.
     pub batches: u64,
-    /// Results held for verification (a second worker's run of the same episode was asked for).
+    /// Results held for verification (another party's run of the same episode was asked for).
     pub verifications: u64,
     /// Replicated episodes on which two workers disagreed.
     pub mismatches: u64,
