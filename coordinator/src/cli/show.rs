@@ -56,15 +56,18 @@ pub(super) fn run(a: ShowArgs) -> Result<ExitCode> {
     if let Some(http) = &a.http {
         let addr = parse_addr("--http", http)?;
         let token = page_token(&addr, None, &dir.path)?;
-        if let Some((_, path)) = &token {
-            errln!(
-                "--http {addr} is reachable from other machines: the page needs the run's token, in {}; open                  http://HOST:{}/?token=TOKEN once (a cookie keeps it)",
-                path.display(),
-                addr.port()
-            );
-        }
-        crate::web::show(&dir.path, addr, token.map(|(t, _)| t), |addr| {
-            errln!("page on http://{addr}/ (Ctrl-C to stop)");
+        let token_file = token.as_ref().map(|(_, path)| path.clone());
+        crate::web::show(&dir.path, addr, token.map(|(t, _)| t), |bound| {
+            // Said once the page listens: `--http 0.0.0.0:0` has its port only then.
+            if let Some(path) = &token_file {
+                errln!(
+                    "--http {bound} is reachable from other machines: the page needs the run's token, in {}; open \
+                     http://HOST:{}/?token=TOKEN once (a cookie keeps it)",
+                    path.display(),
+                    bound.port()
+                );
+            }
+            errln!("page on http://{bound}/ (Ctrl-C to stop)");
         })?;
         return Ok(ExitCode::SUCCESS);
     }

@@ -161,14 +161,11 @@ fn live_view(
         http,
         ..crate::web::LiveOptions::default()
     };
+    let mut token_file = None;
     if let Some(addr) = &http {
         let token = page_token(addr, a.evaluator.distributed.token_file.as_deref(), &dir.path)?;
         if let Some((token, path)) = token {
-            errln!(
-                "--http {addr} is reachable from other machines: the page needs the run's token, in {}; open                  http://HOST:{}/?token=TOKEN once (a cookie keeps it)",
-                path.display(),
-                addr.port()
-            );
+            token_file = Some(path);
             live_opts.token = Some(token);
         }
         if let Some(d) = &mut opts.distributed
@@ -179,6 +176,15 @@ fn live_view(
         }
     }
     let live = crate::web::Live::start(live_opts)?;
+    // Said once the page listens: `--http 0.0.0.0:0` has its port only then.
+    if let (Some(path), Some(addr)) = (&token_file, live.addr()) {
+        errln!(
+            "--http {addr} is reachable from other machines: the page needs the run's token, in {}; open \
+             http://HOST:{}/?token=TOKEN once (a cookie keeps it)",
+            path.display(),
+            addr.port()
+        );
+    }
     if let Some(addr) = live.addr() {
         // A machine-readable line: tests and scripts read the address from it.
         errln!("page on http://{addr}/");

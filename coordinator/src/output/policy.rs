@@ -13,9 +13,7 @@ use gprl_core::envs::EnvSpec;
 use serde::{Deserialize, Serialize};
 
 use gprl_engine::finish::pick::PickRule;
-use gprl_engine::genome::linear::LinearProgram;
-use gprl_engine::genome::tree::Team;
-use gprl_engine::genome::{Genome, GenomeKind, SavedGenome, Shape};
+use gprl_engine::genome::{Genome, GenomeKind, GenomeVisitor, SavedGenome, Shape};
 
 /// The contents of `policy.json`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -144,10 +142,15 @@ impl PolicyFile {
     /// The bytecode to run, once everything the file says of it is derived again from its genome (see the module
     /// doc); the first difference is the error.
     pub fn verify(&self) -> Result<Vec<u8>, PolicyError> {
-        match self.genome_kind {
-            GenomeKind::Tree => self.verify_with::<Team>(),
-            GenomeKind::Linear => self.verify_with::<LinearProgram>(),
+        /// [`PolicyFile::verify`] once the genome is known.
+        struct Verify<'a>(&'a PolicyFile);
+        impl GenomeVisitor for Verify<'_> {
+            type Output = Result<Vec<u8>, PolicyError>;
+            fn visit<G: Genome>(self) -> Self::Output {
+                self.0.verify_with::<G>()
+            }
         }
+        self.genome_kind.visit(Verify(self))
     }
 
     /// [`PolicyFile::verify`] for a known genome.

@@ -68,10 +68,8 @@ impl EventLog {
         text.push('\n');
         let written = match &mut self.file {
             Some(file) => file.write_all(text.as_bytes()),
-            None => std::fs::OpenOptions::new()
-                .create(true)
-                .append(true)
-                .open(&self.path)
+            None => drop_cut_line(&self.path)
+                .and_then(|()| std::fs::OpenOptions::new().create(true).append(true).open(&self.path))
                 .and_then(|mut file| {
                     // One write per line, so a reader never sees half an event (appends of one buffer are atomic).
                     file.write_all(text.as_bytes())?;
@@ -89,6 +87,24 @@ impl EventLog {
         }
         line
     }
+}
+
+/// Cuts a last line without its newline off the log at `path` (a write the disk could not finish, e.g. when it
+/// was full): the log then holds whole events only, and the resumed run's first event starts a line of its own.
+fn drop_cut_line(path: &Path) -> std::io::Result<()> {
+    let bytes = match std::fs::read(path) {
+        Ok(bytes) => bytes,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) => return Err(e),
+    };
+    if bytes.last().is_none_or(|&b| b == b'\n') {
+        return Ok(());
+    }
+    let whole = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(path)?
+        .set_len(whole as u64)
 }
 
 /// The object of one event at `time` (`fields` override nothing: the three common keys are set last).
@@ -155,6 +171,24 @@ mod tests {
     fn check(secs: u64, millis: u64, expected: &str) {
         let t = UNIX_EPOCH + Duration::from_secs(secs) + Duration::from_millis(millis);
         assert_eq!(rfc3339(t), expected, "{secs} s");
+    }
+
+    #[test]
+    fn a_cut_off_last_line_is_dropped_before_the_next_event() {
+        let dir = std::env::temp_dir().join(format!("gprl-events-cut-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join(EVENTS_FILE);
+        // What a full disk left: one whole event, then half of the next.
+        std::fs::write(&path, "{\"event\":\"run_started\"}\n{\"event\":\"gener").unwrap();
+        let mut log = EventLog::new(&dir);
+        log.append("resumed", Some(3), Value::Null);
+        let text = std::fs::read_to_string(&path).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines.len(), 2, "{text}");
+        assert_eq!(lines[0], "{\"event\":\"run_started\"}");
+        let last: Value = serde_json::from_str(lines[1]).unwrap();
+        assert_eq!(last["event"], "resumed");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

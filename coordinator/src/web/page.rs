@@ -13,9 +13,7 @@ use crate::output::run_info::RunInfo;
 use crate::output::{RunDir, read_json};
 use crate::service::Snapshot;
 use gprl_engine::checkpoint::{CHECKPOINT_FILE, Checkpoint};
-use gprl_engine::genome::linear::LinearProgram;
-use gprl_engine::genome::tree::Team;
-use gprl_engine::genome::{Genome, GenomeKind, Shape};
+use gprl_engine::genome::{Genome, GenomeVisitor, Shape};
 use gprl_engine::history::HistoryRow;
 use gprl_engine::population::Individual;
 use gprl_engine::progress::{GenerationDetail, GenerationReport, RunStart};
@@ -386,10 +384,15 @@ impl PageState {
                 page.evaluator = run.evaluator;
             }
         } else {
-            let front = match ck.genome {
-                GenomeKind::Tree => checkpoint_front::<Team>(&ck),
-                GenomeKind::Linear => checkpoint_front::<LinearProgram>(&ck),
-            };
+            /// The checkpoint's front once the genome is known.
+            struct Front<'a>(&'a Checkpoint);
+            impl GenomeVisitor for Front<'_> {
+                type Output = Vec<FrontEntry>;
+                fn visit<G: Genome>(self) -> Self::Output {
+                    checkpoint_front::<G>(self.0)
+                }
+            }
+            let front = ck.genome.visit(Front(&ck));
             page.front = front.iter().map(FrontPoint::of).collect();
         }
         if let Some(last) = ck.history.last() {

@@ -369,16 +369,19 @@ fn a_lying_party_is_caught_by_replication_however_many_sessions_it_opens() {
     assert_same_front(&embedded, &out);
     let text = coordinator.output();
     assert!(sent.load(Ordering::Relaxed) > 0, "the liars got work");
-    // Each liar is named once, however many of its results are proven wrong (on main 61d0e47: once per mismatch).
+    // Each liar is named once, however many of its results are proven wrong (on main 61d0e47: once per mismatch):
+    // once in the log (WARN) and once on the terminal's line of worker events (`gprl: worker …`).
     for name in ["mallory-1", "mallory-2"] {
-        let lines = text
-            .lines()
-            .filter(|l| l.contains(&format!("worker {name} ")) && l.contains("quarantined"))
-            .collect::<Vec<_>>();
-        assert!(
-            lines.len() == 1 && lines[0].contains("proves its results wrong"),
-            "{name}: {text}"
-        );
+        for channel in ["WARN", "gprl: worker"] {
+            let lines = text
+                .lines()
+                .filter(|l| l.contains(channel) && l.contains(&format!("worker {name} ")) && l.contains("quarantined"))
+                .collect::<Vec<_>>();
+            assert!(
+                lines.len() == 1 && lines[0].contains("proves its results wrong"),
+                "{name} ({channel}): {text}"
+            );
+        }
     }
     assert!(
         !text

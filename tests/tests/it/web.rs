@@ -239,6 +239,7 @@ fn a_page_on_an_open_address_needs_the_runs_token() {
     let mut show = Command::new(bins!().gprl);
     show.args(["show", arg(&out), "--http", "0.0.0.0:0"]);
     let mut shown = Proc::spawn("gprl show", show);
+    let warned = shown.wait_for_line("needs the run's token", Duration::from_secs(30));
     let line = shown.wait_for_line("page on http://", Duration::from_secs(30));
     let url = page_url(&line);
     let port: u16 = url
@@ -248,6 +249,8 @@ fn a_page_on_an_open_address_needs_the_runs_token() {
         .unwrap()
         .parse()
         .expect("a port");
+    // The warning names the port the page got, not the 0 that was asked for (on 61d0e47: "HOST:0").
+    assert!(warned.contains(&format!("http://HOST:{port}/?token=TOKEN")), "{warned}");
     let token = std::fs::read_to_string(out.join("worker-token")).expect("a generated token");
     let token = token.trim();
     let refused = get(port, "/", "");
