@@ -3,12 +3,8 @@
 //! the test apart) never exceeds it, whatever the genome and the final phase; a budget that buys nothing, one
 //! given beside `evolution.generations`, and one with MAP-Elites are refused naming the key.
 
-use gprl_coordinator::embedded::EmbeddedEvaluator;
-use gprl_coordinator::output::RunDir;
-use gprl_coordinator::session::{self, StopFlag, TrainOutcome};
-use gprl_core::envs;
+use crate::common::finished_run;
 use gprl_engine::config::{ConfigError, RunConfig};
-use gprl_engine::progress::Silent;
 
 /// A small configuration for `env_id` with the budget `episodes` and the extra TOML `extra`.
 fn config(env_id: &str, genome: &str, episodes: u64, extra: &str) -> Result<RunConfig, ConfigError> {
@@ -21,29 +17,20 @@ fn config(env_id: &str, genome: &str, episodes: u64, extra: &str) -> Result<RunC
 
 /// Trains `cfg` and returns run.json's spend against the budget, its budget, and its training episodes.
 fn spend(cfg: &RunConfig, name: &str) -> (u64, u64, u64) {
-    let env = envs::make(&cfg.env.id).unwrap().spec().clone();
-    let dir = RunDir::new(std::env::temp_dir().join(format!("gprl-budget-{name}-{}", std::process::id())));
-    let _ = std::fs::remove_dir_all(&dir.path);
-    let outcome = session::train(
-        cfg,
-        &env,
-        &EmbeddedEvaluator::new(2),
-        &dir,
-        &StopFlag::new(),
-        &mut Silent,
-    )
-    .unwrap();
-    let TrainOutcome::Finished(summary) = outcome else {
-        panic!("{name}: the run stopped")
-    };
-    let run = summary.run;
-    std::fs::remove_dir_all(&dir.path).unwrap();
+    let run = finished_run(cfg, &format!("budget-{name}"), 2).run;
     assert_eq!(
         run.budget_spent,
         run.train_episodes + run.validation_episodes + run.tuning_episodes,
         "{name}"
     );
     (run.budget_spent, run.budget_episodes, run.train_episodes)
+}
+
+/// The error of the configuration `text` for `env_id`.
+fn refused(env_id: &str, text: &str) -> String {
+    RunConfig::build(Some(env_id), Some(("b.toml", text)), None)
+        .unwrap_err()
+        .to_string()
 }
 
 #[test]
@@ -88,27 +75,18 @@ fn a_budget_that_buys_nothing_or_says_what_generations_do_is_refused() {
         err.starts_with("budget.episodes = 30: buys no generation after the initial one"),
         "{err}"
     );
-    let err = RunConfig::build(
-        Some("CartPole-v1"),
-        Some(("b.toml", "[budget]\nepisodes = 100000\n[evolution]\ngenerations = 40\n")),
-        None,
-    )
-    .unwrap_err()
-    .to_string();
+    let err = refused(
+        "CartPole-v1",
+        "[budget]\nepisodes = 100000\n[evolution]\ngenerations = 40\n",
+    );
     assert!(
         err.contains("budget.episodes = 100000: decides evolution.generations, which b.toml also gives (40)"),
         "{err}"
     );
-    let err = RunConfig::build(
-        Some("Hopper-v5"),
-        Some((
-            "b.toml",
-            "[budget]\nepisodes = 100000\n[evolution]\nselection = \"map_elites\"\n",
-        )),
-        None,
-    )
-    .unwrap_err()
-    .to_string();
+    let err = refused(
+        "Hopper-v5",
+        "[budget]\nepisodes = 100000\n[evolution]\nselection = \"map_elites\"\n",
+    );
     assert!(
         err.contains("budget.episodes = 100000: a budget is not planned for MAP-Elites yet"),
         "{err}"

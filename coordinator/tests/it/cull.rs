@@ -3,12 +3,8 @@
 //! counts them in `run.json`, and its result is the same for any number of threads; off, the configuration
 //! file is as before.
 
-use gprl_coordinator::embedded::EmbeddedEvaluator;
-use gprl_coordinator::output::RunDir;
-use gprl_coordinator::session::{self, RunSummary, StopFlag, TrainOutcome};
-use gprl_core::envs;
+use crate::common::finished_run;
 use gprl_engine::config::RunConfig;
-use gprl_engine::progress::Silent;
 
 /// A small configuration for `env_id` and `genome` with the duplicates culled.
 fn config(env_id: &str, genome: &str) -> RunConfig {
@@ -19,26 +15,12 @@ fn config(env_id: &str, genome: &str) -> RunConfig {
     RunConfig::build(Some(env_id), Some(("cull.toml", &text)), None).unwrap()
 }
 
-/// Trains `cfg` on `threads` threads.
-fn train(cfg: &RunConfig, name: &str, threads: usize) -> Box<RunSummary> {
-    let env = envs::make(&cfg.env.id).unwrap().spec().clone();
-    let dir = RunDir::new(std::env::temp_dir().join(format!("gprl-cull-{name}-{threads}-{}", std::process::id())));
-    let _ = std::fs::remove_dir_all(&dir.path);
-    let eval = EmbeddedEvaluator::new(threads);
-    let outcome = session::train(cfg, &env, &eval, &dir, &StopFlag::new(), &mut Silent).unwrap();
-    std::fs::remove_dir_all(&dir.path).unwrap();
-    match outcome {
-        TrainOutcome::Finished(summary) => summary,
-        TrainOutcome::Stopped { .. } => panic!("{name}: stopped"),
-    }
-}
-
 #[test]
 fn culled_offspring_save_their_first_episodes_and_the_run_stays_a_function_of_its_seed() {
     for (env_id, genome) in [("CartPole-v1", "tree"), ("Acrobot-v1", "linear")] {
         let cfg = config(env_id, genome);
-        let one = train(&cfg, env_id, 1);
-        let two = train(&cfg, env_id, 2);
+        let one = finished_run(&cfg, env_id, 1);
+        let two = finished_run(&cfg, env_id, 2);
         assert_eq!(one.front, two.front, "{env_id}");
         assert_eq!(one.policy, two.policy, "{env_id}");
         let run = &one.run;

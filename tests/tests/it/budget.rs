@@ -15,19 +15,20 @@ fn episodes_buys_generations_and_run_json_shows_the_spend() {
     let dir = scratch(env!("CARGO_TARGET_TMPDIR"), "budget");
     let cfg = write(&dir, "small.toml", SMALL);
     let out = dir.join("run");
-    let run = Command::new(GPRL)
-        .args([
-            "train",
-            "--env",
-            "CartPole-v1",
-            "--config",
-            arg(&cfg),
-            "--episodes",
-            "1000",
-        ])
-        .args(["--out", arg(&out), "--threads", "2", "--no-tensorboard"])
-        .output()
-        .unwrap();
+    let train = |extra: &[&str]| {
+        let mut args = vec!["train", "--env", "CartPole-v1", "--config", arg(&cfg)];
+        args.extend_from_slice(extra);
+        Command::new(GPRL).args(args).output().unwrap()
+    };
+    let run = train(&[
+        "--episodes",
+        "1000",
+        "--out",
+        arg(&out),
+        "--threads",
+        "2",
+        "--no-tensorboard",
+    ]);
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
     // 24 + 4·6 = 48 episodes per generation after the initial 24 + 24: 19 generations after it fit in 1000 (48 · 20 = 960).
     let config = std::fs::read_to_string(out.join("config.toml")).unwrap();
@@ -38,33 +39,15 @@ fn episodes_buys_generations_and_run_json_shows_the_spend() {
     assert_eq!(info["budget_spent"], info["train_episodes"]);
     assert!(info["budget_spent"].as_u64().unwrap() <= 1000, "{info}");
 
-    let refused = |args: &[&str]| {
-        let out = Command::new(GPRL).args(args).output().unwrap();
+    let refused = |out: std::process::Output| {
         assert!(!out.status.success());
         String::from_utf8_lossy(&out.stderr).into_owned()
     };
-    let err = refused(&["train", "--env", "CartPole-v1", "--episodes", "0", "--print-config"]);
+    let err = refused(train(&["--episodes", "0", "--print-config"]));
     assert!(err.contains("--episodes must be at least 1"), "{err}");
-    let err = refused(&[
-        "train",
-        "--env",
-        "CartPole-v1",
-        "--episodes",
-        "900",
-        "--generations",
-        "4",
-    ]);
+    let err = refused(train(&["--episodes", "900", "--generations", "4"]));
     assert!(err.contains("--generations") && err.contains("--episodes"), "{err}");
-    let err = refused(&[
-        "train",
-        "--env",
-        "CartPole-v1",
-        "--config",
-        arg(&cfg),
-        "--episodes",
-        "40",
-        "--print-config",
-    ]);
+    let err = refused(train(&["--episodes", "40", "--print-config"]));
     assert!(
         err.contains("budget.episodes = 40: buys no generation after the initial one"),
         "{err}"

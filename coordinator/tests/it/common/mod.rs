@@ -1,7 +1,26 @@
 //! Helpers shared by the coordinator's integration tests (each test file that needs one says `mod common;`).
 
-use gprl_coordinator::session::StopFlag;
-use gprl_engine::progress::{GenerationReport, Progress, RunStart};
+use gprl_coordinator::embedded::EmbeddedEvaluator;
+use gprl_coordinator::output::RunDir;
+use gprl_coordinator::session::{self, RunSummary, StopFlag, TrainOutcome};
+use gprl_core::envs;
+use gprl_engine::config::RunConfig;
+use gprl_engine::progress::{GenerationReport, Progress, RunStart, Silent};
+
+/// Trains `cfg` to its end on `threads` embedded threads in a scratch directory named after `name` (removed
+/// afterwards) and returns what it produced.
+pub fn finished_run(cfg: &RunConfig, name: &str, threads: usize) -> Box<RunSummary> {
+    let env = envs::make(&cfg.env.id).unwrap().spec().clone();
+    let dir = RunDir::new(std::env::temp_dir().join(format!("gprl-it-{name}-{threads}-{}", std::process::id())));
+    let _ = std::fs::remove_dir_all(&dir.path);
+    let eval = EmbeddedEvaluator::new(threads);
+    let outcome = session::train(cfg, &env, &eval, &dir, &StopFlag::new(), &mut Silent).unwrap();
+    std::fs::remove_dir_all(&dir.path).unwrap();
+    match outcome {
+        TrainOutcome::Finished(summary) => summary,
+        TrainOutcome::Stopped { .. } => panic!("{name}: the run stopped"),
+    }
+}
 
 /// A progress that sets the stop flag once a given generation is reported: the run stops after that generation,
 /// with its checkpoint, as on a SIGINT between generations.
