@@ -160,25 +160,11 @@ pub fn resume_from(
             dir,
         )
     })?;
-    if ck.genome != ck.config.genome.kind {
-        // Said before the lock is taken, as the engine would say it.
-        return Err(TrainError::of(
-            dispatch::restored(ck, NoRun).expect_err("a genome mismatch is refused"),
-            dir,
-        ));
-    }
+    // Said before the lock is taken.
+    dispatch::check_genome(&ck).map_err(|e| TrainError::of(e.into(), dir))?;
     let dir = &dir.locked(false)?;
     let session = Session::new(dir, evaluator, stop, progress, false);
     dispatch::restored(ck, session).map_err(|e| TrainError::of(e, dir))?
-}
-
-/// A visitor that drives nothing (only for errors found before an engine exists).
-struct NoRun;
-
-impl RunVisitor for NoRun {
-    type Output = ();
-
-    fn visit<G: Genome, S: Search<G>>(self, _: Engine<G, S>) {}
 }
 
 /// A run in its directory: what [`train`] and [`resume_from`] hand the engine's dispatch.

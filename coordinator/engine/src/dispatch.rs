@@ -76,17 +76,22 @@ pub fn fresh<V: RunVisitor>(cfg: &RunConfig, env: &EnvSpec, visitor: V) -> Resul
 /// The engine of the run checkpointed as `ck`, restored, handed to `visitor`. The caller has checked the
 /// checkpoint ([`Checkpoint::check`]) and its configuration.
 pub fn restored<V: RunVisitor>(ck: Checkpoint, visitor: V) -> Result<V::Output, RunError> {
-    if ck.genome != ck.config.genome.kind {
-        return Err(CheckpointError::Inconsistent {
-            problem: format!(
-                "its members are {} genomes but its configuration's genome.kind is {}",
-                ck.genome.as_str(),
-                ck.config.genome.kind.as_str()
-            ),
-        }
-        .into());
-    }
+    check_genome(&ck)?;
     ck.genome.visit(Restored { ck, visitor })
+}
+
+/// That `ck`'s members are the genome its configuration names (a resumed run needs both to agree).
+pub fn check_genome(ck: &Checkpoint) -> Result<(), CheckpointError> {
+    if ck.genome == ck.config.genome.kind {
+        return Ok(());
+    }
+    Err(CheckpointError::Inconsistent {
+        problem: format!(
+            "its members are {} genomes but its configuration's genome.kind is {}",
+            ck.genome.as_str(),
+            ck.config.genome.kind.as_str()
+        ),
+    })
 }
 
 /// [`fresh`] once the genome is known.

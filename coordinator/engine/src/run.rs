@@ -338,25 +338,23 @@ impl<G: Genome, S: Search<G>> Engine<G, S> {
     }
 
     /// The run checkpointed as `ck`, its members (and archive) restored into `search`.
-    pub fn restored(ck: Checkpoint, mut search: S) -> Result<Engine<G, S>, RunError> {
+    pub fn restored(mut ck: Checkpoint, mut search: S) -> Result<Engine<G, S>, RunError> {
         let shape = Shape::of(&ck.env);
+        // The members are rebuilt from the saved ones, which are not needed after.
+        let (population, archive) = (std::mem::take(&mut ck.population), ck.archive.take());
+        let env_id = ck.env.id.clone();
         let restore = |saved: SavedIndividual| {
             let id = saved.id;
             Individual::<G>::restore(saved, &shape).map_err(|error| RunError::Compile {
                 id,
-                env: ck.env.id.clone(),
+                env: env_id.clone(),
                 error,
             })
         };
-        let members = ck
-            .population
-            .iter()
-            .cloned()
-            .map(restore)
-            .collect::<Result<Vec<_>, _>>()?;
-        let archive = match &ck.archive {
+        let members = population.into_iter().map(restore).collect::<Result<Vec<_>, _>>()?;
+        let archive = match archive {
             None => None,
-            Some(list) => Some(list.iter().cloned().map(restore).collect::<Result<Vec<_>, _>>()?),
+            Some(list) => Some(list.into_iter().map(restore).collect::<Result<Vec<_>, _>>()?),
         };
         search
             .restore_at(ck.generation, members, archive)
@@ -413,8 +411,6 @@ impl<G: Genome, S: Search<G>> Engine<G, S> {
     /// Starts this session: plans the training's episodes and says so ([`Progress::start`]).
     pub fn begin(&mut self, ctx: &mut Context<'_>) {
         let e = &self.cfg.evolution;
-        let ot = &self.cfg.offspring_tuning;
-        let tuning_generations = (1..=e.generations).filter(|&g| ot.tunes_in(g)).count() as u64;
         self.planned = self
             .state
             .search
@@ -424,7 +420,7 @@ impl<G: Genome, S: Search<G>> Engine<G, S> {
                     .schedule
                     .total_episodes(e.generations, e.mu, e.lambda, self.cfg.ucb.k)
             })
-            .saturating_add(tuning_generations.saturating_mul(ot.max_episodes()));
+            .saturating_add(self.cfg.offspring_tuning.max_episodes_until(e.generations));
         self.started = Instant::now();
         self.session = (0, 0);
         self.occupancy = ctx.evaluator.occupancy();

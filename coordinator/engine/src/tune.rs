@@ -147,6 +147,12 @@ impl OffspringTuningConfig {
         self.as_tuning().max_episodes()
     }
 
+    /// The most episodes it can spend in generations `1..=generations`: its most per tuning generation.
+    pub fn max_episodes_until(&self, generations: u32) -> u64 {
+        let tuning_generations = (1..=generations).filter(|&g| self.tunes_in(g)).count() as u64;
+        tuning_generations.saturating_mul(self.max_episodes())
+    }
+
     /// Checks the section; the error names the key, its value and what is allowed.
     pub fn validate(&self) -> Result<(), Invalid> {
         bound("offspring_tuning.members", self.members as u64, 0)?;

@@ -230,12 +230,10 @@ impl RunConfig {
     /// generation with invalid policies, or a front smaller than μ, spends less.
     pub fn most_episodes(&self, generations: u32) -> u64 {
         let e = &self.evolution;
-        let ot = &self.offspring_tuning;
-        let tuning_generations = (1..=generations).filter(|&g| ot.tunes_in(g)).count() as u64;
         let training = self
             .schedule
             .total_episodes(generations, e.mu, e.lambda, self.ucb.k)
-            .saturating_add(tuning_generations.saturating_mul(ot.max_episodes()));
+            .saturating_add(self.offspring_tuning.max_episodes_until(generations));
         let final_phase = if self.validation.is_off() {
             0
         } else {
