@@ -9,13 +9,13 @@
 //! (`gprl-proto`), never on the remote worker's client.
 
 pub mod cli;
-pub(crate) mod console;
+pub mod console;
 pub mod distributed;
 pub mod embedded;
 pub mod export;
 pub mod output;
-pub(crate) mod placement;
-pub(crate) mod progress;
+pub mod placement;
+pub mod progress;
 pub mod service;
 pub mod session;
 pub mod web;

@@ -41,6 +41,31 @@ impl Progress for LogLines {
     fn finish(&mut self) {}
 }
 
+/// [`LogLines`] with each generation's line as the run's status ([`crate::console::status`]), which a host
+/// that redirected the console (the Python package) redraws in place: one updating line, not one per generation.
+#[derive(Debug, Default)]
+pub struct StatusLine;
+
+impl Progress for StatusLine {
+    fn start(&mut self, s: &RunStart) {
+        LogLines.start(s);
+    }
+
+    fn generation(&mut self, r: &GenerationReport) {
+        crate::console::status(format_args!("{}", line(r)));
+    }
+
+    fn message(&mut self, text: &str) {
+        LogLines.message(text);
+    }
+
+    fn warning(&mut self, text: &str) {
+        LogLines.warning(text);
+    }
+
+    fn finish(&mut self) {}
+}
+
 /// `gprl train --quiet`: [`LogLines`] without the line per generation.
 #[derive(Debug, Default)]
 pub struct Quiet;

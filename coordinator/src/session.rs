@@ -104,6 +104,128 @@ pub fn load_config(
     }
 }
 
+/// One `--set KEY=VALUE`: a configuration key and its value, the value as TOML (`50`, `0.5`, `"knee"`), or as a
+/// string when it is not TOML (`--set env.implementation=gymnasium`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Setting {
+    /// The key, its section first (`evolution.mu`).
+    pub key: String,
+    /// The value as TOML text.
+    pub value: String,
+}
+
+/// Why a `--set` cannot be read.
+#[derive(Debug, thiserror::Error)]
+pub enum SettingError {
+    /// No `=`, or nothing before it.
+    #[error("--set {0}: expected KEY=VALUE, e.g. --set evolution.mu=50")]
+    Form(String),
+    /// The key is not a dotted TOML key.
+    #[error("--set {text}: `{key}` is not a configuration key (SECTION.KEY, e.g. evolution.mu)")]
+    Key {
+        /// What was given.
+        text: String,
+        /// The key part.
+        key: String,
+    },
+}
+
+impl std::str::FromStr for Setting {
+    type Err = SettingError;
+
+    fn from_str(text: &str) -> Result<Setting, SettingError> {
+        let (key, value) = text
+            .split_once('=')
+            .ok_or_else(|| SettingError::Form(text.to_string()))?;
+        let key = key.trim();
+        let well_formed = !key.is_empty()
+            && key
+                .split('.')
+                .all(|part| !part.is_empty() && part.chars().all(|c| c.is_ascii_alphanumeric() || c == '_'));
+        if !well_formed {
+            return Err(SettingError::Key {
+                text: text.to_string(),
+                key: key.to_string(),
+            });
+        }
+        let value = value.trim();
+        // A TOML value as written, else the text as a string (a bare word is not TOML).
+        let value = if format!("v = {value}").parse::<toml::Table>().is_ok() {
+            value.to_string()
+        } else {
+            toml::Value::String(value.to_string()).to_string()
+        };
+        Ok(Setting {
+            key: key.to_string(),
+            value,
+        })
+    }
+}
+
+/// [`load_config`] with `settings` (`--set`) layered over the file: each setting is checked on its own first,
+/// so that an unknown key or a wrong type is named as the user wrote it, then the file's table and the
+/// settings are merged and built as one layer. Without settings it is [`load_config`] exactly.
+pub fn load_config_with(
+    env: Option<&str>,
+    genome: Option<GenomeKind>,
+    path: Option<&Path>,
+    seed: Option<u64>,
+    settings: &[Setting],
+) -> Result<RunConfig, ConfigError> {
+    if settings.is_empty() {
+        return load_config(env, genome, path, seed);
+    }
+    let mut table = toml::Table::new();
+    let mut name = String::new();
+    if let Some(p) = path {
+        // The file alone first: its own errors point at its own lines.
+        load_config(env, genome, path, seed)?;
+        name = p.display().to_string();
+        let text = std::fs::read_to_string(p).map_err(|error| ConfigError::Read {
+            path: name.clone(),
+            error,
+        })?;
+        table = text.parse::<toml::Table>().map_err(|e| ConfigError::Toml {
+            path: name.clone(),
+            error: Box::new(e),
+        })?;
+        name.push_str(" with ");
+    }
+    for s in settings {
+        let line = format!("{} = {}", s.key, s.value);
+        let label = format!("--set {}={}", s.key, s.value);
+        let env_from_file = env
+            .is_none()
+            .then(|| table.get("env").and_then(|e| e.get("id")))
+            .flatten();
+        let env_id = env
+            .map(str::to_string)
+            .or_else(|| env_from_file.and_then(|v| v.as_str()).map(str::to_string));
+        RunConfig::build_for(env_id.as_deref(), genome, Some((&label, &line)), seed)?;
+        let over = line.parse::<toml::Table>().map_err(|e| ConfigError::Toml {
+            path: label.clone(),
+            error: Box::new(e),
+        })?;
+        merge_tables(&mut table, over);
+    }
+    name.push_str("--set");
+    let text = toml::to_string(&table).map_err(ConfigError::Serialize)?;
+    RunConfig::build_for(env, genome, Some((&name, &text)), seed)
+}
+
+/// Merges `over` into `base`: tables key by key, anything else replaces (the layering of
+/// [`RunConfig::build_for`]).
+fn merge_tables(base: &mut toml::Table, over: toml::Table) {
+    for (key, value) in over {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge_tables(b, o),
+            (_, v) => {
+                base.insert(key, v);
+            }
+        }
+    }
+}
+
 /// Trains from scratch in `dir` (which must not hold a checkpoint yet).
 pub fn train(
     cfg: &RunConfig,

@@ -61,6 +61,15 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         help="import MODULE first (registers third-party gymnasium environments); repeatable",
     )
     parser.add_argument(
+        "--env-factory",
+        dest="factories",
+        action="append",
+        default=[],
+        metavar="ID=FILE",
+        help="register ID from the pickled environment factory in FILE (written by the gprl package's "
+        "gprl.train for an environment object); repeatable",
+    )
+    parser.add_argument(
         "--env",
         dest="envs",
         action="append",
@@ -88,6 +97,13 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         parser.error("the following arguments are required: --coordinator (or --check)")
     if not 1 <= args.procs <= 4096:
         parser.error(f"--procs must be between 1 and 4096, got {args.procs}")
+    factories = []
+    for text in args.factories:
+        env_id, sep, path = text.partition("=")
+        if not sep or not env_id or not path:
+            parser.error(f"--env-factory takes ID=FILE, got {text!r}")
+        factories.append((env_id, path))
+    args.factories = factories
     if not args.reconnect_timeout >= 0:
         parser.error(f"--reconnect-timeout must be a non-negative number of seconds, got {args.reconnect_timeout}")
     return args
@@ -107,7 +123,13 @@ def read_token(path: Path, what: str = "token") -> str:
 
 def options(args: argparse.Namespace) -> Options:
     """Worker options from parsed arguments (reading the token and CA files)."""
-    opts = Options(coordinator=args.coordinator, procs=args.procs, imports=tuple(args.imports), envs=tuple(args.envs))
+    opts = Options(
+        coordinator=args.coordinator,
+        procs=args.procs,
+        imports=tuple(args.imports),
+        factories=tuple(args.factories),
+        envs=tuple(args.envs),
+    )
     opts.reconnect_timeout = args.reconnect_timeout
     if args.token_file is not None:
         opts.token = read_token(args.token_file)

@@ -81,6 +81,8 @@ class Options:
     tls_domain: str | None = None
     #: Modules imported first (third-party gymnasium registrations).
     imports: Sequence[str] = ()
+    #: Environments registered from pickled factories first (``--env-factory ID=FILE``): ``(id, file)``.
+    factories: Sequence[tuple[str, str]] = ()
     #: Environment ids to advertise instead of the run's (RunInfo's).
     envs: Sequence[str] = ()
     #: Seconds to keep retrying an unreachable coordinator.
@@ -491,7 +493,7 @@ class Worker:
     def run(self) -> int:
         """Serves the run until the coordinator ends it; returns the number of results sent."""
         try:
-            import_modules(self.opts.imports)
+            import_modules(self.opts.imports, self.opts.factories)
         except Exception as err:  # any failure of a user's module: report it in one line, not a traceback
             raise WorkerError(f"--import failed: {type(err).__name__}: {err}") from err
         env_ids = self.run_info()
@@ -510,7 +512,7 @@ class Worker:
             raise WorkerError(unavailable[0][1])
         served = {(i.id, i.implementation, i.version) for i in infos}
         log.info("running %s with %d simulation process(es)", ", ".join(i.label for i in infos), self.opts.procs)
-        with Pool(self.opts.procs, self.opts.imports) as pool:
+        with Pool(self.opts.procs, self.opts.imports, self.opts.factories) as pool:
             previous_id = ""
             while True:
                 session = self.register(infos, pool.size, previous_id, unavailable)

@@ -23,15 +23,39 @@ from .simulator import FailureKind, Job, JobFailure, Result, Simulator
 DEPTH = 2
 
 
-def import_modules(modules: Sequence[str]) -> None:
-    """Imports the ``--import`` modules (which register third-party gymnasium environments)."""
+def import_modules(modules: Sequence[str], factories: Sequence[tuple[str, str]] = ()) -> None:
+    """Imports the ``--import`` modules (which register third-party gymnasium environments), then registers each
+    ``--env-factory`` (:func:`register_factory`)."""
     for name in modules:
         importlib.import_module(name)
+    for env_id, path in factories:
+        register_factory(env_id, path)
 
 
-def _serve(conn: multiprocessing.connection.Connection, modules: Sequence[str]) -> None:
+def register_factory(env_id: str, path: str) -> None:
+    """Registers ``env_id`` with gymnasium from the pickle in ``path`` (``--env-factory ID=FILE``).
+
+    The file holds a dict written with cloudpickle by the ``gprl`` package (``gprl.train(MyEnv, ...)``):
+    ``factory``, a callable that returns a ``gymnasium.Env`` (a class or a function), and
+    ``max_episode_steps`` (``None``: the environment ends its own episodes). Loading a pickle runs code: only
+    files the user's own process wrote are given here.
+    """
+    import pickle
+
+    import gymnasium as gym
+
+    with open(path, "rb") as f:
+        entry = pickle.load(f)
+    if env_id in gym.registry:
+        return
+    gym.register(id=env_id, entry_point=entry["factory"], max_episode_steps=entry.get("max_episode_steps"))
+
+
+def _serve(
+    conn: multiprocessing.connection.Connection, modules: Sequence[str], factories: Sequence[tuple[str, str]] = ()
+) -> None:
     """A simulation process: runs each job received until the pipe closes or says ``None``."""
-    import_modules(modules)
+    import_modules(modules, factories)
     sim = Simulator()
     try:
         while True:
@@ -68,18 +92,19 @@ def _context() -> multiprocessing.context.BaseContext:
 class Pool:
     """``procs`` simulation processes; :meth:`submit` jobs, :meth:`collect` results."""
 
-    def __init__(self, procs: int, modules: Sequence[str] = ()) -> None:
+    def __init__(self, procs: int, modules: Sequence[str] = (), factories: Sequence[tuple[str, str]] = ()) -> None:
         if procs < 1:
             raise ValueError(f"--procs must be at least 1, got {procs}")
         self._ctx = _context()
         self._modules = tuple(modules)
+        self._factories = tuple(factories)
         self._procs = [self._start() for _ in range(procs)]
         self._queue: collections.deque[Job] = collections.deque()
         self._ready: list[Result] = []
 
     def _start(self) -> _Proc:
         parent, child = self._ctx.Pipe()
-        process = self._ctx.Process(target=_serve, args=(child, self._modules), daemon=True, name="gprl-sim")
+        process = self._ctx.Process(target=_serve, args=(child, self._modules, self._factories), daemon=True, name="gprl-sim")
         process.start()
         child.close()
         return _Proc(process, parent)

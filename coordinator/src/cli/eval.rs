@@ -40,6 +40,54 @@ pub struct EvalArgs {
 /// `--episodes 1000000000000` costs time, not memory.
 const EVAL_BATCH: u64 = 10_000;
 
+/// What [`evaluate`] measured.
+#[derive(Clone, Debug)]
+pub struct Evaluation {
+    /// The returns' mean, spread and rejected count.
+    pub stats: ReturnStats,
+    /// Steps simulated.
+    pub steps: u64,
+    /// Wall time of the episodes.
+    pub seconds: f64,
+}
+
+/// `episodes` fresh episodes of policy `policy_id` (whose validated bytecode is `bytes`) on `evaluator`: episode
+/// `i` runs with `seeds::test_seed(seed, policy_id, i)`, so a policy file's own `test_seed` and `test_episodes`
+/// reproduce its `test_mean`. Jobs are made [`EVAL_BATCH`] at a time.
+pub fn evaluate(
+    policy_id: u64,
+    bytes: Vec<u8>,
+    env: &gprl_core::envs::EnvSpec,
+    evaluator: &dyn gprl_engine::eval::Evaluator,
+    episodes: u64,
+    seed: u64,
+) -> Result<Evaluation> {
+    let code = Arc::new(PolicyCode::new(bytes));
+    let t0 = Instant::now();
+    let (mut stats, mut steps) = (ReturnStats::default(), 0u64);
+    let mut start = 0;
+    while start < episodes {
+        let end = start.saturating_add(EVAL_BATCH).min(episodes);
+        let jobs: Vec<EpisodeJob> = (start..end)
+            .map(|i| EpisodeJob {
+                policy: code.clone(),
+                seed: seeds::test_seed(seed, policy_id, i),
+                descriptor_indices: Vec::new(),
+            })
+            .collect();
+        for r in evaluator.evaluate(env, &jobs)? {
+            stats.push(r.episode_return);
+            steps = steps.saturating_add(r.steps);
+        }
+        start = end;
+    }
+    Ok(Evaluation {
+        stats,
+        steps,
+        seconds: t0.elapsed().as_secs_f64(),
+    })
+}
+
 /// `gprl eval`.
 pub(super) fn run(a: EvalArgs) -> Result<ExitCode> {
     // A run directory stands for its policy, as with `show` and `export`.
@@ -85,26 +133,9 @@ pub(super) fn run(a: EvalArgs) -> Result<ExitCode> {
         ),
         Err(e) => return Err(e.into()),
     };
-    let code = Arc::new(PolicyCode::new(bytes));
     let seed = a.seed.unwrap_or(policy.test_seed);
-    let t0 = Instant::now();
-    let (mut stats, mut steps) = (ReturnStats::default(), 0u64);
-    let mut start = 0;
-    while start < a.episodes {
-        let end = start.saturating_add(EVAL_BATCH).min(a.episodes);
-        let jobs: Vec<EpisodeJob> = (start..end)
-            .map(|i| EpisodeJob {
-                policy: code.clone(),
-                seed: seeds::test_seed(seed, policy.id, i),
-                descriptor_indices: Vec::new(),
-            })
-            .collect();
-        for r in evaluator.evaluate(&env, &jobs)? {
-            stats.push(r.episode_return);
-            steps = steps.saturating_add(r.steps);
-        }
-        start = end;
-    }
+    let e = evaluate(policy.id, bytes, &env, evaluator.as_ref(), a.episodes, seed)?;
+    let (stats, steps) = (e.stats, e.steps);
     // Verified above: this is the formula of the bytecode that ran.
     outln!("{}", policy.formula);
     outln!(
@@ -114,7 +145,7 @@ pub(super) fn run(a: EvalArgs) -> Result<ExitCode> {
         stats.std(),
         stats.episodes(),
         invalid_note(stats.rejected),
-        t0.elapsed().as_secs_f64()
+        e.seconds
     );
     if a.seed.is_none_or(|s| s == policy.test_seed) && a.episodes == policy.test_episodes {
         let same = stats.mean == policy.test_mean && stats.rejected == policy.test_invalid_episodes;

@@ -19,11 +19,11 @@ use clap::{Parser, Subcommand};
 
 pub use bench::{BenchArgs, PYTHON_US_PER_STEP};
 pub use credential::CredentialArgs;
-pub use eval::EvalArgs;
+pub use eval::{EvalArgs, Evaluation, evaluate};
 pub use evaluator::{DistributedArgs, EvaluatorArgs, evaluator_options};
 pub use export::ExportArgs;
 pub use show::ShowArgs;
-pub use train::TrainArgs;
+pub use train::{Ended, Host, TrainArgs, run_hosted};
 
 use evaluator::generated_token;
 
@@ -60,27 +60,43 @@ pub enum Command {
 
 /// Entry point of the `gprl` binary.
 pub fn main() -> ExitCode {
+    ExitCode::from(main_with(std::env::args_os()))
+}
+
+/// The `gprl` command with these arguments (the first is the program's name), as the binary runs it, returning
+/// its exit status: 0, 1 with the error on stderr, 130 for a run stopped by Ctrl-C (clap exits 2 itself on a
+/// bad command line). The Python package's `gprl` entry point calls this.
+pub fn main_with<I, T>(args: I) -> u8
+where
+    I: IntoIterator<Item = T>,
+    T: Into<std::ffi::OsString> + Clone,
+{
     init_tracing();
-    let cli = Cli::parse();
+    let cli = Cli::parse_from(args);
+    // Every command but `train` has one way to succeed.
+    let done = |r: Result<ExitCode>| r.map(|_| 0);
     let result = match cli.command {
-        Command::Train(a) => train::run(a),
-        Command::Eval(a) => eval::run(a),
-        Command::Show(a) => show::run(a),
-        Command::Bench(a) => bench::run(a),
-        Command::Export(a) => export::run(a),
-        Command::Credential(a) => credential::run(a),
+        Command::Train(a) => train::run_hosted(a, Host::terminal()).map(|ended| match ended {
+            Ended::Stopped { signalled: true, .. } => 130,
+            _ => 0,
+        }),
+        Command::Eval(a) => done(eval::run(a)),
+        Command::Show(a) => done(show::run(a)),
+        Command::Bench(a) => done(bench::run(a)),
+        Command::Export(a) => done(export::run(a)),
+        Command::Credential(a) => done(credential::run(a)),
     };
     match result {
         Ok(code) => code,
         Err(e) => {
             errln!("error: {e:#}");
-            ExitCode::FAILURE
+            1
         }
     }
 }
 
-/// Logs to stderr, filtered by `RUST_LOG` (default: warnings).
-fn init_tracing() {
+/// Logs to stderr, filtered by `RUST_LOG` (default: warnings); a second call keeps the first's.
+pub fn init_tracing() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
     // Colour escapes only for a terminal: logs redirected to a file or a pipe stay plain text.

@@ -2,7 +2,6 @@
 //! summary on the terminal.
 
 use std::path::{Path, PathBuf};
-use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -17,7 +16,7 @@ use crate::output::RunDir;
 use crate::output::tensorboard::TensorBoardLog;
 use crate::placement::{EvaluatorOptions, evaluator_for};
 use crate::progress;
-use crate::session::{self, RunSummary, StopFlag, TrainOutcome};
+use crate::session::{self, RunSummary, Setting, StopFlag, TrainOutcome};
 use gprl_engine::genome::GenomeKind;
 use gprl_engine::progress::{GenerationReport, Progress, RunStart};
 
@@ -30,6 +29,10 @@ pub struct TrainArgs {
     /// A TOML file with settings merged over the environment's preset.
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Set a configuration key over the preset and --config: SECTION.KEY=VALUE with the value in TOML
+    /// (`--set evolution.mu=50`, `--set pick.rule='"knee"'`; a bare word is a string); repeatable.
+    #[arg(long = "set", value_name = "KEY=VALUE", conflicts_with = "resume")]
+    pub set: Vec<Setting>,
     /// The run seed (overrides the config file's).
     #[arg(long)]
     pub seed: Option<u64>,
@@ -218,13 +221,64 @@ fn with_tensorboard(progress: Box<dyn Progress>, dir: &RunDir, off: bool) -> Box
     }
 }
 
-/// `gprl train`.
-pub(super) fn run(a: TrainArgs) -> Result<ExitCode> {
-    let stop = StopFlag::new();
+/// Who runs `gprl train` and how it reports: the `gprl` binary on a terminal ([`Host::terminal`]), or a host
+/// that handles interrupts itself and redirects the console ([`crate::console::redirect`]): the Python package.
+#[derive(Clone, Debug)]
+pub struct Host {
+    /// Set (by the host, or by a signal when `signals`) to stop the run with a checkpoint at its next batch.
+    pub stop: StopFlag,
+    /// Whether the first Ctrl-C or SIGTERM sets `stop` and the second exits the process (the binary's way).
+    pub signals: bool,
+    /// Whether each generation's line is the run's status ([`crate::console::Stream::Status`]), redrawn in
+    /// place by the host, rather than a bar or a line of its own.
+    pub status_line: bool,
+}
+
+impl Host {
+    /// The `gprl` binary's: signals stop the run, progress as a bar or lines.
+    pub fn terminal() -> Host {
+        Host {
+            stop: StopFlag::new(),
+            signals: true,
+            status_line: false,
+        }
+    }
+}
+
+/// How `gprl train` ended, for its host.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Ended {
+    /// `--print-config` printed the configuration; nothing ran.
+    Printed,
+    /// The run in this directory has finished (now, or before: a resumed finished run does nothing).
+    Finished(PathBuf),
+    /// The run stopped before its end.
+    Stopped {
+        /// Its directory.
+        dir: PathBuf,
+        /// The last completed generation (`None`: nothing to resume).
+        generation: Option<u32>,
+        /// Whether a signal stopped it (the binary exits 130).
+        signalled: bool,
+    },
+}
+
+/// `gprl train` for `host`: the same run, files and lines as the binary's.
+pub fn run_hosted(a: TrainArgs, host: Host) -> Result<Ended> {
+    let stop = host.stop.clone();
     let progress: Box<dyn Progress> = if a.quiet {
         Box::new(progress::Quiet)
+    } else if host.status_line {
+        Box::new(progress::StatusLine)
     } else {
         progress::for_stdout()
+    };
+    let watch = |stop: &StopFlag| {
+        if host.signals {
+            install_sigint(stop)
+        } else {
+            Arc::new(AtomicBool::new(false))
+        }
     };
     // The live view wraps the reporter; the stop after a generation wraps both.
     let with_stop = |progress: Box<dyn Progress>| -> Box<dyn Progress> {
@@ -273,14 +327,14 @@ pub(super) fn run(a: TrainArgs) -> Result<ExitCode> {
                 ck.env.id,
                 dir.path.display()
             );
-            return Ok(ExitCode::SUCCESS);
+            return Ok(Ended::Finished(dir.path.clone()));
         }
         let mut opts = evaluator_options(&a.evaluator, Some(&dir.path))?;
         let (live, progress) = live_view(&a, &dir, &mut opts, progress)?;
         let progress = with_stop(progress);
         let (_, evaluator) = evaluator_for(&opts, EnvRequest::Known(&ck.env), &stop)?;
         live.set_evaluator(evaluator.clone());
-        let signalled = install_sigint(&stop);
+        let signalled = watch(&stop);
         let mut progress = with_tensorboard(progress, &dir, a.no_tensorboard);
         min_evaluations = ck.config.pick.min_evaluations;
         let outcome = session::resume_from(ck, &dir, evaluator.as_ref(), &stop, progress.as_mut());
@@ -289,7 +343,7 @@ pub(super) fn run(a: TrainArgs) -> Result<ExitCode> {
     } else {
         // The parser admits only the names `from_name` knows.
         let genome = a.genome.as_deref().and_then(GenomeKind::from_name);
-        let mut cfg = session::load_config(a.env.as_deref(), genome, a.config.as_deref(), a.seed)?;
+        let mut cfg = session::load_config_with(a.env.as_deref(), genome, a.config.as_deref(), a.seed, &a.set)?;
         if let Some(n) = a.generations {
             cfg.evolution.generations = n;
             cfg.validate()?;
@@ -308,7 +362,7 @@ pub(super) fn run(a: TrainArgs) -> Result<ExitCode> {
         }
         if a.print_config {
             outp!("{}", cfg.to_toml()?);
-            return Ok(ExitCode::SUCCESS);
+            return Ok(Ended::Printed);
         }
         // The configuration is valid: now the directory may be created, and locked before anything else waits.
         let dir = a
@@ -337,7 +391,7 @@ pub(super) fn run(a: TrainArgs) -> Result<ExitCode> {
         }
         let (env, evaluator) = evaluator_for(&opts, request, &stop)?;
         live.set_evaluator(evaluator.clone());
-        let signalled = install_sigint(&stop);
+        let signalled = watch(&stop);
         let mut progress = with_tensorboard(progress, &dir, a.no_tensorboard);
         min_evaluations = cfg.pick.min_evaluations;
         let outcome = session::train(&cfg, &env, evaluator.as_ref(), &dir, &stop, progress.as_mut());
@@ -348,7 +402,7 @@ pub(super) fn run(a: TrainArgs) -> Result<ExitCode> {
     match outcome {
         TrainOutcome::Finished(summary) => {
             print_summary(&summary, &dir.path, min_evaluations);
-            Ok(ExitCode::SUCCESS)
+            Ok(Ended::Finished(dir.path.clone()))
         }
         TrainOutcome::Stopped { generation } => {
             match generation {
@@ -358,10 +412,10 @@ pub(super) fn run(a: TrainArgs) -> Result<ExitCode> {
                 ),
                 None => outln!("stopped before the initial population was evaluated; nothing to resume"),
             }
-            Ok(if signalled.load(Ordering::SeqCst) {
-                ExitCode::from(130)
-            } else {
-                ExitCode::SUCCESS
+            Ok(Ended::Stopped {
+                dir: dir.path.clone(),
+                generation,
+                signalled: signalled.load(Ordering::SeqCst),
             })
         }
     }
