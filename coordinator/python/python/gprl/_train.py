@@ -134,7 +134,7 @@ def _pickle_factory(factory: Callable[[], Any], max_episode_steps: int | None, p
     path.write_bytes(data)
 
 
-def _check_factory(factory: Callable[[], Any], env_id: str) -> None:
+def _check_factory(factory: Callable[[], Any], env_id: str, max_episode_steps: int | None) -> None:
     """Makes the environment once here, so a broken factory fails now with its own error, not in a worker."""
     try:
         env = factory()
@@ -145,6 +145,12 @@ def _check_factory(factory: Callable[[], Any], env_id: str) -> None:
 
         if not isinstance(env, gym.Env):
             raise GprlError(f"{factory!r} returned {type(env).__name__}, not a gymnasium.Env")
+        limit = getattr(getattr(env, "spec", None), "max_episode_steps", None)
+        if max_episode_steps is None and not limit:
+            raise GprlError(
+                f"{env_id} has no time limit: give max_episode_steps=N (gprl needs every episode to end; the "
+                f"environment may still end its episodes earlier)"
+            )
     finally:
         close = getattr(env, "close", None)
         if callable(close):
@@ -191,7 +197,7 @@ def train(env: Any = None, **kwargs: Any) -> Run:
     if not native and factory is None:
         _gymnasium_id(env_id)
     if factory is not None:
-        _check_factory(factory, env_id)
+        _check_factory(factory, env_id, flags.get("max_episode_steps"))
     if resume is not None and (settings or any(k in flags for k in ("seed", "genome", "config", "out", "episodes"))):
         given = sorted(set(settings) | ({"seed", "genome", "config", "out", "episodes"} & set(flags)))
         raise TypeError(f"train(resume=...) continues a run as it was configured: drop {', '.join(given)}")

@@ -1,0 +1,119 @@
+"""gprl.train: the command's run from Python, custom environments on worker processes, interrupts, errors."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import gprl
+import pytest
+from small_envs import Drift
+
+SMALL = {"evolution__mu": 20, "evolution__lambda": 20}
+
+
+def files(d: Path) -> tuple[bytes, bytes]:
+    return (d / "front.json").read_bytes(), (d / "policy.json").read_bytes()
+
+
+def test_train_writes_what_the_command_writes_byte_for_byte(tmp_path, gprl_bin):
+    cli = tmp_path / "cli"
+    subprocess.run(
+        [gprl_bin, "train", "--env", "CartPole-v1", "--seed", "3", "--out", str(cli), "--quiet"],
+        check=True,
+        capture_output=True,
+    )
+    run = gprl.train("CartPole-v1", seed=3, out=tmp_path / "py", quiet=True)
+    assert files(run.dir) == files(cli)
+    two = gprl.train("CartPole-v1", seed=3, out=tmp_path / "py2", workers=2, quiet=True)
+    assert files(two.dir) == files(cli), "two threads give the same run"
+    assert run.policy.test_mean == gprl.load(cli).policy.test_mean
+
+
+def test_a_configuration_keyword_is_the_commands_set(tmp_path, gprl_bin):
+    cli = tmp_path / "cli"
+    subprocess.run(
+        [gprl_bin, "train", "--env", "Acrobot-v1", "--generations", "3", "--set", "evolution.mu=30",
+         "--set", "ucb.c=0.5", "--out", str(cli), "--quiet"],
+        check=True,
+        capture_output=True,
+    )
+    run = gprl.train("Acrobot-v1", generations=3, mu=30, ucb__c=0.5, out=tmp_path / "py", quiet=True)
+    assert files(run.dir) == files(cli)
+    assert (run.dir / "config.toml").read_bytes() == (cli / "config.toml").read_bytes()
+
+
+def test_a_custom_environment_trains_on_worker_processes_the_same_with_one_or_two(tmp_path):
+    one = gprl.train(Drift, workers=1, generations=3, max_episode_steps=50, out=tmp_path / "w1", quiet=True, **SMALL)
+    two = gprl.train(Drift, workers=2, generations=3, max_episode_steps=50, out=tmp_path / "w2", quiet=True, **SMALL)
+    assert files(one.dir) == files(two.dir)
+    assert one.policy.env_id == "Drift"
+    assert one.policy.test_mean is not None and one.policy.test_mean > -5.0
+
+
+def interrupt_once_checkpointed(out: Path) -> threading.Thread:
+    """SIGINT to this process (what Ctrl-C sends) once the run in `out` has checkpointed a generation."""
+
+    def watch():
+        for _ in range(600):
+            if (out / "checkpoint.json").is_file():
+                os.kill(os.getpid(), signal.SIGINT)
+                return
+            threading.Event().wait(0.05)
+
+    t = threading.Thread(target=watch, daemon=True)
+    t.start()
+    return t
+
+
+def test_ctrl_c_checkpoints_and_resume_finishes_the_same_run(tmp_path):
+    whole = gprl.train("Pendulum-v1", seed=5, generations=150, out=tmp_path / "whole", quiet=True, **SMALL)
+    out = tmp_path / "cut"
+    watcher = interrupt_once_checkpointed(out)
+    with pytest.raises(KeyboardInterrupt, match="continue with gprl.train"):
+        gprl.train("Pendulum-v1", seed=5, generations=150, out=out, quiet=True, **SMALL)
+    watcher.join()
+    assert (out / "checkpoint.json").is_file() and not (out / "policy.json").exists()
+    resumed = gprl.train(resume=out, quiet=True)
+    assert files(resumed.dir) == files(whole.dir)
+
+
+def test_an_unknown_id_names_the_native_one_it_likely_meant():
+    with pytest.raises(gprl.GprlError, match="did you mean CartPole-v1"):
+        gprl.train("CartPol-v1")
+
+
+def test_an_environment_that_cannot_be_pickled_is_refused_saying_why():
+    lock = threading.Lock()
+
+    def make():
+        with lock:
+            return Drift()
+
+    with pytest.raises(gprl.GprlError, match="cannot be pickled"):
+        gprl.train(make, max_episode_steps=50, generations=1)
+
+
+def test_an_environment_without_a_time_limit_is_refused():
+    with pytest.raises(gprl.GprlError, match="max_episode_steps"):
+        gprl.train(Drift, generations=1)
+
+
+def test_a_bad_keyword_names_the_valid_ones():
+    with pytest.raises(TypeError, match="did you mean mu") as err:
+        gprl.train("CartPole-v1", mux=3)
+    assert "generations" in str(err.value) and "evolution__mu" in str(err.value)
+    with pytest.raises(TypeError, match="several sections"):
+        gprl.train("CartPole-v1", const_sigma=1.0)
+    with pytest.raises(gprl.GprlError, match="evolution.mu = 0: must be at least 1"):
+        gprl.train("CartPole-v1", mu=0, quiet=True)
+
+
+def test_the_gprl_command_comes_with_the_package():
+    bindir = Path(sys.executable).parent
+    out = subprocess.run([str(bindir / "gprl"), "--help"], check=True, capture_output=True, text=True).stdout
+    assert "train" in out and "export" in out
