@@ -189,7 +189,7 @@ impl Policy {
     fn each_row(&self, obs: &[u8], mut f: impl FnMut(&[f64], &[f64])) -> PyResult<()> {
         let n_in = usize::from(self.program.n_inputs);
         let row_bytes = 8 * n_in;
-        if n_in == 0 || obs.len() % row_bytes != 0 {
+        if n_in == 0 || !obs.len().is_multiple_of(row_bytes) {
             return Err(PyValueError::new_err(format!(
                 "observations of {} take {n_in} values each; got {} bytes of float64",
                 self.env.id,

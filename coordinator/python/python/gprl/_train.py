@@ -193,7 +193,9 @@ def train(env: Any = None, **kwargs: Any) -> Run:
         env_id = flags.get("env_id") or getattr(env, "__name__", None) or type(env).__name__
     else:
         raise TypeError(f"env must be a gymnasium id, an Env subclass or a factory, not {type(env).__name__}")
-    native = env_id in _core.native_ids() and factory is None
+    # `env__implementation="gymnasium"` asks for gymnasium's own copy of a native id, on Python workers.
+    python_copy = settings.get("env__implementation") == "gymnasium"
+    native = env_id in _core.native_ids() and factory is None and not python_copy
     if not native and factory is None:
         _gymnasium_id(env_id)
     if factory is not None:

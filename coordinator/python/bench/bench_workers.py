@@ -1,0 +1,76 @@
+"""Episodes per second of a Python environment trained through ``gprl.train(env, workers=k)`` against ``k``
+plain gymnasium loops (one process each, the same environment, a policy of one comparison per step), measured
+side by side in one run. Pendulum-v1 in gymnasium's own implementation: every episode is 200 steps, so episodes
+per second compare like for like.
+
+    .venv/bin/python coordinator/python/bench/bench_workers.py [--workers 2] [--generations 30]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import tempfile
+import time
+from pathlib import Path
+
+import gprl
+
+ENV = "Pendulum-v1"
+
+
+def plain_loop(episodes: int, seed: int, out) -> None:
+    import gymnasium as gym
+    import numpy as np
+
+    env = gym.make(ENV)
+    t0 = time.perf_counter()
+    for i in range(episodes):
+        obs, _ = env.reset(seed=seed + i)
+        done = False
+        while not done:
+            action = np.array([2.0 if obs[2] > 0.0 else -2.0], dtype=np.float32)
+            obs, _, term, trunc, _ = env.step(action)
+            done = term or trunc
+    out.put((episodes, time.perf_counter() - t0))
+
+
+def plain(workers: int, episodes: int) -> float:
+    q = mp.get_context("spawn").Queue()
+    procs = [mp.get_context("spawn").Process(target=plain_loop, args=(episodes, 1000 * i, q)) for i in range(workers)]
+    for p in procs:
+        p.start()
+    results = [q.get() for _ in procs]
+    for p in procs:
+        p.join()
+    # Each loop's own rate, summed: the start-up of the processes is not counted.
+    return sum(n / s for n, s in results)
+
+
+def through_gprl(workers: int, generations: int) -> float:
+    with tempfile.TemporaryDirectory() as d:
+        gprl.train(
+            ENV, workers=workers, generations=generations, out=Path(d) / "run", quiet=True, progress=False,
+            env__implementation="gymnasium", tensorboard=False,
+        )
+        info = json.loads((Path(d) / "run" / "run.json").read_text())
+    return info["train_episodes"] / info["train_wall_seconds"]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--generations", type=int, default=30)
+    ap.add_argument("--episodes", type=int, default=300, help="episodes per plain loop")
+    a = ap.parse_args()
+    base = plain(a.workers, a.episodes)
+    ours = through_gprl(a.workers, a.generations)
+    base2 = plain(a.workers, a.episodes)
+    mean_base = (base + base2) / 2
+    print(f"{ENV} (gymnasium), {a.workers} processes: plain loops {base:.1f} / {base2:.1f} ep/s, "
+          f"gprl.train {ours:.1f} ep/s (training episodes over training wall time): {ours / mean_base:.2f}x")
+
+
+if __name__ == "__main__":
+    main()
