@@ -4,6 +4,8 @@
 # .venv (with coordinator/python/requirements.txt: maturin, cloudpickle, sympy).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-.venv/bin/pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation --force-reinstall \
+# maturin, the build backend, runs from .venv/bin.
+PATH="$PWD/.venv/bin:$PATH" .venv/bin/pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation \
+  --force-reinstall \
   ./coordinator/python
 exec .venv/bin/python -m pytest -q coordinator/python/tests "$@"

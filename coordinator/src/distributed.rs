@@ -225,7 +225,8 @@ impl Cluster {
         DistributedEvaluator { cluster: self.clone() }
     }
 
-    /// Makes batches give up (as interrupted) once `stop` is set, e.g. by a signal handler.
+    /// Makes batches and the wait for a worker ([`Cluster::wait_for_env`]) give up (as interrupted) once `stop`
+    /// is set, e.g. by a signal handler.
     pub fn watch_stop(&self, stop: &StopFlag) {
         *self.inner.stop.lock().unwrap_or_else(|e| e.into_inner()) = Some(stop.clone());
     }
@@ -237,7 +238,13 @@ impl Cluster {
         timeout: Duration,
         on_waiting: &mut dyn FnMut(),
     ) -> Result<EnvSpec, EvalError> {
-        let spec = self.inner.scheduler.wait_for_env(query, timeout, on_waiting)?;
+        // The flag of `watch_stop` ends the wait as it ends a batch.
+        let stop = self.inner.stop.lock().unwrap_or_else(|e| e.into_inner()).clone();
+        let stopped = || stop.as_ref().is_some_and(StopFlag::is_stopped);
+        let spec = self
+            .inner
+            .scheduler
+            .wait_for_env(query, timeout, on_waiting, &stopped)?;
         self.inner.scheduler.set_run_key(EnvKey::of(&spec));
         Ok(spec)
     }

@@ -30,7 +30,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyBytes;
 
 pyo3::create_exception!(
-    _core,
+    gprl,
     GprlError,
     PyRuntimeError,
     "An error of gprl's core: a configuration it refuses, a run that cannot go on, a policy file that does not \

@@ -22,3 +22,15 @@ class Drift(gym.Env):
     def step(self, action):
         self.x += 0.1 if action == 1 else -0.1
         return np.array([self.x]), -abs(self.x), False, False, {}
+
+
+class BrokenInWorkers(Drift):
+    """Makes itself in the process named by the environment variable GPRL_TEST_PARENT only: in any other (a
+    worker process) it raises, as an environment missing a dependency there would."""
+
+    def __init__(self) -> None:
+        import os
+
+        if os.environ.get("GPRL_TEST_PARENT") != str(os.getpid()):
+            raise RuntimeError("this environment cannot be made here")
+        super().__init__()

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import gprl
 import pytest
-from small_envs import Drift
+from small_envs import BrokenInWorkers, Drift
 
 SMALL = {"evolution__mu": 20, "evolution__lambda": 20}
 
@@ -47,10 +47,28 @@ def test_a_configuration_keyword_is_the_commands_set(tmp_path, gprl_bin):
     assert (run.dir / "config.toml").read_bytes() == (cli / "config.toml").read_bytes()
 
 
+def children() -> list[str]:
+    """The command lines of this process's live children."""
+    found = []
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            stat = Path(f"/proc/{pid}/stat").read_text()
+            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except OSError:
+            continue
+        # Field 4 of stat, after the parenthesised command name, is the parent's pid.
+        state, ppid = stat.rsplit(")", 1)[1].split()[:2]
+        if int(ppid) == os.getpid() and state != "Z":
+            found.append(cmdline)
+    return found
+
+
 def test_a_custom_environment_trains_on_worker_processes_the_same_with_one_or_two(tmp_path):
     one = gprl.train(Drift, workers=1, generations=3, max_episode_steps=50, out=tmp_path / "w1", quiet=True, **SMALL)
+    assert not children(), "the worker processes end with the run"
     two = gprl.train(Drift, workers=2, generations=3, max_episode_steps=50, out=tmp_path / "w2", quiet=True, **SMALL)
     assert files(one.dir) == files(two.dir)
+    assert not children()
     assert one.policy.env_id == "Drift"
     assert one.policy.test_mean is not None and one.policy.test_mean > -5.0
 
@@ -98,6 +116,13 @@ def test_an_environment_that_cannot_be_pickled_is_refused_saying_why():
         gprl.train(make, max_episode_steps=50, generations=1)
 
 
+def test_workers_that_cannot_make_the_environment_stop_the_run_with_their_error(tmp_path, monkeypatch):
+    monkeypatch.setenv("GPRL_TEST_PARENT", str(os.getpid()))
+    with pytest.raises(gprl.GprlError, match="cannot be made here"):
+        gprl.train(BrokenInWorkers, workers=1, generations=2, max_episode_steps=50, out=tmp_path / "b", quiet=True)
+    assert not children(), "nothing is left running when train raises"
+
+
 def test_an_environment_without_a_time_limit_is_refused():
     with pytest.raises(gprl.GprlError, match="max_episode_steps"):
         gprl.train(Drift, generations=1)
@@ -117,3 +142,21 @@ def test_the_gprl_command_comes_with_the_package():
     bindir = Path(sys.executable).parent
     out = subprocess.run([str(bindir / "gprl"), "--help"], check=True, capture_output=True, text=True).stdout
     assert "train" in out and "export" in out
+
+
+def test_http_prints_the_live_pages_address(tmp_path, capfd):
+    gprl.train("CartPole-v1", generations=2, http=True, out=tmp_path / "h", quiet=True)
+    err = capfd.readouterr().err
+    assert "page on http://127.0.0.1:" in err, err
+
+
+def test_plot_needs_matplotlib_or_draws_the_front(tmp_path):
+    run = gprl.train("CartPole-v1", generations=2, out=tmp_path / "p", quiet=True)
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        with pytest.raises(gprl.GprlError, match="pip install matplotlib"):
+            run.plot()
+    else:
+        matplotlib.use("Agg")
+        assert run.plot().axes[0].get_xlabel() == "complexity"

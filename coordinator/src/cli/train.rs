@@ -332,7 +332,12 @@ pub fn run_hosted(a: TrainArgs, host: Host) -> Result<Ended> {
         let mut opts = evaluator_options(&a.evaluator, Some(&dir.path))?;
         let (live, progress) = live_view(&a, &dir, &mut opts, progress)?;
         let progress = with_stop(progress);
-        let (_, evaluator) = evaluator_for(&opts, EnvRequest::Known(&ck.env), &stop)?;
+        let (_, evaluator) = match evaluator_for(&opts, EnvRequest::Known(&ck.env), &stop) {
+            Ok(placed) => placed,
+            // Stopped while waiting for workers: the run stays where its checkpoint is.
+            Err(_) if stop.is_stopped() => return Ok(stopped_waiting(&dir, Some(ck.generation))),
+            Err(e) => return Err(e.into()),
+        };
         live.set_evaluator(evaluator.clone());
         let signalled = watch(&stop);
         let mut progress = with_tensorboard(progress, &dir, a.no_tensorboard);
@@ -389,7 +394,11 @@ pub fn run_hosted(a: TrainArgs, host: Host) -> Result<Ended> {
                 cfg.env.id
             );
         }
-        let (env, evaluator) = evaluator_for(&opts, request, &stop)?;
+        let (env, evaluator) = match evaluator_for(&opts, request, &stop) {
+            Ok(placed) => placed,
+            Err(_) if stop.is_stopped() => return Ok(stopped_waiting(&dir, None)),
+            Err(e) => return Err(e.into()),
+        };
         live.set_evaluator(evaluator.clone());
         let signalled = watch(&stop);
         let mut progress = with_tensorboard(progress, &dir, a.no_tensorboard);
@@ -418,6 +427,16 @@ pub fn run_hosted(a: TrainArgs, host: Host) -> Result<Ended> {
                 signalled: signalled.load(Ordering::SeqCst),
             })
         }
+    }
+}
+
+/// A run stopped (by its host or a signal) while it waited for workers, before anything ran.
+fn stopped_waiting(dir: &RunDir, generation: Option<u32>) -> Ended {
+    outln!("stopped while waiting for workers");
+    Ended::Stopped {
+        dir: dir.path.clone(),
+        generation,
+        signalled: false,
     }
 }
 

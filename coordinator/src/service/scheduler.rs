@@ -1426,12 +1426,14 @@ impl Scheduler {
     }
 
     /// Waits up to `timeout` until some worker registered an environment answering `query`, returning its
-    /// spec; `on_waiting` is called once if it is not there at once.
+    /// spec; `on_waiting` is called once if it is not there at once, and `stopped`, checked at each wake, ends
+    /// the wait as interrupted once it is true.
     pub fn wait_for_env(
         &self,
         query: &EnvQuery,
         timeout: Duration,
         on_waiting: &mut dyn FnMut(),
+        stopped: &dyn Fn() -> bool,
     ) -> Result<EnvSpec, EvalError> {
         let deadline = Instant::now() + timeout;
         let mut inner = self.lock();
@@ -1442,6 +1444,12 @@ impl Scheduler {
             }
             if let Phase::Interrupted(why) = &inner.phase {
                 return Err(EvalError::Interrupted(why.clone()));
+            }
+            // Checked at each wake (at most 200 ms apart): a stop while waiting ends the wait.
+            if stopped() {
+                return Err(EvalError::Interrupted(format!(
+                    "stopped while waiting for a worker to register {query}"
+                )));
             }
             let now = Instant::now();
             if now >= deadline {

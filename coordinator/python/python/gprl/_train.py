@@ -272,9 +272,12 @@ def train(env: Any = None, **kwargs: Any) -> Run:
                     display.show(training.poll(0.0))
                     break
                 if pool is not None and (why := pool.failed()) is not None:
+                    # Nothing can simulate the run's episodes: stop it (a wait for workers ends too) and say why.
                     training.stop()
-                    display.show(training.poll(0.5))
-                    training.join()
+                    try:
+                        training.join()
+                    except GprlError:
+                        pass
                     raise GprlError(f"every worker process for {env_id} exited with an error:\n{why}")
             except KeyboardInterrupt:
                 if interrupted:
@@ -362,7 +365,8 @@ def _evaluate_python(
     from gprl_py_worker.simulator import Job, Simulator
 
     if factory is not None and env_id not in gym.registry:
-        gym.register(id=env_id, entry_point=factory)
+        # The time limit the policy was trained under (its spec records it): an episode must end.
+        gym.register(id=env_id, entry_point=factory, max_episode_steps=int(policy.env["max_episode_steps"]))
     program = policy.bytecode
     digest = bc.program_hash(program)
     jobs = [
