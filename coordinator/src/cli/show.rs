@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::{Result, anyhow};
+use anyhow::{Context, Result, anyhow};
 use clap::Args;
 
 use super::evaluator::parse_addr;
@@ -11,6 +11,7 @@ use super::{invalid_note, page_token, verified_policy};
 use crate::console::{errln, outln};
 use crate::output::RunDir;
 use crate::output::front::FrontFile;
+use crate::output::front_check;
 use crate::output::run_info::RunInfo;
 use gprl_engine::checkpoint::CHECKPOINT_FILE;
 
@@ -77,6 +78,9 @@ pub(super) fn run(a: ShowArgs) -> Result<ExitCode> {
     let front: FrontFile = dir.read_json("front.json")?;
     let (policy, _) = verified_policy(&dir.file("policy.json"))?;
     let checkpoint = crate::output::checkpoint::load(&dir).ok();
+    // The front is printed as trusted as the policy: each entry derived again from the run's files.
+    let checked = front_check::check(&front, &policy, checkpoint.as_ref())
+        .with_context(|| format!("{}: the front does not match the run", dir.file("front.json").display()))?;
     // A finished run taken further (`--resume --generations`) keeps its earlier end's files until it ends again.
     if let Some(ck) = &checkpoint
         && ck.config.evolution.generations != front.generations
@@ -130,6 +134,15 @@ pub(super) fn run(a: ShowArgs) -> Result<ExitCode> {
             policy.complexity,
             "-",
             policy.formula.replace('\n', "; ")
+        );
+    }
+    if !checked.unchecked.is_empty() {
+        let ids: Vec<String> = checked.unchecked.iter().map(|id| format!("#{id}")).collect();
+        let noun = if ids.len() == 1 { "entry" } else { "entries" };
+        outln!(
+            "note: front.json's {noun} {} could not be checked ({})",
+            ids.join(", "),
+            checked.why
         );
     }
     if front.front.iter().any(|e| e.duplicates > 0) {

@@ -9,6 +9,7 @@
 pub mod archive;
 pub mod checkpoint;
 pub mod front;
+pub mod front_check;
 pub mod history;
 pub mod lock;
 pub mod pareto;

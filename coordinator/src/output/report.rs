@@ -70,8 +70,8 @@ pub struct Unreadable {
     pub error: String,
 }
 
-/// The front entry of `m` and its dedup key.
-fn entry<G: Genome>(
+/// The front entry of `m` and its dedup key (also what `front.json` is checked against, [`super::front_check`]).
+pub(super) fn entry<G: Genome>(
     m: &Individual<G>,
     env: &EnvSpec,
     shape: &Shape,

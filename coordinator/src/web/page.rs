@@ -228,6 +228,22 @@ pub enum PageError {
     /// The checkpoint could not be read.
     #[error(transparent)]
     Checkpoint(#[from] crate::output::checkpoint::CheckpointFileError),
+    /// `policy.json` does not match its own genome.
+    #[error("{path}: the policy does not match itself: {error}")]
+    Policy {
+        /// The file.
+        path: String,
+        /// What differs.
+        error: crate::output::policy::PolicyError,
+    },
+    /// `front.json` does not match the run's other files.
+    #[error("{path}: the front does not match the run: {error}")]
+    Front {
+        /// The file.
+        path: String,
+        /// What differs (boxed: the error is large beside the others).
+        error: Box<crate::output::front_check::FrontError>,
+    },
 }
 
 impl PageState {
@@ -379,6 +395,18 @@ impl PageState {
         if page.status == "finished" {
             let front: FrontFile = read_json(&run_dir.file("front.json"))?;
             let policy = read_json::<PolicyFile>(&run_dir.file("policy.json")).ok();
+            // What the page shows of a finished run is checked as `gprl show` checks it.
+            if let Some(policy) = &policy {
+                let path = |name: &str| run_dir.file(name).display().to_string();
+                policy.verify().map_err(|error| PageError::Policy {
+                    path: path("policy.json"),
+                    error,
+                })?;
+                crate::output::front_check::check(&front, policy, Some(&ck)).map_err(|error| PageError::Front {
+                    path: path("front.json"),
+                    error: Box::new(error),
+                })?;
+            }
             page.final_front(&front, policy.as_ref());
             if let Ok(run) = read_json::<RunInfo>(&run_dir.file("run.json")) {
                 page.evaluator = run.evaluator;

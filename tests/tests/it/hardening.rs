@@ -1,7 +1,7 @@
 //! The `gprl` command against what it cannot trust, through the real binary: an environment whose rewards are
 //! NaN, ±inf or 1e308 for some policies (`gprl-test/NaN-v0` on the coordinator's local slots), configurations too
 //! large to allocate, two processes on one run directory, a write that fails half-way (a file size limit, as a
-//! full disk), a checkpoint with an empty population, and a tampered `policy.json`. Each is a clear error or a
+//! full disk), a checkpoint with an empty population, and a tampered `policy.json` or `front.json`. Each is a clear error or a
 //! run that goes on, never a panic, a `null` in a file or a wrapped count.
 
 use std::path::{Path, PathBuf};
@@ -347,6 +347,159 @@ fn a_tampered_policy_file_is_refused_naming_what_differs() {
     });
     let reproduced = text(&eval(&old));
     assert!(reproduced.contains("reproduced exactly"), "{reproduced}");
+}
+
+#[test]
+fn an_edited_front_file_is_refused_naming_the_entry_and_what_differs() {
+    let _guard = serial();
+    let dir = scratch(TMP, "hardening-front");
+    let out = dir.join("run");
+    // The preset cut short: a front of two policies, the chosen one listed, with duplicates.
+    train_embedded(
+        bins!(),
+        &["--env", "CartPole-v1", "--generations", "20", "--out", arg(&out)],
+    );
+    let shown = ok(&["show", arg(&out)]);
+    assert!(
+        !shown.contains("could not be checked"),
+        "every entry has its member: {shown}"
+    );
+    let path = out.join("front.json");
+    let original = json(&path);
+    let entries = original["front"].as_array().unwrap().clone();
+    assert!(entries.len() >= 2, "a front of two policies at least: {original}");
+    let chosen = entries
+        .iter()
+        .position(|e| e["chosen"] == true)
+        .expect("a chosen entry");
+    let other = (chosen + 1) % entries.len();
+    let id = |i: usize| entries[i]["id"].as_u64().unwrap();
+    let mut flipped = entries[other]["bytecode"].as_str().unwrap().to_string();
+    let last = flipped.pop().unwrap();
+    flipped.push(if last == '0' { '1' } else { '0' });
+    let edit = |f: &dyn Fn(&mut serde_json::Value)| {
+        let mut v = original.clone();
+        f(&mut v);
+        v
+    };
+    // Each edit, and the entry and field the error must name (on 61d0e47 show printed every one of them).
+    let cases: Vec<(serde_json::Value, String)> = vec![
+        (
+            edit(&|v| v["front"][chosen]["formula"] = "action = x > 0".into()),
+            format!(
+                "entry #{}: formula is \"action = x > 0\", but its member in checkpoint.json gives",
+                id(chosen)
+            ),
+        ),
+        (
+            edit(&|v| v["front"][other]["mean"] = 499.5.into()),
+            format!(
+                "entry #{}: mean is 499.5, but its member in checkpoint.json gives",
+                id(other)
+            ),
+        ),
+        (
+            edit(&|v| v["front"][other]["bytecode"] = flipped.clone().into()),
+            format!("entry #{}: bytecode is", id(other)),
+        ),
+        (
+            edit(&|v| v["front"][other]["complexity"] = 1000.into()),
+            format!("entry #{}: complexity is 1000", id(other)),
+        ),
+        (
+            edit(&|v| {
+                v["front"][chosen]["chosen"] = false.into();
+                v["front"][other]["chosen"] = true.into();
+            }),
+            "chosen is".to_string(),
+        ),
+        (
+            edit(&|v| {
+                v["front"].as_array_mut().unwrap().remove(other);
+            }),
+            format!("front.json leaves out policy #{}", id(other)),
+        ),
+        (
+            edit(&|v| v["front"][other]["id"] = 999_999_999.into()),
+            "entry #999999999 is no member of the run's final population".to_string(),
+        ),
+        (
+            edit(&|v| v["seed"] = 12345.into()),
+            "front.json's seed is 12345, but policy.json's is 0".to_string(),
+        ),
+        (
+            edit(&|v| {
+                let ids = v["front"][chosen]["duplicate_ids"].as_array_mut().unwrap();
+                ids.push(id(other).into());
+                let n = ids.len();
+                v["front"][chosen]["duplicates"] = n.into();
+            }),
+            format!("checkpoint.json gives #{} as another policy", id(other)),
+        ),
+    ];
+    for (edited, needle) in &cases {
+        std::fs::write(&path, serde_json::to_string_pretty(edited).unwrap()).unwrap();
+        for args in [
+            vec!["show", arg(&out)],
+            vec!["show", arg(&out), "--http", "127.0.0.1:0"],
+        ] {
+            let err = failed(&args);
+            assert!(
+                err.contains(&format!("{}: the front does not match the run", path.display())) && err.contains(needle),
+                "{args:?}: wanted {needle:?} in:\n{err}"
+            );
+            assert!(!err.contains("page on http://"), "the page is not served: {err}");
+        }
+    }
+    std::fs::write(&path, serde_json::to_string_pretty(&original).unwrap()).unwrap();
+    ok(&["show", arg(&out)]);
+
+    // A validated run whose constants are tuned (the preset): its tuned, not chosen policies keep no genome, so
+    // show says which entries it could not check; the others are checked all the same.
+    let tuned = dir.join("tuned");
+    train_embedded(
+        bins!(),
+        &[
+            "--env",
+            "MountainCarContinuous-v0",
+            "--generations",
+            "5",
+            "--seed",
+            "2",
+            "--out",
+            arg(&tuned),
+        ],
+    );
+    let front = json(&tuned.join("front.json"));
+    let entries = front["front"].as_array().unwrap();
+    let shown = ok(&["show", arg(&tuned)]);
+    let unchecked: Vec<u64> = entries
+        .iter()
+        .filter(|e| e["chosen"] == false && e.get("tuned_from").is_some())
+        .map(|e| e["id"].as_u64().unwrap())
+        .collect();
+    assert!(
+        !unchecked.is_empty(),
+        "the run tuned a policy it did not choose: {front}"
+    );
+    for id in &unchecked {
+        assert!(
+            shown.contains(&format!("#{id}")) && shown.contains("could not be checked"),
+            "{shown}"
+        );
+    }
+    let untuned = entries
+        .iter()
+        .position(|e| e.get("tuned_from").is_none())
+        .expect("an entry of the population");
+    let mut edited = front.clone();
+    edited["front"][untuned]["std"] = 0.125.into();
+    std::fs::write(tuned.join("front.json"), serde_json::to_string_pretty(&edited).unwrap()).unwrap();
+    let err = failed(&["show", arg(&tuned)]);
+    assert!(
+        err.contains(&format!("entry #{}: std is 0.125", entries[untuned]["id"])),
+        "{err}"
+    );
 }
 
 /// A gymnasium environment with `gprl-test/NaN-v0`'s rewards (`gprl_core::test_envs::nan_reward`), for the

@@ -402,40 +402,41 @@ fn the_event_log_holds_every_event_of_a_run_with_a_killed_worker() {
     assert_eq!(log.last().unwrap()["test_mean"], policy["test_mean"]);
 }
 
-/// Rewrites the JSON file `dir/name` with `edit`.
-fn edit_json(dir: &Path, name: &str, edit: impl FnOnce(&mut Value)) {
-    let path = dir.join(name);
-    let mut v: Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
-    edit(&mut v);
-    std::fs::write(&path, serde_json::to_string_pretty(&v).unwrap()).unwrap();
-}
-
 #[test]
 fn the_page_rings_the_pick_and_shows_its_test_when_the_front_does_not_list_it() {
     let _guard = serial();
     let dir = scratch(TMP, "web-off-front");
     let Some(b) = browser(&dir) else { return };
-    let cfg = write(&dir, "small.toml", gprl_tests::SMALL_CARTPOLE);
     let out = dir.join("run");
-    gprl_tests::train_embedded(bins!(), &["--config", arg(&cfg), "--out", arg(&out), "--threads", "2"]);
-    // The returned policy made a dominated member, as the pick's evaluation floor can choose (Acrobot runs):
-    // more complex and worse than every front point, and no front entry chosen.
-    let mut worst = (0u64, f64::INFINITY);
-    edit_json(&out, "front.json", |f| {
-        for e in f["front"].as_array_mut().unwrap() {
-            e["chosen"] = Value::Bool(false);
-            worst.0 = worst.0.max(e["complexity"].as_u64().unwrap());
-            worst.1 = worst.1.min(e["mean"].as_f64().unwrap());
-        }
-    });
-    edit_json(&out, "policy.json", |p| {
-        p["id"] = 987_654.into();
-        p["complexity"] = (worst.0 + 3).into();
-        p["train_mean"] = (worst.1 - 1.0).into();
-        p["test_mean"] = 42.25.into();
-        p["test_std"] = 1.5.into();
-        p["test_episodes"] = 40.into();
-    });
+    // A real pick off the front (as the pick's evaluation floor often makes in Acrobot): this short run returns
+    // policy #285, which members with fewer episodes dominate. (`gprl show` checks front.json and policy.json
+    // against the run, so they cannot be edited into this.)
+    gprl_tests::train_embedded(
+        bins!(),
+        &[
+            "--env",
+            "Acrobot-v1",
+            "--generations",
+            "10",
+            "--seed",
+            "1",
+            "--threads",
+            "2",
+            "--out",
+            arg(&out),
+        ],
+    );
+    let policy: Value = serde_json::from_str(&std::fs::read_to_string(out.join("policy.json")).unwrap()).unwrap();
+    let front: Value = serde_json::from_str(&std::fs::read_to_string(out.join("front.json")).unwrap()).unwrap();
+    let pick = policy["id"].as_u64().unwrap();
+    assert!(
+        front["front"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|e| e["id"] != pick && e["chosen"] == false),
+        "the pick is off the front: {pick} {front}"
+    );
     let mut show = Command::new(bins!().gprl);
     show.args(["show", arg(&out), "--http", "127.0.0.1:0"]);
     let mut shown = Proc::spawn("gprl show", show);
@@ -451,12 +452,23 @@ fn the_page_rings_the_pick_and_shows_its_test_when_the_front_does_not_list_it() 
                  document.getElementById('formula').textContent];",
     );
     shown.kill();
-    assert_eq!(seen[0], "987654", "the ring is on the pick: {seen}");
-    assert_eq!(seen[1], "987654", "the pick is drawn apart from the front: {seen}");
+    assert_eq!(seen[0], pick.to_string(), "the ring is on the pick: {seen}");
+    assert_eq!(
+        seen[1],
+        pick.to_string(),
+        "the pick is drawn apart from the front: {seen}"
+    );
     assert_eq!(seen[2], true, "{seen}");
     let text = seen[3].as_str().unwrap();
-    assert!(text.starts_with("chosen #987654"), "{text}");
-    assert!(text.contains("test 42.3 ± 1.50 over 40 episodes"), "{text}");
+    assert!(text.starts_with(&format!("chosen #{pick}")), "{text}");
+    // policy.json's test, as the page writes numbers (three significant digits).
+    let test = format!(
+        "test {:.1} ± {:.1} over {} episodes",
+        policy["test_mean"].as_f64().unwrap(),
+        policy["test_std"].as_f64().unwrap(),
+        policy["test_episodes"]
+    );
+    assert!(text.contains(&test), "{test}: {text}");
     assert!(
         text.contains("not on the front") && text.contains("min_evaluations"),
         "{text}"
