@@ -151,6 +151,23 @@ impl Browser {
         self.session_call("POST", "/execute/sync", json!({"script": script, "args": []}))["value"].clone()
     }
 
+    /// Sets the browser window's outer size in CSS pixels (the page's layout follows its width).
+    pub fn set_window(&self, width: u32, height: u32) {
+        self.session_call("POST", "/window/rect", json!({"width": width, "height": height}));
+    }
+
+    /// A PNG screenshot of the window, written to `path` (for a person to look at the charts; the tests check
+    /// what they can in the page itself).
+    pub fn screenshot(&self, path: &Path) {
+        use base64::Engine;
+        let path_of = format!("/session/{}/screenshot", self.session);
+        let v = self.call("GET", &path_of, None).unwrap_or_else(|e| panic!("{e}"));
+        let png = base64::engine::general_purpose::STANDARD
+            .decode(v["value"].as_str().expect("a base64 screenshot"))
+            .expect("the screenshot is base64");
+        std::fs::write(path, png).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    }
+
     /// The browser console's entries since the last call (`level`, `message`).
     pub fn logs(&self) -> Vec<Value> {
         let v = self.session_call("POST", "/se/log", json!({"type": "browser"}));

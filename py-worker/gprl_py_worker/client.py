@@ -515,7 +515,10 @@ class Worker:
             while True:
                 session = self.register(infos, pool.size, previous_id, unavailable)
                 self.sessions += 1
-                log.info("registered with %s as %s", self.opts.coordinator, session.worker_id)
+                # The name is the one the user gave (--name); the session id is the coordinator's.
+                log.info(
+                    "registered with %s as worker %s, session %s", self.opts.coordinator, self.opts.name, session.worker_id
+                )
                 try:
                     self._work_loop(session, pool, served)
                     log.info("the coordinator ended the run; %d results returned", self.results_sent)

@@ -212,7 +212,7 @@ impl Session {
         if heard && gap > config.heartbeat && self.kind != WorkerKind::Local && !self.slow_told {
             self.slow_told = true;
             tracing::warn!(
-                "worker {} ({worker_id}): {:.1} s between two of its messages, more than the heartbeat period ({:.1} \
+                "worker {} (session {worker_id}): {:.1} s between two of its messages, more than the heartbeat period ({:.1} \
                  s); after {:.1} s of silence a session loses its leases (raise --heartbeat-ms for slow links)",
                 self.name,
                 gap.as_secs_f64(),
@@ -941,7 +941,7 @@ impl Scheduler {
         inner.add_slots(&envs, reg.slots, 1, party == Party::Referee);
         if reg.kind != WorkerKind::Local {
             tracing::info!(
-                "worker {} registered as {worker_id}: {:?}, {} slot(s), {} environment(s), {party}",
+                "worker {} registered (session {worker_id}): {:?}, {} slot(s), {} environment(s), {party}",
                 reg.name,
                 reg.kind,
                 reg.slots,
@@ -1065,7 +1065,7 @@ impl Scheduler {
             return;
         }
         tracing::warn!(
-            "worker {name} ({id}, {party}) quarantined: a replicated episode proves its results wrong \
+            "worker {name} (session {id}, {party}) quarantined: a replicated episode proves its results wrong \
              ({evidence}); {redone} of its accepted result(s) and {revoked} lease(s) are redone on other workers"
         );
         self.emit(WorkerEvent::Quarantined {
@@ -1114,7 +1114,7 @@ impl Scheduler {
         inner.quarantine(worker_id);
         let n = inner.book.revoke(no);
         tracing::warn!(
-            "worker {name} ({worker_id}) quarantined: {QUARANTINE_AFTER} failed jobs in a row; it gets no more \
+            "worker {name} (session {worker_id}) quarantined: {QUARANTINE_AFTER} failed jobs in a row; it gets no more \
              jobs ({n} lease(s) re-queued, counted in gprl_workers_quarantined_total)"
         );
         self.emit(WorkerEvent::Quarantined {
@@ -1142,7 +1142,7 @@ impl Scheduler {
         let finished = inner.phase == Phase::Finished;
         drop(inner);
         if !finished {
-            tracing::warn!("worker {name} ({worker_id}) left: {why}; {n} lease(s) re-queued");
+            tracing::warn!("worker {name} (session {worker_id}) left: {why}; {n} lease(s) re-queued");
             self.emit(WorkerEvent::Left {
                 name,
                 id: worker_id.to_string(),
@@ -1270,7 +1270,9 @@ impl Scheduler {
             inner.workers_lost += 1;
             requeued += n;
             if inner.phase != Phase::Finished {
-                tracing::warn!("worker {name} ({id}) missed its heartbeats for {timeout:?}; {n} lease(s) re-queued");
+                tracing::warn!(
+                    "worker {name} (session {id}) missed its heartbeats for {timeout:?}; {n} lease(s) re-queued"
+                );
                 self.emit(WorkerEvent::Left {
                     name: name.clone(),
                     id: id.clone(),
@@ -1280,7 +1282,9 @@ impl Scheduler {
             } else if !told {
                 // A worker told the run is over stops polling as it should; one that went silent before
                 // hearing it is worth naming (it may have died after its last leases were done).
-                tracing::warn!("worker {name} ({id}) missed its heartbeats for {timeout:?} before the run's end");
+                tracing::warn!(
+                    "worker {name} (session {id}) missed its heartbeats for {timeout:?} before the run's end"
+                );
             }
         }
         requeued += inner.book.expire(now);
@@ -1309,7 +1313,7 @@ impl Scheduler {
             inner.stalled += 1;
             requeued += n;
             tracing::warn!(
-                "worker {name} ({id}) quarantined: it returned no result for a lease it has held {:.1} s, more than \
+                "worker {name} (session {id}) quarantined: it returned no result for a lease it has held {:.1} s, more than \
                  {:.1} s (ten times the time 90 % of this run's answered leases, or of its own, took; at least \
                  {:.0} s); {n} lease(s) re-queued for other workers",
                 age.as_secs_f64(),

@@ -373,6 +373,8 @@ impl WebThread {
                     self.page.earlier_history(&ck.history, s.planned_episodes);
                 }
                 self.page.start(&s);
+                // A run that starts without a worker says at once that it waits for one.
+                self.refresh_workers();
                 self.event(
                     "run_started",
                     Some(s.first_generation),
@@ -494,18 +496,28 @@ impl WebThread {
 
     /// Refreshes the workers' gauges and the archive; whether anything changed.
     fn tick(&mut self) -> bool {
-        let before = (self.page.workers.clone(), self.page.archive.clone());
+        let before = (
+            self.page.workers.clone(),
+            self.page.archive.clone(),
+            self.page.status.clone(),
+        );
         self.refresh_workers();
         if let Some(dir) = &self.dir {
             self.page.read_archive(dir);
         }
-        before != (self.page.workers.clone(), self.page.archive.clone())
+        before
+            != (
+                self.page.workers.clone(),
+                self.page.archive.clone(),
+                self.page.status.clone(),
+            )
     }
 
-    /// Reads the workers' gauges from the evaluator, if it has any.
+    /// Reads the workers' gauges from the evaluator, if it has any, and with them whether the run waits for one.
     fn refresh_workers(&mut self) {
         if let Some(snapshot) = self.evaluator.as_ref().and_then(|e| e.workers()) {
             self.page.workers = Some(Workers::of(&snapshot));
+            self.page.waiting_for_workers(snapshot.slots == 0);
         }
     }
 

@@ -21,6 +21,9 @@ use gprl_engine::progress::{GenerationDetail, GenerationReport, RunStart};
 /// The archive file a MAP-Elites run keeps in its run directory; shown as a heatmap when present.
 pub const ARCHIVE_FILE: &str = "archive.json";
 
+/// The status of a running run that has no worker to run its episodes on.
+pub const WAITING: &str = "waiting for workers";
+
 /// Events the page keeps (the newest).
 const PAGE_EVENTS: usize = 200;
 
@@ -254,6 +257,16 @@ impl PageState {
         self.planned_episodes = s.planned_episodes;
         self.evaluator = s.evaluator.clone();
         self.status = "running".into();
+    }
+
+    /// Whether the run has no slot to run its episodes on (no worker connected and no local slot): while it goes
+    /// on, the status says it waits for workers instead of "running", and "running" again once one is there.
+    pub fn waiting_for_workers(&mut self, waiting: bool) {
+        match (self.status.as_str(), waiting) {
+            ("running", true) => self.status = WAITING.into(),
+            (WAITING, false) => self.status = "running".into(),
+            _ => {}
+        }
     }
 
     /// The detail of a generation arrives (before its report): the front moves on (its formulas are made here).

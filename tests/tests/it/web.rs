@@ -88,6 +88,18 @@ fn assert_no_js_errors(b: &Browser) {
     assert!(errors.is_empty(), "the page logged errors: {errors:#?}");
 }
 
+/// Asserts the page's charts are legible (`when`: the window, for the message): every chart text is drawn at 11
+/// px or more on the screen (on 61d0e47 the front's was 7 px in an 800 px window, its chart scaled down), and no
+/// axis label overlaps a tick label.
+fn assert_legible_charts(b: &Browser, when: &str) {
+    let v = b.execute(
+        "const small = [], overlaps = [];          for (const svg of document.querySelectorAll('#front svg, #curves svg, #bandit svg, #archive svg')) {            const k = svg.getBoundingClientRect().width / svg.viewBox.baseVal.width;            for (const t of svg.querySelectorAll('text')) {              const px = parseFloat(getComputedStyle(t).fontSize) * k;              if (px < 11) small.push(t.textContent + ': ' + px.toFixed(1) + ' px'); }            const box = (t) => t.getBoundingClientRect();            const meet = (a, c) => a.left < c.right && c.left < a.right && a.top < c.bottom && c.top < a.bottom;            for (const l of svg.querySelectorAll('text.xlabel, text.ylabel'))              for (const t of svg.querySelectorAll('text.xtick, text.ytick'))                if (meet(box(l), box(t))) overlaps.push(l.textContent + ' over ' + t.textContent); }          return [small, overlaps, document.querySelectorAll('#front svg text, #curves svg text').length];",
+    );
+    assert!(v[2].as_u64().unwrap() > 10, "the charts have text {when}: {v}");
+    assert_eq!(v[0], serde_json::json!([]), "chart text smaller than 11 px {when}");
+    assert_eq!(v[1], serde_json::json!([]), "axis labels over tick labels {when}");
+}
+
 /// Policies `front.json` of `dir` lists.
 fn front_len(dir: &Path) -> u64 {
     let text = std::fs::read_to_string(dir.join("front.json")).expect("front.json");
@@ -171,11 +183,29 @@ fn the_live_page_follows_a_run_and_the_show_page_shows_it_after() {
     show.args(["show", arg(&out), "--http", "127.0.0.1:0"]);
     let mut shown = Proc::spawn("gprl show", show);
     let url = page_url(&shown.wait_for_line("page on http://", Duration::from_secs(30)));
+    b.set_window(1000, 1600);
     b.goto(&url);
     let seen = watch(&b, Duration::from_secs(30), |s| s.status == "finished");
+    b.execute("document.getElementById('archive-panel').scrollIntoView(); return 0;");
+    b.screenshot(&dir.join("archive-1000.png"));
     let last = seen.last().unwrap();
     assert_eq!((last.generations, last.curve), (13, 13), "{seen:?}");
     assert_eq!(last.front, front_len(&out), "{seen:?}");
+    // The heatmap as archive.svg draws it (on 61d0e47: another palette, no scale, no y ticks, no mark on a chosen
+    // policy that is not its cell's best): the lowest best mean (12.5, cell [0, 0]) dark blue, the highest (200,
+    // cell [4, 5]) yellow, a scale of 20 bands labelled 12.5 to 200, ticks at both features' ends and middles, and
+    // the chosen #3, second in cell [0, 0], crossed there.
+    let heat = b.execute(
+        "const q = (s) => Array.from(document.querySelectorAll('#archive ' + s));          const fill = (t) => q('rect.cell').find((r) => r.querySelector('title').textContent.startsWith(t)).getAttribute('fill');          const mark = document.querySelector('#archive g.chosen-mark');          return [fill('cell [0, 0]'), fill('cell [4, 5]'), q('g.scale rect').length,                  q('text.scale-lo').map((t) => t.textContent), q('text.scale-hi').map((t) => t.textContent),                  q('text.ytick').map((t) => t.textContent), q('text.xtick').map((t) => t.textContent),                  mark ? mark.dataset.cell : null];",
+    );
+    assert_eq!(heat[0], "rgb(68, 1, 84)", "{heat}");
+    assert_eq!(heat[1], "rgb(253, 231, 37)", "{heat}");
+    assert_eq!(heat[2], 20, "{heat}");
+    assert_eq!(heat[3], serde_json::json!(["12.5"]), "{heat}");
+    assert_eq!(heat[4], serde_json::json!(["200"]), "{heat}");
+    assert_eq!(heat[5], serde_json::json!(["-0.210", "0.00", "0.210"]), "{heat}");
+    assert_eq!(heat[6], serde_json::json!(["-2.40", "0.00", "2.40"]), "{heat}");
+    assert_eq!(heat[7], "0,0", "{heat}");
     // The hand-written archive: three occupied cells of a 10 × 10 grid, the chosen one outlined.
     let cells = b.execute(
         "return [document.querySelectorAll('#archive rect.cell').length, document.getElementById('archive-panel').hidden, \
@@ -208,7 +238,8 @@ fn the_live_page_follows_a_run_and_the_show_page_shows_it_after() {
     gprl_tests::assert_same_front(&out, &plain);
 }
 
-/// A MAP-Elites archive in the shape `archive.json` has: two features of 10 bins, three occupied cells.
+/// A MAP-Elites archive in the shape `archive.json` has: two features of 10 bins, three occupied cells, the chosen
+/// policy the second of its cell.
 const ARCHIVE: &str = r#"{"format":1,"generation":30,
  "features":[{"name":"x","index":0,"low":-2.4,"high":2.4,"bins":10},{"name":"theta","index":2,"low":-0.21,"high":0.21,"bins":10}],
  "cells":[
@@ -217,7 +248,7 @@ const ARCHIVE: &str = r#"{"format":1,"generation":30,
   {"cell":[4,5],"members":[{"id":11,"mean":200.0,"episodes":20,"complexity":1,"formula":"action = theta_dot > 0"}]},
   {"cell":[9,2],"members":[{"id":12,"mean":50.0,"episodes":8,"complexity":9,"formula":"action = x_dot > theta"}]},
   {"cell":[3,3],"members":[]}],
- "chosen":11}"#;
+ "chosen":3}"#;
 
 /// One HTTP/1.0 GET of `path` on loopback port `port` with `headers`; the whole answer.
 fn get(port: u16, path: &str, headers: &str) -> String {
@@ -227,6 +258,57 @@ fn get(port: u16, path: &str, headers: &str) -> String {
     let mut answer = String::new();
     let _ = s.read_to_string(&mut answer);
     answer
+}
+
+#[test]
+fn the_page_says_the_run_waits_for_workers_while_it_has_none() {
+    let _guard = serial();
+    let dir = scratch(TMP, "web-waiting");
+    let Some(b) = browser(&dir) else { return };
+    let cfg = write(&dir, "small.toml", gprl_tests::SMALL_CARTPOLE);
+    let out = dir.join("run");
+    // A native environment and remote workers only: the run starts at once and its first batch waits.
+    let mut cmd = Command::new(bins!().gprl);
+    cmd.args([
+        "train",
+        "--config",
+        arg(&cfg),
+        "--out",
+        arg(&out),
+        "--local-workers",
+        "0",
+    ])
+    .args(["--listen", "127.0.0.1:0", "--http", "127.0.0.1:0"]);
+    let mut coordinator = Proc::spawn("coordinator", cmd);
+    let url = page_url(&coordinator.wait_for_line("page on http://", Duration::from_secs(30)));
+    let port = port_of(&coordinator.wait_for_line("listening on", Duration::from_secs(30)));
+    b.goto(&url);
+    // On 61d0e47 the page said "running" here.
+    let seen = watch(&b, Duration::from_secs(30), |s| s.status == "waiting for workers");
+    assert_eq!(seen.last().unwrap().generations, 0, "{seen:?}");
+    let summary = b.execute("return document.getElementById('summary').textContent;");
+    assert!(
+        summary.as_str().unwrap().contains("status: waiting for workers"),
+        "{summary}"
+    );
+    b.screenshot(&dir.join("waiting.png"));
+    let mut worker = start_worker(bins!(), "gpu-box", port, &["--slots", "2"]);
+    let seen = watch(&b, Duration::from_secs(120), |s| s.status == "finished");
+    coordinator.assert_success(Duration::from_secs(60));
+    worker.assert_success(Duration::from_secs(30));
+    assert!(
+        !seen
+            .iter()
+            .any(|s| s.status == "waiting for workers" && s.generations > 0),
+        "it waited only before the worker came: {seen:?}"
+    );
+    // The worker and the coordinator name the worker by its --name and say which id is the session's (on
+    // 61d0e47 the worker logged `registered with URL as w1-…`, as if w1-… were its name).
+    let told = worker.output();
+    assert!(told.contains("as worker gpu-box, session w"), "{told}");
+    let heard = coordinator.output();
+    assert!(heard.contains("worker gpu-box (Rust, session w"), "{heard}");
+    assert_no_js_errors(&b);
 }
 
 #[test]
@@ -440,10 +522,50 @@ fn the_page_rings_the_pick_and_shows_its_test_when_the_front_does_not_list_it() 
     let mut show = Command::new(bins!().gprl);
     show.args(["show", arg(&out), "--http", "127.0.0.1:0"]);
     let mut shown = Proc::spawn("gprl show", show);
+    // A narrow window, where text in scaled charts got small (7 px at 800 px wide).
+    b.set_window(800, 1400);
     b.goto(&page_url(
         &shown.wait_for_line("page on http://", Duration::from_secs(30)),
     ));
     watch(&b, Duration::from_secs(30), |s| s.status == "finished" && s.front > 0);
+    b.screenshot(&dir.join("acrobot-800.png"));
+    assert_legible_charts(&b, "at 800 px");
+    // Generation 0's population mean is far below every later generation's (Acrobot's random policies time
+    // out at -500): the score axis spans generation 1 on and says what it leaves off (on 61d0e47 the axis went
+    // down to it, and the curves that matter were a flat line at the top).
+    let history = std::fs::read_to_string(out.join("history.csv")).unwrap();
+    let header: Vec<&str> = history.lines().next().unwrap().split(',').collect();
+    let column = header
+        .iter()
+        .position(|h| *h == "population_mean")
+        .expect("a population_mean column");
+    let first: f64 = history
+        .lines()
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .nth(column)
+        .unwrap()
+        .parse()
+        .unwrap();
+    let score = b.execute(
+        "const f = document.querySelector('#curves figure'); const c = f.querySelector('.clipped');          return [c ? c.textContent : null,                  Math.min(...Array.from(f.querySelectorAll('text.ytick')).map((t) => Number(t.textContent)))];",
+    );
+    let note = score[0]
+        .as_str()
+        .unwrap_or_else(|| panic!("no note of what the score axis leaves off: {score}"));
+    assert!(
+        note.contains("population mean at generation 0") && note.contains("below"),
+        "{note}"
+    );
+    let lowest = score[1].as_f64().unwrap();
+    assert!(
+        lowest > first + 50.0,
+        "the score axis starts at {lowest}, generation 0's population mean is {first}"
+    );
+    b.set_window(1600, 1400);
+    b.screenshot(&dir.join("acrobot-1600.png"));
+    assert_legible_charts(&b, "at 1600 px");
     let seen = b.execute(
         "const r = document.querySelector('#front circle.pick'); \
          const p = document.querySelector('#front circle.off-front'); \

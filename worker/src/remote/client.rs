@@ -99,9 +99,11 @@ pub async fn run_async(opts: WorkerOptions, catalog: Arc<Catalog>) -> Result<Wor
         generation += 1;
         report.sessions += 1;
         pool.clear();
+        // The name is the one the user gave (--name); the session id is the coordinator's, named as such.
         tracing::info!(
-            "registered with {} as {} ({} slots)",
+            "registered with {} as worker {}, session {} ({} slots)",
             opts.coordinator,
+            opts.name,
             session.worker_id,
             pool.slots()
         );
