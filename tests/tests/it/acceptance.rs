@@ -21,7 +21,8 @@ fn train_default(env: &str, seed: u64) -> serde_json::Value {
     serde_json::from_str(&text).expect("policy.json is JSON")
 }
 
-fn check(env: &str, min_test_mean: f64, max_complexity: Option<u64>) {
+/// Checks `env`'s preset reaches `min_test_mean` within `max_complexity`; its `policy.json`.
+fn check(env: &str, min_test_mean: f64, max_complexity: Option<u64>) -> serde_json::Value {
     let policy = train_default(env, 0);
     let mean = policy["test_mean"].as_f64().expect("test_mean");
     let episodes = policy["test_episodes"].as_u64().expect("test_episodes");
@@ -35,11 +36,27 @@ fn check(env: &str, min_test_mean: f64, max_complexity: Option<u64>) {
     if let Some(max) = max_complexity {
         assert!(complexity <= max, "{env}: complexity {complexity} > {max}: {formula}");
     }
+    policy
 }
 
 #[test]
 fn cartpole_default_preset_balances_the_pole_with_a_tiny_formula() {
-    check("CartPole-v1", 475.0, Some(10));
+    let policy = check("CartPole-v1", 475.0, Some(10));
+    // This is the README's command: the formula its first paragraph promises and the one its run prints are
+    // the one this run returns (the opening once said `(theta_dot + 0.5·theta) > 0`, the run below it another).
+    let formula = policy["formula"].as_str().unwrap();
+    let readme = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../README.md")).unwrap();
+    let opening = readme.split("\n\n").nth(1).expect("the README's first paragraph");
+    assert!(
+        opening.contains(&format!("`{formula}` for CartPole")),
+        "{formula}: {opening}"
+    );
+    let printed = readme
+        .lines()
+        .skip_while(|l| !l.starts_with("chosen policy #"))
+        .nth(1)
+        .expect("the README's run prints its chosen policy");
+    assert_eq!(printed.trim(), formula, "the README's run");
 }
 
 #[test]
