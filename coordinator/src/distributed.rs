@@ -353,6 +353,10 @@ impl Evaluator for DistributedEvaluator {
         Some(self.cluster.inner.scheduler.occupancy())
     }
 
+    fn ready_since(&self) -> Option<std::time::Instant> {
+        self.cluster.inner.scheduler.first_slot()
+    }
+
     fn workers(&self) -> Option<Snapshot> {
         Some(self.cluster.snapshot())
     }

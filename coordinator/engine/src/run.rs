@@ -708,7 +708,14 @@ impl<G: Genome, S: Search<G>> Engine<G, S> {
             );
             ctx.progress.detail(&detail);
         }
-        let rate = |x: u64| if elapsed > 0.0 { x as f64 / elapsed } else { 0.0 };
+        // The session's rates count from when it could first run an episode (a wait for the first worker is
+        // no slowness).
+        let running = ctx
+            .evaluator
+            .ready_since()
+            .filter(|&t| t > self.started)
+            .map_or(elapsed, |t| t.elapsed().as_secs_f64());
+        let rate = |x: u64| if running > 0.0 { x as f64 / running } else { 0.0 };
         let occupancy = ctx.evaluator.occupancy();
         let utilisation = occupancy
             .zip(self.occupancy)

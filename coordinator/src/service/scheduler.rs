@@ -348,6 +348,8 @@ struct Inner {
     phase: Phase,
     /// The number the next registration gets; starts at 1 and only grows.
     next_worker: WorkerNo,
+    /// When the first session with slots registered (the local slots', or the first remote worker's).
+    first_slot: Option<Instant>,
     /// Sessions dropped for missed heartbeats or replaced by a new registration quoting their id (for metrics).
     workers_lost: u64,
     /// Registrations refused: spec conflicts found here plus those counted by [`Scheduler::count_refused`]
@@ -805,6 +807,7 @@ impl Scheduler {
                 run_keys: Vec::new(),
                 phase: Phase::Running,
                 next_worker: 1,
+                first_slot: None,
                 workers_lost: 0,
                 refused: 0,
                 rate: VecDeque::new(),
@@ -939,6 +942,9 @@ impl Scheduler {
         let worker_id = session_id(&self.secret, no);
         let envs: Vec<EnvKey> = reg.envs.iter().map(EnvKey::of).collect();
         inner.add_slots(&envs, reg.slots, 1, party == Party::Referee);
+        if reg.slots > 0 && inner.first_slot.is_none() {
+            inner.first_slot = Some(Instant::now());
+        }
         if reg.kind != WorkerKind::Local {
             tracing::info!(
                 "worker {} registered (session {worker_id}): {:?}, {} slot(s), {} environment(s), {party}",
@@ -1515,6 +1521,11 @@ impl Scheduler {
                 .wait_timeout(inner, wait)
                 .unwrap_or_else(|e| e.into_inner());
         }
+    }
+
+    /// When the first session with slots registered ([`Evaluator::ready_since`](gprl_engine::eval::Evaluator)).
+    pub fn first_slot(&self) -> Option<Instant> {
+        self.lock().first_slot
     }
 
     /// Slot-seconds the sessions offered and held leases for since the first [`Scheduler::reap`], sampled at each

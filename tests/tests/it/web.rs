@@ -292,6 +292,11 @@ fn the_page_says_the_run_waits_for_workers_while_it_has_none() {
         "{summary}"
     );
     b.screenshot(&dir.join("waiting.png"));
+    // Two seconds more of waiting, then the worker: generation 0's rate counts from it, not from the start (on
+    // 61d0e47 its 56 episodes were over the wait: at most 56 / 2 = 28 ep/s).
+    let waited_from = Instant::now();
+    std::thread::sleep(Duration::from_secs(2));
+    let waited = waited_from.elapsed().as_secs_f64();
     let mut worker = start_worker(bins!(), "gpu-box", port, &["--slots", "2"]);
     let seen = watch(&b, Duration::from_secs(120), |s| s.status == "finished");
     coordinator.assert_success(Duration::from_secs(60));
@@ -308,6 +313,29 @@ fn the_page_says_the_run_waits_for_workers_while_it_has_none() {
     assert!(told.contains("as worker gpu-box, session w"), "{told}");
     let heard = coordinator.output();
     assert!(heard.contains("worker gpu-box (Rust, session w"), "{heard}");
+    let line = heard
+        .lines()
+        .find(|l| l.starts_with("gen 0/"))
+        .unwrap_or_else(|| panic!("{heard}"));
+    // `gen 0/6 (ETA …)  episodes 56  35 ep/s  …`
+    let episodes: f64 = line
+        .split("episodes ")
+        .nth(1)
+        .and_then(|t| t.split_whitespace().next())
+        .unwrap()
+        .parse()
+        .unwrap();
+    let rate: f64 = line
+        .split(" ep/s")
+        .next()
+        .and_then(|t| t.split_whitespace().last())
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(
+        rate > episodes / waited,
+        "generation 0's {rate} ep/s counts the {waited:.1} s without a worker: {line}"
+    );
     assert_no_js_errors(&b);
 }
 

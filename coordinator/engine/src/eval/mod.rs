@@ -131,6 +131,13 @@ pub trait Evaluator: Send + Sync {
     fn workers(&self) -> Option<WorkerGauges> {
         None
     }
+
+    /// When the evaluator first had a slot to run episodes on, if it has had one (remote workers only: when the
+    /// first registered); `None` (the default) for one that always has. The session's rates count from it, so
+    /// a wait for the first worker does not read as slowness. Only ever read for reports.
+    fn ready_since(&self) -> Option<std::time::Instant> {
+        None
+    }
 }
 
 /// Slot-seconds an evaluator offered and spent simulating, each summed since it started: the busy share of an
