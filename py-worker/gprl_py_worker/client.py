@@ -517,7 +517,10 @@ class Worker:
                 self.sessions += 1
                 # The name is the one the user gave (--name); the session id is the coordinator's.
                 log.info(
-                    "registered with %s as worker %s, session %s", self.opts.coordinator, self.opts.name, session.worker_id
+                    "registered with %s as worker %s, session %s",
+                    self.opts.coordinator,
+                    self.opts.name,
+                    session.worker_id,
                 )
                 try:
                     self._work_loop(session, pool, served)
