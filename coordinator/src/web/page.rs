@@ -526,6 +526,30 @@ mod tests {
     use super::*;
     use gprl_engine::progress::FrontMembers;
 
+    #[test]
+    fn a_running_run_without_slots_waits_for_workers_and_runs_again_when_one_comes() {
+        let mut page = PageState {
+            status: "starting".into(),
+            ..PageState::default()
+        };
+        // Before the run starts it is starting, whatever the slots.
+        page.waiting_for_workers(true);
+        assert_eq!(page.status, "starting");
+        page.status = "running".into();
+        page.waiting_for_workers(false);
+        assert_eq!(page.status, "running");
+        page.waiting_for_workers(true);
+        assert_eq!(page.status, WAITING);
+        page.waiting_for_workers(false);
+        assert_eq!(page.status, "running");
+        // The final test and the end are said as they are.
+        for status in ["testing", "finished", "stopped", "failed"] {
+            page.status = status.into();
+            page.waiting_for_workers(true);
+            assert_eq!(page.status, status);
+        }
+    }
+
     fn entry(id: u64, mean: f64, complexity: u32, chosen: bool) -> FrontEntry {
         FrontEntry {
             validation_mean: None,

@@ -82,6 +82,18 @@ fn page_url(line: &str) -> String {
     url.to_string()
 }
 
+/// Starts `gprl train` of `cfg` into `out` for remote workers only, with its page: the coordinator, the page's
+/// URL and the port workers connect to.
+fn watched_remote_run(cfg: &Path, out: &Path) -> (Proc, String, u16) {
+    let mut cmd = Command::new(bins!().gprl);
+    cmd.args(["train", "--config", arg(cfg), "--out", arg(out), "--local-workers", "0"])
+        .args(["--listen", "127.0.0.1:0", "--http", "127.0.0.1:0"]);
+    let mut coordinator = Proc::spawn("coordinator", cmd);
+    let url = page_url(&coordinator.wait_for_line("page on http://", Duration::from_secs(30)));
+    let port = port_of(&coordinator.wait_for_line("listening on", Duration::from_secs(30)));
+    (coordinator, url, port)
+}
+
 /// Asserts the browser's console logged no error (a script error, a failed request).
 fn assert_no_js_errors(b: &Browser) {
     let errors: Vec<Value> = b.logs().into_iter().filter(|e| e["level"] == "SEVERE").collect();
@@ -136,20 +148,7 @@ fn the_live_page_follows_a_run_and_the_show_page_shows_it_after() {
     let cfg = write(&dir, "run.toml", SLOW_RUN);
     let out = dir.join("run");
     // Remote workers only: the run waits for the worker started once the page is open.
-    let mut cmd = Command::new(bins!().gprl);
-    cmd.args([
-        "train",
-        "--config",
-        arg(&cfg),
-        "--out",
-        arg(&out),
-        "--local-workers",
-        "0",
-    ])
-    .args(["--listen", "127.0.0.1:0", "--http", "127.0.0.1:0"]);
-    let mut coordinator = Proc::spawn("coordinator", cmd);
-    let url = page_url(&coordinator.wait_for_line("page on http://", Duration::from_secs(30)));
-    let port = port_of(&coordinator.wait_for_line("listening on", Duration::from_secs(30)));
+    let (mut coordinator, url, port) = watched_remote_run(&cfg, &out);
     b.goto(&url);
     let first = watch(&b, Duration::from_secs(30), |s| s.status == "starting");
     assert_eq!(
@@ -268,20 +267,7 @@ fn the_page_says_the_run_waits_for_workers_while_it_has_none() {
     let cfg = write(&dir, "small.toml", gprl_tests::SMALL_CARTPOLE);
     let out = dir.join("run");
     // A native environment and remote workers only: the run starts at once and its first batch waits.
-    let mut cmd = Command::new(bins!().gprl);
-    cmd.args([
-        "train",
-        "--config",
-        arg(&cfg),
-        "--out",
-        arg(&out),
-        "--local-workers",
-        "0",
-    ])
-    .args(["--listen", "127.0.0.1:0", "--http", "127.0.0.1:0"]);
-    let mut coordinator = Proc::spawn("coordinator", cmd);
-    let url = page_url(&coordinator.wait_for_line("page on http://", Duration::from_secs(30)));
-    let port = port_of(&coordinator.wait_for_line("listening on", Duration::from_secs(30)));
+    let (mut coordinator, url, port) = watched_remote_run(&cfg, &out);
     b.goto(&url);
     // On 61d0e47 the page said "running" here.
     let seen = watch(&b, Duration::from_secs(30), |s| s.status == "waiting for workers");
