@@ -21,6 +21,9 @@ use gprl_engine::progress::{GenerationDetail, GenerationReport, RunStart};
 /// The archive file a MAP-Elites run keeps in its run directory; shown as a heatmap when present.
 pub const ARCHIVE_FILE: &str = "archive.json";
 
+/// The status of a running run that has no worker to run its episodes on.
+pub const WAITING: &str = "waiting for workers";
+
 /// Events the page keeps (the newest).
 const PAGE_EVENTS: usize = 200;
 
@@ -228,6 +231,22 @@ pub enum PageError {
     /// The checkpoint could not be read.
     #[error(transparent)]
     Checkpoint(#[from] crate::output::checkpoint::CheckpointFileError),
+    /// `policy.json` does not match its own genome.
+    #[error("{path}: the policy does not match itself: {error}")]
+    Policy {
+        /// The file.
+        path: String,
+        /// What differs.
+        error: crate::output::policy::PolicyError,
+    },
+    /// `front.json` does not match the run's other files.
+    #[error("{path}: the front does not match the run: {error}")]
+    Front {
+        /// The file.
+        path: String,
+        /// What differs (boxed: the error is large beside the others).
+        error: Box<crate::output::front_check::FrontError>,
+    },
 }
 
 impl PageState {
@@ -238,6 +257,16 @@ impl PageState {
         self.planned_episodes = s.planned_episodes;
         self.evaluator = s.evaluator.clone();
         self.status = "running".into();
+    }
+
+    /// Whether the run has no slot to run its episodes on (no worker connected and no local slot): while it goes
+    /// on, the status says it waits for workers instead of "running", and "running" again once one is there.
+    pub fn waiting_for_workers(&mut self, waiting: bool) {
+        match (self.status.as_str(), waiting) {
+            ("running", true) => self.status = WAITING.into(),
+            (WAITING, false) => self.status = "running".into(),
+            _ => {}
+        }
     }
 
     /// The detail of a generation arrives (before its report): the front moves on (its formulas are made here).
@@ -379,6 +408,18 @@ impl PageState {
         if page.status == "finished" {
             let front: FrontFile = read_json(&run_dir.file("front.json"))?;
             let policy = read_json::<PolicyFile>(&run_dir.file("policy.json")).ok();
+            // What the page shows of a finished run is checked as `gprl show` checks it.
+            if let Some(policy) = &policy {
+                let path = |name: &str| run_dir.file(name).display().to_string();
+                policy.verify().map_err(|error| PageError::Policy {
+                    path: path("policy.json"),
+                    error,
+                })?;
+                crate::output::front_check::check(&front, policy, Some(&ck)).map_err(|error| PageError::Front {
+                    path: path("front.json"),
+                    error: Box::new(error),
+                })?;
+            }
             page.final_front(&front, policy.as_ref());
             if let Ok(run) = read_json::<RunInfo>(&run_dir.file("run.json")) {
                 page.evaluator = run.evaluator;
@@ -484,6 +525,30 @@ mod tests {
 
     use super::*;
     use gprl_engine::progress::FrontMembers;
+
+    #[test]
+    fn a_running_run_without_slots_waits_for_workers_and_runs_again_when_one_comes() {
+        let mut page = PageState {
+            status: "starting".into(),
+            ..PageState::default()
+        };
+        // Before the run starts it is starting, whatever the slots.
+        page.waiting_for_workers(true);
+        assert_eq!(page.status, "starting");
+        page.status = "running".into();
+        page.waiting_for_workers(false);
+        assert_eq!(page.status, "running");
+        page.waiting_for_workers(true);
+        assert_eq!(page.status, WAITING);
+        page.waiting_for_workers(false);
+        assert_eq!(page.status, "running");
+        // The final test and the end are said as they are.
+        for status in ["testing", "finished", "stopped", "failed"] {
+            page.status = status.into();
+            page.waiting_for_workers(true);
+            assert_eq!(page.status, status);
+        }
+    }
 
     fn entry(id: u64, mean: f64, complexity: u32, chosen: bool) -> FrontEntry {
         FrontEntry {
