@@ -856,7 +856,17 @@ impl<G: Genome, S: Search<G>> Engine<G, S> {
         let members = self.state.search.members();
         let sim = Simulator::new(self, ctx);
         let mut simulate = |jobs: Vec<EpisodeJob>| sim.simulate(jobs);
-        let f = finish::choose(members, &self.cfg, &self.shape, self.state.next_id, &mut simulate)?;
+        // With a budget, the final phase spends what the training left of it, and no more.
+        let allowance =
+            (!self.cfg.budget.is_off()).then(|| self.cfg.budget.episodes.saturating_sub(self.state.spent.episodes));
+        let f = finish::choose(
+            members,
+            &self.cfg,
+            &self.shape,
+            self.state.next_id,
+            allowance,
+            &mut simulate,
+        )?;
         Ok(Some(f))
     }
 

@@ -105,3 +105,58 @@ fn without_a_budget_the_configuration_is_as_before() {
     assert!(!cfg.to_toml().unwrap().contains("[budget]"));
     assert_eq!(cfg.evolution.generations, 500);
 }
+
+#[test]
+fn every_classic_preset_fits_a_tenth_of_the_papers_budget() {
+    // The paper's episodes per run, a tenth of each: the presets that validate (and tune) their final front
+    // reserve that phase for `budget.finalists` policies, not for a front as large as μ (250 here for
+    // MountainCarContinuous-v0, whose reserve alone was 135 730 episodes).
+    for (env_id, budget) in [
+        ("CartPole-v1", 10_000u64),
+        ("Acrobot-v1", 20_000),
+        ("MountainCarContinuous-v0", 90_000),
+        ("Pendulum-v1", 110_000),
+    ] {
+        let text = format!("[budget]\nepisodes = {budget}\n");
+        let cfg = RunConfig::build(Some(env_id), Some(("tenth.toml", &text)), None)
+            .unwrap_or_else(|e| panic!("{env_id} at {budget}: {e}"));
+        assert!(
+            cfg.evolution.generations >= 20 && cfg.most_episodes(cfg.evolution.generations) <= budget,
+            "{env_id}: {} generations",
+            cfg.evolution.generations
+        );
+    }
+    let err = refused(
+        "Pendulum-v1",
+        "[budget]\nepisodes = 100000\nfinalists = 0\n[validation]\nepisodes = 10\n",
+    );
+    assert!(err.contains("budget.finalists = 0: must be at least 1"), "{err}");
+}
+
+#[test]
+fn the_final_phase_validates_in_the_picks_order_only_what_the_budget_has_left() {
+    // The budget reserves validation for one finalist and leaves 5 episodes besides: the front (several
+    // distinct policies, as the same run without a budget shows) cannot all be validated, so the final phase
+    // validates the pick's first choice only.
+    let text = |budget: &str| {
+        format!(
+            "seed = 11\n[evolution]\nmu = 12\nlambda = 12\n[ucb]\nk = 4\n[schedule]\nlast = 2\nsteps = []\n[test]\n\
+             episodes = 10\n[validation]\nepisodes = 20\n{budget}"
+        )
+    };
+    let build = |budget: &str| RunConfig::build(Some("Pendulum-v1"), Some(("left.toml", &text(budget))), None).unwrap();
+    let mut unlimited = build("");
+    unlimited.evolution.generations = 3;
+    let whole_front = finished_run(&unlimited, "whole", 2).run;
+    assert!(
+        whole_front.validation_episodes >= 40,
+        "the front must hold more policies than the reserve for this test to say anything"
+    );
+    let budget = build("[budget]\nepisodes = 1000000000\nfinalists = 1\n").most_episodes(3) + 5;
+    let cfg = build(&format!("[budget]\nepisodes = {budget}\nfinalists = 1\n"));
+    assert_eq!(cfg.evolution.generations, 3);
+    let run = finished_run(&cfg, "left", 2).run;
+    assert_eq!(run.train_episodes, whole_front.train_episodes, "the same training");
+    assert_eq!(run.validation_episodes, 20, "one finalist validated");
+    assert!(run.budget_spent <= budget, "spent {} of {budget}", run.budget_spent);
+}

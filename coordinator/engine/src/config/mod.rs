@@ -75,19 +75,49 @@ pub struct RunConfig {
 
 /// The `[budget]` section: the most episodes a run may spend, training, validation and tuning together (the
 /// final test is apart). With a budget, `evolution.generations` is what the budget buys
-/// ([`RunConfig::fit_budget`]): the most generations whose planned episodes, with the final phase's most,
-/// fit in it.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+/// ([`RunConfig::fit_budget`]): the most generations whose planned episodes, with the final phase's reserve,
+/// fit in it. The reserve is the validation of `finalists` policies (and the tuning at its most); the final
+/// phase then validates the front in the pick's order while what the training left covers it
+/// ([`crate::finish`]), so a front larger than the reserve uses what the training's plan did not spend.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct BudgetConfig {
     /// Episodes (0: no budget; the run spends what its generations plan).
     pub episodes: u64,
+    /// Front policies whose validation the budget reserves before it buys generations (at most μ count);
+    /// used only with `[validation]`.
+    pub finalists: usize,
+}
+
+/// The default of `budget.finalists`: the final fronts of the classic-control presets hold 4–10 policies
+/// (docs/results.md), and the pick's first few choices are where it decides.
+pub const DEFAULT_BUDGET_FINALISTS: usize = 10;
+
+impl Default for BudgetConfig {
+    fn default() -> BudgetConfig {
+        BudgetConfig {
+            episodes: 0,
+            finalists: DEFAULT_BUDGET_FINALISTS,
+        }
+    }
 }
 
 impl BudgetConfig {
     /// Whether there is no budget (then the configuration file leaves the section out, as before it existed).
     pub fn is_off(&self) -> bool {
         self.episodes == 0
+    }
+
+    /// Checks the section; the error names the key.
+    pub fn validate(&self) -> Result<(), Invalid> {
+        if !self.is_off() && self.finalists == 0 {
+            return Err(Invalid::new(
+                "budget.finalists",
+                &self.finalists,
+                "must be at least 1: the pick needs a validated policy to choose",
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -226,8 +256,9 @@ impl TestConfig {
 impl RunConfig {
     /// The most episodes the run can spend in generations `0..=generations` and its final phase: the training's
     /// plan (`fresh + T·k` per generation, offspring tuning at its most) and, with `[validation]`, every finalist
-    /// validated (the front, at most μ, and the tuned policies) and the tuning at its most. An upper bound: a
-    /// generation with invalid policies, or a front smaller than μ, spends less.
+    /// validated (the front, at most μ, or with a budget at most `budget.finalists`, and the tuned policies) and
+    /// the tuning at its most. An upper bound: a generation with invalid policies, or a front smaller than μ,
+    /// spends less.
     pub fn most_episodes(&self, generations: u32) -> u64 {
         let e = &self.evolution;
         let training = self
@@ -237,7 +268,12 @@ impl RunConfig {
         let final_phase = if self.validation.is_off() {
             0
         } else {
-            let finalists = (e.mu as u64).saturating_add(self.tuning.members as u64);
+            let front = if self.budget.is_off() {
+                e.mu
+            } else {
+                e.mu.min(self.budget.finalists)
+            };
+            let finalists = (front as u64).saturating_add(self.tuning.members as u64);
             self.validation
                 .episodes
                 .saturating_mul(finalists)
@@ -347,6 +383,7 @@ impl RunConfig {
         self.validation.validate()?;
         self.tuning.validate()?;
         self.offspring_tuning.validate()?;
+        self.budget.validate()?;
         if !self.budget.is_off() && self.most_episodes(self.evolution.generations) > self.budget.episodes {
             return Err(Invalid::new(
                 "evolution.generations",

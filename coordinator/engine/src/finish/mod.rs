@@ -1,6 +1,7 @@
 //! The final phase of a run with validation on ([`crate::finish::validate`]), between the last generation and the test:
 //!
-//! 1. the finalists are the final population's first Pareto front (training mean vs complexity), by id;
+//! 1. the finalists are the final population's first Pareto front (training mean vs complexity), by id; with a
+//!    `[budget]`, those of them that fit in what the training left, taken in the pick's order on training means;
 //! 2. each plays the validation episodes (common seeds, [`crate::finish::validate::validate`]);
 //! 3. with tuning on ([`crate::tune`]), the `members` finalists the pick would choose first — the pick's choice,
 //!    then its choice among the rest, and so on, skipping policies without constants — have their constants
@@ -61,38 +62,67 @@ fn candidates<G>(members: &[Individual<G>], validation: &[ReturnStats]) -> Vec<C
         .collect()
 }
 
+/// The policies of `front` (indices into `members`) that a final phase limited to `allowance` episodes
+/// validates: in the pick's order on the training means, each while the distinct programs taken so far, at
+/// `validation.episodes` each, fit in what the allowance leaves beside the tuning's most (its episodes and the
+/// validation of the policies it makes). The rest of the front is not validated and cannot be picked.
+fn within_allowance<G>(members: &[Individual<G>], front: Vec<usize>, cfg: &RunConfig, allowance: u64) -> Vec<usize> {
+    let episodes = cfg.validation.episodes;
+    let tuning = if cfg.tuning.is_off() {
+        0
+    } else {
+        cfg.tuning
+            .max_episodes()
+            .saturating_add(episodes.saturating_mul(cfg.tuning.members as u64))
+    };
+    let for_front = allowance.saturating_sub(tuning);
+    let training: Vec<Candidate> = front.iter().map(|&i| members[i].candidate()).collect();
+    let mut programs = std::collections::HashSet::new();
+    let mut kept = Vec::new();
+    for k in pick::pick_order(&training, &cfg.pick) {
+        let i = front[k];
+        let code = members[i].code.hash();
+        // A program already taken is validated once for all its copies, so a copy costs nothing.
+        if !programs.contains(code) {
+            if (programs.len() as u64 + 1).saturating_mul(episodes) > for_front {
+                break;
+            }
+            programs.insert(code);
+        }
+        kept.push(i);
+    }
+    kept
+}
+
 /// Runs the final phase (module doc) over the search's `members` for `cfg` (validation on), compiling for
-/// `shape`; tuned policies get ids from `next_id` on.
+/// `shape`; tuned policies get ids from `next_id` on. With an `allowance` (what a `[budget]` has left after
+/// the training), only the front's policies that fit in it are validated ([`within_allowance`]).
 pub fn choose<G: Genome, E: From<PickError>>(
     members: &[Individual<G>],
     cfg: &RunConfig,
     shape: &Shape,
     next_id: u64,
+    allowance: Option<u64>,
     simulate: &mut dyn FnMut(Vec<EpisodeJob>) -> Result<Vec<EpisodeResult>, E>,
 ) -> Result<Finalists<G>, E> {
     let mut front: Vec<usize> = select::first_front(&objectives(members));
+    let episodes = cfg.validation.episodes;
+    if let Some(left) = allowance {
+        front = within_allowance(members, front, cfg, left);
+    }
     front.sort_by_key(|&i| members[i].id);
     let mut finalists: Vec<Individual<G>> = front.iter().map(|&i| members[i].clone()).collect();
     let codes: Vec<_> = finalists.iter().map(|m| m.code.clone()).collect();
-    let episodes = cfg.validation.episodes;
     let (mut validation, mut validation_spend) = validate::validate(&codes, episodes, cfg.seed, simulate)?;
     let mut tuned_from = Vec::new();
     let mut tuning_spend = Spend::default();
     if !cfg.tuning.is_off() {
-        // The pick's order: its choice, then its choice among the rest, ... (at most one round per finalist).
-        let mut left: Vec<usize> = (0..finalists.len()).collect();
-        let mut targets: Vec<usize> = Vec::new();
-        while targets.len() < cfg.tuning.members && !left.is_empty() {
-            let pool: Vec<Individual<G>> = left.iter().map(|&i| finalists[i].clone()).collect();
-            let stats: Vec<ReturnStats> = left.iter().map(|&i| validation[i]).collect();
-            let Ok(k) = pick::pick(&candidates(&pool, &stats), &cfg.pick) else {
-                break;
-            };
-            let i = left.remove(k);
-            if !finalists[i].genome.constants().is_empty() {
-                targets.push(i);
-            }
-        }
+        // The pick's order on the validation means: its choice, then its choice among the rest, ...
+        let targets: Vec<usize> = pick::pick_order(&candidates(&finalists, &validation), &cfg.pick)
+            .into_iter()
+            .filter(|&i| !finalists[i].genome.constants().is_empty())
+            .take(cfg.tuning.members)
+            .collect();
         let genomes: Vec<&G> = targets.iter().map(|&i| &finalists[i].genome).collect();
         let (tuned, spend) = tune::tune(&genomes, shape, &cfg.tuning, cfg.seed, 0, simulate)?;
         tuning_spend = spend;

@@ -292,6 +292,19 @@ pub fn pick(candidates: &[Candidate], cfg: &PickConfig) -> Result<usize, PickErr
     })
 }
 
+/// The pick's order over `candidates`: its choice, then its choice among the rest, and so on, until the rest
+/// holds no candidate it can choose (the final phase validates and tunes in this order, [`crate::finish`]).
+pub fn pick_order(candidates: &[Candidate], cfg: &PickConfig) -> Vec<usize> {
+    let mut left: Vec<usize> = (0..candidates.len()).collect();
+    let mut order = Vec::with_capacity(left.len());
+    while !left.is_empty() {
+        let pool: Vec<Candidate> = left.iter().map(|&i| candidates[i]).collect();
+        let Ok(k) = pick(&pool, cfg) else { break };
+        order.push(left.remove(k));
+    }
+    order
+}
+
 /// The knee of the Pareto front of `pool` (see [`PickRule::Knee`]).
 fn knee(candidates: &[Candidate], pool: &[usize]) -> usize {
     let points: Vec<[f64; 2]> = pool
