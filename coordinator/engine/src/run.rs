@@ -525,6 +525,12 @@ impl<G: Genome, S: Search<G>> Engine<G, S> {
         let run_seed = self.cfg.seed;
         let descriptor_indices = search.descriptor_indices();
         let again = search.again(&pool);
+        // Under common seeds an episode's seed is its index among the policy's episodes of this generation.
+        let common = self
+            .cfg
+            .evaluation
+            .common_seeds
+            .then(|| arms.iter().map(Arm::next_episode).collect::<Vec<u64>>());
         let mut spend = {
             let sim = Simulator::new(self, ctx);
             ucb::evaluate_generation_with(
@@ -539,7 +545,10 @@ impl<G: Genome, S: Search<G>> Engine<G, S> {
                         .map(|&i| EpisodeJob {
                             policy: codes[i].clone(),
                             // The episode index counts the policy's committed and in-flight episodes.
-                            seed: seeds::train_seed(run_seed, arms[i].id, arms[i].next_episode()),
+                            seed: match &common {
+                                None => seeds::train_seed(run_seed, arms[i].id, arms[i].next_episode()),
+                                Some(first) => seeds::common_train_seed(run_seed, g, arms[i].next_episode() - first[i]),
+                            },
                             descriptor_indices: descriptor_indices.clone(),
                         })
                         .collect();

@@ -32,6 +32,16 @@ pub fn train_seed(run_seed: u64, policy_id: u64, episode: u64) -> u64 {
     derive_seed(&[run_seed, TRAIN_DOMAIN, policy_id, episode])
 }
 
+/// Domain of the training episodes under `[evaluation] common_seeds` ([`common_train_seed`]).
+pub const COMMON_TRAIN_DOMAIN: u64 = 0x6372_6e00_0000_0007; // "crn"
+
+/// Seed of the `index`-th episode that any policy plays in generation `generation` of run `run_seed`, under
+/// `[evaluation] common_seeds`: the same for every policy of the generation (paired comparisons), another set
+/// in each generation (rotation).
+pub fn common_train_seed(run_seed: u64, generation: u32, index: u64) -> u64 {
+    derive_seed(&[run_seed, COMMON_TRAIN_DOMAIN, u64::from(generation), index])
+}
+
 /// Seed of test episode `episode` of policy `policy_id` under seed `run_seed`.
 pub fn test_seed(run_seed: u64, policy_id: u64, episode: u64) -> u64 {
     derive_seed(&[run_seed, TEST_DOMAIN, policy_id, episode])
@@ -75,6 +85,26 @@ mod tests {
                 .all(|s| !train.contains(&s))
         );
         assert_ne!(train_seed(7, 1, 0), train_seed(8, 1, 0));
+    }
+
+    #[test]
+    fn common_training_seeds_rotate_per_generation_and_meet_no_other_stream() {
+        let run = 7;
+        let common: HashSet<u64> = (0..60)
+            .flat_map(|g| (0..60).map(move |i| common_train_seed(run, g, i)))
+            .collect();
+        assert_eq!(common.len(), 3600, "common seeds collide across generations");
+        let train: HashSet<u64> = (0..60)
+            .flat_map(|id| (0..60).map(move |e| train_seed(run, id, e)))
+            .collect();
+        let test: HashSet<u64> = (0..60)
+            .flat_map(|id| (0..60).map(move |e| test_seed(run, id, e)))
+            .collect();
+        let validation: HashSet<u64> = (0..3600).map(|e| validation_seed(run, e)).collect();
+        for (name, other) in [("training", &train), ("test", &test), ("validation", &validation)] {
+            assert!(common.is_disjoint(other), "common seeds meet {name} seeds");
+        }
+        assert_ne!(common_train_seed(7, 0, 0), common_train_seed(8, 0, 0));
     }
 
     #[test]

@@ -2,6 +2,7 @@
 
 mod budget;
 mod common;
+mod common_seeds;
 mod cull;
 mod embedded;
 mod evolve;

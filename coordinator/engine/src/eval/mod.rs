@@ -162,6 +162,12 @@ pub struct EvaluationConfig {
     /// environment, seed), so such an offspring is a policy already there, and its first episodes would be
     /// spent on a copy.
     pub cull_duplicates: bool,
+    /// Common random numbers in training: the j-th episode a policy plays in generation g has the seed
+    /// [`crate::seeds::common_train_seed`]`(run seed, g, j)` whatever the policy, so the policies of one
+    /// generation are compared on the same initial states (paired), and the states rotate with the
+    /// generation, so the population never adapts to one fixed set of them. Off: each policy draws its own
+    /// ([`crate::seeds::train_seed`]).
+    pub common_seeds: bool,
 }
 
 impl EvaluationConfig {

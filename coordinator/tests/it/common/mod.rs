@@ -5,16 +5,21 @@ use gprl_coordinator::output::RunDir;
 use gprl_coordinator::session::{self, RunSummary, StopFlag, TrainOutcome};
 use gprl_core::envs;
 use gprl_engine::config::RunConfig;
+use gprl_engine::eval::Evaluator;
 use gprl_engine::progress::{GenerationReport, Progress, RunStart, Silent};
 
 /// Trains `cfg` to its end on `threads` embedded threads in a scratch directory named after `name` (removed
 /// afterwards) and returns what it produced.
 pub fn finished_run(cfg: &RunConfig, name: &str, threads: usize) -> Box<RunSummary> {
+    finished_run_on(cfg, &format!("{name}-{threads}"), &EmbeddedEvaluator::new(threads))
+}
+
+/// As [`finished_run`], on the evaluator `eval`.
+pub fn finished_run_on(cfg: &RunConfig, name: &str, eval: &dyn Evaluator) -> Box<RunSummary> {
     let env = envs::make(&cfg.env.id).unwrap().spec().clone();
-    let dir = RunDir::new(std::env::temp_dir().join(format!("gprl-it-{name}-{threads}-{}", std::process::id())));
+    let dir = RunDir::new(std::env::temp_dir().join(format!("gprl-it-{name}-{}", std::process::id())));
     let _ = std::fs::remove_dir_all(&dir.path);
-    let eval = EmbeddedEvaluator::new(threads);
-    let outcome = session::train(cfg, &env, &eval, &dir, &StopFlag::new(), &mut Silent).unwrap();
+    let outcome = session::train(cfg, &env, eval, &dir, &StopFlag::new(), &mut Silent).unwrap();
     std::fs::remove_dir_all(&dir.path).unwrap();
     match outcome {
         TrainOutcome::Finished(summary) => summary,
