@@ -84,22 +84,23 @@ impl From<ConfigError> for TrainError {
 }
 
 /// The configuration of a run: the preset of `env` (or of the file's `env.id`) for `genome`, with the file at
-/// `path` and the seed layered over it (`RunConfig::build_for`, which this reads the file for).
+/// `path`, the seed and the budget layered over it (`RunConfig::build_with`, which this reads the file for).
 pub fn load_config(
     env: Option<&str>,
     genome: Option<GenomeKind>,
     path: Option<&Path>,
     seed: Option<u64>,
+    budget: Option<u64>,
 ) -> Result<RunConfig, ConfigError> {
     match path {
-        None => RunConfig::build_for(env, genome, None, seed),
+        None => RunConfig::build_with(env, genome, None, seed, budget),
         Some(p) => {
             let name = p.display().to_string();
             let text = std::fs::read_to_string(p).map_err(|error| ConfigError::Read {
                 path: name.clone(),
                 error,
             })?;
-            RunConfig::build_for(env, genome, Some((&name, &text)), seed)
+            RunConfig::build_with(env, genome, Some((&name, &text)), seed, budget)
         }
     }
 }

@@ -289,17 +289,13 @@ pub(super) fn run(a: TrainArgs) -> Result<ExitCode> {
     } else {
         // The parser admits only the names `from_name` knows.
         let genome = a.genome.as_deref().and_then(GenomeKind::from_name);
-        let mut cfg = session::load_config(a.env.as_deref(), genome, a.config.as_deref(), a.seed)?;
+        if a.episodes == Some(0) {
+            bail!("--episodes must be at least 1 (leave it out for no budget)");
+        }
+        // The budget chooses the preset (presets per budget), so it goes in with the file, not after it.
+        let mut cfg = session::load_config(a.env.as_deref(), genome, a.config.as_deref(), a.seed, a.episodes)?;
         if let Some(n) = a.generations {
             cfg.evolution.generations = n;
-            cfg.validate()?;
-        }
-        if let Some(n) = a.episodes {
-            if n == 0 {
-                bail!("--episodes must be at least 1 (leave it out for no budget)");
-            }
-            cfg.budget.episodes = n;
-            cfg.fit_budget()?;
             cfg.validate()?;
         }
         // The flag overrides the file's env.implementation; the result is what runs, prints and is saved.

@@ -155,8 +155,76 @@ fn the_final_phase_validates_in_the_picks_order_only_what_the_budget_has_left() 
     let budget = build("[budget]\nepisodes = 1000000000\nfinalists = 1\n").most_episodes(3) + 5;
     let cfg = build(&format!("[budget]\nepisodes = {budget}\nfinalists = 1\n"));
     assert_eq!(cfg.evolution.generations, 3);
-    let run = finished_run(&cfg, "left", 2).run;
+    let (one, two) = (finished_run(&cfg, "left", 1), finished_run(&cfg, "left", 2));
+    assert_eq!(one.front, two.front);
+    assert_eq!(one.policy, two.policy);
+    let run = two.run;
     assert_eq!(run.train_episodes, whole_front.train_episodes, "the same training");
     assert_eq!(run.validation_episodes, 20, "one finalist validated");
     assert!(run.budget_spent <= budget, "spent {} of {budget}", run.budget_spent);
+}
+
+#[test]
+fn validating_the_population_reaches_past_the_front_and_stays_a_function_of_the_seed() {
+    let text = |extra: &str| {
+        format!(
+            "seed = 11\n[evolution]\nmu = 12\nlambda = 12\ngenerations = 3\n[ucb]\nk = 4\n[schedule]\nlast = 2\nsteps \
+             = []\n[test]\nepisodes = 10\n[validation]\nepisodes = 20\n{extra}"
+        )
+    };
+    let build = |extra: &str| RunConfig::build(Some("Pendulum-v1"), Some(("pop.toml", &text(extra))), None).unwrap();
+    let front = finished_run(&build(""), "pop-front", 1).run;
+    let cfg = build("population = true\n");
+    let one = finished_run(&cfg, "pop", 1);
+    let two = finished_run(&cfg, "pop", 2);
+    assert_eq!(one.front, two.front);
+    assert_eq!(one.policy, two.policy);
+    assert_eq!(one.run.train_episodes, front.train_episodes, "the same training");
+    assert!(
+        one.run.validation_episodes > front.validation_episodes,
+        "the population's {} validation episodes against the front's {}",
+        one.run.validation_episodes,
+        front.validation_episodes
+    );
+    assert_eq!(one.run.validation_episodes % 20, 0);
+    assert!(one.run.validation_episodes <= 20 * 12);
+    // Off, the configuration file is as before.
+    assert!(!build("").to_toml().unwrap().contains("population"));
+}
+
+#[test]
+fn a_budget_chooses_the_preset_for_it_and_a_file_still_has_the_last_word() {
+    let preset = RunConfig::build(Some("Pendulum-v1"), None, None).unwrap();
+    let budgeted = |file: &str| {
+        RunConfig::build_with(Some("Pendulum-v1"), None, Some(("b.toml", file)), None, Some(110_000)).unwrap()
+    };
+    let cfg = budgeted("");
+    assert_eq!(cfg.budget.episodes, 110_000);
+    assert_ne!(cfg.schedule, preset.schedule, "the budget's preset");
+    // The same budget from the file gives the same configuration as from the flag.
+    assert_eq!(
+        RunConfig::build(
+            Some("Pendulum-v1"),
+            Some(("b.toml", "[budget]\nepisodes = 110000\n")),
+            None
+        )
+        .unwrap(),
+        cfg
+    );
+    // A file's keys are layered over the budget's preset: restating the full preset gives it back.
+    let schedule = "[schedule]\nlast = 50\nsteps = [{ until = 50, budget = 5 }, { until = 100, budget = 10 }, \
+                    { until = 190, budget = 20 }]\n";
+    assert_eq!(budgeted(schedule).schedule, preset.schedule);
+    // A budget that buys the preset's whole run leaves the preset as it is.
+    let large = preset.most_episodes(preset.evolution.generations) + 1;
+    let big = RunConfig::build_with(Some("Pendulum-v1"), None, None, None, Some(large)).unwrap();
+    assert_eq!(big.schedule, preset.schedule);
+    assert_eq!(big.validation, preset.validation);
+    let err = RunConfig::build_with(Some("Pendulum-v1"), None, None, None, Some(0))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.starts_with("budget.episodes = 0: a budget must be at least 1 episode"),
+        "{err}"
+    );
 }

@@ -101,6 +101,27 @@ impl RunConfig {
         file: Option<(&str, &str)>,
         seed: Option<u64>,
     ) -> Result<RunConfig, ConfigError> {
+        RunConfig::build_with(env, genome, file, seed, None)
+    }
+
+    /// As [`RunConfig::build_for`] with the episode budget `budget` (`--episodes`), or else the file's
+    /// `[budget] episodes`: with a budget the preset is the one for that budget ([`presets::for_budget`]), and
+    /// the file's keys are layered over it as over any preset.
+    pub fn build_with(
+        env: Option<&str>,
+        genome: Option<GenomeKind>,
+        file: Option<(&str, &str)>,
+        seed: Option<u64>,
+        budget: Option<u64>,
+    ) -> Result<RunConfig, ConfigError> {
+        if budget == Some(0) {
+            return Err(ConfigError::Invalid {
+                key: "budget.episodes",
+                value: "0".to_string(),
+                message: "a budget must be at least 1 episode (leave it out for no budget)".to_string(),
+            });
+        }
+        let mut file_budget = None;
         let mut user = toml::Table::new();
         let mut file_env = None;
         let mut file_genome = None;
@@ -116,6 +137,7 @@ impl RunConfig {
             file_genome = alone.genome.map(|g| g.kind);
             // The search, like the genome, chooses the preset's layer (MAP-Elites has one of its own).
             file_selection = alone.evolution.as_ref().map(|e| e.selection);
+            file_budget = alone.budget.filter(|b| !b.is_off()).map(|b| b.episodes);
             // A budget decides the generations: a file that gives both says two things.
             let file_generations = text
                 .parse::<toml::Table>()
@@ -135,8 +157,12 @@ impl RunConfig {
         let id = env.map(str::to_string).or(file_env).ok_or(ConfigError::NoEnv)?;
         let kind = genome.or(file_genome).unwrap_or_default();
         let selection: Selection = file_selection.unwrap_or_default();
-        let mut table =
-            toml::Table::try_from(presets::preset_with(&id, kind, selection)).map_err(ConfigError::Serialize)?;
+        let mut preset = presets::preset_with(&id, kind, selection);
+        let budget = budget.or(file_budget);
+        if let Some(episodes) = budget {
+            presets::for_budget(&mut preset, episodes);
+        }
+        let mut table = toml::Table::try_from(preset).map_err(ConfigError::Serialize)?;
         // `pick` names one rule: a file's `{ rule = "knee" }` must not inherit the preset's `tolerance`.
         if user.contains_key("pick") {
             table.remove("pick");
@@ -150,6 +176,9 @@ impl RunConfig {
         cfg.genome.kind = kind;
         if let Some(s) = seed {
             cfg.seed = s;
+        }
+        if let Some(episodes) = budget {
+            cfg.budget.episodes = episodes;
         }
         cfg.fit_budget()?;
         cfg.validate()?;

@@ -252,6 +252,7 @@ pub fn preset_for(env_id: &str, kind: GenomeKind) -> RunConfig {
             if family == Family::MountainCarContinuous || env_id == "Pendulum-v1" {
                 cfg.validation = ValidationConfig {
                     episodes: DEFAULT_VALIDATION_EPISODES,
+                    population: false,
                 };
             }
             if family == Family::MountainCarContinuous {
@@ -269,4 +270,21 @@ pub fn preset_for(env_id: &str, kind: GenomeKind) -> RunConfig {
         }
     }
     cfg
+}
+
+/// Pendulum-v1's flat T under a budget smaller than its preset's (docs/results.md, "Presets per budget").
+pub const BUDGET_PENDULUM_T: u32 = 2;
+
+/// The preset `cfg` (as [`preset_with`] made it) for a run with a budget of `episodes`: sets `[budget]`, and
+/// where the budget cannot buy the preset's own generations, the settings measured best at such budgets
+/// (docs/results.md, "Presets per budget"). A file's keys are layered over it as over any preset.
+pub fn for_budget(cfg: &mut RunConfig, episodes: u64) {
+    let full = cfg.most_episodes(cfg.evolution.generations);
+    cfg.budget.episodes = episodes;
+    if episodes >= full || cfg.evolution.selection == Selection::MapElites {
+        return;
+    }
+    if cfg.env.id == "Pendulum-v1" && cfg.genome.kind == GenomeKind::Tree {
+        cfg.schedule = Schedule::new(&[], BUDGET_PENDULUM_T);
+    }
 }

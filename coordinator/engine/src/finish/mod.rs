@@ -1,6 +1,7 @@
 //! The final phase of a run with validation on ([`crate::finish::validate`]), between the last generation and the test:
 //!
-//! 1. the finalists are the final population's first Pareto front (training mean vs complexity), by id; with a
+//! 1. the finalists are the final population's first Pareto front (training mean vs complexity), or with
+//!    `[validation] population` all its members, by id; with a
 //!    `[budget]`, those of them that fit in what the training left, taken in the pick's order on training means;
 //! 2. each plays the validation episodes (common seeds, [`crate::finish::validate::validate`]);
 //! 3. with tuning on ([`crate::tune`]), the `members` finalists the pick would choose first — the pick's choice,
@@ -105,7 +106,11 @@ pub fn choose<G: Genome, E: From<PickError>>(
     allowance: Option<u64>,
     simulate: &mut dyn FnMut(Vec<EpisodeJob>) -> Result<Vec<EpisodeResult>, E>,
 ) -> Result<Finalists<G>, E> {
-    let mut front: Vec<usize> = select::first_front(&objectives(members));
+    let mut front: Vec<usize> = if cfg.validation.population {
+        (0..members.len()).collect()
+    } else {
+        select::first_front(&objectives(members))
+    };
     let episodes = cfg.validation.episodes;
     if let Some(left) = allowance {
         front = within_allowance(members, front, cfg, left);

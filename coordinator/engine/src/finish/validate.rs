@@ -51,6 +51,12 @@ pub struct ValidationConfig {
     /// Validation episodes per front policy (0: off, the pick uses the training means).
     #[serde(default = "default_episodes")]
     pub episodes: u64,
+    /// Validate every member of the final population, not only its first Pareto front: a simple policy whose
+    /// training mean is lucky dominates the better ones of equal training mean, which then never reach the
+    /// pick (CartPole-v1's 500s at small budgets, docs/results.md). With a `[budget]`, the members are taken
+    /// in the pick's order as far as the budget allows, as the front's are.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub population: bool,
 }
 
 /// [`DEFAULT_VALIDATION_EPISODES`] (the value of a `[validation]` section that does not name `episodes`).
