@@ -36,7 +36,8 @@ fn refused(env_id: &str, text: &str) -> String {
 #[test]
 fn a_budget_buys_the_most_generations_that_fit_and_is_never_exceeded() {
     let cases = [
-        ("CartPole-v1", "tree", ""),
+        // CartPole-v1's preset for a small budget validates (presets::for_budget): off here, as at any budget.
+        ("CartPole-v1", "tree", "[validation]\nepisodes = 0\n"),
         ("Acrobot-v1", "linear", ""),
         // Validation and tuning of the final front count in the budget too.
         (
