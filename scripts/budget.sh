@@ -34,8 +34,12 @@ for spec in CartPole-v1:100000 Acrobot-v1:200000 MountainCarContinuous-v0:900000
       dir="$OUT/$env-$scheme-$seed"
       config=()
       [ "$scheme" = old ] && config=(--config "$old")
-      "$GPRL" train --env "$env" --seed "$seed" --episodes "$budget" "${config[@]}" --out "$dir" --quiet \
-        --no-tensorboard > /dev/null
+      if ! "$GPRL" train --env "$env" --seed "$seed" --episodes "$budget" "${config[@]}" --out "$dir" --quiet \
+        --no-tensorboard > /dev/null 2> "$dir.err"; then
+        # A budget too small for the scheme is refused with what it needs: said, and the next run goes on.
+        printf '%s\t%s\t%s\t%s\trefused: %s\n' "$env" "$budget" "$scheme" "$seed" "$(tail -1 "$dir.err")" >&2
+        continue
+      fi
       python3 - "$dir" "$env" "$budget" "$scheme" "$seed" <<'PY' | tee -a "$OUT/rows.tsv"
 import json, sys
 d, env, budget, scheme, seed = sys.argv[1:]

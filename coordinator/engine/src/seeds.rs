@@ -88,27 +88,7 @@ mod tests {
     }
 
     #[test]
-    fn common_training_seeds_rotate_per_generation_and_meet_no_other_stream() {
-        let run = 7;
-        let common: HashSet<u64> = (0..60)
-            .flat_map(|g| (0..60).map(move |i| common_train_seed(run, g, i)))
-            .collect();
-        assert_eq!(common.len(), 3600, "common seeds collide across generations");
-        let train: HashSet<u64> = (0..60)
-            .flat_map(|id| (0..60).map(move |e| train_seed(run, id, e)))
-            .collect();
-        let test: HashSet<u64> = (0..60)
-            .flat_map(|id| (0..60).map(move |e| test_seed(run, id, e)))
-            .collect();
-        let validation: HashSet<u64> = (0..3600).map(|e| validation_seed(run, e)).collect();
-        for (name, other) in [("training", &train), ("test", &test), ("validation", &validation)] {
-            assert!(common.is_disjoint(other), "common seeds meet {name} seeds");
-        }
-        assert_ne!(common_train_seed(7, 0, 0), common_train_seed(8, 0, 0));
-    }
-
-    #[test]
-    fn validation_and_tuning_seeds_are_disjoint_from_training_test_and_each_other() {
+    fn validation_tuning_and_common_seeds_are_disjoint_from_training_test_and_each_other() {
         let run = 7;
         let train: HashSet<u64> = (0..60)
             .flat_map(|id| (0..60).map(move |e| train_seed(run, id, e)))
@@ -128,6 +108,20 @@ mod tests {
         for (name, other) in [("training", &train), ("test", &test)] {
             assert!(tuning.is_disjoint(other), "tuning seeds meet {name} seeds");
         }
+        // Common training seeds ([evaluation] common_seeds): another set in each generation, no other stream's.
+        let common: HashSet<u64> = (0..60)
+            .flat_map(|g| (0..60).map(move |i| common_train_seed(run, g, i)))
+            .collect();
+        assert_eq!(common.len(), 3600, "common seeds collide across generations");
+        for (name, other) in [
+            ("training", &train),
+            ("test", &test),
+            ("validation", &validation),
+            ("tuning", &tuning),
+        ] {
+            assert!(common.is_disjoint(other), "common seeds meet {name} seeds");
+        }
+        assert_ne!(common_train_seed(7, 0, 0), common_train_seed(8, 0, 0));
         // The streams are the run's: another run seed gives other episodes.
         assert_ne!(validation_seed(7, 0), validation_seed(8, 0));
         assert_ne!(tuning_seed(7, 0, 0, 0), tuning_seed(8, 0, 0, 0));

@@ -195,33 +195,39 @@ fn validating_the_population_reaches_past_the_front_and_stays_a_function_of_the_
 
 #[test]
 fn a_budget_chooses_the_preset_for_it_and_a_file_still_has_the_last_word() {
-    let preset = RunConfig::build(Some("Pendulum-v1"), None, None).unwrap();
-    let budgeted = |file: &str| {
-        RunConfig::build_with(Some("Pendulum-v1"), None, Some(("b.toml", file)), None, Some(110_000)).unwrap()
+    let preset = RunConfig::build(Some("CartPole-v1"), None, None).unwrap();
+    let budgeted = |file: &str, episodes: u64| {
+        RunConfig::build_with(Some("CartPole-v1"), None, Some(("b.toml", file)), None, Some(episodes)).unwrap()
     };
-    let cfg = budgeted("");
-    assert_eq!(cfg.budget.episodes, 110_000);
-    assert_ne!(cfg.schedule, preset.schedule, "the budget's preset");
+    let cfg = budgeted("", 10_000);
+    assert_eq!(cfg.budget.episodes, 10_000);
+    assert!(preset.validation.is_off());
+    assert_eq!(
+        (cfg.validation.episodes, cfg.validation.population),
+        (100, true),
+        "the budget's preset"
+    );
+    // At most a tenth of the budget goes to validation: 10 finalists of 50 episodes at 5000.
+    assert_eq!(budgeted("", 5000).validation.episodes, 50);
     // The same budget from the file gives the same configuration as from the flag.
     assert_eq!(
         RunConfig::build(
-            Some("Pendulum-v1"),
-            Some(("b.toml", "[budget]\nepisodes = 110000\n")),
+            Some("CartPole-v1"),
+            Some(("b.toml", "[budget]\nepisodes = 10000\n")),
             None
         )
         .unwrap(),
         cfg
     );
-    // A file's keys are layered over the budget's preset: restating the full preset gives it back.
-    let schedule = "[schedule]\nlast = 50\nsteps = [{ until = 50, budget = 5 }, { until = 100, budget = 10 }, \
-                    { until = 190, budget = 20 }]\n";
-    assert_eq!(budgeted(schedule).schedule, preset.schedule);
+    // A file's keys are layered over the budget's preset: restating the preset's gives it back.
+    let off = budgeted("[validation]\nepisodes = 0\npopulation = false\n", 10_000);
+    assert_eq!(off.validation, preset.validation);
     // A budget that buys the preset's whole run leaves the preset as it is.
     let large = preset.most_episodes(preset.evolution.generations) + 1;
-    let big = RunConfig::build_with(Some("Pendulum-v1"), None, None, None, Some(large)).unwrap();
-    assert_eq!(big.schedule, preset.schedule);
+    let big = RunConfig::build_with(Some("CartPole-v1"), None, None, None, Some(large)).unwrap();
     assert_eq!(big.validation, preset.validation);
-    let err = RunConfig::build_with(Some("Pendulum-v1"), None, None, None, Some(0))
+    assert_eq!(big.pick, preset.pick);
+    let err = RunConfig::build_with(Some("CartPole-v1"), None, None, None, Some(0))
         .unwrap_err()
         .to_string();
     assert!(
