@@ -23,6 +23,10 @@
 //! (`[tuning] members = 3`, [`crate::tune`]), where both measured better; `[validation] episodes = 0` and
 //! `[tuning] members = 0` give the paper's protocol.
 //!
+//! With an episode budget smaller than the preset's whole run, [`for_budget`] adjusts the preset for it
+//! (validation past the front for CartPole-v1 and MountainCarContinuous-v0, a tighter pick for the latter);
+//! without one, nothing here changes.
+//!
 //! Linear GP ([`preset_for`] with [`GenomeKind::Linear`], `--genome linear`) takes the same family's sizes,
 //! generations, schedule and function-set family, with the paper's linear-GP search: mutation only
 //! (crossover 0, mutation 1), tournaments of 5 in (μ+λ), and the best mean returned ("for linear GP, the best
