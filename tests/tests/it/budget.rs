@@ -7,8 +7,9 @@ use gprl_tests::{arg, scratch, write};
 
 const GPRL: &str = env!("CARGO_BIN_EXE_e2e-gprl");
 
-/// CartPole-v1, small: 24 + 24 per generation plus its bandit rounds.
-const SMALL: &str = "seed = 3\n[evolution]\nmu = 24\nlambda = 24\n[ucb]\nk = 6\n[schedule]\nlast = 4\nsteps = []\n[test]\nepisodes = 30\n";
+/// CartPole-v1, small: 24 + 24 per generation plus its bandit rounds, and no validation (CartPole-v1's preset
+/// for a small budget validates, see docs/runs.md).
+const SMALL: &str = "seed = 3\n[evolution]\nmu = 24\nlambda = 24\n[ucb]\nk = 6\n[schedule]\nlast = 4\nsteps = []\n[test]\nepisodes = 30\n[validation]\nepisodes = 0\n";
 
 #[test]
 fn episodes_buys_generations_and_run_json_shows_the_spend() {

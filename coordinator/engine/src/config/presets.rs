@@ -286,7 +286,8 @@ pub const BUDGET_MOUNTAIN_CAR_TOLERANCE: f64 = 0.005;
 
 /// The preset `cfg` (as [`preset_with`] made it) for a run with a budget of `episodes`: sets `[budget]`, and
 /// where the budget cannot buy the preset's own generations, tree GP's settings measured best at a tenth of the
-/// paper's episodes on tuning seeds 101–106 (adopted where they beat the preset by more than the seeds' spread) (docs/results.md, "Presets per budget"):
+/// paper's episodes on tuning seeds 101–106, adopted where they beat the preset by more than the seeds' spread
+/// (docs/results.md, "Presets per budget"):
 ///
 /// - CartPole-v1: `[validation] episodes = 100, population = true` (fewer episodes where 100 for each of
 ///   `budget.finalists` would take more than a tenth of the budget, and none where that leaves none). At 1e4

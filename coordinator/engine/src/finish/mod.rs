@@ -1,8 +1,8 @@
 //! The final phase of a run with validation on ([`crate::finish::validate`]), between the last generation and the test:
 //!
 //! 1. the finalists are the final population's first Pareto front (training mean vs complexity), or with
-//!    `[validation] population` all its members, by id; with a
-//!    `[budget]`, those of them that fit in what the training left, taken in the pick's order on training means;
+//!    `[validation] population` all its members, by id; with a `[budget]`, those of them that fit in what the
+//!    training left, taken in the pick's order on training means;
 //! 2. each plays the validation episodes (common seeds, [`crate::finish::validate::validate`]);
 //! 3. with tuning on ([`crate::tune`]), the `members` finalists the pick would choose first — the pick's choice,
 //!    then its choice among the rest, and so on, skipping policies without constants — have their constants
