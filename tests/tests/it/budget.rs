@@ -1,9 +1,14 @@
 //! `gprl train --episodes N` through the real binary: the run gets the generations its budget buys, says so in
-//! `config.toml` and `run.json`, spends no more than N, and the flag refuses what it cannot mean.
+//! `config.toml` and `run.json`, spends no more than N, and the flag refuses what it cannot mean; with the budget's
+//! final phase, `[validation] population` and `[evaluation] common_seeds` on, remote workers give the embedded run.
 
 use std::process::Command;
+use std::time::Duration;
 
-use gprl_tests::{arg, scratch, write};
+use gprl_tests::{
+    arg, assert_same_front, assert_workers_done, bins, embedded_run, scratch, serial, start_remote_run, start_workers,
+    write,
+};
 
 const GPRL: &str = env!("CARGO_BIN_EXE_e2e-gprl");
 
@@ -53,5 +58,28 @@ fn episodes_buys_generations_and_run_json_shows_the_spend() {
         err.contains("budget.episodes = 40: buys no generation after the initial one"),
         "{err}"
     );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A budgeted CartPole-v1 run with every mechanism of the budget's final phase and the paired seeds on.
+const EVERYTHING_ON: &str = "seed = 5\n[env]\nid = \"CartPole-v1\"\n[evolution]\nmu = 16\nlambda = 16\n[ucb]\nk = 8\n\
+[schedule]\nlast = 4\nsteps = []\n[test]\nepisodes = 40\n[budget]\nepisodes = 1200\nfinalists = 3\n\
+[validation]\nepisodes = 20\npopulation = true\n[evaluation]\ncommon_seeds = true\n";
+
+#[test]
+fn a_budgeted_run_with_common_seeds_and_validation_past_the_front_is_the_same_embedded_and_distributed() {
+    let _guard = serial();
+    let dir = scratch(env!("CARGO_TARGET_TMPDIR"), "budget-distributed");
+    let cfg = write(&dir, "on.toml", EVERYTHING_ON);
+    let embedded = embedded_run(bins!(), &dir, &cfg, 2);
+    let out = dir.join("remote");
+    let (mut coordinator, port) = start_remote_run(bins!(), &cfg, &out, &[]);
+    let mut workers = start_workers(bins!(), port, &[&["--slots", "1"], &["--slots", "2"]]);
+    coordinator.assert_success(Duration::from_secs(120));
+    assert_workers_done(&mut workers);
+    assert_same_front(&embedded, &out);
+    let info: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("run.json")).unwrap()).unwrap();
+    assert!(info["budget_spent"].as_u64().unwrap() <= 1200, "{info}");
+    assert!(info["validation_episodes"].as_u64().unwrap() > 0, "{info}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
