@@ -362,6 +362,20 @@ pub fn embedded_run(bins: Bins, dir: &Path, cfg: &Path, threads: usize) -> PathB
     out
 }
 
+/// Runs the configuration `cfg` embedded on 2 threads, then for two remote workers (1 and 2 slots) into
+/// `dir/remote`, asserts both give the same `front.json`, and returns the remote run's directory and its
+/// (finished) coordinator.
+pub fn remote_run_gives_the_embedded_front(bins: Bins, dir: &Path, cfg: &Path) -> (PathBuf, Proc) {
+    let embedded = embedded_run(bins, dir, cfg, 2);
+    let out = dir.join("remote");
+    let (mut coordinator, port) = start_remote_run(bins, cfg, &out, &[]);
+    let mut workers = start_workers(bins, port, &[&["--slots", "1"], &["--slots", "2"]]);
+    coordinator.assert_success(Duration::from_secs(120));
+    assert_workers_done(&mut workers);
+    assert_same_front(&embedded, &out);
+    (out, coordinator)
+}
+
 /// Runs `gprl train` embedded (no service) with `args` and asserts it succeeds.
 pub fn train_embedded(bins: Bins, args: &[&str]) {
     let mut cmd = Command::new(bins.gprl);

@@ -3,12 +3,8 @@
 //! final phase, `[validation] population` and `[evaluation] common_seeds` on, remote workers give the embedded run.
 
 use std::process::Command;
-use std::time::Duration;
 
-use gprl_tests::{
-    arg, assert_same_front, assert_workers_done, bins, embedded_run, scratch, serial, start_remote_run, start_workers,
-    write,
-};
+use gprl_tests::{arg, bins, remote_run_gives_the_embedded_front, scratch, serial, write};
 
 const GPRL: &str = env!("CARGO_BIN_EXE_e2e-gprl");
 
@@ -71,13 +67,7 @@ fn a_budgeted_run_with_common_seeds_and_validation_past_the_front_is_the_same_em
     let _guard = serial();
     let dir = scratch(env!("CARGO_TARGET_TMPDIR"), "budget-distributed");
     let cfg = write(&dir, "on.toml", EVERYTHING_ON);
-    let embedded = embedded_run(bins!(), &dir, &cfg, 2);
-    let out = dir.join("remote");
-    let (mut coordinator, port) = start_remote_run(bins!(), &cfg, &out, &[]);
-    let mut workers = start_workers(bins!(), port, &[&["--slots", "1"], &["--slots", "2"]]);
-    coordinator.assert_success(Duration::from_secs(120));
-    assert_workers_done(&mut workers);
-    assert_same_front(&embedded, &out);
+    let (out, _) = remote_run_gives_the_embedded_front(bins!(), &dir, &cfg);
     let info: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("run.json")).unwrap()).unwrap();
     assert!(info["budget_spent"].as_u64().unwrap() <= 1200, "{info}");
     assert!(info["validation_episodes"].as_u64().unwrap() > 0, "{info}");

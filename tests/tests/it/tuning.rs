@@ -2,11 +2,7 @@
 //! and `policy.json` embedded and on real remote `gprl-worker` processes (their episodes go through the
 //! evaluator like every other).
 
-use std::time::Duration;
-
-use gprl_tests::{
-    assert_same_front, assert_workers_done, bins, embedded_run, scratch, serial, start_remote_run, start_workers, write,
-};
+use gprl_tests::{bins, remote_run_gives_the_embedded_front, scratch, serial, write};
 
 const TMP: &str = env!("CARGO_TARGET_TMPDIR");
 
@@ -25,13 +21,8 @@ fn validation_and_tuning_give_the_embedded_result_on_remote_workers() {
     let _guard = serial();
     let dir = scratch(TMP, "tuning");
     let cfg = write(&dir, "run.toml", TUNED_PENDULUM);
-    let embedded = embedded_run(bins!(), &dir, &cfg, 2);
-    let out = dir.join("remote");
-    let (mut coordinator, port) = start_remote_run(bins!(), &cfg, &out, &[]);
-    let mut workers = start_workers(bins!(), port, &[&["--slots", "1"], &["--slots", "2"]]);
-    coordinator.assert_success(Duration::from_secs(120));
-    assert_workers_done(&mut workers);
-    assert_same_front(&embedded, &out);
+    let (out, mut coordinator) = remote_run_gives_the_embedded_front(bins!(), &dir, &cfg);
+    let embedded = dir.join("embedded");
     let policy = |d: &std::path::Path| std::fs::read(d.join("policy.json")).unwrap();
     assert_eq!(policy(&embedded), policy(&out), "policy.json differs");
     let run: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("run.json")).unwrap()).unwrap();
