@@ -84,22 +84,23 @@ impl From<ConfigError> for TrainError {
 }
 
 /// The configuration of a run: the preset of `env` (or of the file's `env.id`) for `genome`, with the file at
-/// `path` and the seed layered over it (`RunConfig::build_for`, which this reads the file for).
+/// `path`, the seed and the budget layered over it (`RunConfig::build_with`, which this reads the file for).
 pub fn load_config(
     env: Option<&str>,
     genome: Option<GenomeKind>,
     path: Option<&Path>,
     seed: Option<u64>,
+    budget: Option<u64>,
 ) -> Result<RunConfig, ConfigError> {
     match path {
-        None => RunConfig::build_for(env, genome, None, seed),
+        None => RunConfig::build_with(env, genome, None, seed, budget),
         Some(p) => {
             let name = p.display().to_string();
             let text = std::fs::read_to_string(p).map_err(|error| ConfigError::Read {
                 path: name.clone(),
                 error,
             })?;
-            RunConfig::build_for(env, genome, Some((&name, &text)), seed)
+            RunConfig::build_with(env, genome, Some((&name, &text)), seed, budget)
         }
     }
 }
@@ -170,16 +171,17 @@ pub fn load_config_with(
     genome: Option<GenomeKind>,
     path: Option<&Path>,
     seed: Option<u64>,
+    budget: Option<u64>,
     settings: &[Setting],
 ) -> Result<RunConfig, ConfigError> {
     if settings.is_empty() {
-        return load_config(env, genome, path, seed);
+        return load_config(env, genome, path, seed, budget);
     }
     let mut table = toml::Table::new();
     let mut name = String::new();
     if let Some(p) = path {
         // The file alone first: its own errors point at its own lines.
-        load_config(env, genome, path, seed)?;
+        load_config(env, genome, path, seed, budget)?;
         name = p.display().to_string();
         let text = std::fs::read_to_string(p).map_err(|error| ConfigError::Read {
             path: name.clone(),
@@ -210,7 +212,7 @@ pub fn load_config_with(
     }
     name.push_str("--set");
     let text = toml::to_string(&table).map_err(ConfigError::Serialize)?;
-    RunConfig::build_for(env, genome, Some((&name, &text)), seed)
+    RunConfig::build_with(env, genome, Some((&name, &text)), seed, budget)
 }
 
 /// Merges `over` into `base`: tables key by key, anything else replaces (the layering of

@@ -32,6 +32,16 @@ pub fn train_seed(run_seed: u64, policy_id: u64, episode: u64) -> u64 {
     derive_seed(&[run_seed, TRAIN_DOMAIN, policy_id, episode])
 }
 
+/// Domain of the training episodes under `[evaluation] common_seeds` ([`common_train_seed`]).
+pub const COMMON_TRAIN_DOMAIN: u64 = 0x6372_6e00_0000_0007; // "crn"
+
+/// Seed of the `index`-th episode that any policy plays in generation `generation` of run `run_seed`, under
+/// `[evaluation] common_seeds`: the same for every policy of the generation (paired comparisons), another set
+/// in each generation (rotation).
+pub fn common_train_seed(run_seed: u64, generation: u32, index: u64) -> u64 {
+    derive_seed(&[run_seed, COMMON_TRAIN_DOMAIN, u64::from(generation), index])
+}
+
 /// Seed of test episode `episode` of policy `policy_id` under seed `run_seed`.
 pub fn test_seed(run_seed: u64, policy_id: u64, episode: u64) -> u64 {
     derive_seed(&[run_seed, TEST_DOMAIN, policy_id, episode])
@@ -78,7 +88,7 @@ mod tests {
     }
 
     #[test]
-    fn validation_and_tuning_seeds_are_disjoint_from_training_test_and_each_other() {
+    fn validation_tuning_and_common_seeds_are_disjoint_from_training_test_and_each_other() {
         let run = 7;
         let train: HashSet<u64> = (0..60)
             .flat_map(|id| (0..60).map(move |e| train_seed(run, id, e)))
@@ -98,6 +108,20 @@ mod tests {
         for (name, other) in [("training", &train), ("test", &test)] {
             assert!(tuning.is_disjoint(other), "tuning seeds meet {name} seeds");
         }
+        // Common training seeds ([evaluation] common_seeds): another set in each generation, no other stream's.
+        let common: HashSet<u64> = (0..60)
+            .flat_map(|g| (0..60).map(move |i| common_train_seed(run, g, i)))
+            .collect();
+        assert_eq!(common.len(), 3600, "common seeds collide across generations");
+        for (name, other) in [
+            ("training", &train),
+            ("test", &test),
+            ("validation", &validation),
+            ("tuning", &tuning),
+        ] {
+            assert!(common.is_disjoint(other), "common seeds meet {name} seeds");
+        }
+        assert_ne!(common_train_seed(7, 0, 0), common_train_seed(8, 0, 0));
         // The streams are the run's: another run seed gives other episodes.
         assert_ne!(validation_seed(7, 0), validation_seed(8, 0));
         assert_ne!(tuning_seed(7, 0, 0, 0), tuning_seed(8, 0, 0, 0));

@@ -36,7 +36,8 @@ fn refused(env_id: &str, text: &str) -> String {
 #[test]
 fn a_budget_buys_the_most_generations_that_fit_and_is_never_exceeded() {
     let cases = [
-        ("CartPole-v1", "tree", ""),
+        // CartPole-v1's preset for a small budget validates (presets::for_budget): off here, as at any budget.
+        ("CartPole-v1", "tree", "[validation]\nepisodes = 0\n"),
         ("Acrobot-v1", "linear", ""),
         // Validation and tuning of the final front count in the budget too.
         (
@@ -104,4 +105,133 @@ fn without_a_budget_the_configuration_is_as_before() {
     assert!(cfg.budget.is_off());
     assert!(!cfg.to_toml().unwrap().contains("[budget]"));
     assert_eq!(cfg.evolution.generations, 500);
+}
+
+#[test]
+fn every_classic_preset_fits_a_tenth_of_the_papers_budget() {
+    // The paper's episodes per run, a tenth of each: the presets that validate (and tune) their final front
+    // reserve that phase for `budget.finalists` policies, not for a front as large as μ (250 here for
+    // MountainCarContinuous-v0, whose reserve alone was 135 730 episodes).
+    for (env_id, budget) in [
+        ("CartPole-v1", 10_000u64),
+        ("Acrobot-v1", 20_000),
+        ("MountainCarContinuous-v0", 90_000),
+        ("Pendulum-v1", 110_000),
+    ] {
+        let text = format!("[budget]\nepisodes = {budget}\n");
+        let cfg = RunConfig::build(Some(env_id), Some(("tenth.toml", &text)), None)
+            .unwrap_or_else(|e| panic!("{env_id} at {budget}: {e}"));
+        assert!(
+            cfg.evolution.generations >= 20 && cfg.most_episodes(cfg.evolution.generations) <= budget,
+            "{env_id}: {} generations",
+            cfg.evolution.generations
+        );
+    }
+    let err = refused(
+        "Pendulum-v1",
+        "[budget]\nepisodes = 100000\nfinalists = 0\n[validation]\nepisodes = 10\n",
+    );
+    assert!(err.contains("budget.finalists = 0: must be at least 1"), "{err}");
+}
+
+#[test]
+fn the_final_phase_validates_in_the_picks_order_only_what_the_budget_has_left() {
+    // The budget reserves validation for one finalist and leaves 5 episodes besides: the front (several
+    // distinct policies, as the same run without a budget shows) cannot all be validated, so the final phase
+    // validates the pick's first choice only.
+    let text = |budget: &str| {
+        format!(
+            "seed = 11\n[evolution]\nmu = 12\nlambda = 12\n[ucb]\nk = 4\n[schedule]\nlast = 2\nsteps = []\n[test]\n\
+             episodes = 10\n[validation]\nepisodes = 20\n{budget}"
+        )
+    };
+    let build = |budget: &str| RunConfig::build(Some("Pendulum-v1"), Some(("left.toml", &text(budget))), None).unwrap();
+    let mut unlimited = build("");
+    unlimited.evolution.generations = 3;
+    let whole_front = finished_run(&unlimited, "whole", 2).run;
+    assert!(
+        whole_front.validation_episodes >= 40,
+        "the front must hold more policies than the reserve for this test to say anything"
+    );
+    let budget = build("[budget]\nepisodes = 1000000000\nfinalists = 1\n").most_episodes(3) + 5;
+    let cfg = build(&format!("[budget]\nepisodes = {budget}\nfinalists = 1\n"));
+    assert_eq!(cfg.evolution.generations, 3);
+    let (one, two) = (finished_run(&cfg, "left", 1), finished_run(&cfg, "left", 2));
+    assert_eq!(one.front, two.front);
+    assert_eq!(one.policy, two.policy);
+    let run = two.run;
+    assert_eq!(run.train_episodes, whole_front.train_episodes, "the same training");
+    assert_eq!(run.validation_episodes, 20, "one finalist validated");
+    assert!(run.budget_spent <= budget, "spent {} of {budget}", run.budget_spent);
+}
+
+#[test]
+fn validating_the_population_reaches_past_the_front_and_stays_a_function_of_the_seed() {
+    let text = |extra: &str| {
+        format!(
+            "seed = 11\n[evolution]\nmu = 12\nlambda = 12\ngenerations = 3\n[ucb]\nk = 4\n[schedule]\nlast = 2\nsteps \
+             = []\n[test]\nepisodes = 10\n[validation]\nepisodes = 20\n{extra}"
+        )
+    };
+    let build = |extra: &str| RunConfig::build(Some("Pendulum-v1"), Some(("pop.toml", &text(extra))), None).unwrap();
+    let front = finished_run(&build(""), "pop-front", 1).run;
+    let cfg = build("population = true\n");
+    let one = finished_run(&cfg, "pop", 1);
+    let two = finished_run(&cfg, "pop", 2);
+    assert_eq!(one.front, two.front);
+    assert_eq!(one.policy, two.policy);
+    assert_eq!(one.run.train_episodes, front.train_episodes, "the same training");
+    assert!(
+        one.run.validation_episodes > front.validation_episodes,
+        "the population's {} validation episodes against the front's {}",
+        one.run.validation_episodes,
+        front.validation_episodes
+    );
+    assert_eq!(one.run.validation_episodes % 20, 0);
+    assert!(one.run.validation_episodes <= 20 * 12);
+    // Off, the configuration file is as before.
+    assert!(!build("").to_toml().unwrap().contains("population"));
+}
+
+#[test]
+fn a_budget_chooses_the_preset_for_it_and_a_file_still_has_the_last_word() {
+    let preset = RunConfig::build(Some("CartPole-v1"), None, None).unwrap();
+    let budgeted = |file: &str, episodes: u64| {
+        RunConfig::build_with(Some("CartPole-v1"), None, Some(("b.toml", file)), None, Some(episodes)).unwrap()
+    };
+    let cfg = budgeted("", 10_000);
+    assert_eq!(cfg.budget.episodes, 10_000);
+    assert!(preset.validation.is_off());
+    assert_eq!(
+        (cfg.validation.episodes, cfg.validation.population),
+        (100, true),
+        "the budget's preset"
+    );
+    // At most a tenth of the budget goes to validation: 10 finalists of 50 episodes at 5000.
+    assert_eq!(budgeted("", 5000).validation.episodes, 50);
+    // The same budget from the file gives the same configuration as from the flag.
+    assert_eq!(
+        RunConfig::build(
+            Some("CartPole-v1"),
+            Some(("b.toml", "[budget]\nepisodes = 10000\n")),
+            None
+        )
+        .unwrap(),
+        cfg
+    );
+    // A file's keys are layered over the budget's preset: restating the preset's gives it back.
+    let off = budgeted("[validation]\nepisodes = 0\npopulation = false\n", 10_000);
+    assert_eq!(off.validation, preset.validation);
+    // A budget that buys the preset's whole run leaves the preset as it is.
+    let large = preset.most_episodes(preset.evolution.generations) + 1;
+    let big = RunConfig::build_with(Some("CartPole-v1"), None, None, None, Some(large)).unwrap();
+    assert_eq!(big.validation, preset.validation);
+    assert_eq!(big.pick, preset.pick);
+    let err = RunConfig::build_with(Some("CartPole-v1"), None, None, None, Some(0))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.starts_with("budget.episodes = 0: a budget must be at least 1 episode"),
+        "{err}"
+    );
 }

@@ -23,6 +23,10 @@
 //! (`[tuning] members = 3`, [`crate::tune`]), where both measured better; `[validation] episodes = 0` and
 //! `[tuning] members = 0` give the paper's protocol.
 //!
+//! With an episode budget smaller than the preset's whole run, [`for_budget`] adjusts the preset for it
+//! (validation past the front for CartPole-v1 and MountainCarContinuous-v0, a tighter pick for the latter);
+//! without one, nothing here changes.
+//!
 //! Linear GP ([`preset_for`] with [`GenomeKind::Linear`], `--genome linear`) takes the same family's sizes,
 //! generations, schedule and function-set family, with the paper's linear-GP search: mutation only
 //! (crossover 0, mutation 1), tournaments of 5 in (μ+λ), and the best mean returned ("for linear GP, the best
@@ -252,6 +256,7 @@ pub fn preset_for(env_id: &str, kind: GenomeKind) -> RunConfig {
             if family == Family::MountainCarContinuous || env_id == "Pendulum-v1" {
                 cfg.validation = ValidationConfig {
                     episodes: DEFAULT_VALIDATION_EPISODES,
+                    population: false,
                 };
             }
             if family == Family::MountainCarContinuous {
@@ -269,4 +274,52 @@ pub fn preset_for(env_id: &str, kind: GenomeKind) -> RunConfig {
         }
     }
     cfg
+}
+
+/// Validation episodes per policy of CartPole-v1 under a budget smaller than its preset's: a policy's returns are
+/// mostly 500 with rare failures, so 100 tell a 485 policy from a 500 one, for a tenth of a 1e4 budget.
+pub const BUDGET_CARTPOLE_VALIDATION: u64 = 100;
+
+/// MountainCarContinuous-v0's pick tolerance under a budget smaller than its preset's: 2 % of a 99 mean keeps the
+/// one-constant `a·velocity` (97.5) beside the 99.3 policies; 0.5 % does not.
+pub const BUDGET_MOUNTAIN_CAR_TOLERANCE: f64 = 0.005;
+
+/// The preset `cfg` (as [`preset_with`] made it) for a run with a budget of `episodes`: sets `[budget]`, and
+/// where the budget cannot buy the preset's own generations, tree GP's settings measured best at a tenth of the
+/// paper's episodes on tuning seeds 101–106, adopted where they beat the preset by more than the seeds' spread
+/// (docs/results.md, "Presets per budget"):
+///
+/// - CartPole-v1: `[validation] episodes = 100, population = true` (fewer episodes where 100 for each of
+///   `budget.finalists` would take more than a tenth of the budget, and none where that leaves none). At 1e4
+///   episodes the simplest policy that played 500 on its few training episodes (complexity 3, 485 on a test)
+///   dominates the 500 policies of complexity 5 and keeps them off the first front; validating the members in
+///   the pick's order finds them.
+/// - MountainCarContinuous-v0: `[validation] population = true` and `pick` tolerance 0.005: the front's simple
+///   `a·velocity` policy (97.5) no longer stands in for the 99.3 ones of complexity 8–23.
+/// - Acrobot-v1, Pendulum-v1, MountainCar-v0, linear GP and MAP-Elites keep their preset: nothing measured
+///   better by more than the spread of the tuning seeds (Pendulum's flat T = 2 was 1.1 points ahead there, with
+///   a spread of 6.5, and behind on the fresh seeds).
+///
+/// A file's keys are layered over it as over any preset.
+pub fn for_budget(cfg: &mut RunConfig, episodes: u64) {
+    let full = cfg.most_episodes(cfg.evolution.generations);
+    cfg.budget.episodes = episodes;
+    if episodes >= full || cfg.evolution.selection == Selection::MapElites || cfg.genome.kind != GenomeKind::Tree {
+        return;
+    }
+    match cfg.env.id.as_str() {
+        "CartPole-v1" => {
+            // At most a tenth of the budget on validation (100 episodes each for 10 finalists at 1e4).
+            let most = episodes / 10 / cfg.budget.finalists.max(1) as u64;
+            cfg.validation = ValidationConfig {
+                episodes: BUDGET_CARTPOLE_VALIDATION.min(most),
+                population: true,
+            };
+        }
+        "MountainCarContinuous-v0" => {
+            cfg.validation.population = true;
+            cfg.pick.rule = PickRule::Tolerance(BUDGET_MOUNTAIN_CAR_TOLERANCE);
+        }
+        _ => {}
+    }
 }
