@@ -337,7 +337,21 @@ pub fn arg(path: &Path) -> &str {
 /// Starts a coordinator running `cfg` into `out` for remote workers only (`--local-workers 0`), with
 /// `extra` flags, and returns it with its port.
 pub fn start_remote_run(bins: Bins, cfg: &Path, out: &Path, extra: &[&str]) -> (Proc, u16) {
-    let mut args = vec!["--config", arg(cfg), "--out", arg(out), "--local-workers", "0"];
+    start_run(bins, cfg, out, 0, extra)
+}
+
+/// Starts a coordinator running `cfg` into `out` with `local_workers` slots of its own beside the remote
+/// workers, and `extra` flags, and returns it with its port.
+pub fn start_run(bins: Bins, cfg: &Path, out: &Path, local_workers: usize, extra: &[&str]) -> (Proc, u16) {
+    let local_workers = local_workers.to_string();
+    let mut args = vec![
+        "--config",
+        arg(cfg),
+        "--out",
+        arg(out),
+        "--local-workers",
+        &local_workers,
+    ];
     args.extend_from_slice(extra);
     start_coordinator(bins, "coordinator", &args)
 }

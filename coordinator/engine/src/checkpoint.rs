@@ -68,15 +68,10 @@ pub struct Checkpoint {
     #[serde(default)]
     pub invalid_episodes: u64,
     /// Offspring culled as duplicates so far (`[evaluation] cull_duplicates`); 0, and left out, otherwise.
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(default, skip_serializing_if = "crate::eval::ucb::is_zero")]
     pub culled: u64,
     /// One row per completed generation.
     pub history: Vec<HistoryRow>,
-}
-
-/// For `skip_serializing_if`: a zero count is left out (files of runs without it read as before).
-fn is_zero(n: &u64) -> bool {
-    *n == 0
 }
 
 /// Why a checkpoint cannot be used. The messages name no file: the caller that read or writes the bytes puts

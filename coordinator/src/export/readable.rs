@@ -11,11 +11,11 @@
 
 use std::collections::BTreeMap;
 
-use gprl_core::bytecode::{ActionKind, BinOp, Cmp, Limits, Program, UnOp};
+use gprl_core::bytecode::{BinOp, Cmp, Limits, Program, UnOp};
 use gprl_core::envs::{ActionSpace, EnvSpec};
 
 use super::straight::{self, Cond, Expr, Stmt, Straight, Value};
-use gprl_engine::genome::tree::formula::format_constant;
+use gprl_engine::genome::tree::formula::{action_formula, format_constant};
 
 /// Inlined expressions larger than this are not rewritten (a linear program that reuses registers can
 /// inline to an expression exponentially larger than itself; its readable form would not be).
@@ -95,37 +95,12 @@ pub fn readable(program: &Program, obs_names: &[String], action: &ActionSpace) -
         approximate: false,
     };
     let sums: Vec<Sum> = outputs.iter().map(|e| rw.sum(e)).collect();
-    let bodies: Vec<String> = sums.iter().map(Sum::text).collect();
-    let action_names: &[String] = match action {
-        ActionSpace::Discrete { names, .. } | ActionSpace::Box { names, .. } => names,
-    };
-    let name = |i: usize| action_names.get(i).cloned().unwrap_or_else(|| format!("a{i}"));
-    let text = match code.action {
-        // `·` and `/` bind tighter than `>`: only a sum of several terms needs parentheses.
-        ActionKind::Discrete2 => match (sums.first(), bodies.first()) {
-            (Some(sum), Some(b)) if sum.terms.len() + usize::from(sum.konst != 0.0) > 1 => {
-                format!("action = ({b}) > 0")
-            }
-            (_, Some(b)) => format!("action = {b} > 0"),
-            _ => "action = 0".to_string(),
-        },
-        ActionKind::DiscreteN => {
-            let parts: Vec<String> = bodies
-                .iter()
-                .enumerate()
-                .map(|(i, b)| format!("{}: {b}", name(i)))
-                .collect();
-            format!("action = argmax({})", parts.join(", "))
-        }
-        ActionKind::Continuous => {
-            let lines: Vec<String> = bodies
-                .iter()
-                .enumerate()
-                .map(|(i, b)| format!("{} = {b}", name(i)))
-                .collect();
-            lines.join("\n")
-        }
-    };
+    // `·` and `/` bind tighter than `>`: only a sum of several terms needs parentheses.
+    let outputs: Vec<(String, bool)> = sums
+        .iter()
+        .map(|sum| (sum.text(), sum.terms.len() + usize::from(sum.konst != 0.0) > 1))
+        .collect();
+    let text = action_formula(&outputs, action, code.action);
     Some(Readable {
         text,
         exact: !rw.approximate,
@@ -380,17 +355,9 @@ impl Rewriter<'_> {
                 if *op == UnOp::Neg {
                     return self.scale(a, -1.0);
                 }
-                let name = match op {
-                    UnOp::Neg => unreachable!("handled above"),
-                    UnOp::Abs => "abs",
-                    UnOp::Exp => "exp",
-                    UnOp::Log => "log",
-                    UnOp::Sin => "sin",
-                    UnOp::Cos => "cos",
-                    UnOp::Tanh => "tanh",
-                };
+                // A call named as the disassembler names the operation (`abs`, `exp`, `log`, …).
                 Sum::factor(Factor {
-                    text: format!("{name}({})", a.text()),
+                    text: format!("{}({})", op.mnemonic(), a.text()),
                     bare: true,
                     quotient: false,
                 })
@@ -563,6 +530,7 @@ fn denominator(b: &Sum) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use gprl_core::bytecode::ActionKind;
     use gprl_engine::genome::tree::compile::compile_team;
     use gprl_engine::genome::tree::node::Tree;
 

@@ -42,7 +42,7 @@ pub struct PolicyFile {
     pub test_episodes: u64,
     /// Test episodes whose return was NaN, infinite or beyond ±1e100 (not in the mean and std); written only
     /// when there were any.
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(default, skip_serializing_if = "gprl_engine::eval::ucb::is_zero")]
     pub test_invalid_episodes: u64,
     /// Seed of the test episode stream: episode `i` runs with `seeds::test_seed(test_seed, id, i)`.
     pub test_seed: u64,
@@ -82,11 +82,6 @@ pub struct PolicyFile {
     /// The evolved genome, lossless: `team` (the trees) for tree GP, `linear` (the program) for linear GP.
     #[serde(flatten)]
     pub genome: SavedGenome,
-}
-
-/// For `skip_serializing_if`: a zero count is left out.
-fn is_zero(n: &u64) -> bool {
-    *n == 0
 }
 
 /// Why a policy file cannot be trusted: what it says differs from what its genome gives.

@@ -46,31 +46,26 @@ pub struct RunInfo {
     pub invalid_episodes: u64,
     /// Validation episodes of the final front and the tuned policies (runs with `[validation]`); they count in
     /// `episodes`.
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(default, skip_serializing_if = "gprl_engine::eval::ucb::is_zero")]
     pub validation_episodes: u64,
     /// Their steps (in `steps`).
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(default, skip_serializing_if = "gprl_engine::eval::ucb::is_zero")]
     pub validation_steps: u64,
     /// Episodes of the constant tuning (runs with `[tuning]`); they count in `episodes`.
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(default, skip_serializing_if = "gprl_engine::eval::ucb::is_zero")]
     pub tuning_episodes: u64,
     /// Their steps (in `steps`).
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(default, skip_serializing_if = "gprl_engine::eval::ucb::is_zero")]
     pub tuning_steps: u64,
     /// Offspring culled as duplicates before they were evaluated (`[evaluation] cull_duplicates`): each
     /// would have taken its first episodes.
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(default, skip_serializing_if = "gprl_engine::eval::ucb::is_zero")]
     pub culled_offspring: u64,
     /// The run's `[budget] episodes` (runs with a budget): `train_episodes + validation_episodes +
     /// tuning_episodes`, what it spent apart from the test, is at most this.
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(default, skip_serializing_if = "gprl_engine::eval::ucb::is_zero")]
     pub budget_episodes: u64,
     /// What the budget counts: training, validation and tuning episodes (runs with a budget).
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(default, skip_serializing_if = "gprl_engine::eval::ucb::is_zero")]
     pub budget_spent: u64,
-}
-
-/// For `skip_serializing_if`: a zero count is left out (files of runs without the phase read as before).
-fn is_zero(n: &u64) -> bool {
-    *n == 0
 }

@@ -17,7 +17,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 
-use gprl_tests::{Proc, arg, assert_same_front, bins, embedded_run, repo, scratch, serial, start_coordinator, write};
+use gprl_tests::{Proc, arg, assert_same_front, bins, embedded_run, repo, scratch, serial, start_remote_run, write};
 use yaml_rust2::{Yaml, YamlLoader};
 
 // ---------------------------------------------------------------------------------------------------------------
@@ -852,20 +852,7 @@ fn both_health_probes_answer_for_a_real_coordinator() {
     let cfg = write(&dir, "run.toml", LONG_CARTPOLE);
     let out = dir.join("run");
     // With no worker, the coordinator waits: its health service answers meanwhile.
-    let (mut coordinator, port) = start_coordinator(
-        bins!(),
-        "coordinator",
-        &[
-            "--config",
-            arg(&cfg),
-            "--out",
-            arg(&out),
-            "--local-workers",
-            "0",
-            "--worker-wait",
-            "60",
-        ],
-    );
+    let (mut coordinator, port) = start_remote_run(bins!(), &cfg, &out, &["--worker-wait", "60"]);
     let url = format!("http://127.0.0.1:{port}");
     let rust = |args: &[&str]| {
         Command::new(env!("CARGO_BIN_EXE_e2e-gprl-health"))

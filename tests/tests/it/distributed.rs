@@ -8,8 +8,8 @@ use std::path::Path;
 use std::time::Duration;
 
 use gprl_tests::{
-    SMALL_CARTPOLE, arg, assert_same_front, assert_workers_done, bins, embedded_run, scratch, serial,
-    start_coordinator, start_remote_run, start_worker, start_workers, write,
+    SMALL_CARTPOLE, arg, assert_same_front, assert_workers_done, bins, embedded_run, scratch, serial, start_remote_run,
+    start_run, start_worker, start_workers, write,
 };
 
 const TMP: &str = env!("CARGO_TARGET_TMPDIR");
@@ -83,11 +83,7 @@ fn local_and_remote_workers_together_give_the_embedded_front() {
     let cfg = write(&dir, "run.toml", SMALL_CARTPOLE);
     let embedded = embedded_run(bins!(), &dir, &cfg, 1);
     let out = dir.join("mixed");
-    let (mut coordinator, port) = start_coordinator(
-        bins!(),
-        "coordinator",
-        &["--config", arg(&cfg), "--out", arg(&out), "--local-workers", "1"],
-    );
+    let (mut coordinator, port) = start_run(bins!(), &cfg, &out, 1, &[]);
     let mut worker = start_worker(bins!(), "remote", port, &["--slots", "1"]);
     coordinator.assert_success(Duration::from_secs(120));
     worker.assert_success(Duration::from_secs(30));

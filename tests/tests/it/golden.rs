@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use gprl_tests::{
-    arg, assert_workers_done, bins, repo, scratch, serial, start_coordinator, start_worker, train_embedded, write,
+    arg, assert_workers_done, bins, repo, scratch, serial, start_run, start_worker, train_embedded, write,
 };
 
 const TMP: &str = env!("CARGO_TARGET_TMPDIR");
@@ -105,22 +105,7 @@ fn a_distributed_run_gives_its_recorded_front_and_policy() {
     let dir = scratch(TMP, "golden-distributed");
     let cfg = write(&dir, "reduced.toml", REDUCED);
     let out = dir.join("run");
-    let (mut coordinator, port) = start_coordinator(
-        bins!(),
-        "coordinator",
-        &[
-            "--env",
-            "Acrobot-v1",
-            "--seed",
-            "4",
-            "--config",
-            arg(&cfg),
-            "--out",
-            arg(&out),
-            "--local-workers",
-            "1",
-        ],
-    );
+    let (mut coordinator, port) = start_run(bins!(), &cfg, &out, 1, &["--env", "Acrobot-v1", "--seed", "4"]);
     let mut workers = vec![start_worker(bins!(), "worker-0", port, &["--slots", "2"])];
     coordinator.assert_success(Duration::from_secs(300));
     assert_workers_done(&mut workers);

@@ -10,7 +10,7 @@ use std::time::Duration;
 
 use gprl_core::bytecode::validate::program_hash;
 use gprl_tests::{
-    Proc, SMALL_CARTPOLE, arg, assert_done_with_workers, bins, py_worker, scratch, serial, start_coordinator,
+    Proc, SMALL_CARTPOLE, arg, assert_done_with_workers, bins, py_worker, scratch, serial, start_remote_run,
     train_embedded, write,
 };
 
@@ -389,11 +389,7 @@ fn a_nan_gymnasium_environment_through_the_python_worker_finishes_with_invalid_p
         .replace("implementation = \"gprl-test\"\n", "");
     let cfg = write(&dir, "nan.toml", &config);
     let out = dir.join("run");
-    let (mut coordinator, port) = start_coordinator(
-        bins!(),
-        "gprl train",
-        &["--config", arg(&cfg), "--out", arg(&out), "--local-workers", "0"],
-    );
+    let (mut coordinator, port) = start_remote_run(bins!(), &cfg, &out, &[]);
     let mut worker = Command::new(py_worker());
     worker
         .args(["--coordinator", &format!("http://127.0.0.1:{port}"), "--name", "py-nan"])

@@ -14,8 +14,8 @@ use std::time::{Duration, Instant};
 use gprl_proto::v1::coordinator_client::CoordinatorClient;
 use gprl_proto::{PROTOCOL_VERSION, v1};
 use gprl_tests::{
-    Bins, SMALL_CARTPOLE, arg, assert_same_front, bins, embedded_run, scratch, serial, start_coordinator,
-    start_remote_run, start_worker, write,
+    Bins, SMALL_CARTPOLE, arg, assert_same_front, bins, embedded_run, scratch, serial, start_remote_run, start_run,
+    start_worker, write,
 };
 
 const TMP: &str = env!("CARGO_TARGET_TMPDIR");
@@ -37,6 +37,50 @@ enum Behaviour {
     NotANumber,
     /// Keeps them and answers one every 9 s with a "missing program" error (but heartbeats).
     Trickle,
+}
+
+impl Behaviour {
+    /// What a session of this behaviour sends back for `job` as soon as it is sent it; `None` for the ones that
+    /// keep their jobs (or are never sent any).
+    fn answer_at_once(self, job: &v1::Job) -> Option<v1::JobResult> {
+        match self {
+            Behaviour::Lie | Behaviour::NotANumber => Some(v1::JobResult {
+                lease_id: job.lease_id,
+                episode_return: if let Behaviour::Lie = self { 123.0 } else { f64::NAN },
+                steps: 1,
+                descriptor: vec![0.0; job.descriptor_indices.len()],
+                error: None,
+            }),
+            Behaviour::Fatal => Some(failed(
+                job.lease_id,
+                "the bytecode is invalid (made up)",
+                false,
+                v1::JobErrorKind::Bytecode,
+            )),
+            // The message tries to forge a log line: the coordinator must escape it.
+            Behaviour::Missing => Some(failed(
+                job.lease_id,
+                "gone\n\u{1b}[31mFORGED LOG LINE",
+                true,
+                v1::JobErrorKind::MissingProgram,
+            )),
+            Behaviour::Hoard | Behaviour::Idle | Behaviour::Trickle => None,
+        }
+    }
+}
+
+/// The result of lease `lease_id` that failed with `message`, of `kind`.
+fn failed(lease_id: u64, message: &str, retryable: bool, kind: v1::JobErrorKind) -> v1::JobResult {
+    v1::JobResult {
+        lease_id,
+        error: Some(v1::JobError {
+            message: message.into(),
+            retryable,
+            error_kind: kind as i32,
+            ..Default::default()
+        }),
+        ..Default::default()
+    }
 }
 
 fn registration(name: &str, slots: u32, credential: &str) -> v1::RegisterRequest {
@@ -120,60 +164,16 @@ async fn hostile_as(
                 if let Behaviour::Trickle = behaviour {
                     held.extend(message.jobs.iter().map(|j| j.lease_id));
                 }
-                if let Behaviour::Lie | Behaviour::NotANumber = behaviour {
-                    let value = if let Behaviour::Lie = behaviour { 123.0 } else { f64::NAN };
-                    let results = message.jobs.iter().map(|j| v1::JobResult {
-                        lease_id: j.lease_id,
-                        episode_return: value,
-                        steps: 1,
-                        descriptor: vec![0.0; j.descriptor_indices.len()],
-                        error: None,
-                    });
-                    let n = message.jobs.len() as u32;
-                    let _ = tx.send(v1::WorkRequest { results: results.collect(), credit: n, ..Default::default() }).await;
-                }
-                if let Behaviour::Fatal = behaviour {
-                    let results = message.jobs.iter().map(|j| v1::JobResult {
-                        lease_id: j.lease_id,
-                        error: Some(v1::JobError {
-                            message: "the bytecode is invalid (made up)".into(),
-                            retryable: false,
-                            error_kind: v1::JobErrorKind::Bytecode as i32,
-                            ..Default::default()
-                        }),
-                        ..Default::default()
-                    });
-                    let n = message.jobs.len() as u32;
-                    let _ = tx.send(v1::WorkRequest { results: results.collect(), credit: n, ..Default::default() }).await;
-                }
-                if let Behaviour::Missing = behaviour {
-                    let results = message.jobs.iter().map(|j| v1::JobResult {
-                        lease_id: j.lease_id,
-                        error: Some(v1::JobError {
-                            message: "gone\n\u{1b}[31mFORGED LOG LINE".into(),
-                            retryable: true,
-                            error_kind: v1::JobErrorKind::MissingProgram as i32,
-                            ..Default::default()
-                        }),
-                        ..Default::default()
-                    });
-                    let n = message.jobs.len() as u32;
-                    let _ = tx.send(v1::WorkRequest { results: results.collect(), credit: n, ..Default::default() }).await;
+                let results: Vec<v1::JobResult> = message.jobs.iter().filter_map(|j| behaviour.answer_at_once(j)).collect();
+                if !results.is_empty() {
+                    let n = results.len() as u32;
+                    let _ = tx.send(v1::WorkRequest { results, credit: n, ..Default::default() }).await;
                 }
             }
             _ = trickle.tick(), if matches!(behaviour, Behaviour::Trickle) => {
                 // One failure now and then: an answer, but no progress on the leases it keeps.
                 if let Some(lease_id) = held.pop() {
-                    let result = v1::JobResult {
-                        lease_id,
-                        error: Some(v1::JobError {
-                            message: "gone".into(),
-                            retryable: true,
-                            error_kind: v1::JobErrorKind::MissingProgram as i32,
-                            ..Default::default()
-                        }),
-                        ..Default::default()
-                    };
+                    let result = failed(lease_id, "gone", true, v1::JobErrorKind::MissingProgram);
                     let _ = tx.send(v1::WorkRequest { results: vec![result], credit: 1, ..Default::default() }).await;
                 }
             }
@@ -405,20 +405,7 @@ fn colluding_sessions_cannot_outvote_the_coordinators_own_slots() {
     let cfg = write(&dir, "run.toml", SMALL_CARTPOLE);
     let embedded = embedded_run(bins!(), &dir, &cfg, 2);
     let out = dir.join("run");
-    let (mut coordinator, port) = start_coordinator(
-        bins!(),
-        "coordinator",
-        &[
-            "--config",
-            arg(&cfg),
-            "--out",
-            arg(&out),
-            "--local-workers",
-            "1",
-            "--verify-fraction",
-            "1",
-        ],
-    );
+    let (mut coordinator, port) = start_run(bins!(), &cfg, &out, 1, &["--verify-fraction", "1"]);
     let stop = Arc::new(AtomicBool::new(false));
     let runtime = tokio::runtime::Runtime::new().unwrap();
     let colluders: Vec<_> = ["colluder-1", "colluder-2"]

@@ -103,7 +103,7 @@ pub struct ReturnStats {
 }
 
 /// For `skip_serializing_if`: a zero count is left out.
-fn is_zero(n: &u64) -> bool {
+pub fn is_zero(n: &u64) -> bool {
     *n == 0
 }
 

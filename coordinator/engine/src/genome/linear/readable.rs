@@ -10,12 +10,11 @@
 //! action = r0 > 0
 //! ```
 
-use gprl_core::bytecode::ActionKind;
-use gprl_core::envs::{ActionSpace, EnvSpec};
+use gprl_core::envs::EnvSpec;
 
 use super::{Instruction, LinearProgram, Op, Register};
 use crate::genome::shape::Shape;
-use crate::genome::tree::formula::format_constant;
+use crate::genome::tree::formula::{action_formula, format_constant};
 use crate::genome::tree::{Node, Team, Tree};
 
 /// A footnote for printed programs: how to read them.
@@ -59,26 +58,11 @@ pub fn formula(p: &LinearProgram, env: &EnvSpec, shape: &Shape) -> String {
         }
         written[usize::from(ins.dst)] = true;
     }
-    let out = |k: usize| {
-        if written[k] { format!("r{k}") } else { "0".to_string() }
-    };
-    let action_names: &[String] = match &env.action {
-        ActionSpace::Discrete { names, .. } | ActionSpace::Box { names, .. } => names,
-    };
-    let action_name = |i: usize| action_names.get(i).cloned().unwrap_or_else(|| format!("a{i}"));
-    let n = usize::from(p.outputs);
-    match shape.kind {
-        ActionKind::Discrete2 => lines.push(format!("action = {} > 0", out(0))),
-        ActionKind::DiscreteN => {
-            let parts: Vec<String> = (0..n).map(|k| format!("{}: {}", action_name(k), out(k))).collect();
-            lines.push(format!("action = argmax({})", parts.join(", ")));
-        }
-        ActionKind::Continuous => {
-            for k in 0..n {
-                lines.push(format!("{} = {}", action_name(k), out(k)));
-            }
-        }
-    }
+    // An output register never written holds 0; a register's name needs no parentheses.
+    let outputs: Vec<(String, bool)> = (0..usize::from(p.outputs))
+        .map(|k| (if written[k] { format!("r{k}") } else { "0".to_string() }, false))
+        .collect();
+    lines.push(action_formula(&outputs, &env.action, shape.kind));
     if let Some(team) = one_expression(p) {
         for line in team.simplified().formula(names, &env.action, shape.kind).lines() {
             lines.push(format!("≡ {line}"));

@@ -36,39 +36,46 @@ enum Prec {
 /// `<dimension name> = <tree>` per dimension. Missing observation names print as `x<i>`, missing action
 /// names as `a<i>`.
 pub fn team_formula(trees: &[Tree], obs_names: &[String], action: &ActionSpace, kind: ActionKind) -> String {
+    let outputs: Vec<(String, bool)> = trees
+        .iter()
+        .map(|t| {
+            let (text, prec) = fmt_expr(&Expr::from_tree(t), obs_names);
+            (text, prec != Prec::Atom)
+        })
+        .collect();
+    action_formula(&outputs, action, kind)
+}
+
+/// The lines that turn a policy's outputs into its action, shared by every printed form (tree formulas, linear
+/// programs, the readable form of any bytecode) so they all read alike. `outputs` holds each output's text and
+/// whether it needs parentheses before ` > 0` (a sum or difference does; `·` and `/` bind tighter than `>`).
+///
+/// Discrete-2: `action = <output 0> > 0` (`action = 0` without outputs). Discrete-n:
+/// `action = argmax(<name>: <output>, …)`. Continuous: `<dimension name> = <output>` per dimension. Missing
+/// action names print as `a<i>`.
+pub fn action_formula(outputs: &[(String, bool)], action: &ActionSpace, kind: ActionKind) -> String {
     let names: &[String] = match action {
         ActionSpace::Discrete { names, .. } | ActionSpace::Box { names, .. } => names,
     };
-    let action_name = |i: usize| names.get(i).cloned().unwrap_or_else(|| format!("a{i}"));
-    let body = |t: &Tree| tree_formula(t, obs_names);
+    // Each output after its action's name and `sep`.
+    let labelled = |sep: &str| -> Vec<String> {
+        outputs
+            .iter()
+            .enumerate()
+            .map(|(i, (text, _))| {
+                let name = names.get(i).cloned().unwrap_or_else(|| format!("a{i}"));
+                format!("{name}{sep}{text}")
+            })
+            .collect()
+    };
     match kind {
-        ActionKind::Discrete2 => match trees.first() {
-            Some(t) => {
-                let (text, prec) = fmt_expr(&Expr::from_tree(t), obs_names);
-                if prec == Prec::Atom {
-                    format!("action = {text} > 0")
-                } else {
-                    format!("action = ({text}) > 0")
-                }
-            }
+        ActionKind::Discrete2 => match outputs.first() {
+            Some((text, true)) => format!("action = ({text}) > 0"),
+            Some((text, false)) => format!("action = {text} > 0"),
             None => "action = 0".to_string(),
         },
-        ActionKind::DiscreteN => {
-            let parts: Vec<String> = trees
-                .iter()
-                .enumerate()
-                .map(|(i, t)| format!("{}: {}", action_name(i), body(t)))
-                .collect();
-            format!("action = argmax({})", parts.join(", "))
-        }
-        ActionKind::Continuous => {
-            let lines: Vec<String> = trees
-                .iter()
-                .enumerate()
-                .map(|(i, t)| format!("{} = {}", action_name(i), body(t)))
-                .collect();
-            lines.join("\n")
-        }
+        ActionKind::DiscreteN => format!("action = argmax({})", labelled(": ").join(", ")),
+        ActionKind::Continuous => labelled(" = ").join("\n"),
     }
 }
 
