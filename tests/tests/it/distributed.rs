@@ -8,7 +8,7 @@ use std::path::Path;
 use std::time::Duration;
 
 use gprl_tests::{
-    SMALL_CARTPOLE, arg, assert_same_front, assert_workers_done, bins, embedded_run, scratch, serial, start_remote_run,
+    SMALL_CARTPOLE, assert_same_front, assert_workers_done, bins, embedded_run, scratch, serial, start_remote_run,
     start_run, start_worker, start_workers, write,
 };
 
