@@ -22,9 +22,9 @@ use gprl_engine::eval::{EpisodeJob, EpisodeResult, EvalError, Evaluator, Occupan
 use gprl_engine::run::StopFlag;
 
 /// `--heartbeat-ms` when not given.
-pub const DEFAULT_HEARTBEAT_MS: u64 = 1000;
+pub(crate) const DEFAULT_HEARTBEAT_MS: u64 = 1000;
 /// `--worker-wait` when not given (seconds).
-pub const DEFAULT_WORKER_WAIT_S: f64 = 600.0;
+pub(crate) const DEFAULT_WORKER_WAIT_S: f64 = 600.0;
 
 /// Everything a [`Cluster`] needs.
 #[derive(Clone, Debug)]
@@ -211,7 +211,7 @@ impl Cluster {
     }
 
     /// The address the metrics endpoint listens on.
-    pub fn metrics_addr(&self) -> Option<SocketAddr> {
+    pub(crate) fn metrics_addr(&self) -> Option<SocketAddr> {
         self.inner.metrics_addr
     }
 
@@ -226,12 +226,12 @@ impl Cluster {
     }
 
     /// Makes batches give up (as interrupted) once `stop` is set, e.g. by a signal handler.
-    pub fn watch_stop(&self, stop: &StopFlag) {
+    pub(crate) fn watch_stop(&self, stop: &StopFlag) {
         *self.inner.stop.lock().unwrap_or_else(|e| e.into_inner()) = Some(stop.clone());
     }
 
     /// Waits until a worker registered an environment answering `query` and returns its spec.
-    pub fn wait_for_env(
+    pub(crate) fn wait_for_env(
         &self,
         query: &EnvQuery,
         timeout: Duration,
@@ -277,13 +277,6 @@ impl Drop for ClusterInner {
 pub struct DistributedEvaluator {
     /// The cluster whose scheduler runs this evaluator's batches; it keeps the run alive.
     cluster: Cluster,
-}
-
-impl DistributedEvaluator {
-    /// The cluster behind this evaluator.
-    pub fn cluster(&self) -> &Cluster {
-        &self.cluster
-    }
 }
 
 impl Evaluator for DistributedEvaluator {
@@ -360,7 +353,7 @@ impl Evaluator for DistributedEvaluator {
 
 /// Where a run's environment comes from.
 #[derive(Clone, Copy, Debug)]
-pub enum EnvRequest<'a> {
+pub(crate) enum EnvRequest<'a> {
     /// A configured id and implementation ([`AUTO_IMPLEMENTATION`]: gprl's native copy if it has one, else
     /// whatever a worker registers for the id).
     Configured {
@@ -386,7 +379,7 @@ pub struct DistributedOptions {
 
 /// Why a distributed run could not start.
 #[derive(Debug, thiserror::Error)]
-pub enum DistributedError {
+pub(crate) enum DistributedError {
     /// The cluster did not start.
     #[error("starting the coordinator service: {0}")]
     Cluster(#[from] ClusterError),
@@ -413,7 +406,7 @@ pub enum DistributedError {
 /// configured id, a native one from gprl's registry (`auto` or `gprl-native`), otherwise the spec the first
 /// worker registering the id sends (waiting for it, saying so on the terminal); a known spec is used as it
 /// is, and workers must match it exactly.
-pub fn start_run(
+pub(crate) fn start_run(
     opts: DistributedOptions,
     env: EnvRequest<'_>,
     stop: &StopFlag,
@@ -483,7 +476,7 @@ pub fn start_run(
 }
 
 /// Resolves when the process receives SIGINT or (on Unix) SIGTERM; false if signals cannot be watched.
-pub async fn stop_signal() -> bool {
+pub(crate) async fn stop_signal() -> bool {
     #[cfg(unix)]
     {
         let Ok(mut term) = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) else {

@@ -238,7 +238,7 @@ impl EmbeddedEvaluator {
     }
 
     /// The number of available cores (the default thread count).
-    pub fn default_threads() -> usize {
+    pub(crate) fn default_threads() -> usize {
         std::thread::available_parallelism().map_or(1, |n| n.get())
     }
 }

@@ -25,7 +25,7 @@ pub const CHECKPOINT_FILE: &str = "checkpoint.json";
 /// its representation's field) and members may carry a mean behaviour descriptor; a MAP-Elites run in its
 /// NSGA-II pass also holds `archive` (a gprl that does not know MAP-Elites refuses its configuration's
 /// `selection = "map_elites"` before it reads any further).
-pub const CHECKPOINT_FORMAT: u32 = 2;
+pub(crate) const CHECKPOINT_FORMAT: u32 = 2;
 
 /// The engine's state after a completed generation.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -136,7 +136,7 @@ impl Checkpoint {
     }
 
     /// The training's spend so far (the file keeps its three counts as fields of their own).
-    pub fn spend(&self) -> crate::eval::Spend {
+    pub(crate) fn spend(&self) -> crate::eval::Spend {
         crate::eval::Spend {
             episodes: self.episodes,
             steps: self.steps,
@@ -277,7 +277,7 @@ fn finite(what: &str, x: f64) -> Result<(), String> {
 
 /// Checks that an environment's spec holds only what its files can: JSON has no infinity, so a box with an
 /// infinite bound would be written as `null` and could not be read back.
-pub fn check_env(env: &EnvSpec) -> Result<(), String> {
+pub(crate) fn check_env(env: &EnvSpec) -> Result<(), String> {
     if let gprl_core::envs::ActionSpace::Box { low, high, .. } = &env.action
         && let Some((i, (l, h))) = low
             .iter()

@@ -23,7 +23,7 @@ pub trait RunVisitor {
 }
 
 /// What a caller does with a search for genome `G`, whichever it is.
-pub trait SearchVisitor<G: Genome> {
+pub(crate) trait SearchVisitor<G: Genome> {
     /// What it returns.
     type Output;
     /// Uses `search`.
@@ -43,7 +43,7 @@ fn map_elites_section<'c>(cfg: &'c RunConfig, env: &EnvSpec) -> Result<&'c MapEl
 
 /// Calls `visitor` with the search `cfg`'s `evolution.selection` names, built from its own sections, for genome
 /// `G` in `env`.
-pub fn with_search<G: Genome, V: SearchVisitor<G>>(
+pub(crate) fn with_search<G: Genome, V: SearchVisitor<G>>(
     cfg: &RunConfig,
     env: &EnvSpec,
     visitor: V,

@@ -7,7 +7,7 @@ use std::fmt::Display;
 /// A key whose value is outside what is allowed.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 #[error("{key} = {value}: {message}")]
-pub struct Invalid {
+pub(crate) struct Invalid {
     /// The key, e.g. `evolution.mu`.
     pub key: &'static str,
     /// Its value as written.
@@ -18,7 +18,7 @@ pub struct Invalid {
 
 impl Invalid {
     /// `key = value` is not allowed, for `message`.
-    pub fn new(key: &'static str, value: &dyn Display, message: impl Into<String>) -> Invalid {
+    pub(crate) fn new(key: &'static str, value: &dyn Display, message: impl Into<String>) -> Invalid {
         Invalid {
             key,
             value: value.to_string(),

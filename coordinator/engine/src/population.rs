@@ -9,7 +9,6 @@
 
 use std::sync::Arc;
 
-use gprl_core::episode::EpisodeResult;
 use serde::{Deserialize, Serialize};
 
 use crate::eval::PolicyCode;
@@ -45,7 +44,7 @@ impl DescriptorMean {
     }
 
     /// True when no descriptor was recorded.
-    pub fn is_empty(&self) -> bool {
+    pub(crate) fn is_empty(&self) -> bool {
         self.n == 0
     }
 }
@@ -108,7 +107,7 @@ impl<G: Genome> Individual<G> {
     }
 
     /// The checkpoint form.
-    pub fn save(&self) -> SavedIndividual {
+    pub(crate) fn save(&self) -> SavedIndividual {
         SavedIndividual {
             id: self.id,
             genome: self.genome.save(),
@@ -117,14 +116,8 @@ impl<G: Genome> Individual<G> {
         }
     }
 
-    /// Records one training episode's result.
-    pub fn record(&mut self, result: &EpisodeResult) {
-        self.stats.push(result.episode_return);
-        self.descriptor.push(&result.descriptor);
-    }
-
     /// Whether every return recorded so far was admissible; an invalid policy leaves selection.
-    pub fn is_valid(&self) -> bool {
+    pub(crate) fn is_valid(&self) -> bool {
         self.stats.is_valid()
     }
 }

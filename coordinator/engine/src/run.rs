@@ -318,7 +318,7 @@ fn check_initial_size<G: Genome>(
 
 impl<G: Genome, S: Search<G>> Engine<G, S> {
     /// A fresh run of `search` (generation 0 next), after checking that its initial population fits in memory.
-    pub fn fresh(cfg: RunConfig, env: EnvSpec, search: S) -> Result<Engine<G, S>, RunError> {
+    pub(crate) fn fresh(cfg: RunConfig, env: EnvSpec, search: S) -> Result<Engine<G, S>, RunError> {
         let shape = Shape::of(&env);
         check_initial_size::<G>(cfg.genome_section::<G>(), &shape, &env, search.initial_size())?;
         let state = State {
@@ -338,7 +338,7 @@ impl<G: Genome, S: Search<G>> Engine<G, S> {
     }
 
     /// The run checkpointed as `ck`, its members (and archive) restored into `search`.
-    pub fn restored(mut ck: Checkpoint, mut search: S) -> Result<Engine<G, S>, RunError> {
+    pub(crate) fn restored(mut ck: Checkpoint, mut search: S) -> Result<Engine<G, S>, RunError> {
         let shape = Shape::of(&ck.env);
         // The members are rebuilt from the saved ones, which are not needed after.
         let (population, archive) = (std::mem::take(&mut ck.population), ck.archive.take());

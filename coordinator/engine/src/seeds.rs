@@ -13,22 +13,22 @@
 use gprl_core::rng::{PortableRng, derive_seed, rng_from_seed};
 
 /// Domain of the episodes simulated during evolution.
-pub const TRAIN_DOMAIN: u64 = 0x7472_6169_6e00_0001; // "train"
+pub(crate) const TRAIN_DOMAIN: u64 = 0x7472_6169_6e00_0001; // "train"
 /// Domain of the final test episodes of the chosen policy (and of `gprl eval`).
-pub const TEST_DOMAIN: u64 = 0x7465_7374_0000_0002; // "test"
+pub(crate) const TEST_DOMAIN: u64 = 0x7465_7374_0000_0002; // "test"
 /// Domain of the evolution RNG's seed (variation and selection), kept apart from every episode stream.
-pub const EVOLUTION_DOMAIN: u64 = 0x6576_6f6c_0000_0003; // "evol"
+pub(crate) const EVOLUTION_DOMAIN: u64 = 0x6576_6f6c_0000_0003; // "evol"
 
 /// Domain of the validation episodes of the final front ([`crate::finish::validate`]).
-pub const VALIDATION_DOMAIN: u64 = 0x7661_6c69_6400_0004; // "valid"
+pub(crate) const VALIDATION_DOMAIN: u64 = 0x7661_6c69_6400_0004; // "valid"
 /// Domain of the episodes of the constant tuning ([`crate::tune`]).
-pub const TUNING_DOMAIN: u64 = 0x7475_6e65_0000_0005; // "tune"
+pub(crate) const TUNING_DOMAIN: u64 = 0x7475_6e65_0000_0005; // "tune"
 
 /// Domain of the random streams of the constant tuning's strategies ([`crate::tune`]).
-pub const TUNING_RNG_DOMAIN: u64 = 0x7475_6e72_0000_0006; // "tunr"
+pub(crate) const TUNING_RNG_DOMAIN: u64 = 0x7475_6e72_0000_0006; // "tunr"
 
 /// Seed of training episode `episode` of policy `policy_id` in run `run_seed`.
-pub fn train_seed(run_seed: u64, policy_id: u64, episode: u64) -> u64 {
+pub(crate) fn train_seed(run_seed: u64, policy_id: u64, episode: u64) -> u64 {
     derive_seed(&[run_seed, TRAIN_DOMAIN, policy_id, episode])
 }
 
@@ -49,12 +49,12 @@ pub fn tuning_seed(run_seed: u64, slot: u64, iteration: u64, episode: u64) -> u6
 }
 
 /// The random stream of the strategy tuning slot `slot` of run `run_seed` ([`crate::tune::OnePlusOne`]).
-pub fn tuning_rng(run_seed: u64, slot: u64) -> PortableRng {
+pub(crate) fn tuning_rng(run_seed: u64, slot: u64) -> PortableRng {
     rng_from_seed(derive_seed(&[run_seed, TUNING_RNG_DOMAIN, slot]))
 }
 
 /// The evolution RNG (variation, tournaments) of run `run_seed`.
-pub fn evolution_rng(run_seed: u64) -> PortableRng {
+pub(crate) fn evolution_rng(run_seed: u64) -> PortableRng {
     rng_from_seed(derive_seed(&[run_seed, EVOLUTION_DOMAIN]))
 }
 

@@ -38,19 +38,19 @@ use crate::seeds;
 
 /// Most members, comparisons or episodes per comparison the section may ask for (each): far past what helps,
 /// small enough that a typo cannot queue billions of jobs.
-pub const MAX_TUNING: u64 = 100_000;
+pub(crate) const MAX_TUNING: u64 = 100_000;
 
 /// The smallest per-constant step scale, so a constant that is 0 (or nearly) still moves.
-pub const MIN_SCALE: f64 = 0.1;
+pub(crate) const MIN_SCALE: f64 = 0.1;
 
 /// σ's factor after a success (e^(1/3)); after a failure it is this to the power −1/4, so σ is stationary
 /// at a success rate of 1/5.
-pub fn success_factor() -> f64 {
+pub(crate) fn success_factor() -> f64 {
     (1.0f64 / 3.0).exp()
 }
 
 /// The members a `[tuning]` section that does not name `members` tunes.
-pub const DEFAULT_TUNING_MEMBERS: usize = 3;
+pub(crate) const DEFAULT_TUNING_MEMBERS: usize = 3;
 
 /// [`DEFAULT_TUNING_MEMBERS`], for serde.
 fn default_members() -> usize {
@@ -123,17 +123,17 @@ impl Default for OffspringTuningConfig {
 
 impl OffspringTuningConfig {
     /// Whether offspring tuning is off (then the configuration file leaves the section out).
-    pub fn is_off(&self) -> bool {
+    pub(crate) fn is_off(&self) -> bool {
         self.members == 0
     }
 
     /// Whether generation `g` tunes.
-    pub fn tunes_in(&self, g: u32) -> bool {
+    pub(crate) fn tunes_in(&self, g: u32) -> bool {
         !self.is_off() && g >= 1 && (g - 1).is_multiple_of(self.every)
     }
 
     /// The strategy's settings for one tuning generation, as the final tuning's section.
-    pub fn as_tuning(&self) -> TuningConfig {
+    pub(crate) fn as_tuning(&self) -> TuningConfig {
         TuningConfig {
             members: self.members,
             iterations: self.iterations,
@@ -143,18 +143,18 @@ impl OffspringTuningConfig {
     }
 
     /// The most episodes one tuning generation can spend.
-    pub fn max_episodes(&self) -> u64 {
+    pub(crate) fn max_episodes(&self) -> u64 {
         self.as_tuning().max_episodes()
     }
 
     /// The most episodes it can spend in generations `1..=generations`: its most per tuning generation.
-    pub fn max_episodes_until(&self, generations: u32) -> u64 {
+    pub(crate) fn max_episodes_until(&self, generations: u32) -> u64 {
         let tuning_generations = (1..=generations).filter(|&g| self.tunes_in(g)).count() as u64;
         tuning_generations.saturating_mul(self.max_episodes())
     }
 
     /// Checks the section; the error names the key, its value and what is allowed.
-    pub fn validate(&self) -> Result<(), Invalid> {
+    pub(crate) fn validate(&self) -> Result<(), Invalid> {
         bound("offspring_tuning.members", self.members as u64, 0)?;
         if self.is_off() {
             return Ok(());
@@ -217,7 +217,7 @@ pub fn offspring_stream(g: u32) -> u64 {
 
 impl TuningConfig {
     /// Whether tuning is off (then the configuration file leaves the section out, as before it existed).
-    pub fn is_off(&self) -> bool {
+    pub(crate) fn is_off(&self) -> bool {
         self.members == 0
     }
 
@@ -229,7 +229,7 @@ impl TuningConfig {
     }
 
     /// Checks the section; the error names the key, its value and what is allowed.
-    pub fn validate(&self) -> Result<(), Invalid> {
+    pub(crate) fn validate(&self) -> Result<(), Invalid> {
         bound("tuning.members", self.members as u64, 0)?;
         if self.is_off() {
             return Ok(());
@@ -253,7 +253,7 @@ pub struct OnePlusOne {
 
 impl OnePlusOne {
     /// A strategy starting at `x0` with step size `sigma` and the random stream `rng`.
-    pub fn new(x0: &[f64], sigma: f64, rng: PortableRng) -> OnePlusOne {
+    pub(crate) fn new(x0: &[f64], sigma: f64, rng: PortableRng) -> OnePlusOne {
         OnePlusOne {
             x: x0.to_vec(),
             scale: x0.iter().map(|v| v.abs().max(MIN_SCALE)).collect(),
@@ -274,7 +274,7 @@ impl OnePlusOne {
 
     /// A child of the parent (one normal draw per constant, in order). A coordinate that would not be finite
     /// keeps the parent's value.
-    pub fn propose(&mut self) -> Vec<f64> {
+    pub(crate) fn propose(&mut self) -> Vec<f64> {
         let sigma = self.sigma;
         let rng = &mut self.rng;
         self.x
@@ -289,7 +289,7 @@ impl OnePlusOne {
 
     /// The outcome of comparing `child` with the parent on common episodes: a strictly higher child score
     /// replaces the parent. Returns whether it did. A score that is not a number never wins.
-    pub fn tell(&mut self, child: Vec<f64>, parent_score: f64, child_score: f64) -> bool {
+    pub(crate) fn tell(&mut self, child: Vec<f64>, parent_score: f64, child_score: f64) -> bool {
         let success = child_score > parent_score || (parent_score.is_nan() && !child_score.is_nan());
         if success {
             self.x = child;

@@ -5,7 +5,7 @@ use super::status::ServiceError;
 
 /// The coordinator's token policy.
 #[derive(Clone, Default)]
-pub struct Auth {
+pub(crate) struct Auth {
     token: Option<String>,
 }
 
@@ -20,17 +20,17 @@ impl std::fmt::Debug for Auth {
 
 impl Auth {
     /// Requires `token` when it is `Some`.
-    pub fn new(token: Option<String>) -> Auth {
+    pub(crate) fn new(token: Option<String>) -> Auth {
         Auth { token }
     }
 
     /// True when a token is required.
-    pub fn required(&self) -> bool {
+    pub(crate) fn required(&self) -> bool {
         self.token.is_some()
     }
 
     /// Accepts `presented` if no token is configured or it equals the configured one.
-    pub fn check(&self, presented: &str) -> Result<(), ServiceError> {
+    pub(crate) fn check(&self, presented: &str) -> Result<(), ServiceError> {
         let Some(expected) = &self.token else {
             return Ok(());
         };

@@ -41,7 +41,7 @@ fn check_len(field: &str, s: &str) -> Result<(), ServiceError> {
 /// `s` made safe to print: control characters (newlines that would forge log lines, terminal escape
 /// sequences) written as escapes, and cut to `max` characters with an ellipsis. Every text a worker sends that
 /// reaches a log or the terminal passes through here.
-pub fn printable(s: &str, max: usize) -> String {
+pub(crate) fn printable(s: &str, max: usize) -> String {
     let mut out = String::with_capacity(s.len().min(max + 8));
     for (i, c) in s.chars().enumerate() {
         if i == max {
@@ -185,7 +185,7 @@ fn names_or_default(names: &[String], n: usize, prefix: &str) -> Vec<String> {
 }
 
 /// A registration from the wire (auth and version are checked by the caller).
-pub fn registration_from_wire(req: &v1::RegisterRequest) -> Result<Registration, ServiceError> {
+pub(crate) fn registration_from_wire(req: &v1::RegisterRequest) -> Result<Registration, ServiceError> {
     let kind = kind_from_wire(req.kind)?;
     // The name is only for logs: any text is accepted, printed safely and cut short.
     let name = printable(&req.name, MAX_NAME);
@@ -254,7 +254,7 @@ fn legacy_kind(e: &v1::JobError) -> &str {
 }
 
 /// A job's result from the wire: its lease id and its outcome.
-pub fn result_from_wire(r: v1::JobResult) -> (u64, Result<EpisodeResult, JobFailure>) {
+pub(crate) fn result_from_wire(r: v1::JobResult) -> (u64, Result<EpisodeResult, JobFailure>) {
     let outcome = match r.error {
         Some(e) => Err(JobFailure {
             kind: failure_kind_from_wire(e.error_kind, legacy_kind(&e)),
@@ -271,7 +271,7 @@ pub fn result_from_wire(r: v1::JobResult) -> (u64, Result<EpisodeResult, JobFail
 }
 
 /// The wire reference of an environment key.
-pub fn key_to_wire(key: &EnvKey) -> v1::EnvRef {
+pub(crate) fn key_to_wire(key: &EnvKey) -> v1::EnvRef {
     v1::EnvRef {
         id: key.id.clone(),
         implementation: key.implementation.clone(),
@@ -280,7 +280,7 @@ pub fn key_to_wire(key: &EnvKey) -> v1::EnvRef {
 }
 
 /// The wire form of a poll round's answer.
-pub fn answer_to_wire(answer: PollAnswer, retry_after_ms: u32) -> v1::PollResponse {
+pub(crate) fn answer_to_wire(answer: PollAnswer, retry_after_ms: u32) -> v1::PollResponse {
     let retry = if answer.jobs.is_empty() && !answer.shutdown {
         retry_after_ms
     } else {
@@ -314,7 +314,7 @@ pub fn answer_to_wire(answer: PollAnswer, retry_after_ms: u32) -> v1::PollRespon
 
 /// The `WorkResponse` for what one grant on a Work stream hands out: the same jobs, programs and environments
 /// as a `PollResponse` (streams have no retry hint: the coordinator sends when work is there).
-pub fn answer_to_work(answer: PollAnswer) -> v1::WorkResponse {
+pub(crate) fn answer_to_work(answer: PollAnswer) -> v1::WorkResponse {
     let poll = answer_to_wire(answer, 0);
     v1::WorkResponse {
         jobs: poll.jobs,

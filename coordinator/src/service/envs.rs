@@ -1,14 +1,14 @@
 //! The environments the coordinator knows: its native ones and those learned from worker registrations.
 //! The identity of an environment is its [`EnvKey`]; two registrations of one key must carry the same spec.
 
-pub use gprl_core::EnvKey;
+pub(crate) use gprl_core::EnvKey;
 use gprl_core::envs::{ActionSpace, EnvSpec};
 
 use super::status::ServiceError;
 
 /// What a run asks for before it knows the exact spec: an id, and optionally the implementation.
 #[derive(Clone, Debug, PartialEq, Eq)]
-pub struct EnvQuery {
+pub(crate) struct EnvQuery {
     /// The gymnasium id, e.g. `Hopper-v5`.
     pub id: String,
     /// The implementation required (`gymnasium`, `gprl-native`), or `None` for any.
@@ -17,7 +17,7 @@ pub struct EnvQuery {
 
 impl EnvQuery {
     /// True when `spec` answers this query.
-    pub fn matches(&self, spec: &EnvSpec) -> bool {
+    pub(crate) fn matches(&self, spec: &EnvSpec) -> bool {
         spec.id == self.id && self.implementation.as_ref().is_none_or(|i| *i == spec.implementation)
     }
 }
@@ -33,7 +33,7 @@ impl std::fmt::Display for EnvQuery {
 
 /// Every spec seen, in the order first seen.
 #[derive(Clone, Debug, Default)]
-pub struct EnvRegistry {
+pub(crate) struct EnvRegistry {
     /// The known specs, at most one per [`EnvKey`] ([`EnvRegistry::add`] skips known keys), in the order first
     /// seen; [`EnvRegistry::remove`] drops those no session registers any more.
     specs: Vec<EnvSpec>,
@@ -44,7 +44,7 @@ pub struct EnvRegistry {
 
 /// An estimate of the memory `spec` holds: the struct, its strings, and per name a `String` and its allocation
 /// (which is what makes an expanded spec several times its wire size).
-pub fn stored_bytes(spec: &EnvSpec) -> usize {
+pub(crate) fn stored_bytes(spec: &EnvSpec) -> usize {
     /// A heap allocation's bookkeeping and rounding (glibc's smallest chunk is 32 bytes).
     const ALLOCATION: usize = 32;
     let text = |s: &String| s.len() + ALLOCATION;
@@ -63,19 +63,19 @@ pub fn stored_bytes(spec: &EnvSpec) -> usize {
 
 impl EnvRegistry {
     /// A registry that already knows `specs` (the coordinator's native environments).
-    pub fn with(specs: Vec<EnvSpec>) -> EnvRegistry {
+    pub(crate) fn with(specs: Vec<EnvSpec>) -> EnvRegistry {
         let stored = specs.iter().map(stored_bytes).sum();
         EnvRegistry { specs, stored }
     }
 
     /// What the known specs hold in memory ([`stored_bytes`]).
-    pub fn stored(&self) -> usize {
+    pub(crate) fn stored(&self) -> usize {
         self.stored
     }
 
     /// What [`EnvRegistry::add`] of `incoming` would add to [`EnvRegistry::stored`]: its specs not known yet,
     /// each key once.
-    pub fn cost(&self, incoming: &[EnvSpec]) -> usize {
+    pub(crate) fn cost(&self, incoming: &[EnvSpec]) -> usize {
         incoming
             .iter()
             .enumerate()
@@ -88,14 +88,14 @@ impl EnvRegistry {
     }
 
     /// The spec registered under `key`.
-    pub fn get(&self, key: &EnvKey) -> Option<&EnvSpec> {
+    pub(crate) fn get(&self, key: &EnvKey) -> Option<&EnvSpec> {
         self.specs
             .iter()
             .find(|s| s.id == key.id && s.implementation == key.implementation && s.version == key.version)
     }
 
     /// Checks that `incoming` agrees with every known spec and with itself (same key, same spec).
-    pub fn check(&self, incoming: &[EnvSpec]) -> Result<(), ServiceError> {
+    pub(crate) fn check(&self, incoming: &[EnvSpec]) -> Result<(), ServiceError> {
         for (i, spec) in incoming.iter().enumerate() {
             let key = EnvKey::of(spec);
             let earlier = incoming[..i].iter().find(|s| EnvKey::of(s) == key);
@@ -112,7 +112,7 @@ impl EnvRegistry {
     }
 
     /// Adds the specs not known yet (call [`EnvRegistry::check`] first).
-    pub fn add(&mut self, incoming: &[EnvSpec]) {
+    pub(crate) fn add(&mut self, incoming: &[EnvSpec]) {
         for spec in incoming {
             if self.get(&EnvKey::of(spec)).is_none() {
                 self.stored += stored_bytes(spec);
@@ -122,7 +122,7 @@ impl EnvRegistry {
     }
 
     /// Forgets the spec of `key` (the scheduler keeps the native and the run's keys).
-    pub fn remove(&mut self, key: &EnvKey) {
+    pub(crate) fn remove(&mut self, key: &EnvKey) {
         let stored = &mut self.stored;
         self.specs.retain(|s| {
             let gone = s.id == key.id && s.implementation == key.implementation && s.version == key.version;
@@ -134,13 +134,13 @@ impl EnvRegistry {
     }
 
     /// The first spec (in registration order) that answers `query`.
-    pub fn find(&self, query: &EnvQuery) -> Option<&EnvSpec> {
+    pub(crate) fn find(&self, query: &EnvQuery) -> Option<&EnvSpec> {
         self.specs.iter().find(|s| query.matches(s))
     }
 }
 
 /// How two specs of one key differ, in words naming the first difference, or `None` if they are equal.
-pub fn spec_difference(known: &EnvSpec, new: &EnvSpec) -> Option<String> {
+pub(crate) fn spec_difference(known: &EnvSpec, new: &EnvSpec) -> Option<String> {
     if known.obs_names.len() != new.obs_names.len() {
         return Some(format!(
             "observation has {} dimensions, the registered spec has {}",
@@ -172,7 +172,7 @@ pub fn spec_difference(known: &EnvSpec, new: &EnvSpec) -> Option<String> {
 }
 
 /// A compact description of an action space for error messages.
-pub fn describe_action(action: &ActionSpace) -> String {
+pub(crate) fn describe_action(action: &ActionSpace) -> String {
     match action {
         ActionSpace::Discrete { n, names } => format!("discrete {n} [{}]", names.join(", ")),
         ActionSpace::Box { low, high, names } => {

@@ -15,7 +15,7 @@ const MAX_NAME: usize = 64;
 
 /// Why a credential cannot be issued or is refused.
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
-pub enum CredentialError {
+pub(crate) enum CredentialError {
     /// The name is empty, too long, or holds other characters than letters, digits, `.`, `_` and `-`.
     #[error("a credential name is 1 to {MAX_NAME} letters, digits, '.', '_' or '-'; got {0:?}")]
     BadName(String),
@@ -44,12 +44,12 @@ impl std::fmt::Debug for CredentialKey {
 
 impl CredentialKey {
     /// A key of these bytes (a key file's contents).
-    pub fn new(bytes: Vec<u8>) -> CredentialKey {
+    pub(crate) fn new(bytes: Vec<u8>) -> CredentialKey {
         CredentialKey(bytes)
     }
 
     /// The credential of worker `name`, a referee when `trusted`.
-    pub fn issue(&self, name: &str, trusted: bool) -> Result<String, CredentialError> {
+    pub(crate) fn issue(&self, name: &str, trusted: bool) -> Result<String, CredentialError> {
         if name.is_empty()
             || name.len() > MAX_NAME
             || !name.bytes().all(|b| b.is_ascii_alphanumeric() || b"._-".contains(&b))
@@ -63,7 +63,7 @@ impl CredentialKey {
 
 /// The party a registration's `credential` stands for: [`Party::Anonymous`] without one, the named party or a
 /// referee for a credential issued under `key`; anything else is refused.
-pub fn identify(key: Option<&CredentialKey>, credential: &str) -> Result<Party, CredentialError> {
+pub(crate) fn identify(key: Option<&CredentialKey>, credential: &str) -> Result<Party, CredentialError> {
     if credential.is_empty() {
         return Ok(Party::Anonymous);
     }

@@ -16,9 +16,9 @@ use super::quorum::{self, Check, Party, Vote};
 use gprl_engine::eval::ucb::admissible;
 use gprl_engine::eval::{EpisodeJob, EpisodeResult, EvalError};
 
-pub use super::quorum::WorkerNo;
+pub(crate) use super::quorum::WorkerNo;
 /// A batch's number.
-pub type BatchId = u64;
+pub(crate) type BatchId = u64;
 
 /// A job of a batch.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -100,7 +100,7 @@ struct Lease {
 
 /// A job leased to a worker.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Grant {
+pub(crate) struct Grant {
     /// The lease id the result must quote.
     pub lease_id: u64,
     /// The batch of the job.
@@ -111,7 +111,7 @@ pub struct Grant {
 
 /// What became of a returned result.
 #[derive(Clone, Debug, PartialEq, Eq)]
-pub enum Completion {
+pub(crate) enum Completion {
     /// Recorded; `batch_done` when it was the batch's last missing result.
     Accepted {
         /// The batch now has all its results.
@@ -159,7 +159,7 @@ pub enum Completion {
 pub use gprl_engine::eval::LeaseCounts as BookStats;
 
 /// The lease table.
-pub struct LeaseBook {
+pub(crate) struct LeaseBook {
     /// Most attempts per job before a retryable failure fails its batch (at least 1).
     max_attempts: u32,
     /// Fraction of jobs replicated before their result counts (0: none): see [`quorum`].
@@ -217,7 +217,7 @@ const MAX_SKIP: usize = 64;
 
 impl LeaseBook {
     /// An empty table; a job is tried at most `max_attempts` times (at least once).
-    pub fn new(max_attempts: u32) -> LeaseBook {
+    pub(crate) fn new(max_attempts: u32) -> LeaseBook {
         LeaseBook {
             max_attempts: max_attempts.max(1),
             verify_fraction: 0.0,
@@ -234,13 +234,13 @@ impl LeaseBook {
     }
 
     /// Replicates `fraction` (0 to 1) of the jobs before their results count (see [`quorum`]).
-    pub fn set_verify_fraction(&mut self, fraction: f64) {
+    pub(crate) fn set_verify_fraction(&mut self, fraction: f64) {
         self.verify_fraction = fraction.clamp(0.0, 1.0);
     }
 
     /// Puts back in the queue every job of an unfinished batch whose accepted result came from `worker`
     /// (proven faulty); returns how many. Results of batches already taken by the evaluator are beyond reach.
-    pub fn redo(&mut self, worker: WorkerNo) -> usize {
+    pub(crate) fn redo(&mut self, worker: WorkerNo) -> usize {
         let mut again = Vec::new();
         for (&id, batch) in &mut self.batches {
             if batch.failure.is_some() {
@@ -264,7 +264,7 @@ impl LeaseBook {
     }
 
     /// Leases `worker` holds now.
-    pub fn held_by(&self, worker: WorkerNo) -> usize {
+    pub(crate) fn held_by(&self, worker: WorkerNo) -> usize {
         self.held.get(&worker).copied().unwrap_or(0)
     }
 
@@ -278,7 +278,7 @@ impl LeaseBook {
     }
 
     /// Queues a batch of jobs for `env` and returns its id.
-    pub fn submit(&mut self, env: EnvKey, jobs: Vec<EpisodeJob>) -> BatchId {
+    pub(crate) fn submit(&mut self, env: EnvKey, jobs: Vec<EpisodeJob>) -> BatchId {
         let id = self.next_batch;
         self.next_batch += 1;
         let n = jobs.len();
@@ -308,7 +308,7 @@ impl LeaseBook {
     }
 
     /// The environment and the job of the live lease `lease_id`, if `worker` holds it, and when it was granted.
-    pub fn leased_job(&self, worker: WorkerNo, lease_id: u64) -> Option<(&EnvKey, &EpisodeJob, Instant)> {
+    pub(crate) fn leased_job(&self, worker: WorkerNo, lease_id: u64) -> Option<(&EnvKey, &EpisodeJob, Instant)> {
         let lease = self.leases.get(&lease_id).filter(|l| l.worker == worker)?;
         let batch = self.batches.get(&lease.job.batch)?;
         Some((&batch.env, batch.jobs.get(lease.job.index)?, lease.granted))
@@ -316,7 +316,7 @@ impl LeaseBook {
 
     /// The workers holding a lease granted more than `limit` before `now`, each once, with how old its oldest
     /// lease is.
-    pub fn stalled(&self, now: Instant, limit: Duration) -> Vec<(WorkerNo, Duration)> {
+    pub(crate) fn stalled(&self, now: Instant, limit: Duration) -> Vec<(WorkerNo, Duration)> {
         let mut oldest: HashMap<WorkerNo, Duration> = HashMap::new();
         for lease in self.leases.values() {
             let age = now.saturating_duration_since(lease.granted);
@@ -331,38 +331,33 @@ impl LeaseBook {
     }
 
     /// Jobs of `env` not finished yet (queued or leased).
-    pub fn open_jobs(&self, env: &EnvKey) -> usize {
+    pub(crate) fn open_jobs(&self, env: &EnvKey) -> usize {
         self.open.get(env).copied().unwrap_or(0)
     }
 
     /// Jobs of `env` waiting for a worker.
-    pub fn queued(&self, env: &EnvKey) -> usize {
+    pub(crate) fn queued(&self, env: &EnvKey) -> usize {
         self.pending.get(env).map_or(0, VecDeque::len)
     }
 
     /// Jobs waiting for a worker, all environments together.
-    pub fn queued_total(&self) -> usize {
+    pub(crate) fn queued_total(&self) -> usize {
         self.pending.values().map(VecDeque::len).sum()
     }
 
     /// Leases outstanding.
-    pub fn outstanding(&self) -> usize {
+    pub(crate) fn outstanding(&self) -> usize {
         self.leases.len()
     }
 
     /// The history counters.
-    pub fn stats(&self) -> BookStats {
+    pub(crate) fn stats(&self) -> BookStats {
         self.stats
-    }
-
-    /// The environments that have queued jobs.
-    pub fn queued_envs(&self) -> impl Iterator<Item = &EnvKey> {
-        self.pending.iter().filter(|(_, q)| !q.is_empty()).map(|(k, _)| k)
     }
 
     /// Queued jobs of `env` under verification that no party among `parties` can help decide ([`Check::wants`];
     /// `referee`: a referee can run `env`): they wait for another party to connect.
-    pub fn unverifiable(&self, env: &EnvKey, parties: &[Party], referee: bool) -> usize {
+    pub(crate) fn unverifiable(&self, env: &EnvKey, parties: &[Party], referee: bool) -> usize {
         let Some(queue) = self.pending.get(env) else { return 0 };
         queue
             .iter()
@@ -383,7 +378,7 @@ impl LeaseBook {
     /// whose quorum `party` cannot help ([`Check::wants`]; `referee`: a referee can run `env`) are never leased
     /// to it, so a party alone cannot spin on replicas that do not count.
     #[allow(clippy::too_many_arguments)]
-    pub fn grant(
+    pub(crate) fn grant(
         &mut self,
         worker: WorkerNo,
         party: &Party,
@@ -451,12 +446,12 @@ impl LeaseBook {
     }
 
     /// The job behind a grant.
-    pub fn job(&self, batch: BatchId, index: usize) -> Option<&EpisodeJob> {
+    pub(crate) fn job(&self, batch: BatchId, index: usize) -> Option<&EpisodeJob> {
         self.batches.get(&batch).and_then(|b| b.jobs.get(index))
     }
 
     /// Records the outcome of lease `lease_id` returned by `worker`.
-    pub fn complete(
+    pub(crate) fn complete(
         &mut self,
         worker: WorkerNo,
         lease_id: u64,
@@ -639,7 +634,7 @@ impl LeaseBook {
     }
 
     /// Puts every lease of `worker` back in the queue (the worker is gone); returns how many.
-    pub fn revoke(&mut self, worker: WorkerNo) -> usize {
+    pub(crate) fn revoke(&mut self, worker: WorkerNo) -> usize {
         let ids: Vec<u64> = self
             .leases
             .iter()
@@ -650,7 +645,7 @@ impl LeaseBook {
     }
 
     /// Puts every lease whose deadline has passed back in the queue; returns how many.
-    pub fn expire(&mut self, now: Instant) -> usize {
+    pub(crate) fn expire(&mut self, now: Instant) -> usize {
         let ids: Vec<u64> = self
             .leases
             .iter()
@@ -682,19 +677,19 @@ impl LeaseBook {
     }
 
     /// True when `batch` has all its results or has failed (or is unknown).
-    pub fn is_finished(&self, batch: BatchId) -> bool {
+    pub(crate) fn is_finished(&self, batch: BatchId) -> bool {
         self.batches
             .get(&batch)
             .is_none_or(|b| b.remaining == 0 || b.failure.is_some())
     }
 
     /// The environment of a batch.
-    pub fn batch_env(&self, batch: BatchId) -> Option<&EnvKey> {
+    pub(crate) fn batch_env(&self, batch: BatchId) -> Option<&EnvKey> {
         self.batches.get(&batch).map(|b| &b.env)
     }
 
     /// Removes a finished batch and returns its results in job order, or its failure. `None` while running.
-    pub fn take(&mut self, batch: BatchId) -> Option<Result<Vec<EpisodeResult>, EvalError>> {
+    pub(crate) fn take(&mut self, batch: BatchId) -> Option<Result<Vec<EpisodeResult>, EvalError>> {
         if !self.is_finished(batch) {
             return None;
         }
@@ -724,12 +719,12 @@ impl LeaseBook {
     }
 
     /// Whether a job held here runs the program with this hash (one the coordinator has and may send).
-    pub fn knows_program(&self, hash: &str) -> bool {
+    pub(crate) fn knows_program(&self, hash: &str) -> bool {
         self.programs.contains_key(hash)
     }
 
     /// Fails a batch: its queued jobs are dropped and its leases revoked (their results will be ignored).
-    pub fn fail_batch(&mut self, batch_id: BatchId, error: EvalError) {
+    pub(crate) fn fail_batch(&mut self, batch_id: BatchId, error: EvalError) {
         let Some(batch) = self.batches.get_mut(&batch_id) else {
             return;
         };
@@ -758,7 +753,7 @@ impl LeaseBook {
     }
 
     /// Removes a batch whatever its state (the evaluator gave up on it).
-    pub fn abandon(&mut self, batch_id: BatchId) {
+    pub(crate) fn abandon(&mut self, batch_id: BatchId) {
         self.fail_batch(batch_id, EvalError::Interrupted("batch abandoned".into()));
         self.remove_batch(batch_id);
     }

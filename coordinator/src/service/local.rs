@@ -15,7 +15,7 @@ const LOCAL_CHUNK: usize = 4;
 
 /// Registers `n` local worker threads for the native environments (and the test ones in `catalog`) and
 /// starts them; they exit when the scheduler finishes.
-pub fn spawn(
+pub(crate) fn spawn(
     scheduler: &Arc<Scheduler>,
     n: usize,
     catalog: &Arc<Catalog>,

@@ -23,7 +23,7 @@ use tokio::net::TcpListener;
 use super::scheduler::{Scheduler, Snapshot};
 
 /// The content type of what [`render`] writes.
-pub const CONTENT_TYPE: &str = "application/openmetrics-text; version=1.0.0; charset=utf-8";
+pub(crate) const CONTENT_TYPE: &str = "application/openmetrics-text; version=1.0.0; charset=utf-8";
 
 /// How long one connection may take, request head included; a slow or broken client only loses its own answer.
 const CONNECTION_TIMEOUT: Duration = Duration::from_secs(5);
@@ -35,7 +35,7 @@ const MAX_REQUEST_BUFFER: usize = 8192;
 ///
 /// Counters are registered without their `_total` suffix, which the encoder appends to the sample: the
 /// samples are `gprl_episodes_total` and so on. The encoder appends the full stop to each help text.
-pub fn render(s: &Snapshot) -> String {
+pub(crate) fn render(s: &Snapshot) -> String {
     let mut r = Registry::default();
     r.register(
         "gprl_workers_connected",
@@ -126,7 +126,7 @@ pub fn render(s: &Snapshot) -> String {
 }
 
 /// The routes: `GET /metrics` (and `GET /`); anything else is a 404.
-pub fn router(scheduler: Arc<Scheduler>) -> Router {
+pub(crate) fn router(scheduler: Arc<Scheduler>) -> Router {
     let metrics = get(scrape).fallback(not_found);
     Router::new()
         .route("/metrics", metrics.clone())
@@ -147,7 +147,7 @@ async fn not_found() -> impl IntoResponse {
 ///
 /// One request per connection (HTTP/1.1, closed after the answer), with a bounded request buffer and a
 /// deadline, so a connection holds a few kilobytes for at most [`CONNECTION_TIMEOUT`].
-pub async fn serve(listener: TcpListener, scheduler: Arc<Scheduler>, shutdown: impl Future<Output = ()>) {
+pub(crate) async fn serve(listener: TcpListener, scheduler: Arc<Scheduler>, shutdown: impl Future<Output = ()>) {
     let app = router(scheduler);
     tokio::pin!(shutdown);
     loop {

@@ -11,20 +11,20 @@
 //! - [`auth`], [`status`], [`convert`], [`envs`], [`metrics`]: token check, error → gRPC status mapping,
 //!   wire conversions, environment identity, Prometheus endpoint.
 
-pub mod auth;
+pub(crate) mod auth;
 pub mod convert;
-pub mod envs;
-pub mod identity;
-pub mod leases;
-pub mod local;
-pub mod metrics;
-pub mod quorum;
-pub mod scheduler;
-pub mod server;
-pub mod status;
+pub(crate) mod envs;
+pub(crate) mod identity;
+pub(crate) mod leases;
+pub(crate) mod local;
+pub(crate) mod metrics;
+pub(crate) mod quorum;
+pub(crate) mod scheduler;
+pub(crate) mod server;
+pub(crate) mod status;
 
-pub use auth::Auth;
-pub use envs::{EnvKey, EnvQuery};
+pub(crate) use auth::Auth;
+pub(crate) use envs::{EnvKey, EnvQuery};
 pub use scheduler::{Scheduler, SchedulerConfig, Snapshot, WorkerEvent, WorkerEventSink};
-pub use server::{ServeError, TlsIdentity, run};
-pub use status::ServiceError;
+pub(crate) use server::{TlsIdentity, run};
+pub(crate) use status::ServiceError;

@@ -15,11 +15,11 @@
 use gprl_engine::eval::{EpisodeJob, EpisodeResult};
 
 /// A worker session's number (local and remote workers alike).
-pub type WorkerNo = u64;
+pub(crate) type WorkerNo = u64;
 
 /// Who stands behind a result, as far as verification can tell parties apart.
 #[derive(Clone, Debug, PartialEq, Eq, Hash)]
-pub enum Party {
+pub(crate) enum Party {
     /// Trusted by construction: the coordinator's own slots, or a worker whose credential marks it trusted. One
     /// referee's result settles an episode.
     Referee,
@@ -54,14 +54,14 @@ struct Ballot {
 
 /// The results held for one job sampled for verification, at most one per party, until they decide it.
 #[derive(Clone, Debug, Default)]
-pub struct Check {
+pub(crate) struct Check {
     /// In the order they came; empty when the job is not sampled, has no result yet, or was decided.
     ballots: Vec<Ballot>,
 }
 
 /// What a job's results decide once one more came in.
 #[derive(Clone, Debug, PartialEq)]
-pub enum Vote {
+pub(crate) enum Vote {
     /// No decision yet, and the results so far agree: the job must run for another party. `first` when this
     /// was the job's first result, false when its party had one held already (no independent evidence).
     Held {
@@ -88,7 +88,7 @@ pub enum Vote {
 impl Check {
     /// Whether a result of `party` could still help decide the job: a referee's always; no other party's while a
     /// dispute waits for a referee (`referee` says one can run the job); else only a party with no result held.
-    pub fn wants(&self, party: &Party, referee: bool) -> bool {
+    pub(crate) fn wants(&self, party: &Party, referee: bool) -> bool {
         match party {
             Party::Referee => true,
             _ if referee && self.disputed() => false,
@@ -98,7 +98,7 @@ impl Check {
 
     /// Records `worker`'s `result`, returned for `party`, and says what the results decide now. After
     /// [`Vote::Decided`] and [`Vote::Irreproducible`] the check is empty again.
-    pub fn vote(&mut self, worker: WorkerNo, party: &Party, result: &EpisodeResult) -> Vote {
+    pub(crate) fn vote(&mut self, worker: WorkerNo, party: &Party, result: &EpisodeResult) -> Vote {
         if *party == Party::Referee {
             return self.decide(result);
         }
@@ -162,7 +162,7 @@ impl Check {
 }
 
 /// Two results of one episode agree: the same bits.
-pub fn same(a: &EpisodeResult, b: &EpisodeResult) -> bool {
+pub(crate) fn same(a: &EpisodeResult, b: &EpisodeResult) -> bool {
     a.episode_return.to_bits() == b.episode_return.to_bits()
         && a.steps == b.steps
         && a.descriptor.len() == b.descriptor.len()
@@ -174,7 +174,7 @@ pub fn same(a: &EpisodeResult, b: &EpisodeResult) -> bool {
 
 /// Whether a job is replicated for verification: a hash of its policy and seed below `fraction` of the range,
 /// so the sample is the same in every run and worker count.
-pub fn sampled(job: &EpisodeJob, fraction: f64) -> bool {
+pub(crate) fn sampled(job: &EpisodeJob, fraction: f64) -> bool {
     if fraction <= 0.0 {
         return false;
     }
@@ -188,7 +188,7 @@ pub fn sampled(job: &EpisodeJob, fraction: f64) -> bool {
 
 /// What a decision proves against a session whose result it contradicts, for the log: the episode, the wrong
 /// result, and the counted one with who decided it (`by`).
-pub fn evidence(job: &EpisodeJob, wrong: &EpisodeResult, right: &EpisodeResult, by: &Party) -> String {
+pub(crate) fn evidence(job: &EpisodeJob, wrong: &EpisodeResult, right: &EpisodeResult, by: &Party) -> String {
     let hash = job.policy.hash();
     let who = match by {
         Party::Referee => "a trusted referee",
@@ -206,7 +206,7 @@ pub fn evidence(job: &EpisodeJob, wrong: &EpisodeResult, right: &EpisodeResult, 
 }
 
 /// Why a job whose results all differ fails its batch.
-pub fn irreproducible(returns: &[f64]) -> String {
+pub(crate) fn irreproducible(returns: &[f64]) -> String {
     let list: Vec<String> = returns.iter().map(f64::to_string).collect();
     format!(
         "workers of {} distinct credentials returned {} different results for one episode ({}): the environment \

@@ -68,7 +68,7 @@ impl SchedulerConfig {
 
 /// Who a worker session is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum WorkerKind {
+pub(crate) enum WorkerKind {
     /// A thread of this process.
     Local,
     /// A remote `gprl-worker`.
@@ -79,7 +79,7 @@ pub enum WorkerKind {
 
 /// A registration, decoded and checked for well-formedness.
 #[derive(Clone, Debug)]
-pub struct Registration {
+pub(crate) struct Registration {
     /// The worker's kind.
     pub kind: WorkerKind,
     /// Its name for logs.
@@ -99,7 +99,7 @@ pub struct Registration {
 
 /// The answer to a registration.
 #[derive(Clone, Debug, PartialEq, Eq)]
-pub struct Registered {
+pub(crate) struct Registered {
     /// The session id to quote in polls.
     pub worker_id: String,
     /// The heartbeat period in ms.
@@ -110,7 +110,7 @@ pub struct Registered {
 
 /// One job handed to a worker.
 #[derive(Clone, Debug)]
-pub struct LeasedJob {
+pub(crate) struct LeasedJob {
     /// The lease id.
     pub lease_id: u64,
     /// The policy.
@@ -125,7 +125,7 @@ pub struct LeasedJob {
 
 /// What one poll round hands out.
 #[derive(Clone, Debug, Default)]
-pub struct PollAnswer {
+pub(crate) struct PollAnswer {
     /// Jobs leased to the worker.
     pub jobs: Vec<LeasedJob>,
     /// Programs the worker has not been sent yet.
@@ -637,9 +637,9 @@ impl Inner {
 
 /// Failed jobs in a row after which a session is quarantined: more than any honest worker's bad luck (a
 /// crashing simulator fails a job or two), few enough that a broken worker cannot churn through a run's queue.
-pub const QUARANTINE_AFTER: u32 = 32;
+pub(crate) const QUARANTINE_AFTER: u32 = 32;
 /// The shortest stall timeout: long against any gprl episode and a loaded machine's hiccups.
-pub const STALL_FLOOR: Duration = Duration::from_secs(10);
+pub(crate) const STALL_FLOOR: Duration = Duration::from_secs(10);
 /// Most program hashes kept per session as held by its worker ([`note_sent`]): more than the programs
 /// of several generations' batches, a bound on what one session's `cached_programs` can make the coordinator
 /// hold.
@@ -651,12 +651,12 @@ const SESSION_ANSWER_TIMES: usize = 64;
 const EPISODE_TIMES: usize = 512;
 /// Most memory the new specs of one registration may take stored ([`super::envs::stored_bytes`]): far beyond
 /// any real environment's names and bounds.
-pub const MAX_SPEC_STORED_PER_SESSION: usize = 16 << 20;
+pub(crate) const MAX_SPEC_STORED_PER_SESSION: usize = 16 << 20;
 /// Most memory all known specs may take stored, native ones included.
-pub const MAX_SPEC_STORED: usize = 64 << 20;
+pub(crate) const MAX_SPEC_STORED: usize = 64 << 20;
 /// Most sessions at once: beyond any real deployment's workers, and a bound on what hostile registrations
 /// can make the coordinator hold.
-pub const MAX_SESSIONS: usize = 65_536;
+pub(crate) const MAX_SESSIONS: usize = 65_536;
 
 /// Why a result from a worker cannot be what it says (`None`: it can): fewer than one step or more than the
 /// time limit, or a descriptor of another length than the job asked for. Such a result is that worker's
@@ -784,11 +784,11 @@ fn log_confirming(worker: &str, earlier: u64, message: &str) {
 const UNVERIFIABLE_AFTER: Duration = Duration::from_secs(2);
 
 /// Most slots one worker may declare.
-pub const MAX_SLOTS: u32 = 4096;
+pub(crate) const MAX_SLOTS: u32 = 4096;
 
 impl Scheduler {
     /// A scheduler that knows the `native` specs.
-    pub fn new(config: SchedulerConfig, native: Vec<EnvSpec>) -> Arc<Scheduler> {
+    pub(crate) fn new(config: SchedulerConfig, native: Vec<EnvSpec>) -> Arc<Scheduler> {
         Arc::new(Scheduler {
             inner: Mutex::new(Inner {
                 book: {
@@ -839,7 +839,7 @@ impl Scheduler {
     }
 
     /// The settings.
-    pub fn config(&self) -> &SchedulerConfig {
+    pub(crate) fn config(&self) -> &SchedulerConfig {
         &self.config
     }
 
@@ -855,17 +855,17 @@ impl Scheduler {
     }
 
     /// The notifier long-polls wait on (jobs queued, run over).
-    pub fn work_notify(&self) -> &Notify {
+    pub(crate) fn work_notify(&self) -> &Notify {
         &self.remote
     }
 
     /// Counts a refused registration (for metrics).
-    pub fn count_refused(&self) {
+    pub(crate) fn count_refused(&self) {
         self.lock().refused += 1;
     }
 
     /// Registers a worker session.
-    pub fn register(&self, reg: Registration) -> Result<Registered, ServiceError> {
+    pub(crate) fn register(&self, reg: Registration) -> Result<Registered, ServiceError> {
         let mut inner = self.lock();
         for (id, error) in &reg.unavailable {
             tracing::warn!("worker {} cannot run {id}: {error}", reg.name);
@@ -987,7 +987,7 @@ impl Scheduler {
 
     /// One poll round for worker `worker_id`, on a message from it (also its heartbeat): records `results`,
     /// then leases up to `want` jobs.
-    pub fn poll_once(
+    pub(crate) fn poll_once(
         &self,
         worker_id: &str,
         results: Vec<(u64, Result<EpisodeResult, JobFailure>)>,
@@ -1000,7 +1000,7 @@ impl Scheduler {
     /// Leases up to `want` jobs to `worker_id` on the coordinator's own initiative (a Work stream woken by
     /// queued work): the same as [`Scheduler::poll_once`] without results, but it is not a heartbeat, so a
     /// worker that went silent is still found out.
-    pub fn grant(&self, worker_id: &str, want: usize) -> Result<PollAnswer, ServiceError> {
+    pub(crate) fn grant(&self, worker_id: &str, want: usize) -> Result<PollAnswer, ServiceError> {
         self.round(worker_id, Vec::new(), want, &[], false)
     }
 
@@ -1128,7 +1128,7 @@ impl Scheduler {
     /// Ends session `worker_id` at once because its connection is gone (`why`, e.g. "it closed its Work
     /// stream"): its leases are re-queued without waiting for its heartbeat to lapse. Nothing happens if the
     /// session is already gone or was told the run is over.
-    pub fn end_session(&self, worker_id: &str, why: &str) {
+    pub(crate) fn end_session(&self, worker_id: &str, why: &str) {
         let mut inner = self.lock();
         let Some(session) = inner.workers.get(worker_id) else {
             return;
@@ -1155,7 +1155,7 @@ impl Scheduler {
     }
 
     /// Queues a batch; fails if the run was interrupted or is over.
-    pub fn submit(&self, env: EnvKey, jobs: Vec<EpisodeJob>) -> Result<BatchId, EvalError> {
+    pub(crate) fn submit(&self, env: EnvKey, jobs: Vec<EpisodeJob>) -> Result<BatchId, EvalError> {
         let mut inner = self.lock();
         match &inner.phase {
             Phase::Running => {}
@@ -1172,7 +1172,7 @@ impl Scheduler {
     /// true, checked a few times a second) or no connected worker can run its environment for
     /// `no_worker_timeout`. `on_no_worker` is called once when the wait for a capable worker has lasted a
     /// few seconds (to tell the user).
-    pub fn wait_batch(
+    pub(crate) fn wait_batch(
         &self,
         id: BatchId,
         no_worker_timeout: Duration,
@@ -1255,7 +1255,7 @@ impl Scheduler {
 
     /// Drops remote sessions that missed their heartbeats and re-queues expired leases; also samples the
     /// episode rate. Called periodically.
-    pub fn reap(&self, now: Instant) {
+    pub(crate) fn reap(&self, now: Instant) {
         let mut inner = self.lock();
         let timeout = self.config.heartbeat_timeout;
         let dead: Vec<(String, String, bool)> = inner
@@ -1360,7 +1360,7 @@ impl Scheduler {
     }
 
     /// Ends the run: every later poll answers `shutdown`, local workers exit.
-    pub fn finish(&self) {
+    pub(crate) fn finish(&self) {
         self.lock().phase = Phase::Finished;
         self.batch_cv.notify_all();
         self.env_cv.notify_all();
@@ -1369,7 +1369,7 @@ impl Scheduler {
 
     /// Waits until every connected remote worker has been told the run is over, or `timeout` passes;
     /// returns how many were told.
-    pub fn wait_workers_told(&self, timeout: Duration) -> usize {
+    pub(crate) fn wait_workers_told(&self, timeout: Duration) -> usize {
         let deadline = Instant::now() + timeout;
         loop {
             {
@@ -1386,7 +1386,7 @@ impl Scheduler {
 
     /// Adds a spec the coordinator already has (a resumed run's environment): workers registering its key
     /// must match it.
-    pub fn know(&self, spec: &EnvSpec) -> Result<(), ServiceError> {
+    pub(crate) fn know(&self, spec: &EnvSpec) -> Result<(), ServiceError> {
         let mut inner = self.lock();
         inner.registry.check(std::slice::from_ref(spec))?;
         inner.registry.add(std::slice::from_ref(spec));
@@ -1395,12 +1395,12 @@ impl Scheduler {
     }
 
     /// Sets what the run needs, for `RunInfo`.
-    pub fn set_run_envs(&self, envs: Vec<EnvQuery>) {
+    pub(crate) fn set_run_envs(&self, envs: Vec<EnvQuery>) {
         self.lock().run_envs = envs;
     }
 
     /// Records the exact environment the run evaluates, once known, for `RunInfo`.
-    pub fn set_run_key(&self, key: EnvKey) {
+    pub(crate) fn set_run_key(&self, key: EnvKey) {
         let mut inner = self.lock();
         inner.pinned.insert(key.clone());
         if !inner.run_keys.contains(&key) {
@@ -1410,7 +1410,7 @@ impl Scheduler {
 
     /// What the run needs: exact keys once known, else the queries (implementation "" and version "" meaning
     /// any).
-    pub fn run_envs(&self) -> Vec<EnvKey> {
+    pub(crate) fn run_envs(&self) -> Vec<EnvKey> {
         let inner = self.lock();
         let mut out = inner.run_keys.clone();
         for q in &inner.run_envs {
@@ -1427,7 +1427,7 @@ impl Scheduler {
 
     /// Waits up to `timeout` until some worker registered an environment answering `query`, returning its
     /// spec; `on_waiting` is called once if it is not there at once.
-    pub fn wait_for_env(
+    pub(crate) fn wait_for_env(
         &self,
         query: &EnvQuery,
         timeout: Duration,
@@ -1483,7 +1483,7 @@ impl Scheduler {
 
     /// Takes up to `max` jobs for local worker `worker_id`, blocking until some are queued; `None` when the
     /// run is over (the thread should exit).
-    pub fn local_take(&self, worker_id: &str, max: usize) -> Option<PollAnswer> {
+    pub(crate) fn local_take(&self, worker_id: &str, max: usize) -> Option<PollAnswer> {
         loop {
             match self.poll_once(worker_id, Vec::new(), max, &[]) {
                 Ok(a) if a.shutdown => return None,
@@ -1518,7 +1518,7 @@ impl Scheduler {
     /// session counts as busy on as many slots as it holds leases, at most all of them (a worker holds more leases
     /// than slots ahead of time). An estimate of the busy share, not a clock on each slot: a remote worker
     /// reports no busy time.
-    pub fn occupancy(&self) -> Occupancy {
+    pub(crate) fn occupancy(&self) -> Occupancy {
         self.occupancy_at(Instant::now())
     }
 
@@ -1532,7 +1532,7 @@ impl Scheduler {
     }
 
     /// A snapshot of the counters and gauges.
-    pub fn snapshot(&self) -> Snapshot {
+    pub(crate) fn snapshot(&self) -> Snapshot {
         let inner = self.lock();
         let (mut remote, mut local, mut slots) = (0, 0, 0u64);
         for s in inner.workers.values() {

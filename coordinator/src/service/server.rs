@@ -21,7 +21,7 @@ use super::scheduler::{PollAnswer, Scheduler};
 use super::status::ServiceError;
 
 /// Largest gRPC message accepted or sent.
-pub const MAX_MESSAGE_BYTES: usize = 64 * 1024 * 1024;
+pub(crate) const MAX_MESSAGE_BYTES: usize = 64 * 1024 * 1024;
 /// Most results accepted in one poll.
 const MAX_RESULTS: usize = 1 << 20;
 /// Suggested wait before the next poll of a worker that got nothing, for workers that do not long-poll.
@@ -55,7 +55,7 @@ impl std::fmt::Debug for TlsIdentity {
 
 /// Why the server could not run.
 #[derive(Debug, thiserror::Error)]
-pub enum ServeError {
+pub(crate) enum ServeError {
     /// TLS setup failed (bad certificate or key).
     #[error("TLS setup failed: {0}")]
     Tls(String),
@@ -65,7 +65,7 @@ pub enum ServeError {
 }
 
 /// The `Coordinator` service.
-pub struct CoordinatorService {
+pub(crate) struct CoordinatorService {
     /// The scheduler the RPCs act on, shared with the evaluator, the local workers and the reaper.
     scheduler: Arc<Scheduler>,
     /// Checks the token of `RunInfo` and `Register` requests (a poll carries no token, only its session id).
@@ -74,7 +74,7 @@ pub struct CoordinatorService {
 
 impl CoordinatorService {
     /// A service over `scheduler` checking tokens with `auth`.
-    pub fn new(scheduler: Arc<Scheduler>, auth: Auth) -> CoordinatorService {
+    pub(crate) fn new(scheduler: Arc<Scheduler>, auth: Auth) -> CoordinatorService {
         CoordinatorService { scheduler, auth }
     }
 
@@ -391,7 +391,7 @@ fn incoming(
 
 /// An accepted connection that fails its reads with `TimedOut` if no byte has come when its deadline passes;
 /// after the first byte it is the plain stream.
-pub struct FirstByteDeadline {
+pub(crate) struct FirstByteDeadline {
     /// The connection.
     inner: tokio::net::TcpStream,
     /// When the first byte is due; `None` once it came.
@@ -467,7 +467,7 @@ impl tonic::transport::server::Connected for FirstByteDeadline {
 
 /// Serves the coordinator and health services on `listener` (TLS when `tls` is given), and runs the
 /// heartbeat reaper, until `shutdown` resolves.
-pub async fn run(
+pub(crate) async fn run(
     listener: TcpListener,
     scheduler: Arc<Scheduler>,
     auth: Auth,

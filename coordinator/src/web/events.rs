@@ -29,11 +29,11 @@ use crate::console::errln;
 use serde_json::{Map, Value};
 
 /// The log's file name in the run directory.
-pub const EVENTS_FILE: &str = "events.jsonl";
+pub(crate) const EVENTS_FILE: &str = "events.jsonl";
 
 /// `events.jsonl`, appended to line by line. The file is opened (created, or appended to: a resumed run goes on
 /// in the same log) at the first event, so a run that stops before any leaves its directory as it was.
-pub struct EventLog {
+pub(crate) struct EventLog {
     /// The file's path.
     path: PathBuf,
     /// The open file, once the first event came.
@@ -44,7 +44,7 @@ pub struct EventLog {
 
 impl EventLog {
     /// The log `dir/events.jsonl`.
-    pub fn new(dir: &Path) -> EventLog {
+    pub(crate) fn new(dir: &Path) -> EventLog {
         EventLog {
             path: dir.join(EVENTS_FILE),
             file: None,
@@ -53,13 +53,13 @@ impl EventLog {
     }
 
     /// Whether an event was written.
-    pub fn is_open(&self) -> bool {
+    pub(crate) fn is_open(&self) -> bool {
         self.file.is_some()
     }
 
     /// Appends one event line: `time`, `event`, `generation`, then `fields` (an object; other values are
     /// ignored). Returns the line's object.
-    pub fn append(&mut self, event: &str, generation: Option<u32>, fields: Value) -> Value {
+    pub(crate) fn append(&mut self, event: &str, generation: Option<u32>, fields: Value) -> Value {
         let line = event_line(SystemTime::now(), event, generation, fields);
         if self.failed {
             return line;
@@ -108,7 +108,7 @@ fn drop_cut_line(path: &Path) -> std::io::Result<()> {
 }
 
 /// The object of one event at `time` (`fields` override nothing: the three common keys are set last).
-pub fn event_line(time: SystemTime, event: &str, generation: Option<u32>, fields: Value) -> Value {
+pub(crate) fn event_line(time: SystemTime, event: &str, generation: Option<u32>, fields: Value) -> Value {
     let mut m = match fields {
         Value::Object(fields) => fields,
         _ => Map::new(),
@@ -121,7 +121,7 @@ pub fn event_line(time: SystemTime, event: &str, generation: Option<u32>, fields
 
 /// Reads the events of `dir/events.jsonl` (none if it does not exist); a line that is not a JSON object (e.g.
 /// the last one of a killed run, cut short) is skipped.
-pub fn read(dir: &Path) -> Vec<Value> {
+pub(crate) fn read(dir: &Path) -> Vec<Value> {
     let Ok(text) = std::fs::read_to_string(dir.join(EVENTS_FILE)) else {
         return Vec::new();
     };
@@ -133,7 +133,7 @@ pub fn read(dir: &Path) -> Vec<Value> {
 
 /// `time` as RFC 3339 in UTC with milliseconds, e.g. `2026-12-15T10:31:02.123Z` (a time before 1970 is
 /// written as the epoch).
-pub fn rfc3339(time: SystemTime) -> String {
+pub(crate) fn rfc3339(time: SystemTime) -> String {
     let d = time.duration_since(UNIX_EPOCH).unwrap_or_default();
     let secs = d.as_secs();
     let (days, rest) = (secs / 86_400, secs % 86_400);

@@ -10,9 +10,9 @@
 //! and nothing the page or the log do is ever read back by the engine: a run's result is the same with them on
 //! or off.
 
-pub mod events;
-pub mod page;
-pub mod server;
+pub(crate) mod events;
+pub(crate) mod page;
+pub(crate) mod server;
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -33,7 +33,7 @@ use gprl_engine::progress::{GenerationDetail, GenerationReport, Progress, RunSta
 
 use events::EventLog;
 use page::{PageState, Workers};
-pub use server::{PageServer, Published, ServerError};
+pub(crate) use server::{PageServer, Published, ServerError};
 
 /// How often the web thread refreshes the workers' gauges and `archive.json`.
 const TICK: Duration = Duration::from_secs(1);
@@ -549,7 +549,7 @@ fn publish(tx: &tokio::sync::watch::Sender<Published>, page: &PageState) {
 
 /// Serves the page of the finished or interrupted run in `dir` on `addr` until `stop` resolves (`gprl show
 /// DIR --http`); `on_ready` hears the bound address.
-pub fn show(
+pub(crate) fn show(
     dir: &Path,
     addr: SocketAddr,
     token: Option<String>,
@@ -567,7 +567,7 @@ pub fn show(
 
 /// Why `gprl show --http` could not serve.
 #[derive(Debug, thiserror::Error)]
-pub enum ShowError {
+pub(crate) enum ShowError {
     /// The run directory cannot be read.
     #[error(transparent)]
     Page(#[from] page::PageError),

@@ -19,14 +19,14 @@ use gprl_engine::population::Individual;
 use gprl_engine::progress::{GenerationDetail, GenerationReport, RunStart};
 
 /// The archive file a MAP-Elites run keeps in its run directory; shown as a heatmap when present.
-pub const ARCHIVE_FILE: &str = "archive.json";
+pub(crate) const ARCHIVE_FILE: &str = "archive.json";
 
 /// Events the page keeps (the newest).
 const PAGE_EVENTS: usize = 200;
 
 /// Everything the page draws.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
-pub struct PageState {
+pub(crate) struct PageState {
     /// The environment id.
     pub env: String,
     /// Generations after the initial one.
@@ -64,7 +64,7 @@ pub struct PageState {
 
 /// One completed generation on the curves.
 #[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct GenerationPoint {
+pub(crate) struct GenerationPoint {
     /// The generation.
     pub generation: u32,
     /// Best mean return among the members.
@@ -87,7 +87,7 @@ pub struct GenerationPoint {
 
 /// One policy of a front.
 #[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct FrontPoint {
+pub(crate) struct FrontPoint {
     /// Policy id.
     pub id: u64,
     /// Mean training return.
@@ -118,7 +118,7 @@ impl FrontPoint {
 
 /// The policy the run would return now, or returned.
 #[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct Chosen {
+pub(crate) struct Chosen {
     /// Its point, formula and training episodes.
     #[serde(flatten)]
     pub point: FrontPoint,
@@ -130,7 +130,7 @@ pub struct Chosen {
 
 /// The chosen policy's test.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
-pub struct TestScore {
+pub(crate) struct TestScore {
     /// Mean return.
     pub mean: f64,
     /// Standard deviation of the returns.
@@ -141,7 +141,7 @@ pub struct TestScore {
 
 impl Chosen {
     /// The returned policy as `policy.json` records it, against the listed `front`.
-    pub fn of_policy(p: &PolicyFile, front: &[FrontPoint]) -> Chosen {
+    pub(crate) fn of_policy(p: &PolicyFile, front: &[FrontPoint]) -> Chosen {
         Chosen {
             point: FrontPoint {
                 id: p.id,
@@ -163,7 +163,7 @@ impl Chosen {
 
 /// How the bandit spent one generation.
 #[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct Bandit {
+pub(crate) struct Bandit {
     /// The generation.
     pub generation: u32,
     /// Its budget (UCB rounds T).
@@ -174,7 +174,7 @@ pub struct Bandit {
 
 /// The workers of a distributed run.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
-pub struct Workers {
+pub(crate) struct Workers {
     /// Remote workers connected.
     pub connected: usize,
     /// In-process worker threads.
@@ -197,7 +197,7 @@ pub struct Workers {
 
 impl Workers {
     /// The page's view of a scheduler snapshot.
-    pub fn of(s: &Snapshot) -> Workers {
+    pub(crate) fn of(s: &Snapshot) -> Workers {
         Workers {
             connected: s.remote_workers,
             local: s.local_workers,
@@ -218,7 +218,7 @@ impl Workers {
 
 /// Why a run directory cannot be shown.
 #[derive(Debug, thiserror::Error)]
-pub enum PageError {
+pub(crate) enum PageError {
     /// Not a run directory.
     #[error("{0} is not a gprl run directory (no checkpoint.json)")]
     NotARun(String),
@@ -232,7 +232,7 @@ pub enum PageError {
 
 impl PageState {
     /// A run (or a resumed session) starts.
-    pub fn start(&mut self, s: &RunStart) {
+    pub(crate) fn start(&mut self, s: &RunStart) {
         self.env = s.env.clone();
         self.generations = s.generations;
         self.planned_episodes = s.planned_episodes;
@@ -241,7 +241,7 @@ impl PageState {
     }
 
     /// The detail of a generation arrives (before its report): the front moves on (its formulas are made here).
-    pub fn detail(&mut self, d: &GenerationDetail) {
+    pub(crate) fn detail(&mut self, d: &GenerationDetail) {
         let (front, off_front) = crate::output::report::live_front_of(&d.front, d.pick);
         self.detail_with(d, &front, &off_front);
     }
@@ -274,7 +274,7 @@ impl PageState {
     }
 
     /// A generation completed; `detail` is the one given for it, if any.
-    pub fn generation(&mut self, r: &GenerationReport, detail: Option<&GenerationDetail>) {
+    pub(crate) fn generation(&mut self, r: &GenerationReport, detail: Option<&GenerationDetail>) {
         let eta = (r.episodes_per_second > 0.0)
             .then(|| r.planned_episodes.saturating_sub(r.episodes) as f64 / r.episodes_per_second);
         self.planned_episodes = r.planned_episodes;
@@ -293,7 +293,7 @@ impl PageState {
     }
 
     /// Appends an event, keeping the newest [`PAGE_EVENTS`].
-    pub fn event(&mut self, event: Value) {
+    pub(crate) fn event(&mut self, event: Value) {
         if self.events.len() == PAGE_EVENTS {
             self.events.remove(0);
         }
@@ -301,7 +301,7 @@ impl PageState {
     }
 
     /// Appends a message, keeping the newest 20.
-    pub fn message(&mut self, text: &str) {
+    pub(crate) fn message(&mut self, text: &str) {
         if self.messages.len() == 20 {
             self.messages.remove(0);
         }
@@ -313,7 +313,7 @@ impl PageState {
 
     /// Replaces the front with the one `front.json` lists and the pick with `policy.json`'s, when it could be
     /// read (the run's final word).
-    pub fn final_front(&mut self, front: &FrontFile, policy: Option<&PolicyFile>) {
+    pub(crate) fn final_front(&mut self, front: &FrontFile, policy: Option<&PolicyFile>) {
         if !self.front.is_empty() {
             self.previous_front = std::mem::take(&mut self.front);
         }
@@ -326,7 +326,7 @@ impl PageState {
     }
 
     /// Reads `archive.json` from `dir`, if there is one that parses.
-    pub fn read_archive(&mut self, dir: &Path) {
+    pub(crate) fn read_archive(&mut self, dir: &Path) {
         if let Ok(text) = std::fs::read_to_string(dir.join(ARCHIVE_FILE))
             && let Ok(value) = serde_json::from_str::<Value>(&text)
         {
@@ -335,13 +335,13 @@ impl PageState {
     }
 
     /// The history of earlier sessions, from the checkpoint of a resumed run.
-    pub fn earlier_history(&mut self, rows: &[HistoryRow], planned_episodes: u64) {
+    pub(crate) fn earlier_history(&mut self, rows: &[HistoryRow], planned_episodes: u64) {
         self.history = rows.iter().map(|r| point_of(r, planned_episodes)).collect();
     }
 
     /// The page of the run in `dir` from its files: `checkpoint.json` (configuration, history, and the front of
     /// an unfinished run), `front.json` and `run.json` of a finished one, `events.jsonl` and `archive.json`.
-    pub fn from_dir(dir: &Path) -> Result<PageState, PageError> {
+    pub(crate) fn from_dir(dir: &Path) -> Result<PageState, PageError> {
         let run_dir = RunDir::new(dir);
         if !run_dir.file(CHECKPOINT_FILE).exists() {
             return Err(PageError::NotARun(dir.display().to_string()));

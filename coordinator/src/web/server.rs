@@ -55,7 +55,7 @@ const KEEP_ALIVE: Duration = Duration::from_secs(15);
 
 /// One publication of the page's state.
 #[derive(Clone, Debug, Default)]
-pub struct Published {
+pub(crate) struct Published {
     /// The state as JSON.
     pub json: Arc<str>,
     /// The run is over: streams send this one and close.
@@ -95,7 +95,7 @@ struct App {
 }
 
 /// The running page server.
-pub struct PageServer {
+pub(crate) struct PageServer {
     /// Its runtime (one worker thread).
     runtime: Option<tokio::runtime::Runtime>,
     /// The bound address.
@@ -112,7 +112,7 @@ impl PageServer {
     /// Binds `addr` and serves; returns the sender the state is published on. `token` is required of every request
     /// (give it for an address other than loopback); `metrics` also serves `/metrics` from the evaluator given
     /// to [`PageServer::set_evaluator`].
-    pub fn start(
+    pub(crate) fn start(
         addr: SocketAddr,
         token: Option<String>,
         metrics: bool,
@@ -153,19 +153,19 @@ impl PageServer {
     }
 
     /// The bound address (the actual port when 0 was asked for).
-    pub fn addr(&self) -> SocketAddr {
+    pub(crate) fn addr(&self) -> SocketAddr {
         self.addr
     }
 
     /// Where `/metrics` reads the workers' gauges (when it is served here).
-    pub fn set_evaluator(&self, evaluator: Arc<dyn Evaluator>) {
+    pub(crate) fn set_evaluator(&self, evaluator: Arc<dyn Evaluator>) {
         if let Some(m) = &self.metrics {
             *m.lock().unwrap_or_else(|e| e.into_inner()) = Some(evaluator);
         }
     }
 
     /// Blocks until SIGINT or SIGTERM (`gprl show --http`).
-    pub fn wait_for_signal(&self) {
+    pub(crate) fn wait_for_signal(&self) {
         if let Some(rt) = &self.runtime {
             rt.block_on(crate::distributed::stop_signal());
         }
@@ -173,7 +173,7 @@ impl PageServer {
 
     /// Waits up to `grace` for the open event streams to end (they end once they sent an ended state), then
     /// stops serving.
-    pub fn shutdown(mut self, grace: Duration) {
+    pub(crate) fn shutdown(mut self, grace: Duration) {
         let deadline = Instant::now() + grace;
         while self.streams.load(Ordering::SeqCst) > 0 && Instant::now() < deadline {
             std::thread::sleep(Duration::from_millis(20));

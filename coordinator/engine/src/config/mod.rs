@@ -5,7 +5,7 @@
 //! classic-control preset's values; they fill the keys a user's file leaves out only while that file is
 //! checked on its own ([`crate::config::layers`]), never a run.
 
-pub mod layers;
+pub(crate) mod layers;
 pub mod presets;
 
 use serde::{Deserialize, Serialize};
@@ -112,7 +112,7 @@ pub const AUTO_IMPLEMENTATION: &str = "auto";
 
 /// The allowed values of `env.implementation` and `--env-impl`: `auto`, gprl's native copy, gymnasium (run by
 /// Python workers), and the `gprl-test` environments of workers started with `--test-envs`.
-pub const ENV_IMPLEMENTATIONS: [&str; 4] = [
+pub(crate) const ENV_IMPLEMENTATIONS: [&str; 4] = [
     AUTO_IMPLEMENTATION,
     gprl_core::envs::NATIVE_IMPLEMENTATION,
     "gymnasium",
@@ -144,7 +144,7 @@ impl Default for TestConfig {
 
 /// Most rounds `[ucb] lag` may put in flight ahead of the committed results: far more than keeps any cluster
 /// busy (each round in flight is k episodes), small enough that a typo cannot queue millions of jobs.
-pub const MAX_LAG: u32 = 10_000;
+pub(crate) const MAX_LAG: u32 = 10_000;
 
 /// Why a configuration cannot be used.
 #[derive(Debug, thiserror::Error)]
@@ -207,7 +207,7 @@ impl From<Invalid> for ConfigError {
 
 impl EnvConfig {
     /// Checks the section's own keys.
-    pub fn validate(&self) -> Result<(), Invalid> {
+    pub(crate) fn validate(&self) -> Result<(), Invalid> {
         check_implementation(&self.implementation)
             .map_err(|m| Invalid::new("env.implementation", &self.implementation, m))
     }
@@ -215,7 +215,7 @@ impl EnvConfig {
 
 impl TestConfig {
     /// Checks the section's own keys.
-    pub fn validate(&self) -> Result<(), Invalid> {
+    pub(crate) fn validate(&self) -> Result<(), Invalid> {
         if self.episodes == 0 {
             return Err(Invalid::new("test.episodes", &self.episodes, "must be at least 1"));
         }

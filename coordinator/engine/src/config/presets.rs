@@ -58,7 +58,7 @@ pub const CODE_CLASSIC_CONTROL_GENERATIONS: u32 = 200;
 
 /// Which family of presets an environment belongs to.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Family {
+pub(crate) enum Family {
     /// CartPole, Acrobot, MountainCar (discrete) and Pendulum.
     ClassicControl,
     /// MountainCarContinuous, which the authors ran with a larger population.
@@ -69,7 +69,7 @@ pub enum Family {
 
 /// What sets one family's preset apart; everything else is the same for all.
 #[derive(Clone, Copy, Debug)]
-pub struct Preset {
+pub(crate) struct Preset {
     /// The family.
     pub family: Family,
     /// Parents μ.
@@ -85,7 +85,7 @@ pub struct Preset {
 }
 
 /// The presets, one row per family.
-pub const PRESETS: [Preset; 3] = [
+pub(crate) const PRESETS: [Preset; 3] = [
     Preset {
         family: Family::ClassicControl,
         mu: 100,
@@ -113,7 +113,7 @@ pub const PRESETS: [Preset; 3] = [
 ];
 
 /// The environments with a family of their own; every other id is [`Family::MujocoBox2d`].
-pub const FAMILIES: [(&str, Family); 5] = [
+pub(crate) const FAMILIES: [(&str, Family); 5] = [
     ("CartPole-v1", Family::ClassicControl),
     ("Acrobot-v1", Family::ClassicControl),
     ("MountainCar-v0", Family::ClassicControl),
@@ -122,7 +122,7 @@ pub const FAMILIES: [(&str, Family); 5] = [
 ];
 
 /// The family of `env_id`.
-pub fn family(env_id: &str) -> Family {
+pub(crate) fn family(env_id: &str) -> Family {
     FAMILIES
         .iter()
         .find(|(id, _)| *id == env_id)
@@ -131,7 +131,7 @@ pub fn family(env_id: &str) -> Family {
 
 /// One environment's MAP-Elites behaviour features: (observation index, low, high) for each axis.
 #[derive(Clone, Copy, Debug)]
-pub struct MapElitesPreset {
+pub(crate) struct MapElitesPreset {
     /// The gymnasium id.
     pub env: &'static str,
     /// The two axes: the mean |obs[index]| over the episode binned over [low, high].
@@ -141,7 +141,7 @@ pub struct MapElitesPreset {
 /// The environments with MAP-Elites features: the paper's (BipedalWalker's hip angles; Hopper's leg and foot
 /// joint angles, which are gymnasium Hopper-v5's observations 3 and 4, where the paper's pybullet Hopper had 11
 /// and 13), and MountainCarContinuous-v0's |position| and |velocity| as a native test bed.
-pub const MAP_ELITES: [MapElitesPreset; 3] = [
+pub(crate) const MAP_ELITES: [MapElitesPreset; 3] = [
     MapElitesPreset {
         env: "BipedalWalker-v3",
         features: [(4, 0.0, 2.5), (9, 0.0, 2.5)],
@@ -157,10 +157,10 @@ pub const MAP_ELITES: [MapElitesPreset; 3] = [
 ];
 
 /// Generations of the NSGA-II pass that follows MAP-Elites (the paper: "a hundred").
-pub const MAP_ELITES_NSGA2_GENERATIONS: u32 = 100;
+pub(crate) const MAP_ELITES_NSGA2_GENERATIONS: u32 = 100;
 
 /// Linear GP's calculation registers under MAP-Elites (the authors' code: 16, against 4 otherwise).
-pub const MAP_ELITES_LINEAR_CALC_REGISTERS: usize = 16;
+pub(crate) const MAP_ELITES_LINEAR_CALC_REGISTERS: usize = 16;
 
 /// The preset of `env_id` for genome `kind` and search `selection`: [`preset_for`], with the MAP-Elites layer
 /// of the module doc for [`Selection::MapElites`] (its features empty for an environment without a

@@ -234,7 +234,7 @@ pub struct Spend {
 
 impl Spend {
     /// Adds `other` (saturating: the counts are sums of workers' numbers and must never wrap).
-    pub fn add(&mut self, other: Spend) {
+    pub(crate) fn add(&mut self, other: Spend) {
         self.episodes = self.episodes.saturating_add(other.episodes);
         self.steps = self.steps.saturating_add(other.steps);
         self.batches = self.batches.saturating_add(other.batches);

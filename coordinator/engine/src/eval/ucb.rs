@@ -50,7 +50,7 @@ pub struct UcbConfig {
 
 impl UcbConfig {
     /// Checks the section's own keys; `lag` may put at most `max_lag` rounds in flight.
-    pub fn validate(&self, max_lag: u32) -> Result<(), Invalid> {
+    pub(crate) fn validate(&self, max_lag: u32) -> Result<(), Invalid> {
         if !(self.c.is_finite() && self.c >= 0.0) {
             return Err(Invalid::new("ucb.c", &self.c, "must be a finite number ≥ 0"));
         }
@@ -80,7 +80,7 @@ impl Default for UcbConfig {
 
 /// Largest magnitude of a return that enters the statistics; NaN, ±inf and anything beyond are rejected (see
 /// the module doc for why 1e100: it keeps every statistic finite for any number of episodes).
-pub const MAX_ABS_RETURN: f64 = 1e100;
+pub(crate) const MAX_ABS_RETURN: f64 = 1e100;
 
 /// Whether `x` may enter a policy's statistics: finite and within ±[`MAX_ABS_RETURN`] (false for NaN).
 pub fn admissible(x: f64) -> bool {

@@ -17,7 +17,7 @@
 //! last generation's checkpoint and repeats it exactly, so its result is that of a run that never stopped.
 
 pub mod pick;
-pub mod validate;
+pub(crate) mod validate;
 
 use crate::config::RunConfig;
 use crate::eval::Spend;
@@ -63,7 +63,7 @@ fn candidates<G>(members: &[Individual<G>], validation: &[ReturnStats]) -> Vec<C
 
 /// Runs the final phase (module doc) over the search's `members` for `cfg` (validation on), compiling for
 /// `shape`; tuned policies get ids from `next_id` on.
-pub fn choose<G: Genome, E: From<PickError>>(
+pub(crate) fn choose<G: Genome, E: From<PickError>>(
     members: &[Individual<G>],
     cfg: &RunConfig,
     shape: &Shape,

@@ -50,10 +50,10 @@ pub struct PickConfig {
 }
 
 /// The default tolerance of the tolerance rule (2 % of the best mean).
-pub const DEFAULT_TOLERANCE: f64 = 0.02;
+pub(crate) const DEFAULT_TOLERANCE: f64 = 0.02;
 
 /// The default evaluation floor (the authors' code: 0.8 × the largest evaluation count).
-pub const DEFAULT_MIN_EVALUATIONS: f64 = 0.8;
+pub(crate) const DEFAULT_MIN_EVALUATIONS: f64 = 0.8;
 
 /// The accepted forms of `pick`, quoted by every error about it.
 pub const PICK_FORMS: &str = "pick = \"knee\", \"best\", { tolerance = 0.02 }, { tolerance = 0.02, \
@@ -225,7 +225,7 @@ pub enum PickError {
 
 impl PickConfig {
     /// Checks the parameters.
-    pub fn validate(&self) -> Result<(), PickError> {
+    pub(crate) fn validate(&self) -> Result<(), PickError> {
         if let PickRule::Tolerance(t) = self.rule
             && !(t.is_finite() && t >= 0.0)
         {
@@ -240,7 +240,7 @@ impl PickConfig {
 
 /// Indices of the candidates with a finite mean evaluated at least `fraction` × the largest evaluation count
 /// among those.
-pub fn well_evaluated(candidates: &[Candidate], fraction: f64) -> Vec<usize> {
+pub(crate) fn well_evaluated(candidates: &[Candidate], fraction: f64) -> Vec<usize> {
     let finite = |c: &Candidate| c.mean.is_finite();
     let max = candidates
         .iter()
@@ -332,7 +332,7 @@ fn knee(candidates: &[Candidate], pool: &[usize]) -> usize {
 
 impl<G> Individual<G> {
     /// This policy as the pick sees it on its training returns.
-    pub fn candidate(&self) -> Candidate {
+    pub(crate) fn candidate(&self) -> Candidate {
         Candidate {
             id: self.id,
             mean: self.stats.mean,

@@ -35,13 +35,13 @@ use crate::seeds;
 
 /// Most validation episodes per policy: far past what any tolerance needs, small enough that a typo cannot
 /// queue billions of jobs.
-pub const MAX_VALIDATION_EPISODES: u64 = 100_000;
+pub(crate) const MAX_VALIDATION_EPISODES: u64 = 100_000;
 
 /// Validation jobs per evaluator batch (the stop flag is checked between batches).
-pub const VALIDATION_BATCH: usize = 1000;
+pub(crate) const VALIDATION_BATCH: usize = 1000;
 
 /// The episodes per policy when validation is on and the file does not say: see the module doc.
-pub const DEFAULT_VALIDATION_EPISODES: u64 = 500;
+pub(crate) const DEFAULT_VALIDATION_EPISODES: u64 = 500;
 
 /// The `[validation]` section. Absent, validation is off; present, `episodes` is
 /// [`DEFAULT_VALIDATION_EPISODES`] unless it says otherwise.
@@ -60,12 +60,12 @@ fn default_episodes() -> u64 {
 
 impl ValidationConfig {
     /// Whether validation is off (then the configuration file leaves the section out, as before it existed).
-    pub fn is_off(&self) -> bool {
+    pub(crate) fn is_off(&self) -> bool {
         self.episodes == 0
     }
 
     /// Checks the section; the error names the key.
-    pub fn validate(&self) -> Result<(), Invalid> {
+    pub(crate) fn validate(&self) -> Result<(), Invalid> {
         if self.episodes > MAX_VALIDATION_EPISODES {
             return Err(Invalid::from((
                 "validation.episodes",
@@ -81,7 +81,7 @@ impl ValidationConfig {
 /// for every policy, see the module doc), through `simulate` in batches of at most [`VALIDATION_BATCH`] jobs.
 /// Codes with equal hashes are simulated once and share their statistics. `simulate` returns one result per
 /// job, in job order (the engine's evaluator wrapper checks it).
-pub fn validate<E>(
+pub(crate) fn validate<E>(
     codes: &[Arc<PolicyCode>],
     episodes: u64,
     run_seed: u64,

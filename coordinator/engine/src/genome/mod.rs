@@ -17,7 +17,7 @@
 
 pub mod linear;
 mod linear_genome;
-pub mod shape;
+pub(crate) mod shape;
 pub mod tree;
 mod tree_genome;
 

@@ -56,7 +56,7 @@ use crate::invalid::Invalid;
 use crate::population::Individual;
 
 /// Most intervals a feature may be cut into (a grid of at most 1000 × 1000 cells).
-pub const MAX_BINS: u32 = 1000;
+pub(crate) const MAX_BINS: u32 = 1000;
 
 /// The `[map_elites]` section (used when `evolution.selection = "map_elites"`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -92,11 +92,11 @@ impl Default for MapElitesConfig {
 }
 
 /// What is wrong with a `[map_elites]` section: the key and the message.
-pub type MapElitesConfigError = Invalid;
+pub(crate) type MapElitesConfigError = Invalid;
 
 impl MapElitesConfig {
     /// Checks the section against the run's `[evolution]`: `(key, value, what is allowed)` when it is bad.
-    pub fn validate(&self, e: &EvolutionConfig) -> Result<(), MapElitesConfigError> {
+    pub(crate) fn validate(&self, e: &EvolutionConfig) -> Result<(), MapElitesConfigError> {
         let bad = |key, value: &dyn std::fmt::Display, message: String| Err(Invalid::new(key, value, message));
         if self.features.len() != 2 {
             return bad(
@@ -168,13 +168,13 @@ impl MapElitesConfig {
     }
 
     /// The observation indices every episode of the run reports descriptors for.
-    pub fn indices(&self) -> Vec<u32> {
+    pub(crate) fn indices(&self) -> Vec<u32> {
         self.features.iter().map(|f| f.index).collect()
     }
 
     /// Checks the section against the run's environment: every feature must be an observation of `env` (an
     /// index past them would fail every episode on the workers).
-    pub fn check_env(&self, env: &EnvSpec) -> Result<(), MapElitesConfigError> {
+    pub(crate) fn check_env(&self, env: &EnvSpec) -> Result<(), MapElitesConfigError> {
         match self.features.iter().find(|f| f.index as usize >= env.obs_dim()) {
             Some(f) => {
                 let n = env.obs_dim();
@@ -189,7 +189,7 @@ impl MapElitesConfig {
     }
 
     /// The last generation of the grid phase.
-    pub fn grid_end(&self, e: &EvolutionConfig) -> u32 {
+    pub(crate) fn grid_end(&self, e: &EvolutionConfig) -> u32 {
         e.generations.saturating_sub(self.nsga2_generations)
     }
 }
@@ -287,16 +287,6 @@ impl<G: Genome> MapElites<G> {
             told: None,
             heads: Vec::new(),
         }
-    }
-
-    /// The archive as it stands.
-    pub fn grid(&self) -> &Archive<G> {
-        &self.archive
-    }
-
-    /// The grid settings.
-    pub fn config(&self) -> &MapElitesConfig {
-        &self.cfg
     }
 
     /// Whether the generation about to be made belongs to the NSGA-II pass.

@@ -17,9 +17,9 @@
 
 pub mod grid;
 pub mod map_elites;
-pub mod nsga2;
+pub(crate) mod nsga2;
 pub mod select;
-pub mod tournament;
+pub(crate) mod tournament;
 
 use gprl_core::rng::{PortableRng, below, unit_f64};
 
@@ -82,7 +82,7 @@ pub struct EvolutionConfig {
 
 impl EvolutionConfig {
     /// Checks the section's own keys (sizes are checked before anything is allocated or written).
-    pub fn validate(&self) -> Result<(), Invalid> {
+    pub(crate) fn validate(&self) -> Result<(), Invalid> {
         let e = self;
         // Sizes are checked before anything is allocated or written: μ = 10¹² used to abort the process on a
         // failed allocation after config.toml was written.
@@ -246,7 +246,7 @@ pub trait Search<G: Genome>: Clone + Send {
 /// DEAP's `varOr`: `lambda` offspring from the parents `pool`, each by crossover of two distinct members (with
 /// probability `p_crossover`), mutation of one (`p_mutation`) or a copy of one. Both (μ+λ) searches breed with
 /// it; the order of the random draws is part of every run's result.
-pub fn vary<G: Genome>(pool: &[&G], b: &Breeding<'_, G>, e: &EvolutionConfig, rng: &mut PortableRng) -> Vec<G> {
+pub(crate) fn vary<G: Genome>(pool: &[&G], b: &Breeding<'_, G>, e: &EvolutionConfig, rng: &mut PortableRng) -> Vec<G> {
     let n = pool.len() as u64;
     (0..e.lambda)
         .map(|_| {

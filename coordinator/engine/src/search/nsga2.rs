@@ -13,7 +13,7 @@ use crate::search::select;
 
 /// The (μ+λ) NSGA-II search.
 #[derive(Clone, Debug)]
-pub struct MuPlusLambda<G> {
+pub(crate) struct MuPlusLambda<G> {
     /// μ, λ and the variation rates.
     cfg: EvolutionConfig,
     /// The survivors of the last generation, by increasing id.
@@ -22,7 +22,7 @@ pub struct MuPlusLambda<G> {
 
 impl<G: Genome> MuPlusLambda<G> {
     /// A search with no population yet.
-    pub fn new(cfg: &EvolutionConfig) -> MuPlusLambda<G> {
+    pub(crate) fn new(cfg: &EvolutionConfig) -> MuPlusLambda<G> {
         MuPlusLambda {
             cfg: cfg.clone(),
             population: Vec::new(),

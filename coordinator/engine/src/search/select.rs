@@ -10,7 +10,7 @@ use std::cmp::Ordering;
 use gprl_core::rng::{PortableRng, below, unit_f64};
 
 /// `a` dominates `b`: at least as good on every objective and strictly better on one (all maximised).
-pub fn dominates<const M: usize>(a: &[f64; M], b: &[f64; M]) -> bool {
+pub(crate) fn dominates<const M: usize>(a: &[f64; M], b: &[f64; M]) -> bool {
     let mut strictly = false;
     for (x, y) in a.iter().zip(b) {
         if x < y {
@@ -149,7 +149,7 @@ pub fn select<const M: usize>(points: &[[f64; M]], mu: usize) -> Vec<usize> {
 }
 
 /// A uniformly random permutation of `0..n` (Fisher–Yates on the portable stream).
-pub fn permutation(n: usize, rng: &mut PortableRng) -> Vec<usize> {
+pub(crate) fn permutation(n: usize, rng: &mut PortableRng) -> Vec<usize> {
     let mut p: Vec<usize> = (0..n).collect();
     for i in (1..n).rev() {
         let j = below(rng, i as u64 + 1) as usize;

@@ -18,7 +18,7 @@ use crate::population::Individual;
 
 /// The (μ+λ) tournament search.
 #[derive(Clone, Debug)]
-pub struct MuPlusLambdaTournament<G> {
+pub(crate) struct MuPlusLambdaTournament<G> {
     /// μ, λ, the variation rates and the tournament size.
     cfg: EvolutionConfig,
     /// The survivors of the last generation, by increasing id.
@@ -27,7 +27,7 @@ pub struct MuPlusLambdaTournament<G> {
 
 impl<G: Genome> MuPlusLambdaTournament<G> {
     /// A search with no population yet.
-    pub fn new(cfg: &EvolutionConfig) -> MuPlusLambdaTournament<G> {
+    pub(crate) fn new(cfg: &EvolutionConfig) -> MuPlusLambdaTournament<G> {
         MuPlusLambdaTournament {
             cfg: cfg.clone(),
             population: Vec::new(),
@@ -39,7 +39,7 @@ impl<G: Genome> MuPlusLambdaTournament<G> {
 /// draws `size` contestants uniformly, with replacement, among the indices not yet chosen, and the highest
 /// mean wins (the first drawn on ties). Returns all indices when `k` is at least their count; the result is in
 /// increasing order.
-pub fn select(means: &[f64], k: usize, size: usize, rng: &mut PortableRng) -> Vec<usize> {
+pub(crate) fn select(means: &[f64], k: usize, size: usize, rng: &mut PortableRng) -> Vec<usize> {
     let mut left: Vec<usize> = (0..means.len()).collect();
     if k >= left.len() {
         return left;

@@ -113,7 +113,7 @@ pub fn effective(code: &[Instruction], calc: u8, outputs: u8) -> Vec<bool> {
 }
 
 /// Checks that `p` can run as a policy of `shape` (see [`LinearProgram::check`]).
-pub fn check(p: &LinearProgram, shape: &Shape) -> Result<(), LinearError> {
+pub(crate) fn check(p: &LinearProgram, shape: &Shape) -> Result<(), LinearError> {
     if usize::from(p.inputs) != shape.n_inputs {
         return Err(LinearError::Inputs {
             program: p.inputs,
@@ -163,7 +163,7 @@ pub fn check(p: &LinearProgram, shape: &Shape) -> Result<(), LinearError> {
 
 /// The bytecode of `p`'s effective code for `shape`: loads of the inputs and constants it reads (in register
 /// order), then the effective instructions; outputs are registers `0 … n−1`.
-pub fn compile(p: &LinearProgram, shape: &Shape) -> Result<Program, LinearError> {
+pub(crate) fn compile(p: &LinearProgram, shape: &Shape) -> Result<Program, LinearError> {
     check(p, shape)?;
     let eff = p.effective();
     let kept: Vec<&Instruction> = p.code.iter().zip(&eff).filter(|(_, e)| **e).map(|(i, _)| i).collect();

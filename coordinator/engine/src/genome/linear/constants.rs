@@ -8,7 +8,7 @@ use super::{LinearProgram, Register, operands};
 
 impl LinearProgram {
     /// Indices (into [`LinearProgram::constants`]) of the constants an effective instruction reads, increasing.
-    pub fn read_constants(&self) -> Vec<usize> {
+    pub(crate) fn read_constants(&self) -> Vec<usize> {
         let eff = self.effective();
         let mut read: Vec<usize> = self
             .code
@@ -27,13 +27,13 @@ impl LinearProgram {
     }
 
     /// The values of the constants an effective instruction reads ([`LinearProgram::read_constants`]' order).
-    pub fn tunable_constants(&self) -> Vec<f64> {
+    pub(crate) fn tunable_constants(&self) -> Vec<f64> {
         self.read_constants().into_iter().map(|k| self.constants[k]).collect()
     }
 
     /// The program with the read constants set to `values` (in [`LinearProgram::tunable_constants`]' order), or
     /// `None` when `values` has another length or a value that is not finite.
-    pub fn with_tunable_constants(&self, values: &[f64]) -> Option<LinearProgram> {
+    pub(crate) fn with_tunable_constants(&self, values: &[f64]) -> Option<LinearProgram> {
         let read = self.read_constants();
         if values.len() != read.len() || !values.iter().all(|v| v.is_finite()) {
             return None;

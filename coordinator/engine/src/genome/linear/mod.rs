@@ -13,8 +13,8 @@
 //! are compiled, shipped and counted in the complexity); random programs and variation in [`variation`];
 //! the readable straight-line code and the one-expression form in [`readable`].
 
-pub mod compile;
-pub mod constants;
+pub(crate) mod compile;
+pub(crate) mod constants;
 pub mod readable;
 pub mod variation;
 
@@ -27,7 +27,6 @@ use crate::genome::shape::Shape;
 use crate::genome::tree::FunctionSet;
 
 pub use compile::{LinearError, effective};
-pub use readable::FORMULA_NOTE;
 
 /// One operation of an instruction.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -76,7 +75,7 @@ impl Op {
 
     /// The elementary cost of an effective instruction (the authors' linear-GP table: + − × 1, ÷ 2, log 3;
     /// exp, sin and the conditionals 4).
-    pub fn cost(self) -> u32 {
+    pub(crate) fn cost(self) -> u32 {
         match self {
             Op::Add | Op::Sub | Op::Mul => 1,
             Op::Div => 2,
@@ -130,7 +129,7 @@ pub struct LinearProgram {
 
 impl LinearProgram {
     /// Size of the register space operands index.
-    pub fn n_registers(&self) -> usize {
+    pub(crate) fn n_registers(&self) -> usize {
         usize::from(self.calc) + usize::from(self.inputs) + self.constants.len()
     }
 
@@ -211,7 +210,7 @@ impl LinearProgram {
     }
 
     /// The observation indices the effective instructions read.
-    pub fn features(&self) -> BTreeSet<u16> {
+    pub(crate) fn features(&self) -> BTreeSet<u16> {
         let eff = self.effective();
         let mut out = BTreeSet::new();
         for (ins, _) in self.code.iter().zip(&eff).filter(|(_, e)| **e) {
@@ -232,7 +231,7 @@ impl LinearProgram {
 }
 
 /// The registers an instruction reads.
-pub fn operands(ins: &Instruction) -> impl Iterator<Item = u16> {
+pub(crate) fn operands(ins: &Instruction) -> impl Iterator<Item = u16> {
     let n = if ins.op.reads_b() { 2 } else { 1 };
     [ins.a, ins.b].into_iter().take(n)
 }
@@ -250,10 +249,10 @@ pub enum Register {
 
 /// Most instructions a program may grow to (`max_length`): the compiled program adds at most 255 register loads
 /// to the effective instructions, and must stay under the bytecode's default limit of 4096 instructions.
-pub const MAX_LENGTH_LIMIT: usize = 2048;
+pub(crate) const MAX_LENGTH_LIMIT: usize = 2048;
 
 /// Most calculation registers or constants: with the inputs' loads they must fit the bytecode's 255 registers.
-pub const MAX_REGISTERS: usize = 128;
+pub(crate) const MAX_REGISTERS: usize = 128;
 
 /// Default number of constant registers. The authors' code had 10, but here operands are drawn uniformly from
 /// the whole register space, so with 10 constants, 4 calculation registers and Pendulum's 3 inputs 10 of 17
@@ -261,7 +260,7 @@ pub const MAX_REGISTERS: usize = 128;
 /// (seeds 0–2, 1000 test episodes) Pendulum-v1 reached −220/−606/−482 with 10 and −160/−162/−166 with 3 (the
 /// paper: −164.66), while CartPole-v1 and Acrobot-v1 did as well with 3 (docs/results.md). The code's 10 is the
 /// option `[linear] constants = 10`.
-pub const DEFAULT_CONSTANTS: usize = 3;
+pub(crate) const DEFAULT_CONSTANTS: usize = 3;
 
 /// Linear GP settings (the `[linear]` section). The defaults are the linear-GP settings of Videau, Leite,
 /// Teytaud and Schoenauer, "Multi-Objective Genetic Programming for Explainable Reinforcement Learning"
@@ -357,7 +356,7 @@ pub enum LinearConfigError {
 
 impl LinearConfig {
     /// Checks that the settings are usable.
-    pub fn validate(&self) -> Result<(), LinearConfigError> {
+    pub(crate) fn validate(&self) -> Result<(), LinearConfigError> {
         let count = |field, value, min, max| {
             if (min..=max).contains(&value) {
                 Ok(())
@@ -398,7 +397,7 @@ impl LinearConfig {
     }
 
     /// The calculation registers of a policy with `n_outputs` outputs: the outputs are calculation registers.
-    pub fn calc_for(&self, n_outputs: usize) -> usize {
+    pub(crate) fn calc_for(&self, n_outputs: usize) -> usize {
         self.calc_registers.max(n_outputs)
     }
 }

@@ -18,7 +18,7 @@ use crate::genome::tree::formula::{action_formula, format_constant};
 use crate::genome::tree::{Node, Team, Tree};
 
 /// A footnote for printed programs: how to read them.
-pub const FORMULA_NOTE: &str = "r0, r1, ... are registers, 0 at the start of every step; lines run in order; \
+pub(crate) const FORMULA_NOTE: &str = "r0, r1, ... are registers, 0 at the start of every step; lines run in order; \
                                 `if a > b:` runs the indented line only when a > b (a chain of conditions is \
                                 spelled out as one); a / b is a/b unless |b| <= 1e-4 (then 10000); exp(x) is e^x \
                                 unless |x| >= 32 (then 100000); log(x) is ln|x| unless |x| <= 1e-5 (then 10000); \
@@ -26,10 +26,10 @@ pub const FORMULA_NOTE: &str = "r0, r1, ... are registers, 0 at the start of eve
 
 /// Most nodes the one-expression form may have: beyond it the expression (whose shared subexpressions are
 /// written out every time they are used) would be harder to read than the code.
-pub const EXPRESSION_MAX_NODES: usize = 40;
+pub(crate) const EXPRESSION_MAX_NODES: usize = 40;
 
 /// The readable text of `p` in `env` (see the module doc).
-pub fn formula(p: &LinearProgram, env: &EnvSpec, shape: &Shape) -> String {
+pub(crate) fn formula(p: &LinearProgram, env: &EnvSpec, shape: &Shape) -> String {
     let names = &env.obs_names;
     let eff = p.effective();
     let kept: Vec<&Instruction> = p.code.iter().zip(&eff).filter(|(_, e)| **e).map(|(i, _)| i).collect();

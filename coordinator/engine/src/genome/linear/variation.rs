@@ -13,7 +13,7 @@ use crate::genome::shape::Shape;
 
 /// A uniformly random instruction for `p`'s layout: operation from the set, destination among the calculation
 /// registers, operands among all registers.
-pub fn random_instruction(p: &LinearProgram, cfg: &LinearConfig, rng: &mut PortableRng) -> Instruction {
+pub(crate) fn random_instruction(p: &LinearProgram, cfg: &LinearConfig, rng: &mut PortableRng) -> Instruction {
     let ops = Op::set(cfg.function_set);
     let n = p.n_registers() as u64;
     Instruction {

@@ -19,7 +19,7 @@ impl Team {
 
     /// The team with its constant leaves set to `values` (in [`Team::constants`]'s order), or `None` when
     /// `values` has another length or a value that is not finite (a tree holds finite constants only).
-    pub fn with_constants(&self, values: &[f64]) -> Option<Team> {
+    pub(crate) fn with_constants(&self, values: &[f64]) -> Option<Team> {
         if values.len() != self.constants().len() {
             return None;
         }

@@ -14,7 +14,7 @@ use super::expr::Expr;
 use super::node::{Node, Tree};
 
 /// A footnote for printed formulas: what the protected operators do.
-pub const FORMULA_NOTE: &str = "a / b is a/b unless |b| <= 1e-4 (then 10000); exp(x) is e^x unless |x| >= 32 \
+pub(crate) const FORMULA_NOTE: &str = "a / b is a/b unless |b| <= 1e-4 (then 10000); exp(x) is e^x unless |x| >= 32 \
                                 (then 100000); log(x) is ln|x| unless |x| <= 1e-5 (then 10000); \
                                 if(c > 0, a, b) is a when c > 0, else b";
 
@@ -35,7 +35,7 @@ enum Prec {
 /// Discrete-2: `action = <tree 0> > 0`. Discrete-n: `action = argmax(<name>: <tree>, …)`. Continuous:
 /// `<dimension name> = <tree>` per dimension. Missing observation names print as `x<i>`, missing action
 /// names as `a<i>`.
-pub fn team_formula(trees: &[Tree], obs_names: &[String], action: &ActionSpace, kind: ActionKind) -> String {
+pub(crate) fn team_formula(trees: &[Tree], obs_names: &[String], action: &ActionSpace, kind: ActionKind) -> String {
     let outputs: Vec<(String, bool)> = trees
         .iter()
         .map(|t| {

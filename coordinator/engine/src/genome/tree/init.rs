@@ -24,7 +24,7 @@ fn n_terminals(n_inputs: usize) -> usize {
 
 /// A random terminal: each variable and "a fresh ephemeral constant" are equally likely (DEAP's
 /// `random.choice(pset.terminals)`); with no inputs, always a constant.
-pub fn random_terminal(n_inputs: usize, cfg: &TreeConfig, rng: &mut PortableRng) -> Node {
+pub(crate) fn random_terminal(n_inputs: usize, cfg: &TreeConfig, rng: &mut PortableRng) -> Node {
     let pick = below(rng, n_terminals(n_inputs) as u64) as usize;
     if pick < n_inputs {
         // Observation spaces have far fewer than 65536 dimensions; saturate rather than wrap if not.
@@ -36,7 +36,7 @@ pub fn random_terminal(n_inputs: usize, cfg: &TreeConfig, rng: &mut PortableRng)
 
 /// An ephemeral constant, uniform in `[const_min, const_max)` (a degenerate or reversed range gives
 /// `const_min`, so the value is always finite for finite bounds).
-pub fn random_constant(cfg: &TreeConfig, rng: &mut PortableRng) -> f64 {
+pub(crate) fn random_constant(cfg: &TreeConfig, rng: &mut PortableRng) -> f64 {
     if cfg.const_max > cfg.const_min {
         uniform(rng, cfg.const_min, cfg.const_max)
     } else {
@@ -91,7 +91,13 @@ pub fn generate(
 }
 
 /// DEAP's `genHalfAndHalf`: `full` or `grow` with probability ½ each, height in `[min_depth, max_depth]`.
-pub fn half_and_half(min_depth: u32, max_depth: u32, n_inputs: usize, cfg: &TreeConfig, rng: &mut PortableRng) -> Tree {
+pub(crate) fn half_and_half(
+    min_depth: u32,
+    max_depth: u32,
+    n_inputs: usize,
+    cfg: &TreeConfig,
+    rng: &mut PortableRng,
+) -> Tree {
     let method = if unit_f64(rng) < 0.5 {
         Method::Grow
     } else {

@@ -5,13 +5,13 @@
 //! ([`simplify`]), readable formulas ([`formula`]) and the lossless prefix text form ([`parse`]).
 
 pub mod compile;
-pub mod constants;
+pub(crate) mod constants;
 mod expr;
 pub mod formula;
 pub mod init;
 pub mod node;
-pub mod parse;
-pub mod simplify;
+pub(crate) mod parse;
+pub(crate) mod simplify;
 pub mod variation;
 
 use std::collections::BTreeSet;
@@ -21,10 +21,9 @@ use gprl_core::envs::ActionSpace;
 use gprl_core::rng::{PortableRng, below};
 use serde::{Deserialize, Serialize};
 
-pub use compile::CompileError;
-pub use formula::FORMULA_NOTE;
+pub(crate) use compile::CompileError;
+pub(crate) use formula::FORMULA_NOTE;
 pub use node::{Node, Tree, TreeError};
-pub use parse::ParseTreeError;
 
 /// The functions trees may use.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -58,7 +57,7 @@ impl FunctionSet {
 
 /// Largest target depth accepted for random trees (initial and mutation): a full ternary tree of depth 10
 /// already has ~88 000 nodes, and the paper uses 4 and 2.
-pub const MAX_GENERATED_DEPTH: u32 = 10;
+pub(crate) const MAX_GENERATED_DEPTH: u32 = 10;
 
 /// Tree GP settings; the defaults are the settings of the authors' published code.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -91,7 +90,7 @@ pub struct TreeConfig {
 /// constant's magnitude): small enough that constant mutation fine-tunes a good policy's thresholds and
 /// gains, which is its job; large jumps already come from subtree mutation, which draws fresh constants
 /// uniformly from the whole range.
-pub const DEFAULT_CONST_SIGMA: f64 = 1.0;
+pub(crate) const DEFAULT_CONST_SIGMA: f64 = 1.0;
 
 impl Default for TreeConfig {
     fn default() -> TreeConfig {
@@ -286,7 +285,7 @@ impl Team {
     }
 
     /// The policy's bytecode, or why it cannot be compiled (see [`compile::compile_team`]).
-    pub fn try_compile(&self, n_inputs: usize, action: ActionKind) -> Result<Program, CompileError> {
+    pub(crate) fn try_compile(&self, n_inputs: usize, action: ActionKind) -> Result<Program, CompileError> {
         compile::compile_team(&self.trees, n_inputs, action)
     }
 

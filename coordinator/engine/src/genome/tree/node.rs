@@ -5,20 +5,19 @@ use serde::{Deserialize, Serialize};
 
 // The protected operators are the VM's own functions, so the tree interpreter, compile-time folding and
 // the bytecode share one definition of the semantics.
-pub use gprl_core::bytecode::vm::{
-    DIV_EPSILON, DIV_FALLBACK, EXP_FALLBACK, EXP_LIMIT, LOG_EPSILON, LOG_FALLBACK, protected_div as pdiv,
-    protected_exp as pexp, protected_log as plog,
+pub(crate) use gprl_core::bytecode::vm::{
+    DIV_EPSILON, DIV_FALLBACK, protected_div as pdiv, protected_exp as pexp, protected_log as plog,
 };
 
 /// Trees higher than this are refused outright, whatever the configuration (whose default limit is 17): it
 /// bounds the recursion of every tree algorithm. Compiled programs need at most `height + 1` registers for
 /// unary/binary trees and `2·height + 1` with `if` nodes (Sethi–Ullman ordering), so a tree this high still
 /// fits the VM's 255 registers.
-pub const HARD_MAX_HEIGHT: u32 = 100;
+pub(crate) const HARD_MAX_HEIGHT: u32 = 100;
 
 /// `if(c, a, b)`: `a` if `c > 0`, else `b` (NaN picks `b`).
 #[inline]
-pub fn select(c: f64, a: f64, b: f64) -> f64 {
+pub(crate) fn select(c: f64, a: f64, b: f64) -> f64 {
     if c > 0.0 { a } else { b }
 }
 
@@ -61,7 +60,7 @@ impl Node {
 
     /// The node's elementary cost in the complexity objective (the authors' table: add, sub, mul,
     /// constants and variables 1; div 2; log and exp 3; sin 4; if-then-else 5).
-    pub fn cost(self) -> u32 {
+    pub(crate) fn cost(self) -> u32 {
         match self {
             Node::Add | Node::Sub | Node::Mul | Node::Var(_) | Node::Const(_) => 1,
             Node::Div => 2,
@@ -72,7 +71,7 @@ impl Node {
     }
 
     /// The function's name in the prefix text form (`add`, `if`, …); `None` for terminals.
-    pub fn name(self) -> Option<&'static str> {
+    pub(crate) fn name(self) -> Option<&'static str> {
         Some(match self {
             Node::Add => "add",
             Node::Sub => "sub",
@@ -87,7 +86,7 @@ impl Node {
     }
 
     /// The function called `name` in the prefix text form, if any.
-    pub fn from_name(name: &str) -> Option<Node> {
+    pub(crate) fn from_name(name: &str) -> Option<Node> {
         Some(match name {
             "add" => Node::Add,
             "sub" => Node::Sub,
@@ -104,7 +103,7 @@ impl Node {
     /// Applies a function node to its evaluated arguments (`args.len() == arity`), with the protected
     /// semantics. Terminals are not functions: a `Var` or `Const` here is a caller bug and yields NaN.
     #[inline]
-    pub fn apply(self, args: &[f64]) -> f64 {
+    pub(crate) fn apply(self, args: &[f64]) -> f64 {
         match self {
             Node::Add => args[0] + args[1],
             Node::Sub => args[0] - args[1],
@@ -204,11 +203,6 @@ impl Tree {
         Ok(Tree { nodes })
     }
 
-    /// A one-node tree.
-    pub fn leaf(node: Node) -> Result<Tree, TreeError> {
-        Tree::new(vec![node])
-    }
-
     /// The nodes in prefix order.
     pub fn nodes(&self) -> &[Node] {
         &self.nodes
@@ -231,7 +225,7 @@ impl Tree {
     }
 
     /// One past the last node of the subtree rooted at `start`.
-    pub fn subtree_end(&self, start: usize) -> usize {
+    pub(crate) fn subtree_end(&self, start: usize) -> usize {
         subtree_end(&self.nodes, start)
     }
 
@@ -255,7 +249,7 @@ impl Tree {
     ///
     /// # Panics
     /// If a variable indexes past `inputs` (check with [`Tree::max_input`] first).
-    pub fn eval(&self, inputs: &[f64]) -> f64 {
+    pub(crate) fn eval(&self, inputs: &[f64]) -> f64 {
         // Reverse prefix order is postfix order of the mirrored tree: the stack top is the first argument.
         let mut stack: Vec<f64> = Vec::with_capacity(self.nodes.len());
         let mut args = [0.0f64; 3];

@@ -18,7 +18,7 @@ use super::expr::Expr;
 use super::node::{DIV_EPSILON, DIV_FALLBACK, Node, Tree};
 
 /// The simplified form of a tree (never larger, never more complex).
-pub fn simplify_tree(tree: &Tree) -> Tree {
+pub(crate) fn simplify_tree(tree: &Tree) -> Tree {
     let mut e = Expr::from_tree(tree);
     // One bottom-up pass almost always reaches the fixed point; loop in case a rewrite exposed another.
     loop {
@@ -34,7 +34,7 @@ pub fn simplify_tree(tree: &Tree) -> Tree {
 /// The tree with the two operands of every `+` and `×` in a canonical order (by their prefix text), so that
 /// trees equal up to commuting those operands become identical. Exact: IEEE addition and multiplication are
 /// commutative (NaN payloads aside). Used to recognise copies of one policy, not to print formulas.
-pub fn canonical_tree(tree: &Tree) -> Tree {
+pub(crate) fn canonical_tree(tree: &Tree) -> Tree {
     canonical(Expr::from_tree(tree)).to_tree()
 }
 

@@ -27,7 +27,7 @@ pub fn subtree_mutation(tree: &Tree, n_inputs: usize, cfg: &TreeConfig, rng: &mu
 
 /// Adds `N(0, const_sigma)` to one uniformly chosen ephemeral constant; `None` when the tree has none.
 /// A non-finite result (only possible with absurd sigmas) keeps the old value, so constants stay finite.
-pub fn constant_mutation(tree: &Tree, cfg: &TreeConfig, rng: &mut PortableRng) -> Option<Tree> {
+pub(crate) fn constant_mutation(tree: &Tree, cfg: &TreeConfig, rng: &mut PortableRng) -> Option<Tree> {
     let positions: Vec<usize> = tree
         .nodes()
         .iter()
