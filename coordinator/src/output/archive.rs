@@ -24,11 +24,11 @@ use gprl_engine::genome::{Genome, Shape};
 use gprl_engine::search::grid::{Archive, Cell, Feature, Grid};
 
 /// The format version of `archive.json`.
-pub const ARCHIVE_FORMAT: u32 = 1;
+pub(crate) const ARCHIVE_FORMAT: u32 = 1;
 
 /// `archive.json`.
 #[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct ArchiveFile {
+pub(crate) struct ArchiveFile {
     /// [`ARCHIVE_FORMAT`].
     pub format: u32,
     /// The last completed generation.
@@ -43,7 +43,7 @@ pub struct ArchiveFile {
 
 /// One axis of the grid.
 #[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct FeatureEntry {
+pub(crate) struct FeatureEntry {
     /// The observation's name.
     pub name: String,
     /// Its index.
@@ -58,7 +58,7 @@ pub struct FeatureEntry {
 
 /// One non-empty cell.
 #[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct CellEntry {
+pub(crate) struct CellEntry {
     /// Its interval on each feature.
     pub cell: Cell,
     /// Its policies, best first.
@@ -67,7 +67,7 @@ pub struct CellEntry {
 
 /// One policy of a cell.
 #[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct MemberEntry {
+pub(crate) struct MemberEntry {
     /// Policy id.
     pub id: u64,
     /// Mean training return.
@@ -90,7 +90,7 @@ fn obs_name(names: &[String], index: u32) -> String {
 
 /// `archive.json` of `archive` (formulas from `readable`, which may fail for a policy: its message then stands
 /// in for the formula).
-pub fn archive_file<G: Genome>(
+pub(crate) fn archive_file<G: Genome>(
     archive: &Archive<G>,
     features: &[Feature],
     env: &gprl_core::envs::EnvSpec,
@@ -142,7 +142,7 @@ pub fn archive_file<G: Genome>(
 
 /// What `archive.svg` draws.
 #[derive(Clone, Debug, PartialEq)]
-pub struct ArchivePlot {
+pub(crate) struct ArchivePlot {
     /// Title.
     pub title: String,
     /// The two axes: name, range and intervals.
@@ -173,7 +173,7 @@ fn colour(t: f64) -> RGBColor {
 
 /// Renders the heatmap as SVG text: one square per cell coloured by its best mean (empty cells white), a
 /// colour scale with the extremes, and a red cross on the chosen policy's cell.
-pub fn render(plot: &ArchivePlot) -> Result<String, String> {
+pub(crate) fn render(plot: &ArchivePlot) -> Result<String, String> {
     let e = |e: &dyn std::fmt::Display| e.to_string();
     let mut svg = String::new();
     {
@@ -274,7 +274,7 @@ pub fn render(plot: &ArchivePlot) -> Result<String, String> {
 /// The files of a search's grid, in the order they are written, each as its name and its bytes (or why they
 /// cannot be made): `archive.svg` once the run has chosen (`chosen`, the id of the chosen policy in the grid),
 /// then `archive.json` always.
-pub fn files<G: Genome>(
+pub(crate) fn files<G: Genome>(
     grid: &Grid<G>,
     env: &gprl_core::envs::EnvSpec,
     shape: &Shape,

@@ -31,7 +31,7 @@ pub enum CheckpointFileError {
 
 impl CheckpointFileError {
     /// `error` about the checkpoint of `dir`.
-    pub fn of(dir: &RunDir, error: CheckpointError) -> CheckpointFileError {
+    pub(crate) fn of(dir: &RunDir, error: CheckpointError) -> CheckpointFileError {
         let path = dir.file(CHECKPOINT_FILE).display().to_string();
         match error {
             CheckpointError::Decode(error) => CheckpointFileError::Decode { path, error },
@@ -53,7 +53,7 @@ pub fn load(dir: &RunDir) -> Result<Checkpoint, CheckpointFileError> {
 }
 
 /// The bytes of `ck` for `dir`'s checkpoint file (refused, naming the file, when it could not be resumed).
-pub fn bytes(ck: &Checkpoint, dir: &RunDir) -> Result<Vec<u8>, OutputError> {
+pub(crate) fn bytes(ck: &Checkpoint, dir: &RunDir) -> Result<Vec<u8>, OutputError> {
     let path = || dir.file(CHECKPOINT_FILE).display().to_string();
     ck.encode().map_err(|e| match e {
         CheckpointError::Decode(error) => OutputError::Json { path: path(), error },

@@ -2,15 +2,8 @@
 
 use gprl_engine::history::HistoryRow;
 
-use super::{OutputError, RunDir};
-
-/// Writes `history.csv`.
-pub fn write(dir: &RunDir, rows: &[HistoryRow]) -> Result<(), OutputError> {
-    dir.write("history.csv", render(rows).as_bytes())
-}
-
 /// The text of `history.csv`.
-pub fn render(rows: &[HistoryRow]) -> String {
+pub(crate) fn render(rows: &[HistoryRow]) -> String {
     let mut csv = String::from(
         "generation,budget,episodes,total_episodes,steps,best_mean,best_complexity,best_evaluations,population_mean,front_size,min_complexity,wall_seconds\n",
     );

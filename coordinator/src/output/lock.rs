@@ -21,14 +21,14 @@ use std::path::{Path, PathBuf};
 use super::OutputError;
 
 /// The lock file's name inside the run directory.
-pub const LOCK_FILE: &str = "gprl.lock";
+pub(crate) const LOCK_FILE: &str = "gprl.lock";
 
 /// How many times [`RunLock::acquire`] tries again when the file it locked was removed by the holder before it.
 const ATTEMPTS: u32 = 10;
 
 /// A held run-directory lock; dropping it releases the lock and removes the lock file (see the module doc).
 #[derive(Debug)]
-pub struct RunLock {
+pub(crate) struct RunLock {
     /// The lock file.
     path: PathBuf,
     /// The open lock file: the lock lasts as long as it is open.
@@ -49,7 +49,7 @@ fn io(path: &Path, error: std::io::Error) -> OutputError {
 impl RunLock {
     /// Takes the lock of the run directory `dir`, creating the directory first when `create` is set; fails with
     /// [`OutputError::InUse`] when another process holds it.
-    pub fn acquire(dir: &Path, create: bool) -> Result<RunLock, OutputError> {
+    pub(crate) fn acquire(dir: &Path, create: bool) -> Result<RunLock, OutputError> {
         let created = if create && !dir.exists() {
             std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
             Some(dir.to_path_buf())

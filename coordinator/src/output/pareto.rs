@@ -45,7 +45,7 @@ fn staircase(front: &[(f64, f64)]) -> Vec<(f64, f64)> {
 }
 
 /// Renders the plot as SVG text.
-pub fn render(plot: &ParetoPlot) -> Result<String, String> {
+pub(crate) fn render(plot: &ParetoPlot) -> Result<String, String> {
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (800, 500)).into_drawing_area();
@@ -115,7 +115,7 @@ pub fn render(plot: &ParetoPlot) -> Result<String, String> {
 }
 
 /// Writes `pareto.svg`.
-pub fn write(dir: &RunDir, plot: &ParetoPlot) -> Result<(), OutputError> {
+pub(crate) fn write(dir: &RunDir, plot: &ParetoPlot) -> Result<(), OutputError> {
     let svg = render(plot).map_err(|message| OutputError::Plot {
         path: dir.file("pareto.svg").display().to_string(),
         message,

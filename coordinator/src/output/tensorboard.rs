@@ -39,13 +39,13 @@ use crate::console::errln;
 use gprl_engine::progress::{GenerationDetail, GenerationReport, Progress, RunStart, Written};
 
 /// The run directory's subdirectory that holds the event files (`tensorboard --logdir runs/` finds it).
-pub const TB_DIR: &str = "tb";
+pub(crate) const TB_DIR: &str = "tb";
 
 /// The start of every event file's name, as TensorBoard's reader looks for it.
-pub const FILE_PREFIX: &str = "events.out.tfevents.";
+pub(crate) const FILE_PREFIX: &str = "events.out.tfevents.";
 
 /// The `file_version` of the first record: events with a step, whose restarts a `SessionLog` marks.
-pub const FILE_VERSION: &str = "brain.Event:2";
+pub(crate) const FILE_VERSION: &str = "brain.Event:2";
 
 /// `tensorflow.Event`, the fields gprl writes.
 #[derive(Clone, PartialEq, prost::Message)]
@@ -113,11 +113,11 @@ pub struct SessionLog {
 }
 
 /// `SessionLog.SessionStatus.START`.
-pub const SESSION_START: i32 = 1;
+pub(crate) const SESSION_START: i32 = 1;
 
 /// The CRC32C (Castagnoli) of `data`, masked as TFRecords store it (the module doc's formula): a CRC over data
 /// that holds CRCs itself is weak, so the stored value is rotated and offset.
-pub fn masked_crc32c(data: &[u8]) -> u32 {
+pub(crate) fn masked_crc32c(data: &[u8]) -> u32 {
     mask(crc32c::crc32c(data))
 }
 
@@ -127,7 +127,7 @@ fn mask(crc: u32) -> u32 {
 }
 
 /// Appends `data` to `out` as one TFRecord.
-pub fn frame(data: &[u8], out: &mut Vec<u8>) {
+pub(crate) fn frame(data: &[u8], out: &mut Vec<u8>) {
     let len = (data.len() as u64).to_le_bytes();
     out.extend_from_slice(&len);
     out.extend_from_slice(&masked_crc32c(&len).to_le_bytes());
@@ -149,7 +149,7 @@ fn now() -> f64 {
 
 /// The scalars of one generation: `(tag, value)`, in the order they are written. Which tags there are, and
 /// what each means, is documented in `docs/runs.md`.
-pub fn scalars(r: &GenerationReport) -> Vec<(&'static str, f64)> {
+pub(crate) fn scalars(r: &GenerationReport) -> Vec<(&'static str, f64)> {
     let mut out = vec![
         ("score/best_mean", r.best_mean),
         ("score/population_mean", r.population_mean),
@@ -193,7 +193,7 @@ pub fn generation_event(r: &GenerationReport, wall_time: f64) -> Event {
 
 /// The two records a session's file opens with: the format version, and the session's start at
 /// `first_generation`.
-pub fn session_header(first_generation: u32, wall_time: f64) -> Vec<u8> {
+pub(crate) fn session_header(first_generation: u32, wall_time: f64) -> Vec<u8> {
     let mut out = Vec::new();
     frame_event(
         &Event {
@@ -237,7 +237,7 @@ fn host_for_file_name() -> String {
 /// The path of a new event file in `tb`: `events.out.tfevents.<seconds>.<host>.<pid>`, its seconds the
 /// clock's but later than every event file already there, so that it sorts after them (TensorBoard reads a
 /// directory's files in name order, and the restart marker must come after what it replaces).
-pub fn new_file_path(tb: &Path, now_seconds: u64) -> PathBuf {
+pub(crate) fn new_file_path(tb: &Path, now_seconds: u64) -> PathBuf {
     let latest = std::fs::read_dir(tb)
         .into_iter()
         .flatten()
@@ -323,7 +323,7 @@ fn warn(problem: &str) {
 
 /// A [`Progress`] that logs every generation to a new event file in `DIR/tb/` and passes every event on to
 /// `inner`.
-pub struct TensorBoardLog {
+pub(crate) struct TensorBoardLog {
     /// Where the events go too (the progress bar or lines).
     inner: Box<dyn Progress>,
     /// The `tb` directory.
@@ -334,7 +334,7 @@ pub struct TensorBoardLog {
 
 impl TensorBoardLog {
     /// Logs to `run_dir/tb/` and passes events on to `inner`. Nothing is created before the session starts.
-    pub fn new(run_dir: &Path, inner: Box<dyn Progress>) -> TensorBoardLog {
+    pub(crate) fn new(run_dir: &Path, inner: Box<dyn Progress>) -> TensorBoardLog {
         TensorBoardLog {
             inner,
             dir: run_dir.join(TB_DIR),
