@@ -3,7 +3,6 @@
 
 use crate::common;
 
-use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use gprl_coordinator::embedded::EmbeddedEvaluator;
@@ -37,9 +36,7 @@ fn small(env: &str) -> (RunConfig, EnvSpec) {
 }
 
 fn fresh_dir(name: &str) -> RunDir {
-    let path: PathBuf = std::env::temp_dir().join(format!("gprl-evolve-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&path);
-    RunDir::new(path)
+    common::fresh_dir("evolve", name)
 }
 
 fn read(dir: &RunDir, name: &str) -> Vec<u8> {

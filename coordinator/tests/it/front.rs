@@ -2,7 +2,6 @@
 //! population (and so evolution) keeps every member.
 
 use std::collections::{BTreeMap, BTreeSet};
-use std::path::PathBuf;
 
 use gprl_coordinator::embedded::EmbeddedEvaluator;
 use gprl_coordinator::output::RunDir;
@@ -62,9 +61,7 @@ fn copies_collapse_into_the_most_evaluated_member_or_the_chosen_one() {
 }
 
 fn fresh_dir(name: &str) -> RunDir {
-    let path: PathBuf = std::env::temp_dir().join(format!("gprl-front-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&path);
-    RunDir::new(path)
+    crate::common::fresh_dir("front", name)
 }
 
 /// A CartPole run long enough for NSGA-II to keep several copies of a perfect policy on its front.

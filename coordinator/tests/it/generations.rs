@@ -5,8 +5,6 @@
 
 use crate::common;
 
-use std::path::PathBuf;
-
 use gprl_coordinator::embedded::EmbeddedEvaluator;
 use gprl_coordinator::output::RunDir;
 use gprl_coordinator::session::{self, StopFlag, TrainOutcome};
@@ -68,9 +66,7 @@ fn config(env_id: &str, text: &str, generations: u32, pass: Option<u32>) -> (Run
 }
 
 fn fresh_dir(name: &str) -> RunDir {
-    let path: PathBuf = std::env::temp_dir().join(format!("gprl-generations-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&path);
-    RunDir::new(path)
+    common::fresh_dir("generations", name)
 }
 
 /// Trains `cfg` in a fresh directory called `name`, stopping after generation `at` if given.

@@ -5,8 +5,6 @@
 
 use crate::common;
 
-use std::path::PathBuf;
-
 use gprl_coordinator::embedded::EmbeddedEvaluator;
 use gprl_coordinator::output::{OutputError, RunDir};
 use gprl_coordinator::session::{self, RunSummary, StopFlag, TrainError, TrainOutcome};
@@ -46,9 +44,7 @@ fn nan_run(lag: u32) -> (RunConfig, EnvSpec) {
 }
 
 fn fresh_dir(name: &str) -> RunDir {
-    let path: PathBuf = std::env::temp_dir().join(format!("gprl-hardening-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&path);
-    RunDir::new(path)
+    common::fresh_dir("hardening", name)
 }
 
 fn read(dir: &RunDir, name: &str) -> String {

@@ -4,8 +4,6 @@
 
 use crate::common;
 
-use std::path::PathBuf;
-
 use gprl_coordinator::embedded::EmbeddedEvaluator;
 use gprl_coordinator::output::RunDir;
 use gprl_coordinator::output::policy::PolicyFile;
@@ -451,9 +449,7 @@ fn every_preset_has_a_linear_form() {
 }
 
 fn fresh_dir(name: &str) -> RunDir {
-    let path: PathBuf = std::env::temp_dir().join(format!("gprl-linear-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&path);
-    RunDir::new(path)
+    common::fresh_dir("linear", name)
 }
 
 fn read(dir: &RunDir, name: &str) -> Vec<u8> {

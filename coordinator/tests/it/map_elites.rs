@@ -6,7 +6,6 @@
 use crate::common;
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
 use std::sync::Arc;
 
 use gprl_coordinator::embedded::EmbeddedEvaluator;
@@ -297,9 +296,7 @@ fn small(kind: GenomeKind) -> (RunConfig, EnvSpec) {
 }
 
 fn fresh_dir(name: &str) -> RunDir {
-    let path: PathBuf = std::env::temp_dir().join(format!("gprl-map-elites-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&path);
-    RunDir::new(path)
+    common::fresh_dir("map-elites", name)
 }
 
 fn read(dir: &RunDir, name: &str) -> Vec<u8> {

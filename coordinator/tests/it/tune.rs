@@ -4,7 +4,6 @@
 //! episodes for both genomes, and the configuration's errors.
 
 use std::collections::{BTreeMap, HashSet};
-use std::path::PathBuf;
 use std::sync::Mutex;
 
 use gprl_coordinator::embedded::EmbeddedEvaluator;
@@ -54,9 +53,7 @@ fn config(env: &str, text: &str) -> (RunConfig, EnvSpec) {
 }
 
 fn fresh_dir(name: &str) -> RunDir {
-    let path: PathBuf = std::env::temp_dir().join(format!("gprl-tune-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&path);
-    RunDir::new(path)
+    crate::common::fresh_dir("tune", name)
 }
 
 fn read(dir: &RunDir, name: &str) -> Vec<u8> {

@@ -11,8 +11,7 @@ use gprl_engine::progress::{GenerationReport, Progress, RunStart, Silent};
 /// afterwards) and returns what it produced.
 pub fn finished_run(cfg: &RunConfig, name: &str, threads: usize) -> Box<RunSummary> {
     let env = envs::make(&cfg.env.id).unwrap().spec().clone();
-    let dir = RunDir::new(std::env::temp_dir().join(format!("gprl-it-{name}-{threads}-{}", std::process::id())));
-    let _ = std::fs::remove_dir_all(&dir.path);
+    let dir = fresh_dir("it", &format!("{name}-{threads}"));
     let eval = EmbeddedEvaluator::new(threads);
     let outcome = session::train(cfg, &env, &eval, &dir, &StopFlag::new(), &mut Silent).unwrap();
     std::fs::remove_dir_all(&dir.path).unwrap();
@@ -20,6 +19,14 @@ pub fn finished_run(cfg: &RunConfig, name: &str, threads: usize) -> Box<RunSumma
         TrainOutcome::Finished(summary) => summary,
         TrainOutcome::Stopped { .. } => panic!("{name}: the run stopped"),
     }
+}
+
+/// An empty run directory `gprl-{module}-{name}-{pid}` in the temporary directory: `module` keeps the test files'
+/// directories apart (they run in one process), `name` a file's tests.
+pub fn fresh_dir(module: &str, name: &str) -> RunDir {
+    let dir = RunDir::new(std::env::temp_dir().join(format!("gprl-{module}-{name}-{}", std::process::id())));
+    let _ = std::fs::remove_dir_all(&dir.path);
+    dir
 }
 
 /// A progress that sets the stop flag once a given generation is reported: the run stops after that generation,
