@@ -30,29 +30,14 @@ steps = [{ until = 4, budget = 2 }]
 episodes = 20
 ";
 
-/// MAP-Elites on MountainCarContinuous-v0: 8 generations of the grid, then 4 of the NSGA-II pass.
-const MAP_ELITES: &str = "
-seed = 5
-[evolution]
-selection = \"map_elites\"
-mu = 12
-lambda = 20
-generations = 12
-[map_elites]
-initial = 40
-nsga2_generations = 4
-[ucb]
-k = 4
-[schedule]
-steps = []
-last = 2
-[test]
-episodes = 20
-[validation]
-episodes = 0
-[tuning]
-members = 0
-";
+/// MAP-Elites on MountainCarContinuous-v0, the MAP-Elites tests' small run (8 generations of the grid, then 4 of
+/// the NSGA-II pass), without validation or tuning.
+fn map_elites() -> String {
+    format!(
+        "{}[validation]\nepisodes = 0\n[tuning]\nmembers = 0\n",
+        crate::map_elites::SMALL
+    )
+}
 
 /// The configuration `text` for `env_id` with `generations` (and, when given, the NSGA-II pass's length).
 fn config(env_id: &str, text: &str, generations: u32, pass: Option<u32>) -> (RunConfig, EnvSpec) {
@@ -165,7 +150,7 @@ fn a_map_elites_run_keeps_its_pass_after_the_grid_or_where_the_grid_ended() {
     let env = "MountainCarContinuous-v0";
     // Stopped in the grid phase (generation 3 of a 12 = 8 + 4 run): the pass still needs its 4 generations after
     // generation 3, so 7 is the least total, and the result is the 7 = 3 + 4 run.
-    let cut = train("me-cut", &config(env, MAP_ELITES, 12, None), Some(3));
+    let cut = train("me-cut", &config(env, &map_elites(), 12, None), Some(3));
     assert_eq!(
         change(&cut, 6),
         Err(
@@ -175,16 +160,16 @@ fn a_map_elites_run_keeps_its_pass_after_the_grid_or_where_the_grid_ended() {
         )
     );
     assert_eq!(change(&cut, 7), Ok(12));
-    let seven = train("me-seven", &config(env, MAP_ELITES, 7, Some(4)), None);
+    let seven = train("me-seven", &config(env, &map_elites(), 7, Some(4)), None);
     check_same("grid stopped at 3, total 7", &seven, &cut, &ME_FILES);
     // A finished run (its pass after generation 8) taken on to 14: the grid still ends at 8, the pass runs 6.
-    let twelve = train("me-twelve", &config(env, MAP_ELITES, 12, None), None);
+    let twelve = train("me-twelve", &config(env, &map_elites(), 12, None), None);
     assert_eq!(
         change(&twelve, 8),
         Err("the run has completed generation 12; its total cannot be less (8 asked)".to_string())
     );
     assert_eq!(change(&twelve, 14), Ok(12));
-    let fourteen = train("me-fourteen", &config(env, MAP_ELITES, 14, Some(6)), None);
+    let fourteen = train("me-fourteen", &config(env, &map_elites(), 14, Some(6)), None);
     check_same("pass extended from 4 to 6", &fourteen, &twelve, &ME_FILES);
     assert_eq!(
         gprl_coordinator::output::checkpoint::load(&twelve)

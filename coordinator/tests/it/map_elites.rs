@@ -265,7 +265,7 @@ fn new_policies_get_their_first_episodes_and_elites_one_more_with_distinct_seeds
 }
 
 /// A small MAP-Elites run on MountainCarContinuous-v0: 8 generations of the grid then 4 of the NSGA-II pass.
-const SMALL: &str = "
+pub(crate) const SMALL: &str = "
 seed = 5
 [evolution]
 selection = \"map_elites\"
