@@ -6,7 +6,6 @@
 use crate::common;
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
 use std::sync::Arc;
 
 use gprl_coordinator::embedded::EmbeddedEvaluator;
@@ -266,7 +265,7 @@ fn new_policies_get_their_first_episodes_and_elites_one_more_with_distinct_seeds
 }
 
 /// A small MAP-Elites run on MountainCarContinuous-v0: 8 generations of the grid then 4 of the NSGA-II pass.
-const SMALL: &str = "
+pub(crate) const SMALL: &str = "
 seed = 5
 [evolution]
 selection = \"map_elites\"
@@ -297,9 +296,7 @@ fn small(kind: GenomeKind) -> (RunConfig, EnvSpec) {
 }
 
 fn fresh_dir(name: &str) -> RunDir {
-    let path: PathBuf = std::env::temp_dir().join(format!("gprl-map-elites-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&path);
-    RunDir::new(path)
+    common::fresh_dir("map-elites", name)
 }
 
 fn read(dir: &RunDir, name: &str) -> Vec<u8> {

@@ -19,7 +19,7 @@
 //! last generation's checkpoint and repeats it exactly, so its result is that of a run that never stopped.
 
 pub mod pick;
-pub mod validate;
+pub(crate) mod validate;
 
 use crate::config::RunConfig;
 use crate::eval::Spend;
@@ -98,7 +98,7 @@ fn within_allowance<G>(members: &[Individual<G>], front: Vec<usize>, cfg: &RunCo
 /// Runs the final phase (module doc) over the search's `members` for `cfg` (validation on), compiling for
 /// `shape`; tuned policies get ids from `next_id` on. With an `allowance` (what a `[budget]` has left after
 /// the training), only the front's policies that fit in it are validated ([`within_allowance`]).
-pub fn choose<G: Genome, E: From<PickError>>(
+pub(crate) fn choose<G: Genome, E: From<PickError>>(
     members: &[Individual<G>],
     cfg: &RunConfig,
     shape: &Shape,

@@ -17,14 +17,21 @@ pub fn finished_run(cfg: &RunConfig, name: &str, threads: usize) -> Box<RunSumma
 /// As [`finished_run`], on the evaluator `eval`.
 pub fn finished_run_on(cfg: &RunConfig, name: &str, eval: &dyn Evaluator) -> Box<RunSummary> {
     let env = envs::make(&cfg.env.id).unwrap().spec().clone();
-    let dir = RunDir::new(std::env::temp_dir().join(format!("gprl-it-{name}-{}", std::process::id())));
-    let _ = std::fs::remove_dir_all(&dir.path);
+    let dir = fresh_dir("it", name);
     let outcome = session::train(cfg, &env, eval, &dir, &StopFlag::new(), &mut Silent).unwrap();
     std::fs::remove_dir_all(&dir.path).unwrap();
     match outcome {
         TrainOutcome::Finished(summary) => summary,
         TrainOutcome::Stopped { .. } => panic!("{name}: the run stopped"),
     }
+}
+
+/// An empty run directory `gprl-{module}-{name}-{pid}` in the temporary directory: `module` keeps the test files'
+/// directories apart (they run in one process), `name` a file's tests.
+pub fn fresh_dir(module: &str, name: &str) -> RunDir {
+    let dir = RunDir::new(std::env::temp_dir().join(format!("gprl-{module}-{name}-{}", std::process::id())));
+    let _ = std::fs::remove_dir_all(&dir.path);
+    dir
 }
 
 /// A progress that sets the stop flag once a given generation is reported: the run stops after that generation,
