@@ -3,7 +3,7 @@ plain gymnasium loops (one process each, the same environment, a policy of one c
 side by side in one run. Pendulum-v1 in gymnasium's own implementation: every episode is 200 steps, so episodes
 per second compare like for like.
 
-    .venv/bin/python coordinator/python/bench/bench_workers.py [--workers 2] [--generations 30]
+    .venv/bin/python coordinator/python/bench/bench_workers.py [--workers 2] [--generations 30] [--repeats 3]
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing as mp
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -62,14 +63,18 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--generations", type=int, default=30)
-    ap.add_argument("--episodes", type=int, default=300, help="episodes per plain loop")
+    ap.add_argument("--episodes", type=int, default=1500, help="episodes per plain loop")
+    ap.add_argument("--repeats", type=int, default=3, help="alternating measurements of each")
     a = ap.parse_args()
-    base = plain(a.workers, a.episodes)
-    ours = through_gprl(a.workers, a.generations)
-    base2 = plain(a.workers, a.episodes)
-    mean_base = (base + base2) / 2
-    print(f"{ENV} (gymnasium), {a.workers} processes: plain loops {base:.1f} / {base2:.1f} ep/s, "
-          f"gprl.train {ours:.1f} ep/s (training episodes over training wall time): {ours / mean_base:.2f}x")
+    # Alternated, so that a slower stretch of a shared machine hits both; medians of each.
+    base, ours = [], []
+    for _ in range(a.repeats):
+        base.append(plain(a.workers, a.episodes))
+        ours.append(through_gprl(a.workers, a.generations))
+    b, o = statistics.median(base), statistics.median(ours)
+    print(f"{ENV} (gymnasium), {a.workers} process(es): plain loops {' / '.join(f'{x:.1f}' for x in base)} ep/s, "
+          f"gprl.train {' / '.join(f'{x:.1f}' for x in ours)} ep/s (training episodes over training wall time); "
+          f"medians {o:.1f} / {b:.1f} = {o / b:.2f}x")
 
 
 if __name__ == "__main__":
