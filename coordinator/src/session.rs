@@ -208,24 +208,11 @@ pub fn load_config_with(
             path: label.clone(),
             error: Box::new(e),
         })?;
-        merge_tables(&mut table, over);
+        gprl_engine::config::merge_tables(&mut table, over);
     }
     name.push_str("--set");
     let text = toml::to_string(&table).map_err(ConfigError::Serialize)?;
     RunConfig::build_with(env, genome, Some((&name, &text)), seed, budget)
-}
-
-/// Merges `over` into `base`: tables key by key, anything else replaces (the layering of
-/// [`RunConfig::build_for`]).
-fn merge_tables(base: &mut toml::Table, over: toml::Table) {
-    for (key, value) in over {
-        match (base.get_mut(&key), value) {
-            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge_tables(b, o),
-            (_, v) => {
-                base.insert(key, v);
-            }
-        }
-    }
 }
 
 /// Trains from scratch in `dir` (which must not hold a checkpoint yet).

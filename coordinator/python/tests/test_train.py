@@ -45,6 +45,17 @@ def test_a_configuration_keyword_is_the_commands_set(tmp_path, gprl_bin):
     run = gprl.train("Acrobot-v1", generations=3, mu=30, ucb__c=0.5, out=tmp_path / "py", quiet=True)
     assert files(run.dir) == files(cli)
     assert (run.dir / "config.toml").read_bytes() == (cli / "config.toml").read_bytes()
+    # --set is a configuration file's line: the same run as the file that says it.
+    conf = tmp_path / "run.toml"
+    conf.write_text("[evolution]\nmu = 30\n\n[ucb]\nc = 0.5\n")
+    by_file = tmp_path / "file"
+    subprocess.run(
+        [gprl_bin, "train", "--env", "Acrobot-v1", "--generations", "3", "--config", str(conf), "--out",
+         str(by_file), "--quiet"],
+        check=True,
+        capture_output=True,
+    )
+    assert files(by_file) == files(cli)
 
 
 def children() -> list[str]:

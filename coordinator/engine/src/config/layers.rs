@@ -74,8 +74,9 @@ struct FileEnv {
     implementation: Option<String>,
 }
 
-/// Recursively merges `over` into `base`: tables merge key by key, anything else replaces.
-fn merge(base: &mut toml::Table, over: toml::Table) {
+/// Recursively merges `over` into `base`: tables merge key by key, anything else replaces (the layering of
+/// [`RunConfig::build_with`], which `gprl train --set` also uses over a file's table).
+pub fn merge(base: &mut toml::Table, over: toml::Table) {
     for (key, value) in over {
         match (base.get_mut(&key), value) {
             (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),

@@ -22,6 +22,7 @@ use crate::invalid::Invalid;
 use crate::search::map_elites::MapElitesConfig;
 pub use crate::search::{DEFAULT_TOURNAMENT_SIZE, EvolutionConfig, MAX_GENERATIONS, MAX_POOL, Selection};
 use crate::tune::{OffspringTuningConfig, TuningConfig};
+pub use layers::merge as merge_tables;
 
 /// Everything that determines a run's result (thread counts and output paths do not). Every key is present:
 /// there is no default environment, so there is no `Default`.
