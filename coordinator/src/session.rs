@@ -92,16 +92,17 @@ pub fn load_config(
     seed: Option<u64>,
     budget: Option<u64>,
 ) -> Result<RunConfig, ConfigError> {
-    match path {
-        None => RunConfig::build_with(env, genome, None, seed, budget),
-        Some(p) => {
-            let name = p.display().to_string();
-            let text = std::fs::read_to_string(p).map_err(|error| ConfigError::Read {
-                path: name.clone(),
-                error,
-            })?;
-            RunConfig::build_with(env, genome, Some((&name, &text)), seed, budget)
-        }
+    let file = path.map(read_config).transpose()?;
+    let file = file.as_ref().map(|(name, text)| (name.as_str(), text.as_str()));
+    RunConfig::build_with(env, genome, file, seed, budget)
+}
+
+/// The configuration file at `path`: its display name (for errors) and its text.
+fn read_config(path: &Path) -> Result<(String, String), ConfigError> {
+    let name = path.display().to_string();
+    match std::fs::read_to_string(path) {
+        Ok(text) => Ok((name, text)),
+        Err(error) => Err(ConfigError::Read { path: name, error }),
     }
 }
 
@@ -180,29 +181,21 @@ pub fn load_config_with(
     let mut table = toml::Table::new();
     let mut name = String::new();
     if let Some(p) = path {
+        let (file, text) = read_config(p)?;
         // The file alone first: its own errors point at its own lines.
-        load_config(env, genome, path, seed, budget)?;
-        name = p.display().to_string();
-        let text = std::fs::read_to_string(p).map_err(|error| ConfigError::Read {
-            path: name.clone(),
-            error,
-        })?;
+        RunConfig::build_with(env, genome, Some((&file, &text)), seed, budget)?;
         table = text.parse::<toml::Table>().map_err(|e| ConfigError::Toml {
-            path: name.clone(),
+            path: file.clone(),
             error: Box::new(e),
         })?;
-        name.push_str(" with ");
+        name = format!("{file} with ");
     }
+    // The preset each setting is checked against: `--env`, or else the file's `env.id`.
+    let file_env = table.get("env").and_then(|e| e.get("id")).and_then(|v| v.as_str());
+    let env_id = env.or(file_env).map(str::to_string);
     for s in settings {
         let line = format!("{} = {}", s.key, s.value);
         let label = format!("--set {}={}", s.key, s.value);
-        let env_from_file = env
-            .is_none()
-            .then(|| table.get("env").and_then(|e| e.get("id")))
-            .flatten();
-        let env_id = env
-            .map(str::to_string)
-            .or_else(|| env_from_file.and_then(|v| v.as_str()).map(str::to_string));
         RunConfig::build_for(env_id.as_deref(), genome, Some((&label, &line)), seed)?;
         let over = line.parse::<toml::Table>().map_err(|e| ConfigError::Toml {
             path: label.clone(),

@@ -157,6 +157,16 @@ def _check_factory(factory: Callable[[], Any], env_id: str, max_episode_steps: i
             close()
 
 
+def _env_arg(env: Any, env_id: str | None = None) -> tuple[Callable[[], Any] | None, str]:
+    """``(factory, id)`` of an ``env`` argument: a gymnasium id (no factory), or an Env subclass or factory named
+    ``env_id`` or else by its own name."""
+    if isinstance(env, str):
+        return None, env
+    if callable(env):
+        return env, env_id or getattr(env, "__name__", None) or type(env).__name__
+    raise TypeError(f"env must be a gymnasium id, an Env subclass or a factory, not {type(env).__name__}")
+
+
 def _resumed_env(resume: str) -> str:
     ck = Path(resume) / "checkpoint.json"
     try:
@@ -186,13 +196,8 @@ def train(env: Any = None, **kwargs: Any) -> Run:
         if resume is None:
             raise TypeError("train() needs an environment: a gymnasium id, an Env subclass or a factory")
         env_id = _resumed_env(str(resume))
-    elif isinstance(env, str):
-        env_id = env
-    elif callable(env):
-        factory = env
-        env_id = flags.get("env_id") or getattr(env, "__name__", None) or type(env).__name__
     else:
-        raise TypeError(f"env must be a gymnasium id, an Env subclass or a factory, not {type(env).__name__}")
+        factory, env_id = _env_arg(env, flags.get("env_id"))
     # `env__implementation="gymnasium"` asks for gymnasium's own copy of a native id, on Python workers.
     python_copy = settings.get("env__implementation") == "gymnasium"
     native = env_id in _core.native_ids() and factory is None and not python_copy
@@ -334,15 +339,7 @@ def evaluate(
     (non-finite returns, not in the mean) and ``steps``."""
     if episodes < 1:
         raise ValueError(f"episodes must be at least 1, not {episodes}")
-    factory = None
-    if env is None:
-        env_id = policy.env_id
-    elif isinstance(env, str):
-        env_id = env
-    elif callable(env):
-        factory, env_id = env, getattr(env, "__name__", type(env).__name__)
-    else:
-        raise TypeError(f"env must be a gymnasium id, an Env subclass or a factory, not {type(env).__name__}")
+    factory, env_id = (None, policy.env_id) if env is None else _env_arg(env)
     if env_id != policy.env_id:
         raise GprlError(f"the policy was trained on {policy.env_id}, not {env_id}")
     seed = int(policy.data.get("test_seed", 0)) if seed is None else seed
