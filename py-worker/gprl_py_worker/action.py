@@ -107,6 +107,17 @@ def make_mapper(action_kind: int, action_n: int, low: Sequence[float], high: Seq
             vals.append(lo if v < below else (hi if v > above else v))
         return np.array(vals, dtype=np.float32)
 
+    if len(dims) == 1:
+        # One action (Pendulum, MountainCarContinuous, InvertedPendulum): the same rule without the loop, which
+        # is a third of the mapper's time per step.
+        ((below0, lo0, above0, hi0),) = dims
+
+        def bounded(outputs: Sequence[float]) -> np.ndarray:
+            v = outputs[0]
+            if v != v:
+                v = 0.0
+            return np.array((lo0 if v < below0 else (hi0 if v > above0 else v),), dtype=np.float32)
+
     if all(math.isfinite(b) for b in lows + highs):
         return bounded
 

@@ -8,8 +8,8 @@ The flow follows the Rust worker's (``worker/src/remote/client.rs``) so both beh
 2. ``Register`` advertises their specs with ``slots = --procs``.
 3. ``Work`` (a bidirectional stream) is the heartbeat and the job channel. The worker grants credit for
    :data:`PREFETCH` jobs per process, so none waits for the network; the coordinator sends jobs and the programs
-   they need as they are queued, up to that credit; each result goes back as it is collected, returning one
-   credit. The worker sends a message at least twice per heartbeat period. A thread reads the coordinator's
+   they need as they are queued, up to that credit; results go back a few per message (``_flush_due``), each
+   returning one credit. The worker sends a message at least twice per heartbeat period. A thread reads the coordinator's
    side of the stream and wakes the main loop through a socket pair, so the main loop waits on the
    simulation processes and the network at once.
 
@@ -45,6 +45,8 @@ log = logging.getLogger("gprl_py_worker")
 MAX_MESSAGE_BYTES = 64 * 1024 * 1024
 #: Credit granted per process, so each finds its next job queued when it finishes one.
 PREFETCH = 8
+#: Longest a collected result waits for others to share its message (s).
+MAX_HOLD = 0.05
 #: Time a unary call (RunInfo, Register) may take before the worker gives up on it (s).
 CALL_TIMEOUT = 15.0
 #: Programs kept in the main process's cache.
@@ -297,6 +299,18 @@ class _ProgramStore:
         return data
 
 
+def _flush_due(pending: int, in_hand: int, procs: int, credit: int, held: float) -> bool:
+    """Whether results collected so far go to the coordinator now.
+
+    Each message costs the worker's main process (protobuf, gRPC's threads) and the coordinator about as much
+    as the results in it, so results are sent together: when half the credit has come back (the processes
+    still hold the other half, enough to cover the round trip to the next jobs), when no job waits behind the
+    ones running (the processes would soon be idle: the end of a generation), or when the first of them has
+    waited :data:`MAX_HOLD`. None of this changes what the run computes, only when the coordinator hears it.
+    """
+    return pending >= max(1, credit // 2) or in_hand <= procs or held >= MAX_HOLD
+
+
 class _SessionLost(Exception):
     """The coordinator no longer serves this session (stream broken or refused); register again."""
 
@@ -538,22 +552,34 @@ class Worker:
         generation = self.sessions
         # A message at least twice per heartbeat period, so one late message never costs the leases.
         heartbeat = max(session.heartbeat_ms, 20) / 1000.0 / 2
-        first = pb.WorkRequest(worker_id=session.worker_id, credit=pool.size * PREFETCH)
+        credit = pool.size * PREFETCH
+        first = pb.WorkRequest(worker_id=session.worker_id, credit=credit)
         stream = _Stream(stub, first)
+        # Results wait here until enough have come to send them in one message (see `_flush_due`).
+        pending: list[Result] = []
+        held_since = 0.0
         try:
             last_sent = time.monotonic()
             while True:
-                wait = max(0.0, heartbeat - (time.monotonic() - last_sent))
+                now = time.monotonic()
+                wait = max(0.0, heartbeat - (now - last_sent))
+                if pending:
+                    wait = min(wait, max(0.0, MAX_HOLD - (now - held_since)))
                 results = [r for r in pool.collect(wait, wake=stream.wake) if r.session == generation]
                 stream.drain_wake()
-                if results:
-                    # Every result was one credit; granting it back brings the next job.
-                    stream.send(pb.WorkRequest(results=[result_to_wire(r) for r in results], credit=len(results)))
-                    self.results_sent += len(results)
-                    last_sent = time.monotonic()
-                elif time.monotonic() - last_sent >= heartbeat:
+                now = time.monotonic()
+                if results and not pending:
+                    held_since = now
+                pending.extend(results)
+                if pending and _flush_due(len(pending), pool.outstanding, pool.size, credit, now - held_since):
+                    # Every result was one credit; granting it back brings the next jobs.
+                    stream.send(pb.WorkRequest(results=[result_to_wire(r) for r in pending], credit=len(pending)))
+                    self.results_sent += len(pending)
+                    pending = []
+                    last_sent = now
+                elif now - last_sent >= heartbeat:
                     stream.send(pb.WorkRequest())
-                    last_sent = time.monotonic()
+                    last_sent = now
                 while True:
                     try:
                         item = stream.inbox.get_nowait()

@@ -13,6 +13,7 @@ import collections
 import importlib
 import multiprocessing
 import multiprocessing.connection
+import selectors
 import signal
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -51,6 +52,28 @@ def register_factory(env_id: str, path: str) -> None:
     gym.register(id=env_id, entry_point=entry["factory"], max_episode_steps=entry.get("max_episode_steps"))
 
 
+def _job_to_pipe(job: Job) -> tuple:
+    # Plain tuples over the pipes: pickling a dataclass (and unpickling it) cost more than the rest of a job's
+    # handling in the main process.
+    return (job.lease_id, job.env_id, job.program_hash, job.program, job.seed, job.descriptor_indices, job.session)
+
+
+def _job_from_pipe(m: tuple) -> Job:
+    return Job(
+        lease_id=m[0], env_id=m[1], program_hash=m[2], program=m[3], seed=m[4], descriptor_indices=m[5], session=m[6]
+    )
+
+
+def _result_to_pipe(r: Result) -> tuple:
+    error = None if r.error is None else (r.error.kind.value, r.error.message, r.error.retryable)
+    return (r.lease_id, r.episode_return, r.steps, r.descriptor, error, r.session)
+
+
+def _result_from_pipe(m: tuple) -> Result:
+    error = None if m[4] is None else JobFailure(FailureKind(m[4][0]), m[4][1], m[4][2])
+    return Result(lease_id=m[0], episode_return=m[1], steps=m[2], descriptor=m[3], error=error, session=m[5])
+
+
 def _serve(
     conn: multiprocessing.connection.Connection, modules: Sequence[str], factories: Sequence[tuple[str, str]] = ()
 ) -> None:
@@ -65,7 +88,7 @@ def _serve(
                 break
             if job is None:
                 break
-            conn.send(sim.run(job))
+            conn.send(_result_to_pipe(sim.run(_job_from_pipe(job))))
     except KeyboardInterrupt:
         # The terminal's Ctrl-C reaches the whole process group; the main process does the shutting down.
         pass
@@ -98,6 +121,11 @@ class Pool:
         self._ctx = _context()
         self._modules = tuple(modules)
         self._factories = tuple(factories)
+        # One selector for the whole life of the pool: every process's pipe and exit sentinel, and the caller's
+        # wake object. Building one per wait (as ``multiprocessing.connection.wait`` and ``Connection.poll`` do)
+        # cost more of the main process than anything else it did per job.
+        self._selector = selectors.DefaultSelector()
+        self._wake: object | None = None
         self._procs = [self._start() for _ in range(procs)]
         self._queue: collections.deque[Job] = collections.deque()
         self._ready: list[Result] = []
@@ -107,7 +135,11 @@ class Pool:
         process = self._ctx.Process(target=_serve, args=(child, self._modules, self._factories), daemon=True, name="gprl-sim")
         process.start()
         child.close()
-        return _Proc(process, parent)
+        proc = _Proc(process, parent)
+        # The data says which process and what: its pipe has results, or its sentinel says it exited.
+        self._selector.register(parent, selectors.EVENT_READ, (proc, "pipe"))
+        self._selector.register(process.sentinel, selectors.EVENT_READ, (proc, "exit"))
+        return proc
 
     @property
     def size(self) -> int:
@@ -137,14 +169,14 @@ class Pool:
             while self._queue and len(p.jobs) < DEPTH:
                 job = self._queue.popleft()
                 try:
-                    p.conn.send(job)
+                    p.conn.send(_job_to_pipe(job))
                 except (BrokenPipeError, OSError):
                     # The process is gone; its death is noticed (and this job failed) in collect.
                     pass
                 p.jobs[job.lease_id] = job
 
-    def _replace(self, index: int) -> None:
-        dead = self._procs[index]
+    def _replace(self, dead: _Proc) -> None:
+        index = self._procs.index(dead)
         code = dead.process.exitcode
         how = f"exit code {code}"
         if code is not None and code < 0:
@@ -160,28 +192,63 @@ class Pool:
             )
             failure = JobFailure(FailureKind.INTERNAL, message, retryable=True)
             self._ready.append(Result(job.lease_id, error=failure, session=job.session))
+        self._selector.unregister(dead.conn)
+        self._selector.unregister(dead.process.sentinel)
         dead.conn.close()
         self._procs[index] = self._start()
 
+    def _set_wake(self, wake: object | None) -> None:
+        if wake is self._wake:
+            return
+        if self._wake is not None:
+            try:
+                self._selector.unregister(self._wake)
+            except (KeyError, ValueError):
+                # Closed by its owner since (a session's stream): nothing to wait on any more.
+                pass
+        self._wake = wake
+        if wake is not None:
+            self._selector.register(wake, selectors.EVENT_READ, (None, "wake"))
+
+    def _drain(self, proc: _Proc) -> bool:
+        """Receives one result from ``proc``'s pipe; False once the pipe is closed (the process died)."""
+        try:
+            result = _result_from_pipe(proc.conn.recv())
+        except (EOFError, OSError):
+            return False
+        proc.jobs.pop(result.lease_id, None)
+        self._ready.append(result)
+        return True
+
     def collect(self, timeout: float, wake: object | None = None) -> list[Result]:
         """Waits up to ``timeout`` seconds for at least one result, or until ``wake`` (a socket or connection,
-        anything :func:`multiprocessing.connection.wait` accepts) is readable, and returns every result
-        available."""
-        if not self._ready:
-            waitables = [p.conn for p in self._procs if p.jobs] + [p.process.sentinel for p in self._procs]
-            if wake is not None:
-                waitables.append(wake)
-            multiprocessing.connection.wait(waitables, timeout)
-        for i, p in enumerate(self._procs):
-            try:
-                while p.jobs and p.conn.poll():
-                    result = p.conn.recv()
-                    p.jobs.pop(result.lease_id, None)
-                    self._ready.append(result)
-            except (EOFError, OSError):
-                pass
-            if not p.process.is_alive():
-                self._replace(i)
+        anything with a ``fileno``) is readable, and returns every result available."""
+        self._set_wake(wake)
+        wait = 0.0 if self._ready else timeout
+        dead: list[_Proc] = []
+        while True:
+            events = self._selector.select(wait)
+            pipes = False
+            for key, _ in events:
+                proc, what = key.data
+                if proc is None or proc in dead:
+                    continue
+                if what == "pipe":
+                    pipes = True
+                    if not self._drain(proc):
+                        dead.append(proc)
+                elif proc.conn.poll(0):
+                    # Exited, but results it sent before dying come first; the pipe is read on the next pass.
+                    pipes = True
+                else:
+                    dead.append(proc)
+            if not pipes:
+                break
+            # Level-triggered: look again at once for messages still in the pipes, without waiting.
+            wait = 0.0
+        for proc in dead:
+            proc.process.join(timeout=1.0)
+            self._replace(proc)
         self._dispatch()
         ready, self._ready = self._ready, []
         return ready
@@ -200,9 +267,11 @@ class Pool:
                 p.process.join(timeout=2.0)
             p.conn.close()
         self._procs = []
+        self._selector.close()
 
     def __enter__(self) -> Pool:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+

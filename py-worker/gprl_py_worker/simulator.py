@@ -112,7 +112,7 @@ class Simulator:
     def _env(self, env_id: str) -> _EnvSlot:
         slot = self._envs.get(env_id)
         if slot is None:
-            env = spec.make_env(env_id)
+            env = spec.make_env(env_id, checks=False)
             info = spec.describe(env_id, env)
             start = int(env.action_space.start) if isinstance(env.action_space, gym.spaces.Discrete) else 0
             slot = _EnvSlot(env, info, episode.obs_converter(env.observation_space), start)

@@ -9,8 +9,9 @@ likewise from :data:`ACTION_NAMES` or ``action_0``, …
 
 from __future__ import annotations
 
+
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import gymnasium as gym
 import numpy as np
@@ -129,9 +130,20 @@ class EnvInfo:
         return SpaceShape(self.label, len(self.obs_names), self.action_n, len(self.action_low))
 
 
-def make_env(env_id: str) -> gym.Env:
-    """``gymnasium.make(env_id)``, with any failure (unknown id, missing dependency) as :class:`EnvUnavailable`."""
+def make_env(env_id: str, checks: bool = True) -> gym.Env:
+    """``gymnasium.make(env_id)``, with any failure (unknown id, missing dependency) as :class:`EnvUnavailable`.
+
+    ``checks=False`` leaves out the two wrappers that only check how the environment is used, gymnasium's
+    ``PassiveEnvChecker`` (it looks at the first reset and step) and ``OrderEnforcing`` (a step before a reset
+    raises): they change no value, and on a classic-control environment they are 4% of every step. The
+    simulation processes make their environments so; the probe before registering keeps the checks, so what
+    they report still reaches the user once.
+    """
     try:
+        known = gym.registry.get(env_id)
+        if not checks and known is not None:
+            # (An id gymnasium does not know yet, "module:Env-v0", is made the usual way: with the checks.)
+            return gym.make(replace(known, order_enforce=False, disable_env_checker=True))
         return gym.make(env_id)
     except Exception as exc:  # gymnasium raises many kinds (Error, ImportError, DependencyNotInstalled, …).
         raise EnvUnavailable(f"cannot make gymnasium environment {env_id!r}: {type(exc).__name__}: {exc}") from exc
