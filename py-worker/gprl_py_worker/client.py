@@ -327,6 +327,10 @@ class _Stream:
         self._outbox.put(first)
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
         self.wake, self._wake_tx = socket.socketpair()
+        #: Bytes written to ``wake`` by the reader (a count only it changes), and how many of them the main
+        #: loop has seen: :meth:`drain_wake` reads the socket only when there is something to read.
+        self.pokes = 0
+        self._seen = 0
         self.wake.setblocking(False)
         self._call = stub.Work(self._requests())
         self._reader = threading.Thread(target=self._read, name="gprl-stream-reader", daemon=True)
@@ -356,6 +360,8 @@ class _Stream:
             self._wake_tx.send(b"x")
         except OSError:
             pass
+        # Counted once written: a drain that sees this count finds the byte there.
+        self.pokes += 1
 
     def send(self, message: pb.WorkRequest) -> None:
         """Queues ``message`` for the coordinator."""
@@ -363,6 +369,10 @@ class _Stream:
 
     def drain_wake(self) -> None:
         """Empties the wake socket (the inbox is what counts)."""
+        pokes = self.pokes
+        if pokes == self._seen:
+            return
+        self._seen = pokes
         try:
             while self.wake.recv(4096):
                 pass

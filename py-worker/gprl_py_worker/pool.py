@@ -13,6 +13,7 @@ import collections
 import importlib
 import multiprocessing
 import multiprocessing.connection
+import select
 import selectors
 import signal
 from collections.abc import Sequence
@@ -21,7 +22,8 @@ from dataclasses import dataclass, field
 from .simulator import FailureKind, Job, JobFailure, Result, Simulator
 
 #: Jobs sent ahead to one process: the one it runs and the one it starts next.
-DEPTH = 2
+DEPTH = 4
+RESULTS_PER_MESSAGE = 2
 
 
 def import_modules(modules: Sequence[str], factories: Sequence[tuple[str, str]] = ()) -> None:
@@ -77,18 +79,27 @@ def _result_from_pipe(m: tuple) -> Result:
 def _serve(
     conn: multiprocessing.connection.Connection, modules: Sequence[str], factories: Sequence[tuple[str, str]] = ()
 ) -> None:
-    """A simulation process: runs each job received until the pipe closes or says ``None``."""
+    """A simulation process: runs the jobs of each message received (a list), sending each result as it is
+    made, until the pipe closes or says ``None``."""
     import_modules(modules, factories)
     sim = Simulator()
+    held: list = []
     try:
         while True:
             try:
-                job = conn.recv()
+                jobs = conn.recv()
             except EOFError:
                 break
-            if job is None:
+            if jobs is None:
                 break
-            conn.send(_result_to_pipe(sim.run(_job_from_pipe(job))))
+            for job in jobs:
+                held.append(_result_to_pipe(sim.run(_job_from_pipe(job))))
+                if len(held) >= RESULTS_PER_MESSAGE or not select.select([conn], [], [], 0)[0]:
+                    conn.send(held)
+                    held = []
+            if held:
+                conn.send(held)
+                held = []
     except KeyboardInterrupt:
         # The terminal's Ctrl-C reaches the whole process group; the main process does the shutting down.
         pass
@@ -152,9 +163,9 @@ class Pool:
         return len(self._queue) + sum(len(p.jobs) for p in self._procs) + len(self._ready)
 
     def submit(self, job: Job) -> None:
-        """Queues a job; it goes to the first process with room."""
+        """Queues a job; the next :meth:`collect` hands it to the first process with room (jobs submitted
+        together go to a process in one message)."""
         self._queue.append(job)
-        self._dispatch()
 
     def drop_queued(self) -> None:
         """Forgets jobs not yet handed to a process (their session ended; the coordinator re-queues them)."""
@@ -165,15 +176,20 @@ class Pool:
         self._ready.append(result)
 
     def _dispatch(self) -> None:
+        if not self._queue:
+            return
         for p in sorted(self._procs, key=lambda p: len(p.jobs)):
+            batch = []
             while self._queue and len(p.jobs) < DEPTH:
                 job = self._queue.popleft()
-                try:
-                    p.conn.send(_job_to_pipe(job))
-                except (BrokenPipeError, OSError):
-                    # The process is gone; its death is noticed (and this job failed) in collect.
-                    pass
+                batch.append(_job_to_pipe(job))
                 p.jobs[job.lease_id] = job
+            if batch:
+                try:
+                    p.conn.send(batch)
+                except (BrokenPipeError, OSError):
+                    # The process is gone; its death is noticed (and these jobs failed) in collect.
+                    pass
 
     def _replace(self, dead: _Proc) -> None:
         index = self._procs.index(dead)
@@ -213,17 +229,19 @@ class Pool:
     def _drain(self, proc: _Proc) -> bool:
         """Receives one result from ``proc``'s pipe; False once the pipe is closed (the process died)."""
         try:
-            result = _result_from_pipe(proc.conn.recv())
+            results = [_result_from_pipe(m) for m in proc.conn.recv()]
         except (EOFError, OSError):
             return False
-        proc.jobs.pop(result.lease_id, None)
-        self._ready.append(result)
+        for result in results:
+            proc.jobs.pop(result.lease_id, None)
+            self._ready.append(result)
         return True
 
     def collect(self, timeout: float, wake: object | None = None) -> list[Result]:
         """Waits up to ``timeout`` seconds for at least one result, or until ``wake`` (a socket or connection,
         anything with a ``fileno``) is readable, and returns every result available."""
         self._set_wake(wake)
+        self._dispatch()
         wait = 0.0 if self._ready else timeout
         dead: list[_Proc] = []
         while True:

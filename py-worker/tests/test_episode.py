@@ -156,3 +156,40 @@ def test_nan_outputs_still_drive_a_box_environment():
     assert math.isnan(vm.interpret(program, [0.0] * 11)[2])
     out = run("Hopper-v5", program, 3)
     assert out.steps >= 1 and math.isfinite(out.episode_return)
+
+
+def _wrappers(env):
+    names = []
+    while isinstance(env, gym.Wrapper):
+        names.append(type(env).__name__)
+        env = env.env
+    return names
+
+
+def test_simulation_environments_leave_out_only_the_checks_and_give_the_same_episodes():
+    # Pendulum's one action goes through the loop-free mapper; Hopper's three through the general one.
+    swing = bc.Program(
+        3,
+        2,
+        bc.CONTINUOUS,
+        (0,),
+        (bc.Instr(bc.LOAD_INPUT, dst=0, input=2), bc.Instr(bc.LOAD_CONST, dst=1, value=3.0), bc.Instr(bc.MUL, dst=0, a=0, b=1)),
+    )
+    cases = [
+        ("Pendulum-v1", swing, 7, lambda o: np.clip(np.array([float(o[2]) * 3.0], dtype=np.float32), -2, 2)),
+        ("Hopper-v5", programs.hopper_linear(), 123, None),
+    ]
+    sim = Simulator()
+    for env_id, program, seed, hand_written in cases:
+        data = program.encode()
+        got = sim.run(Job(1, env_id, bc.program_hash(data), data, seed, (0,)))
+        assert got.error is None
+        assert _wrappers(sim._envs[env_id].env) == ["TimeLimit"]
+        assert "PassiveEnvChecker" in _wrappers(gym.make(env_id))
+        # The same episode as the usual gymnasium.make (with its checks), bit for bit.
+        want = run(env_id, program, seed, (0,)) if hand_written is None else plain_loop(env_id, hand_written, seed, (0,))
+        if hand_written is None:
+            want = (want.episode_return, want.steps, want.descriptor)
+        assert (got.episode_return, got.steps, got.descriptor) == want
+        assert got.steps > 5
+    sim.close()

@@ -290,3 +290,17 @@ def test_bad_arguments_exit_2():
     proc = start_worker(1, "--procs", "0")
     code, err = finish(proc)
     assert code == 2 and "--procs" in err
+
+
+def test_results_wait_for_company_but_never_starve_the_processes_or_wait_long():
+    credit = 2 * client.PREFETCH
+    # Half the credit back: sent.
+    assert client._flush_due(credit // 2, in_hand=8, procs=2, credit=credit, held=0.0)
+    # Fewer, with the processes still stocked and the first result fresh: held.
+    assert not client._flush_due(credit // 2 - 1, in_hand=8, procs=2, credit=credit, held=0.0)
+    # No job waits behind the running ones (the end of a generation): sent at once, even one.
+    assert client._flush_due(1, in_hand=2, procs=2, credit=credit, held=0.0)
+    # Held long enough: sent.
+    assert client._flush_due(1, in_hand=8, procs=2, credit=credit, held=client.MAX_HOLD)
+    # One process with the credit of one: every result goes at once.
+    assert client._flush_due(1, in_hand=5, procs=1, credit=1, held=0.0)
