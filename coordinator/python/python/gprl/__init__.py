@@ -15,8 +15,11 @@ Reference: docs/python.md.
 from ._core import GprlError, version as _version
 from ._policy import Policy, Run, load
 from ._train import evaluate, train
+from ._ray import RayWorkers, ray_workers
 from ._workers import start_workers
 
 __version__ = _version()
 
-__all__ = ["GprlError", "Policy", "Run", "evaluate", "load", "start_workers", "train", "__version__"]
+__all__ = [
+    "GprlError", "Policy", "RayWorkers", "Run", "evaluate", "load", "ray_workers", "start_workers", "train", "__version__"
+]

@@ -1,0 +1,52 @@
+#!/usr/bin/env python3
+"""docs/results.md, "Presets per budget", the Python environments: ENV at BUDGET episodes (`[budget] episodes`,
+what `gprl train --episodes` sets) for each seed, through `gprl.train(env, workers=W)`, by the paper's protocol:
+of the seeds' runs, the one with the best validation mean (the training mean where a run has none), its
+1000-episode test, and the mean of the seeds' tests.
+
+    .venv/bin/python scripts/budget_python.py ENV BUDGET [--workers 2] [--out DIR] SEED [SEED ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import gprl
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("env")
+    ap.add_argument("budget", type=int)
+    ap.add_argument("seeds", type=int, nargs="+")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--out", type=Path, default=None, help="keep the run directories here")
+    a = ap.parse_args()
+    out = a.out or Path(tempfile.mkdtemp(prefix="gprl-budget-"))
+    print("env\tbudget\tseed\tgenerations\tbudget_spent\tselection_mean\ttest_mean\tcomplexity\tseconds", flush=True)
+    rows = []
+    for seed in a.seeds:
+        d = out / f"{a.env}-{seed}"
+        t0 = time.monotonic()
+        gprl.train(a.env, workers=a.workers, episodes=a.budget, seed=seed, out=d, quiet=True, progress=False,
+                   tensorboard=False)
+        run = json.loads((d / "run.json").read_text())
+        pol = json.loads((d / "policy.json").read_text())
+        selection = pol.get("validation_mean", pol["train_mean"])
+        rows.append((selection, pol["test_mean"]))
+        print("\t".join(map(str, [a.env, a.budget, seed, run["generations"], run["budget_spent"], round(selection, 2),
+                                  round(pol["test_mean"], 2), pol["complexity"], round(time.monotonic() - t0)])),
+              flush=True)
+    best = max(rows)
+    tests = [t for _, t in rows]
+    print(f"{a.env}\t{a.budget}\tbest of {len(rows)} by selection mean: {best[1]:.2f}\tmean of tests: "
+          f"{statistics.mean(tests):.2f}\t" + " / ".join(f"{t:.2f}" for t in tests))
+
+
+if __name__ == "__main__":
+    main()
