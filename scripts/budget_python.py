@@ -4,7 +4,10 @@ what `gprl train --episodes` sets) for each seed, through `gprl.train(env, worke
 of the seeds' runs, the one with the best validation mean (the training mean where a run has none), its
 1000-episode test, and the mean of the seeds' tests.
 
-    .venv/bin/python scripts/budget_python.py ENV BUDGET [--workers 2] [--out DIR] SEED [SEED ...]
+    .venv/bin/python scripts/budget_python.py ENV BUDGET [--workers 2] [--out DIR] [--set SECTION.KEY=TOML ...]
+        SEED [SEED ...]
+
+``--set`` layers a setting over the preset for the budget, as ``gprl train --set`` does (for trying settings).
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ import json
 import statistics
 import tempfile
 import time
+import tomllib
 from pathlib import Path
 
 import gprl
@@ -26,7 +30,14 @@ def main() -> None:
     ap.add_argument("seeds", type=int, nargs="+")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", type=Path, default=None, help="keep the run directories here")
+    ap.add_argument("--set", dest="settings", action="append", default=[], metavar="SECTION.KEY=TOML")
     a = ap.parse_args()
+    keywords = {}
+    for text in a.settings:
+        key, sep, value = text.partition("=")
+        if not sep or "." not in key:
+            ap.error(f"--set takes SECTION.KEY=VALUE, got {text!r}")
+        keywords[key.replace(".", "__")] = tomllib.loads(f"v = {value}")["v"]
     out = a.out or Path(tempfile.mkdtemp(prefix="gprl-budget-"))
     print("env\tbudget\tseed\tgenerations\tbudget_spent\tselection_mean\ttest_mean\tcomplexity\tseconds", flush=True)
     rows = []
@@ -34,7 +45,7 @@ def main() -> None:
         d = out / f"{a.env}-{seed}"
         t0 = time.monotonic()
         gprl.train(a.env, workers=a.workers, episodes=a.budget, seed=seed, out=d, quiet=True, progress=False,
-                   tensorboard=False)
+                   tensorboard=False, **keywords)
         run = json.loads((d / "run.json").read_text())
         pol = json.loads((d / "policy.json").read_text())
         selection = pol.get("validation_mean", pol["train_mean"])

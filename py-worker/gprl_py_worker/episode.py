@@ -63,12 +63,16 @@ def run_episode(
     convert: ObsConverter,
     seed: int,
     descriptor_indices: Sequence[int] = (),
+    max_steps: int | None = None,
 ) -> Outcome:
     """Runs one episode of ``env`` from ``seed``; ``descriptor_indices`` must be valid observation indices.
 
-    The environment's own time limit (gymnasium's ``TimeLimit``) ends the episode by truncation; an environment
-    without one runs until it terminates.
+    The environment's own time limit (gymnasium's ``TimeLimit``) ends the episode by truncation, or
+    ``max_steps`` where the caller took that wrapper off (the same rule: the episode ends after that many
+    steps); an environment with neither runs until it terminates.
     """
+    # None never equals a step count: no limit of ours.
+    limit = max_steps
     obs, _ = env.reset(seed=seed_for_reset(seed))
     x = convert(obs)
     total = 0.0
@@ -85,7 +89,7 @@ def run_episode(
             steps += 1
             for j, i in enumerate(idx):
                 sums[j] += abs(x[i])
-            if terminated or truncated:
+            if terminated or truncated or steps == limit:
                 break
         return Outcome(total, steps, tuple(s / steps for s in sums))
     while True:
@@ -93,6 +97,6 @@ def run_episode(
         x = convert(obs)
         total += float(reward)
         steps += 1
-        if terminated or truncated:
+        if terminated or truncated or steps == limit:
             break
     return Outcome(total, steps, ())

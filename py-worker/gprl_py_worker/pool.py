@@ -55,15 +55,13 @@ def register_factory(env_id: str, path: str) -> None:
 
 
 def _job_to_pipe(job: Job) -> tuple:
-    # Plain tuples over the pipes: pickling a dataclass (and unpickling it) cost more than the rest of a job's
-    # handling in the main process.
-    return (job.lease_id, job.env_id, job.program_hash, job.program, job.seed, job.descriptor_indices, job.session)
+    # Plain tuples over the pipes: pickling a class instance (and unpickling it) cost more than the rest of a
+    # job's handling in the main process.
+    return tuple(job)
 
 
 def _job_from_pipe(m: tuple) -> Job:
-    return Job(
-        lease_id=m[0], env_id=m[1], program_hash=m[2], program=m[3], seed=m[4], descriptor_indices=m[5], session=m[6]
-    )
+    return Job._make(m)
 
 
 def _result_to_pipe(r: Result) -> tuple:
@@ -72,8 +70,9 @@ def _result_to_pipe(r: Result) -> tuple:
 
 
 def _result_from_pipe(m: tuple) -> Result:
-    error = None if m[4] is None else JobFailure(FailureKind(m[4][0]), m[4][1], m[4][2])
-    return Result(lease_id=m[0], episode_return=m[1], steps=m[2], descriptor=m[3], error=error, session=m[5])
+    if m[4] is None:
+        return Result._make(m)
+    return Result(m[0], m[1], m[2], m[3], JobFailure(FailureKind(m[4][0]), m[4][1], m[4][2]), m[5])
 
 
 def _serve(

@@ -10,6 +10,7 @@ from __future__ import annotations
 import enum
 from collections import OrderedDict
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import gymnasium as gym
 
@@ -19,9 +20,9 @@ from . import action, bytecode, episode, spec, vm
 TRANSIENT_ERRORS = (MemoryError, ConnectionError, TimeoutError, BrokenPipeError)
 
 
-@dataclass(frozen=True)
-class Job:
-    """One episode to simulate, as the pool hands it to a process."""
+class Job(NamedTuple):
+    """One episode to simulate, as the pool hands it to a process (a named tuple: it crosses the pipes as a plain
+    tuple, and one is made per episode in the main process)."""
 
     #: The coordinator's lease id, quoted in the result.
     lease_id: int
@@ -70,9 +71,8 @@ class JobFailure:
     retryable: bool = False
 
 
-@dataclass(frozen=True)
-class Result:
-    """The outcome of a :class:`Job`: an episode, or a failure."""
+class Result(NamedTuple):
+    """The outcome of a :class:`Job`: an episode, or a failure (a named tuple, as :class:`Job`)."""
 
     #: The job's lease id.
     lease_id: int
@@ -96,6 +96,8 @@ class _EnvSlot:
     info: spec.EnvInfo
     convert: episode.ObsConverter
     start: int
+    #: The time limit the episode loop applies (gymnasium's ``TimeLimit``, taken off ``env``), if any.
+    max_steps: int | None = None
 
 
 @dataclass
@@ -115,7 +117,13 @@ class Simulator:
             env = spec.make_env(env_id, checks=False)
             info = spec.describe(env_id, env)
             start = int(env.action_space.start) if isinstance(env.action_space, gym.spaces.Discrete) else 0
-            slot = _EnvSlot(env, info, episode.obs_converter(env.observation_space), start)
+            max_steps = None
+            if isinstance(env, gym.wrappers.TimeLimit) and env.spec is not None and env.spec.max_episode_steps:
+                # The episode loop counts the steps itself: the same truncation as the wrapper's, without a
+                # call per step through it.
+                max_steps = int(env.spec.max_episode_steps)
+                env = env.env
+            slot = _EnvSlot(env, info, episode.obs_converter(env.observation_space), start, max_steps)
             self._envs[env_id] = slot
         return slot
 
@@ -177,7 +185,9 @@ class Simulator:
             message = f"descriptor indices {bad} out of range for {slot.info.label} with {obs_dim} observations"
             return Result(job.lease_id, error=JobFailure(FailureKind.MALFORMED, message), session=job.session)
         try:
-            out = episode.run_episode(slot.env, policy, mapper, slot.convert, job.seed, job.descriptor_indices)
+            out = episode.run_episode(
+                slot.env, policy, mapper, slot.convert, job.seed, job.descriptor_indices, slot.max_steps
+            )
         except Exception as exc:
             self.drop_env(job.env_id)
             message = f"environment {slot.info.label} raised {type(exc).__name__}: {exc}"

@@ -179,29 +179,34 @@ def effective_units(program: Program) -> tuple[list[_Unit], set[int]]:
     return kept, live
 
 
+#: The source position every node gets, given at construction: ``ast.fix_missing_locations`` walking the tree
+#: afterwards took two thirds of a compilation, and a simulation process compiles every new policy it meets.
+_AT = {"lineno": 1, "col_offset": 0, "end_lineno": 1, "end_col_offset": 0}
+
+
 def _reg(r: int, ctx: ast.expr_context | None = None) -> ast.Name:
-    return ast.Name(id=f"r{r}", ctx=ctx or ast.Load())
+    return ast.Name(**_AT, id=f"r{r}", ctx=ctx or ast.Load())
 
 
 def _const(v: float) -> ast.Constant:
-    return ast.Constant(value=float(v))
+    return ast.Constant(**_AT, value=float(v))
 
 
 def _cmp(left: ast.expr, op: ast.cmpop, right: ast.expr) -> ast.Compare:
-    return ast.Compare(left=left, ops=[op], comparators=[right])
+    return ast.Compare(**_AT, left=left, ops=[op], comparators=[right])
 
 
 def _ifexp(test: ast.expr, body: ast.expr, orelse: ast.expr) -> ast.IfExp:
-    return ast.IfExp(test=test, body=body, orelse=orelse)
+    return ast.IfExp(**_AT, test=test, body=body, orelse=orelse)
 
 
 def _abs_gt(x: ast.expr, eps: float) -> ast.expr:
     """``x > eps or x < -eps``: the same truth as ``|x| > eps`` (false for NaN) without a call."""
-    return ast.BoolOp(op=ast.Or(), values=[_cmp(x, ast.Gt(), _const(eps)), _cmp(x, ast.Lt(), _const(-eps))])
+    return ast.BoolOp(**_AT, op=ast.Or(), values=[_cmp(x, ast.Gt(), _const(eps)), _cmp(x, ast.Lt(), _const(-eps))])
 
 
 def _call(name: str, *args: ast.expr) -> ast.Call:
-    return ast.Call(func=ast.Name(id=name, ctx=ast.Load()), args=list(args), keywords=[])
+    return ast.Call(**_AT, func=ast.Name(**_AT, id=name, ctx=ast.Load()), args=list(args), keywords=[])
 
 
 def _expr(ins: Instr) -> ast.expr:
@@ -211,25 +216,28 @@ def _expr(ins: Instr) -> ast.expr:
     b = _reg(ins.b)
     if op == bc.LOAD_INPUT:
         return ast.Subscript(
-            value=ast.Name(id="x", ctx=ast.Load()), slice=ast.Constant(value=ins.input), ctx=ast.Load()
+            **_AT,
+            value=ast.Name(**_AT, id="x", ctx=ast.Load()), slice=ast.Constant(**_AT, value=ins.input), ctx=ast.Load()
         )
     if op == bc.LOAD_CONST:
         return _const(ins.value)
     if op == bc.MOV:
         return a
     if op == bc.NEG:
-        return ast.UnaryOp(op=ast.USub(), operand=a)
+        return ast.UnaryOp(**_AT, op=ast.USub(), operand=a)
     if op == bc.ABS:
         return _call("abs", a)
     if op == bc.EXP:
         # -32 < x < 32 is |x| < 32, false for NaN.
-        test = ast.Compare(left=_const(-_EXP_LIMIT), ops=[ast.Lt(), ast.Lt()], comparators=[a, _const(_EXP_LIMIT)])
+        test = ast.Compare(
+            **_AT, left=_const(-_EXP_LIMIT), ops=[ast.Lt(), ast.Lt()], comparators=[a, _const(_EXP_LIMIT)]
+        )
         return _ifexp(test, _call("exp", a), _const(_EXP_PROTECTED))
     if op == bc.LOG:
         # ln|x|: the two signs written apart so no call to abs is needed.
         neg = _ifexp(
             _cmp(a, ast.Lt(), _const(-_LOG_EPS)),
-            _call("log", ast.UnaryOp(op=ast.USub(), operand=a)),
+            _call("log", ast.UnaryOp(**_AT, op=ast.USub(), operand=a)),
             _const(_LOG_PROTECTED),
         )
         return _ifexp(_cmp(a, ast.Gt(), _const(_LOG_EPS)), _call("log", a), neg)
@@ -240,13 +248,13 @@ def _expr(ins: Instr) -> ast.expr:
     if op == bc.TANH:
         return _call("tanh", a)
     if op == bc.ADD:
-        return ast.BinOp(left=a, op=ast.Add(), right=b)
+        return ast.BinOp(**_AT, left=a, op=ast.Add(), right=b)
     if op == bc.SUB:
-        return ast.BinOp(left=a, op=ast.Sub(), right=b)
+        return ast.BinOp(**_AT, left=a, op=ast.Sub(), right=b)
     if op == bc.MUL:
-        return ast.BinOp(left=a, op=ast.Mult(), right=b)
+        return ast.BinOp(**_AT, left=a, op=ast.Mult(), right=b)
     if op == bc.DIV:
-        return _ifexp(_abs_gt(b, _DIV_EPS), ast.BinOp(left=a, op=ast.Div(), right=b), _const(_DIV_PROTECTED))
+        return _ifexp(_abs_gt(b, _DIV_EPS), ast.BinOp(**_AT, left=a, op=ast.Div(), right=b), _const(_DIV_PROTECTED))
     if op == bc.MIN:
         return _ifexp(_cmp(a, ast.Lt(), b), a, b)
     if op == bc.MAX:
@@ -265,21 +273,20 @@ def _guard_test(g: Instr) -> ast.Compare:
 
 
 def _unit_stmts(unit: _Unit) -> list[ast.stmt]:
-    assign = ast.Assign(targets=[_reg(unit.ins.dst, ast.Store())], value=_expr(unit.ins))
+    assign = ast.Assign(**_AT, targets=[_reg(unit.ins.dst, ast.Store())], value=_expr(unit.ins))
     if not unit.guards:
         return [assign]
     if len(unit.guards) == 1:
-        return [ast.If(test=_guard_test(unit.guards[0]), body=[assign], orelse=[])]
+        return [ast.If(**_AT, test=_guard_test(unit.guards[0]), body=[assign], orelse=[])]
     # A chain of skips: the first one that runs decides whether the next runs, and so on. With e_k "skip k
     # runs": e_1 = True, e_{k+1} = (not e_k) or cond_k, and the instruction runs when e_{n+1} holds.
-    run = ast.Name(id="_run", ctx=ast.Store())
-    stmts: list[ast.stmt] = [ast.Assign(targets=[run], value=_guard_test(unit.guards[0]))]
+    run = ast.Name(**_AT, id="_run", ctx=ast.Store())
+    stmts: list[ast.stmt] = [ast.Assign(**_AT, targets=[run], value=_guard_test(unit.guards[0]))]
     for g in unit.guards[1:]:
-        value = ast.BoolOp(
-            op=ast.Or(), values=[ast.UnaryOp(op=ast.Not(), operand=ast.Name(id="_run", ctx=ast.Load())), _guard_test(g)]
-        )
-        stmts.append(ast.Assign(targets=[ast.Name(id="_run", ctx=ast.Store())], value=value))
-    stmts.append(ast.If(test=ast.Name(id="_run", ctx=ast.Load()), body=[assign], orelse=[]))
+        ran = ast.UnaryOp(**_AT, op=ast.Not(), operand=ast.Name(**_AT, id="_run", ctx=ast.Load()))
+        value = ast.BoolOp(**_AT, op=ast.Or(), values=[ran, _guard_test(g)])
+        stmts.append(ast.Assign(**_AT, targets=[ast.Name(**_AT, id="_run", ctx=ast.Store())], value=value))
+    stmts.append(ast.If(**_AT, test=ast.Name(**_AT, id="_run", ctx=ast.Load()), body=[assign], orelse=[]))
     return stmts
 
 
@@ -297,14 +304,21 @@ def compile_program(program: Program) -> PolicyFn:
     if live_in:
         # Registers read before any write start at 0.0, as every VM call does.
         targets = [_reg(r, ast.Store()) for r in sorted(live_in)]
-        body.append(ast.Assign(targets=targets, value=_const(0.0)))
+        body.append(ast.Assign(**_AT, targets=targets, value=_const(0.0)))
     for unit in units:
         body.extend(_unit_stmts(unit))
-    body.append(ast.Return(value=ast.List(elts=[_reg(r) for r in program.outputs], ctx=ast.Load())))
+    body.append(ast.Return(**_AT, value=ast.List(**_AT, elts=[_reg(r) for r in program.outputs], ctx=ast.Load())))
     fn = ast.FunctionDef(
+        **_AT,
         name="policy",
         args=ast.arguments(
-            posonlyargs=[], args=[ast.arg(arg="x")], vararg=None, kwonlyargs=[], kw_defaults=[], kwarg=None, defaults=[]
+            posonlyargs=[],
+            args=[ast.arg(**_AT, arg="x")],
+            vararg=None,
+            kwonlyargs=[],
+            kw_defaults=[],
+            kwarg=None,
+            defaults=[],
         ),
         body=body,
         decorator_list=[],
@@ -312,7 +326,6 @@ def compile_program(program: Program) -> PolicyFn:
         **({"type_params": []} if sys.version_info >= (3, 12) else {}),
     )
     module = ast.Module(body=[fn], type_ignores=[])
-    ast.fix_missing_locations(module)
     module_code = compile(module, "<gprl-policy>", "exec")
     # The function's code object is the module's only code constant; binding it to the globals directly means
     # nothing is executed here at all.

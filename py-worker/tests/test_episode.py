@@ -166,7 +166,7 @@ def _wrappers(env):
     return names
 
 
-def test_simulation_environments_leave_out_only_the_checks_and_give_the_same_episodes():
+def test_simulation_environments_leave_out_the_wrappers_and_give_the_same_episodes():
     # Pendulum's one action goes through the loop-free mapper; Hopper's three through the general one.
     swing = bc.Program(
         3,
@@ -184,7 +184,9 @@ def test_simulation_environments_leave_out_only_the_checks_and_give_the_same_epi
         data = program.encode()
         got = sim.run(Job(1, env_id, bc.program_hash(data), data, seed, (0,)))
         assert got.error is None
-        assert _wrappers(sim._envs[env_id].env) == ["TimeLimit"]
+        # No wrapper left: the checks are not made, and the loop applies the time limit itself.
+        assert _wrappers(sim._envs[env_id].env) == []
+        assert sim._envs[env_id].max_steps == gym.spec(env_id).max_episode_steps
         assert "PassiveEnvChecker" in _wrappers(gym.make(env_id))
         # The same episode as the usual gymnasium.make (with its checks), bit for bit.
         want = run(env_id, program, seed, (0,)) if hand_written is None else plain_loop(env_id, hand_written, seed, (0,))
