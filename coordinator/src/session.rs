@@ -190,22 +190,44 @@ pub fn load_config_with(
         })?;
         name = format!("{file} with ");
     }
-    // The preset each setting is checked against: `--env`, or else the file's `env.id`.
+    // The preset a setting is checked against alone: `--env`, or else the file's `env.id`.
     let file_env = table.get("env").and_then(|e| e.get("id")).and_then(|v| v.as_str());
     let env_id = env.or(file_env).map(str::to_string);
+    let mut layers = Vec::with_capacity(settings.len());
     for s in settings {
         let line = format!("{} = {}", s.key, s.value);
         let label = format!("--set {}={}", s.key, s.value);
-        RunConfig::build_for(env_id.as_deref(), genome, Some((&label, &line)), seed)?;
         let over = line.parse::<toml::Table>().map_err(|e| ConfigError::Toml {
             path: label.clone(),
             error: Box::new(e),
         })?;
-        gprl_engine::config::merge_tables(&mut table, over);
+        layers.push((label, line, over));
     }
     name.push_str("--set");
-    let text = toml::to_string(&table).map_err(ConfigError::Serialize)?;
-    RunConfig::build_with(env, genome, Some((&name, &text)), seed, budget)
+    let build = |skip: Option<usize>| {
+        let mut all = table.clone();
+        for (i, (_, _, over)) in layers.iter().enumerate() {
+            if Some(i) != skip {
+                gprl_engine::config::merge_tables(&mut all, over.clone());
+            }
+        }
+        let text = toml::to_string(&all).map_err(ConfigError::Serialize)?;
+        RunConfig::build_with(env, genome, Some((&name, &text)), seed, budget)
+    };
+    // The settings are checked together, since one may need another (`tuning.members` needs
+    // `validation.episodes`). When they fail, the one whose removal mends them is named with its own error
+    // where it has one alone, so the message points at what the user typed.
+    let combined = match build(None) {
+        Ok(cfg) => return Ok(cfg),
+        Err(e) => e,
+    };
+    for (i, (label, line, _)) in layers.iter().enumerate() {
+        if build(Some(i)).is_ok() {
+            RunConfig::build_for(env_id.as_deref(), genome, Some((label, line)), seed)?;
+            break;
+        }
+    }
+    Err(combined)
 }
 
 /// Trains from scratch in `dir` (which must not hold a checkpoint yet).

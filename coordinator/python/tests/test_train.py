@@ -171,3 +171,21 @@ def test_plot_needs_matplotlib_or_draws_the_front(tmp_path):
     else:
         matplotlib.use("Agg")
         assert run.plot().axes[0].get_xlabel() == "complexity"
+
+
+def test_settings_are_checked_together_and_a_bad_one_is_named(gprl_bin):
+    def config(*sets):
+        words = [gprl_bin, "train", "--env", "CartPole-v1", "--print-config"]
+        for s in sets:
+            words += ["--set", s]
+        return subprocess.run(words, capture_output=True, text=True)
+
+    # Tuning needs validation: each alone is refused, the two together are a valid run.
+    both = config("tuning.members=2", "validation.episodes=20")
+    assert both.returncode == 0, both.stderr
+    assert "[tuning]\nmembers = 2" in both.stdout and "[validation]\nepisodes = 20" in both.stdout
+    alone = config("tuning.members=2")
+    assert alone.returncode != 0 and "tuning needs validation" in alone.stderr
+    # With a third setting at fault, the error is that setting's own.
+    bad = config("tuning.members=2", "validation.episodes=20", "evolution.mu=0")
+    assert bad.returncode != 0 and "evolution.mu = 0" in bad.stderr and "tuning" not in bad.stderr
