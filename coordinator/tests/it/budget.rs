@@ -4,7 +4,7 @@
 //! given beside `evolution.generations`, and one with MAP-Elites are refused naming the key.
 
 use crate::common::finished_run;
-use gprl_engine::config::{ConfigError, RunConfig};
+use gprl_engine::config::{ConfigError, RunConfig, presets};
 
 /// A small configuration for `env_id` with the budget `episodes` and the extra TOML `extra`.
 fn config(env_id: &str, genome: &str, episodes: u64, extra: &str) -> Result<RunConfig, ConfigError> {
@@ -234,4 +234,21 @@ fn a_budget_chooses_the_preset_for_it_and_a_file_still_has_the_last_word() {
         err.starts_with("budget.episodes = 0: a budget must be at least 1 episode"),
         "{err}"
     );
+}
+
+#[test]
+fn inverted_double_pendulum_tunes_constants_under_a_budget_and_still_fits_it() {
+    let preset = RunConfig::build(Some("InvertedDoublePendulum-v5"), None, None).unwrap();
+    assert_eq!(preset.tuning.members, 0);
+    assert!(preset.validation.is_off());
+    let cfg = RunConfig::build_with(Some("InvertedDoublePendulum-v5"), None, None, None, Some(30_000)).unwrap();
+    assert_eq!(cfg.tuning, presets::BUDGET_IDP_TUNING);
+    assert_eq!(cfg.validation.episodes, presets::BUDGET_IDP_VALIDATION);
+    // The reserve for validation and tuning comes out of the generations, and the whole plan fits.
+    assert!(cfg.most_episodes(cfg.evolution.generations) <= 30_000);
+    assert!(
+        cfg.evolution.generations < 32,
+        "fewer generations than the preset's 32 at this budget"
+    );
+    assert!(cfg.evolution.generations >= 25);
 }

@@ -24,7 +24,8 @@
 //! `[tuning] members = 0` give the paper's protocol.
 //!
 //! With an episode budget smaller than the preset's whole run, [`for_budget`] adjusts the preset for it
-//! (validation past the front for CartPole-v1 and MountainCarContinuous-v0, a tighter pick for the latter);
+//! (validation past the front for CartPole-v1 and MountainCarContinuous-v0, a tighter pick for the latter,
+//! constant tuning for InvertedDoublePendulum-v5);
 //! without one, nothing here changes.
 //!
 //! Linear GP ([`preset_for`] with [`GenomeKind::Linear`], `--genome linear`) takes the same family's sizes,
@@ -284,6 +285,20 @@ pub const BUDGET_CARTPOLE_VALIDATION: u64 = 100;
 /// one-constant `a·velocity` (97.5) beside the 99.3 policies; 0.5 % does not.
 pub const BUDGET_MOUNTAIN_CAR_TOLERANCE: f64 = 0.005;
 
+/// InvertedDoublePendulum-v5 under a budget smaller than its preset's: the constants of the pick's first
+/// [`BUDGET_IDP_TUNING`]`.members` policies tuned, which needs a validation pick
+/// ([`BUDGET_IDP_VALIDATION`] episodes each). At 3e4 episodes its policies are near-linear feedbacks
+/// (`cart_vel·cos_hinge2 − 10.39·sin_hinge2 − …`) whose constants decide how long they balance.
+pub const BUDGET_IDP_TUNING: TuningConfig = TuningConfig {
+    members: 3,
+    iterations: 20,
+    episodes: 10,
+    sigma: 0.1,
+};
+
+/// Validation episodes per finalist of InvertedDoublePendulum-v5 under a budget (see [`BUDGET_IDP_TUNING`]).
+pub const BUDGET_IDP_VALIDATION: u64 = 50;
+
 /// The preset `cfg` (as [`preset_with`] made it) for a run with a budget of `episodes`: sets `[budget]`, and
 /// where the budget cannot buy the preset's own generations, tree GP's settings measured best at a tenth of the
 /// paper's episodes on tuning seeds 101–106, adopted where they beat the preset by more than the seeds' spread
@@ -296,6 +311,8 @@ pub const BUDGET_MOUNTAIN_CAR_TOLERANCE: f64 = 0.005;
 ///   the pick's order finds them.
 /// - MountainCarContinuous-v0: `[validation] population = true` and `pick` tolerance 0.005: the front's simple
 ///   `a·velocity` policy (97.5) no longer stands in for the 99.3 ones of complexity 8–23.
+/// - InvertedDoublePendulum-v5: `[tuning]` of 3 members (20 comparisons of 10 episodes each) and
+///   `[validation] episodes = 50`, which tuning needs ([`BUDGET_IDP_TUNING`]).
 /// - Acrobot-v1, Pendulum-v1, MountainCar-v0, linear GP and MAP-Elites keep their preset: nothing measured
 ///   better by more than the spread of the tuning seeds (Pendulum's flat T = 2 was 1.1 points ahead there, with
 ///   a spread of 6.5, and behind on the fresh seeds).
@@ -319,6 +336,13 @@ pub fn for_budget(cfg: &mut RunConfig, episodes: u64) {
         "MountainCarContinuous-v0" => {
             cfg.validation.population = true;
             cfg.pick.rule = PickRule::Tolerance(BUDGET_MOUNTAIN_CAR_TOLERANCE);
+        }
+        "InvertedDoublePendulum-v5" => {
+            cfg.validation = ValidationConfig {
+                episodes: BUDGET_IDP_VALIDATION,
+                population: false,
+            };
+            cfg.tuning = BUDGET_IDP_TUNING;
         }
         _ => {}
     }
