@@ -21,8 +21,11 @@ from dataclasses import dataclass, field
 
 from .simulator import FailureKind, Job, JobFailure, Result, Simulator
 
-#: Jobs sent ahead to one process: the one it runs and the one it starts next.
+#: Jobs a process holds at most, the one it runs included: enough that it still has work while the main process
+#: handles a message of its results and sends it more.
 DEPTH = 4
+#: Results a process gathers before sending them in one message (fewer wake-ups of the main process); it sends
+#: fewer when no job waits on its pipe, so a result waits at most for one episode.
 RESULTS_PER_MESSAGE = 2
 
 
