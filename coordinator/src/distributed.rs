@@ -16,13 +16,17 @@ use std::time::Duration;
 use gprl_core::envs::{EnvSpec, NATIVE_IMPLEMENTATION};
 
 use crate::console::errln;
-use crate::service::{Auth, EnvKey, EnvQuery, Scheduler, SchedulerConfig, Snapshot, TlsIdentity, WorkerEventSink};
+use crate::service::{
+    Auth, EnvKey, EnvQuery, PipeOptions, Scheduler, SchedulerConfig, Snapshot, TlsIdentity, WorkerEventSink,
+};
 use gprl_engine::config::AUTO_IMPLEMENTATION;
 use gprl_engine::eval::{EpisodeJob, EpisodeResult, EvalError, Evaluator, Occupancy, Ticket};
 use gprl_engine::run::StopFlag;
 
 /// `--heartbeat-ms` when not given.
 pub(crate) const DEFAULT_HEARTBEAT_MS: u64 = 1000;
+/// How long a run waits, once one Python process described its environment, for the others to.
+const PYTHON_SETTLE: Duration = Duration::from_secs(30);
 /// `--worker-wait` when not given (seconds).
 pub(crate) const DEFAULT_WORKER_WAIT_S: f64 = 600.0;
 
@@ -54,6 +58,15 @@ impl ClusterOptions {
     pub fn listening(listen: SocketAddr) -> ClusterOptions {
         ClusterOptions {
             listen: Some(listen),
+            ..ClusterOptions::unlistening()
+        }
+    }
+
+    /// Options of a cluster without a server and without workers yet (its slots are added to it: local
+    /// threads, Python processes).
+    pub fn unlistening() -> ClusterOptions {
+        ClusterOptions {
+            listen: None,
             local_workers: 0,
             token: None,
             tls: None,
@@ -218,6 +231,22 @@ impl Cluster {
     /// The scheduler.
     pub fn scheduler(&self) -> &Arc<Scheduler> {
         &self.inner.scheduler
+    }
+
+    /// Starts the Python simulation processes of `python`, one local slot each ([`crate::service::pipe`]);
+    /// call it once the run's environments are set, which each child is told first.
+    pub(crate) fn start_python(
+        &self,
+        python: &PipeOptions,
+    ) -> Result<Arc<crate::service::pipe::Settled>, ClusterError> {
+        let (handles, settled) = crate::service::pipe::spawn(&self.inner.scheduler, python)
+            .map_err(|e| ClusterError::Local(e.to_string()))?;
+        self.inner
+            .local
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .extend(handles);
+        Ok(settled)
     }
 
     /// An evaluator handle on this cluster.
@@ -386,6 +415,8 @@ pub struct DistributedOptions {
     pub port_file: Option<PathBuf>,
     /// Where worker events go (the run's `events.jsonl`), if anywhere.
     pub events: Option<WorkerEventSink>,
+    /// Python simulation processes this coordinator starts and feeds over pipes (`--python-workers`), if any.
+    pub python: Option<PipeOptions>,
 }
 
 /// Why a distributed run could not start.
@@ -402,6 +433,12 @@ pub enum DistributedError {
         /// The I/O error.
         error: std::io::Error,
     },
+    /// Only Python workers, for an environment that resolves to gprl's native copy.
+    #[error(
+        "{0} runs on gprl's native copy, which --python-workers do not run: add --env-impl gymnasium to run \
+         gymnasium's on them, or leave out --python-workers"
+    )]
+    PythonNative(String),
     /// Native evaluation was asked for an environment gprl has no native copy of.
     #[error("{0} has no native implementation in gprl; use --env-impl auto or gymnasium")]
     NoNative(String),
@@ -423,6 +460,8 @@ pub(crate) fn start_run(
     stop: &StopFlag,
 ) -> Result<(EnvSpec, Arc<dyn Evaluator>), DistributedError> {
     let worker_wait = opts.cluster.no_worker_timeout;
+    // Only the coordinator's Python processes can run this run's episodes.
+    let python_only = opts.python.is_some() && opts.cluster.listen.is_none() && opts.cluster.local_workers == 0;
     let query = match env {
         EnvRequest::Configured { id, implementation } => EnvQuery {
             id: id.to_string(),
@@ -445,6 +484,12 @@ pub(crate) fn start_run(
         scheduler.set_event_sink(sink);
     }
     scheduler.set_run_envs(vec![query.clone()]);
+    // After the run's environments are set: each child is told them first.
+    let python = opts
+        .python
+        .as_ref()
+        .map(|p| cluster.start_python(p).map(|s| (p.procs, s)))
+        .transpose()?;
     if let Some(addr) = cluster.local_addr() {
         // A machine-readable line: tests and scripts read the port from it.
         errln!("listening on {addr}");
@@ -465,6 +510,9 @@ pub(crate) fn start_run(
             spec.clone()
         }
         (_, Some(spec)) if native_wanted => {
+            if python_only {
+                return Err(DistributedError::PythonNative(spec.id.clone()));
+            }
             scheduler.set_run_key(EnvKey::of(&spec));
             spec
         }
@@ -483,6 +531,11 @@ pub(crate) fn start_run(
             spec
         }
     };
+    if let Some((procs, settled)) = python {
+        // The processes start together; the run starts with all of them (their start-up is not the run's), or
+        // without those that take longer than this to describe the environment.
+        settled.wait(procs, PYTHON_SETTLE);
+    }
     Ok((spec, Arc::new(cluster.evaluator())))
 }
 

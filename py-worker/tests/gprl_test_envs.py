@@ -3,6 +3,9 @@
 * ``GprlTest/Raise-v0``: a one-dimensional task whose ``step`` raises once the action is positive.
 * ``GprlTest/Crash-v0``: kills its own process in ``step`` when the action is positive (a simulator segfault).
 * ``GprlTest/Count-v0``: observation ``[t, -t]`` for ``t`` steps taken, reward 1 per step, 5 steps long.
+* ``GprlTest/Mortal-v0``: gymnasium's CartPole, except that with ``GPRL_TEST_DIE_AFTER=N`` in the environment
+  the process exits (status 17) at its (N+1)-th reset: a simulator that dies now and then, whose episodes are
+  CartPole's whenever it lives.
 """
 
 from __future__ import annotations
@@ -11,6 +14,7 @@ import os
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.envs.classic_control import CartPoleEnv
 
 
 class _Base(gym.Env):
@@ -46,6 +50,20 @@ class Crash(_Base):
         return super().step(action)
 
 
+class Mortal(CartPoleEnv):
+    """CartPole whose process dies at its (N+1)-th reset, N from ``GPRL_TEST_DIE_AFTER`` (never without it)."""
+
+    resets = 0
+
+    def reset(self, *, seed=None, options=None):
+        limit = os.environ.get("GPRL_TEST_DIE_AFTER")
+        if limit is not None and Mortal.resets >= int(limit):
+            os._exit(17)
+        Mortal.resets += 1
+        return super().reset(seed=seed, options=options)
+
+
 gym.register("GprlTest/Raise-v0", entry_point=Raise, max_episode_steps=100)
 gym.register("GprlTest/Crash-v0", entry_point=Crash, max_episode_steps=100)
 gym.register("GprlTest/Count-v0", entry_point=_Base, max_episode_steps=100)
+gym.register("GprlTest/Mortal-v0", entry_point=Mortal, max_episode_steps=500)

@@ -79,7 +79,8 @@ def test_every_failure_is_named_with_its_exception_and_the_exit_status_is_one():
 def test_without_env_the_check_covers_what_the_imports_register():
     code, out, _ = run_check("--import", "gprl_test_envs")
     assert code == 1, out
-    assert set(verdict_lines(out)) == {"GprlTest/Count-v0", "GprlTest/Raise-v0", "GprlTest/Crash-v0"}, out
+    registered = {"GprlTest/Count-v0", "GprlTest/Raise-v0", "GprlTest/Crash-v0", "GprlTest/Mortal-v0"}
+    assert set(verdict_lines(out)) == registered, out
 
 
 def test_a_failing_import_fails_the_check():

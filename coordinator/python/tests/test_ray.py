@@ -46,8 +46,10 @@ def test_ray_workers_serve_a_run_and_end_with_it_giving_the_same_run(tmp_path, l
     served = [line for line in task["log_tail"].splitlines() if "results returned" in line]
     assert served and not served[0].rstrip().endswith("; 0 results returned"), task["log_tail"]
     joined = [json.loads(line) for line in (run.dir / "events.jsonl").read_text().splitlines()]
-    names = sorted(e["worker"] for e in joined if e["event"] == "worker_joined")
-    assert names[0] == "gprl-python-0" and names[1].startswith("gprl-ray-0-") and len(names) == 2, names
+    # The run's own Python process is a local slot of the coordinator (no session of the wire): only the
+    # Ray task's worker joins over gRPC.
+    names = [e["worker"] for e in joined if e["event"] == "worker_joined"]
+    assert len(names) == 1 and names[0].startswith("gprl-ray-0-"), names
     # However many workers joined, the run is the one a single local worker gives.
     alone = gprl.train(
         "Pendulum-v1", env__implementation="gymnasium", workers=1, generations=12, seed=4, out=tmp_path / "alone",

@@ -10,7 +10,7 @@ use crate::console::errln;
 use crate::distributed::{ClusterOptions, DEFAULT_HEARTBEAT_MS, DEFAULT_WORKER_WAIT_S, DistributedOptions};
 use crate::placement::EvaluatorOptions;
 use crate::service::identity::CredentialKey;
-use crate::service::{SchedulerConfig, TlsIdentity};
+use crate::service::{PipeOptions, SchedulerConfig, TlsIdentity};
 use gprl_engine::config::check_implementation;
 
 /// Where episodes run. Other evaluators (remote workers) add their flags here.
@@ -76,6 +76,33 @@ pub struct DistributedArgs {
     /// Local workers also offer the gprl-test environments (benchmarks).
     #[arg(long, hide = true)]
     pub test_envs: bool,
+    /// Python workers started and fed by this coordinator (`--python-workers`, `--python`, `--py-*`).
+    #[command(flatten)]
+    pub python: PythonArgs,
+}
+
+/// Flags of the Python simulation processes a coordinator starts itself.
+#[derive(Debug, Clone, Args)]
+pub struct PythonArgs {
+    /// Start N Python simulation processes (`python -m gprl_py_worker.pipe`) and feed them over pipes, for an
+    /// environment gymnasium provides (an id gprl has no native copy of, or --env-impl gymnasium); no port
+    /// is opened for them. With --listen, remote workers join them.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub python_workers: usize,
+    /// The Python interpreter of --python-workers; it must have gprl-py-worker (or the gprl package) installed.
+    #[arg(long, value_name = "PATH", default_value = "python3")]
+    pub python: String,
+    /// A module the Python workers import first, e.g. one that registers environments (repeatable).
+    #[arg(long = "py-import", value_name = "MODULE")]
+    pub py_import: Vec<String>,
+    /// An environment the Python workers register from a pickled factory, as `gprl-py-worker --env-factory`
+    /// (repeatable; the gprl package writes these files).
+    #[arg(long = "py-env-factory", value_name = "ID=FILE")]
+    pub py_env_factory: Vec<String>,
+    /// Directories the Python workers put first on their module path, separated as in PYTHONPATH
+    /// (repeatable).
+    #[arg(long = "py-path", value_name = "DIRS")]
+    pub py_path: Vec<String>,
 }
 
 /// The typed options of the evaluator flags: addresses parsed, files read, ranges checked, each error naming
@@ -83,7 +110,20 @@ pub struct DistributedArgs {
 /// its workers' token); `None` puts it in the system's temporary directory.
 pub fn evaluator_options(args: &EvaluatorArgs, token_dir: Option<&Path>) -> Result<EvaluatorOptions> {
     let d = &args.distributed;
+    let python = python_options(&d.python, d.listen.is_none())?;
     let distributed = match &d.listen {
+        None if python.is_some() => {
+            // Only the coordinator's own Python processes (and --local-workers, if given): no server at all.
+            let mut cluster = ClusterOptions::unlistening();
+            cluster.local_workers = d.local_workers.unwrap_or(0);
+            cluster.test_envs = d.test_envs;
+            Some(DistributedOptions {
+                cluster,
+                port_file: d.port_file.clone(),
+                events: None,
+                python,
+            })
+        }
         None => None,
         Some(listen) => {
             let mut cluster = ClusterOptions::listening(parse_addr("--listen", listen)?);
@@ -146,6 +186,7 @@ pub fn evaluator_options(args: &EvaluatorArgs, token_dir: Option<&Path>) -> Resu
                 cluster,
                 port_file: d.port_file.clone(),
                 events: None,
+                python,
             })
         }
     };
@@ -153,6 +194,42 @@ pub fn evaluator_options(args: &EvaluatorArgs, token_dir: Option<&Path>) -> Resu
         threads: args.threads,
         distributed,
     })
+}
+
+/// The Python processes of `--python-workers`, checked (`None` for 0); `alone` when no remote worker can join.
+fn python_options(p: &PythonArgs, alone: bool) -> Result<Option<PipeOptions>> {
+    let given = !(p.py_import.is_empty() && p.py_env_factory.is_empty() && p.py_path.is_empty());
+    if p.python_workers == 0 {
+        if given {
+            bail!("--py-import, --py-env-factory and --py-path apply to --python-workers N, which is not given");
+        }
+        return Ok(None);
+    }
+    if p.python.trim().is_empty() {
+        bail!("--python must name an interpreter");
+    }
+    let mut args = Vec::new();
+    for m in &p.py_import {
+        args.extend(["--import".to_string(), m.clone()]);
+    }
+    for f in &p.py_env_factory {
+        if !f
+            .split_once('=')
+            .is_some_and(|(id, file)| !id.is_empty() && !file.is_empty())
+        {
+            bail!("--py-env-factory `{f}` is not ID=FILE");
+        }
+        args.extend(["--env-factory".to_string(), f.clone()]);
+    }
+    for dirs in &p.py_path {
+        args.extend(["--path".to_string(), dirs.clone()]);
+    }
+    Ok(Some(PipeOptions {
+        procs: p.python_workers,
+        python: p.python.clone(),
+        args,
+        alone,
+    }))
 }
 
 /// The file name of a generated worker token.

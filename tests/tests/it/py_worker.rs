@@ -11,7 +11,8 @@ use std::process::Command;
 use std::time::Duration;
 
 use gprl_tests::{
-    PY_SETUP, Proc, assert_done_with_workers, bins, repo, scratch, serial, start_coordinator, start_py_worker, write,
+    PY_SETUP, Proc, arg, assert_done_with_workers, assert_same_front, bins, repo, scratch, serial, start_coordinator,
+    start_py_worker, write,
 };
 
 fn venv_python() -> PathBuf {
@@ -229,4 +230,161 @@ fn an_unknown_environment_is_refused_at_registration_time() {
     let line = coordinator.wait_for_line("cannot run NoSuchEnv-v3", Duration::from_secs(10));
     assert!(line.contains("doesn't exist"), "{line}");
     drop(coordinator);
+}
+
+/// `gprl train` with `--python-workers` and `args`, run to its end within `limit`, with `envs` set for it (and
+/// so for its Python processes); returns the process.
+fn train_with_pipe_workers(args: &[&str], envs: &[(&str, &str)], limit: Duration) -> Proc {
+    let python = venv_python();
+    let mut cmd = Command::new(bins!().gprl);
+    cmd.arg("train").args(args).args(["--python", arg(&python)]);
+    for (k, v) in envs {
+        cmd.env(k, v);
+    }
+    let mut p = Proc::spawn("gprl train --python-workers", cmd);
+    p.wait(limit);
+    p
+}
+
+/// The small CartPole run of the pipe tests, into `out`.
+fn pipe_config(dir: &std::path::Path) -> PathBuf {
+    write(
+        dir,
+        "config.toml",
+        "seed = 3\n[evolution]\nmu = 16\nlambda = 16\ngenerations = 4\n[schedule]\nsteps = []\nlast = 2\n\
+         [test]\nepisodes = 50\n",
+    )
+}
+
+#[test]
+fn python_workers_started_by_the_coordinator_give_the_run_grpc_workers_give() {
+    let _serial = serial();
+    let dir = scratch(env!("CARGO_TARGET_TMPDIR"), "py_worker-pipe");
+    let config = pipe_config(&dir);
+    let (piped, remote) = (dir.join("piped"), dir.join("remote"));
+    let common = [
+        "--env",
+        "CartPole-v1",
+        "--env-impl",
+        "gymnasium",
+        "--config",
+        arg(&config),
+    ];
+    let mut args = common.to_vec();
+    args.extend(["--python-workers", "2", "--out", arg(&piped)]);
+    let mut run = train_with_pipe_workers(&args, &[], Duration::from_secs(120));
+    assert!(run.wait(Duration::from_secs(1)).success(), "{}", run.dump());
+    assert!(
+        run.log.iter().any(|l| l.contains("2 workers (0 remote), 2 slots")),
+        "the run starts with both processes\n{}",
+        run.dump()
+    );
+    let mut args = common.to_vec();
+    args.extend(["--local-workers", "0", "--out", arg(&remote)]);
+    let (mut coordinator, port) = start_coordinator(bins!(), "gprl train", &args);
+    let mut pool = vec![start_py_worker("gprl-py-worker", port, &["--procs", "2"])];
+    assert_done_with_workers(&mut coordinator, &mut pool, Duration::from_secs(120));
+    for file in ["front.json", "policy.json"] {
+        let (a, b) = (std::fs::read(piped.join(file)), std::fs::read(remote.join(file)));
+        assert!(a.is_ok() && a.as_ref().ok() == b.as_ref().ok(), "{file} differs");
+    }
+}
+
+#[test]
+fn a_python_worker_that_dies_is_started_again_and_the_run_is_the_same() {
+    let _serial = serial();
+    let dir = scratch(env!("CARGO_TARGET_TMPDIR"), "py_worker-mortal");
+    let config = pipe_config(&dir);
+    let tests = repo().join("py-worker/tests");
+    let run = |out: &std::path::Path, envs: &[(&str, &str)]| {
+        let args = [
+            "--env",
+            "GprlTest/Mortal-v0",
+            "--config",
+            arg(&config),
+            "--python-workers",
+            "2",
+            "--py-import",
+            "gprl_test_envs",
+            "--py-path",
+            arg(&tests),
+            "--out",
+            arg(out),
+        ];
+        let mut p = train_with_pipe_workers(&args, envs, Duration::from_secs(240));
+        assert!(p.wait(Duration::from_secs(1)).success(), "{}", p.dump());
+        p
+    };
+    let (mortal, immortal) = (dir.join("mortal"), dir.join("immortal"));
+    // Each process dies at its 31st reset: about eight deaths over the run's 290 episodes.
+    let p = run(&mortal, &[("GPRL_TEST_DIE_AFTER", "30")]);
+    let restarts = p.log.iter().filter(|l| l.contains("starting it again")).count();
+    assert!(restarts >= 4, "the processes died and were started again\n{}", p.dump());
+    assert!(
+        p.log.iter().any(|l| l.contains("exit status: 17")),
+        "the death is logged with its status\n{}",
+        p.dump()
+    );
+    run(&immortal, &[]);
+    assert_same_front(&mortal, &immortal);
+    assert_eq!(
+        std::fs::read(mortal.join("policy.json")).ok(),
+        std::fs::read(immortal.join("policy.json")).ok()
+    );
+}
+
+#[test]
+fn python_workers_that_cannot_run_the_environment_fail_the_run_saying_why() {
+    let _serial = serial();
+    let dir = scratch(env!("CARGO_TARGET_TMPDIR"), "py_worker-pipe-errors");
+    let out = dir.join("run");
+    let limit = Duration::from_secs(60);
+    // No such interpreter: one clear line, no retry.
+    let args = [
+        "--env",
+        "Pendulum-v1",
+        "--env-impl",
+        "gymnasium",
+        "--python-workers",
+        "2",
+        "--out",
+        arg(&out),
+    ];
+    let mut cmd = Command::new(bins!().gprl);
+    cmd.arg("train").args(args).args(["--python", "/nonexistent/python3"]);
+    let mut p = Proc::spawn("gprl train --python /nonexistent", cmd);
+    let status = p.wait(limit);
+    let text = p.output();
+    assert!(
+        !status.success() && text.contains("cannot start `/nonexistent/python3`"),
+        "{text}"
+    );
+    assert!(!text.contains("starting it again"), "{text}");
+    // An id gymnasium does not know: gymnasium's own error, named by the environment.
+    let mut p = train_with_pipe_workers(
+        &["--env", "NoSuchEnv-v3", "--python-workers", "1", "--out", arg(&out)],
+        &[],
+        limit,
+    );
+    let (status, text) = (p.wait(limit), p.output());
+    assert!(!status.success(), "{text}");
+    assert!(
+        text.contains("cannot make NoSuchEnv-v3") && text.contains("doesn't exist"),
+        "{text}"
+    );
+    // A native id on Python workers alone: told how to mean it.
+    let mut p = train_with_pipe_workers(
+        &["--env", "CartPole-v1", "--python-workers", "1", "--out", arg(&out)],
+        &[],
+        limit,
+    );
+    let (status, text) = (p.wait(limit), p.output());
+    assert!(!status.success() && text.contains("--env-impl gymnasium"), "{text}");
+    // --py-import without --python-workers.
+    let mut cmd = Command::new(bins!().gprl);
+    cmd.arg("train")
+        .args(["--env", "Pendulum-v1", "--py-import", "m", "--out", arg(&out)]);
+    let mut p = Proc::spawn("gprl train --py-import", cmd);
+    let (status, text) = (p.wait(limit), p.output());
+    assert!(!status.success() && text.contains("--python-workers"), "{text}");
 }

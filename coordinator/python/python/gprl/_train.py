@@ -2,8 +2,8 @@
 
 :func:`train` turns its keywords into the words of ``gprl train`` and runs that command's own code in this
 process (``_core.start_train``), so a run started here writes what the command writes, byte for byte. Native
-environments run on in-process threads; any other environment runs in ``gprl-py-worker`` processes started here
-and connected to the in-process coordinator over loopback with a fresh token; an environment object (a
+environments run on in-process threads; any other environment runs in Python simulation processes that the
+in-process coordinator starts and feeds over pipes (``gprl train --python-workers``); an environment object (a
 ``gymnasium.Env`` subclass or a factory) travels to them pickled with cloudpickle.
 """
 
@@ -12,10 +12,9 @@ from __future__ import annotations
 import difflib
 import json
 import os
-import secrets
 import shutil
+import sys
 import tempfile
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -24,7 +23,6 @@ from . import _core
 from ._core import GprlError
 from ._display import Display
 from ._policy import Policy, Run
-from ._workers import Workers, start_workers
 
 #: The keywords of :func:`train` that are flags of ``gprl train`` (every other keyword is a configuration key).
 FLAGS = (
@@ -46,10 +44,6 @@ FLAGS = (
     "env_id",
     "max_episode_steps",
 )
-
-#: Seconds to wait for the in-process coordinator to listen.
-_LISTEN_TIMEOUT = 60.0
-
 
 def _toml(value: Any) -> str:
     """``value`` as a TOML literal (for ``--set KEY=VALUE``)."""
@@ -231,59 +225,36 @@ def train(env: Any = None, **kwargs: Any) -> Run:
     if workers is not None and (not isinstance(workers, int) or workers < 1):
         raise ValueError(f"workers must be a positive int, not {workers!r}")
     scratch = Path(tempfile.mkdtemp(prefix="gprl-train-"))
-    port_file = scratch / "port"
     token_file = flags.get("token_file")
     listen = flags.get("listen")
     if native:
         n = threads if threads is not None else workers
         if n is not None:
             words += ["--threads", str(n)]
-        if listen is not None:
-            words += ["--listen", str(listen), "--port-file", str(port_file)]
-            if token_file is not None:
-                words += ["--token-file", str(token_file)]
     else:
-        if token_file is None:
-            token_file = scratch / "token"
-            token_file.write_text(secrets.token_hex(32) + "\n")
-            token_file.chmod(0o600)
-        words += ["--listen", str(listen or "127.0.0.1:0"), "--local-workers", "0", "--port-file", str(port_file)]
-        words += ["--token-file", str(token_file)]
-    factories = []
-    if factory is not None:
-        path = scratch / "env.pkl"
-        _pickle_factory(factory, flags.get("max_episode_steps"), path)
-        factories.append((env_id, str(path)))
+        # The coordinator starts the simulation processes itself and feeds them over pipes; they import what
+        # this process can (its sys.path: a notebook's directory, a test's).
+        words += ["--python-workers", str(workers or os.cpu_count() or 1), "--python", sys.executable]
+        words += ["--local-workers", "0", "--py-path", os.pathsep.join(p for p in sys.path if p)]
+        if factory is not None:
+            path = scratch / "env.pkl"
+            _pickle_factory(factory, flags.get("max_episode_steps"), path)
+            words += ["--py-env-factory", f"{env_id}={path}"]
+    if listen is not None:
+        words += ["--listen", str(listen)]
+        if token_file is not None:
+            words += ["--token-file", str(token_file)]
 
     display = Display(enabled=flags.get("progress", True) and not flags.get("quiet"))
     training = _core.start_train(words)
-    pool: Workers | None = None
     interrupted = False
     try:
-        if not native:
-            port = _wait_for_port(training, port_file, display)
-            if port is not None:
-                pool = start_workers(
-                    f"http://127.0.0.1:{port}",
-                    procs=workers or os.cpu_count() or 1,
-                    token_file=token_file,
-                    factories=factories,
-                    log_dir=scratch,
-                )
         while True:
             try:
                 display.show(training.poll(0.2))
                 if training.done():
                     display.show(training.poll(0.0))
                     break
-                if pool is not None and (why := pool.failed()) is not None:
-                    # Nothing can simulate the run's episodes: stop it (a wait for workers ends too) and say why.
-                    training.stop()
-                    try:
-                        training.join()
-                    except GprlError:
-                        pass
-                    raise GprlError(f"every worker process for {env_id} exited with an error:\n{why}")
             except KeyboardInterrupt:
                 if interrupted:
                     raise
@@ -293,8 +264,6 @@ def train(env: Any = None, **kwargs: Any) -> Run:
         kind, run_dir, generation = training.join()
     finally:
         display.close()
-        if pool is not None:
-            pool.close()
         shutil.rmtree(scratch, ignore_errors=True)
     if kind == "printed":
         return None  # type: ignore[return-value]
@@ -308,20 +277,6 @@ def train(env: Any = None, **kwargs: Any) -> Run:
             raise KeyboardInterrupt(message)
         raise GprlError(message)
     return Run(run_dir)
-
-
-def _wait_for_port(training: Any, port_file: Path, display: Display) -> int | None:
-    """The in-process coordinator's port, once it listens (``None`` when the run ended first)."""
-    deadline = time.monotonic() + _LISTEN_TIMEOUT
-    while time.monotonic() < deadline:
-        display.show(training.poll(0.05))
-        text = port_file.read_text().strip() if port_file.exists() else ""
-        if text:
-            return int(text.rsplit(":", 1)[-1])
-        if training.done():
-            return None
-    training.stop()
-    raise GprlError(f"the coordinator did not listen within {_LISTEN_TIMEOUT:.0f} s")
 
 
 def evaluate(
