@@ -51,9 +51,10 @@ def plain(workers: int, episodes: int) -> float:
 
 def through_gprl(workers: int, generations: int) -> float:
     with tempfile.TemporaryDirectory() as d:
+        # Only training is timed: the final phase is cut to a few episodes, so more pairs fit in the run.
         gprl.train(
             ENV, workers=workers, generations=generations, out=Path(d) / "run", quiet=True, progress=False,
-            env__implementation="gymnasium", tensorboard=False,
+            env__implementation="gymnasium", tensorboard=False, validation__episodes=0, test__episodes=10,
         )
         info = json.loads((Path(d) / "run" / "run.json").read_text())
     return info["train_episodes"] / info["train_wall_seconds"]
@@ -72,9 +73,11 @@ def main() -> None:
         base.append(plain(a.workers, a.episodes))
         ours.append(through_gprl(a.workers, a.generations))
     b, o = statistics.median(base), statistics.median(ours)
+    # Each pair ran back to back: its ratio is the one least touched by the machine's drift.
+    pairs = statistics.median(x / y for x, y in zip(ours, base))
     print(f"{ENV} (gymnasium), {a.workers} process(es): plain loops {' / '.join(f'{x:.1f}' for x in base)} ep/s, "
           f"gprl.train {' / '.join(f'{x:.1f}' for x in ours)} ep/s (training episodes over training wall time); "
-          f"medians {o:.1f} / {b:.1f} = {o / b:.2f}x")
+          f"medians {o:.1f} / {b:.1f} = {o / b:.2f}x; median of the pairs' ratios {pairs:.2f}x")
 
 
 if __name__ == "__main__":
