@@ -116,6 +116,7 @@ pub fn evaluator_options(args: &EvaluatorArgs, token_dir: Option<&Path>) -> Resu
             // Only the coordinator's own Python processes (and --local-workers, if given): no server at all.
             let mut cluster = ClusterOptions::unlistening();
             cluster.local_workers = d.local_workers.unwrap_or(0);
+            cluster.no_worker_timeout = worker_wait(d.worker_wait)?;
             cluster.test_envs = d.test_envs;
             Some(DistributedOptions {
                 cluster,
@@ -129,12 +130,6 @@ pub fn evaluator_options(args: &EvaluatorArgs, token_dir: Option<&Path>) -> Resu
             let mut cluster = ClusterOptions::listening(parse_addr("--listen", listen)?);
             if d.heartbeat_ms < 20 {
                 bail!("--heartbeat-ms must be at least 20, got {}", d.heartbeat_ms);
-            }
-            if !(d.worker_wait.is_finite() && d.worker_wait > 0.0) {
-                bail!(
-                    "--worker-wait must be a positive number of seconds, got {}",
-                    d.worker_wait
-                );
             }
             cluster.local_workers = d
                 .local_workers
@@ -180,7 +175,7 @@ pub fn evaluator_options(args: &EvaluatorArgs, token_dir: Option<&Path>) -> Resu
                         .context("--credential-key")
                 })
                 .transpose()?;
-            cluster.no_worker_timeout = std::time::Duration::from_secs_f64(d.worker_wait);
+            cluster.no_worker_timeout = worker_wait(d.worker_wait)?;
             cluster.test_envs = d.test_envs;
             Some(DistributedOptions {
                 cluster,
@@ -194,6 +189,14 @@ pub fn evaluator_options(args: &EvaluatorArgs, token_dir: Option<&Path>) -> Resu
         threads: args.threads,
         distributed,
     })
+}
+
+/// `--worker-wait`, checked.
+fn worker_wait(seconds: f64) -> Result<std::time::Duration> {
+    if !(seconds.is_finite() && seconds > 0.0) {
+        bail!("--worker-wait must be a positive number of seconds, got {seconds}");
+    }
+    Ok(std::time::Duration::from_secs_f64(seconds))
 }
 
 /// The Python processes of `--python-workers`, checked (`None` for 0); `alone` when no remote worker can join.

@@ -22,7 +22,7 @@ use std::collections::VecDeque;
 use std::io::{BufRead, BufReader, Read, Write};
 use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard, mpsc};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -43,6 +43,8 @@ pub(crate) const FRUITLESS_STARTS: usize = 2;
 const MAX_MESSAGE_BYTES: usize = 64 * 1024 * 1024;
 /// Lines of a child's stderr kept to say why it failed.
 const TAIL_LINES: usize = 20;
+/// How often a slot waiting on its child looks whether the run has ended.
+const STOP_CHECK: Duration = Duration::from_millis(200);
 /// How long a child may take to exit after its stdin closed before it is killed.
 const EXIT_GRACE: Duration = Duration::from_secs(5);
 
@@ -310,14 +312,55 @@ fn serve(
     if let Err(e) = write_message(&mut stdin, &run) {
         return Served::failed(format!("it did not take the run's environments: {e}"));
     }
-    let request: v1::RegisterRequest = match read_message(&mut stdout) {
+    // The reader thread reads the child's registration, then (once registered) its results: the slot waits for
+    // the registration with an eye on the run, so a child that hangs before registering (a user's module that
+    // never returns) cannot hold the run's end. Dropping `session_tx` unregistered ends the reader.
+    let (first_tx, first_rx) = mpsc::channel();
+    let (session_tx, session_rx) = mpsc::channel::<(String, Shared)>();
+    let reader = {
+        let scheduler = Arc::clone(scheduler);
+        std::thread::Builder::new()
+            .name(format!("gprl-{name}-results"))
+            .spawn(move || {
+                let first = read_message::<v1::RegisterRequest>(&mut stdout);
+                let described = matches!(first, Ok(Some(_)));
+                if first_tx.send(first).is_err() || !described {
+                    return None;
+                }
+                let (worker_id, flow) = session_rx.recv().ok()?;
+                read_results(&scheduler, stdout, &worker_id, &flow)
+            })
+    };
+    let reader = match reader {
+        Ok(r) => r,
+        Err(e) => return Served::failed(format!("cannot start its reader thread: {e}")),
+    };
+    let failed = |why: String| Served {
+        reader: Some(reader),
+        ..Served::failed(why)
+    };
+    let first = loop {
+        match first_rx.recv_timeout(STOP_CHECK) {
+            Ok(first) => break first,
+            Err(mpsc::RecvTimeoutError::Timeout) if scheduler.is_stopping() => {
+                // The run ended while this child was still starting: it is ended like a served one.
+                return Served {
+                    outcome: Ok(()),
+                    ..failed(String::new())
+                };
+            }
+            Err(mpsc::RecvTimeoutError::Timeout) => {}
+            Err(mpsc::RecvTimeoutError::Disconnected) => return failed("its reader thread ended".into()),
+        }
+    };
+    let request = match first {
         Ok(Some(r)) => r,
-        Ok(None) => return Served::failed("it exited before describing the run's environments".into()),
-        Err(e) => return Served::failed(e),
+        Ok(None) => return failed("it exited before describing the run's environments".into()),
+        Err(e) => return failed(e),
     };
     let mut registration = match registration_from_wire(&request) {
         Ok(r) => r,
-        Err(e) => return Served::failed(format!("its description was refused: {e}")),
+        Err(e) => return failed(format!("its description was refused: {e}")),
     };
     // The coordinator's own child: one slot, trusted, named by its slot.
     registration.kind = WorkerKind::Local;
@@ -340,31 +383,21 @@ fn serve(
             };
             return Served {
                 refused: true,
-                ..Served::failed(why)
+                ..failed(why)
             };
         }
     };
     registered();
     let flow: Shared = Arc::new((Mutex::new(Flow::default()), Condvar::new()));
-    let reader = {
-        let (scheduler, flow, worker_id) = (Arc::clone(scheduler), Arc::clone(&flow), worker_id.clone());
-        std::thread::Builder::new()
-            .name(format!("gprl-{name}-results"))
-            .spawn(move || read_results(&scheduler, stdout, &worker_id, &flow))
-    };
-    let reader = match reader {
-        Ok(r) => r,
-        Err(e) => {
-            scheduler.end_session(&worker_id, "its reader thread could not start");
-            return Served::failed(format!("cannot start its reader thread: {e}"));
-        }
-    };
+    if session_tx.send((worker_id.clone(), Arc::clone(&flow))).is_err() {
+        scheduler.end_session(&worker_id, "its reader thread ended");
+        return failed("its reader thread ended".into());
+    }
     let outcome = write_jobs(scheduler, stdin, &worker_id, &flow);
     Served {
         outcome,
-        refused: false,
         flow: Some(flow),
-        reader: Some(reader),
+        ..failed(String::new())
     }
 }
 
@@ -375,7 +408,13 @@ fn write_jobs(scheduler: &Scheduler, mut stdin: ChildStdin, worker_id: &str, flo
         let want = {
             let mut f = lock(flow);
             while f.in_flight >= DEPTH && !f.closed {
-                f = flow.1.wait(f).unwrap_or_else(|e| e.into_inner());
+                if scheduler.is_stopping() {
+                    // The run ended with jobs still in the child (one that hangs in an episode, say): it is ended
+                    // like one that answered them.
+                    f.ending = true;
+                    return Ok(());
+                }
+                f = flow.1.wait_timeout(f, STOP_CHECK).unwrap_or_else(|e| e.into_inner()).0;
             }
             if f.closed {
                 return Err("its stdout ended".into());

@@ -380,6 +380,34 @@ fn python_workers_that_cannot_run_the_environment_fail_the_run_saying_why() {
     );
     let (status, text) = (p.wait(limit), p.output());
     assert!(!status.success() && text.contains("--env-impl gymnasium"), "{text}");
+    // A process stuck before it registers (an import that never returns) does not hold the run's end: the
+    // run gives up waiting for a worker, and the process is killed.
+    let tests = repo().join("py-worker/tests");
+    let args = [
+        "--env",
+        "Pendulum-v1",
+        "--env-impl",
+        "gymnasium",
+        "--python-workers",
+        "1",
+        "--py-import",
+        "gprl_test_hang",
+        "--py-path",
+        arg(&tests),
+        "--worker-wait",
+        "3",
+        "--out",
+        arg(&out),
+    ];
+    let started = std::time::Instant::now();
+    let mut p = train_with_pipe_workers(&args, &[], limit);
+    let (status, text) = (p.wait(limit), p.output());
+    assert!(!status.success() && text.contains("no worker registered"), "{text}");
+    assert!(
+        started.elapsed() < Duration::from_secs(30),
+        "it took {:?}\n{text}",
+        started.elapsed()
+    );
     // --py-import without --python-workers.
     let mut cmd = Command::new(bins!().gprl);
     cmd.arg("train")
