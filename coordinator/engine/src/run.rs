@@ -539,6 +539,7 @@ impl<G: Genome, S: Search<G>> Engine<G, S> {
                 &again,
                 budget,
                 &self.cfg.ucb,
+                self.cfg.evolution.mu,
                 |arms, picked| {
                     let jobs: Vec<EpisodeJob> = picked
                         .iter()

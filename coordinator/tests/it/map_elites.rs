@@ -222,7 +222,12 @@ fn new_policies_get_their_first_episodes_and_elites_one_more_with_distinct_seeds
     };
     let mut arms = vec![arm(0, &[1.0, 1.0]), arm(1, &[5.0]), arm(2, &[]), arm(3, &[])];
     let mut sent: Vec<Vec<(u64, u64)>> = Vec::new();
-    let cfg = UcbConfig { c: 0.0, k: 2, lag: 0 };
+    let cfg = UcbConfig {
+        c: 0.0,
+        k: 2,
+        lag: 0,
+        ..UcbConfig::default()
+    };
     // Policy 0, a cell's elite, is re-simulated once more before the bandit's round.
     let spend = evaluate_generation_with(
         &mut arms,
@@ -230,6 +235,7 @@ fn new_policies_get_their_first_episodes_and_elites_one_more_with_distinct_seeds
         &[0],
         1,
         &cfg,
+        0,
         |arms, picked| {
             sent.push(picked.iter().map(|&i| (arms[i].id, arms[i].next_episode())).collect());
             Ok::<_, ()>(picked.iter().map(|&i| arms[i].id as f64).collect::<Vec<_>>())

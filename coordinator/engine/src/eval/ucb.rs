@@ -46,6 +46,35 @@ pub struct UcbConfig {
     /// Rounds chosen ahead of the committed results (0: the paper's sequential rounds; see the module doc and
     /// `docs/scaling.md` for sizing it to the number of workers).
     pub lag: u32,
+    /// Which policies a round simulates ([`Rule`]; the paper's UCB when left out, and then not written).
+    #[serde(skip_serializing_if = "Rule::is_paper")]
+    pub rule: Rule,
+}
+
+/// How a round chooses its `k` policies.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Rule {
+    /// The paper's: the highest upper confidence bounds, `mean + c·sqrt(ln(T + n' + 1) / n)`.
+    #[default]
+    Ucb,
+    /// Aimed at survival: the policies whose place among the μ survivors is least sure. With the arms ranked by
+    /// mean, the boundary `b` is the midpoint of the μ-th and (μ+1)-th means, and an arm's value is
+    /// `c·sqrt(ln(T + n' + 1) / n) − |mean − b|` (its confidence width less its distance from the boundary: an
+    /// arm far above or far below it needs no episode to be placed). With no more ranked arms than survivors
+    /// there is no boundary, and the round is the paper's. Never-simulated and pending-only arms are valued as
+    /// under UCB.
+    Boundary,
+    /// Half of each round by the paper's rule (the ⌈k/2⌉ highest upper bounds), the rest by
+    /// [`Rule::Boundary`] among the arms not already chosen.
+    Mixed,
+}
+
+impl Rule {
+    /// Whether this is the paper's rule (left out of a written configuration).
+    pub fn is_paper(&self) -> bool {
+        *self == Rule::Ucb
+    }
 }
 
 impl UcbConfig {
@@ -74,6 +103,7 @@ impl Default for UcbConfig {
             c: std::f64::consts::SQRT_2,
             k: 16,
             lag: 0,
+            rule: Rule::Ucb,
         }
     }
 }
@@ -200,6 +230,77 @@ pub fn choose(arms: &[Arm], k: usize, budget: u32, c: f64) -> Vec<usize> {
         .iter()
         .map(|a| ucb_value_pending(&a.stats, a.pending, a.n_start, budget, c))
         .collect();
+    top_k(arms, &values, k)
+}
+
+/// The values of [`Rule::Boundary`] for `survivors` survivors, or `None` when no more arms are ranked (have a
+/// committed return) than survive: then there is no boundary to place them against.
+pub fn boundary_values(arms: &[Arm], survivors: usize, budget: u32, c: f64) -> Option<Vec<f64>> {
+    let mut ranked: Vec<usize> = (0..arms.len())
+        .filter(|&i| arms[i].stats.n > 0 && arms[i].stats.is_valid())
+        .collect();
+    if survivors == 0 || ranked.len() <= survivors {
+        return None;
+    }
+    let by_mean = |&a: &usize, &b: &usize| {
+        arms[b]
+            .stats
+            .mean
+            .total_cmp(&arms[a].stats.mean)
+            .then(arms[a].id.cmp(&arms[b].id))
+    };
+    ranked.select_nth_unstable_by(survivors, by_mean);
+    let above = ranked[survivors];
+    // The μ-th best is the worst of those before index `survivors`.
+    let last_in = ranked[..survivors]
+        .iter()
+        .copied()
+        .max_by(|a, b| by_mean(a, b))
+        .expect("survivors ≥ 1");
+    let b = 0.5 * (arms[last_in].stats.mean + arms[above].stats.mean);
+    Some(
+        arms.iter()
+            .map(|a| match (a.stats.n, a.pending) {
+                (0, 0) => f64::INFINITY,
+                (0, _) => f64::NEG_INFINITY,
+                (n, p) => {
+                    let log = (f64::from(budget) + a.n_start as f64 + 1.0).ln();
+                    c * (log / (n + p) as f64).sqrt() - (a.stats.mean - b).abs()
+                }
+            })
+            .collect(),
+    )
+}
+
+/// The `k` policies a round of `cfg.rule` simulates (see [`choose`] and [`Rule::Boundary`]).
+pub fn choose_by(arms: &[Arm], cfg: &UcbConfig, survivors: usize, budget: u32) -> Vec<usize> {
+    match cfg.rule {
+        Rule::Ucb => choose(arms, cfg.k, budget, cfg.c),
+        Rule::Boundary => match boundary_values(arms, survivors, budget, cfg.c) {
+            Some(values) => top_k(arms, &values, cfg.k),
+            None => choose(arms, cfg.k, budget, cfg.c),
+        },
+        Rule::Mixed => match boundary_values(arms, survivors, budget, cfg.c) {
+            Some(mut values) => {
+                let mut picked = choose(arms, cfg.k.div_ceil(2), budget, cfg.c);
+                for &i in &picked {
+                    values[i] = f64::NEG_INFINITY;
+                }
+                let rest: Vec<usize> = top_k(arms, &values, cfg.k)
+                    .into_iter()
+                    .filter(|i| !picked.contains(i))
+                    .take(cfg.k - picked.len())
+                    .collect();
+                picked.extend(rest);
+                picked
+            }
+            None => choose(arms, cfg.k, budget, cfg.c),
+        },
+    }
+}
+
+/// Indices of the `k` valid arms of highest `values` (ties: lower id first), best first.
+fn top_k(arms: &[Arm], values: &[f64], k: usize) -> Vec<usize> {
     let mut order: Vec<usize> = (0..arms.len()).filter(|&i| arms[i].stats.is_valid()).collect();
     let better = |&a: &usize, &b: &usize| values[b].total_cmp(&values[a]).then(arms[a].id.cmp(&arms[b].id));
     // Partition out the k best (a total order, so the set is unique), then sort only those.
@@ -227,11 +328,12 @@ pub fn evaluate_generation<T, E>(
     arms: &mut [Arm],
     budget: u32,
     cfg: &UcbConfig,
+    survivors: usize,
     submit: impl FnMut(&[Arm], &[usize]) -> Result<T, E>,
     wait: impl FnMut(T) -> Result<Vec<EpisodeResult>, E>,
     observe: impl FnMut(usize, &EpisodeResult),
 ) -> Result<Spend, E> {
-    evaluate_generation_with(arms, 1, &[], budget, cfg, submit, wait, observe)
+    evaluate_generation_with(arms, 1, &[], budget, cfg, survivors, submit, wait, observe)
 }
 
 /// [`evaluate_generation`] with `first` forced episodes for every never-simulated arm instead of one
@@ -247,6 +349,7 @@ pub fn evaluate_generation_with<T, E>(
     again: &[usize],
     budget: u32,
     cfg: &UcbConfig,
+    survivors: usize,
     mut submit: impl FnMut(&[Arm], &[usize]) -> Result<T, E>,
     mut wait: impl FnMut(T) -> Result<Vec<EpisodeResult>, E>,
     mut observe: impl FnMut(usize, &EpisodeResult),
@@ -295,7 +398,7 @@ pub fn evaluate_generation_with<T, E>(
             let oldest = in_flight.pop_front().expect("more than lag ≥ 0 rounds in flight");
             commit(arms, oldest, &mut spend)?;
         }
-        let picked = choose(arms, cfg.k, budget, cfg.c);
+        let picked = choose_by(arms, cfg, survivors, budget);
         if picked.is_empty() {
             break;
         }

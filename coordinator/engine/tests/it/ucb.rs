@@ -60,6 +60,7 @@ fn a_generation_costs_fresh_plus_t_times_k() {
         c: SQRT_2,
         k: 4,
         lag: 0,
+        ..UcbConfig::default()
     };
     let mut batches: Vec<Vec<usize>> = Vec::new();
     let mut observed: Vec<(usize, f64)> = Vec::new();
@@ -67,6 +68,7 @@ fn a_generation_costs_fresh_plus_t_times_k() {
         &mut arms,
         3,
         &cfg,
+        0,
         |arms, picked| {
             batches.push(picked.to_vec());
             Ok::<_, ()>(picked.iter().map(|&i| result(arms[i].id as f64, 7)).collect())
@@ -105,11 +107,17 @@ fn a_generation_costs_fresh_plus_t_times_k() {
 fn good_policies_get_more_episodes() {
     // Deterministic returns equal to the id: the bandit concentrates on high ids but explores.
     let mut arms: Vec<Arm> = (0..20).map(|i| arm(i, &[])).collect();
-    let cfg = UcbConfig { c: 1.0, k: 2, lag: 0 };
+    let cfg = UcbConfig {
+        c: 1.0,
+        k: 2,
+        lag: 0,
+        ..UcbConfig::default()
+    };
     evaluate_generation(
         &mut arms,
         40,
         &cfg,
+        0,
         |arms, picked| Ok::<_, ()>(picked.iter().map(|&i| result(arms[i].id as f64, 1)).collect()),
         Ok,
         |_, _| {},
@@ -130,6 +138,7 @@ fn an_error_stops_the_generation() {
         &mut arms,
         5,
         &UcbConfig::default(),
+        0,
         |_, _| {
             calls += 1;
             if calls == 2 {
@@ -160,7 +169,12 @@ fn pipelined(lag: u32, budget: u32) -> Pipelined {
     // 4 parents with returns, 6 offspring without; returns favour high ids but are noisy in the episode index.
     let mut arms: Vec<Arm> = (0..4).map(|i| arm(i, &[i as f64])).collect();
     arms.extend((4..10).map(|i| arm(i, &[])));
-    let cfg = UcbConfig { c: SQRT_2, k: 3, lag };
+    let cfg = UcbConfig {
+        c: SQRT_2,
+        k: 3,
+        lag,
+        ..UcbConfig::default()
+    };
     let mut rounds: Vec<Vec<(usize, u64)>> = Vec::new();
     let mut depth = Vec::new();
     let mut waiting = 0usize;
@@ -171,6 +185,7 @@ fn pipelined(lag: u32, budget: u32) -> Pipelined {
         &mut arms,
         budget,
         &cfg,
+        0,
         |arms, picked| {
             let round: Vec<(usize, u64)> = picked.iter().map(|&i| (i, arms[i].next_episode())).collect();
             rounds.push(round.clone());
@@ -251,4 +266,75 @@ fn virtual_visits_count_in_n_but_not_in_the_mean() {
         vec![4, 5, 6, 7, 8, 9]
     );
     assert!(p.rounds[1].iter().all(|&(i, _)| i < 4), "{:?}", p.rounds[1]);
+}
+
+#[test]
+fn the_boundary_rule_simulates_the_policies_nearest_the_survival_boundary() {
+    use gprl_engine::eval::ucb::{Rule, boundary_values, choose_by};
+    let arm = |id, xs: &[f64]| {
+        let stats = ReturnStats::of(xs);
+        Arm {
+            id,
+            stats,
+            n_start: stats.n,
+            pending: 0,
+        }
+    };
+    // Means 10, 8, 6, 4, 2 with two survivors: the boundary is 7, midway between the 2nd (8) and 3rd (6).
+    let arms: Vec<Arm> = [10.0, 8.0, 6.0, 4.0, 2.0]
+        .iter()
+        .enumerate()
+        .map(|(i, &x)| arm(i as u64, &[x]))
+        .collect();
+    let cfg = UcbConfig {
+        c: 0.0,
+        k: 2,
+        rule: Rule::Boundary,
+        ..UcbConfig::default()
+    };
+    // With c = 0 a value is minus the distance to the boundary: 8 and 6 (1 away) before 10 and 4 (3 away).
+    assert_eq!(choose_by(&arms, &cfg, 2, 1), vec![1, 2]);
+    let values = boundary_values(&arms, 2, 1, 0.0).unwrap();
+    assert_eq!(values, vec![-3.0, -1.0, -1.0, -3.0, -5.0]);
+    // The paper's rule picks the highest means instead.
+    let paper = UcbConfig {
+        rule: Rule::Ucb,
+        ..cfg.clone()
+    };
+    assert_eq!(choose_by(&arms, &paper, 2, 1), vec![0, 1]);
+    // A wide confidence interval keeps a far arm in play: one return against the others' many.
+    let mut arms = arms;
+    for a in &mut arms[1..] {
+        for _ in 0..99 {
+            a.stats.push(a.stats.mean);
+        }
+        a.n_start = a.stats.n;
+    }
+    let wide = UcbConfig { c: 10.0, ..cfg.clone() };
+    assert_eq!(
+        choose_by(&arms, &wide, 2, 1)[0],
+        0,
+        "the once-played arm is the least sure"
+    );
+    // Mixed: the highest upper bound first (with c = 0, the best mean), then the nearest the boundary.
+    let mixed = UcbConfig {
+        rule: Rule::Mixed,
+        k: 3,
+        ..cfg.clone()
+    };
+    let first = choose_by(
+        &arms[..],
+        &UcbConfig {
+            c: 0.0,
+            ..mixed.clone()
+        },
+        2,
+        1,
+    );
+    assert_eq!(first.len(), 3);
+    assert_eq!(first[..2], [0, 1], "⌈3/2⌉ = 2 by UCB: the two best means");
+    assert_eq!(first[2], 2, "then the nearest the boundary not yet chosen");
+    // No more ranked arms than survivors: no boundary, the paper's round.
+    assert!(boundary_values(&arms[..2], 2, 1, 0.0).is_none());
+    assert_eq!(choose_by(&arms[..2], &cfg, 2, 1), choose(&arms[..2], 2, 1, 0.0));
 }
