@@ -111,21 +111,19 @@ pub struct PythonArgs {
 pub fn evaluator_options(args: &EvaluatorArgs, token_dir: Option<&Path>) -> Result<EvaluatorOptions> {
     let d = &args.distributed;
     let python = python_options(&d.python, d.listen.is_none())?;
-    let distributed = match &d.listen {
+    let mut cluster = match &d.listen {
         None if python.is_some() => {
             // Only the coordinator's own Python processes (and --local-workers, if given): no server at all.
             let mut cluster = ClusterOptions::unlistening();
             cluster.local_workers = d.local_workers.unwrap_or(0);
-            cluster.no_worker_timeout = worker_wait(d.worker_wait)?;
-            cluster.test_envs = d.test_envs;
-            Some(DistributedOptions {
-                cluster,
-                port_file: d.port_file.clone(),
-                events: None,
-                python,
-            })
+            cluster
         }
-        None => None,
+        None => {
+            return Ok(EvaluatorOptions {
+                threads: args.threads,
+                distributed: None,
+            });
+        }
         Some(listen) => {
             let mut cluster = ClusterOptions::listening(parse_addr("--listen", listen)?);
             if d.heartbeat_ms < 20 {
@@ -175,19 +173,19 @@ pub fn evaluator_options(args: &EvaluatorArgs, token_dir: Option<&Path>) -> Resu
                         .context("--credential-key")
                 })
                 .transpose()?;
-            cluster.no_worker_timeout = worker_wait(d.worker_wait)?;
-            cluster.test_envs = d.test_envs;
-            Some(DistributedOptions {
-                cluster,
-                port_file: d.port_file.clone(),
-                events: None,
-                python,
-            })
+            cluster
         }
     };
+    cluster.no_worker_timeout = worker_wait(d.worker_wait)?;
+    cluster.test_envs = d.test_envs;
     Ok(EvaluatorOptions {
         threads: args.threads,
-        distributed,
+        distributed: Some(DistributedOptions {
+            cluster,
+            port_file: d.port_file.clone(),
+            events: None,
+            python,
+        }),
     })
 }
 
