@@ -183,8 +183,7 @@ pub fn ucb_value(stats: &ReturnStats, n_start: u64, budget: u32, c: f64) -> f64 
     if stats.n == 0 {
         return f64::INFINITY;
     }
-    let log = (f64::from(budget) + n_start as f64 + 1.0).ln();
-    stats.mean + c * (log / stats.n as f64).sqrt()
+    stats.mean + confidence_width(stats.n, n_start, budget, c)
 }
 
 /// The UCB value of an arm with `pending` episodes in flight (virtual visits): they count in n, not in the
@@ -194,11 +193,14 @@ pub fn ucb_value_pending(stats: &ReturnStats, pending: u64, n_start: u64, budget
     match (stats.n, pending) {
         (0, 0) => f64::INFINITY,
         (0, _) => f64::NEG_INFINITY,
-        (n, p) => {
-            let log = (f64::from(budget) + n_start as f64 + 1.0).ln();
-            stats.mean + c * (log / (n + p) as f64).sqrt()
-        }
+        (n, p) => stats.mean + confidence_width(n + p, n_start, budget, c),
     }
+}
+
+/// The exploration term of the bandit's values, `c·sqrt(ln(T + n' + 1) / n)`, for an arm counted `n` times.
+fn confidence_width(n: u64, n_start: u64, budget: u32, c: f64) -> f64 {
+    let log = (f64::from(budget) + n_start as f64 + 1.0).ln();
+    c * (log / n as f64).sqrt()
 }
 
 /// One policy as the bandit sees it.
@@ -263,10 +265,7 @@ pub fn boundary_values(arms: &[Arm], survivors: usize, budget: u32, c: f64) -> O
             .map(|a| match (a.stats.n, a.pending) {
                 (0, 0) => f64::INFINITY,
                 (0, _) => f64::NEG_INFINITY,
-                (n, p) => {
-                    let log = (f64::from(budget) + a.n_start as f64 + 1.0).ln();
-                    c * (log / (n + p) as f64).sqrt() - (a.stats.mean - b).abs()
-                }
+                (n, p) => confidence_width(n + p, a.n_start, budget, c) - (a.stats.mean - b).abs(),
             })
             .collect(),
     )
