@@ -572,14 +572,27 @@ impl<G: Genome, S: Search<G>> Engine<G, S> {
             spend.add(tuning);
             pool.extend(tuned);
         }
+        // The survival's scores, before the invalid leave: a tuned offspring (past the arms) began this generation
+        // with no return.
+        let survival = self.cfg.ucb.survival;
+        let scores: Vec<f64> = pool
+            .iter()
+            .enumerate()
+            .map(|(i, m)| {
+                let n_start = arms.get(i).map_or(0, |a| a.n_start);
+                survival.score(&m.stats, n_start, budget, self.cfg.ucb.c)
+            })
+            .collect();
         // Invalid policies leave here, in id order as the rest stays: with none, the search sees what it always did.
-        let (valid, invalid): (Vec<_>, Vec<_>) = pool.into_iter().partition(Individual::is_valid);
+        let (valid, invalid): (Vec<_>, Vec<_>) = pool.into_iter().zip(scores).partition(|(m, _)| m.is_valid());
+        let (valid, scores): (Vec<_>, Vec<f64>) = valid.into_iter().unzip();
+        let invalid: Vec<Individual<G>> = invalid.into_iter().map(|(m, _)| m).collect();
         let rejected = invalid.iter().map(|m| m.stats.rejected).fold(0u64, u64::saturating_add);
         if !invalid.is_empty() {
             let ids: Vec<u64> = invalid.iter().map(|m| m.id).collect();
             tracing::debug!(generation = g, ?ids, rejected, "invalid policies dropped");
         }
-        search.tell(valid, &mut rng);
+        search.tell(valid, &scores, &mut rng);
         if search.members().is_empty() {
             return Err(RunError::NoValidPolicy {
                 generation: g,

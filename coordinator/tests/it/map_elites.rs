@@ -448,7 +448,8 @@ fn mutations_keep_programs_valid_for_both_genomes() {
             }
             assert_eq!(kids.len(), cfg.evolution.lambda);
             let pool = search.pool(kids);
-            search.tell(pool, &mut rng);
+            let means: Vec<f64> = pool.iter().map(|m| m.stats.mean).collect();
+            search.tell(pool, &means, &mut rng);
             assert!(search.members().len() <= 100 * 10);
         }
     }

@@ -1,6 +1,7 @@
 //! `gprl train --episodes N` through the real binary: the run gets the generations its budget buys, says so in
 //! `config.toml` and `run.json`, spends no more than N, and the flag refuses what it cannot mean; with the budget's
-//! final phase, `[validation] population` and `[evaluation] common_seeds` on, remote workers give the embedded run.
+//! final phase, `[validation] population`, `[evaluation] common_seeds` and the authors' code's variation on, remote
+//! workers give the embedded run.
 
 use std::process::Command;
 
@@ -57,8 +58,10 @@ fn episodes_buys_generations_and_run_json_shows_the_spend() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
-/// A budgeted CartPole-v1 run with every mechanism of the budget's final phase and the paired seeds on.
-const EVERYTHING_ON: &str = "seed = 5\n[env]\nid = \"CartPole-v1\"\n[evolution]\nmu = 16\nlambda = 16\n[ucb]\nk = 8\n\
+/// A budgeted CartPole-v1 run with every mechanism of the budget's final phase, the paired seeds and the authors'
+/// code's variation (random mating, point mutation, relative constant noise) on.
+const EVERYTHING_ON: &str = "seed = 5\n[env]\nid = \"CartPole-v1\"\n[evolution]\nmu = 16\nlambda = 16\nmating = \"random\"\n\
+[tree]\np_const_mutation = 0.2\np_point_mutation = 0.32\nconst_sigma = 0.1\nconst_noise = \"relative_all\"\n[ucb]\nk = 8\nsurvival = \"upper_bound\"\n\
 [schedule]\nlast = 4\nsteps = []\n[test]\nepisodes = 40\n[budget]\nepisodes = 1200\nfinalists = 3\n\
 [validation]\nepisodes = 20\npopulation = true\n[evaluation]\ncommon_seeds = true\n";
 

@@ -49,6 +49,39 @@ pub struct UcbConfig {
     /// Which policies a round simulates ([`Rule`]; the paper's UCB when left out, and then not written).
     #[serde(skip_serializing_if = "Rule::is_paper")]
     pub rule: Rule,
+    /// What the survival's score objective ranks a policy by ([`Survival`]; its mean when left out, and then not
+    /// written).
+    #[serde(skip_serializing_if = "Survival::is_paper")]
+    pub survival: Survival,
+}
+
+/// The score a generation's survival ranks its policies by (NSGA-II's first objective, linear GP's
+/// tournaments).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Survival {
+    /// The mean return (the paper's text: "score").
+    #[default]
+    Mean,
+    /// The authors' code: the UCB value at the generation's end, `mean + c·sqrt(ln(T + n' + 1) / n)`
+    /// ([`ucb_value`]), so a policy with few episodes gets the benefit of the doubt.
+    UpperBound,
+}
+
+impl Survival {
+    /// Whether this is the paper's (left out of a written configuration).
+    pub fn is_paper(&self) -> bool {
+        *self == Survival::Mean
+    }
+
+    /// The score of a policy with `stats` after a generation of budget `budget` that it began with `n_start`
+    /// returns.
+    pub fn score(self, stats: &ReturnStats, n_start: u64, budget: u32, c: f64) -> f64 {
+        match self {
+            Survival::Mean => stats.mean,
+            Survival::UpperBound => ucb_value(stats, n_start, budget, c),
+        }
+    }
 }
 
 /// How a round chooses its `k` policies.
@@ -104,6 +137,7 @@ impl Default for UcbConfig {
             k: 16,
             lag: 0,
             rule: Rule::Ucb,
+            survival: Survival::Mean,
         }
     }
 }

@@ -348,10 +348,11 @@ impl<G: Genome> Search<G> for MapElites<G> {
             .collect()
     }
 
-    fn tell(&mut self, evaluated: Vec<Individual<G>>, rng: &mut PortableRng) {
+    fn tell(&mut self, evaluated: Vec<Individual<G>>, scores: &[f64], rng: &mut PortableRng) {
         self.heads.clear();
         match &mut self.nsga {
-            Some(pass) => pass.tell(evaluated, rng),
+            Some(pass) => pass.tell(evaluated, scores, rng),
+            // The archive keeps each cell's best by mean: an upper bound would let one lucky episode hold a cell.
             None => self.archive = place(&self.cfg.features, self.cfg.cell_capacity, evaluated),
         }
         self.told = Some(self.told.map_or(0, |g| g + 1));

@@ -60,6 +60,26 @@ pub enum Selection {
 /// The paper's tournament size for linear GP.
 pub const DEFAULT_TOURNAMENT_SIZE: usize = 5;
 
+/// How NSGA-II chooses the parents of its offspring.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Mating {
+    /// The paper's "non-dominated sorting tournament selection": λ binary tournaments on (rank, crowding)
+    /// (DEAP's `selTournamentDCD`) fill the pool `varOr` draws from.
+    #[default]
+    Tournament,
+    /// The authors' code: `varOr` draws from the parents themselves, uniformly; selection pressure comes from
+    /// survival alone.
+    Random,
+}
+
+impl Mating {
+    /// Whether this is the paper's (left out of a written configuration).
+    pub fn is_paper(&self) -> bool {
+        *self == Mating::Tournament
+    }
+}
+
 /// The `[evolution]` section: a (μ+λ) search with DEAP's `varOr` variation.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -78,6 +98,10 @@ pub struct EvolutionConfig {
     pub selection: Selection,
     /// Contestants per tournament when `selection = "tournament"` (5).
     pub tournament_size: usize,
+    /// How `selection = "nsga2"` chooses the parents of its offspring ([`Mating`]; the paper's tournaments when
+    /// left out, and then not written).
+    #[serde(skip_serializing_if = "Mating::is_paper")]
+    pub mating: Mating,
 }
 
 impl EvolutionConfig {
@@ -155,6 +179,7 @@ impl Default for EvolutionConfig {
             p_mutation: 0.9,
             selection: Selection::Nsga2,
             tournament_size: DEFAULT_TOURNAMENT_SIZE,
+            mating: Mating::Tournament,
         }
     }
 }
@@ -175,11 +200,12 @@ pub trait Search<G: Genome>: Clone + Send {
     fn offspring(&self, breeding: &Breeding<'_, G>, rng: &mut PortableRng) -> Vec<G>;
     /// The individuals the bandit evaluates this generation, given the new ones (which it takes).
     fn pool(&mut self, new: Vec<Individual<G>>) -> Vec<Individual<G>>;
-    /// The evaluated pool, with its returns: the search keeps what it wants. The engine has already dropped the
+    /// The evaluated pool, with its returns: the search keeps what it wants, ranking each member by its score in
+    /// `scores` (one per member: its mean, or what `[ucb] survival` says). The engine has already dropped the
     /// invalid individuals (a rejected return, see [`crate::eval::ucb`]), so every statistic it gets is finite; the pool
     /// may then be smaller than [`Search::pool`] returned, even empty. A selection that draws at random (the
     /// tournaments of [`tournament`]) draws from `rng`, the generation's stream, which the checkpoint saves.
-    fn tell(&mut self, evaluated: Vec<Individual<G>>, rng: &mut PortableRng);
+    fn tell(&mut self, evaluated: Vec<Individual<G>>, scores: &[f64], rng: &mut PortableRng);
     /// What the search holds now, by increasing id.
     fn members(&self) -> &[Individual<G>];
     /// The search restored from checkpointed members.

@@ -1,12 +1,12 @@
 //! (μ+λ) NSGA-II, the paper's search: μ random policies at generation 0; then λ offspring a generation by
-//! binary tournaments on (rank, crowding) and DEAP's `varOr` (crossover with probability `p_crossover`, else
+//! binary tournaments on (rank, crowding) (or, as the authors' code, none: [`Mating::Random`]) and DEAP's `varOr` (crossover with probability `p_crossover`, else
 //! mutation with `p_mutation`, else a copy); parents and offspring are evaluated together, and NSGA-II
 //! selection on (mean return, −complexity) keeps μ.
 
 use gprl_core::rng::PortableRng;
 
-use super::EvolutionConfig;
 use super::{Breeding, Search, vary};
+use super::{EvolutionConfig, Mating};
 use crate::genome::Genome;
 use crate::population::{Individual, objectives};
 use crate::search::select;
@@ -42,11 +42,17 @@ impl<G: Genome> Search<G> for MuPlusLambda<G> {
     fn offspring(&self, b: &Breeding<'_, G>, rng: &mut PortableRng) -> Vec<G> {
         let e = &self.cfg;
         let parents = &self.population;
-        let ranking = select::rank(&objectives(parents));
-        let mating: Vec<&G> = select::tournament_dcd(&ranking, e.lambda, rng)
-            .into_iter()
-            .map(|i| &parents[i].genome)
-            .collect();
+        let mating: Vec<&G> = match e.mating {
+            Mating::Tournament => {
+                let ranking = select::rank(&objectives(parents));
+                select::tournament_dcd(&ranking, e.lambda, rng)
+                    .into_iter()
+                    .map(|i| &parents[i].genome)
+                    .collect()
+            }
+            // No draw here: `vary` draws from the parents as DEAP's `varOr` does from the population.
+            Mating::Random => parents.iter().map(|m| &m.genome).collect(),
+        };
         vary(&mating, b, e, rng)
     }
 
@@ -56,9 +62,14 @@ impl<G: Genome> Search<G> for MuPlusLambda<G> {
         pool
     }
 
-    fn tell(&mut self, evaluated: Vec<Individual<G>>, _rng: &mut PortableRng) {
+    fn tell(&mut self, evaluated: Vec<Individual<G>>, scores: &[f64], _rng: &mut PortableRng) {
         // NSGA-II's selection is deterministic: it draws nothing (so tree runs keep their results).
-        let keep = select::select(&objectives(&evaluated), self.cfg.mu);
+        let points: Vec<[f64; 2]> = evaluated
+            .iter()
+            .zip(scores)
+            .map(|(m, &score)| [score, -f64::from(m.complexity)])
+            .collect();
+        let keep = select::select(&points, self.cfg.mu);
         let mut slots: Vec<Option<Individual<G>>> = evaluated.into_iter().map(Some).collect();
         self.population = keep.into_iter().filter_map(|i| slots[i].take()).collect();
     }

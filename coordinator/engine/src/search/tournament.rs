@@ -81,9 +81,8 @@ impl<G: Genome> Search<G> for MuPlusLambdaTournament<G> {
         pool
     }
 
-    fn tell(&mut self, evaluated: Vec<Individual<G>>, rng: &mut PortableRng) {
-        let means: Vec<f64> = evaluated.iter().map(|m| m.stats.mean).collect();
-        let keep = select(&means, self.cfg.mu, self.cfg.tournament_size, rng);
+    fn tell(&mut self, evaluated: Vec<Individual<G>>, scores: &[f64], rng: &mut PortableRng) {
+        let keep = select(scores, self.cfg.mu, self.cfg.tournament_size, rng);
         let mut slots: Vec<Option<Individual<G>>> = evaluated.into_iter().map(Some).collect();
         // `keep` is increasing and the pool is by increasing id, so the population stays by increasing id.
         self.population = keep.into_iter().filter_map(|i| slots[i].take()).collect();

@@ -305,3 +305,46 @@ fn env_implementation_defaults_to_auto_and_rejects_unknown_names() {
         other => panic!("expected an env.implementation error, got {other:?}"),
     }
 }
+
+#[test]
+fn the_authors_code_variation_is_three_keys_away_and_off_leaves_the_written_config_unchanged() {
+    use gprl_engine::eval::ucb::Survival;
+    use gprl_engine::genome::tree::ConstNoise;
+    use gprl_engine::search::Mating;
+    let paper = build(Some("Pendulum-v1"), "").unwrap();
+    assert_eq!(
+        (
+            paper.evolution.mating,
+            paper.ucb.survival,
+            paper.tree.const_noise,
+            paper.tree.p_point_mutation
+        ),
+        (Mating::Tournament, Survival::Mean, ConstNoise::Absolute, 0.0)
+    );
+    let written = toml::to_string(&paper).unwrap();
+    for key in ["mating", "survival", "const_noise", "p_point_mutation"] {
+        assert!(!written.contains(key), "{key} is written while off:\n{written}");
+    }
+    let code = build(
+        Some("Pendulum-v1"),
+        "[evolution]\nmating = \"random\"\n[ucb]\nsurvival = \"upper_bound\"\n\
+         [tree]\np_const_mutation = 0.2\np_point_mutation = 0.32\nconst_sigma = 0.1\nconst_noise = \"relative_all\"\n",
+    )
+    .unwrap();
+    assert_eq!(
+        (
+            code.evolution.mating,
+            code.ucb.survival,
+            code.tree.const_noise,
+            code.tree.p_point_mutation
+        ),
+        (Mating::Random, Survival::UpperBound, ConstNoise::RelativeAll, 0.32)
+    );
+    // Written, it reads back the same.
+    let again: RunConfig = toml::from_str(&toml::to_string(&code).unwrap()).unwrap();
+    assert_eq!(again, code);
+    let err = cartpole_error("[tree]\np_const_mutation = 0.8\np_point_mutation = 0.3\n");
+    assert!(err.contains("p_const_mutation + p_point_mutation"), "{err}");
+    let err = cartpole_error("[evolution]\nmating = \"roulette\"\n");
+    assert!(err.contains("mating") || err.contains("roulette"), "{err}");
+}

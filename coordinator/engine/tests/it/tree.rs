@@ -5,7 +5,7 @@
 use gprl_core::bytecode::{ActionKind, Limits, Program, Vm};
 use gprl_core::rng::{PortableRng, below, rng_from_seed, uniform};
 use gprl_engine::genome::tree::init::{Method, generate};
-use gprl_engine::genome::tree::{FunctionSet, Node, Team, Tree, TreeConfig, variation};
+use gprl_engine::genome::tree::{ConstNoise, FunctionSet, Node, Team, Tree, TreeConfig, variation};
 use proptest::prelude::*;
 
 /// Same f64 bit for bit; any NaN equals any NaN (payloads are not part of the semantics).
@@ -171,6 +171,136 @@ fn constant_mutation_moves_exactly_one_constant() {
         .filter(|_| variation::mutate_tree(&plain, 2, &cfg, &mut rng) != plain)
         .count();
     assert!(changed > 25, "{changed}");
+}
+
+#[test]
+fn relative_constant_noise_moves_every_constant_by_its_own_scale() {
+    let cfg = TreeConfig {
+        p_const_mutation: 1.0,
+        const_sigma: 0.1,
+        const_noise: ConstNoise::RelativeAll,
+        ..TreeConfig::default()
+    };
+    let tree: Tree = "add(mul(3.0, x0), sub(0.0, if(x1, -200.0, 1e-3)))".parse().unwrap();
+    let consts = |t: &Tree| -> Vec<f64> {
+        t.nodes()
+            .iter()
+            .filter_map(|n| if let Node::Const(c) = n { Some(*c) } else { None })
+            .collect()
+    };
+    let before = consts(&tree);
+    let mut rng = rng_from_seed(11);
+    let mut largest_step = vec![0.0f64; before.len()];
+    for _ in 0..300 {
+        let child = variation::mutate_tree(&tree, 2, &cfg, &mut rng);
+        // Same shape: only the constants' values move.
+        assert_eq!(child.len(), tree.len());
+        for (a, b) in tree.nodes().iter().zip(child.nodes()) {
+            assert_eq!(std::mem::discriminant(a), std::mem::discriminant(b), "{child}");
+        }
+        let after = consts(&child);
+        for (k, (b, a)) in before.iter().zip(&after).enumerate() {
+            if *b == 0.0 {
+                assert_eq!(*a, 0.0, "a constant of 0 has no scale and stays");
+            } else {
+                assert_ne!(a, b, "every constant moves: {child}");
+                largest_step[k] = largest_step[k].max((a - b).abs() / b.abs());
+            }
+        }
+    }
+    // Steps are relative: about 0.1·|v| each (a largest of 300 draws beyond 0.6·|v| is a 6-sigma event).
+    for (k, step) in largest_step.iter().enumerate() {
+        if before[k] != 0.0 {
+            assert!(
+                (0.15..0.6).contains(step),
+                "constant {} moved by at most {step}·|v|",
+                before[k]
+            );
+        }
+    }
+}
+
+#[test]
+fn point_mutation_replaces_one_node_by_one_of_the_same_arity() {
+    let cfg = TreeConfig {
+        function_set: FunctionSet::Extended,
+        p_const_mutation: 0.0,
+        p_point_mutation: 1.0,
+        ..TreeConfig::default()
+    };
+    let tree: Tree = "add(mul(3.0, x0), if(sin(x1), exp(x2), div(x0, 2.5)))".parse().unwrap();
+    let mut rng = rng_from_seed(12);
+    let mut changed_at = vec![0u32; tree.len()];
+    for _ in 0..2000 {
+        let child = variation::mutate_tree(&tree, 3, &cfg, &mut rng);
+        assert_eq!(child.len(), tree.len(), "{child}");
+        let diffs: Vec<usize> = (0..tree.len())
+            .filter(|&i| tree.nodes()[i] != child.nodes()[i])
+            .collect();
+        assert!(diffs.len() <= 1, "{tree} -> {child}");
+        for &i in &diffs {
+            assert_eq!(tree.nodes()[i].arity(), child.nodes()[i].arity(), "{tree} -> {child}");
+            changed_at[i] += 1;
+        }
+    }
+    assert_eq!(
+        changed_at[0], 0,
+        "the root is never replaced (DEAP's mutNodeReplacement)"
+    );
+    // Every other node is reached; `if` (the only function of arity 3) can only be replaced by itself.
+    for (i, n) in tree.nodes().iter().enumerate().skip(1) {
+        if *n == Node::If {
+            assert_eq!(changed_at[i], 0);
+        } else {
+            assert!(changed_at[i] > 20, "node {i} ({n:?}) changed {} times", changed_at[i]);
+        }
+    }
+    // A tree of one node has no non-root node: subtree mutation instead, which (mostly) changes it.
+    let single: Tree = "x0".parse().unwrap();
+    let changed = (0..50)
+        .filter(|_| variation::mutate_tree(&single, 3, &cfg, &mut rng) != single)
+        .count();
+    assert!(changed > 25, "{changed}");
+}
+
+#[test]
+fn the_mutation_mix_splits_one_draw_between_the_three_operators() {
+    let cfg = TreeConfig {
+        p_const_mutation: 0.2,
+        p_point_mutation: 0.32,
+        ..TreeConfig::default()
+    };
+    // Two constants in distinct places: a constant mutation changes one constant and nothing else; a point
+    // mutation changes one node and keeps the length; anything else here is a subtree mutation.
+    let tree: Tree = "add(mul(3.0, x0), sub(x1, -7.5))".parse().unwrap();
+    let mut rng = rng_from_seed(13);
+    let (mut constant, mut point, mut other) = (0u32, 0u32, 0u32);
+    let n = 5000;
+    for _ in 0..n {
+        let child = variation::mutate_tree(&tree, 2, &cfg, &mut rng);
+        let diffs: Vec<usize> = if child.len() == tree.len() {
+            (0..tree.len())
+                .filter(|&i| tree.nodes()[i] != child.nodes()[i])
+                .collect()
+        } else {
+            vec![usize::MAX, usize::MAX]
+        };
+        let only_a_constant_moved = diffs.len() == 1
+            && matches!((tree.nodes()[diffs[0]], child.nodes()[diffs[0]]), (Node::Const(a), Node::Const(b)) if (a - b).abs() < 5.0);
+        if only_a_constant_moved {
+            constant += 1;
+        } else if diffs.len() == 1 && tree.nodes()[diffs[0]].arity() == child.nodes()[diffs[0]].arity() {
+            point += 1;
+        } else {
+            other += 1;
+        }
+    }
+    // A point mutation may draw a fresh constant close to the old one, or a subtree mutation may look like
+    // either; the shares are the probabilities to within a few points.
+    let share = |k: u32| f64::from(k) / f64::from(n);
+    assert!((share(constant) - 0.2).abs() < 0.04, "constant {}", share(constant));
+    assert!((share(point) - 0.32).abs() < 0.06, "point {}", share(point));
+    assert!((share(other) - 0.48).abs() < 0.08, "subtree {}", share(other));
 }
 
 #[test]
@@ -402,4 +532,31 @@ fn config_defaults_follow_the_authors_code_and_bad_values_are_named() {
         },
         "p_const_mutation",
     );
+    check(
+        TreeConfig {
+            p_point_mutation: -0.1,
+            ..d
+        },
+        "p_point_mutation",
+    );
+    check(
+        TreeConfig {
+            p_const_mutation: 0.7,
+            p_point_mutation: 0.4,
+            ..d
+        },
+        "p_const_mutation + p_point_mutation",
+    );
+    // The options off are not written, so configurations written before them read the same.
+    let written = toml::to_string(&d).unwrap();
+    assert!(
+        !written.contains("p_point_mutation") && !written.contains("const_noise"),
+        "{written}"
+    );
+    let code: TreeConfig = toml::from_str("p_point_mutation = 0.32\nconst_noise = \"relative_all\"").unwrap();
+    assert_eq!(
+        (code.p_point_mutation, code.const_noise),
+        (0.32, ConstNoise::RelativeAll)
+    );
+    assert!(toml::from_str::<TreeConfig>("const_noise = \"relative\"").is_err());
 }

@@ -3,7 +3,9 @@
 use std::f64::consts::SQRT_2;
 
 use gprl_engine::eval::EpisodeResult;
-use gprl_engine::eval::ucb::{Arm, ReturnStats, UcbConfig, choose, evaluate_generation, ucb_value, ucb_value_pending};
+use gprl_engine::eval::ucb::{
+    Arm, ReturnStats, Survival, UcbConfig, choose, evaluate_generation, ucb_value, ucb_value_pending,
+};
 
 /// An episode that returned `r` in `steps` steps, with descriptor `[r]`.
 fn result(r: f64, steps: u64) -> EpisodeResult {
@@ -32,6 +34,25 @@ fn value_follows_the_formula() {
     assert!((ucb_value(&s, 2, 5, SQRT_2) - want).abs() < 1e-12);
     assert_eq!(ucb_value(&ReturnStats::default(), 0, 5, SQRT_2), f64::INFINITY);
     assert_eq!(ucb_value(&s, 2, 5, 0.0), 11.0);
+}
+
+#[test]
+fn survival_scores_are_the_mean_or_the_upper_bound() {
+    let s = ReturnStats::of(&[10.0, 12.0]);
+    assert_eq!(Survival::Mean.score(&s, 2, 5, SQRT_2), 11.0);
+    assert_eq!(
+        Survival::UpperBound.score(&s, 2, 5, SQRT_2),
+        ucb_value(&s, 2, 5, SQRT_2)
+    );
+    // A one-episode offspring gets the larger benefit of the doubt.
+    let fresh = ReturnStats::of(&[11.0]);
+    assert!(Survival::UpperBound.score(&fresh, 0, 5, SQRT_2) > Survival::UpperBound.score(&s, 2, 5, SQRT_2));
+    // The paper's is left out of a written section, the code's is written and read back.
+    let paper = toml::to_string(&UcbConfig::default()).unwrap();
+    assert!(!paper.contains("survival"), "{paper}");
+    let code: UcbConfig = toml::from_str("survival = \"upper_bound\"").unwrap();
+    assert_eq!(code.survival, Survival::UpperBound);
+    assert!(toml::from_str::<UcbConfig>("survival = \"ucb\"").is_err());
 }
 
 #[test]

@@ -83,6 +83,40 @@ pub struct TreeConfig {
     pub const_sigma: f64,
     /// Probability that a mutation perturbs a constant rather than replacing a subtree (0.3).
     pub p_const_mutation: f64,
+    /// Probability that a mutation replaces one node by another of the same arity (DEAP's
+    /// `mutNodeReplacement`) rather than replacing a subtree (0: the paper's text; the authors' code: 0.32).
+    /// Left out of a written configuration when 0.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub p_point_mutation: f64,
+    /// How constant mutation draws its noise ([`ConstNoise`]; absolute when left out, and then not written).
+    #[serde(skip_serializing_if = "ConstNoise::is_paper")]
+    pub const_noise: ConstNoise,
+}
+
+/// The noise constant mutation adds, and to how many constants.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ConstNoise {
+    /// `N(0, const_sigma)` added to one uniformly chosen constant (the paper's text: "Gaussian noise to one
+    /// ephemeral constant").
+    #[default]
+    Absolute,
+    /// The authors' code (`ephemeral_mut` with `mode = "all"`): every constant `v` of the tree moves by
+    /// `N(0, const_sigma·|v|)`, a step relative to its own size (their `const_sigma` is 0.1), so small gains
+    /// move by small steps and a constant of 0 stays.
+    RelativeAll,
+}
+
+impl ConstNoise {
+    /// Whether this is the paper's (left out of a written configuration).
+    pub fn is_paper(&self) -> bool {
+        *self == ConstNoise::Absolute
+    }
+}
+
+/// Serde's skip test for probabilities that are off.
+fn is_zero(p: &f64) -> bool {
+    *p == 0.0
 }
 
 /// Default `const_sigma`. The paper does not give it; DEAP's peer setup used 0.1 for constants in [−1, 1]
@@ -105,6 +139,8 @@ impl Default for TreeConfig {
             const_max: 20.0,
             const_sigma: DEFAULT_CONST_SIGMA,
             p_const_mutation: 0.3,
+            p_point_mutation: 0.0,
+            const_noise: ConstNoise::Absolute,
         }
     }
 }
@@ -149,6 +185,16 @@ pub enum TreeConfigError {
         value: f64,
         /// Further requirement, if any.
         extra: &'static str,
+    },
+    /// Constant and point mutation together above 1.
+    #[error(
+        "p_const_mutation + p_point_mutation must be at most 1 (the rest is subtree mutation): {p_const} + {p_point}"
+    )]
+    MutationMix {
+        /// `p_const_mutation`.
+        p_const: f64,
+        /// `p_point_mutation`.
+        p_point: f64,
     },
     /// A probability outside [0, 1].
     #[error("{field} = {value} is not a probability in [0, 1]")]
@@ -215,10 +261,18 @@ impl TreeConfig {
                 extra: " and non-negative",
             });
         }
-        if !(0.0..=1.0).contains(&self.p_const_mutation) {
-            return Err(TreeConfigError::NotProbability {
-                field: "p_const_mutation",
-                value: self.p_const_mutation,
+        for (field, value) in [
+            ("p_const_mutation", self.p_const_mutation),
+            ("p_point_mutation", self.p_point_mutation),
+        ] {
+            if !(0.0..=1.0).contains(&value) {
+                return Err(TreeConfigError::NotProbability { field, value });
+            }
+        }
+        if self.p_const_mutation + self.p_point_mutation > 1.0 + 1e-12 {
+            return Err(TreeConfigError::MutationMix {
+                p_const: self.p_const_mutation,
+                p_point: self.p_point_mutation,
             });
         }
         Ok(())
