@@ -1,7 +1,8 @@
 //! (μ+λ) NSGA-II, the paper's search: μ random policies at generation 0; then λ offspring a generation by
-//! binary tournaments on (rank, crowding) (or, as the authors' code, none: [`Mating::Random`]) and DEAP's `varOr` (crossover with probability `p_crossover`, else
-//! mutation with `p_mutation`, else a copy); parents and offspring are evaluated together, and NSGA-II
-//! selection on (mean return, −complexity) keeps μ.
+//! binary tournaments on (rank, crowding) (none in the authors' code: [`Mating::Random`]) and DEAP's `varOr`
+//! (crossover with probability `p_crossover`, else mutation with `p_mutation`, else a copy); parents and
+//! offspring are evaluated together, and NSGA-II selection on (score, −complexity) keeps μ, the score being the
+//! mean return or, as `[ucb] survival` says, its upper bound.
 
 use gprl_core::rng::PortableRng;
 
