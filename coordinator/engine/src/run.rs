@@ -65,11 +65,6 @@ impl StopFlag {
     pub fn is_stopped(&self) -> bool {
         self.0.load(Ordering::SeqCst)
     }
-
-    /// The underlying atomic (for signal handlers).
-    pub fn as_atomic(&self) -> Arc<AtomicBool> {
-        self.0.clone()
-    }
 }
 
 /// Why a run cannot go on.

@@ -12,13 +12,15 @@ from collections.abc import Sequence
 
 import sympy as sp
 from gprl_py_worker import bytecode as bc
+from gprl_py_worker import vm
 
-_DIV_EPS = sp.Float(1e-4)
-_EXP_LIMIT = sp.Float(32.0)
-_LOG_EPS = sp.Float(1e-5)
-_DIV_PROTECTED = sp.Float(10000.0)
-_EXP_PROTECTED = sp.Float(100000.0)
-_LOG_PROTECTED = sp.Float(10000.0)
+# The protected operators' thresholds and fallbacks, the Python VM's own (one definition of the semantics).
+_DIV_EPS = sp.Float(vm._DIV_EPS)
+_EXP_LIMIT = sp.Float(vm._EXP_LIMIT)
+_LOG_EPS = sp.Float(vm._LOG_EPS)
+_DIV_PROTECTED = sp.Float(vm._DIV_PROTECTED)
+_EXP_PROTECTED = sp.Float(vm._EXP_PROTECTED)
+_LOG_PROTECTED = sp.Float(vm._LOG_PROTECTED)
 _ONE = sp.Float(1.0)
 _ZERO = sp.Float(0.0)
 
