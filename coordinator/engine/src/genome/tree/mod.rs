@@ -112,6 +112,14 @@ impl ConstNoise {
     pub fn is_paper(&self) -> bool {
         *self == ConstNoise::Absolute
     }
+
+    /// The standard deviation of the noise added to the constant `c`, for the configured `const_sigma`.
+    pub fn sigma(self, const_sigma: f64, c: f64) -> f64 {
+        match self {
+            ConstNoise::Absolute => const_sigma,
+            ConstNoise::RelativeAll => const_sigma * c.abs(),
+        }
+    }
 }
 
 /// Serde's skip test for probabilities that are off.

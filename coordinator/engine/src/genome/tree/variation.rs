@@ -47,11 +47,7 @@ pub fn constant_mutation(tree: &Tree, cfg: &TreeConfig, rng: &mut PortableRng) -
     };
     for at in chosen {
         if let Node::Const(c) = nodes[at] {
-            let sigma = match cfg.const_noise {
-                ConstNoise::Absolute => cfg.const_sigma,
-                ConstNoise::RelativeAll => cfg.const_sigma * c.abs(),
-            };
-            let moved = c + sigma * normal(rng);
+            let moved = c + cfg.const_noise.sigma(cfg.const_sigma, c) * normal(rng);
             if moved.is_finite() {
                 nodes[at] = Node::Const(moved);
             }
