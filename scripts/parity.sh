@@ -7,7 +7,8 @@
 #   scripts/parity.sh LABEL "SETTINGS" SEEDS...
 # SETTINGS: `--set` values separated by spaces (quoted for the shell), e.g.
 #   scripts/parity.sh code-mutation "tree.p_const_mutation=0.2 tree.p_point_mutation=0.32 tree.const_sigma=0.1 tree.const_noise=\"relative_all\"" 41 42 43
-# ENV (default Pendulum-v1) and EPISODES (default 109480) come from the environment.
+# ENV (default Pendulum-v1), EPISODES (default 109480) and BASE (the settings under SETTINGS, default
+# `validation.episodes=0`; BASE= keeps the environment's preset for the budget whole) come from the environment.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release --bin gprl -q
@@ -19,7 +20,8 @@ settings=$2
 shift 2
 env=${ENV:-Pendulum-v1}
 episodes=${EPISODES:-109480}
-sets=(--set validation.episodes=0)
+sets=()
+for s in ${BASE-validation.episodes=0}; do sets+=(--set "$s"); done
 for s in $settings; do sets+=(--set "$s"); done
 for seed in "$@"; do
   dir="$OUT/$seed"

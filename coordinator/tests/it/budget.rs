@@ -251,4 +251,14 @@ fn inverted_double_pendulum_tunes_constants_under_a_budget_and_still_fits_it() {
         "fewer generations than the preset's 32 at this budget"
     );
     assert!(cfg.evolution.generations >= 25);
+    // At 1% of the paper's episodes the tuning would leave no generation after the initial one: the preset
+    // without it runs instead (two generations), where the tuned plan would be refused.
+    let small = RunConfig::build_with(Some("InvertedDoublePendulum-v5"), None, None, None, Some(3_000)).unwrap();
+    assert_eq!((small.tuning.members, small.validation.is_off()), (0, true));
+    assert_eq!(small.evolution.generations, 2);
+    assert!(small.most_episodes(2) <= 3_000);
+    let mut tuned = small.clone();
+    tuned.tuning = presets::BUDGET_IDP_TUNING;
+    tuned.validation.episodes = presets::BUDGET_IDP_VALIDATION;
+    assert!(tuned.fit_budget().is_err(), "the tuned plan does not fit 3e3");
 }

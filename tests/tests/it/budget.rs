@@ -61,7 +61,7 @@ fn episodes_buys_generations_and_run_json_shows_the_spend() {
 /// A budgeted CartPole-v1 run with every mechanism of the budget's final phase, the paired seeds and the authors'
 /// code's variation (random mating, point mutation, relative constant noise) on.
 const EVERYTHING_ON: &str = "seed = 5\n[env]\nid = \"CartPole-v1\"\n[evolution]\nmu = 16\nlambda = 16\nmating = \"random\"\n\
-[tree]\np_const_mutation = 0.2\np_point_mutation = 0.32\nconst_sigma = 0.1\nconst_noise = \"relative_all\"\n[ucb]\nk = 8\nsurvival = \"upper_bound\"\n\
+[tree]\np_const_mutation = 0.2\np_point_mutation = 0.32\nconst_sigma = 0.1\nconst_noise = \"relative_all\"\n[ucb]\nk = 8\nsurvival = \"upper_bound\"\nrule = \"race\"\nwidth = \"spread\"\n\
 [schedule]\nlast = 4\nsteps = []\n[test]\nepisodes = 40\n[budget]\nepisodes = 1200\nfinalists = 3\n\
 [validation]\nepisodes = 20\npopulation = true\n[evaluation]\ncommon_seeds = true\n";
 

@@ -312,7 +312,8 @@ pub const BUDGET_IDP_VALIDATION: u64 = 50;
 /// - MountainCarContinuous-v0: `[validation] population = true` and `pick` tolerance 0.005: the front's simple
 ///   `a·velocity` policy (97.5) no longer stands in for the 99.3 ones of complexity 8–23.
 /// - InvertedDoublePendulum-v5: `[tuning]` of 3 members (20 comparisons of 10 episodes each) and
-///   `[validation] episodes = 50`, which tuning needs ([`BUDGET_IDP_TUNING`]).
+///   `[validation] episodes = 50`, which tuning needs ([`BUDGET_IDP_TUNING`]), where they leave the budget a
+///   generation after the initial one; below that, the preset.
 /// - Acrobot-v1, Pendulum-v1, MountainCar-v0, linear GP and MAP-Elites keep their preset: nothing measured
 ///   better by more than the spread of the tuning seeds (Pendulum's flat T = 2 was 1.1 points ahead there, with
 ///   a spread of 6.5, and behind on the fresh seeds).
@@ -338,11 +339,17 @@ pub fn for_budget(cfg: &mut RunConfig, episodes: u64) {
             cfg.pick.rule = PickRule::Tolerance(BUDGET_MOUNTAIN_CAR_TOLERANCE);
         }
         "InvertedDoublePendulum-v5" => {
-            cfg.validation = ValidationConfig {
+            let mut tuned = cfg.clone();
+            tuned.validation = ValidationConfig {
                 episodes: BUDGET_IDP_VALIDATION,
                 population: false,
             };
-            cfg.tuning = BUDGET_IDP_TUNING;
+            tuned.tuning = BUDGET_IDP_TUNING;
+            // Below ~3.7e3 episodes the tuning and its validation leave no generation after the initial one;
+            // the preset without them still runs there (1% of the paper's episodes, 3e3, buys two).
+            if tuned.most_episodes(1) <= episodes {
+                *cfg = tuned;
+            }
         }
         _ => {}
     }

@@ -53,6 +53,33 @@ pub struct UcbConfig {
     /// written).
     #[serde(skip_serializing_if = "Survival::is_paper")]
     pub survival: Survival,
+    /// The unit of the rounds' confidence widths ([`Width`]; the paper's, unscaled, when left out, and then not
+    /// written).
+    #[serde(skip_serializing_if = "Width::is_paper")]
+    pub width: Width,
+}
+
+/// The unit of the confidence width `c·sqrt(ln(T + n' + 1) / n)` with which the rounds choose their policies.
+///
+/// The paper's width is in the returns' own unit, so c = √2 means a few points: next to Pendulum-v1's returns,
+/// which differ by hundreds between initial states, its exploration term is nearly nothing and the rounds
+/// replay the highest means. `spread` measures it in standard deviations of the returns instead.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Width {
+    /// The paper's: the returns' unit.
+    #[default]
+    Returns,
+    /// Multiplied by the pooled within-policy standard deviation of the arms' committed returns,
+    /// sqrt(Σ m2 / Σ (n − 1)) over the valid arms with two returns or more ([`spread`]).
+    Spread,
+}
+
+impl Width {
+    /// Whether this is the paper's (left out of a written configuration).
+    pub fn is_paper(&self) -> bool {
+        *self == Width::Returns
+    }
 }
 
 /// The score a generation's survival ranks its policies by (NSGA-II's first objective, linear GP's
@@ -101,6 +128,14 @@ pub enum Rule {
     /// Half of each round by the paper's rule (the ⌈k/2⌉ highest upper bounds), the rest by
     /// [`Rule::Boundary`] among the arms not already chosen.
     Mixed,
+    /// Racing for the μ survivors (successive accepts and rejects, as in LUCB): each arm has the interval
+    /// `mean ∓ width`; with the arms ranked by mean, one of the μ best is *in* when its lower bound is above
+    /// every upper bound outside them, and one of the rest is *out* when its upper bound is below every lower
+    /// bound among them. A round plays the arms not yet settled, fewest episodes first (in flight included;
+    /// ties: the higher mean, then the lower id), and fills what is left of its `k` by the paper's rule among
+    /// the settled. With no more ranked arms than survivors, the round is the paper's. Meant with
+    /// `width = "spread"`: in the returns' unit, nearly every arm settles after one episode.
+    Race,
 }
 
 impl Rule {
@@ -138,6 +173,7 @@ impl Default for UcbConfig {
             lag: 0,
             rule: Rule::Ucb,
             survival: Survival::Mean,
+            width: Width::Returns,
         }
     }
 }
@@ -305,17 +341,52 @@ pub fn boundary_values(arms: &[Arm], survivors: usize, budget: u32, c: f64) -> O
     )
 }
 
-/// The `k` policies a round of `cfg.rule` simulates (see [`choose`] and [`Rule::Boundary`]).
+/// The pooled within-policy standard deviation of the valid arms' committed returns, sqrt(Σ m2 / Σ (n − 1))
+/// over the arms with two returns or more ([`Width::Spread`]). Before any arm has two (a first generation's
+/// first round), the population standard deviation of the arms' means stands in, and 1 (the returns' unit)
+/// before two arms have one.
+pub fn spread(arms: &[Arm]) -> f64 {
+    let valid = || arms.iter().filter(|a| a.stats.is_valid() && a.stats.n > 0);
+    let (m2, dof) = valid()
+        .filter(|a| a.stats.n >= 2)
+        .fold((0.0, 0u64), |(m2, dof), a| (m2 + a.stats.m2, dof + a.stats.n - 1));
+    if dof > 0 {
+        return (m2 / dof as f64).max(0.0).sqrt();
+    }
+    let means = ReturnStats::of(&valid().map(|a| a.stats.mean).collect::<Vec<f64>>());
+    if means.n >= 2 { means.std() } else { 1.0 }
+}
+
+/// The `k` policies a round of `cfg.rule` simulates (see [`choose`] and [`Rule::Boundary`]), with the
+/// confidence widths in `cfg.width`'s unit.
 pub fn choose_by(arms: &[Arm], cfg: &UcbConfig, survivors: usize, budget: u32) -> Vec<usize> {
+    let c = match cfg.width {
+        // The paper's c exactly, so that the default is the run it always was.
+        Width::Returns => cfg.c,
+        Width::Spread => cfg.c * spread(arms),
+    };
     match cfg.rule {
-        Rule::Ucb => choose(arms, cfg.k, budget, cfg.c),
-        Rule::Boundary => match boundary_values(arms, survivors, budget, cfg.c) {
+        Rule::Ucb => choose(arms, cfg.k, budget, c),
+        Rule::Boundary => match boundary_values(arms, survivors, budget, c) {
             Some(values) => top_k(arms, &values, cfg.k),
-            None => choose(arms, cfg.k, budget, cfg.c),
+            None => choose(arms, cfg.k, budget, c),
         },
-        Rule::Mixed => match boundary_values(arms, survivors, budget, cfg.c) {
+        Rule::Race => match unsettled(arms, survivors, budget, c) {
+            Some(open) => {
+                let mut picked = open;
+                picked.truncate(cfg.k);
+                let fill: Vec<usize> = choose(arms, cfg.k, budget, c)
+                    .into_iter()
+                    .filter(|i| !picked.contains(i))
+                    .collect();
+                picked.extend(fill.into_iter().take(cfg.k - picked.len()));
+                picked
+            }
+            None => choose(arms, cfg.k, budget, c),
+        },
+        Rule::Mixed => match boundary_values(arms, survivors, budget, c) {
             Some(mut values) => {
-                let mut picked = choose(arms, cfg.k.div_ceil(2), budget, cfg.c);
+                let mut picked = choose(arms, cfg.k.div_ceil(2), budget, c);
                 for &i in &picked {
                     values[i] = f64::NEG_INFINITY;
                 }
@@ -327,9 +398,54 @@ pub fn choose_by(arms: &[Arm], cfg: &UcbConfig, survivors: usize, budget: u32) -
                 picked.extend(rest);
                 picked
             }
-            None => choose(arms, cfg.k, budget, cfg.c),
+            None => choose(arms, cfg.k, budget, c),
         },
     }
+}
+
+/// [`Rule::Race`]'s arms not yet settled, in the order a round plays them (fewest episodes first, in flight
+/// included; then the higher mean, then the lower id), or `None` when no more arms are ranked than survive.
+/// Never-simulated arms are unsettled with no episode; arms whose only episodes are in flight wait (as under
+/// UCB), and invalid arms are never played.
+pub fn unsettled(arms: &[Arm], survivors: usize, budget: u32, c: f64) -> Option<Vec<usize>> {
+    let mut ranked: Vec<usize> = (0..arms.len())
+        .filter(|&i| arms[i].stats.n > 0 && arms[i].stats.is_valid())
+        .collect();
+    if survivors == 0 || ranked.len() <= survivors {
+        return None;
+    }
+    let by_mean = |&a: &usize, &b: &usize| {
+        arms[b]
+            .stats
+            .mean
+            .total_cmp(&arms[a].stats.mean)
+            .then(arms[a].id.cmp(&arms[b].id))
+    };
+    ranked.sort_by(by_mean);
+    let width = |i: usize| confidence_width(arms[i].stats.n + arms[i].pending, arms[i].n_start, budget, c);
+    let lower = |i: usize| arms[i].stats.mean - width(i);
+    let upper = |i: usize| arms[i].stats.mean + width(i);
+    let (top, rest) = ranked.split_at(survivors);
+    let lowest_in = top.iter().map(|&i| lower(i)).fold(f64::INFINITY, f64::min);
+    let highest_out = rest.iter().map(|&i| upper(i)).fold(f64::NEG_INFINITY, f64::max);
+    let mut open: Vec<usize> = top
+        .iter()
+        .copied()
+        .filter(|&i| lower(i) <= highest_out)
+        .chain(rest.iter().copied().filter(|&i| upper(i) >= lowest_in))
+        .collect();
+    open.extend((0..arms.len()).filter(|&i| {
+        let a = &arms[i];
+        a.stats.n == 0 && a.pending == 0 && a.stats.is_valid()
+    }));
+    let count = |i: usize| arms[i].stats.n + arms[i].pending;
+    open.sort_by(|&a, &b| {
+        count(a)
+            .cmp(&count(b))
+            .then(arms[b].stats.mean.total_cmp(&arms[a].stats.mean))
+            .then(arms[a].id.cmp(&arms[b].id))
+    });
+    Some(open)
 }
 
 /// Indices of the `k` valid arms of highest `values` (ties: lower id first), best first.

@@ -348,3 +348,23 @@ fn the_authors_code_variation_is_three_keys_away_and_off_leaves_the_written_conf
     let err = cartpole_error("[evolution]\nmating = \"roulette\"\n");
     assert!(err.contains("mating") || err.contains("roulette"), "{err}");
 }
+
+#[test]
+fn the_race_and_the_spread_width_are_two_keys_and_off_leaves_the_written_config_unchanged() {
+    use gprl_engine::eval::ucb::{Rule, Width};
+    let paper = build(Some("Pendulum-v1"), "").unwrap();
+    assert_eq!((paper.ucb.rule, paper.ucb.width), (Rule::Ucb, Width::Returns));
+    let written = toml::to_string(&paper).unwrap();
+    for key in ["rule", "width"] {
+        assert!(
+            !written.lines().any(|l| l.starts_with(key)),
+            "{key} is written while off:\n{written}"
+        );
+    }
+    let race = build(Some("Pendulum-v1"), "[ucb]\nrule = \"race\"\nwidth = \"spread\"\n").unwrap();
+    assert_eq!((race.ucb.rule, race.ucb.width), (Rule::Race, Width::Spread));
+    let again: RunConfig = toml::from_str(&toml::to_string(&race).unwrap()).unwrap();
+    assert_eq!(again, race);
+    let err = cartpole_error("[ucb]\nwidth = \"stddev\"\n");
+    assert!(err.contains("width") || err.contains("stddev"), "{err}");
+}

@@ -359,3 +359,116 @@ fn the_boundary_rule_simulates_the_policies_nearest_the_survival_boundary() {
     assert!(boundary_values(&arms[..2], 2, 1, 0.0).is_none());
     assert_eq!(choose_by(&arms[..2], &cfg, 2, 1), choose(&arms[..2], 2, 1, 0.0));
 }
+
+#[test]
+fn the_race_plays_the_unsettled_arms_fewest_episodes_first_and_fills_with_the_papers_choice() {
+    use gprl_engine::eval::ucb::{Rule, choose_by, unsettled};
+    let arm = |id, xs: &[f64]| {
+        let stats = ReturnStats::of(xs);
+        Arm {
+            id,
+            stats,
+            n_start: stats.n,
+            pending: 0,
+        }
+    };
+    // Two survivors, c = 10 in the returns' unit: the width 10·sqrt(ln(1 + n + 1) / n) is 1.22 at n = 400,
+    // 8.33 at 2 and 10.48 at 1. Intervals: arm 0 [98.78, 101.22] and arm 1 [88.78, 91.22] (the two best means),
+    // arm 2 [76.67, 93.33], arm 3 [69.52, 90.48], arm 4 [−51.22, −48.78].
+    let many = |x: f64| vec![x; 400];
+    let arms = vec![
+        arm(0, &many(100.0)),
+        arm(1, &many(90.0)),
+        arm(2, &[85.0, 85.0]),
+        arm(3, &[80.0]),
+        arm(4, &many(-50.0)),
+    ];
+    // Arm 0 is in (above every upper bound outside), arm 4 out (below every lower bound inside); arms 1, 2 and 3
+    // straddle the cut, and play fewest episodes first.
+    assert_eq!(unsettled(&arms, 2, 1, 10.0).unwrap(), vec![3, 2, 1]);
+    let cfg = UcbConfig {
+        c: 10.0,
+        k: 3,
+        rule: Rule::Race,
+        ..UcbConfig::default()
+    };
+    assert_eq!(choose_by(&arms, &cfg, 2, 1), vec![3, 2, 1]);
+    assert_eq!(choose_by(&arms, &UcbConfig { k: 1, ..cfg.clone() }, 2, 1), vec![3]);
+    // A fourth place goes by the paper's rule to the settled arm of highest upper bound.
+    assert_eq!(
+        choose_by(&arms, &UcbConfig { k: 4, ..cfg.clone() }, 2, 1),
+        vec![3, 2, 1, 0]
+    );
+    // With c = 0 every interval is a point: all settle, and the round is the paper's.
+    assert!(unsettled(&arms, 2, 1, 0.0).unwrap().is_empty());
+    assert_eq!(
+        choose_by(&arms, &UcbConfig { c: 0.0, ..cfg.clone() }, 2, 1),
+        choose(&arms, 3, 1, 0.0)
+    );
+    // An episode in flight is a virtual visit: it narrows arm 3's interval to [71.67, 88.33], below the cut.
+    let mut pending = arms.clone();
+    pending[3].pending = 1;
+    assert_eq!(unsettled(&pending, 2, 1, 10.0).unwrap(), vec![2, 1]);
+    // A never-simulated arm is played first; one whose only episode is in flight waits; an invalid one never;
+    // at equal counts the higher mean goes first (arm 8, mean 82, before arm 3, mean 80).
+    let mut more = arms.clone();
+    more.push(arm(5, &[]));
+    more.push(Arm {
+        pending: 1,
+        ..arm(6, &[])
+    });
+    more.push(arm(7, &[f64::NAN]));
+    more.push(arm(8, &[82.0]));
+    assert_eq!(unsettled(&more, 2, 1, 10.0).unwrap(), vec![5, 8, 3, 2, 1]);
+    // No more ranked arms than survivors: no cut, the paper's round.
+    assert!(unsettled(&arms[..2], 2, 1, 10.0).is_none());
+    assert_eq!(choose_by(&arms[..2], &cfg, 2, 1), choose(&arms[..2], 3, 1, 10.0));
+}
+
+#[test]
+fn a_spread_width_is_the_papers_in_units_of_the_pooled_standard_deviation() {
+    use gprl_engine::eval::ucb::{Width, choose_by, spread};
+    let arm = |id, xs: &[f64]| {
+        let stats = ReturnStats::of(xs);
+        Arm {
+            id,
+            stats,
+            n_start: stats.n,
+            pending: 0,
+        }
+    };
+    // Within-arm deviations: arm 0 has m2 = 2 over 1 degree of freedom, arm 1 m2 = 8 over 2; pooled 10 / 3.
+    let arms = vec![
+        arm(0, &[1.0, 3.0]),
+        arm(1, &[0.0, 2.0, 4.0]),
+        arm(2, &[50.0]),
+        arm(3, &[f64::NAN]),
+    ];
+    assert!((spread(&arms) - (10.0f64 / 3.0).sqrt()).abs() < 1e-12);
+    // Before any arm has two returns: the spread of the means (population standard deviation); then 1.
+    assert_eq!(spread(&[arm(0, &[1.0]), arm(1, &[3.0])]), 1.0);
+    assert_eq!(spread(&[arm(0, &[1.0]), arm(1, &[5.0])]), 2.0);
+    assert_eq!(spread(&[arm(0, &[1.0]), arm(1, &[])]), 1.0);
+    // The rounds then choose as the paper's rule with c·spread.
+    let many: Vec<Arm> = (0..12)
+        .map(|i| {
+            arm(
+                i,
+                &[i as f64 * 3.0, (i * i % 7) as f64, -(i as f64)][..(i as usize % 3 + 1)],
+            )
+        })
+        .collect();
+    let s = spread(&many);
+    let cfg = UcbConfig {
+        c: 0.7,
+        k: 5,
+        width: Width::Spread,
+        ..UcbConfig::default()
+    };
+    assert_eq!(choose_by(&many, &cfg, 4, 3), choose(&many, 5, 3, 0.7 * s));
+    assert_ne!(
+        choose(&many, 5, 3, 0.7 * s),
+        choose(&many, 5, 3, 0.7),
+        "the test's arms tell the two widths apart"
+    );
+}
