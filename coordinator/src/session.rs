@@ -7,6 +7,7 @@
 //! configuration (seed included).
 
 use std::path::Path;
+use std::time::{Duration, Instant};
 
 use gprl_core::envs::EnvSpec;
 use gprl_engine::checkpoint::{CHECKPOINT_FILE, Checkpoint};
@@ -22,7 +23,7 @@ use gprl_engine::search::{Grid, Search};
 use crate::output::checkpoint::{self as ck_file, CheckpointFileError};
 use crate::output::front::FrontFile;
 use crate::output::policy::PolicyFile;
-use crate::output::report::{self, RunTotals, TestResult};
+use crate::output::report::{self, RunTotals, TestResult, TimeEnd};
 use crate::output::run_info::RunInfo;
 use crate::output::{self, BackgroundWriter, OutputError, PendingFile, RunDir};
 
@@ -239,7 +240,23 @@ pub fn train(
     stop: &StopFlag,
     progress: &mut dyn Progress,
 ) -> Result<TrainOutcome, TrainError> {
-    let session = Session::new(dir, evaluator, stop, progress, true);
+    train_within(cfg, env, evaluator, dir, stop, progress, None)
+}
+
+/// [`train`] with this session's training limited to `time` of wall clock (`gprl train --time`): when the
+/// next generation would end past it (judged by the last one's duration), the run ends at its last completed
+/// generation G ([`Engine::end_here`]), and the pick and test follow as for a run of G generations. The
+/// result is that run's, byte for byte; `run.json` says the limit and the generations planned.
+pub fn train_within(
+    cfg: &RunConfig,
+    env: &EnvSpec,
+    evaluator: &dyn Evaluator,
+    dir: &RunDir,
+    stop: &StopFlag,
+    progress: &mut dyn Progress,
+    time: Option<Duration>,
+) -> Result<TrainOutcome, TrainError> {
+    let session = Session::new(dir, evaluator, stop, progress, true, time);
     dispatch::fresh(cfg, env, session).map_err(|e| TrainError::of(e, dir))?
 }
 
@@ -278,6 +295,18 @@ pub fn resume_from(
     stop: &StopFlag,
     progress: &mut dyn Progress,
 ) -> Result<TrainOutcome, TrainError> {
+    resume_within(ck, dir, evaluator, stop, progress, None)
+}
+
+/// [`resume_from`] with this session's training limited to `time` of wall clock (see [`train_within`]).
+pub fn resume_within(
+    ck: Checkpoint,
+    dir: &RunDir,
+    evaluator: &dyn Evaluator,
+    stop: &StopFlag,
+    progress: &mut dyn Progress,
+    time: Option<Duration>,
+) -> Result<TrainOutcome, TrainError> {
     ck.config.validate()?;
     // A checkpoint the caller did not load with `load` is checked too: it must not panic a run.
     ck.check().map_err(|problem| {
@@ -289,7 +318,7 @@ pub fn resume_from(
     // Said before the lock is taken.
     dispatch::check_genome(&ck).map_err(|e| TrainError::of(e.into(), dir))?;
     let dir = &dir.locked(false)?;
-    let session = Session::new(dir, evaluator, stop, progress, false);
+    let session = Session::new(dir, evaluator, stop, progress, false, time);
     dispatch::restored(ck, session).map_err(|e| TrainError::of(e, dir))?
 }
 
@@ -301,6 +330,8 @@ struct Session<'a> {
     ctx: Context<'a>,
     /// A fresh run (the directory is locked and checked here) rather than a resumed one (locked by the caller).
     fresh: bool,
+    /// The wall-clock limit on this session's training (`gprl train --time`), if any.
+    time: Option<Duration>,
 }
 
 impl<'a> Session<'a> {
@@ -311,13 +342,14 @@ impl<'a> Session<'a> {
         stop: &'a StopFlag,
         progress: &'a mut dyn Progress,
         fresh: bool,
+        time: Option<Duration>,
     ) -> Session<'a> {
         let ctx = Context {
             evaluator,
             stop,
             progress,
         };
-        Session { dir, ctx, fresh }
+        Session { dir, ctx, fresh, time }
     }
 }
 
@@ -339,7 +371,7 @@ impl RunVisitor for Session<'_> {
         dir.write("config.toml", engine.config().to_toml()?.as_bytes())?;
         let mut writer = BackgroundWriter::new();
         engine.begin(&mut self.ctx);
-        let outcome = drive(&mut engine, &mut self.ctx, dir, &mut writer);
+        let outcome = drive(&mut engine, &mut self.ctx, dir, &mut writer, self.time);
         // The last checkpoint must be on disk before the caller may resume from it.
         let written = writer.wait();
         self.ctx.progress.finish();
@@ -349,22 +381,52 @@ impl RunVisitor for Session<'_> {
     }
 }
 
-/// Runs the remaining generations, storing each checkpoint, then picks, tests and writes the outputs.
+/// Runs the remaining generations, storing each checkpoint, then picks, tests and writes the outputs. With a
+/// `time` limit, the run ends early where the next generation would end past it ([`train_within`]).
 fn drive<G: Genome, S: Search<G>>(
     engine: &mut Engine<G, S>,
     ctx: &mut Context<'_>,
     dir: &RunDir,
     writer: &mut BackgroundWriter,
+    time: Option<Duration>,
 ) -> Result<TrainOutcome, TrainError> {
     let stopped = |engine: &Engine<G, S>| TrainOutcome::Stopped {
         generation: engine.generation(),
     };
+    let started = Instant::now();
+    let mut timed = time.map(|limit| TimeEnd {
+        limit_seconds: limit.as_secs_f64(),
+        planned_generations: None,
+    });
     loop {
+        let t0 = Instant::now();
         match engine.step(ctx) {
             Ok(Step::Committed(ck)) => {
                 store(&ck, engine.grid(), dir, writer, ctx)?;
                 if ctx.stop.is_stopped() {
                     return Ok(stopped(engine));
+                }
+                let planned = engine.config().evolution.generations;
+                let over = time.is_some_and(|limit| started.elapsed() + t0.elapsed() > limit);
+                if over && engine.generation().is_some_and(|g| g < planned) {
+                    // A MAP-Elites run cannot end inside its grid phase: it goes on until it may end.
+                    if let Ok(ended) = engine.end_here() {
+                        store(&ended, engine.grid(), dir, writer, ctx)?;
+                        // The directory is then the G-generation run's, its configuration included.
+                        dir.write("config.toml", engine.config().to_toml()?.as_bytes())?;
+                        ctx.progress.message(&format!(
+                            "time limit of {:?} reached: the run ends at generation {} of the {planned} \
+                             planned, as the {}-generation run does (`gprl train --resume DIR --generations N` \
+                             takes it further)",
+                            time.unwrap_or_default(),
+                            ended.generation,
+                            ended.generation
+                        ));
+                        if let Some(t) = &mut timed {
+                            t.planned_generations = Some(planned);
+                        }
+                        break;
+                    }
                 }
             }
             Ok(Step::Done) => break,
@@ -374,7 +436,7 @@ fn drive<G: Genome, S: Search<G>>(
     }
     match engine.finish(ctx) {
         Ok(finished) => Ok(TrainOutcome::Finished(Box::new(write_report(
-            engine, finished, dir, writer, ctx,
+            engine, finished, dir, writer, ctx, timed,
         )?))),
         Err(Halt::Stop) => Ok(stopped(engine)),
         Err(Halt::Error(e)) => Err(TrainError::of(e, dir)),
@@ -448,11 +510,13 @@ fn write_report<G: Genome, S: Search<G>>(
     dir: &RunDir,
     writer: &mut BackgroundWriter,
     ctx: &mut Context<'_>,
+    time: Option<TimeEnd>,
 ) -> Result<RunSummary, TrainError> {
     let env = engine.env();
     let totals = RunTotals {
         run: f.totals,
         evaluator: ctx.evaluator.describe(),
+        time,
     };
     let report = report::assemble(
         engine.config(),

@@ -441,6 +441,20 @@ impl<G: Genome, S: Search<G>> Engine<G, S> {
         Ok(Step::Committed(Box::new(checkpoint)))
     }
 
+    /// Ends the run at its last completed generation G (a wall-clock limit, `gprl train --time`): its total
+    /// becomes G, as [`Checkpoint::set_generations`] makes it on a resume, so what follows is the G-generation
+    /// run's final phase. Returns the checkpoint of the run so ended, for the caller to store; an error (no
+    /// generation completed yet, or a MAP-Elites run whose NSGA-II pass must still run) leaves the run as it was.
+    pub fn end_here(&mut self) -> Result<Checkpoint, String> {
+        let Some(g) = self.state.generation else {
+            return Err("no generation has completed".to_string());
+        };
+        let mut ck = self.checkpoint(self.started.elapsed().as_secs_f64());
+        ck.set_generations(g)?;
+        self.cfg = ck.config.clone();
+        Ok(ck)
+    }
+
     /// The checkpoint of the committed state, `session_elapsed` seconds into this session.
     fn checkpoint(&self, session_elapsed: f64) -> Checkpoint {
         let s = &self.state;

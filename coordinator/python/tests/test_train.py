@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -32,6 +33,16 @@ def test_train_writes_what_the_command_writes_byte_for_byte(tmp_path, gprl_bin):
     two = gprl.train("CartPole-v1", seed=3, out=tmp_path / "py2", workers=2, quiet=True)
     assert files(two.dir) == files(cli), "two threads give the same run"
     assert run.policy.test_mean == gprl.load(cli).policy.test_mean
+
+
+def test_time_ends_the_run_as_the_run_of_the_generations_it_reached(tmp_path):
+    timed = gprl.train("CartPole-v1", seed=3, time=0.001, out=tmp_path / "timed", quiet=True, **SMALL)
+    info = json.loads((timed.dir / "run.json").read_text())
+    assert (info["generations"], info["planned_generations"], info["time_limit_seconds"]) == (1, 500, 0.001)
+    one = gprl.train("CartPole-v1", seed=3, generations=1, out=tmp_path / "one", quiet=True, **SMALL)
+    assert files(timed.dir) == files(one.dir)
+    with pytest.raises(ValueError, match="has the unit \"minutes\"; give s, m or h"):
+        gprl.train("CartPole-v1", time="5 minutes", out=tmp_path / "bad", quiet=True)
 
 
 def test_a_configuration_keyword_is_the_commands_set(tmp_path, gprl_bin):

@@ -4,6 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
 
 use anyhow::{Result, anyhow, bail};
 use clap::Args;
@@ -58,6 +59,11 @@ pub struct TrainArgs {
     /// most generations that fit (sets [budget] episodes; see docs/runs.md).
     #[arg(long, value_name = "N", conflicts_with_all = ["generations", "resume"])]
     pub episodes: Option<u64>,
+    /// Limit this session's training to a wall-clock time (90s, 30m, 2h; a bare number is seconds): the run
+    /// ends at the last generation that fits, then picks and tests as a run of that many generations, with the
+    /// same result (see docs/runs.md). The pick and test come after the limit.
+    #[arg(long, value_name = "DURATION", value_parser = parse_duration)]
+    pub time: Option<Duration>,
     /// Stop (with a valid checkpoint) after this generation completes (for testing resume).
     #[arg(long, hide = true)]
     pub stop_after_generations: Option<u32>,
@@ -74,6 +80,28 @@ pub struct TrainArgs {
     /// The evaluator.
     #[command(flatten)]
     pub evaluator: EvaluatorArgs,
+}
+
+/// `--time`'s value: a positive number of seconds, minutes or hours (`90`, `90s`, `30m`, `1.5h`).
+pub fn parse_duration(text: &str) -> Result<Duration, String> {
+    let t = text.trim();
+    // The unit is the trailing run of letters (so an exponent, as in 1e3, stays with the number).
+    let split = t.trim_end_matches(|c: char| c.is_ascii_alphabetic()).len();
+    let (number, unit) = match t.split_at(split) {
+        (n, "") => (n, "s"),
+        other => other,
+    };
+    let scale = match unit {
+        "s" => 1.0,
+        "m" => 60.0,
+        "h" => 3600.0,
+        _ => return Err(format!("{text:?} has the unit {unit:?}; give s, m or h (90s, 30m, 2h)")),
+    };
+    match number.trim().parse::<f64>() {
+        Ok(x) if x.is_finite() && x > 0.0 && x * scale <= 1e9 => Ok(Duration::from_secs_f64(x * scale)),
+        Ok(_) => Err(format!("{text:?} is not a time more than 0 (and at most 1e9 s)")),
+        Err(_) => Err(format!("{text:?} is not a duration such as 90s, 30m or 2h")),
+    }
 }
 
 /// Sets `stop` on the first Ctrl-C (the run checkpoints and stops at the next batch) and exits on the
@@ -342,7 +370,7 @@ pub fn run_hosted(a: TrainArgs, host: Host) -> Result<Ended> {
         let signalled = watch(&stop);
         let mut progress = with_tensorboard(progress, &dir, a.no_tensorboard);
         min_evaluations = ck.config.pick.min_evaluations;
-        let outcome = session::resume_from(ck, &dir, evaluator.as_ref(), &stop, progress.as_mut());
+        let outcome = session::resume_within(ck, &dir, evaluator.as_ref(), &stop, progress.as_mut(), a.time);
         record_end(&live, &outcome);
         ((outcome?, signalled), dir, live)
     } else {
@@ -406,7 +434,7 @@ pub fn run_hosted(a: TrainArgs, host: Host) -> Result<Ended> {
         let signalled = watch(&stop);
         let mut progress = with_tensorboard(progress, &dir, a.no_tensorboard);
         min_evaluations = cfg.pick.min_evaluations;
-        let outcome = session::train(&cfg, &env, evaluator.as_ref(), &dir, &stop, progress.as_mut());
+        let outcome = session::train_within(&cfg, &env, evaluator.as_ref(), &dir, &stop, progress.as_mut(), a.time);
         record_end(&live, &outcome);
         ((outcome?, signalled), dir, live)
     };

@@ -25,6 +25,18 @@ pub struct RunTotals {
     pub run: Totals,
     /// The evaluator, as described on the progress line.
     pub evaluator: String,
+    /// The session's wall-clock limit (`gprl train --time`), if it had one.
+    pub time: Option<TimeEnd>,
+}
+
+/// A session's wall-clock limit and what it did to the run (`run.json`'s `time_limit_seconds` and
+/// `planned_generations`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TimeEnd {
+    /// The limit, in seconds.
+    pub limit_seconds: f64,
+    /// The generations the run had planned, when the limit ended it before them.
+    pub planned_generations: Option<u32>,
 }
 
 /// The validated finalists of a run with `[validation]` ([`gprl_engine::finish`]): the front the report lists is
@@ -276,6 +288,7 @@ fn policy_file<G: Genome>(
 /// `run.json`: the training totals with the test's, the validation's and the tuning's spend added.
 fn run_info(cfg: &RunConfig, env: &EnvSpec, test: TestResult, totals: &RunTotals) -> RunInfo {
     let evaluator = &totals.evaluator;
+    let time = totals.time;
     let totals = &totals.run;
     let wall = totals.train_wall + totals.test_wall;
     let per_train_second = |x: u64| {
@@ -329,6 +342,8 @@ fn run_info(cfg: &RunConfig, env: &EnvSpec, test: TestResult, totals: &RunTotals
                 .saturating_add(totals.validation.episodes)
                 .saturating_add(totals.tuning.episodes)
         },
+        time_limit_seconds: time.map_or(0.0, |t| t.limit_seconds),
+        planned_generations: time.and_then(|t| t.planned_generations).unwrap_or(0),
     }
 }
 

@@ -184,3 +184,64 @@ fn a_map_elites_run_keeps_its_pass_after_the_grid_or_where_the_grid_ended() {
         let _ = std::fs::remove_dir_all(&d.path);
     }
 }
+
+/// Trains `cfg` in a fresh directory called `name` with this session's training limited to `time`.
+fn train_within(name: &str, (cfg, env): &(RunConfig, EnvSpec), time: std::time::Duration) -> RunDir {
+    let dir = fresh_dir(name);
+    let outcome = session::train_within(
+        cfg,
+        env,
+        &EmbeddedEvaluator::new(2),
+        &dir,
+        &StopFlag::new(),
+        &mut Silent,
+        Some(time),
+    )
+    .unwrap();
+    assert!(matches!(outcome, TrainOutcome::Finished(_)), "{name}: {outcome:?}");
+    dir
+}
+
+fn run_json(dir: &RunDir) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(dir.file("run.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn a_time_limit_ends_the_run_at_a_generation_it_may_end_at_as_the_run_of_that_total() {
+    use std::time::Duration;
+    // No time at all: NSGA-II ends at generation 1 (a run has at least one), the 1-generation run.
+    let timed = train_within("time-nsga2", &config("CartPole-v1", NSGA2, 10, None), Duration::ZERO);
+    let one = train("time-one", &config("CartPole-v1", NSGA2, 1, None), None);
+    check_same("ended by the time limit at 1", &one, &timed, &FILES);
+    let info = run_json(&timed);
+    assert_eq!(
+        (info["generations"].as_u64(), info["planned_generations"].as_u64()),
+        (Some(1), Some(10))
+    );
+    // The checkpoint is the ended run's: resumed, it is finished; taken further, it is the longer run.
+    let ck = gprl_coordinator::output::checkpoint::load(&timed).unwrap();
+    assert!(session::is_finished(&timed, &ck));
+    assert_eq!(change(&timed, 10), Ok(1));
+    let ten = train("time-ten", &config("CartPole-v1", NSGA2, 10, None), None);
+    check_same("ended at 1, then taken on to 10", &ten, &timed, &FILES);
+    // A limit the run keeps within changes nothing but run.json's record of it.
+    let roomy = train_within(
+        "time-roomy",
+        &config("CartPole-v1", NSGA2, 10, None),
+        Duration::from_secs(3600),
+    );
+    check_same("within its limit", &ten, &roomy, &FILES);
+    let info = run_json(&roomy);
+    assert_eq!(info["time_limit_seconds"].as_f64(), Some(3600.0));
+    assert!(info.get("planned_generations").is_none(), "{info}");
+    assert!(run_json(&ten).get("time_limit_seconds").is_none());
+    // MAP-Elites cannot end inside its grid phase (8 generations, then a pass of 4): it ends at the pass's first
+    // generation, the 9 = 8 + 1 run.
+    let env = "MountainCarContinuous-v0";
+    let me = train_within("time-me", &config(env, &map_elites(), 12, None), Duration::ZERO);
+    let nine = train("time-me-nine", &config(env, &map_elites(), 9, Some(1)), None);
+    check_same("MAP-Elites ended by the time limit", &nine, &me, &FILES);
+    for d in [timed, one, ten, roomy, me, nine] {
+        let _ = std::fs::remove_dir_all(&d.path);
+    }
+}

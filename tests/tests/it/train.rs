@@ -393,6 +393,51 @@ fn generations_sets_the_total_and_takes_a_finished_run_further() {
 }
 
 #[test]
+fn time_ends_the_run_as_the_run_of_the_generations_it_reached() {
+    let base = scratch("time");
+    let cfg = write_config(&base);
+    let timed = base.join("timed").display().to_string();
+    let one = base.join("one").display().to_string();
+    // A millisecond: the run ends at generation 1, the least it can have, and says so.
+    let stdout = ok(&train_small(&cfg, &timed, &["--time", "0.001"]));
+    assert!(stdout.contains("test:"), "{stdout}");
+    let info = json(&Path::new(&timed).join("run.json"));
+    assert_eq!(
+        (
+            info["generations"].as_u64(),
+            info["planned_generations"].as_u64(),
+            info["time_limit_seconds"].as_f64()
+        ),
+        (Some(1), Some(10), Some(0.001)),
+        "{info}"
+    );
+    ok(&train_small(&cfg, &one, &["--generations", "1"]));
+    for f in ["front.json", "policy.json", "config.toml"] {
+        assert!(
+            std::fs::read(Path::new(&timed).join(f)).unwrap() == std::fs::read(Path::new(&one).join(f)).unwrap(),
+            "{f}: the run ended by --time at generation 1 differs from the 1-generation run"
+        );
+    }
+    for (bad, why) in [
+        ("5x", "\"5x\" has the unit \"x\"; give s, m or h (90s, 30m, 2h)"),
+        ("0", "\"0\" is not a time more than 0"),
+        ("soon", "\"soon\" has the unit \"soon\""),
+        ("2e9", "\"2e9\" is not a time more than 0 (and at most 1e9 s)"),
+    ] {
+        let err = failed(&train_small(
+            &cfg,
+            &base.join("bad").display().to_string(),
+            &["--time", bad],
+        ));
+        assert!(
+            err.contains(&format!("invalid value '{bad}' for '--time <DURATION>'")) && err.contains(why),
+            "{err}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&base);
+}
+
+#[test]
 fn print_config_and_config_errors() {
     let base = scratch("config");
     let printed = ok(&["train", "--env", "Acrobot-v1", "--seed", "5", "--print-config"]);

@@ -29,6 +29,7 @@ FLAGS = (
     "seed",
     "generations",
     "episodes",
+    "time",
     "genome",
     "config",
     "out",
@@ -174,6 +175,7 @@ def train(env: Any = None, **kwargs: Any) -> Run:
 
     ``env`` is a gymnasium id (a native one runs in-process, any other in Python worker processes), or a
     ``gymnasium.Env`` subclass or factory. Keywords: ``seed``, ``generations``, ``episodes`` (a budget),
+    ``time`` (a wall-clock limit on the training: seconds, or ``"30m"``, ``"2h"``),
     ``genome`` (``"tree"``/``"linear"``), ``config`` (a TOML file), ``out`` (the run directory), ``workers``
     (threads for a native environment, worker processes otherwise), ``http`` (``True`` or ``"HOST:PORT"``: the
     live page), ``listen`` (``"HOST:PORT"``: accept remote workers too), ``token_file``, ``quiet``, ``progress``,
@@ -208,7 +210,7 @@ def train(env: Any = None, **kwargs: Any) -> Run:
         words += ["--resume", str(resume)]
     else:
         words += ["--env", env_id]
-    for flag in ("seed", "generations", "episodes", "genome", "config", "out"):
+    for flag in ("seed", "generations", "episodes", "time", "genome", "config", "out"):
         if flags.get(flag) is not None:
             words += [f"--{flag}", str(flags[flag])]
     if resume is None:
