@@ -305,23 +305,32 @@ pub fn choose(arms: &[Arm], k: usize, budget: u32, c: f64) -> Vec<usize> {
     top_k(arms, &values, k)
 }
 
-/// The values of [`Rule::Boundary`] for `survivors` survivors, or `None` when no more arms are ranked (have a
-/// committed return) than survive: then there is no boundary to place them against.
-pub fn boundary_values(arms: &[Arm], survivors: usize, budget: u32, c: f64) -> Option<Vec<f64>> {
-    let mut ranked: Vec<usize> = (0..arms.len())
+/// The valid arms with a committed return, when there are more of them than `survivors` (else no survival cut
+/// separates them).
+fn ranked(arms: &[Arm], survivors: usize) -> Option<Vec<usize>> {
+    let ranked: Vec<usize> = (0..arms.len())
         .filter(|&i| arms[i].stats.n > 0 && arms[i].stats.is_valid())
         .collect();
-    if survivors == 0 || ranked.len() <= survivors {
-        return None;
-    }
-    let by_mean = |&a: &usize, &b: &usize| {
+    (survivors > 0 && ranked.len() > survivors).then_some(ranked)
+}
+
+/// The order of arm indices by mean, best first (ties: the lower id first).
+fn by_mean(arms: &[Arm]) -> impl Fn(&usize, &usize) -> std::cmp::Ordering + '_ {
+    |&a, &b| {
         arms[b]
             .stats
             .mean
             .total_cmp(&arms[a].stats.mean)
             .then(arms[a].id.cmp(&arms[b].id))
-    };
-    ranked.select_nth_unstable_by(survivors, by_mean);
+    }
+}
+
+/// The values of [`Rule::Boundary`] for `survivors` survivors, or `None` when no more arms are ranked (have a
+/// committed return) than survive: then there is no boundary to place them against.
+pub fn boundary_values(arms: &[Arm], survivors: usize, budget: u32, c: f64) -> Option<Vec<f64>> {
+    let mut ranked = ranked(arms, survivors)?;
+    let by_mean = by_mean(arms);
+    ranked.select_nth_unstable_by(survivors, &by_mean);
     let above = ranked[survivors];
     // The μ-th best is the worst of those before index `survivors`.
     let last_in = ranked[..survivors]
@@ -408,20 +417,9 @@ pub fn choose_by(arms: &[Arm], cfg: &UcbConfig, survivors: usize, budget: u32) -
 /// Never-simulated arms are unsettled with no episode; arms whose only episodes are in flight wait (as under
 /// UCB), and invalid arms are never played.
 pub fn unsettled(arms: &[Arm], survivors: usize, budget: u32, c: f64) -> Option<Vec<usize>> {
-    let mut ranked: Vec<usize> = (0..arms.len())
-        .filter(|&i| arms[i].stats.n > 0 && arms[i].stats.is_valid())
-        .collect();
-    if survivors == 0 || ranked.len() <= survivors {
-        return None;
-    }
-    let by_mean = |&a: &usize, &b: &usize| {
-        arms[b]
-            .stats
-            .mean
-            .total_cmp(&arms[a].stats.mean)
-            .then(arms[a].id.cmp(&arms[b].id))
-    };
-    ranked.sort_by(by_mean);
+    let mut ranked = ranked(arms, survivors)?;
+    let by_mean = by_mean(arms);
+    ranked.sort_by(&by_mean);
     let width = |i: usize| confidence_width(arms[i].stats.n + arms[i].pending, arms[i].n_start, budget, c);
     let lower = |i: usize| arms[i].stats.mean - width(i);
     let upper = |i: usize| arms[i].stats.mean + width(i);

@@ -292,15 +292,6 @@ fn virtual_visits_count_in_n_but_not_in_the_mean() {
 #[test]
 fn the_boundary_rule_simulates_the_policies_nearest_the_survival_boundary() {
     use gprl_engine::eval::ucb::{Rule, boundary_values, choose_by};
-    let arm = |id, xs: &[f64]| {
-        let stats = ReturnStats::of(xs);
-        Arm {
-            id,
-            stats,
-            n_start: stats.n,
-            pending: 0,
-        }
-    };
     // Means 10, 8, 6, 4, 2 with two survivors: the boundary is 7, midway between the 2nd (8) and 3rd (6).
     let arms: Vec<Arm> = [10.0, 8.0, 6.0, 4.0, 2.0]
         .iter()
@@ -363,15 +354,6 @@ fn the_boundary_rule_simulates_the_policies_nearest_the_survival_boundary() {
 #[test]
 fn the_race_plays_the_unsettled_arms_fewest_episodes_first_and_fills_with_the_papers_choice() {
     use gprl_engine::eval::ucb::{Rule, choose_by, unsettled};
-    let arm = |id, xs: &[f64]| {
-        let stats = ReturnStats::of(xs);
-        Arm {
-            id,
-            stats,
-            n_start: stats.n,
-            pending: 0,
-        }
-    };
     // Two survivors, c = 10 in the returns' unit: the width 10·sqrt(ln(1 + n + 1) / n) is 1.22 at n = 400,
     // 8.33 at 2 and 10.48 at 1. Intervals: arm 0 [98.78, 101.22] and arm 1 [88.78, 91.22] (the two best means),
     // arm 2 [76.67, 93.33], arm 3 [69.52, 90.48], arm 4 [−51.22, −48.78].
@@ -428,15 +410,6 @@ fn the_race_plays_the_unsettled_arms_fewest_episodes_first_and_fills_with_the_pa
 #[test]
 fn a_spread_width_is_the_papers_in_units_of_the_pooled_standard_deviation() {
     use gprl_engine::eval::ucb::{Width, choose_by, spread};
-    let arm = |id, xs: &[f64]| {
-        let stats = ReturnStats::of(xs);
-        Arm {
-            id,
-            stats,
-            n_start: stats.n,
-            pending: 0,
-        }
-    };
     // Within-arm deviations: arm 0 has m2 = 2 over 1 degree of freedom, arm 1 m2 = 8 over 2; pooled 10 / 3.
     let arms = vec![
         arm(0, &[1.0, 3.0]),
