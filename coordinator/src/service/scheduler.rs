@@ -1296,14 +1296,16 @@ impl Scheduler {
         requeued += inner.book.expire(now);
         // A session holding a lease far older than this run's episodes take (a high percentile of answered
         // leases' ages) loses its leases and is quarantined: it stalls the generation otherwise. Per lease, so
-        // answering some leases, or failing them, does not keep the others.
+        // answering some leases, or failing them, does not keep the others. Never a local one: its episode is
+        // the coordinator's own, and a long one (a slow policy, a machine suspended or paused) is still coming,
+        // where quarantining every local slot of a run without remote workers would leave it waiting forever.
         let ceiling = self.config.lease_timeout;
         let run_stall = inner.stall_timeout(ceiling);
         for (no, age) in inner.book.stalled(now, run_stall) {
             let Some((id, name, own)) = inner
                 .workers
                 .iter()
-                .find(|(_, s)| s.no == no && !s.quarantined)
+                .find(|(_, s)| s.no == no && !s.quarantined && s.kind != WorkerKind::Local)
                 .map(|(id, s)| (id.clone(), s.name.clone(), p90(&s.answer_times) * 10))
             else {
                 continue;
@@ -1780,6 +1782,40 @@ mod tests {
         assert_eq!((snap.book.requeued, snap.workers_stalled, snap.jobs_queued), (4, 1, 4));
         assert_eq!(snap.workers_quarantined, 1);
         assert!(s.poll_once(&staller, vec![], 4, &[]).unwrap().jobs.is_empty());
+    }
+
+    #[test]
+    fn a_local_session_is_never_stalled_however_long_its_episode_takes() {
+        let s = Scheduler::new(SchedulerConfig::default(), native());
+        let local = s
+            .register(Registration {
+                kind: WorkerKind::Local,
+                name: "python-0".into(),
+                slots: 1,
+                envs: vec![cartpole()],
+                previous_id: None,
+                unavailable: Vec::new(),
+                credential: String::new(),
+            })
+            .expect("registration")
+            .worker_id;
+        let remote = register(&s, "remote", 1, vec![cartpole()]);
+        s.submit(EnvKey::of(&cartpole()), jobs(8)).unwrap();
+        assert_eq!(s.poll_once(&local, vec![], 4, &[]).unwrap().jobs.len(), 4);
+        assert_eq!(s.poll_once(&remote, vec![], 4, &[]).unwrap().jobs.len(), 4);
+        let t0 = Instant::now();
+        // Four times the stall floor without a result (a paused process): the remote session stalls, the local
+        // one keeps its leases and its place.
+        let at = t0 + STALL_FLOOR * 4;
+        for w in [&local, &remote] {
+            s.lock().workers.get_mut(w).unwrap().last_seen = at;
+        }
+        s.reap(at);
+        let snap = s.snapshot();
+        assert_eq!((snap.workers_stalled, snap.workers_quarantined), (1, 1));
+        assert_eq!(snap.jobs_queued, 4, "only the remote session's leases are queued again");
+        assert!(!s.lock().workers[&local].quarantined);
+        assert!(s.lock().workers[&remote].quarantined);
     }
 
     #[test]
