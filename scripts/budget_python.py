@@ -44,8 +44,13 @@ def main() -> None:
     for seed in a.seeds:
         d = out / f"{a.env}-{seed}"
         t0 = time.monotonic()
-        gprl.train(a.env, workers=a.workers, episodes=a.budget, seed=seed, out=d, quiet=True, progress=False,
-                   tensorboard=False, **keywords)
+        try:
+            gprl.train(a.env, workers=a.workers, episodes=a.budget, seed=seed, out=d, quiet=True, progress=False,
+                       tensorboard=False, **keywords)
+        except gprl.GprlError as err:
+            # A budget too small for the scheme is refused with what it needs: said, and the next seed goes on.
+            print(f"{a.env}\t{a.budget}\t{seed}\trefused: {err}", flush=True)
+            continue
         run = json.loads((d / "run.json").read_text())
         pol = json.loads((d / "policy.json").read_text())
         selection = pol.get("validation_mean", pol["train_mean"])
@@ -53,6 +58,8 @@ def main() -> None:
         print("\t".join(map(str, [a.env, a.budget, seed, run["generations"], run["budget_spent"], round(selection, 2),
                                   round(pol["test_mean"], 2), pol["complexity"], round(time.monotonic() - t0)])),
               flush=True)
+    if not rows:
+        return
     best = max(rows)
     tests = [t for _, t in rows]
     print(f"{a.env}\t{a.budget}\tbest of {len(rows)} by selection mean: {best[1]:.2f}\tmean of tests: "
