@@ -70,20 +70,44 @@ fn a_budget_buys_the_most_generations_that_fit_and_is_never_exceeded() {
 }
 
 #[test]
-fn a_budget_that_buys_nothing_or_says_what_generations_do_is_refused() {
+fn a_budget_that_buys_nothing_or_less_than_the_files_generations_is_refused() {
     let err = config("CartPole-v1", "tree", 30, "").unwrap_err().to_string();
     assert!(
         err.starts_with("budget.episodes = 30: buys no generation after the initial one"),
         "{err}"
     );
+    // A file that gives both keeps its generations where the budget covers them (a budgeted run's own
+    // config.toml, one ended early by `--time` included), and is refused where it does not.
+    let both = RunConfig::build(
+        Some("CartPole-v1"),
+        Some(("b.toml", "[budget]\nepisodes = 100000\n[evolution]\ngenerations = 40\n")),
+        None,
+    )
+    .unwrap();
+    assert_eq!((both.evolution.generations, both.budget.episodes), (40, 100_000));
     let err = refused(
         "CartPole-v1",
-        "[budget]\nepisodes = 100000\n[evolution]\ngenerations = 40\n",
+        "[budget]\nepisodes = 10000\n[evolution]\ngenerations = 400\n",
     );
     assert!(
-        err.contains("budget.episodes = 100000: decides evolution.generations, which b.toml also gives (40)"),
+        err.contains("evolution.generations = 400: can spend up to")
+            && err.contains("more than budget.episodes = 10000"),
         "{err}"
     );
+    // A budgeted run's written configuration reads back as itself.
+    let run = config("CartPole-v1", "tree", 5000, "").unwrap();
+    let again = RunConfig::build(None, Some(("config.toml", &run.to_toml().unwrap())), None).unwrap();
+    assert_eq!(again, run);
+    // A budget from the command line decides the generations over a file's, as it always has.
+    let cli = RunConfig::build_with(
+        Some("CartPole-v1"),
+        None,
+        Some(("b.toml", "[evolution]\ngenerations = 40\n")),
+        None,
+        Some(10_000),
+    )
+    .unwrap();
+    assert_ne!(cli.evolution.generations, 40);
     let err = refused(
         "Hopper-v5",
         "[budget]\nepisodes = 100000\n[evolution]\nselection = \"map_elites\"\n",

@@ -127,6 +127,7 @@ impl RunConfig {
         let mut file_env = None;
         let mut file_genome = None;
         let mut file_selection = None;
+        let mut file_generations = false;
         if let Some((path, text)) = file {
             let toml_err = |e: toml::de::Error| ConfigError::Toml {
                 path: path.to_string(),
@@ -139,26 +140,17 @@ impl RunConfig {
             // The search, like the genome, chooses the preset's layer (MAP-Elites has one of its own).
             file_selection = alone.evolution.as_ref().map(|e| e.selection);
             file_budget = alone.budget.filter(|b| !b.is_off()).map(|b| b.episodes);
-            // A budget decides the generations: a file that gives both says two things.
-            let file_generations = text
-                .parse::<toml::Table>()
-                .ok()
-                .and_then(|t| t.get("evolution").and_then(|e| e.get("generations")).cloned());
-            if let (Some(b), Some(g)) = (alone.budget.filter(|b| !b.is_off()), file_generations) {
-                return Err(ConfigError::Invalid {
-                    key: "budget.episodes",
-                    value: b.episodes.to_string(),
-                    message: format!(
-                        "decides evolution.generations, which {path} also gives ({g}): keep one of the two"
-                    ),
-                });
-            }
             user = text.parse::<toml::Table>().map_err(toml_err)?;
+            file_generations = user.get("evolution").and_then(|e| e.get("generations")).is_some();
         }
         let id = env.map(str::to_string).or(file_env).ok_or(ConfigError::NoEnv)?;
         let kind = genome.or(file_genome).unwrap_or_default();
         let selection: Selection = file_selection.unwrap_or_default();
         let mut preset = presets::preset_with(&id, kind, selection);
+        // A file that gives both its budget and its generations (a budgeted run's own config.toml) keeps its
+        // generations, as long as the budget covers them (`validate` says so otherwise). Anywhere else the
+        // budget decides them: a budget from the command line over a file's generations, or a file's alone.
+        let keep_generations = file_generations && file_budget.is_some() && budget.is_none();
         let budget = budget.or(file_budget);
         if let Some(episodes) = budget {
             presets::for_budget(&mut preset, episodes);
@@ -181,7 +173,9 @@ impl RunConfig {
         if let Some(episodes) = budget {
             cfg.budget.episodes = episodes;
         }
-        cfg.fit_budget()?;
+        if !keep_generations {
+            cfg.fit_budget()?;
+        }
         cfg.validate()?;
         Ok(cfg)
     }
