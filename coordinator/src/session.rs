@@ -394,39 +394,39 @@ fn drive<G: Genome, S: Search<G>>(
         generation: engine.generation(),
     };
     let started = Instant::now();
-    let mut timed = time.map(|limit| TimeEnd {
-        limit_seconds: limit.as_secs_f64(),
-        planned_generations: None,
-    });
+    let mut planned_generations = None;
     loop {
         let t0 = Instant::now();
         match engine.step(ctx) {
             Ok(Step::Committed(ck)) => {
-                store(&ck, engine.grid(), dir, writer, ctx)?;
-                if ctx.stop.is_stopped() {
+                let stopping = ctx.stop.is_stopped();
+                let planned = engine.config().evolution.generations;
+                // Past the limit, the run ends at this generation: its checkpoint is stored as ended, once.
+                let ended = match time {
+                    Some(limit)
+                        if !stopping
+                            && started.elapsed() + t0.elapsed() > limit
+                            && engine.generation().is_some_and(|g| g < planned) =>
+                    {
+                        // A MAP-Elites run cannot end inside its grid phase: it goes on until it may end.
+                        engine.end_here().ok()
+                    }
+                    _ => None,
+                };
+                store(ended.as_ref().unwrap_or(&ck), engine.grid(), dir, writer, ctx)?;
+                if stopping {
                     return Ok(stopped(engine));
                 }
-                let planned = engine.config().evolution.generations;
-                let over = time.is_some_and(|limit| started.elapsed() + t0.elapsed() > limit);
-                if over && engine.generation().is_some_and(|g| g < planned) {
-                    // A MAP-Elites run cannot end inside its grid phase: it goes on until it may end.
-                    if let Ok(ended) = engine.end_here() {
-                        store(&ended, engine.grid(), dir, writer, ctx)?;
-                        // The directory is then the G-generation run's, its configuration included.
-                        dir.write("config.toml", engine.config().to_toml()?.as_bytes())?;
-                        ctx.progress.message(&format!(
-                            "time limit of {:?} reached: the run ends at generation {} of the {planned} \
-                             planned, as the {}-generation run does (`gprl train --resume DIR --generations N` \
-                             takes it further)",
-                            time.unwrap_or_default(),
-                            ended.generation,
-                            ended.generation
-                        ));
-                        if let Some(t) = &mut timed {
-                            t.planned_generations = Some(planned);
-                        }
-                        break;
-                    }
+                if let (Some(ended), Some(limit)) = (ended, time) {
+                    // The directory is then the G-generation run's, its configuration included.
+                    dir.write("config.toml", engine.config().to_toml()?.as_bytes())?;
+                    let g = ended.generation;
+                    ctx.progress.message(&format!(
+                        "time limit of {limit:?} reached: the run ends at generation {g} of the {planned} planned, \
+                         as the {g}-generation run does (`gprl train --resume DIR --generations N` takes it further)"
+                    ));
+                    planned_generations = Some(planned);
+                    break;
                 }
             }
             Ok(Step::Done) => break,
@@ -436,7 +436,15 @@ fn drive<G: Genome, S: Search<G>>(
     }
     match engine.finish(ctx) {
         Ok(finished) => Ok(TrainOutcome::Finished(Box::new(write_report(
-            engine, finished, dir, writer, ctx, timed,
+            engine,
+            finished,
+            dir,
+            writer,
+            ctx,
+            time.map(|limit| TimeEnd {
+                limit_seconds: limit.as_secs_f64(),
+                planned_generations,
+            }),
         )?))),
         Err(Halt::Stop) => Ok(stopped(engine)),
         Err(Halt::Error(e)) => Err(TrainError::of(e, dir)),

@@ -83,7 +83,7 @@ pub struct TrainArgs {
 }
 
 /// `--time`'s value: a positive number of seconds, minutes or hours (`90`, `90s`, `30m`, `1.5h`).
-pub fn parse_duration(text: &str) -> Result<Duration, String> {
+fn parse_duration(text: &str) -> Result<Duration, String> {
     let t = text.trim();
     // The unit is the trailing run of letters (so an exponent, as in 1e3, stays with the number).
     let split = t.trim_end_matches(|c: char| c.is_ascii_alphabetic()).len();

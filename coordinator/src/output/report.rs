@@ -342,8 +342,8 @@ fn run_info(cfg: &RunConfig, env: &EnvSpec, test: TestResult, totals: &RunTotals
                 .saturating_add(totals.validation.episodes)
                 .saturating_add(totals.tuning.episodes)
         },
-        time_limit_seconds: time.map_or(0.0, |t| t.limit_seconds),
-        planned_generations: time.and_then(|t| t.planned_generations).unwrap_or(0),
+        time_limit_seconds: time.map(|t| t.limit_seconds),
+        planned_generations: time.and_then(|t| t.planned_generations),
     }
 }
 

@@ -69,19 +69,9 @@ pub struct RunInfo {
     #[serde(default, skip_serializing_if = "gprl_engine::eval::ucb::is_zero")]
     pub budget_spent: u64,
     /// The last session's wall-clock limit on its training, in seconds (`gprl train --time`; sessions with one).
-    #[serde(default, skip_serializing_if = "is_zero_f64")]
-    pub time_limit_seconds: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time_limit_seconds: Option<f64>,
     /// The generations the run had planned when that limit ended it at `generations` (runs it ended early).
-    #[serde(default, skip_serializing_if = "is_zero_u32")]
-    pub planned_generations: u32,
-}
-
-/// For `skip_serializing_if`: a limit of zero is no limit, left out.
-fn is_zero_f64(x: &f64) -> bool {
-    *x == 0.0
-}
-
-/// For `skip_serializing_if`: zero planned generations means the run was not ended early.
-fn is_zero_u32(n: &u32) -> bool {
-    *n == 0
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub planned_generations: Option<u32>,
 }

@@ -1636,8 +1636,12 @@ mod tests {
     }
 
     fn register(s: &Scheduler, name: &str, slots: u32, envs: Vec<EnvSpec>) -> String {
+        register_as(s, WorkerKind::Rust, name, slots, envs)
+    }
+
+    fn register_as(s: &Scheduler, kind: WorkerKind, name: &str, slots: u32, envs: Vec<EnvSpec>) -> String {
         s.register(Registration {
-            kind: WorkerKind::Rust,
+            kind,
             name: name.into(),
             slots,
             envs,
@@ -1787,18 +1791,7 @@ mod tests {
     #[test]
     fn a_local_session_is_never_stalled_however_long_its_episode_takes() {
         let s = Scheduler::new(SchedulerConfig::default(), native());
-        let local = s
-            .register(Registration {
-                kind: WorkerKind::Local,
-                name: "python-0".into(),
-                slots: 1,
-                envs: vec![cartpole()],
-                previous_id: None,
-                unavailable: Vec::new(),
-                credential: String::new(),
-            })
-            .expect("registration")
-            .worker_id;
+        let local = register_as(&s, WorkerKind::Local, "python-0", 1, vec![cartpole()]);
         let remote = register(&s, "remote", 1, vec![cartpole()]);
         s.submit(EnvKey::of(&cartpole()), jobs(8)).unwrap();
         assert_eq!(s.poll_once(&local, vec![], 4, &[]).unwrap().jobs.len(), 4);

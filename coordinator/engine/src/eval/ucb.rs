@@ -381,35 +381,31 @@ pub fn choose_by(arms: &[Arm], cfg: &UcbConfig, survivors: usize, budget: u32) -
             None => choose(arms, cfg.k, budget, c),
         },
         Rule::Race => match unsettled(arms, survivors, budget, c) {
-            Some(open) => {
-                let mut picked = open;
-                picked.truncate(cfg.k);
-                let fill: Vec<usize> = choose(arms, cfg.k, budget, c)
-                    .into_iter()
-                    .filter(|i| !picked.contains(i))
-                    .collect();
-                picked.extend(fill.into_iter().take(cfg.k - picked.len()));
-                picked
+            Some(mut open) => {
+                open.truncate(cfg.k);
+                filled(open, choose(arms, cfg.k, budget, c), cfg.k)
             }
             None => choose(arms, cfg.k, budget, c),
         },
         Rule::Mixed => match boundary_values(arms, survivors, budget, c) {
             Some(mut values) => {
-                let mut picked = choose(arms, cfg.k.div_ceil(2), budget, c);
+                let picked = choose(arms, cfg.k.div_ceil(2), budget, c);
                 for &i in &picked {
                     values[i] = f64::NEG_INFINITY;
                 }
-                let rest: Vec<usize> = top_k(arms, &values, cfg.k)
-                    .into_iter()
-                    .filter(|i| !picked.contains(i))
-                    .take(cfg.k - picked.len())
-                    .collect();
-                picked.extend(rest);
-                picked
+                filled(picked, top_k(arms, &values, cfg.k), cfg.k)
             }
             None => choose(arms, cfg.k, budget, c),
         },
     }
+}
+
+/// `picked`, then the arms of `more` not already in it, in their order, up to `k` in all.
+fn filled(mut picked: Vec<usize>, more: Vec<usize>, k: usize) -> Vec<usize> {
+    let rest: Vec<usize> = more.into_iter().filter(|i| !picked.contains(i)).collect();
+    let room = k.saturating_sub(picked.len());
+    picked.extend(rest.into_iter().take(room));
+    picked
 }
 
 /// [`Rule::Race`]'s arms not yet settled, in the order a round plays them (fewest episodes first, in flight
