@@ -9,7 +9,8 @@ message (the Work stream's own messages, so the coordinator reads them with the 
 2. this process answers with a ``RegisterRequest``: their specs and one slot; where it can make none of them,
    only ``unavailable_envs`` with why, and it exits 1;
 3. the coordinator sends ``WorkResponse`` messages (jobs, and each program's bytes the first time it leases it);
-   this process sends one ``WorkRequest`` per finished job, with its result, in the order of the jobs;
+   this process sends ``WorkRequest`` messages with the results, in the order of the jobs: one for every
+   :data:`RESULTS_PER_MESSAGE` finished jobs, and one for what is left when a message's jobs are all done;
 4. the end of its stdin, or a ``WorkResponse`` with ``shutdown``, ends it with exit 0.
 
 The protocol's bytes go out on a duplicate of the original stdout, and file descriptor 1 is pointed at stderr
@@ -37,6 +38,11 @@ from .wire import ProgramStore, WorkerError, choose_envs, env_info_to_wire, job_
 MAX_MESSAGE_BYTES = 64 * 1024 * 1024
 
 _LENGTH = struct.Struct("<I")
+
+#: Results gathered into one message: the coordinator leases jobs in pairs as results free room in the pipe
+#: (``REFILL`` in ``coordinator/src/service/pipe.rs``), so each pair costs it one wake-up, not two. A result
+#: waits at most for the next job of the same message, and a lag-0 round needs that job's result as well.
+RESULTS_PER_MESSAGE = 2
 
 
 class PipeError(RuntimeError):
@@ -125,10 +131,16 @@ def serve(
                 return 0
             for program in response.programs:
                 store.insert(program.hash, bytes(program.bytecode))
+            done = []
             for job in response.jobs:
                 item = job_from_wire(job, response, store, served)
                 result = sim.run(item) if isinstance(item, Job) else item
-                write_message(writer, pb.WorkRequest(results=[result_to_wire(result)]))
+                done.append(result_to_wire(result))
+                if len(done) == RESULTS_PER_MESSAGE:
+                    write_message(writer, pb.WorkRequest(results=done))
+                    done = []
+            if done:
+                write_message(writer, pb.WorkRequest(results=done))
     finally:
         sim.close()
 

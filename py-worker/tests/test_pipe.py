@@ -45,7 +45,7 @@ def run_info(env_id: str, implementation: str = "") -> pb.RunInfoResponse:
     return pb.RunInfoResponse(envs=[pb.EnvRef(id=env_id, implementation=implementation)])
 
 
-def test_it_describes_the_run_then_answers_each_job_with_the_simulators_result():
+def test_it_describes_the_run_then_answers_each_job_with_the_simulators_result_two_at_a_time():
     prog = programs.cartpole_balancer().encode()
     digest = bc.program_hash(prog)
     work = pb.WorkResponse(
@@ -54,17 +54,24 @@ def test_it_describes_the_run_then_answers_each_job_with_the_simulators_result()
         programs=[pb.Program(hash=digest, bytecode=prog)],
         envs=[pb.EnvRef(id="CartPole-v1", implementation="gymnasium")],
     )
+    # A second message with one job: its result goes alone, once that message's jobs are done.
+    more = pb.WorkResponse(
+        jobs=[pb.Job(lease_id=14, program_hash=digest, env_index=0, seed=11)],
+        envs=[pb.EnvRef(id="CartPole-v1", implementation="gymnasium")],
+    )
     p = start("--import", "gprl_test_envs", "--name", "pipe-test")
-    out, err = p.communicate(frame(run_info("CartPole-v1", "gymnasium")) + frame(work), timeout=60)
+    out, err = p.communicate(frame(run_info("CartPole-v1", "gymnasium")) + frame(work) + frame(more), timeout=60)
     assert p.returncode == 0, err.decode()
     first, *rest = messages(out)
     reg = pb.RegisterRequest.FromString(first)
     assert (reg.name, reg.slots, reg.kind) == ("pipe-test", 1, pb.WORKER_KIND_PYTHON)
     assert [e.id for e in reg.envs] == ["CartPole-v1"] and reg.envs[0].max_episode_steps == 500
-    results = [r for m in rest for r in pb.WorkRequest.FromString(m).results]
-    assert [r.lease_id for r in results] == [10, 11, 12, 13], "one result per job, in the jobs' order"
+    answers = [pb.WorkRequest.FromString(m).results for m in rest]
+    assert [len(a) for a in answers] == [pipe.RESULTS_PER_MESSAGE] * 2 + [1], "results two at a time, then the rest"
+    results = [r for a in answers for r in a]
+    assert [r.lease_id for r in results] == [10, 11, 12, 13, 14], "one result per job, in the jobs' order"
     sim = Simulator()
-    for r in results[:3]:
+    for r in results[:3] + results[4:]:
         want = sim.run(Job(r.lease_id, "CartPole-v1", digest, prog, 7 + r.lease_id - 10))
         assert (r.episode_return, r.steps) == (want.episode_return, want.steps) and not r.HasField("error")
     assert results[3].error.error_kind == pb.JOB_ERROR_KIND_MISSING_PROGRAM

@@ -4,6 +4,10 @@ side by side in one run. Pendulum-v1 in gymnasium's own implementation: every ep
 per second compare like for like.
 
     .venv/bin/python coordinator/python/bench/bench_workers.py [--workers 2] [--generations 30] [--repeats 3]
+        [--set SECTION.KEY=TOML ...]
+
+``--set`` layers a setting over the preset on the gprl side, as ``gprl train --set`` does (``ucb.lag=1``, say, to
+see what the paper's sequential rounds cost).
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ import multiprocessing as mp
 import statistics
 import tempfile
 import time
+import tomllib
 from pathlib import Path
 
 import gprl
@@ -49,12 +54,13 @@ def plain(workers: int, episodes: int) -> float:
     return sum(n / s for n, s in results)
 
 
-def through_gprl(workers: int, generations: int) -> float:
+def through_gprl(workers: int, generations: int, settings: dict) -> float:
     with tempfile.TemporaryDirectory() as d:
         # Only training is timed: the final phase is cut to a few episodes, so more pairs fit in the run.
         gprl.train(
             ENV, workers=workers, generations=generations, out=Path(d) / "run", quiet=True, progress=False,
             env__implementation="gymnasium", tensorboard=False, validation__episodes=0, test__episodes=10,
+            **settings,
         )
         info = json.loads((Path(d) / "run" / "run.json").read_text())
     return info["train_episodes"] / info["train_wall_seconds"]
@@ -66,16 +72,24 @@ def main() -> None:
     ap.add_argument("--generations", type=int, default=30)
     ap.add_argument("--episodes", type=int, default=1500, help="episodes per plain loop")
     ap.add_argument("--repeats", type=int, default=3, help="alternating measurements of each")
+    ap.add_argument("--set", dest="settings", action="append", default=[], metavar="SECTION.KEY=TOML")
     a = ap.parse_args()
+    settings = {}
+    for text in a.settings:
+        key, sep, value = text.partition("=")
+        if not sep or "." not in key:
+            ap.error(f"--set takes SECTION.KEY=VALUE, got {text!r}")
+        settings[key.replace(".", "__")] = tomllib.loads(f"v = {value}")["v"]
     # Alternated, so that a slower stretch of a shared machine hits both; medians of each.
     base, ours = [], []
     for _ in range(a.repeats):
         base.append(plain(a.workers, a.episodes))
-        ours.append(through_gprl(a.workers, a.generations))
+        ours.append(through_gprl(a.workers, a.generations, settings))
     b, o = statistics.median(base), statistics.median(ours)
     # Each pair ran back to back: its ratio is the one least touched by the machine's drift.
     pairs = statistics.median(x / y for x, y in zip(ours, base))
-    print(f"{ENV} (gymnasium), {a.workers} process(es): plain loops {' / '.join(f'{x:.1f}' for x in base)} ep/s, "
+    extra = "".join(f" --set {t}" for t in a.settings)
+    print(f"{ENV} (gymnasium){extra}, {a.workers} process(es): plain loops {' / '.join(f'{x:.1f}' for x in base)} ep/s, "
           f"gprl.train {' / '.join(f'{x:.1f}' for x in ours)} ep/s (training episodes over training wall time); "
           f"medians {o:.1f} / {b:.1f} = {o / b:.2f}x; median of the pairs' ratios {pairs:.2f}x")
 

@@ -7,8 +7,8 @@
 //! The protocol (`docs/python-worker.md`, "Pipe workers"): each message is a little-endian u32 length and that
 //! many bytes of one `gprl.v1` protobuf message. The coordinator writes a `RunInfoResponse` (the run's
 //! environments); the child answers with a `RegisterRequest` (their specs; where it can make none, only why);
-//! then the coordinator writes `WorkResponse`s and the child one `WorkRequest` per finished job. Closing the
-//! child's stdin ends it.
+//! then the coordinator writes `WorkResponse`s and the child `WorkRequest`s with the results of its finished
+//! jobs (two at a time, or fewer where a message's jobs are all done). Closing the child's stdin ends it.
 //!
 //! A slot is a session of kind [`WorkerKind::Local`]: trusted (its results are the coordinator's own), never
 //! reaped for silence (an episode may take long) and never quarantined. It keeps [`DEPTH`] jobs in the pipe,
@@ -37,6 +37,11 @@ use super::status::ServiceError;
 
 /// Jobs kept in a child's pipe: the one it runs and the next ones, so it never waits for the coordinator.
 pub(crate) const DEPTH: usize = 4;
+/// The room a writer waits for before it leases more jobs, and the results a child gathers into one message
+/// (the child's `RESULTS_PER_MESSAGE`): jobs and results cross the pipe in pairs, so each episode costs the
+/// coordinator's threads half a wake-up each way instead of one, and a child still holds at least
+/// `DEPTH - REFILL` jobs when the writer starts leasing (it never runs dry while the next pair is on its way).
+pub(crate) const REFILL: usize = 2;
 /// Starts in a row without a single result after which a slot gives up.
 pub(crate) const FRUITLESS_STARTS: usize = 2;
 /// Largest message accepted from a child (the gRPC limit).
@@ -407,7 +412,8 @@ fn write_jobs(scheduler: &Scheduler, mut stdin: ChildStdin, worker_id: &str, flo
     loop {
         let want = {
             let mut f = lock(flow);
-            while f.in_flight >= DEPTH && !f.closed {
+            // Waits for room for a pair: the child keeps at least DEPTH - REFILL jobs meanwhile.
+            while f.in_flight > DEPTH - REFILL && !f.closed {
                 if scheduler.is_stopping() {
                     // The run ended with jobs still in the child (one that hangs in an episode, say): it is ended
                     // like one that answered them.
@@ -440,7 +446,9 @@ fn write_jobs(scheduler: &Scheduler, mut stdin: ChildStdin, worker_id: &str, flo
 
 /// The reader: hands each result to the scheduler and frees its room in the pipe, until the child's stdout
 /// ends. An end the writer did not ask for ends the session at once (its leases are re-queued) and is returned.
-fn read_results(scheduler: &Scheduler, mut stdout: ChildStdout, worker_id: &str, flow: &Shared) -> Option<String> {
+fn read_results(scheduler: &Scheduler, stdout: ChildStdout, worker_id: &str, flow: &Shared) -> Option<String> {
+    // Buffered: a message's length and body come in one read, not two.
+    let mut stdout = BufReader::new(stdout);
     loop {
         let why = match read_message::<v1::WorkRequest>(&mut stdout) {
             Ok(Some(message)) => {
@@ -451,8 +459,12 @@ fn read_results(scheduler: &Scheduler, mut stdout: ChildStdout, worker_id: &str,
                 let mut f = lock(flow);
                 f.in_flight = f.in_flight.saturating_sub(n);
                 f.results += n as u64;
+                // The writer waits only for room for a pair (or the end): no wake-up before it has one.
+                let room = f.in_flight <= DEPTH - REFILL;
                 drop(f);
-                flow.1.notify_all();
+                if room {
+                    flow.1.notify_all();
+                }
                 continue;
             }
             Ok(None) => "it exited".to_string(),
