@@ -210,6 +210,13 @@ struct Flow {
     results: u64,
 }
 
+impl Flow {
+    /// Room for a pair of jobs, what the writer waits for and the reader wakes it for (one rule for both).
+    fn has_room(&self) -> bool {
+        self.in_flight <= DEPTH - REFILL
+    }
+}
+
 /// The flow and the wake-up of the writer waiting for room in the pipe.
 type Shared = Arc<(Mutex<Flow>, Condvar)>;
 
@@ -413,7 +420,7 @@ fn write_jobs(scheduler: &Scheduler, mut stdin: ChildStdin, worker_id: &str, flo
         let want = {
             let mut f = lock(flow);
             // Waits for room for a pair: the child keeps at least DEPTH - REFILL jobs meanwhile.
-            while f.in_flight > DEPTH - REFILL && !f.closed {
+            while !f.has_room() && !f.closed {
                 if scheduler.is_stopping() {
                     // The run ended with jobs still in the child (one that hangs in an episode, say): it is ended
                     // like one that answered them.
@@ -460,7 +467,7 @@ fn read_results(scheduler: &Scheduler, stdout: ChildStdout, worker_id: &str, flo
                 f.in_flight = f.in_flight.saturating_sub(n);
                 f.results += n as u64;
                 // The writer waits only for room for a pair (or the end): no wake-up before it has one.
-                let room = f.in_flight <= DEPTH - REFILL;
+                let room = f.has_room();
                 drop(f);
                 if room {
                     flow.1.notify_all();
