@@ -39,10 +39,10 @@ MAX_MESSAGE_BYTES = 64 * 1024 * 1024
 
 _LENGTH = struct.Struct("<I")
 
-#: Results gathered into one message: the coordinator leases jobs in pairs as results free room in the pipe
-#: (``REFILL`` in ``coordinator/src/service/pipe.rs``), so each pair costs it one wake-up, not two. A result
-#: waits at most for the next job of the same message, and a lag-0 round needs that job's result as well.
-RESULTS_PER_MESSAGE = 2
+#: Results gathered into one message: as many as the coordinator waits for before it leases more jobs
+#: (``REFILL`` in ``coordinator/src/service/pipe.rs``). It keeps only the running job and the next in the pipe,
+#: so each result goes at once: a result held back would leave this process without a job to run next.
+RESULTS_PER_MESSAGE = 1
 
 
 class PipeError(RuntimeError):

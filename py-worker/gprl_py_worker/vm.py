@@ -183,17 +183,43 @@ def effective_units(program: Program) -> tuple[list[_Unit], set[int]]:
 #: afterwards took two thirds of a compilation, and a simulation process compiles every new policy it meets.
 _AT = {"lineno": 1, "col_offset": 0, "end_lineno": 1, "end_col_offset": 0}
 
+# Nodes that carry no value of their own are built once and shared by every tree: `compile` only reads the tree,
+# so one node may stand in many places, and building them was half the cost of a compilation.
+_LOAD, _STORE = ast.Load(), ast.Store()
+_OPS = {name: getattr(ast, name)() for name in ("Add", "Sub", "Mult", "Div", "Gt", "Lt", "USub", "Or", "Not")}
+_X = ast.Name(**_AT, id="x", ctx=_LOAD)
+_RUN_LOAD = ast.Name(**_AT, id="_run", ctx=_LOAD)
+_RUN_STORE = ast.Name(**_AT, id="_run", ctx=_STORE)
+_FUNCS = {name: ast.Name(**_AT, id=name, ctx=_LOAD) for name in ("exp", "log", "sin", "cos", "tanh", "abs")}
+_LOADS: list[ast.Name] = []
+_STORES: list[ast.Name] = []
+_INPUTS: dict[int, ast.Subscript] = {}
+_ARGS = ast.arguments(
+    posonlyargs=[], args=[ast.arg(**_AT, arg="x")], vararg=None, kwonlyargs=[], kw_defaults=[], kwarg=None, defaults=[]
+)
 
-def _reg(r: int, ctx: ast.expr_context | None = None) -> ast.Name:
-    return ast.Name(**_AT, id=f"r{r}", ctx=ctx or ast.Load())
+
+def _reg(r: int, store: bool = False) -> ast.Name:
+    """Register ``r`` as a local variable: read, or written when ``store``."""
+    names = _STORES if store else _LOADS
+    while len(names) <= r:
+        names.append(ast.Name(**_AT, id=f"r{len(names)}", ctx=_STORE if store else _LOAD))
+    return names[r]
 
 
 def _const(v: float) -> ast.Constant:
     return ast.Constant(**_AT, value=float(v))
 
 
-def _cmp(left: ast.expr, op: ast.cmpop, right: ast.expr) -> ast.Compare:
-    return ast.Compare(**_AT, left=left, ops=[op], comparators=[right])
+def _input(i: int) -> ast.Subscript:
+    node = _INPUTS.get(i)
+    if node is None:
+        node = _INPUTS[i] = ast.Subscript(**_AT, value=_X, slice=ast.Constant(**_AT, value=i), ctx=_LOAD)
+    return node
+
+
+def _cmp(left: ast.expr, op: str, right: ast.expr) -> ast.Compare:
+    return ast.Compare(**_AT, left=left, ops=[_OPS[op]], comparators=[right])
 
 
 def _ifexp(test: ast.expr, body: ast.expr, orelse: ast.expr) -> ast.IfExp:
@@ -202,11 +228,15 @@ def _ifexp(test: ast.expr, body: ast.expr, orelse: ast.expr) -> ast.IfExp:
 
 def _abs_gt(x: ast.expr, eps: float) -> ast.expr:
     """``x > eps or x < -eps``: the same truth as ``|x| > eps`` (false for NaN) without a call."""
-    return ast.BoolOp(**_AT, op=ast.Or(), values=[_cmp(x, ast.Gt(), _const(eps)), _cmp(x, ast.Lt(), _const(-eps))])
+    return ast.BoolOp(**_AT, op=_OPS["Or"], values=[_cmp(x, "Gt", _const(eps)), _cmp(x, "Lt", _const(-eps))])
 
 
 def _call(name: str, *args: ast.expr) -> ast.Call:
-    return ast.Call(**_AT, func=ast.Name(**_AT, id=name, ctx=ast.Load()), args=list(args), keywords=[])
+    return ast.Call(**_AT, func=_FUNCS[name], args=list(args), keywords=[])
+
+
+def _binop(a: ast.expr, op: str, b: ast.expr) -> ast.BinOp:
+    return ast.BinOp(**_AT, left=a, op=_OPS[op], right=b)
 
 
 def _expr(ins: Instr) -> ast.expr:
@@ -215,32 +245,29 @@ def _expr(ins: Instr) -> ast.expr:
     a = _reg(ins.a)
     b = _reg(ins.b)
     if op == bc.LOAD_INPUT:
-        return ast.Subscript(
-            **_AT,
-            value=ast.Name(**_AT, id="x", ctx=ast.Load()), slice=ast.Constant(**_AT, value=ins.input), ctx=ast.Load()
-        )
+        return _input(ins.input)
     if op == bc.LOAD_CONST:
         return _const(ins.value)
     if op == bc.MOV:
         return a
     if op == bc.NEG:
-        return ast.UnaryOp(**_AT, op=ast.USub(), operand=a)
+        return ast.UnaryOp(**_AT, op=_OPS["USub"], operand=a)
     if op == bc.ABS:
         return _call("abs", a)
     if op == bc.EXP:
         # -32 < x < 32 is |x| < 32, false for NaN.
         test = ast.Compare(
-            **_AT, left=_const(-_EXP_LIMIT), ops=[ast.Lt(), ast.Lt()], comparators=[a, _const(_EXP_LIMIT)]
+            **_AT, left=_const(-_EXP_LIMIT), ops=[_OPS["Lt"], _OPS["Lt"]], comparators=[a, _const(_EXP_LIMIT)]
         )
         return _ifexp(test, _call("exp", a), _const(_EXP_PROTECTED))
     if op == bc.LOG:
         # ln|x|: the two signs written apart so no call to abs is needed.
         neg = _ifexp(
-            _cmp(a, ast.Lt(), _const(-_LOG_EPS)),
-            _call("log", ast.UnaryOp(**_AT, op=ast.USub(), operand=a)),
+            _cmp(a, "Lt", _const(-_LOG_EPS)),
+            _call("log", ast.UnaryOp(**_AT, op=_OPS["USub"], operand=a)),
             _const(_LOG_PROTECTED),
         )
-        return _ifexp(_cmp(a, ast.Gt(), _const(_LOG_EPS)), _call("log", a), neg)
+        return _ifexp(_cmp(a, "Gt", _const(_LOG_EPS)), _call("log", a), neg)
     if op == bc.SIN:
         return _call("sin", a)
     if op == bc.COS:
@@ -248,45 +275,44 @@ def _expr(ins: Instr) -> ast.expr:
     if op == bc.TANH:
         return _call("tanh", a)
     if op == bc.ADD:
-        return ast.BinOp(**_AT, left=a, op=ast.Add(), right=b)
+        return _binop(a, "Add", b)
     if op == bc.SUB:
-        return ast.BinOp(**_AT, left=a, op=ast.Sub(), right=b)
+        return _binop(a, "Sub", b)
     if op == bc.MUL:
-        return ast.BinOp(**_AT, left=a, op=ast.Mult(), right=b)
+        return _binop(a, "Mult", b)
     if op == bc.DIV:
-        return _ifexp(_abs_gt(b, _DIV_EPS), ast.BinOp(**_AT, left=a, op=ast.Div(), right=b), _const(_DIV_PROTECTED))
+        return _ifexp(_abs_gt(b, _DIV_EPS), _binop(a, "Div", b), _const(_DIV_PROTECTED))
     if op == bc.MIN:
-        return _ifexp(_cmp(a, ast.Lt(), b), a, b)
+        return _ifexp(_cmp(a, "Lt", b), a, b)
     if op == bc.MAX:
-        return _ifexp(_cmp(a, ast.Gt(), b), a, b)
+        return _ifexp(_cmp(a, "Gt", b), a, b)
     if op == bc.GT:
-        return _ifexp(_cmp(a, ast.Gt(), b), _const(1.0), _const(0.0))
+        return _ifexp(_cmp(a, "Gt", b), _const(1.0), _const(0.0))
     if op == bc.LT:
-        return _ifexp(_cmp(a, ast.Lt(), b), _const(1.0), _const(0.0))
+        return _ifexp(_cmp(a, "Lt", b), _const(1.0), _const(0.0))
     if op == bc.SELECT:
-        return _ifexp(_cmp(_reg(ins.cond), ast.Gt(), _const(0.0)), a, b)
+        return _ifexp(_cmp(_reg(ins.cond), "Gt", _const(0.0)), a, b)
     raise bc.BytecodeError("unknown_opcode", f"unknown opcode 0x{op:02x}")
 
 
 def _guard_test(g: Instr) -> ast.Compare:
-    return _cmp(_reg(g.a), ast.Gt() if g.op == bc.SKIP_UNLESS_GT else ast.Lt(), _reg(g.b))
+    return _cmp(_reg(g.a), "Gt" if g.op == bc.SKIP_UNLESS_GT else "Lt", _reg(g.b))
 
 
 def _unit_stmts(unit: _Unit) -> list[ast.stmt]:
-    assign = ast.Assign(**_AT, targets=[_reg(unit.ins.dst, ast.Store())], value=_expr(unit.ins))
+    assign = ast.Assign(**_AT, targets=[_reg(unit.ins.dst, store=True)], value=_expr(unit.ins))
     if not unit.guards:
         return [assign]
     if len(unit.guards) == 1:
         return [ast.If(**_AT, test=_guard_test(unit.guards[0]), body=[assign], orelse=[])]
     # A chain of skips: the first one that runs decides whether the next runs, and so on. With e_k "skip k
     # runs": e_1 = True, e_{k+1} = (not e_k) or cond_k, and the instruction runs when e_{n+1} holds.
-    run = ast.Name(**_AT, id="_run", ctx=ast.Store())
-    stmts: list[ast.stmt] = [ast.Assign(**_AT, targets=[run], value=_guard_test(unit.guards[0]))]
+    stmts: list[ast.stmt] = [ast.Assign(**_AT, targets=[_RUN_STORE], value=_guard_test(unit.guards[0]))]
     for g in unit.guards[1:]:
-        ran = ast.UnaryOp(**_AT, op=ast.Not(), operand=ast.Name(**_AT, id="_run", ctx=ast.Load()))
-        value = ast.BoolOp(**_AT, op=ast.Or(), values=[ran, _guard_test(g)])
-        stmts.append(ast.Assign(**_AT, targets=[ast.Name(**_AT, id="_run", ctx=ast.Store())], value=value))
-    stmts.append(ast.If(**_AT, test=ast.Name(**_AT, id="_run", ctx=ast.Load()), body=[assign], orelse=[]))
+        ran = ast.UnaryOp(**_AT, op=_OPS["Not"], operand=_RUN_LOAD)
+        value = ast.BoolOp(**_AT, op=_OPS["Or"], values=[ran, _guard_test(g)])
+        stmts.append(ast.Assign(**_AT, targets=[_RUN_STORE], value=value))
+    stmts.append(ast.If(**_AT, test=_RUN_LOAD, body=[assign], orelse=[]))
     return stmts
 
 
@@ -303,23 +329,15 @@ def compile_program(program: Program) -> PolicyFn:
     body: list[ast.stmt] = []
     if live_in:
         # Registers read before any write start at 0.0, as every VM call does.
-        targets = [_reg(r, ast.Store()) for r in sorted(live_in)]
+        targets = [_reg(r, store=True) for r in sorted(live_in)]
         body.append(ast.Assign(**_AT, targets=targets, value=_const(0.0)))
     for unit in units:
         body.extend(_unit_stmts(unit))
-    body.append(ast.Return(**_AT, value=ast.List(**_AT, elts=[_reg(r) for r in program.outputs], ctx=ast.Load())))
+    body.append(ast.Return(**_AT, value=ast.List(**_AT, elts=[_reg(r) for r in program.outputs], ctx=_LOAD)))
     fn = ast.FunctionDef(
         **_AT,
         name="policy",
-        args=ast.arguments(
-            posonlyargs=[],
-            args=[ast.arg(**_AT, arg="x")],
-            vararg=None,
-            kwonlyargs=[],
-            kw_defaults=[],
-            kwarg=None,
-            defaults=[],
-        ),
+        args=_ARGS,
         body=body,
         decorator_list=[],
         returns=None,

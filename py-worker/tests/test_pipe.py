@@ -45,7 +45,12 @@ def run_info(env_id: str, implementation: str = "") -> pb.RunInfoResponse:
     return pb.RunInfoResponse(envs=[pb.EnvRef(id=env_id, implementation=implementation)])
 
 
-def test_it_describes_the_run_then_answers_each_job_with_the_simulators_result_two_at_a_time():
+def groups(jobs_per_message: list[int], per_message: int) -> list[int]:
+    """The sizes of the result messages for messages of these many jobs: full groups, then each one's rest."""
+    return [g for n in jobs_per_message for g in [per_message] * (n // per_message) + [n % per_message][: n % per_message]]
+
+
+def test_it_describes_the_run_then_answers_each_job_with_the_simulators_result():
     prog = programs.cartpole_balancer().encode()
     digest = bc.program_hash(prog)
     work = pb.WorkResponse(
@@ -54,7 +59,8 @@ def test_it_describes_the_run_then_answers_each_job_with_the_simulators_result_t
         programs=[pb.Program(hash=digest, bytecode=prog)],
         envs=[pb.EnvRef(id="CartPole-v1", implementation="gymnasium")],
     )
-    # A second message with one job: its result goes alone, once that message's jobs are done.
+    # A second message with one job: its result goes alone, once that message's jobs are done (whatever the
+    # grouping, a result never waits for a later message).
     more = pb.WorkResponse(
         jobs=[pb.Job(lease_id=14, program_hash=digest, env_index=0, seed=11)],
         envs=[pb.EnvRef(id="CartPole-v1", implementation="gymnasium")],
@@ -67,7 +73,8 @@ def test_it_describes_the_run_then_answers_each_job_with_the_simulators_result_t
     assert (reg.name, reg.slots, reg.kind) == ("pipe-test", 1, pb.WORKER_KIND_PYTHON)
     assert [e.id for e in reg.envs] == ["CartPole-v1"] and reg.envs[0].max_episode_steps == 500
     answers = [pb.WorkRequest.FromString(m).results for m in rest]
-    assert [len(a) for a in answers] == [pipe.RESULTS_PER_MESSAGE] * 2 + [1], "results two at a time, then the rest"
+    assert [len(a) for a in answers] == groups([4, 1], pipe.RESULTS_PER_MESSAGE), "results in groups, then the rest"
+    assert groups([4, 1], 1) == [1] * 5 and groups([4, 1], 2) == [2, 2, 1] and groups([3], 2) == [2, 1]
     results = [r for a in answers for r in a]
     assert [r.lease_id for r in results] == [10, 11, 12, 13, 14], "one result per job, in the jobs' order"
     sim = Simulator()

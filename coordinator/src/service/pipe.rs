@@ -8,7 +8,7 @@
 //! many bytes of one `gprl.v1` protobuf message. The coordinator writes a `RunInfoResponse` (the run's
 //! environments); the child answers with a `RegisterRequest` (their specs; where it can make none, only why);
 //! then the coordinator writes `WorkResponse`s and the child `WorkRequest`s with the results of its finished
-//! jobs (two at a time, or fewer where a message's jobs are all done). Closing the child's stdin ends it.
+//! jobs (one at a time: see [`REFILL`]). Closing the child's stdin ends it.
 //!
 //! A slot is a session of kind [`WorkerKind::Local`]: trusted (its results are the coordinator's own), never
 //! reaped for silence (an episode may take long) and never quarantined. It keeps [`DEPTH`] jobs in the pipe,
@@ -35,13 +35,18 @@ use super::convert::{answer_to_work, key_to_wire, registration_from_wire, result
 use super::scheduler::{Scheduler, WorkerKind};
 use super::status::ServiceError;
 
-/// Jobs kept in a child's pipe: the one it runs and the next ones, so it never waits for the coordinator.
-pub(crate) const DEPTH: usize = 4;
+/// Jobs kept in a child's pipe: the one it runs and the next, so it never waits for the coordinator. No more:
+/// a job in a pipe cannot move, so at the end of a batch (each of the bandit's rounds at `lag = 0`) every job
+/// a child holds beyond the one it runs may keep another child idle. With two children, a depth of 4 left them
+/// idle 3.5% of the time on Pendulum-v1 and 6.0% on InvertedDoublePendulum-v5; a depth of 2, 2.4% and 4.6%
+/// (docs/results.md, "The Python package").
+pub(crate) const DEPTH: usize = 2;
 /// The room a writer waits for before it leases more jobs, and the results a child gathers into one message
-/// (the child's `RESULTS_PER_MESSAGE`): jobs and results cross the pipe in pairs, so each episode costs the
-/// coordinator's threads half a wake-up each way instead of one, and a child still holds at least
-/// `DEPTH - REFILL` jobs when the writer starts leasing (it never runs dry while the next pair is on its way).
-pub(crate) const REFILL: usize = 2;
+/// (the child's `RESULTS_PER_MESSAGE`; the two must agree, or the writer waits for room that a held result
+/// keeps). Pairs would halve the coordinator's wake-ups, but at [`DEPTH`] 2 a child would then run dry
+/// while its next pair is on its way, and the wake-ups cost less (about 15 µs an episode) than the idle ends
+/// of the rounds that a deeper pipe costs.
+pub(crate) const REFILL: usize = 1;
 /// Starts in a row without a single result after which a slot gives up.
 pub(crate) const FRUITLESS_STARTS: usize = 2;
 /// Largest message accepted from a child (the gRPC limit).
@@ -211,7 +216,7 @@ struct Flow {
 }
 
 impl Flow {
-    /// Room for a pair of jobs, what the writer waits for and the reader wakes it for (one rule for both).
+    /// Room for [`REFILL`] jobs, what the writer waits for and the reader wakes it for (one rule for both).
     fn has_room(&self) -> bool {
         self.in_flight <= DEPTH - REFILL
     }
@@ -419,7 +424,7 @@ fn write_jobs(scheduler: &Scheduler, mut stdin: ChildStdin, worker_id: &str, flo
     loop {
         let want = {
             let mut f = lock(flow);
-            // Waits for room for a pair: the child keeps at least DEPTH - REFILL jobs meanwhile.
+            // Waits for room for REFILL jobs: the child keeps at least DEPTH - REFILL jobs meanwhile.
             while !f.has_room() && !f.closed {
                 if scheduler.is_stopping() {
                     // The run ended with jobs still in the child (one that hangs in an episode, say): it is ended
@@ -466,7 +471,7 @@ fn read_results(scheduler: &Scheduler, stdout: ChildStdout, worker_id: &str, flo
                 let mut f = lock(flow);
                 f.in_flight = f.in_flight.saturating_sub(n);
                 f.results += n as u64;
-                // The writer waits only for room for a pair (or the end): no wake-up before it has one.
+                // The writer waits only for room for REFILL jobs (or the end): no wake-up before it has it.
                 let room = f.has_room();
                 drop(f);
                 if room {
