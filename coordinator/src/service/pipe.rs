@@ -12,7 +12,10 @@
 //!
 //! A slot is a session of kind [`WorkerKind::Local`]: trusted (its results are the coordinator's own), never
 //! reaped for silence (an episode may take long) and never quarantined. It keeps [`DEPTH`] jobs in the pipe,
-//! so the child finds its next job waiting when it finishes one. A child that dies is noticed at once (its
+//! so the child finds its next job waiting when it finishes one. Two threads serve it: the reader hands each
+//! result to the scheduler and leases the next job in the same call and writes it, so an episode wakes one
+//! coordinator thread; the writer leases only what the reader could not (no job was queued), waiting for the
+//! next batch. A child that dies is noticed at once (its
 //! stdout ends): its leases are re-queued and it is started again if it had returned a result since it last
 //! started; a child that fails [`FRUITLESS_STARTS`] times in a row without one is given up, and when every slot
 //! has given up and no other worker can join ([`PipeOptions::alone`]), the run is interrupted with the child's
@@ -43,9 +46,9 @@ use super::status::ServiceError;
 pub(crate) const DEPTH: usize = 2;
 /// The room a writer waits for before it leases more jobs, and the results a child gathers into one message
 /// (the child's `RESULTS_PER_MESSAGE`; the two must agree, or the writer waits for room that a held result
-/// keeps). Pairs would halve the coordinator's wake-ups, but at [`DEPTH`] 2 a child would then run dry
-/// while its next pair is on its way, and the wake-ups cost less (about 15 µs an episode) than the idle ends
-/// of the rounds that a deeper pipe costs.
+/// keeps). Pairs would halve the reader's wake-ups, but at [`DEPTH`] 2 a child would then run dry while its
+/// next pair is on its way, and a wake-up costs less than the idle ends of the rounds that a deeper pipe
+/// costs.
 pub(crate) const REFILL: usize = 1;
 /// Starts in a row without a single result after which a slot gives up.
 pub(crate) const FRUITLESS_STARTS: usize = 2;
@@ -202,11 +205,15 @@ fn slot(scheduler: &Arc<Scheduler>, opts: &PipeOptions, index: usize, given_up: 
     }
 }
 
-/// What the slot's writer (its own thread) and the reader of the child's results share, behind one lock.
+/// What the slot's writer (its own thread) and the reader of the child's results share, behind one lock
+/// (taken before the stdin's where a thread holds both).
 #[derive(Debug, Default)]
 struct Flow {
     /// Jobs written to the child and not yet answered.
     in_flight: usize,
+    /// The writer or the reader is leasing jobs and writing them: the other leases none meanwhile, so the
+    /// messages reach the child in the order of their leases (a program's bytes go with its first lease).
+    leasing: bool,
     /// The child's stdout ended (it died, or exited after the run).
     closed: bool,
     /// The writer is ending the child because the run is over: its end is expected, not a failure.
@@ -222,11 +229,20 @@ impl Flow {
     }
 }
 
-/// The flow and the wake-up of the writer waiting for room in the pipe.
-type Shared = Arc<(Mutex<Flow>, Condvar)>;
+/// A slot's state, shared by its writer and its reader.
+struct Slot {
+    /// The flow.
+    flow: Mutex<Flow>,
+    /// Signalled when the writer may have work to do: room the reader could not fill, or the child's end.
+    wake: Condvar,
+    /// The child's stdin; the writer takes it out (closing it) when the run ends.
+    stdin: Mutex<Option<ChildStdin>>,
+}
+
+type Shared = Arc<Slot>;
 
 fn lock(shared: &Shared) -> MutexGuard<'_, Flow> {
-    shared.0.lock().unwrap_or_else(|e| e.into_inner())
+    shared.flow.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 /// The last lines of a child's stderr.
@@ -405,12 +421,16 @@ fn serve(
         }
     };
     registered();
-    let flow: Shared = Arc::new((Mutex::new(Flow::default()), Condvar::new()));
+    let flow: Shared = Arc::new(Slot {
+        flow: Mutex::new(Flow::default()),
+        wake: Condvar::new(),
+        stdin: Mutex::new(Some(stdin)),
+    });
     if session_tx.send((worker_id.clone(), Arc::clone(&flow))).is_err() {
         scheduler.end_session(&worker_id, "its reader thread ended");
         return failed("its reader thread ended".into());
     }
-    let outcome = write_jobs(scheduler, stdin, &worker_id, &flow);
+    let outcome = write_jobs(scheduler, &worker_id, &flow);
     Served {
         outcome,
         flow: Some(flow),
@@ -418,29 +438,46 @@ fn serve(
     }
 }
 
-/// The writer: leases jobs while the pipe has room and writes them, until the run ends (`Ok`, after marking
-/// the child's end as expected and closing its stdin) or the child stops taking or answering them.
-fn write_jobs(scheduler: &Scheduler, mut stdin: ChildStdin, worker_id: &str, flow: &Shared) -> Result<(), String> {
+/// The writer: leases jobs while the pipe has room that the reader left, waiting for queued work where there is
+/// none, and writes them, until the run ends (`Ok`, after marking the child's end as expected and closing its
+/// stdin) or the child stops taking or answering them.
+fn write_jobs(scheduler: &Scheduler, worker_id: &str, flow: &Shared) -> Result<(), String> {
+    let outcome = write_until_end(scheduler, worker_id, flow);
+    // Closing the child's stdin ends it.
+    flow.stdin.lock().unwrap_or_else(|e| e.into_inner()).take();
+    outcome
+}
+
+fn write_until_end(scheduler: &Scheduler, worker_id: &str, flow: &Shared) -> Result<(), String> {
     loop {
         let want = {
             let mut f = lock(flow);
-            // Waits for room for REFILL jobs: the child keeps at least DEPTH - REFILL jobs meanwhile.
-            while !f.has_room() && !f.closed {
+            // Waits for room for REFILL jobs that the reader is not filling: the child keeps at least
+            // DEPTH - REFILL jobs meanwhile.
+            while (!f.has_room() || f.leasing) && !f.closed {
                 if scheduler.is_stopping() {
                     // The run ended with jobs still in the child (one that hangs in an episode, say): it is ended
                     // like one that answered them.
                     f.ending = true;
                     return Ok(());
                 }
-                f = flow.1.wait_timeout(f, STOP_CHECK).unwrap_or_else(|e| e.into_inner()).0;
+                f = flow
+                    .wake
+                    .wait_timeout(f, STOP_CHECK)
+                    .unwrap_or_else(|e| e.into_inner())
+                    .0;
             }
             if f.closed {
                 return Err("its stdout ended".into());
             }
+            f.leasing = true;
             DEPTH - f.in_flight
         };
-        let Some(answer) = scheduler.local_take(worker_id, want) else {
-            let mut f = lock(flow);
+        // Blocks until jobs are queued; the reader leases none meanwhile.
+        let taken = scheduler.local_take(worker_id, want);
+        let mut f = lock(flow);
+        let Some(answer) = taken else {
+            f.leasing = false;
             if f.closed {
                 // The session ended because the child did (the reader ended it), not because the run did.
                 return Err("its stdout ended".into());
@@ -448,16 +485,31 @@ fn write_jobs(scheduler: &Scheduler, mut stdin: ChildStdin, worker_id: &str, flo
             f.ending = true;
             return Ok(());
         };
-        lock(flow).in_flight += answer.jobs.len();
-        if let Err(e) = write_message(&mut stdin, &answer_to_work(answer)) {
+        f.in_flight += answer.jobs.len();
+        // The stdin lock is taken before `leasing` is cleared (the flow's lock, then stdin's, on both sides): a
+        // lease made after this one is written after it.
+        let mut stdin = flow.stdin.lock().unwrap_or_else(|e| e.into_inner());
+        f.leasing = false;
+        drop(f);
+        let written = match stdin.as_mut() {
+            Some(pipe) => write_message(pipe, &answer_to_work(answer)),
+            None => Err(std::io::Error::new(
+                std::io::ErrorKind::BrokenPipe,
+                "its stdin is closed",
+            )),
+        };
+        drop(stdin);
+        if let Err(e) = written {
             scheduler.end_session(worker_id, "its Python process stopped taking jobs");
             return Err(format!("it stopped taking jobs: {e}"));
         }
     }
 }
 
-/// The reader: hands each result to the scheduler and frees its room in the pipe, until the child's stdout
-/// ends. An end the writer did not ask for ends the session at once (its leases are re-queued) and is returned.
+/// The reader: hands each result to the scheduler and, in the same call, leases jobs into the room the results
+/// freed and writes them, so an episode costs the coordinator one thread's wake-up; where no job is queued it
+/// wakes the writer, which waits for one. Until the child's stdout ends: an end the writer did not ask for ends
+/// the session at once (its leases are re-queued) and is returned.
 fn read_results(scheduler: &Scheduler, stdout: ChildStdout, worker_id: &str, flow: &Shared) -> Option<String> {
     // Buffered: a message's length and body come in one read, not two.
     let mut stdout = BufReader::new(stdout);
@@ -466,16 +518,47 @@ fn read_results(scheduler: &Scheduler, stdout: ChildStdout, worker_id: &str, flo
             Ok(Some(message)) => {
                 let n = message.results.len();
                 let results = message.results.into_iter().map(result_from_wire).collect();
+                let want = {
+                    let mut f = lock(flow);
+                    f.in_flight = f.in_flight.saturating_sub(n);
+                    f.results += n as u64;
+                    if f.leasing || f.ending {
+                        0
+                    } else {
+                        f.leasing = true;
+                        DEPTH - f.in_flight
+                    }
+                };
                 // An error here is a session the run already ended; the child learns it when its stdin closes.
-                let _ = scheduler.poll_once(worker_id, results, 0, &[]);
+                let answer = scheduler.poll_once(worker_id, results, want, &[]).ok();
                 let mut f = lock(flow);
-                f.in_flight = f.in_flight.saturating_sub(n);
-                f.results += n as u64;
-                // The writer waits only for room for REFILL jobs (or the end): no wake-up before it has it.
-                let room = f.has_room();
-                drop(f);
-                if room {
-                    flow.1.notify_all();
+                let got = answer.as_ref().map_or(0, |a| a.jobs.len());
+                if want > 0 {
+                    f.in_flight += got;
+                }
+                let wake = f.has_room() || answer.as_ref().is_some_and(|a| a.shutdown);
+                match answer {
+                    Some(a) if got > 0 => {
+                        // The stdin lock is taken before `leasing` is cleared: the writer's next lease is written
+                        // after this one.
+                        let mut stdin = flow.stdin.lock().unwrap_or_else(|e| e.into_inner());
+                        f.leasing = false;
+                        drop(f);
+                        // A child that stopped reading is found out by this loop's next read (its stdout ends).
+                        if let Some(pipe) = stdin.as_mut() {
+                            let _ = write_message(pipe, &answer_to_work(a));
+                        }
+                    }
+                    _ => {
+                        if want > 0 {
+                            f.leasing = false;
+                        }
+                        drop(f);
+                    }
+                }
+                if wake {
+                    // Room left that the reader could not fill (no job queued) or the run's end: the writer's.
+                    flow.wake.notify_all();
                 }
                 continue;
             }
@@ -486,7 +569,7 @@ fn read_results(scheduler: &Scheduler, stdout: ChildStdout, worker_id: &str, flo
         f.closed = true;
         let expected = f.ending;
         drop(f);
-        flow.1.notify_all();
+        flow.wake.notify_all();
         if expected {
             return None;
         }
