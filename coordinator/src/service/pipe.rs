@@ -522,11 +522,13 @@ fn read_results(scheduler: &Scheduler, stdout: ChildStdout, worker_id: &str, flo
                     let mut f = lock(flow);
                     f.in_flight = f.in_flight.saturating_sub(n);
                     f.results += n as u64;
-                    if f.leasing || f.ending {
+                    let room = DEPTH.saturating_sub(f.in_flight);
+                    // `leasing` is set exactly when `want > 0`, and cleared below on the same condition.
+                    if f.leasing || f.ending || room == 0 {
                         0
                     } else {
                         f.leasing = true;
-                        DEPTH - f.in_flight
+                        room
                     }
                 };
                 // An error here is a session the run already ended; the child learns it when its stdin closes.
