@@ -190,7 +190,6 @@ _OPS = {name: getattr(ast, name)() for name in ("Add", "Sub", "Mult", "Div", "Gt
 _X = ast.Name(**_AT, id="x", ctx=_LOAD)
 _RUN_LOAD = ast.Name(**_AT, id="_run", ctx=_LOAD)
 _RUN_STORE = ast.Name(**_AT, id="_run", ctx=_STORE)
-_FUNCS = {name: ast.Name(**_AT, id=name, ctx=_LOAD) for name in ("exp", "log", "sin", "cos", "tanh", "abs")}
 _LOADS: list[ast.Name] = []
 _STORES: list[ast.Name] = []
 _INPUTS: dict[int, ast.Subscript] = {}
@@ -317,6 +316,8 @@ def _unit_stmts(unit: _Unit) -> list[ast.stmt]:
 
 
 _GLOBALS = {"exp": math.exp, "log": math.log, "sin": _sin, "cos": _cos, "tanh": math.tanh, "abs": abs}
+#: The functions' names, one shared node each (see above).
+_FUNCS = {name: ast.Name(**_AT, id=name, ctx=_LOAD) for name in _GLOBALS}
 
 
 def compile_program(program: Program) -> PolicyFn:

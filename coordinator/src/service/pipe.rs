@@ -35,7 +35,7 @@ use prost::Message;
 use crate::console::errln;
 
 use super::convert::{answer_to_work, key_to_wire, registration_from_wire, result_from_wire};
-use super::scheduler::{Scheduler, WorkerKind};
+use super::scheduler::{PollAnswer, Scheduler, WorkerKind};
 use super::status::ServiceError;
 
 /// Jobs kept in a child's pipe: the one it runs and the next, so it never waits for the coordinator. No more:
@@ -486,23 +486,26 @@ fn write_until_end(scheduler: &Scheduler, worker_id: &str, flow: &Shared) -> Res
             return Ok(());
         };
         f.in_flight += answer.jobs.len();
-        // The stdin lock is taken before `leasing` is cleared (the flow's lock, then stdin's, on both sides): a
-        // lease made after this one is written after it.
-        let mut stdin = flow.stdin.lock().unwrap_or_else(|e| e.into_inner());
-        f.leasing = false;
-        drop(f);
-        let written = match stdin.as_mut() {
-            Some(pipe) => write_message(pipe, &answer_to_work(answer)),
-            None => Err(std::io::Error::new(
-                std::io::ErrorKind::BrokenPipe,
-                "its stdin is closed",
-            )),
-        };
-        drop(stdin);
-        if let Err(e) = written {
+        if let Err(e) = write_leased(flow, f, answer) {
             scheduler.end_session(worker_id, "its Python process stopped taking jobs");
             return Err(format!("it stopped taking jobs: {e}"));
         }
+    }
+}
+
+/// Ends a lease (`f` is the flow's guard, `leasing` set by the caller) by writing its jobs to the child. The
+/// stdin lock is taken before `leasing` is cleared (the flow's lock, then stdin's, on both sides), so a lease
+/// made after this one is written after it.
+fn write_leased(flow: &Shared, mut f: MutexGuard<'_, Flow>, answer: PollAnswer) -> std::io::Result<()> {
+    let mut stdin = flow.stdin.lock().unwrap_or_else(|e| e.into_inner());
+    f.leasing = false;
+    drop(f);
+    match stdin.as_mut() {
+        Some(pipe) => write_message(pipe, &answer_to_work(answer)),
+        None => Err(std::io::Error::new(
+            std::io::ErrorKind::BrokenPipe,
+            "its stdin is closed",
+        )),
     }
 }
 
@@ -541,15 +544,8 @@ fn read_results(scheduler: &Scheduler, stdout: ChildStdout, worker_id: &str, flo
                 let wake = f.has_room() || answer.as_ref().is_some_and(|a| a.shutdown);
                 match answer {
                     Some(a) if got > 0 => {
-                        // The stdin lock is taken before `leasing` is cleared: the writer's next lease is written
-                        // after this one.
-                        let mut stdin = flow.stdin.lock().unwrap_or_else(|e| e.into_inner());
-                        f.leasing = false;
-                        drop(f);
                         // A child that stopped reading is found out by this loop's next read (its stdout ends).
-                        if let Some(pipe) = stdin.as_mut() {
-                            let _ = write_message(pipe, &answer_to_work(a));
-                        }
+                        let _ = write_leased(flow, f, a);
                     }
                     _ => {
                         if want > 0 {
