@@ -20,6 +20,7 @@ from pathlib import Path
 
 from . import __version__, check
 from .client import Options, Worker, WorkerError
+from .vm import VM_CHOICES, use_rust
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
@@ -86,6 +87,13 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     )
     parser.add_argument("--name", metavar="NAME", help="the name shown in the coordinator's logs (default: HOST:PID)")
     parser.add_argument(
+        "--vm",
+        choices=VM_CHOICES,
+        default="auto",
+        help="which VM runs the policies: the Rust VM of the gprl package (rust), compiled Python functions "
+        "(python), or rust where the gprl package is installed (auto, the default)",
+    )
+    parser.add_argument(
         "--check",
         action="store_true",
         help="make every environment this worker would offer (--env, the run's with --coordinator, or those "
@@ -104,6 +112,10 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
             parser.error(f"--env-factory takes ID=FILE, got {text!r}")
         factories.append((env_id, path))
     args.factories = factories
+    try:
+        use_rust(args.vm)
+    except ValueError as err:
+        parser.error(f"--vm: {err}")
     if not args.reconnect_timeout >= 0:
         parser.error(f"--reconnect-timeout must be a non-negative number of seconds, got {args.reconnect_timeout}")
     return args
@@ -129,6 +141,7 @@ def options(args: argparse.Namespace) -> Options:
         imports=tuple(args.imports),
         factories=tuple(args.factories),
         envs=tuple(args.envs),
+        vm=args.vm,
     )
     opts.reconnect_timeout = args.reconnect_timeout
     if args.token_file is not None:

@@ -90,6 +90,8 @@ class Options:
     factories: Sequence[tuple[str, str]] = ()
     #: Environment ids to advertise instead of the run's (RunInfo's).
     envs: Sequence[str] = ()
+    #: Which VM runs the policies (``--vm``: ``auto``, ``rust`` or ``python``).
+    vm: str = "auto"
     #: Seconds to keep retrying an unreachable coordinator.
     reconnect_timeout: float = 300.0
     #: The name shown in the coordinator's logs.
@@ -452,7 +454,7 @@ class Worker:
             raise WorkerError(unavailable[0][1])
         served = {(i.id, i.implementation, i.version) for i in infos}
         log.info("running %s with %d simulation process(es)", ", ".join(i.label for i in infos), self.opts.procs)
-        with Pool(self.opts.procs, self.opts.imports, self.opts.factories) as pool:
+        with Pool(self.opts.procs, self.opts.imports, self.opts.factories, self.opts.vm) as pool:
             previous_id = ""
             while True:
                 session = self.register(infos, pool.size, previous_id, unavailable)

@@ -32,6 +32,7 @@ from . import spec
 from ._proto import gprl_pb2 as pb
 from .pool import import_modules
 from .simulator import Job, Simulator
+from .vm import VM_CHOICES, use_rust
 from .wire import ProgramStore, WorkerError, choose_envs, env_info_to_wire, job_from_wire, result_to_wire
 
 #: Largest message either side accepts (the gRPC limit).
@@ -91,8 +92,10 @@ def serve(
     imports: list[str] = (),  # type: ignore[assignment]
     factories: list[tuple[str, str]] = (),  # type: ignore[assignment]
     name: str = "",
+    vm: str = "auto",
 ) -> int:
-    """Serves the coordinator on ``reader``/``writer`` until it ends the run; returns the exit status."""
+    """Serves the coordinator on ``reader``/``writer`` until it ends the run; returns the exit status. ``vm`` is
+    the :class:`~gprl_py_worker.simulator.Simulator`'s."""
     first = read_message(reader)
     if first is None:
         return 0
@@ -119,7 +122,7 @@ def serve(
     if not infos:
         return 1
     served = {(i.id, i.implementation, i.version) for i in infos}
-    sim = Simulator()
+    sim = Simulator(vm=vm)
     store = ProgramStore()
     try:
         while True:
@@ -154,7 +157,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--env-factory", dest="factories", action="append", default=[], metavar="ID=FILE")
     ap.add_argument("--path", action="append", default=[], metavar="DIRS", help="prepended to sys.path")
     ap.add_argument("--name", default="")
+    ap.add_argument("--vm", choices=VM_CHOICES, default="auto", help="which VM runs the policies (default: auto)")
     args = ap.parse_args(argv)
+    try:
+        use_rust(args.vm)
+    except ValueError as err:
+        print(f"--vm: {err}", file=sys.stderr)
+        return 2
     # The protocol gets the real stdout; anything else written to fd 1 (an environment's prints) goes to stderr.
     out = os.fdopen(os.dup(1), "wb")
     os.dup2(2, 1)
@@ -170,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         factories.append((env_id, path))
     try:
-        return serve(sys.stdin.buffer, out, args.imports, factories, args.name)
+        return serve(sys.stdin.buffer, out, args.imports, factories, args.name, args.vm)
     except (BrokenPipeError, PipeError) as err:
         # The coordinator went away (or broke the protocol): nothing is left to serve.
         print(f"gprl_py_worker.pipe: {err}", file=sys.stderr)

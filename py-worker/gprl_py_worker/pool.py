@@ -20,6 +20,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from .simulator import FailureKind, Job, JobFailure, Result, Simulator
+from .vm import use_rust
 
 #: Jobs a process holds at most, the one it runs included: enough that it still has work while the main process
 #: handles a message of its results and sends it more.
@@ -79,12 +80,15 @@ def _result_from_pipe(m: tuple) -> Result:
 
 
 def _serve(
-    conn: multiprocessing.connection.Connection, modules: Sequence[str], factories: Sequence[tuple[str, str]] = ()
+    conn: multiprocessing.connection.Connection,
+    modules: Sequence[str],
+    factories: Sequence[tuple[str, str]] = (),
+    vm: str = "auto",
 ) -> None:
     """A simulation process: runs the jobs of each message received (a list), sending each result as it is
     made, until the pipe closes or says ``None``."""
     import_modules(modules, factories)
-    sim = Simulator()
+    sim = Simulator(vm=vm)
     held: list = []
     try:
         while True:
@@ -128,9 +132,14 @@ def _context() -> multiprocessing.context.BaseContext:
 class Pool:
     """``procs`` simulation processes; :meth:`submit` jobs, :meth:`collect` results."""
 
-    def __init__(self, procs: int, modules: Sequence[str] = (), factories: Sequence[tuple[str, str]] = ()) -> None:
+    def __init__(
+        self, procs: int, modules: Sequence[str] = (), factories: Sequence[tuple[str, str]] = (), vm: str = "auto"
+    ) -> None:
         if procs < 1:
             raise ValueError(f"--procs must be at least 1, got {procs}")
+        # Checked here, where the caller sees it, not in each simulation process.
+        use_rust(vm)
+        self._vm = vm
         self._ctx = _context()
         self._modules = tuple(modules)
         self._factories = tuple(factories)
@@ -145,7 +154,7 @@ class Pool:
 
     def _start(self) -> _Proc:
         parent, child = self._ctx.Pipe()
-        process = self._ctx.Process(target=_serve, args=(child, self._modules, self._factories), daemon=True, name="gprl-sim")
+        process = self._ctx.Process(target=_serve, args=(child, self._modules, self._factories, self._vm), daemon=True, name="gprl-sim")
         process.start()
         child.close()
         proc = _Proc(process, parent)

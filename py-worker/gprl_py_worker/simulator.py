@@ -1,7 +1,8 @@
 """The work of one simulation process: jobs in, results out, with environments and compiled policies cached.
 
 A :class:`Simulator` keeps one environment instance per id (made on first use, dropped after it raised) and
-compiles each program once (by hash, in a bounded LRU cache). Every failure becomes a :class:`JobFailure` in the
+prepares each program once (by hash, in a bounded LRU cache): on the Rust VM where the ``gprl`` package is
+installed, else compiled to a Python function. Every failure becomes a :class:`JobFailure` in the
 result, never an exception, so one bad job cannot stop the process serving the next.
 """
 
@@ -106,10 +107,17 @@ class Simulator:
 
     #: Bounds applied when decoding programs.
     limits: bytecode.Limits = field(default_factory=bytecode.Limits)
-    #: Most compiled programs kept.
+    #: Most prepared programs kept.
     max_programs: int = 4096
+    #: Which VM runs the policies (:data:`~gprl_py_worker.vm.VM_CHOICES`): the Rust VM where the ``gprl``
+    #: package is installed, unless ``python``.
+    vm: str = "auto"
     _envs: dict[str, _EnvSlot] = field(default_factory=dict)
     _programs: OrderedDict = field(default_factory=OrderedDict)
+    _rust: bool = field(init=False, default=False)
+
+    def __post_init__(self) -> None:
+        self._rust = vm.use_rust(self.vm)
 
     def _env(self, env_id: str) -> _EnvSlot:
         slot = self._envs.get(env_id)
@@ -143,8 +151,9 @@ class Simulator:
             program = bytecode.decode(job.program, self.limits)
             bytecode.check_env_fit(program, slot.info.shape())
             info = slot.info
+            policy = vm.rust_policy(job.program, self.limits) if self._rust else vm.compile_program(program)
             entry = (
-                vm.compile_program(program),
+                policy,
                 action.make_mapper(program.action, info.action_n, info.action_low, info.action_high, slot.start),
             )
         except bytecode.BytecodeError as err:

@@ -350,3 +350,50 @@ def compile_program(program: Program) -> PolicyFn:
     # nothing is executed here at all.
     (fn_code,) = [c for c in module_code.co_consts if isinstance(c, types.CodeType)]
     return types.FunctionType(fn_code, dict(_GLOBALS), "policy")
+
+
+# ----------------------------------------------------------------------------------------------------------
+# The Rust VM, where the gprl package is installed.
+
+try:
+    from gprl._core import GprlError as _GprlError
+    from gprl._core import StepVm as _StepVm
+except ImportError:  # this worker without the gprl package (its own wheel): compiled functions only
+    _StepVm = None
+
+#: Which VM runs the policies: ``auto`` (the Rust VM where the ``gprl`` package is installed, else compiled
+#: functions), ``rust`` or ``python``.
+VM_CHOICES = ("auto", "rust", "python")
+
+#: Whether this process can run programs on the Rust VM.
+RUST_VM = _StepVm is not None
+
+
+def use_rust(choice: str) -> bool:
+    """Whether ``choice`` (one of :data:`VM_CHOICES`) means the Rust VM in this process; a clear error for an
+    unknown choice, or for ``rust`` where the ``gprl`` package is not installed."""
+    if choice not in VM_CHOICES:
+        raise ValueError(f"unknown VM {choice!r}: choose one of {', '.join(VM_CHOICES)}")
+    if choice == "rust" and not RUST_VM:
+        raise ValueError("the Rust VM needs the gprl package (`pip install gprl`): use --vm python or auto")
+    return choice == "rust" or (choice == "auto" and RUST_VM)
+
+
+def rust_policy(data: bytes, limits: bc.Limits = bc.DEFAULT_LIMITS) -> PolicyFn:
+    """The program in ``data`` (already decoded and checked here) on the workers' Rust VM: ``f(x) -> list`` as
+    :func:`compile_program` gives, prepared in microseconds instead of compiled, at about the same cost a step.
+
+    The outputs are those of the compiled function, bit for bit, except the sign of a NaN that adds or multiplies
+    two NaNs of opposite signs. There the Rust VM is the native workers' and gives the same NaN every call, while
+    CPython's gives one sign until its interpreter specialises the operation (the eighth call) and the other
+    after it. Every comparison and protected operation treats both NaNs alike, and a NaN return is rejected.
+
+    Every program a worker meets is run this way where it can be: a simulation process meets each new offspring,
+    most get one or two episodes, and compiling one cost more than its episode's policy steps.
+    """
+    assert _StepVm is not None, "use_rust() said no Rust VM"
+    try:
+        return _StepVm(data, limits.max_instructions, limits.max_inputs).run
+    except _GprlError as err:
+        # Both decoders apply the same rules (proto/testdata's vectors): this is a disagreement, not a bad job.
+        raise bc.BytecodeError("rust_vm", f"the Rust VM refused a program the Python decoder accepted: {err}")

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import math
+import random
+import struct
+
 from gprl_py_worker import bytecode as bc
 from gprl_py_worker.bytecode import Instr, Program
 
@@ -38,3 +42,42 @@ def hopper_linear() -> Program:
         Instr(bc.NEG, dst=3, a=3),
     )
     return Program(11, 6, bc.CONTINUOUS, (3, 4, 5), code)
+
+
+#: Every opcode, for random programs.
+OPS = [bc.LOAD_INPUT, bc.LOAD_CONST, bc.MOV, bc.SELECT, *bc.UNARY, *bc.BINARY, *bc.SKIPS]
+SPECIALS = [0.0, -0.0, 1e-4, -1e-4, 1e-5, 32.0, -32.0, math.inf, -math.inf, math.nan, 5e-324, 1.7976931348623157e308]
+
+
+def bits(x: float) -> int:
+    """The float's 64 bits."""
+    return struct.unpack("<Q", struct.pack("<d", x))[0]
+
+
+def same(a: float, b: float) -> bool:
+    """Bit for bit the same, or both NaN (of any sign: the VMs differ there, see ``vm.rust_policy``)."""
+    return (math.isnan(a) and math.isnan(b)) or bits(a) == bits(b)
+
+
+def random_program(rng: random.Random, n_inputs: int, n_regs: int, length: int) -> Program:
+    """A valid continuous-action program of ``length`` instructions of every kind, constants often at the
+    protected operations' edges."""
+    code = []
+    for _ in range(length):
+        op = rng.choice(OPS)
+        r = lambda: rng.randrange(n_regs)
+        if op == bc.LOAD_INPUT:
+            code.append(Instr(op, dst=r(), input=rng.randrange(n_inputs)))
+        elif op == bc.LOAD_CONST:
+            value = rng.choice([rng.uniform(-20, 20), rng.choice(SPECIALS[:7])])
+            code.append(Instr(op, dst=r(), value=value))
+        elif op == bc.SELECT:
+            code.append(Instr(op, dst=r(), cond=r(), a=r(), b=r()))
+        elif op in bc.SKIPS:
+            code.append(Instr(op, a=r(), b=r()))
+        else:
+            code.append(Instr(op, dst=r(), a=r(), b=r() if op in bc.BINARY else 0))
+    outputs = tuple(rng.randrange(n_regs) for _ in range(rng.randint(1, 3)))
+    program = Program(n_inputs, n_regs, bc.CONTINUOUS, outputs, tuple(code))
+    bc.validate(program)
+    return program

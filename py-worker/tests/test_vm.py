@@ -1,47 +1,17 @@
-"""The compiler against the reference interpreter on random programs, skip chains and intron removal."""
+"""The compiler against the reference interpreter on random programs, skip chains and intron removal; the choice
+between it and the Rust VM (which the gprl package's tests compare with both)."""
 
 from __future__ import annotations
 
 import math
 import random
-import struct
 
+import pytest
 from gprl_py_worker import bytecode as bc
-from gprl_py_worker import vm
+from gprl_py_worker import pipe, vm
 from gprl_py_worker.bytecode import Instr, Program
-
-OPS = [bc.LOAD_INPUT, bc.LOAD_CONST, bc.MOV, bc.SELECT, *bc.UNARY, *bc.BINARY, *bc.SKIPS]
-SPECIALS = [0.0, -0.0, 1e-4, -1e-4, 1e-5, 32.0, -32.0, math.inf, -math.inf, math.nan, 5e-324, 1.7976931348623157e308]
-
-
-def bits(x: float) -> int:
-    return struct.unpack("<Q", struct.pack("<d", x))[0]
-
-
-def same(a: float, b: float) -> bool:
-    return (math.isnan(a) and math.isnan(b)) or bits(a) == bits(b)
-
-
-def random_program(rng: random.Random, n_inputs: int, n_regs: int, length: int) -> Program:
-    code = []
-    for _ in range(length):
-        op = rng.choice(OPS)
-        r = lambda: rng.randrange(n_regs)
-        if op == bc.LOAD_INPUT:
-            code.append(Instr(op, dst=r(), input=rng.randrange(n_inputs)))
-        elif op == bc.LOAD_CONST:
-            value = rng.choice([rng.uniform(-20, 20), rng.choice(SPECIALS[:7])])
-            code.append(Instr(op, dst=r(), value=value))
-        elif op == bc.SELECT:
-            code.append(Instr(op, dst=r(), cond=r(), a=r(), b=r()))
-        elif op in bc.SKIPS:
-            code.append(Instr(op, a=r(), b=r()))
-        else:
-            code.append(Instr(op, dst=r(), a=r(), b=r() if op in bc.BINARY else 0))
-    outputs = tuple(rng.randrange(n_regs) for _ in range(rng.randint(1, 3)))
-    program = Program(n_inputs, n_regs, bc.CONTINUOUS, outputs, tuple(code))
-    bc.validate(program)
-    return program
+from gprl_py_worker.simulator import Simulator
+from programs import SPECIALS, bits, random_program, same
 
 
 def test_compiled_equals_interpreter_on_random_programs():
@@ -110,3 +80,18 @@ def test_negative_zero_constants_survive_compilation():
     program = Program(0, 1, bc.CONTINUOUS, (0,), (Instr(bc.LOAD_CONST, dst=0, value=-0.0),))
     (out,) = vm.compile_program(program)([])
     assert bits(out) == bits(-0.0)
+
+
+def test_vm_choice_is_checked(monkeypatch):
+    with pytest.raises(ValueError, match="unknown VM 'fast': choose one of auto, rust, python"):
+        vm.use_rust("fast")
+    assert vm.use_rust("python") is False
+    assert vm.use_rust("auto") is vm.RUST_VM
+    # Without the gprl package, `rust` is refused with what to do, and `auto` means compiled functions.
+    monkeypatch.setattr(vm, "RUST_VM", False)
+    with pytest.raises(ValueError, match="the Rust VM needs the gprl package"):
+        vm.use_rust("rust")
+    assert vm.use_rust("auto") is False
+    assert pipe.main(["--vm", "rust"]) == 2
+    with pytest.raises(ValueError, match="the Rust VM needs the gprl package"):
+        Simulator(vm="rust")

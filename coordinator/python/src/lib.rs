@@ -27,7 +27,7 @@ use gprl_core::bytecode::{ActionKind, Limits, Program};
 use gprl_core::envs::{self, Action, EnvSpec};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::PyBytes;
+use pyo3::types::{PyBytes, PyList};
 
 pyo3::create_exception!(
     gprl,
@@ -440,6 +440,61 @@ fn flatten(prefix: &str, table: &toml::Table, keys: &mut Vec<String>) {
     }
 }
 
+/// One program on the VM, for a Python simulation process to call once per environment step: the workers' own
+/// VM (`gprl_core::bytecode::vm`) in place of compiling each new program to a Python function
+/// (`gprl_py_worker.vm.compile_program`, about 125 µs a program, and most programs get one or two episodes).
+///
+/// The step is a method, not `__call__`: under the stable ABI a class's `__call__` goes through `tp_call` and a
+/// tuple of arguments, while a method is called with `METH_FASTCALL`. `StepVm(code).run` per step costs about
+/// what the compiled function does.
+#[pyclass(module = "gprl._core")]
+struct StepVm {
+    /// The prepared program and its register file (cleared by each call where the program reads before it
+    /// writes, as every VM call starts from zeroed registers).
+    vm: Vm,
+    /// The inputs of the current call, taken from the observation list.
+    inputs: Vec<f64>,
+    /// The outputs of the current call.
+    outputs: Vec<f64>,
+}
+
+#[pymethods]
+impl StepVm {
+    /// Decodes and validates `bytecode` under the given limits (the worker's own, as its Python decoder
+    /// applies them).
+    #[new]
+    #[pyo3(signature = (bytecode, max_instructions=Limits::DEFAULT_MAX_INSTRUCTIONS, max_inputs=Limits::DEFAULT_MAX_INPUTS))]
+    fn new(bytecode: &[u8], max_instructions: usize, max_inputs: usize) -> PyResult<StepVm> {
+        let limits = Limits {
+            max_instructions,
+            max_inputs,
+        };
+        let program = Program::decode(bytecode, &limits).map_err(gprl_err)?;
+        let vm = Vm::new(&program);
+        Ok(StepVm {
+            inputs: vec![0.0; vm.n_inputs()],
+            outputs: vec![0.0; vm.n_outputs()],
+            vm,
+        })
+    }
+
+    /// Observation values the program reads: the first that many of each call's list.
+    #[getter]
+    fn n_inputs(&self) -> usize {
+        self.vm.n_inputs()
+    }
+
+    /// The program's outputs for one observation, a list of floats of which the first `n_inputs` are read
+    /// (an `IndexError` if it is shorter, as the compiled function gives).
+    fn run<'py>(&mut self, py: Python<'py>, x: &Bound<'py, PyList>) -> PyResult<Bound<'py, PyList>> {
+        for (i, v) in self.inputs.iter_mut().enumerate() {
+            *v = x.get_item(i)?.extract::<f64>()?;
+        }
+        self.vm.eval(&self.inputs, &mut self.outputs);
+        PyList::new(py, self.outputs.iter().copied())
+    }
+}
+
 /// The package's version (the workspace's).
 #[pyfunction]
 fn version() -> &'static str {
@@ -451,6 +506,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("GprlError", m.py().get_type::<GprlError>())?;
     m.add_class::<Training>()?;
     m.add_class::<Policy>()?;
+    m.add_class::<StepVm>()?;
     for f in [
         wrap_pyfunction!(start_train, m)?,
         wrap_pyfunction!(cli_main, m)?,
