@@ -386,7 +386,9 @@ def rust_policy(data: bytes, limits: bc.Limits = bc.DEFAULT_LIMITS) -> PolicyFn:
     The outputs are those of the compiled function, bit for bit, except the sign of a NaN that adds or multiplies
     two NaNs of opposite signs. There the Rust VM is the native workers' and gives the same NaN every call, while
     CPython's gives one sign until its interpreter specialises the operation (the eighth call) and the other
-    after it. Every comparison and protected operation treats both NaNs alike, and a NaN return is rejected.
+    after it. No episode can tell them apart: comparisons and protected operations treat every NaN alike, and the
+    action mapping turns a NaN output into 0.0 (a box) or compares it (discrete), so the environment never sees
+    one (``action.py``).
 
     Every program a worker meets is run this way where it can be: a simulation process meets each new offspring,
     most get one or two episodes, and compiling one cost more than its episode's policy steps.

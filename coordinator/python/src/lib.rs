@@ -5,7 +5,9 @@
 //!
 //! The boundary: arguments come in as the command line's words (`start_train`, `cli_main`), as policy files'
 //! JSON text, or as raw little-endian float64 bytes (observations); what goes back is text, bytes, or plain
-//! tuples. Errors are [`GprlError`] with the coordinator's own message.
+//! tuples. The one exception is [`StepVm`], called once per environment step by the Python worker's simulation
+//! processes: a program's bytes in, then a list of floats in and out per call. Errors are [`GprlError`] with
+//! the coordinator's own message.
 
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, Ordering};
