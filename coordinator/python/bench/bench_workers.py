@@ -7,7 +7,9 @@ per second compare like for like.
         [--set SECTION.KEY=TOML ...]
 
 ``--set`` layers a setting over the preset on the gprl side, as ``gprl train --set`` does (``ucb.lag=1``, say, to
-see what the paper's sequential rounds cost).
+see what the paper's sequential rounds cost). ``--vm-ab`` measures the simulation processes' two VMs instead:
+each repeat runs the plain loops, then the same ``gprl train`` twice, its children on compiled Python functions
+(``--vm python``) and on the Rust VM (the default), in alternating order.
 """
 
 from __future__ import annotations
@@ -15,13 +17,16 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing as mp
+import os
 import statistics
+import sys
 import tempfile
 import time
 import tomllib
 from pathlib import Path
 
 import gprl
+from gprl import _core
 
 ENV = "Pendulum-v1"
 
@@ -66,6 +71,44 @@ def through_gprl(workers: int, generations: int, settings: dict) -> float:
     return info["train_episodes"] / info["train_wall_seconds"]
 
 
+def through_cli(workers: int, generations: int, vm: str) -> float:
+    """``gprl train`` as ``through_gprl`` runs it, its simulation processes started with ``--vm VM``."""
+    with tempfile.TemporaryDirectory() as d:
+        python = sys.executable
+        if vm != "auto":
+            # `--python` names the children's interpreter; this one adds the VM to their command line.
+            python = str(Path(d) / "python")
+            Path(python).write_text(f'#!/bin/sh\nexec "{sys.executable}" "$@" --vm {vm}\n')
+            os.chmod(python, 0o755)
+        words = [
+            "gprl", "train", "--env", ENV, "--env-impl", "gymnasium", "--python-workers", str(workers),
+            "--python", python, "--generations", str(generations), "--out", str(Path(d) / "run"), "--quiet",
+            "--no-tensorboard", "--set", "validation.episodes=0", "--set", "test.episodes=10",
+        ]
+        if _core.cli_main(words) != 0:
+            raise SystemExit(f"gprl train failed: {' '.join(words)}")
+        info = json.loads((Path(d) / "run" / "run.json").read_text())
+    return info["train_episodes"] / info["train_wall_seconds"]
+
+
+def vm_ab(a: argparse.Namespace) -> None:
+    rows = []
+    for i in range(a.repeats):
+        base = plain(a.workers, a.episodes)
+        order = ("python", "auto") if i % 2 == 0 else ("auto", "python")
+        got = {vm: through_cli(a.workers, a.generations, vm) for vm in order}
+        rows.append((base, got["python"], got["auto"]))
+    b = statistics.median(r[0] for r in rows)
+    print(f"{ENV} (gymnasium), {a.workers} process(es), {a.repeats} rotations: plain loops median {b:.1f} ep/s")
+    for j, name in ((1, "compiled functions (--vm python)"), (2, "the Rust VM (default)")):
+        ratios = [r[j] / r[0] for r in rows]
+        m = statistics.median(r[j] for r in rows)
+        print(f"  {name}: {' / '.join(f'{r[j]:.1f}' for r in rows)} ep/s, median {m:.1f} = {m / b:.2f}x; pairs' "
+              f"ratios median {statistics.median(ratios):.2f}x, mean {statistics.mean(ratios):.2f}x")
+    ratios = [r[2] / r[1] for r in rows]
+    print(f"  Rust VM / compiled: median {statistics.median(ratios):.3f}, mean {statistics.mean(ratios):.3f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--workers", type=int, default=2)
@@ -73,7 +116,11 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=1500, help="episodes per plain loop")
     ap.add_argument("--repeats", type=int, default=3, help="alternating measurements of each")
     ap.add_argument("--set", dest="settings", action="append", default=[], metavar="SECTION.KEY=TOML")
+    ap.add_argument("--vm-ab", action="store_true", help="compare the children's two VMs (see the module doc)")
     a = ap.parse_args()
+    if a.vm_ab:
+        vm_ab(a)
+        return
     settings = {}
     for text in a.settings:
         key, sep, value = text.partition("=")
