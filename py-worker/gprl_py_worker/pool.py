@@ -154,7 +154,8 @@ class Pool:
 
     def _start(self) -> _Proc:
         parent, child = self._ctx.Pipe()
-        process = self._ctx.Process(target=_serve, args=(child, self._modules, self._factories, self._vm), daemon=True, name="gprl-sim")
+        args = (child, self._modules, self._factories, self._vm)
+        process = self._ctx.Process(target=_serve, args=args, daemon=True, name="gprl-sim")
         process.start()
         child.close()
         proc = _Proc(process, parent)
