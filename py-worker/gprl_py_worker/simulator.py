@@ -16,6 +16,7 @@ from typing import NamedTuple
 import gymnasium as gym
 
 from . import action, bytecode, episode, spec, vm
+from .vm import PolicyFn
 
 #: Exceptions an environment may raise that running the job again elsewhere could cure.
 TRANSIENT_ERRORS = (MemoryError, ConnectionError, TimeoutError, BrokenPipeError)
@@ -135,7 +136,7 @@ class Simulator:
             self._envs[env_id] = slot
         return slot
 
-    def _policy(self, job: Job, slot: _EnvSlot) -> tuple[vm.PolicyFn, action.Mapper]:
+    def _policy(self, job: Job, slot: _EnvSlot) -> tuple[PolicyFn, action.Mapper]:
         key = (job.program_hash, job.env_id)
         cached = self._programs.get(key)
         if cached is not None:

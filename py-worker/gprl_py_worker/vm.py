@@ -358,8 +358,12 @@ def compile_program(program: Program) -> PolicyFn:
 try:
     from gprl._core import GprlError as _GprlError
     from gprl._core import StepVm as _StepVm
-except ImportError:  # this worker without the gprl package (its own wheel): compiled functions only
+
+    _NO_RUST = ""
+except Exception as err:  # noqa: BLE001 - whatever stops the import, the worker runs on compiled functions
+    # This worker without the gprl package (its own wheel), or with one too old for it or broken: said by `rust`.
     _StepVm = None
+    _NO_RUST = f"{type(err).__name__}: {err}"
 
 #: Which VM runs the policies: ``auto`` (the Rust VM where the ``gprl`` package is installed, else compiled
 #: functions), ``rust`` or ``python``.
@@ -375,13 +379,17 @@ def use_rust(choice: str) -> bool:
     if choice not in VM_CHOICES:
         raise ValueError(f"unknown VM {choice!r}: choose one of {', '.join(VM_CHOICES)}")
     if choice == "rust" and not RUST_VM:
-        raise ValueError("the Rust VM needs the gprl package (`pip install gprl`): use --vm python or auto")
+        raise ValueError(
+            f"the Rust VM needs the gprl package's core, which this Python cannot import ({_NO_RUST}): install the "
+            "gprl package of this version, or use --vm python or auto"
+        )
     return choice == "rust" or (choice == "auto" and RUST_VM)
 
 
 def rust_policy(data: bytes, limits: bc.Limits = bc.DEFAULT_LIMITS) -> PolicyFn:
     """The program in ``data`` (already decoded and checked here) on the workers' Rust VM: ``f(x) -> list`` as
     :func:`compile_program` gives, prepared in microseconds instead of compiled, at about the same cost a step.
+    ``x`` must be a list of floats (what ``episode.obs_converter`` gives), of which the first ``n_inputs`` are read.
 
     The outputs are those of the compiled function, bit for bit, except the sign of a NaN that adds or multiplies
     two NaNs of opposite signs. There the Rust VM is the native workers' and gives the same NaN every call, while
@@ -396,6 +404,7 @@ def rust_policy(data: bytes, limits: bc.Limits = bc.DEFAULT_LIMITS) -> PolicyFn:
     assert _StepVm is not None, "use_rust() said no Rust VM"
     try:
         return _StepVm(data, limits.max_instructions, limits.max_inputs).run
-    except _GprlError as err:
-        # Both decoders apply the same rules (proto/testdata's vectors): this is a disagreement, not a bad job.
+    except (_GprlError, TypeError, ValueError, OverflowError) as err:
+        # Both decoders apply the same rules (proto/testdata's vectors): this is a disagreement, not a bad job,
+        # and it fails the job like one rather than the process.
         raise bc.BytecodeError("rust_vm", f"the Rust VM refused a program the Python decoder accepted: {err}")

@@ -486,7 +486,8 @@ impl StepVm {
         self.vm.n_inputs()
     }
 
-    /// The program's outputs for one observation, a list of floats of which the first `n_inputs` are read
+    /// The program's outputs for one observation: a list (what the worker's observation converters give) of
+    /// which the first `n_inputs` items are read, as floats
     /// (an `IndexError` if it is shorter, as the compiled function gives).
     fn run<'py>(&mut self, py: Python<'py>, x: &Bound<'py, PyList>) -> PyResult<Bound<'py, PyList>> {
         for (i, v) in self.inputs.iter_mut().enumerate() {
