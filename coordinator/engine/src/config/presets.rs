@@ -285,6 +285,13 @@ pub const BUDGET_CARTPOLE_VALIDATION: u64 = 100;
 /// one-constant `a·velocity` (97.5) beside the 99.3 policies; 0.5 % does not.
 pub const BUDGET_MOUNTAIN_CAR_TOLERANCE: f64 = 0.005;
 
+/// MountainCarContinuous-v0's pick tolerance under a budget of less than a quarter of the episodes its preset's
+/// generations take: none (the best validation mean, the simplest of equals). At a tenth of the paper's episodes it
+/// beat 0.5 % on 10 of 16 tuning seeds (201–216) and lost on 3 (+0.10 on the mean of the tests), and on 7 of 12
+/// fresh ones, losing on 1 (+0.42). At the paper's full budget (250 generations) it did not (−0.37 by the paper's
+/// protocol on seeds 31–33, a winner's curse of the validation), so [`BUDGET_MOUNTAIN_CAR_TOLERANCE`] stays there.
+pub const BUDGET_MOUNTAIN_CAR_SMALL_TOLERANCE: f64 = 0.0;
+
 /// InvertedDoublePendulum-v5 under a budget smaller than its preset's: the constants of the pick's first
 /// [`BUDGET_IDP_TUNING`]`.members` policies tuned, which needs a validation pick
 /// ([`BUDGET_IDP_VALIDATION`] episodes each). At 3e4 episodes its policies are near-linear feedbacks
@@ -310,7 +317,8 @@ pub const BUDGET_IDP_VALIDATION: u64 = 50;
 ///   dominates the 500 policies of complexity 5 and keeps them off the first front; validating the members in
 ///   the pick's order finds them.
 /// - MountainCarContinuous-v0: `[validation] population = true` and `pick` tolerance 0.005: the front's simple
-///   `a·velocity` policy (97.5) no longer stands in for the 99.3 ones of complexity 8–23.
+///   `a·velocity` policy (97.5) no longer stands in for the 99.3 ones of complexity 8–23. Where the budget is
+///   less than a quarter of the preset's episodes, tolerance 0 ([`BUDGET_MOUNTAIN_CAR_SMALL_TOLERANCE`]).
 /// - InvertedDoublePendulum-v5: `[tuning]` of 3 members (20 comparisons of 10 episodes each) and
 ///   `[validation] episodes = 50`, which tuning needs ([`BUDGET_IDP_TUNING`]), where they leave the budget a
 ///   generation after the initial one; below that, the preset.
@@ -336,7 +344,12 @@ pub fn for_budget(cfg: &mut RunConfig, episodes: u64) {
         }
         "MountainCarContinuous-v0" => {
             cfg.validation.population = true;
-            cfg.pick.rule = PickRule::Tolerance(BUDGET_MOUNTAIN_CAR_TOLERANCE);
+            let small = episodes.saturating_mul(4) < full;
+            cfg.pick.rule = PickRule::Tolerance(if small {
+                BUDGET_MOUNTAIN_CAR_SMALL_TOLERANCE
+            } else {
+                BUDGET_MOUNTAIN_CAR_TOLERANCE
+            });
         }
         "InvertedDoublePendulum-v5" => {
             let mut tuned = cfg.clone();

@@ -368,3 +368,24 @@ fn the_race_and_the_spread_width_are_two_keys_and_off_leaves_the_written_config_
     let err = cartpole_error("[ucb]\nwidth = \"stddev\"\n");
     assert!(err.contains("width") || err.contains("stddev"), "{err}");
 }
+
+#[test]
+fn mountain_car_picks_the_best_validation_mean_only_under_a_small_budget() {
+    let tolerance = |text: &str| match build(Some("MountainCarContinuous-v0"), text).unwrap().pick.rule {
+        PickRule::Tolerance(t) => t,
+        other => panic!("{other:?}"),
+    };
+    // The preset (2 %), a tenth of the paper's episodes (less than a quarter of the preset's run: none), and the
+    // paper's whole budget (more than a quarter, less than the preset's run: 0.5 %).
+    assert_eq!(tolerance(""), 0.02);
+    assert_eq!(
+        tolerance("[budget]\nepisodes = 90000\n"),
+        presets::BUDGET_MOUNTAIN_CAR_SMALL_TOLERANCE
+    );
+    assert_eq!(
+        tolerance("[budget]\nepisodes = 900000\n"),
+        presets::BUDGET_MOUNTAIN_CAR_TOLERANCE
+    );
+    assert_eq!(presets::BUDGET_MOUNTAIN_CAR_SMALL_TOLERANCE, 0.0);
+    assert_eq!(presets::BUDGET_MOUNTAIN_CAR_TOLERANCE, 0.005);
+}
