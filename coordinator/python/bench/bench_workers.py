@@ -59,6 +59,12 @@ def plain(workers: int, episodes: int) -> float:
     return sum(n / s for n, s in results)
 
 
+def training_rate(run_dir: Path) -> float:
+    """A run's training episodes over its training wall time, from its ``run.json``."""
+    info = json.loads((run_dir / "run.json").read_text())
+    return info["train_episodes"] / info["train_wall_seconds"]
+
+
 def through_gprl(workers: int, generations: int, settings: dict) -> float:
     with tempfile.TemporaryDirectory() as d:
         # Only training is timed: the final phase is cut to a few episodes, so more pairs fit in the run.
@@ -67,8 +73,7 @@ def through_gprl(workers: int, generations: int, settings: dict) -> float:
             env__implementation="gymnasium", tensorboard=False, validation__episodes=0, test__episodes=10,
             **settings,
         )
-        info = json.loads((Path(d) / "run" / "run.json").read_text())
-    return info["train_episodes"] / info["train_wall_seconds"]
+        return training_rate(Path(d) / "run")
 
 
 def through_cli(workers: int, generations: int, vm: str) -> float:
@@ -87,8 +92,7 @@ def through_cli(workers: int, generations: int, vm: str) -> float:
         ]
         if _core.cli_main(words) != 0:
             raise SystemExit(f"gprl train failed: {' '.join(words)}")
-        info = json.loads((Path(d) / "run" / "run.json").read_text())
-    return info["train_episodes"] / info["train_wall_seconds"]
+        return training_rate(Path(d) / "run")
 
 
 def vm_ab(a: argparse.Namespace) -> None:

@@ -480,12 +480,6 @@ impl StepVm {
         })
     }
 
-    /// Observation values the program reads: the first that many of each call's list.
-    #[getter]
-    fn n_inputs(&self) -> usize {
-        self.vm.n_inputs()
-    }
-
     /// The program's outputs for one observation: a list (what the worker's observation converters give) of
     /// which the first `n_inputs` items are read, as floats
     /// (an `IndexError` if it is shorter, as the compiled function gives).
