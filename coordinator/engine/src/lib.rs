@@ -18,7 +18,7 @@
 //! | run state | [`checkpoint`], [`progress`] |
 //! | the final phase | [`finish`] (its driver; [`finish::pick`] and [`finish::validate`] sit with [`tune`] below) |
 //! | the configuration | [`config`] (the aggregate of the sections below, its presets and layering) |
-//! | tuning, pick, validation | [`tune`], [`finish::pick`], [`finish::validate`] |
+//! | tuning, teacher, pick, validation | [`tune`], [`teacher`], [`finish::pick`], [`finish::validate`] |
 //! | searches | [`search`] |
 //! | individuals | [`population`] |
 //! | genomes | [`genome`] |
@@ -37,6 +37,7 @@ pub mod progress;
 pub mod run;
 pub mod search;
 pub mod seeds;
+pub mod teacher;
 pub mod tune;
 
 // The façade: what a driver of the engine needs, named once. The modules stay public for the representations'

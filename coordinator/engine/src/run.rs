@@ -36,6 +36,7 @@ use crate::population::{Individual, SavedIndividual, objectives};
 use crate::progress::{FrontMembers, GenerationDetail, GenerationReport, Progress, RunStart};
 use crate::search::{Breeding, Grid, Search, select};
 use crate::seeds;
+use crate::teacher;
 use crate::tune;
 
 /// Test episodes per evaluator batch (the stop flag is checked between batches).
@@ -316,6 +317,16 @@ impl<G: Genome, S: Search<G>> Engine<G, S> {
     pub(crate) fn fresh(cfg: RunConfig, env: EnvSpec, search: S) -> Result<Engine<G, S>, RunError> {
         let shape = Shape::of(&env);
         check_initial_size::<G>(cfg.genome_section::<G>(), &shape, &env, search.initial_size())?;
+        if !cfg.teacher.is_off() {
+            // Refused before anything runs: an environment the teacher cannot serve (too many gains).
+            teacher::template::<G>(&shape, cfg.genome_section::<G>()).map_err(|e| {
+                ConfigError::from(crate::invalid::Invalid::new(
+                    "teacher.episodes",
+                    &cfg.teacher.episodes,
+                    format!("{e} in {}; set teacher.episodes = 0", env.id),
+                ))
+            })?;
+        }
         let state = State {
             generation: None,
             next_id: 0,
@@ -415,7 +426,8 @@ impl<G: Genome, S: Search<G>> Engine<G, S> {
                     .schedule
                     .total_episodes(e.generations, e.mu, e.lambda, self.cfg.ucb.k)
             })
-            .saturating_add(self.cfg.offspring_tuning.max_episodes_until(e.generations));
+            .saturating_add(self.cfg.offspring_tuning.max_episodes_until(e.generations))
+            .saturating_add(self.cfg.teacher.max_episodes());
         self.started = Instant::now();
         self.session = (0, 0);
         self.occupancy = ctx.evaluator.occupancy();
@@ -503,11 +515,21 @@ impl<G: Genome, S: Search<G>> Engine<G, S> {
             shape: &self.shape,
             genome: self.cfg.genome_section::<G>(),
         };
-        let genomes = if g == 0 {
+        let mut genomes = if g == 0 {
             search.initial(&breeding, &mut rng)
         } else {
             search.offspring(&breeding, &mut rng)
         };
+        let mut taught = Spend::default();
+        if g == 0 && !self.cfg.teacher.is_off() {
+            // The teacher's policies take the last places of the initial population, which keeps its size and
+            // leaves the evolution RNG where it was: the rest of generation 0 is the run without a teacher's.
+            let (seeds, spend) = self.teach(ctx)?;
+            for (slot, seed) in genomes.iter_mut().rev().zip(seeds) {
+                *slot = seed;
+            }
+            taught = spend;
+        }
         let mut new = Vec::with_capacity(genomes.len());
         for genome in genomes {
             new.push(self.individual(next_id, genome)?);
@@ -568,6 +590,7 @@ impl<G: Genome, S: Search<G>> Engine<G, S> {
                 |i, result| pool[i].descriptor.push(&result.descriptor),
             )?
         };
+        spend.add(taught);
         self.warn_if_slots_idle(ctx);
         for (m, a) in pool.iter_mut().zip(&arms) {
             m.stats = a.stats;
@@ -618,6 +641,36 @@ impl<G: Genome, S: Search<G>> Engine<G, S> {
             culled,
             spread,
         })
+    }
+
+    /// The linear teacher (`[teacher]`, [`crate::teacher`]): CMA-ES over a linear policy's gains through the
+    /// evaluator; returns the policies it seeds, in order, and what it spent, and says what it found.
+    fn teach(&self, ctx: &mut Context<'_>) -> Result<(Vec<G>, Spend), Halt> {
+        let template = teacher::template::<G>(&self.shape, self.cfg.genome_section::<G>()).map_err(|e| {
+            RunError::Config(ConfigError::from(crate::invalid::Invalid::new(
+                "teacher.episodes",
+                &self.cfg.teacher.episodes,
+                e.to_string(),
+            )))
+        })?;
+        let taught = {
+            let sim = Simulator::new(self, ctx);
+            teacher::teach(&template, &self.shape, &self.cfg.teacher, self.cfg.seed, &mut |jobs| {
+                sim.simulate(jobs)
+            })?
+        };
+        let best = taught.last_best.map_or_else(
+            || "no valid candidate".to_string(),
+            |b| format!("best candidate {b:.2}"),
+        );
+        ctx.progress.message(&format!(
+            "teacher: {} CMA-ES generations of a linear policy, {} episodes ({best} in the last); {} seeded into the \
+             initial population",
+            taught.generations,
+            taught.spend.episodes,
+            taught.genomes.len()
+        ));
+        Ok((taught.genomes, taught.spend))
     }
 
     /// Generation `g`'s offspring tuning (`[offspring_tuning]`, [`crate::tune`]): the constants of the pool's

@@ -27,6 +27,11 @@ pub(crate) const TUNING_DOMAIN: u64 = 0x7475_6e65_0000_0005; // "tune"
 /// Domain of the random streams of the constant tuning's strategies ([`crate::tune`]).
 pub(crate) const TUNING_RNG_DOMAIN: u64 = 0x7475_6e72_0000_0006; // "tunr"
 
+/// Domain of the episodes of the linear teacher ([`crate::teacher`]).
+pub(crate) const TEACHER_DOMAIN: u64 = 0x7465_6163_6800_0008; // "teach"
+/// Domain of the linear teacher's random stream ([`crate::teacher::Cmaes`]).
+pub(crate) const TEACHER_RNG_DOMAIN: u64 = 0x7465_6172_0000_0009; // "tear"
+
 /// Seed of training episode `episode` of policy `policy_id` in run `run_seed`.
 pub(crate) fn train_seed(run_seed: u64, policy_id: u64, episode: u64) -> u64 {
     derive_seed(&[run_seed, TRAIN_DOMAIN, policy_id, episode])
@@ -61,6 +66,17 @@ pub fn tuning_seed(run_seed: u64, slot: u64, iteration: u64, episode: u64) -> u6
 /// The random stream of the strategy tuning slot `slot` of run `run_seed` ([`crate::tune::OnePlusOne`]).
 pub(crate) fn tuning_rng(run_seed: u64, slot: u64) -> PortableRng {
     rng_from_seed(derive_seed(&[run_seed, TUNING_RNG_DOMAIN, slot]))
+}
+
+/// Seed of episode `episode` of CMA-ES generation `generation` of the linear teacher in run `run_seed`: the same
+/// for every candidate of that generation (common random numbers).
+pub fn teacher_seed(run_seed: u64, generation: u64, episode: u64) -> u64 {
+    derive_seed(&[run_seed, TEACHER_DOMAIN, generation, episode])
+}
+
+/// The random stream of the linear teacher of run `run_seed` ([`crate::teacher::Cmaes`]).
+pub(crate) fn teacher_rng(run_seed: u64) -> PortableRng {
+    rng_from_seed(derive_seed(&[run_seed, TEACHER_RNG_DOMAIN]))
 }
 
 /// The evolution RNG (variation, tournaments) of run `run_seed`.
@@ -122,6 +138,20 @@ mod tests {
             assert!(common.is_disjoint(other), "common seeds meet {name} seeds");
         }
         assert_ne!(common_train_seed(7, 0, 0), common_train_seed(8, 0, 0));
+        // The teacher's seeds ([teacher]): their own stream, another set in each CMA-ES generation.
+        let teacher: HashSet<u64> = (0..60)
+            .flat_map(|g| (0..60).map(move |i| teacher_seed(run, g, i)))
+            .collect();
+        assert_eq!(teacher.len(), 3600, "teacher seeds collide across generations");
+        for (name, other) in [
+            ("training", &train),
+            ("test", &test),
+            ("validation", &validation),
+            ("tuning", &tuning),
+            ("common", &common),
+        ] {
+            assert!(teacher.is_disjoint(other), "teacher seeds meet {name} seeds");
+        }
         // The streams are the run's: another run seed gives other episodes.
         assert_ne!(validation_seed(7, 0), validation_seed(8, 0));
         assert_ne!(tuning_seed(7, 0, 0, 0), tuning_seed(8, 0, 0, 0));

@@ -39,6 +39,12 @@ fn a_budget_buys_the_most_generations_that_fit_and_is_never_exceeded() {
         // CartPole-v1's preset for a small budget validates (presets::for_budget): off here, as at any budget.
         ("CartPole-v1", "tree", "[validation]\nepisodes = 0\n"),
         ("Acrobot-v1", "linear", ""),
+        // So do the linear teacher's episodes (`[teacher]`, 5 CMA-ES generations of 8).
+        (
+            "CartPole-v1",
+            "tree",
+            "[validation]\nepisodes = 0\n[teacher]\nepisodes = 40\npopulation = 8\n",
+        ),
         // Validation and tuning of the final front count in the budget too.
         (
             "Pendulum-v1",
@@ -59,11 +65,11 @@ fn a_budget_buys_the_most_generations_that_fit_and_is_never_exceeded() {
         let (spent, recorded, training) = spend(&cfg, env_id);
         assert_eq!(recorded, budget, "{env_id}");
         assert!(spent <= budget, "{env_id}: spent {spent} of a budget of {budget}");
-        // The training spends what its three generations plan, to the episode.
+        // The training spends what its three generations plan, and the teacher's, to the episode.
         let e = &cfg.evolution;
         assert_eq!(
             training,
-            cfg.schedule.total_episodes(3, e.mu, e.lambda, cfg.ucb.k),
+            cfg.schedule.total_episodes(3, e.mu, e.lambda, cfg.ucb.k) + cfg.teacher.max_episodes(),
             "{env_id}"
         );
     }
@@ -274,14 +280,26 @@ fn inverted_double_pendulum_tunes_constants_under_a_budget_and_still_fits_it() {
         cfg.evolution.generations < 32,
         "fewer generations than the preset's 32 at this budget"
     );
-    assert!(cfg.evolution.generations >= 25);
+    // The linear teacher takes a fifth of this small budget (a test of its own in the engine's config tests);
+    // without it the tuned plan buys at least 25.
+    assert_eq!(cfg.teacher.episodes, 6_000);
+    assert!(cfg.evolution.generations >= 20);
+    let mut untaught = cfg.clone();
+    untaught.teacher.episodes = 0;
+    untaught.fit_budget().unwrap();
+    assert!(untaught.evolution.generations >= 25);
     // At 1% of the paper's episodes the tuning would leave no generation after the initial one: the preset
-    // without it runs instead (two generations), where the tuned plan would be refused.
+    // without it runs instead (one generation beside the teacher's 600 episodes, two without them), where the
+    // tuned plan would be refused.
     let small = RunConfig::build_with(Some("InvertedDoublePendulum-v5"), None, None, None, Some(3_000)).unwrap();
     assert_eq!((small.tuning.members, small.validation.is_off()), (0, true));
-    assert_eq!(small.evolution.generations, 2);
-    assert!(small.most_episodes(2) <= 3_000);
-    let mut tuned = small.clone();
+    assert_eq!((small.teacher.episodes, small.evolution.generations), (600, 1));
+    let mut small_untaught = small.clone();
+    small_untaught.teacher.episodes = 0;
+    small_untaught.fit_budget().unwrap();
+    assert_eq!(small_untaught.evolution.generations, 2);
+    assert!(small_untaught.most_episodes(2) <= 3_000);
+    let mut tuned = small_untaught.clone();
     tuned.tuning = presets::BUDGET_IDP_TUNING;
     tuned.validation.episodes = presets::BUDGET_IDP_VALIDATION;
     assert!(tuned.fit_budget().is_err(), "the tuned plan does not fit 3e3");

@@ -12,4 +12,5 @@ mod generations;
 mod hardening;
 mod linear;
 mod map_elites;
+mod teacher;
 mod tune;

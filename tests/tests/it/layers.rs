@@ -14,7 +14,7 @@ const ENGINE_LAYERS: &[&[&str]] = &[
     &["genome"],
     &["population"],
     &["search"],
-    &["tune", "finish/pick", "finish/validate"],
+    &["tune", "teacher", "finish/pick", "finish/validate"],
     &["config"],
     &["config/presets", "config/layers"],
     &["finish"],

@@ -20,6 +20,7 @@ use crate::genome::linear::LinearConfig;
 use crate::genome::tree::TreeConfig;
 use crate::genome::{GenomeConfig, GenomeKind};
 use crate::search::map_elites::MapElitesConfig;
+use crate::teacher::TeacherConfig;
 use crate::tune::{OffspringTuningConfig, TuningConfig};
 
 /// A user's configuration file as written: [`RunConfig`]'s keys, every one optional (the preset gives the
@@ -57,6 +58,8 @@ struct FileConfig {
     tuning: Option<TuningConfig>,
     /// `[offspring_tuning]`.
     offspring_tuning: Option<OffspringTuningConfig>,
+    /// `[teacher]`.
+    teacher: Option<TeacherConfig>,
     /// `[evaluation]`.
     evaluation: Option<EvaluationConfig>,
     /// `[budget]`.

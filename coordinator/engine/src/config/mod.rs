@@ -17,10 +17,11 @@ use crate::finish::pick::{PickConfig, PickError};
 use crate::finish::validate::ValidationConfig;
 use crate::genome::linear::{LinearConfig, LinearConfigError};
 use crate::genome::tree::{TreeConfig, TreeConfigError};
-use crate::genome::{Genome, GenomeConfig};
+use crate::genome::{Genome, GenomeConfig, GenomeKind};
 use crate::invalid::Invalid;
 use crate::search::map_elites::MapElitesConfig;
 pub use crate::search::{DEFAULT_TOURNAMENT_SIZE, EvolutionConfig, MAX_GENERATIONS, MAX_POOL, Selection};
+use crate::teacher::TeacherConfig;
 use crate::tune::{OffspringTuningConfig, TuningConfig};
 pub use layers::merge as merge_tables;
 
@@ -66,6 +67,10 @@ pub struct RunConfig {
     /// out of the file) unless `members > 0`.
     #[serde(default, skip_serializing_if = "OffspringTuningConfig::is_off")]
     pub offspring_tuning: OffspringTuningConfig,
+    /// The linear teacher that seeds the initial population ([`crate::teacher`]); off (and left out of the file)
+    /// unless `episodes > 0`.
+    #[serde(default, skip_serializing_if = "TeacherConfig::is_off")]
+    pub teacher: TeacherConfig,
     /// How episodes are spent beyond the bandit ([`EvaluationConfig`]); off (and left out of the file) by default.
     #[serde(default, skip_serializing_if = "EvaluationConfig::is_off")]
     pub evaluation: EvaluationConfig,
@@ -256,7 +261,7 @@ impl TestConfig {
 
 impl RunConfig {
     /// The most episodes the run can spend in generations `0..=generations` and its final phase: the training's
-    /// plan (`fresh + T·k` per generation, offspring tuning at its most) and, with `[validation]`, every finalist
+    /// plan (`fresh + T·k` per generation, offspring tuning at its most, the teacher's generations) and, with `[validation]`, every finalist
     /// validated (the front, at most μ, or with a budget at most `budget.finalists`, and the tuned policies) and
     /// the tuning at its most. An upper bound: a generation with invalid policies, or a front smaller than μ,
     /// spends less.
@@ -265,7 +270,8 @@ impl RunConfig {
         let training = self
             .schedule
             .total_episodes(generations, e.mu, e.lambda, self.ucb.k)
-            .saturating_add(self.offspring_tuning.max_episodes_until(generations));
+            .saturating_add(self.offspring_tuning.max_episodes_until(generations))
+            .saturating_add(self.teacher.max_episodes());
         let final_phase = if self.validation.is_off() {
             0
         } else {
@@ -385,6 +391,18 @@ impl RunConfig {
         self.tuning.validate()?;
         self.offspring_tuning.validate()?;
         self.budget.validate()?;
+        self.teacher.validate()?;
+        if !self.teacher.is_off() && self.genome.kind != GenomeKind::Tree {
+            return Err(ConfigError::from(Invalid::new(
+                "teacher.episodes",
+                &self.teacher.episodes,
+                format!(
+                    "the linear teacher seeds tree GP's initial population, and {} GP has no seed form yet: use \
+                     genome.kind = \"tree\", or teacher.episodes = 0",
+                    self.genome.kind.as_str()
+                ),
+            )));
+        }
         if !self.budget.is_off() && self.most_episodes(self.evolution.generations) > self.budget.episodes {
             return Err(Invalid::new(
                 "evolution.generations",

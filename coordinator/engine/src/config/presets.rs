@@ -52,6 +52,7 @@ use crate::genome::linear::LinearConfig;
 use crate::genome::tree::{FunctionSet, TreeConfig};
 use crate::genome::{GenomeConfig, GenomeKind};
 use crate::search::map_elites::{Feature, MapElitesConfig};
+use crate::teacher::TeacherConfig;
 use crate::tune::{DEFAULT_TUNING_MEMBERS, OffspringTuningConfig, TuningConfig};
 
 /// Generations of the classic-control presets (the paper's Table 3; the authors' code ran 200, see the
@@ -244,6 +245,7 @@ pub fn preset_for(env_id: &str, kind: GenomeKind) -> RunConfig {
         validation: ValidationConfig::default(),
         tuning: TuningConfig::default(),
         offspring_tuning: OffspringTuningConfig::default(),
+        teacher: TeacherConfig::default(),
         evaluation: EvaluationConfig::default(),
         budget: BudgetConfig::default(),
     };
@@ -306,6 +308,15 @@ pub const BUDGET_IDP_TUNING: TuningConfig = TuningConfig {
 /// Validation episodes per finalist of InvertedDoublePendulum-v5 under a budget (see [`BUDGET_IDP_TUNING`]).
 pub const BUDGET_IDP_VALIDATION: u64 = 50;
 
+/// The share of a small budget InvertedDoublePendulum-v5 gives its linear teacher (`[teacher] episodes` = the
+/// budget / this): CMA-ES found the linear feedback that holds both poles in 2 500–7 700 episodes (docs/results.md,
+/// "A linear teacher"), a fifth of 3e4.
+pub const BUDGET_IDP_TEACHER_SHARE: u64 = 5;
+
+/// InvertedDoublePendulum-v5 gets its linear teacher under budgets below this: measured at 3e3 and 3e4, not at
+/// the paper's 3e5, whose column was measured without it.
+pub const BUDGET_IDP_TEACHER_BELOW: u64 = 100_000;
+
 /// The preset `cfg` (as [`preset_with`] made it) for a run with a budget of `episodes`: sets `[budget]`, and
 /// where the budget cannot buy the preset's own generations, tree GP's settings measured best at a tenth of the
 /// paper's episodes on tuning seeds 101–106, adopted where they beat the preset by more than the seeds' spread
@@ -321,7 +332,10 @@ pub const BUDGET_IDP_VALIDATION: u64 = 50;
 ///   less than a quarter of the preset's episodes, tolerance 0 ([`BUDGET_MOUNTAIN_CAR_SMALL_TOLERANCE`]).
 /// - InvertedDoublePendulum-v5: `[tuning]` of 3 members (20 comparisons of 10 episodes each) and
 ///   `[validation] episodes = 50`, which tuning needs ([`BUDGET_IDP_TUNING`]), where they leave the budget a
-///   generation after the initial one; below that, the preset.
+///   generation after the initial one; below that, the preset. Where the budget is less than a quarter of the
+///   preset's episodes and below [`BUDGET_IDP_TEACHER_BELOW`], a linear teacher ([`crate::teacher`]) on a fifth of it ([`BUDGET_IDP_TEACHER_SHARE`]),
+///   where it leaves a generation after the initial one: it finds the linear feedback that holds both poles,
+///   which the preset's search found on one seed in three at the full budget.
 /// - Acrobot-v1, Pendulum-v1, MountainCar-v0, linear GP and MAP-Elites keep their preset: nothing measured
 ///   better by more than the spread of the tuning seeds (Pendulum's flat T = 2 was 1.1 points ahead there, with
 ///   a spread of 6.5, and behind on the fresh seeds).
@@ -358,10 +372,26 @@ pub fn for_budget(cfg: &mut RunConfig, episodes: u64) {
                 population: false,
             };
             tuned.tuning = BUDGET_IDP_TUNING;
+            // The teacher only under a small budget: the full-budget column was measured without it.
+            let teacher =
+                (episodes.saturating_mul(4) < full && episodes < BUDGET_IDP_TEACHER_BELOW).then(|| TeacherConfig {
+                    episodes: episodes / BUDGET_IDP_TEACHER_SHARE,
+                    ..TeacherConfig::default()
+                });
             // Below ~3.7e3 episodes the tuning and its validation leave no generation after the initial one;
-            // the preset without them still runs there (1% of the paper's episodes, 3e3, buys two).
-            if tuned.most_episodes(1) <= episodes {
-                *cfg = tuned;
+            // the preset without them still runs there (1% of the paper's episodes, 3e3, buys two). The first
+            // of these that leaves one is the preset for the budget.
+            let plain = cfg.clone();
+            let mut choices = Vec::new();
+            if let Some(t) = teacher.filter(|t| t.validate().is_ok()) {
+                let (mut a, mut b) = (tuned.clone(), plain.clone());
+                a.teacher = t.clone();
+                b.teacher = t;
+                choices.extend([a, b]);
+            }
+            choices.push(tuned);
+            if let Some(c) = choices.into_iter().find(|c| c.most_episodes(1) <= episodes) {
+                *cfg = c;
             }
         }
         _ => {}

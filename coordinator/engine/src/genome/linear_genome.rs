@@ -75,4 +75,10 @@ impl Genome for LinearProgram {
     fn with_constants(&self, values: &[f64]) -> Option<LinearProgram> {
         self.with_tunable_constants(values)
     }
+
+    fn linear(_: &Shape, _: &LinearConfig) -> Option<LinearProgram> {
+        // A weighted sum needs a constant per weight, and a linear program has `linear.constants` registers for
+        // all of its constants: not built (the configuration refuses `[teacher]` with linear GP).
+        None
+    }
 }

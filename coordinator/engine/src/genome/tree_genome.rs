@@ -5,7 +5,7 @@ use gprl_core::bytecode::Program;
 use gprl_core::envs::EnvSpec;
 use gprl_core::rng::PortableRng;
 
-use super::tree::{Team, TreeConfig};
+use super::tree::{Node, Team, Tree, TreeConfig};
 use super::{Genome, GenomeKind, Readable, SavedGenome, Shape};
 
 /// What one tree node costs at most, counted generously: the 16-byte node, its encoded instruction and its share
@@ -92,4 +92,30 @@ impl Genome for Team {
     fn with_constants(&self, values: &[f64]) -> Option<Team> {
         Team::with_constants(self, values)
     }
+
+    fn linear(shape: &Shape, cfg: &TreeConfig) -> Option<Team> {
+        let trees = (0..shape.n_outputs)
+            .map(|_| {
+                let mut nodes = Vec::with_capacity(4 * shape.n_inputs);
+                weighted_sum(0, shape.n_inputs, &mut nodes);
+                Tree::new(nodes).ok().filter(|t| t.height() <= cfg.max_height)
+            })
+            .collect::<Option<Vec<Tree>>>()?;
+        // No observation, no linear policy (a tree needs a leaf).
+        (shape.n_inputs > 0).then_some(Team { trees })
+    }
+}
+
+/// Appends to `nodes`, in prefix order, the balanced sum of the terms `0·x_i` for `i` in `lo..hi` (at least one):
+/// a height of about log₂ of the terms, so a linear policy of many observations stays under `tree.max_height`;
+/// its constants come in input order.
+fn weighted_sum(lo: usize, hi: usize, nodes: &mut Vec<Node>) {
+    if hi - lo <= 1 {
+        nodes.extend([Node::Mul, Node::Const(0.0), Node::Var(lo as u16)]);
+        return;
+    }
+    let mid = lo + (hi - lo) / 2;
+    nodes.push(Node::Add);
+    weighted_sum(lo, mid, nodes);
+    weighted_sum(mid, hi, nodes);
 }

@@ -389,3 +389,40 @@ fn mountain_car_picks_the_best_validation_mean_only_under_a_small_budget() {
     assert_eq!(presets::BUDGET_MOUNTAIN_CAR_SMALL_TOLERANCE, 0.0);
     assert_eq!(presets::BUDGET_MOUNTAIN_CAR_TOLERANCE, 0.005);
 }
+
+#[test]
+fn inverted_double_pendulum_gets_its_linear_teacher_only_under_a_small_budget() {
+    let cfg = |text: &str| build(Some("InvertedDoublePendulum-v5"), text).unwrap();
+    // No budget, and the paper's whole budget (3e5): no teacher, so that column stands as measured.
+    assert!(cfg("").teacher.is_off());
+    let full = cfg("[budget]\nepisodes = 300000\n");
+    assert!(full.teacher.is_off());
+    assert_eq!(full.tuning, presets::BUDGET_IDP_TUNING);
+    // A tenth (3e4): a fifth of the budget to the teacher, beside the tuning; its episodes are in the plan.
+    let tenth = cfg("[budget]\nepisodes = 30000\n");
+    assert_eq!(tenth.teacher.episodes, 30000 / presets::BUDGET_IDP_TEACHER_SHARE);
+    assert_eq!(tenth.tuning, presets::BUDGET_IDP_TUNING);
+    assert!(tenth.most_episodes(tenth.evolution.generations) <= 30000);
+    assert!(tenth.most_episodes(tenth.evolution.generations) >= 6000 + tenth.tuning.max_episodes());
+    // A hundredth (3e3): the teacher without the tuning, which would leave no generation after the initial one.
+    let hundredth = cfg("[budget]\nepisodes = 3000\n");
+    assert_eq!(hundredth.teacher.episodes, 600);
+    assert_eq!(hundredth.tuning.members, 0);
+    assert_eq!(hundredth.evolution.generations, 1);
+    // A file's own section is layered over the preset's, as any key.
+    assert!(
+        cfg("[budget]\nepisodes = 30000\n[teacher]\nepisodes = 0\n")
+            .teacher
+            .is_off()
+    );
+    // Other environments keep theirs.
+    for id in ["Pendulum-v1", "CartPole-v1", "LunarLanderContinuous-v3"] {
+        assert!(
+            build(Some(id), "[budget]\nepisodes = 30000\n")
+                .unwrap()
+                .teacher
+                .is_off(),
+            "{id}"
+        );
+    }
+}
