@@ -5,14 +5,11 @@
 use std::collections::HashMap;
 use std::sync::Mutex;
 
-use crate::common::{StopAt, finished_run, finished_run_on};
+use crate::common::{finished_run, finished_run_on, stopped_and_resumed};
 use gprl_coordinator::embedded::EmbeddedEvaluator;
-use gprl_coordinator::output::RunDir;
-use gprl_coordinator::session::{self, StopFlag, TrainOutcome};
-use gprl_core::envs::{self, EnvSpec};
+use gprl_core::envs::EnvSpec;
 use gprl_engine::config::RunConfig;
 use gprl_engine::eval::{EpisodeJob, EpisodeResult, EvalError, Evaluator};
-use gprl_engine::progress::Silent;
 use gprl_engine::seeds;
 
 /// Generations of the test runs (after the initial one).
@@ -115,21 +112,7 @@ fn a_run_with_common_seeds_and_a_budget_resumes_to_the_uninterrupted_result() {
                 [budget]\nepisodes = 700\nfinalists = 2\n";
     let cfg = RunConfig::build(Some("Pendulum-v1"), Some(("resume.toml", text)), None).unwrap();
     let whole = finished_run(&cfg, "crn-whole", 2);
-    let env = envs::make(&cfg.env.id).unwrap().spec().clone();
-    let dir = RunDir::new(std::env::temp_dir().join(format!("gprl-it-crn-cut-{}", std::process::id())));
-    let _ = std::fs::remove_dir_all(&dir.path);
-    let stop = StopFlag::new();
-    let mut at = StopAt {
-        at: 3,
-        stop: stop.clone(),
-    };
-    let outcome = session::train(&cfg, &env, &EmbeddedEvaluator::new(2), &dir, &stop, &mut at).unwrap();
-    assert_eq!(outcome, TrainOutcome::Stopped { generation: Some(3) });
-    let resumed = match session::resume(&dir, &EmbeddedEvaluator::new(1), &StopFlag::new(), &mut Silent).unwrap() {
-        TrainOutcome::Finished(summary) => summary,
-        other => panic!("expected a finished run, got {other:?}"),
-    };
-    std::fs::remove_dir_all(&dir.path).unwrap();
+    let resumed = stopped_and_resumed(&cfg, 3, "crn-cut");
     assert_eq!(resumed.front, whole.front);
     assert_eq!(resumed.policy, whole.policy);
     assert!(cfg.evolution.generations > 3, "the cut is inside the run");

@@ -8,18 +8,15 @@ use std::collections::HashSet;
 use std::sync::{Arc, Mutex};
 
 use gprl_coordinator::embedded::EmbeddedEvaluator;
-use gprl_coordinator::output::RunDir;
-use gprl_coordinator::session::{self, StopFlag, TrainOutcome};
 use gprl_core::envs::{self, EnvSpec};
 use gprl_engine::config::RunConfig;
 use gprl_engine::eval::{EpisodeJob, EpisodeResult, EvalError, Evaluator, PolicyCode};
 use gprl_engine::genome::tree::Team;
 use gprl_engine::genome::{Genome, Shape};
-use gprl_engine::progress::Silent;
 use gprl_engine::seeds;
 use gprl_engine::teacher::{self, TeacherConfig};
 
-use crate::common::{StopAt, finished_run, finished_run_on};
+use crate::common::{finished_run, finished_run_on, stopped_and_resumed};
 
 /// A small CartPole-v1 run whose teacher runs 11 CMA-ES generations of 8 candidates (90 episodes buy 11 whole
 /// ones, 88 episodes).
@@ -129,21 +126,7 @@ fn a_taught_run_is_the_same_on_any_thread_count_and_after_a_stop_and_resume() {
     assert_eq!(one.front, two.front);
     assert_eq!(one.policy, two.policy);
     // Stopped after generation 0 (the teacher's), resumed on another thread count.
-    let env = spec(&cfg.env.id);
-    let dir = RunDir::new(std::env::temp_dir().join(format!("gprl-it-teacher-cut-{}", std::process::id())));
-    let _ = std::fs::remove_dir_all(&dir.path);
-    let stop = StopFlag::new();
-    let mut at = StopAt {
-        at: 0,
-        stop: stop.clone(),
-    };
-    let outcome = session::train(&cfg, &env, &EmbeddedEvaluator::new(2), &dir, &stop, &mut at).unwrap();
-    assert_eq!(outcome, TrainOutcome::Stopped { generation: Some(0) });
-    let resumed = match session::resume(&dir, &EmbeddedEvaluator::new(1), &StopFlag::new(), &mut Silent).unwrap() {
-        TrainOutcome::Finished(summary) => summary,
-        other => panic!("expected a finished run, got {other:?}"),
-    };
-    std::fs::remove_dir_all(&dir.path).unwrap();
+    let resumed = stopped_and_resumed(&cfg, 0, "teacher-cut");
     assert_eq!(resumed.front, one.front);
     assert_eq!(resumed.policy, one.policy);
 }

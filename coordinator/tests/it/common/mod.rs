@@ -53,3 +53,21 @@ impl Progress for StopAt {
     fn message(&mut self, _: &str) {}
     fn finish(&mut self) {}
 }
+
+/// Trains `cfg` on two embedded threads until generation `at` is committed, stops there (as on a SIGINT), then
+/// resumes the run on one thread to its end, and returns what the resumed run produced (its scratch directory,
+/// named after `name`, removed).
+pub fn stopped_and_resumed(cfg: &RunConfig, at: u32, name: &str) -> Box<RunSummary> {
+    let env = envs::make(&cfg.env.id).unwrap().spec().clone();
+    let dir = fresh_dir("it", name);
+    let stop = StopFlag::new();
+    let mut progress = StopAt { at, stop: stop.clone() };
+    let outcome = session::train(cfg, &env, &EmbeddedEvaluator::new(2), &dir, &stop, &mut progress).unwrap();
+    assert_eq!(outcome, TrainOutcome::Stopped { generation: Some(at) });
+    let resumed = session::resume(&dir, &EmbeddedEvaluator::new(1), &StopFlag::new(), &mut Silent).unwrap();
+    std::fs::remove_dir_all(&dir.path).unwrap();
+    match resumed {
+        TrainOutcome::Finished(summary) => summary,
+        other => panic!("{name}: expected a finished run, got {other:?}"),
+    }
+}
