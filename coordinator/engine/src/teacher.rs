@@ -276,9 +276,28 @@ impl Cmaes {
         let mut order: Vec<usize> = (0..scores.len()).collect();
         order.sort_by(|&a, &b| key(scores[b]).total_cmp(&key(scores[a])).then(a.cmp(&b)));
         let n = self.n;
-        let best: Vec<&Vec<f64>> = order.iter().take(self.weights.len()).map(|&i| &self.steps[i]).collect();
+        // The best μ, but only those with a score: a failed candidate's step says nothing about where to go, so
+        // the weights are renormalised over the valid ones among the μ, and with none the generation is spent and
+        // the strategy stays where it was.
+        let best: Vec<(f64, &Vec<f64>)> = order
+            .iter()
+            .zip(&self.weights)
+            .filter(|&(&i, _)| key(scores[i]) > f64::NEG_INFINITY)
+            .map(|(&i, &w)| (w, &self.steps[i]))
+            .collect();
+        if best.is_empty() {
+            self.generation += 1;
+            return;
+        }
+        // Renormalised only when some were dropped: with all μ valid the weights are the tutorial's, bit for bit.
+        let best: Vec<(f64, &Vec<f64>)> = if best.len() < self.weights.len() {
+            let total: f64 = best.iter().map(|(w, _)| w).sum();
+            best.into_iter().map(|(w, y)| (w / total, y)).collect()
+        } else {
+            best
+        };
         let mut yw = vec![0.0; n];
-        for (w, y) in self.weights.iter().zip(&best) {
+        for (w, y) in &best {
             for (acc, v) in yw.iter_mut().zip(y.iter()) {
                 *acc += w * v;
             }
@@ -308,7 +327,7 @@ impl Cmaes {
         let keep = 1.0 - c1 - cmu + (1.0 - h) * c1 * cc * (2.0 - cc);
         for r in 0..n {
             for c in 0..n {
-                let rank_mu: f64 = self.weights.iter().zip(&best).map(|(w, y)| w * y[r] * y[c]).sum();
+                let rank_mu: f64 = best.iter().map(|(w, y)| w * y[r] * y[c]).sum();
                 let v = keep * self.cov[r * n + c] + c1 * self.pc[r] * self.pc[c] + cmu * rank_mu;
                 self.cov[r * n + c] = v;
             }
@@ -389,9 +408,9 @@ pub struct Taught<G> {
 /// Why the teacher cannot serve a run.
 #[derive(Debug, thiserror::Error)]
 pub enum TeacherError {
-    /// The genome has no linear form.
-    #[error("{0} has no linear policy for the teacher to tune (the teacher seeds tree GP)")]
-    NoLinearForm(&'static str),
+    /// The genome has no linear form, and why.
+    #[error("no linear policy for the teacher to tune: {0}")]
+    NoLinearForm(String),
     /// Too many gains.
     #[error(
         "a linear policy over {inputs} observations and {outputs} outputs has {gains} gains, more than the {max} the teacher searches"
@@ -420,7 +439,7 @@ pub fn template<G: Genome>(shape: &Shape, genome: &G::Config) -> Result<G, Teach
             max: MAX_TEACHER_GAINS,
         });
     }
-    G::linear(shape, genome).ok_or(TeacherError::NoLinearForm(G::KIND.as_str()))
+    G::linear(shape, genome).map_err(TeacherError::NoLinearForm)
 }
 
 /// Runs the teacher (module doc) from `template` (its constants are the gains, [`Genome::constants`]) through
@@ -590,10 +609,8 @@ mod tests {
             mutation_depth_max: 2,
             ..TreeConfig::default()
         };
-        assert!(matches!(
-            template::<Team>(&shape, &low),
-            Err(TeacherError::NoLinearForm("tree"))
-        ));
+        let err = template::<Team>(&shape, &low).unwrap_err().to_string();
+        assert!(err.contains("a tree of height 6, above tree.max_height = 4"), "{err}");
     }
 
     #[test]

@@ -148,7 +148,7 @@ impl OffspringTuningConfig {
     }
 
     /// The most episodes it can spend in generations `1..=generations`: its most per tuning generation.
-    pub(crate) fn max_episodes_until(&self, generations: u32) -> u64 {
+    pub fn max_episodes_until(&self, generations: u32) -> u64 {
         let tuning_generations = (1..=generations).filter(|&g| self.tunes_in(g)).count() as u64;
         tuning_generations.saturating_mul(self.max_episodes())
     }

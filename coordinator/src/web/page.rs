@@ -385,6 +385,8 @@ impl PageState {
             ck.config
                 .schedule
                 .total_episodes(e.generations, e.mu, e.lambda, ck.config.ucb.k)
+                .saturating_add(ck.config.offspring_tuning.max_episodes_until(e.generations))
+                .saturating_add(ck.config.teacher.max_episodes())
         });
         let mut page = PageState {
             env: ck.env.id.clone(),

@@ -163,6 +163,7 @@ impl RunConfig {
         if user.contains_key("pick") {
             table.remove("pick");
         }
+        let file_has_teacher = user.contains_key("teacher");
         merge(&mut table, user);
         let mut cfg: RunConfig = toml::Value::Table(table).try_into().map_err(|e| ConfigError::Toml {
             path: file.map_or("<preset>", |f| f.0).to_string(),
@@ -175,6 +176,12 @@ impl RunConfig {
         }
         if let Some(episodes) = budget {
             cfg.budget.episodes = episodes;
+        }
+        // A file that gives its budget and generations is a whole configuration (a budgeted run's config.toml),
+        // whose sections left out are off: the budget's preset must not bring its teacher back into a run that
+        // had none (one written before the teacher existed, or run with teacher.episodes = 0).
+        if keep_generations && !file_has_teacher {
+            cfg.teacher = TeacherConfig::default();
         }
         if !keep_generations {
             cfg.fit_budget()?;

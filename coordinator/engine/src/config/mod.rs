@@ -322,8 +322,13 @@ impl RunConfig {
                 &budget,
                 format!(
                     "buys no generation after the initial one: generation 1 and the final phase take up to {} \
-                     episodes with this configuration",
-                    self.most_episodes(1)
+                     episodes with this configuration{}",
+                    self.most_episodes(1),
+                    if self.teacher.is_off() {
+                        String::new()
+                    } else {
+                        format!(" (the linear teacher's {} among them)", self.teacher.max_episodes())
+                    }
                 ),
             )
             .into());

@@ -313,6 +313,15 @@ pub const BUDGET_IDP_VALIDATION: u64 = 50;
 /// "A linear teacher"), a fifth of 3e4.
 pub const BUDGET_IDP_TEACHER_SHARE: u64 = 5;
 
+/// The share of a budget LunarLanderContinuous-v3 gives its linear teacher (the budget / this): on tuning seed
+/// 101 at 1e5, 10 000 episodes of CMA-ES reached 297.70 in its last generation, and the run tested at 288.65
+/// (docs/results.md, "A linear teacher").
+pub const BUDGET_LUNAR_LANDER_TEACHER_SHARE: u64 = 10;
+
+/// LunarLanderContinuous-v3 gets its linear teacher under budgets below this: measured at 1e4 and 1e5, not at
+/// the paper's 1e6.
+pub const BUDGET_LUNAR_LANDER_TEACHER_BELOW: u64 = 300_000;
+
 /// InvertedDoublePendulum-v5 gets its linear teacher under budgets below this: measured at 3e3 and 3e4, not at
 /// the paper's 3e5, whose column was measured without it.
 pub const BUDGET_IDP_TEACHER_BELOW: u64 = 100_000;
@@ -336,6 +345,8 @@ pub const BUDGET_IDP_TEACHER_BELOW: u64 = 100_000;
 ///   preset's episodes and below [`BUDGET_IDP_TEACHER_BELOW`], a linear teacher ([`crate::teacher`]) on a fifth of it ([`BUDGET_IDP_TEACHER_SHARE`]),
 ///   where it leaves a generation after the initial one: it finds the linear feedback that holds both poles,
 ///   which the preset's search found on one seed in three at the full budget.
+/// - LunarLanderContinuous-v3: below [`BUDGET_LUNAR_LANDER_TEACHER_BELOW`], a linear teacher on a tenth of the
+///   budget ([`BUDGET_LUNAR_LANDER_TEACHER_SHARE`]), where it leaves a generation after the initial one.
 /// - Acrobot-v1, Pendulum-v1, MountainCar-v0, linear GP and MAP-Elites keep their preset: nothing measured
 ///   better by more than the spread of the tuning seeds (Pendulum's flat T = 2 was 1.1 points ahead there, with
 ///   a spread of 6.5, and behind on the fresh seeds).
@@ -392,6 +403,17 @@ pub fn for_budget(cfg: &mut RunConfig, episodes: u64) {
             choices.push(tuned);
             if let Some(c) = choices.into_iter().find(|c| c.most_episodes(1) <= episodes) {
                 *cfg = c;
+            }
+        }
+        "LunarLanderContinuous-v3" if episodes < BUDGET_LUNAR_LANDER_TEACHER_BELOW => {
+            let teacher = TeacherConfig {
+                episodes: episodes / BUDGET_LUNAR_LANDER_TEACHER_SHARE,
+                ..TeacherConfig::default()
+            };
+            let mut taught = cfg.clone();
+            taught.teacher = teacher;
+            if taught.teacher.validate().is_ok() && taught.most_episodes(1) <= episodes {
+                *cfg = taught;
             }
         }
         _ => {}

@@ -76,9 +76,9 @@ impl Genome for LinearProgram {
         self.with_tunable_constants(values)
     }
 
-    fn linear(_: &Shape, _: &LinearConfig) -> Option<LinearProgram> {
+    fn linear(_: &Shape, _: &LinearConfig) -> Result<LinearProgram, String> {
         // A weighted sum needs a constant per weight, and a linear program has `linear.constants` registers for
         // all of its constants: not built (the configuration refuses `[teacher]` with linear GP).
-        None
+        Err("linear GP has no linear-policy seed (the teacher seeds tree GP)".to_string())
     }
 }

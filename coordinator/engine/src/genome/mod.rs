@@ -139,8 +139,8 @@ pub trait Genome: Clone + std::fmt::Debug + Send + Sync + 'static {
     fn with_constants(&self, values: &[f64]) -> Option<Self>;
     /// The linear policy for `shape`, every output a weighted sum of every input, all weights 0, its
     /// [`Genome::constants`] the weights output by output and in input order within one (the linear teacher,
-    /// [`crate::teacher`]); `None` when the representation has no such form within `cfg`'s limits.
-    fn linear(shape: &Shape, cfg: &Self::Config) -> Option<Self>;
+    /// [`crate::teacher`]); or why the representation has no such form within `cfg`'s limits.
+    fn linear(shape: &Shape, cfg: &Self::Config) -> Result<Self, String>;
 }
 
 /// An operation over whichever genome a run, a file or a page holds: [`GenomeKind::visit`] calls

@@ -93,16 +93,24 @@ impl Genome for Team {
         Team::with_constants(self, values)
     }
 
-    fn linear(shape: &Shape, cfg: &TreeConfig) -> Option<Team> {
-        let trees = (0..shape.n_outputs)
-            .map(|_| {
-                let mut nodes = Vec::with_capacity(4 * shape.n_inputs);
-                weighted_sum(0, shape.n_inputs, &mut nodes);
-                Tree::new(nodes).ok().filter(|t| t.height() <= cfg.max_height)
-            })
-            .collect::<Option<Vec<Tree>>>()?;
-        // No observation, no linear policy (a tree needs a leaf).
-        (shape.n_inputs > 0).then_some(Team { trees })
+    fn linear(shape: &Shape, cfg: &TreeConfig) -> Result<Team, String> {
+        if shape.n_inputs == 0 {
+            return Err("a policy of no observation has no weighted sum".to_string());
+        }
+        let mut nodes = Vec::with_capacity(3 * shape.n_inputs);
+        weighted_sum(0, shape.n_inputs, &mut nodes);
+        let tree = Tree::new(nodes).map_err(|e| e.to_string())?;
+        if tree.height() > cfg.max_height {
+            return Err(format!(
+                "a weighted sum of {} observations is a tree of height {}, above tree.max_height = {}",
+                shape.n_inputs,
+                tree.height(),
+                cfg.max_height
+            ));
+        }
+        Ok(Team {
+            trees: vec![tree; shape.n_outputs],
+        })
     }
 }
 

@@ -391,7 +391,7 @@ fn mountain_car_picks_the_best_validation_mean_only_under_a_small_budget() {
 }
 
 #[test]
-fn inverted_double_pendulum_gets_its_linear_teacher_only_under_a_small_budget() {
+fn inverted_double_pendulum_and_lunar_lander_get_their_linear_teacher_only_under_a_small_budget() {
     let cfg = |text: &str| build(Some("InvertedDoublePendulum-v5"), text).unwrap();
     // No budget, and the paper's whole budget (3e5): no teacher, so that column stands as measured.
     assert!(cfg("").teacher.is_off());
@@ -415,8 +415,14 @@ fn inverted_double_pendulum_gets_its_linear_teacher_only_under_a_small_budget() 
             .teacher
             .is_off()
     );
+    // LunarLanderContinuous-v3 gives a tenth of a budget below 3e5 to its teacher, none at the paper's 1e6.
+    let ll = |text: &str| build(Some("LunarLanderContinuous-v3"), text).unwrap();
+    assert_eq!(ll("[budget]\nepisodes = 100000\n").teacher.episodes, 10_000);
+    assert_eq!(ll("[budget]\nepisodes = 10000\n").teacher.episodes, 1_000);
+    assert!(ll("[budget]\nepisodes = 1000000\n").teacher.is_off());
+    assert!(ll("").teacher.is_off());
     // Other environments keep theirs.
-    for id in ["Pendulum-v1", "CartPole-v1", "LunarLanderContinuous-v3"] {
+    for id in ["Pendulum-v1", "CartPole-v1", "Acrobot-v1", "MountainCarContinuous-v0"] {
         assert!(
             build(Some(id), "[budget]\nepisodes = 30000\n")
                 .unwrap()
@@ -424,5 +430,22 @@ fn inverted_double_pendulum_gets_its_linear_teacher_only_under_a_small_budget() 
                 .is_off(),
             "{id}"
         );
+    }
+}
+
+#[test]
+fn a_budgeted_runs_config_file_reads_back_as_itself_with_or_without_its_teacher() {
+    // A budgeted run's config.toml gives its budget and its generations: it is the whole configuration, so the
+    // budget's preset must not put back a teacher it left out (a run from before the teacher existed, or one run
+    // with teacher.episodes = 0), nor drop the one it has.
+    let taught = build(Some("InvertedDoublePendulum-v5"), "[budget]\nepisodes = 30000\n").unwrap();
+    assert!(!taught.teacher.is_off());
+    let mut untaught = taught.clone();
+    untaught.teacher.episodes = 0;
+    untaught.fit_budget().unwrap();
+    for cfg in [taught, untaught] {
+        let text = cfg.to_toml().unwrap();
+        let back = RunConfig::build(None, Some(("config.toml", &text)), None).unwrap();
+        assert_eq!(back, cfg, "{text}");
     }
 }
