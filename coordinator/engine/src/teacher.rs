@@ -14,8 +14,8 @@
 //! The strategy is CMA-ES (Hansen and Ostermeier, "Completely derandomized self-adaptation in evolution
 //! strategies", Evolutionary Computation 2001), with the update and default settings of Hansen's tutorial ("The
 //! CMA evolution strategy: a tutorial", arXiv:1604.00772), sampling through the Cholesky factor of the
-//! covariance (`C = L·Lᵀ`, so a candidate is `m + σ·L·z` and the step-size path whitens with `L⁻¹`). Per CMA-ES
-//! generation `t`:
+//! covariance (`C = L·Lᵀ`, so a candidate is `m + σ·L·z` and the step-size path whitens with `L⁻¹`). Per
+//! CMA-ES generation `t`:
 //!
 //! - the λ = `population` candidates `x_k = m + σ·L·z_k`, `z_k ~ N(0, I)`, from `m = 0` and `σ = sigma`;
 //! - every candidate plays the same `candidate_episodes` episodes, seeds [`seeds::teacher_seed`]`(run, t, e)`:
@@ -413,7 +413,8 @@ pub enum TeacherError {
     NoLinearForm(String),
     /// Too many gains.
     #[error(
-        "a linear policy over {inputs} observations and {outputs} outputs has {gains} gains, more than the {max} the teacher searches"
+        "a linear policy over {inputs} observations and {outputs} outputs has {gains} gains, more than the {max} \
+         the teacher searches"
     )]
     TooManyGains {
         /// Observations.

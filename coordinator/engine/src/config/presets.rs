@@ -342,9 +342,10 @@ pub const BUDGET_IDP_TEACHER_BELOW: u64 = 100_000;
 /// - InvertedDoublePendulum-v5: `[tuning]` of 3 members (20 comparisons of 10 episodes each) and
 ///   `[validation] episodes = 50`, which tuning needs ([`BUDGET_IDP_TUNING`]), where they leave the budget a
 ///   generation after the initial one; below that, the preset. Where the budget is less than a quarter of the
-///   preset's episodes and below [`BUDGET_IDP_TEACHER_BELOW`], a linear teacher ([`crate::teacher`]) on a fifth of it ([`BUDGET_IDP_TEACHER_SHARE`]),
-///   where it leaves a generation after the initial one: it finds the linear feedback that holds both poles,
-///   which the preset's search found on one seed in three at the full budget.
+///   preset's episodes and below [`BUDGET_IDP_TEACHER_BELOW`], a linear teacher ([`crate::teacher`]) on a
+///   fifth of it ([`BUDGET_IDP_TEACHER_SHARE`]), where it leaves a generation after the initial one: it finds the
+///   linear feedback that holds both poles, which the preset's search found on one seed in three at the full
+///   budget.
 /// - LunarLanderContinuous-v3: below [`BUDGET_LUNAR_LANDER_TEACHER_BELOW`], a linear teacher on a tenth of the
 ///   budget ([`BUDGET_LUNAR_LANDER_TEACHER_SHARE`]), where it leaves a generation after the initial one.
 /// - Acrobot-v1, Pendulum-v1, MountainCar-v0, linear GP and MAP-Elites keep their preset: nothing measured
