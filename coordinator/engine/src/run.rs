@@ -282,6 +282,18 @@ pub struct Engine<G, S> {
     genome: std::marker::PhantomData<G>,
 }
 
+/// The linear teacher's template for `env` ([`teacher::template`]), or the configuration error naming
+/// `teacher.episodes` and why the run's genome and environment have none.
+fn teacher_template<G: Genome>(cfg: &RunConfig, shape: &Shape, env: &EnvSpec) -> Result<G, RunError> {
+    teacher::template::<G>(shape, cfg.genome_section::<G>()).map_err(|e| {
+        RunError::Config(ConfigError::from(crate::invalid::Invalid::new(
+            "teacher.episodes",
+            &cfg.teacher.episodes,
+            format!("{e} in {}; set teacher.episodes = 0", env.id),
+        )))
+    })
+}
+
 /// Refuses a configuration whose initial population could take more than [`MAX_INITIAL_BYTES`] for `env`.
 fn check_initial_size<G: Genome>(
     genome: &G::Config,
@@ -318,14 +330,8 @@ impl<G: Genome, S: Search<G>> Engine<G, S> {
         let shape = Shape::of(&env);
         check_initial_size::<G>(cfg.genome_section::<G>(), &shape, &env, search.initial_size())?;
         if !cfg.teacher.is_off() {
-            // Refused before anything runs: an environment the teacher cannot serve (too many gains).
-            teacher::template::<G>(&shape, cfg.genome_section::<G>()).map_err(|e| {
-                ConfigError::from(crate::invalid::Invalid::new(
-                    "teacher.episodes",
-                    &cfg.teacher.episodes,
-                    format!("{e} in {}; set teacher.episodes = 0", env.id),
-                ))
-            })?;
+            // Refused before anything runs: an environment the teacher cannot serve (too many gains, too high a sum).
+            teacher_template::<G>(&cfg, &shape, &env)?;
         }
         let state = State {
             generation: None,
@@ -646,13 +652,7 @@ impl<G: Genome, S: Search<G>> Engine<G, S> {
     /// The linear teacher (`[teacher]`, [`crate::teacher`]): CMA-ES over a linear policy's gains through the
     /// evaluator; returns the policies it seeds, in order, and what it spent, and says what it found.
     fn teach(&self, ctx: &mut Context<'_>) -> Result<(Vec<G>, Spend), Halt> {
-        let template = teacher::template::<G>(&self.shape, self.cfg.genome_section::<G>()).map_err(|e| {
-            RunError::Config(ConfigError::from(crate::invalid::Invalid::new(
-                "teacher.episodes",
-                &self.cfg.teacher.episodes,
-                e.to_string(),
-            )))
-        })?;
+        let template = teacher_template::<G>(&self.cfg, &self.shape, &self.env)?;
         let taught = {
             let sim = Simulator::new(self, ctx);
             teacher::teach(&template, &self.shape, &self.cfg.teacher, self.cfg.seed, &mut |jobs| {

@@ -41,9 +41,9 @@ use crate::genome::{Genome, Shape};
 use crate::invalid::Invalid;
 use crate::seeds;
 
-/// Most candidates per CMA-ES generation, episodes per candidate, or CMA-ES generations: far past what helps,
-/// small enough that a typo cannot queue billions of jobs.
-pub(crate) const MAX_TEACHER: u64 = 100_000;
+/// Most candidates per CMA-ES generation, episodes per candidate ([`crate::tune::bound`]'s limit), or CMA-ES
+/// generations: far past what helps, small enough that a typo cannot queue billions of jobs.
+pub(crate) const MAX_TEACHER: u64 = crate::tune::MAX_TUNING;
 
 /// Most gains (observations × outputs) the teacher searches: its covariance matrix has the square of it, and
 /// past a few hundred gains CMA-ES needs far more episodes than a seed is worth.
@@ -107,19 +107,8 @@ impl TeacherConfig {
         if self.is_off() {
             return Ok(());
         }
-        let bound = |key: &'static str, v: u64, low: u64| {
-            if v < low || v > MAX_TEACHER {
-                Err(Invalid::new(
-                    key,
-                    &v,
-                    format!("must be at least {low} and at most {MAX_TEACHER}"),
-                ))
-            } else {
-                Ok(())
-            }
-        };
-        bound("teacher.population", self.population as u64, 4)?;
-        bound("teacher.candidate_episodes", u64::from(self.candidate_episodes), 1)?;
+        crate::tune::bound("teacher.population", self.population as u64, 4)?;
+        crate::tune::bound("teacher.candidate_episodes", u64::from(self.candidate_episodes), 1)?;
         if !(self.sigma.is_finite() && self.sigma > 0.0 && self.sigma <= 100.0) {
             return Err(Invalid::new(
                 "teacher.sigma",

@@ -172,7 +172,7 @@ impl OffspringTuningConfig {
 }
 
 /// `v` is at least `low` and at most [`MAX_TUNING`], or the error naming `key`.
-fn bound(key: &'static str, v: u64, low: u64) -> Result<(), Invalid> {
+pub(crate) fn bound(key: &'static str, v: u64, low: u64) -> Result<(), Invalid> {
     if v < low || v > MAX_TUNING {
         Err(Invalid::new(
             key,
