@@ -16,6 +16,13 @@
 //! - the child replaces the parent when its mean is strictly higher (a success), and σ ← σ · e^(1/3) on a
 //!   success, σ ← σ · e^(−1/12) on a failure: σ is stationary at a success rate of 1/5.
 //!
+//! With `strategy = "cmaes"` ([`Strategy::Cmaes`]) the search is instead the teacher's CMA-ES
+//! ([`crate::teacher::Cmaes`]) over `x_i / d_i` from σ = `sigma`: per iteration `population` candidates play the
+//! same fresh episodes and are ranked on them, so the steps that paid move all constants together and the
+//! covariance learns which constants trade off; at the end its mean plays fresh episodes once more, an unbiased
+//! estimate. The (1+1) strategy spends two candidates a comparison on one random direction, which on a policy
+//! with a dozen coupled gains (LunarLanderContinuous-v3's) rarely finds a better point.
+//!
 //! The strategy is a pure function of its start, its RNG and the objective ([`OnePlusOne`], [`maximise`]); the
 //! run's episodes go through the engine's evaluator ([`tune`]), one batch per comparison holding every tuned
 //! member's parent and child, so the result is the same for any number of workers. The RNG is the portable
@@ -35,6 +42,7 @@ use crate::genome::{Genome, Shape};
 use crate::invalid::Invalid;
 use crate::population::Individual;
 use crate::seeds;
+use crate::teacher::Cmaes;
 
 /// Most members, comparisons or episodes per comparison the section may ask for (each): far past what helps,
 /// small enough that a typo cannot queue billions of jobs.
@@ -71,6 +79,40 @@ pub struct TuningConfig {
     pub episodes: u32,
     /// The starting step size σ, relative to each constant's scale.
     pub sigma: f64,
+    /// The search: [`Strategy::OnePlusOne`] (the default, left out of the file) or [`Strategy::Cmaes`].
+    #[serde(skip_serializing_if = "Strategy::is_default")]
+    pub strategy: Strategy,
+    /// CMA-ES's candidates per iteration (λ), each playing `episodes` episodes on the iteration's seeds; only with
+    /// `strategy = "cmaes"` (left out of the file at its default).
+    #[serde(skip_serializing_if = "is_default_population")]
+    pub population: usize,
+}
+
+/// How [`tune`] searches a member's constants.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Strategy {
+    /// The (1+1) evolution strategy of the module doc: per iteration a parent and a child on common episodes.
+    #[default]
+    OnePlusOne,
+    /// CMA-ES ([`crate::teacher::Cmaes`]) over the constants in units of their scales: per iteration `population`
+    /// candidates on common episodes, and at the end the strategy's mean, measured on fresh common episodes.
+    Cmaes,
+}
+
+impl Strategy {
+    /// Whether this is the default strategy (then the configuration file leaves the key out).
+    fn is_default(&self) -> bool {
+        *self == Strategy::default()
+    }
+}
+
+/// CMA-ES's candidates per iteration a `[tuning]` section that does not name `population` gets.
+pub const DEFAULT_TUNING_POPULATION: usize = 8;
+
+/// Whether `p` is [`DEFAULT_TUNING_POPULATION`] (then the configuration file leaves the key out).
+fn is_default_population(p: &usize) -> bool {
+    *p == DEFAULT_TUNING_POPULATION
 }
 
 impl Default for TuningConfig {
@@ -81,6 +123,8 @@ impl Default for TuningConfig {
             iterations: 40,
             episodes: 32,
             sigma: 0.1,
+            strategy: Strategy::OnePlusOne,
+            population: DEFAULT_TUNING_POPULATION,
         }
     }
 }
@@ -139,6 +183,8 @@ impl OffspringTuningConfig {
             iterations: self.iterations,
             episodes: self.episodes,
             sigma: self.sigma,
+            strategy: Strategy::OnePlusOne,
+            population: DEFAULT_TUNING_POPULATION,
         }
     }
 
@@ -221,11 +267,18 @@ impl TuningConfig {
         self.members == 0
     }
 
-    /// The most episodes the tuning can spend: two candidates per comparison.
+    /// The most episodes the tuning can spend: per member, two candidates per comparison ((1+1)), or
+    /// `population` candidates per iteration and the final mean's measure (CMA-ES).
     pub fn max_episodes(&self) -> u64 {
-        (self.members as u64)
-            .saturating_mul(u64::from(self.iterations))
-            .saturating_mul(2 * u64::from(self.episodes))
+        let e = u64::from(self.episodes);
+        let per_member = match self.strategy {
+            Strategy::OnePlusOne => u64::from(self.iterations).saturating_mul(2 * e),
+            Strategy::Cmaes => u64::from(self.iterations)
+                .saturating_mul(self.population as u64)
+                .saturating_add(1)
+                .saturating_mul(e),
+        };
+        (self.members as u64).saturating_mul(per_member)
     }
 
     /// Checks the section; the error names the key, its value and what is allowed.
@@ -234,7 +287,16 @@ impl TuningConfig {
         if self.is_off() {
             return Ok(());
         }
-        check_strategy(["tuning.iterations", "tuning.episodes", "tuning.sigma"], self)
+        check_strategy(["tuning.iterations", "tuning.episodes", "tuning.sigma"], self)?;
+        match self.strategy {
+            Strategy::Cmaes => bound("tuning.population", self.population as u64, 4),
+            Strategy::OnePlusOne if self.population != DEFAULT_TUNING_POPULATION => Err(Invalid::new(
+                "tuning.population",
+                &self.population,
+                "is CMA-ES's: it needs tuning.strategy = \"cmaes\"",
+            )),
+            Strategy::OnePlusOne => Ok(()),
+        }
     }
 }
 
@@ -327,8 +389,9 @@ pub struct Tuned<G> {
     pub origin: usize,
     /// The genome with its tuned constants.
     pub genome: G,
-    /// Its returns in the last comparison it played (the tuning's estimate; biased upward by the acceptance, so
-    /// the pick compares validation means instead).
+    /// Its returns in the last comparison it played ((1+1): the tuning's estimate, biased upward by the
+    /// acceptance, so the pick compares validation means instead), or on the final mean's fresh episodes
+    /// (CMA-ES).
     pub stats: ReturnStats,
 }
 
@@ -351,10 +414,25 @@ struct Slot<G> {
 
 /// Tunes the constants of each of `targets` (genomes compiled for `shape`) as the module doc says (target `i`
 /// is tuning slot `stream + i`: the final tuning's stream is 0, a generation's [`offspring_stream`]), through
-/// `simulate` (one batch per comparison, every member's parent and child in it, parent first); a target without
-/// constants is skipped. Returns the members whose constants changed, in target order, and what was spent.
-/// `simulate` returns one result per job, in job order.
+/// `simulate` (one batch per iteration, every member's candidates in it: for (1+1) the parent first, then the
+/// child); a target without constants is skipped. Returns the members whose constants changed, in target order,
+/// and what was spent. `simulate` returns one result per job, in job order.
 pub fn tune<G: Genome, E>(
+    targets: &[&G],
+    shape: &Shape,
+    cfg: &TuningConfig,
+    run_seed: u64,
+    stream: u64,
+    simulate: &mut dyn FnMut(Vec<EpisodeJob>) -> Result<Vec<EpisodeResult>, E>,
+) -> Result<(Vec<Tuned<G>>, Spend), E> {
+    match cfg.strategy {
+        Strategy::OnePlusOne => tune_one_plus_one(targets, shape, cfg, run_seed, stream, simulate),
+        Strategy::Cmaes => tune_cmaes(targets, shape, cfg, run_seed, stream, simulate),
+    }
+}
+
+/// [`tune`] with [`OnePlusOne`].
+fn tune_one_plus_one<G: Genome, E>(
     targets: &[&G],
     shape: &Shape,
     cfg: &TuningConfig,
@@ -449,6 +527,157 @@ pub fn tune<G: Genome, E>(
     Ok((tuned, spend))
 }
 
+/// A member being tuned by CMA-ES.
+struct CmaSlot<'a, G> {
+    /// Index into the targets.
+    origin: usize,
+    /// The strategy, over the constants divided by `scale`.
+    es: Cmaes,
+    /// The target.
+    start: &'a G,
+    /// The per-constant scales `d_i` (module doc).
+    scale: Vec<f64>,
+}
+
+impl<G: Genome> CmaSlot<'_, G> {
+    /// The genome and code of the point `u` of the strategy's space (constants `u_i · d_i`); `None` when it
+    /// does not compile.
+    fn compile(&self, u: &[f64], shape: &Shape) -> Option<Compiled<G>> {
+        let x: Vec<f64> = u.iter().zip(&self.scale).map(|(u, d)| u * d).collect();
+        let g = self.start.with_constants(&x)?;
+        let code = g.compile(shape).ok()?.encode();
+        Some((g, Arc::new(PolicyCode::new(code))))
+    }
+}
+
+/// The jobs of `e` episodes of `code` on the seeds of iteration `t` of tuning slot `slot`.
+fn episodes_of(code: &Arc<PolicyCode>, run_seed: u64, slot: u64, t: u32, e: u64) -> impl Iterator<Item = EpisodeJob> {
+    (0..e).map(move |i| EpisodeJob {
+        policy: code.clone(),
+        seed: seeds::tuning_seed(run_seed, slot, u64::from(t), i),
+        descriptor_indices: Vec::new(),
+    })
+}
+
+/// [`tune`] with [`Cmaes`]: per iteration `t`, every member's `population` candidates play the episodes of
+/// [`seeds::tuning_seed`]`(run, slot, t, ·)` (common within the member's iteration, fresh in each), ranked by
+/// mean return; then each member's final mean plays the seeds of iteration `iterations`, fresh for it, and that
+/// unbiased measure is the tuned policy's training estimate. A member whose mean did not move, or does not
+/// compile, is left out.
+fn tune_cmaes<G: Genome, E>(
+    targets: &[&G],
+    shape: &Shape,
+    cfg: &TuningConfig,
+    run_seed: u64,
+    stream: u64,
+    simulate: &mut dyn FnMut(Vec<EpisodeJob>) -> Result<Vec<EpisodeResult>, E>,
+) -> Result<(Vec<Tuned<G>>, Spend), E> {
+    let mut slots: Vec<CmaSlot<G>> = Vec::new();
+    for (origin, g) in targets.iter().enumerate() {
+        let x0 = g.constants();
+        if x0.is_empty() || g.compile(shape).is_err() {
+            continue;
+        }
+        let scale: Vec<f64> = x0.iter().map(|v| v.abs().max(MIN_SCALE)).collect();
+        let u0: Vec<f64> = x0.iter().zip(&scale).map(|(x, d)| x / d).collect();
+        slots.push(CmaSlot {
+            origin,
+            es: Cmaes::new(
+                &u0,
+                cfg.sigma,
+                cfg.population,
+                seeds::tuning_rng(run_seed, stream + origin as u64),
+            ),
+            start: g,
+            scale,
+        });
+    }
+    let mut spend = Spend::default();
+    let e = u64::from(cfg.episodes);
+    // Mean returns of `codes`' episodes, taken in order from `results` (NEG_INFINITY for an invalid one).
+    let mut score = |results: &[EpisodeResult], at: &mut usize| {
+        let mut st = ReturnStats::default();
+        for r in &results[*at..*at + e as usize] {
+            st.push(r.episode_return);
+            spend.episodes += 1;
+            spend.steps = spend.steps.saturating_add(r.steps);
+        }
+        *at += e as usize;
+        st
+    };
+    for t in 0..cfg.iterations {
+        let candidates: Vec<Vec<Option<Compiled<G>>>> = slots
+            .iter_mut()
+            .map(|s| {
+                let asked = s.es.ask();
+                asked.iter().map(|u| s.compile(u, shape)).collect()
+            })
+            .collect();
+        let mut jobs = Vec::new();
+        for (s, cands) in slots.iter().zip(&candidates) {
+            for (_, code) in cands.iter().flatten() {
+                jobs.extend(episodes_of(code, run_seed, stream + s.origin as u64, t, e));
+            }
+        }
+        if jobs.is_empty() {
+            break;
+        }
+        let results = simulate(jobs)?;
+        spend.batches += 1;
+        let mut at = 0usize;
+        for (s, cands) in slots.iter_mut().zip(&candidates) {
+            let scores: Vec<f64> = cands
+                .iter()
+                .map(|c| match c {
+                    None => f64::NEG_INFINITY,
+                    Some(_) => {
+                        let st = score(&results, &mut at);
+                        if st.is_valid() { st.mean } else { f64::NEG_INFINITY }
+                    }
+                })
+                .collect();
+            s.es.tell(&scores);
+        }
+    }
+    // Each member's final mean, where it moved and compiles, measured on fresh common episodes.
+    let finals: Vec<(usize, Compiled<G>)> = slots
+        .iter()
+        .enumerate()
+        .filter_map(|(k, s)| {
+            let c = s.compile(s.es.mean(), shape)?;
+            (c.0.constants() != s.start.constants()).then_some((k, c))
+        })
+        .collect();
+    let mut jobs = Vec::new();
+    for (k, (_, code)) in &finals {
+        jobs.extend(episodes_of(
+            code,
+            run_seed,
+            stream + slots[*k].origin as u64,
+            cfg.iterations,
+            e,
+        ));
+    }
+    if jobs.is_empty() {
+        return Ok((Vec::new(), spend));
+    }
+    let results = simulate(jobs)?;
+    spend.batches += 1;
+    let mut at = 0usize;
+    let mut tuned = Vec::new();
+    for (k, (genome, _)) in finals {
+        let stats = score(&results, &mut at);
+        if stats.is_valid() && stats.n > 0 {
+            tuned.push(Tuned {
+                origin: slots[k].origin,
+                genome,
+                stats,
+            });
+        }
+    }
+    Ok((tuned, spend))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -537,6 +766,32 @@ mod tests {
                     ..on.clone()
                 },
                 "tuning.members",
+            ),
+        ] {
+            assert_eq!(cfg.validate().unwrap_err().key, key);
+        }
+        // CMA-ES: its own count of episodes, and its population is checked; the (1+1) strategy refuses one.
+        let cma = TuningConfig {
+            strategy: Strategy::Cmaes,
+            population: 6,
+            ..on.clone()
+        };
+        assert!(cma.validate().is_ok());
+        assert_eq!(cma.max_episodes(), 2 * (40 * 6 + 1) * 32);
+        for (cfg, key) in [
+            (
+                TuningConfig {
+                    population: 3,
+                    ..cma.clone()
+                },
+                "tuning.population",
+            ),
+            (
+                TuningConfig {
+                    population: 6,
+                    ..on.clone()
+                },
+                "tuning.population",
             ),
         ] {
             assert_eq!(cfg.validate().unwrap_err().key, key);

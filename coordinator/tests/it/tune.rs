@@ -11,13 +11,13 @@ use gprl_coordinator::output::RunDir;
 use gprl_coordinator::session::{self, StopFlag, TrainOutcome};
 use gprl_core::envs::{self, EnvSpec};
 use gprl_engine::config::RunConfig;
-use gprl_engine::eval::{EpisodeJob, EpisodeResult, EvalError, Evaluator};
+use gprl_engine::eval::{EpisodeJob, EpisodeResult, EvalError, Evaluator, PolicyCode};
 use gprl_engine::genome::Shape;
 use gprl_engine::genome::linear::{Instruction, LinearProgram, Op};
 use gprl_engine::genome::tree::{Node, Team, Tree};
 use gprl_engine::progress::Silent;
 use gprl_engine::seeds;
-use gprl_engine::tune::{self, TuningConfig};
+use gprl_engine::tune::{self, Strategy, TuningConfig};
 
 /// A small run with validation and tuning on.
 const TUNED: &str = "
@@ -330,6 +330,7 @@ fn tuning_real_episodes_moves_the_constants_and_keeps_the_complexity() {
         iterations: 12,
         episodes: 8,
         sigma: 0.5,
+        ..TuningConfig::default()
     };
     // torque = −(θ̇·c) − sin-ish: a damping policy with a badly chosen gain, and one without constants.
     let team = Team {
@@ -375,6 +376,63 @@ fn tuning_real_episodes_moves_the_constants_and_keeps_the_complexity() {
 }
 
 #[test]
+fn cma_es_tuning_improves_a_badly_tuned_gain_on_real_episodes_and_is_a_pure_function() {
+    let env = envs::make("Pendulum-v1").unwrap().spec().clone();
+    let shape = Shape::of(&env);
+    let cfg = TuningConfig {
+        members: 2,
+        iterations: 10,
+        episodes: 8,
+        sigma: 1.0,
+        strategy: Strategy::Cmaes,
+        population: 6,
+    };
+    assert_eq!(cfg.max_episodes(), 2 * (10 * 6 + 1) * 8);
+    // torque = θ̇·1: a gain that pumps energy in, where damping it out costs less; and a team without constants.
+    let team = Team {
+        trees: vec![Tree::new(vec![Node::Mul, Node::Var(2), Node::Const(1.0)]).unwrap()],
+    };
+    let plain = Team {
+        trees: vec![Tree::new(vec![Node::Var(2)]).unwrap()],
+    };
+    let mut sim = simulate(&env);
+    let (tuned, spend) = tune::tune(&[&plain, &team], &shape, &cfg, 9, 0, &mut sim).unwrap();
+    // One slot: 10 iterations of 6 candidates, then the mean on 8 fresh episodes; one batch each.
+    assert_eq!(spend.episodes, (10 * 6 + 1) * 8);
+    assert!(spend.episodes <= cfg.max_episodes());
+    assert_eq!(spend.batches, 11);
+    assert_eq!(tuned.len(), 1, "{tuned:?}");
+    assert_eq!(tuned[0].origin, 1);
+    assert_eq!(tuned[0].genome.complexity(), team.complexity());
+    assert_eq!(tuned[0].stats.n, 8);
+    // Better than where it started, on the same fresh episodes (not those it was tuned on).
+    let play = |g: &Team, sim: &mut dyn FnMut(Vec<EpisodeJob>) -> Result<Vec<EpisodeResult>, EvalError>| {
+        let code = std::sync::Arc::new(PolicyCode::new(
+            gprl_engine::genome::Genome::compile(g, &shape).unwrap().encode(),
+        ));
+        let jobs = (0..50)
+            .map(|i| EpisodeJob {
+                policy: code.clone(),
+                seed: 1_000_000 + i,
+                descriptor_indices: Vec::new(),
+            })
+            .collect();
+        let r = sim(jobs).unwrap();
+        r.iter().map(|r| r.episode_return).sum::<f64>() / r.len() as f64
+    };
+    let (before, after) = (play(&team, &mut sim), play(&tuned[0].genome, &mut sim));
+    assert!(
+        after > before + 50.0,
+        "tuned {after} against {before}: {:?}",
+        tuned[0].genome.constants()
+    );
+    // The same call again: the same result.
+    let (again, _) = tune::tune(&[&plain, &team], &shape, &cfg, 9, 0, &mut sim).unwrap();
+    assert_eq!(again[0].genome.constants(), tuned[0].genome.constants());
+    assert_eq!(again[0].stats.mean.to_bits(), tuned[0].stats.mean.to_bits());
+}
+
+#[test]
 fn the_sections_are_checked_and_off_leaves_the_configuration_as_it_was() {
     // Acrobot's preset has both phases off.
     let build = |text: &str| RunConfig::build(Some("Acrobot-v1"), Some(("x.toml", text)), None);
@@ -384,6 +442,29 @@ fn the_sections_are_checked_and_off_leaves_the_configuration_as_it_was() {
     assert!(err.contains("validation.episodes"), "{err}");
     let err = build("[validation]\n[tuning]\nsigma = -1.0\n").unwrap_err().to_string();
     assert!(err.contains("tuning.sigma"), "{err}");
+    let err = build("[validation]\n[tuning]\npopulation = 16\n")
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("tuning.population") && err.contains("cmaes"), "{err}");
+    let err = build("[validation]\n[tuning]\nstrategy = \"cmaes\"\npopulation = 2\n")
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("tuning.population"), "{err}");
+    let err = build("[validation]\n[tuning]\nstrategy = \"cma\"\n")
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("strategy") && err.contains("cmaes"), "{err}");
+    let cma = build("[validation]\n[tuning]\nstrategy = \"cmaes\"\n").unwrap();
+    assert_eq!((cma.tuning.strategy, cma.tuning.population), (Strategy::Cmaes, 8));
+    let text = cma.to_toml().unwrap();
+    assert!(
+        text.contains("strategy = \"cmaes\"") && !text.contains("population = 8"),
+        "{text}"
+    );
+    assert_eq!(
+        RunConfig::build(Some("Acrobot-v1"), Some(("x.toml", &text)), None).unwrap(),
+        cma
+    );
     let err = build("[validation]\n[tuning]\nrounds = 3\n").unwrap_err().to_string();
     assert!(err.contains("rounds"), "{err}");
     let err = build("[validation]\nepisode = 3\n").unwrap_err().to_string();

@@ -303,6 +303,8 @@ pub const BUDGET_IDP_TUNING: TuningConfig = TuningConfig {
     iterations: 20,
     episodes: 10,
     sigma: 0.1,
+    strategy: crate::tune::Strategy::OnePlusOne,
+    population: crate::tune::DEFAULT_TUNING_POPULATION,
 };
 
 /// Validation episodes per finalist of InvertedDoublePendulum-v5 under a budget (see [`BUDGET_IDP_TUNING`]).
