@@ -25,6 +25,7 @@
 //! | evaluation | [`eval`] (the evaluator contract, bandit, schedule, spend, gauges), [`seeds`], [`history`], [`invalid`] |
 
 pub mod checkpoint;
+pub mod cmaes;
 pub mod config;
 pub mod dispatch;
 pub mod eval;

@@ -29,7 +29,7 @@ pub(crate) const TUNING_RNG_DOMAIN: u64 = 0x7475_6e72_0000_0006; // "tunr"
 
 /// Domain of the episodes of the linear teacher ([`crate::teacher`]).
 pub(crate) const TEACHER_DOMAIN: u64 = 0x7465_6163_6800_0008; // "teach"
-/// Domain of the linear teacher's random stream ([`crate::teacher::Cmaes`]).
+/// Domain of the linear teacher's random stream ([`crate::cmaes::Cmaes`]).
 pub(crate) const TEACHER_RNG_DOMAIN: u64 = 0x7465_6172_0000_0009; // "tear"
 
 /// Seed of training episode `episode` of policy `policy_id` in run `run_seed`.
@@ -74,7 +74,7 @@ pub fn teacher_seed(run_seed: u64, generation: u64, episode: u64) -> u64 {
     derive_seed(&[run_seed, TEACHER_DOMAIN, generation, episode])
 }
 
-/// The random stream of the linear teacher of run `run_seed` ([`crate::teacher::Cmaes`]).
+/// The random stream of the linear teacher of run `run_seed` ([`crate::cmaes::Cmaes`]).
 pub(crate) fn teacher_rng(run_seed: u64) -> PortableRng {
     rng_from_seed(derive_seed(&[run_seed, TEACHER_RNG_DOMAIN]))
 }

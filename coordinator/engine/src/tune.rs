@@ -17,7 +17,7 @@
 //!   success, σ ← σ · e^(−1/12) on a failure: σ is stationary at a success rate of 1/5.
 //!
 //! With `strategy = "cmaes"` ([`Strategy::Cmaes`]) the search is instead the teacher's CMA-ES
-//! ([`crate::teacher::Cmaes`]) over `x_i / d_i` from σ = `sigma`: per iteration `population` candidates play the
+//! ([`crate::cmaes::Cmaes`]) over `x_i / d_i` from σ = `sigma`: per iteration `population` candidates play the
 //! same fresh episodes and are ranked on them, so the steps that paid move all constants together and the
 //! covariance learns which constants trade off; at the end its mean plays fresh episodes once more, an unbiased
 //! estimate. The (1+1) strategy spends two candidates a comparison on one random direction, which on a policy
@@ -35,6 +35,7 @@ use std::sync::Arc;
 use gprl_core::rng::{PortableRng, normal};
 use serde::{Deserialize, Serialize};
 
+use crate::cmaes::Cmaes;
 use crate::eval::Spend;
 use crate::eval::ucb::ReturnStats;
 use crate::eval::{EpisodeJob, EpisodeResult, PolicyCode};
@@ -42,7 +43,6 @@ use crate::genome::{Genome, Shape};
 use crate::invalid::Invalid;
 use crate::population::Individual;
 use crate::seeds;
-use crate::teacher::Cmaes;
 
 /// Most members, comparisons or episodes per comparison the section may ask for (each): far past what helps,
 /// small enough that a typo cannot queue billions of jobs.
@@ -95,7 +95,7 @@ pub enum Strategy {
     /// The (1+1) evolution strategy of the module doc: per iteration a parent and a child on common episodes.
     #[default]
     OnePlusOne,
-    /// CMA-ES ([`crate::teacher::Cmaes`]) over the constants in units of their scales: per iteration `population`
+    /// CMA-ES ([`crate::cmaes::Cmaes`]) over the constants in units of their scales: per iteration `population`
     /// candidates on common episodes, and at the end the strategy's mean, measured on fresh common episodes.
     Cmaes,
 }

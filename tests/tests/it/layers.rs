@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 /// The engine's layers, lowest first: a module (a file, named by its path under `src/` without `.rs`, `mod.rs` as
 /// its folder) may use modules of its own layer or lower ones. A prefix names a folder and everything in it.
 const ENGINE_LAYERS: &[&[&str]] = &[
-    &["eval", "seeds", "history", "invalid"],
+    &["eval", "seeds", "history", "invalid", "cmaes"],
     &["genome"],
     &["population"],
     &["search"],
