@@ -63,7 +63,8 @@ pub fn tuning_seed(run_seed: u64, slot: u64, iteration: u64, episode: u64) -> u6
     derive_seed(&[run_seed, TUNING_DOMAIN, slot, iteration, episode])
 }
 
-/// The random stream of the strategy tuning slot `slot` of run `run_seed` ([`crate::tune::OnePlusOne`]).
+/// The random stream of the strategy of tuning slot `slot` of run `run_seed` ([`crate::tune::OnePlusOne`] or
+/// [`crate::cmaes::Cmaes`]).
 pub(crate) fn tuning_rng(run_seed: u64, slot: u64) -> PortableRng {
     rng_from_seed(derive_seed(&[run_seed, TUNING_RNG_DOMAIN, slot]))
 }

@@ -20,12 +20,13 @@
 //! ([`crate::cmaes::Cmaes`]) over `x_i / d_i` from σ = `sigma`: per iteration `population` candidates play the
 //! same fresh episodes and are ranked on them, so the steps that paid move all constants together and the
 //! covariance learns which constants trade off; at the end its mean plays fresh episodes once more, an unbiased
-//! estimate. The (1+1) strategy spends two candidates a comparison on one random direction, which on a policy
-//! with a dozen coupled gains (LunarLanderContinuous-v3's) rarely finds a better point.
+//! estimate (the (1+1) strategy tries one random direction a comparison). An iteration in which no candidate
+//! of any member compiles ends the tuning there.
 //!
 //! The strategy is a pure function of its start, its RNG and the objective ([`OnePlusOne`], [`maximise`]); the
 //! run's episodes go through the engine's evaluator ([`tune`]), one batch per comparison holding every tuned
-//! member's parent and child, so the result is the same for any number of workers. The RNG is the portable
+//! member's parent and child (CMA-ES: one per iteration holding every member's candidates, and one for the
+//! final means), so the result is the same for any number of workers. The RNG is the portable
 //! [`gprl_core::rng`] stream of [`seeds::tuning_rng`], so a tuning is the same on every machine (the `cmaes`
 //! crate draws from `rand`'s generators, whose streams `rand` does not promise to keep across versions and
 //! platforms, which is why it is not used here).
@@ -73,9 +74,10 @@ pub struct TuningConfig {
     /// Front members whose constants are tuned (0: off), chosen in the pick's order (see [`crate::finish`]).
     #[serde(default = "default_members")]
     pub members: usize,
-    /// Comparisons (parent against child) per tuned member.
+    /// Comparisons (parent against child) per tuned member; with CMA-ES, its iterations (generations).
     pub iterations: u32,
-    /// Episodes each candidate plays per comparison (the same seeds for both).
+    /// Episodes each candidate plays per comparison (the same seeds for both; with CMA-ES, for all of an
+    /// iteration's candidates).
     pub episodes: u32,
     /// The starting step size σ, relative to each constant's scale.
     pub sigma: f64,
@@ -533,6 +535,8 @@ struct CmaSlot<'a, G> {
     origin: usize,
     /// The strategy, over the constants divided by `scale`.
     es: Cmaes,
+    /// Where it started (the target's constants divided by `scale`): a mean still there did not move.
+    u0: Vec<f64>,
     /// The target.
     start: &'a G,
     /// The per-constant scales `d_i` (module doc).
@@ -590,6 +594,7 @@ fn tune_cmaes<G: Genome, E>(
             ),
             start: g,
             scale,
+            u0,
         });
     }
     let mut spend = Spend::default();
@@ -644,8 +649,11 @@ fn tune_cmaes<G: Genome, E>(
         .iter()
         .enumerate()
         .filter_map(|(k, s)| {
-            let c = s.compile(s.es.mean(), shape)?;
-            (c.0.constants() != s.start.constants()).then_some((k, c))
+            // Compared where the strategy works: `(x / d)·d` need not give `x` back to the bit.
+            if s.es.mean() == s.u0.as_slice() {
+                return None;
+            }
+            Some((k, s.compile(s.es.mean(), shape)?))
         })
         .collect();
     let mut jobs = Vec::new();

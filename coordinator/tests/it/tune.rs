@@ -380,56 +380,83 @@ fn cma_es_tuning_improves_a_badly_tuned_gain_on_real_episodes_and_is_a_pure_func
     let env = envs::make("Pendulum-v1").unwrap().spec().clone();
     let shape = Shape::of(&env);
     let cfg = TuningConfig {
-        members: 2,
+        members: 3,
         iterations: 10,
         episodes: 8,
         sigma: 1.0,
         strategy: Strategy::Cmaes,
         population: 6,
     };
-    assert_eq!(cfg.max_episodes(), 2 * (10 * 6 + 1) * 8);
-    // torque = θ̇·1: a gain that pumps energy in, where damping it out costs less; and a team without constants.
-    let team = Team {
-        trees: vec![Tree::new(vec![Node::Mul, Node::Var(2), Node::Const(1.0)]).unwrap()],
+    assert_eq!(cfg.max_episodes(), 3 * (10 * 6 + 1) * 8);
+    // torque = θ̇·c with c = 0.4 (scale 0.4) or 0.05 (scale 0.1): gains that pump energy in, where damping it out
+    // costs less; and a team without constants, which is skipped.
+    let gain = |c: f64| Team {
+        trees: vec![Tree::new(vec![Node::Mul, Node::Var(2), Node::Const(c)]).unwrap()],
     };
+    let (big, small) = (gain(0.4), gain(0.05));
     let plain = Team {
         trees: vec![Tree::new(vec![Node::Var(2)]).unwrap()],
     };
     let mut sim = simulate(&env);
-    let (tuned, spend) = tune::tune(&[&plain, &team], &shape, &cfg, 9, 0, &mut sim).unwrap();
-    // One slot: 10 iterations of 6 candidates, then the mean on 8 fresh episodes; one batch each.
-    assert_eq!(spend.episodes, (10 * 6 + 1) * 8);
+    let (tuned, spend) = tune::tune(&[&plain, &big, &small], &shape, &cfg, 9, 0, &mut sim).unwrap();
+    // Two slots: 10 iterations of 6 candidates each, then the means on 8 fresh episodes; one batch each.
+    assert_eq!(spend.episodes, 2 * (10 * 6 + 1) * 8);
     assert!(spend.episodes <= cfg.max_episodes());
     assert_eq!(spend.batches, 11);
-    assert_eq!(tuned.len(), 1, "{tuned:?}");
-    assert_eq!(tuned[0].origin, 1);
-    assert_eq!(tuned[0].genome.complexity(), team.complexity());
-    assert_eq!(tuned[0].stats.n, 8);
-    // Better than where it started, on the same fresh episodes (not those it was tuned on).
-    let play = |g: &Team, sim: &mut dyn FnMut(Vec<EpisodeJob>) -> Result<Vec<EpisodeResult>, EvalError>| {
+    assert_eq!(
+        tuned.iter().map(|t| t.origin).collect::<Vec<_>>(),
+        vec![1, 2],
+        "{tuned:?}"
+    );
+    // Episodes of `g` on `seeds`, their mean.
+    let play = |g: &Team,
+                seeds: &mut dyn Iterator<Item = u64>,
+                sim: &mut dyn FnMut(Vec<EpisodeJob>) -> Result<Vec<EpisodeResult>, EvalError>| {
         let code = std::sync::Arc::new(PolicyCode::new(
             gprl_engine::genome::Genome::compile(g, &shape).unwrap().encode(),
         ));
-        let jobs = (0..50)
-            .map(|i| EpisodeJob {
+        let jobs: Vec<EpisodeJob> = seeds
+            .map(|seed| EpisodeJob {
                 policy: code.clone(),
-                seed: 1_000_000 + i,
+                seed,
                 descriptor_indices: Vec::new(),
             })
             .collect();
         let r = sim(jobs).unwrap();
         r.iter().map(|r| r.episode_return).sum::<f64>() / r.len() as f64
     };
-    let (before, after) = (play(&team, &mut sim), play(&tuned[0].genome, &mut sim));
-    assert!(
-        after > before + 50.0,
-        "tuned {after} against {before}: {:?}",
-        tuned[0].genome.constants()
-    );
+    for (t, start) in tuned.iter().zip([&big, &small]) {
+        assert_eq!(t.genome.complexity(), start.complexity());
+        assert_eq!(t.stats.n, 8);
+        // Its estimate is its own episodes on iteration `iterations`' seeds of its slot, which no candidate played.
+        let mut own = (0..8).map(|i| seeds::tuning_seed(9, t.origin as u64, 10, i));
+        let replayed = play(&t.genome, &mut own, &mut sim);
+        assert!(
+            (replayed - t.stats.mean).abs() < 1e-9 * replayed.abs(),
+            "{replayed} against {}",
+            t.stats.mean
+        );
+        if t.origin == 2 {
+            // 0.05·θ̇ barely acts on the pendulum (its torque is at most 0.4 of the 2 allowed): a flat objective.
+            continue;
+        }
+        // Better than where it started, on 50 episodes none of them played.
+        let (before, after) = (
+            play(start, &mut (1_000_000..1_000_050), &mut sim),
+            play(&t.genome, &mut (1_000_000..1_000_050), &mut sim),
+        );
+        assert!(
+            after > before + 50.0,
+            "tuned {after} against {before}: {:?}",
+            t.genome.constants()
+        );
+    }
     // The same call again: the same result.
-    let (again, _) = tune::tune(&[&plain, &team], &shape, &cfg, 9, 0, &mut sim).unwrap();
-    assert_eq!(again[0].genome.constants(), tuned[0].genome.constants());
-    assert_eq!(again[0].stats.mean.to_bits(), tuned[0].stats.mean.to_bits());
+    let (again, _) = tune::tune(&[&plain, &big, &small], &shape, &cfg, 9, 0, &mut sim).unwrap();
+    for (a, t) in again.iter().zip(&tuned) {
+        assert_eq!(a.genome.constants(), t.genome.constants());
+        assert_eq!(a.stats.mean.to_bits(), t.stats.mean.to_bits());
+    }
 }
 
 #[test]
@@ -475,6 +502,10 @@ fn the_sections_are_checked_and_off_leaves_the_configuration_as_it_was() {
     assert_eq!(on.tuning.members, 3);
     let text = on.to_toml().unwrap();
     assert!(text.contains("[validation]") && text.contains("[tuning]"), "{text}");
+    assert!(
+        !text.contains("strategy") && !text.contains("population = 8"),
+        "the defaults are left out: {text}"
+    );
     let off = build("[validation]\nepisodes = 0\n").unwrap();
     assert_eq!(
         off.to_toml().unwrap(),
