@@ -35,7 +35,6 @@ use serde::{Deserialize, Serialize};
 
 use crate::cmaes::Cmaes;
 use crate::eval::Spend;
-use crate::eval::ucb::ReturnStats;
 use crate::eval::{EpisodeJob, EpisodeResult, PolicyCode};
 use crate::genome::{Genome, Shape};
 use crate::invalid::Invalid;
@@ -235,12 +234,7 @@ pub fn teach<G: Genome, E>(
                 scores.push(f64::NEG_INFINITY);
                 continue;
             }
-            let mut st = ReturnStats::default();
-            for r in &results[at..at + e as usize] {
-                st.push(r.episode_return);
-                spend.episodes += 1;
-                spend.steps = spend.steps.saturating_add(r.steps);
-            }
+            let st = spend.played(&results[at..at + e as usize]);
             at += e as usize;
             let score = if st.is_valid() { st.mean } else { f64::NEG_INFINITY };
             if score > f64::NEG_INFINITY && best.is_none_or(|(b, _)| score > b) {

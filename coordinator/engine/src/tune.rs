@@ -490,12 +490,7 @@ fn tune_one_plus_one<G: Genome, E>(
         spend.batches += 1;
         let mut at = 0usize;
         let mut take = |n: u64| {
-            let mut st = ReturnStats::default();
-            for r in &results[at..at + n as usize] {
-                st.push(r.episode_return);
-                spend.episodes += 1;
-                spend.steps = spend.steps.saturating_add(r.steps);
-            }
+            let st = spend.played(&results[at..at + n as usize]);
             at += n as usize;
             st
         };
@@ -599,17 +594,6 @@ fn tune_cmaes<G: Genome, E>(
     }
     let mut spend = Spend::default();
     let e = u64::from(cfg.episodes);
-    // Mean returns of `codes`' episodes, taken in order from `results` (NEG_INFINITY for an invalid one).
-    let mut score = |results: &[EpisodeResult], at: &mut usize| {
-        let mut st = ReturnStats::default();
-        for r in &results[*at..*at + e as usize] {
-            st.push(r.episode_return);
-            spend.episodes += 1;
-            spend.steps = spend.steps.saturating_add(r.steps);
-        }
-        *at += e as usize;
-        st
-    };
     for t in 0..cfg.iterations {
         let candidates: Vec<Vec<Option<Compiled<G>>>> = slots
             .iter_mut()
@@ -636,7 +620,8 @@ fn tune_cmaes<G: Genome, E>(
                 .map(|c| match c {
                     None => f64::NEG_INFINITY,
                     Some(_) => {
-                        let st = score(&results, &mut at);
+                        let st = spend.played(&results[at..at + e as usize]);
+                        at += e as usize;
                         if st.is_valid() { st.mean } else { f64::NEG_INFINITY }
                     }
                 })
@@ -674,7 +659,8 @@ fn tune_cmaes<G: Genome, E>(
     let mut at = 0usize;
     let mut tuned = Vec::new();
     for (k, (genome, _)) in finals {
-        let stats = score(&results, &mut at);
+        let stats = spend.played(&results[at..at + e as usize]);
+        at += e as usize;
         if stats.is_valid() && stats.n > 0 {
             tuned.push(Tuned {
                 origin: slots[k].origin,

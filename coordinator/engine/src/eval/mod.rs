@@ -252,6 +252,17 @@ impl Spend {
         self.steps = self.steps.saturating_add(other.steps);
         self.batches = self.batches.saturating_add(other.batches);
     }
+
+    /// The returns of `results` (one candidate's episodes), counting their episodes and steps as spent.
+    pub(crate) fn played(&mut self, results: &[EpisodeResult]) -> ucb::ReturnStats {
+        let mut st = ucb::ReturnStats::default();
+        for r in results {
+            st.push(r.episode_return);
+            self.episodes += 1;
+            self.steps = self.steps.saturating_add(r.steps);
+        }
+        st
+    }
 }
 
 #[cfg(test)]
