@@ -398,24 +398,26 @@ fn time_ends_the_run_as_the_run_of_the_generations_it_reached() {
     let cfg = write_config(&base);
     let timed = base.join("timed").display().to_string();
     let one = base.join("one").display().to_string();
-    // A millisecond: the run ends at generation 1, the least it can have, and says so.
+    // A millisecond: the run ends early (at generation 1 unless a generation takes less than a millisecond on
+    // this machine), and says so.
     let stdout = ok(&train_small(&cfg, &timed, &["--time", "0.001"]));
     assert!(stdout.contains("test:"), "{stdout}");
     let info = json(&Path::new(&timed).join("run.json"));
+    let reached = info["generations"].as_u64().unwrap_or(0);
+    assert!((1..10).contains(&reached), "{info}");
     assert_eq!(
         (
-            info["generations"].as_u64(),
             info["planned_generations"].as_u64(),
             info["time_limit_seconds"].as_f64()
         ),
-        (Some(1), Some(10), Some(0.001)),
+        (Some(10), Some(0.001)),
         "{info}"
     );
-    ok(&train_small(&cfg, &one, &["--generations", "1"]));
+    ok(&train_small(&cfg, &one, &["--generations", &reached.to_string()]));
     for f in ["front.json", "policy.json", "config.toml"] {
         assert!(
             std::fs::read(Path::new(&timed).join(f)).unwrap() == std::fs::read(Path::new(&one).join(f)).unwrap(),
-            "{f}: the run ended by --time at generation 1 differs from the 1-generation run"
+            "{f}: the run ended by --time at generation {reached} differs from the {reached}-generation run"
         );
     }
     for (bad, why) in [
